@@ -1,0 +1,3 @@
+from uwhandles.cli import main
+
+raise SystemExit(main())

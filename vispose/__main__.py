@@ -1,0 +1,3 @@
+from vispose.cli import main
+
+raise SystemExit(main())
