@@ -1,0 +1,365 @@
+"""Object models: the registry (``models.yaml`` or the original tool's ``models.txt``) and mesh loading.
+
+``models.yaml`` layout::
+
+    models:
+      umichhandle:
+        file: umichhandle.ply          # relative to the registry file
+        units: m                       # m | cm | mm | a number (metres per file unit)
+        diameter: 0.2797               # metres (largest vertex distance); computed when absent
+        symmetry:
+          discrete:                    # rotations mapping the model onto itself
+            - {axis: [0, 1, 0], angle_deg: 180}
+          continuous:                  # axes of continuous rotational symmetry (model frame)
+            - [0, 1, 0]
+
+``models.txt`` holds ``name path`` lines. Absolute paths from another machine are resolved by
+their longest tail that exists below the registry's folder; names matching a shipped model take
+its symmetry.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+from numpy.typing import NDArray
+
+from vispose.errors import VisposeError
+from vispose.io_utils import load_yaml, read_text
+from vispose.resources import default_models_registry
+from vispose.transforms import rotvec_to_matrix
+
+F64 = NDArray[np.float64]
+
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
+UNIT_SCALES = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+#: Meshes with more faces than this are refused (a hint says how to decimate).
+MAX_FACES = 2_000_000
+
+
+@dataclass(frozen=True)
+class Symmetry:
+    """Symmetries of a model, in its own frame.
+
+    ``discrete``: rotation matrices ``(3, 3)`` mapping the model onto itself (identity first).
+    ``continuous``: unit axes ``(3,)`` about which any rotation maps the model onto itself.
+    """
+
+    discrete: tuple[F64, ...] = field(default_factory=lambda: (np.eye(3),))
+    continuous: tuple[F64, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        """The COCO/project form: 9-float row-major rotations and 3-float axes."""
+        return {
+            "discrete": [np.asarray(R).ravel().tolist() for R in self.discrete],
+            "continuous": [np.asarray(a).tolist() for a in self.continuous],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None) -> Symmetry:
+        """Inverse of :meth:`to_dict` (also accepts ``{axis, angle_deg}`` entries)."""
+        if not data:
+            return cls()
+        return _parse_symmetry(data, "<symmetry>", "symmetry")
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """One model of the registry. ``units``: metres per file unit; ``diameter`` in metres."""
+
+    name: str
+    path: Path
+    units: float = 1.0
+    symmetry: Symmetry = field(default_factory=Symmetry)
+    diameter: float | None = None
+
+    def load_mesh(self) -> trimesh.Trimesh:
+        """The mesh in metres (a fresh copy; textures and vertex colours kept)."""
+        return load_mesh(self.path, units=self.units)
+
+    def model_diameter(self) -> float:
+        """``diameter`` from the registry, or computed from the mesh."""
+        return self.diameter if self.diameter is not None else mesh_diameter(self.load_mesh())
+
+
+_MESH_CACHE: dict[tuple[str, float, float], trimesh.Trimesh] = {}
+
+
+def load_mesh(path: str | Path, units: float = 1.0, *, max_faces: int = MAX_FACES) -> trimesh.Trimesh:
+    """Load OBJ (with MTL and textures), PLY, STL or GLB as one ``Trimesh`` scaled to metres.
+
+    Several geometries (e.g. OBJ materials) are merged with their textures. A missing file,
+    an unreadable one, a mesh without faces, non-finite vertices or more than ``max_faces``
+    faces raise :class:`VisposeError`. Returns a copy; loads are cached by path and mtime.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise VisposeError("model file not found", path=p, hint="check the path in the models registry")
+    if p.suffix.lower() not in MESH_SUFFIXES:
+        raise VisposeError(
+            f"unsupported model format {p.suffix!r}", path=p, hint=f"use one of {', '.join(MESH_SUFFIXES)}"
+        )
+    key = (str(p.resolve()), float(units), p.stat().st_mtime)
+    cached = _MESH_CACHE.get(key)
+    if cached is None:
+        try:
+            loaded = trimesh.load(str(p), process=False)
+        except Exception as exc:  # trimesh raises many types for corrupt files
+            raise VisposeError(f"cannot read model: {type(exc).__name__}: {exc}", path=p) from None
+        if isinstance(loaded, trimesh.Scene):
+            geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)] if loaded.geometry else []
+            if not geoms:
+                raise VisposeError("model has no triangle geometry", path=p)
+            mesh = geoms[0] if len(geoms) == 1 else trimesh.util.concatenate(geoms)
+        elif isinstance(loaded, trimesh.Trimesh):
+            mesh = loaded
+        else:
+            raise VisposeError("model has no triangle geometry (point cloud or empty file)", path=p)
+        if len(mesh.faces) == 0:
+            raise VisposeError("model has no faces", path=p)
+        if len(mesh.faces) > max_faces:
+            raise VisposeError(
+                f"model has {len(mesh.faces)} faces, more than the limit of {max_faces}",
+                path=p,
+                hint="decimate it (e.g. in Blender or MeshLab) first",
+            )
+        if not np.all(np.isfinite(mesh.vertices)):
+            raise VisposeError("model has NaN or infinite vertices", path=p)
+        if units != 1.0:
+            mesh.apply_scale(units)
+        _MESH_CACHE[key] = mesh
+        cached = mesh
+    return cached.copy()
+
+
+def mesh_diameter(mesh: trimesh.Trimesh) -> float:
+    """Largest distance between two vertices (metres), over the convex hull's vertices."""
+    verts = np.asarray(mesh.vertices, dtype=np.float64)
+    try:
+        hull = mesh.convex_hull.vertices
+    except Exception:  # degenerate (flat) meshes: fall back to all vertices
+        hull = verts
+    hull = np.asarray(hull, dtype=np.float64)
+    if len(hull) > 4000:
+        hull = hull[:: max(1, len(hull) // 4000)]
+    d = np.linalg.norm(hull[:, None, :] - hull[None, :, :], axis=-1)
+    return float(d.max())
+
+
+def _parse_units(value: Any, path: str | Path, key: str) -> float:
+    if value is None:
+        return 1.0
+    if isinstance(value, str):
+        if value in UNIT_SCALES:
+            return UNIT_SCALES[value]
+        raise VisposeError(f"unknown units {value!r}", path=path, key=key, hint="use m, cm, mm, in or a number")
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+        raise VisposeError(f"units must be a positive number or m/cm/mm/in, got {value!r}", path=path, key=key)
+    return float(value)
+
+
+def _parse_axis(value: Any, path: str | Path, key: str) -> F64:
+    try:
+        axis = np.asarray(value, dtype=np.float64).reshape(3)
+    except (ValueError, TypeError):
+        raise VisposeError(f"an axis needs 3 numbers, got {value!r}", path=path, key=key) from None
+    n = float(np.linalg.norm(axis))
+    if not math.isfinite(n) or n < 1e-9:
+        raise VisposeError("axis must be a finite non-zero vector", path=path, key=key)
+    return axis / n
+
+
+def _parse_symmetry(data: Any, path: str | Path, key: str) -> Symmetry:
+    if not isinstance(data, dict):
+        raise VisposeError("symmetry must be a mapping with discrete/continuous lists", path=path, key=key)
+    discrete: list[F64] = [np.eye(3)]
+    for i, entry in enumerate(data.get("discrete") or []):
+        k = f"{key}.discrete[{i}]"
+        if isinstance(entry, dict):
+            axis = _parse_axis(entry.get("axis"), path, k)
+            angle = entry.get("angle_deg")
+            if isinstance(angle, bool) or not isinstance(angle, int | float) or not math.isfinite(angle):
+                raise VisposeError("angle_deg must be a number", path=path, key=k)
+            R = rotvec_to_matrix(axis * math.radians(angle))
+        else:
+            try:
+                R = np.asarray(entry, dtype=np.float64).reshape(3, 3)
+            except (ValueError, TypeError):
+                raise VisposeError("a discrete symmetry is {axis, angle_deg} or 9 numbers", path=path, key=k) from None
+            if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+                raise VisposeError("a discrete symmetry must be a rotation matrix", path=path, key=k)
+        if not any(np.allclose(R, D, atol=1e-9) for D in discrete):
+            discrete.append(R)
+    continuous = tuple(
+        _parse_axis(a, path, f"{key}.continuous[{i}]") for i, a in enumerate(data.get("continuous") or [])
+    )
+    return Symmetry(tuple(discrete), continuous)
+
+
+@dataclass(frozen=True)
+class ModelRegistry:
+    """Named models; ``source`` is the registry file they came from."""
+
+    models: dict[str, ModelInfo]
+    source: Path | None = None
+
+    def names(self) -> list[str]:
+        return list(self.models)
+
+    def get(self, name: str) -> ModelInfo:
+        if name not in self.models:
+            where = f" in {self.source}" if self.source else ""
+            raise VisposeError(
+                f"unknown model {name!r}{where}", hint=f"known models: {', '.join(self.models) or 'none'}"
+            )
+        return self.models[name]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.models
+
+    def __len__(self) -> int:
+        return len(self.models)
+
+
+def _resolve_model_path(raw: str, base: Path) -> Path:
+    p = Path(raw).expanduser()
+    if not p.is_absolute():
+        return (base / p).resolve()
+    if p.exists():
+        return p
+    parts = p.parts[1:]
+    for i in range(len(parts)):  # longest tail of a foreign absolute path that exists here
+        candidate = base.joinpath(*parts[i:])
+        if candidate.exists():
+            return candidate
+    return p
+
+
+def _load_models_txt(path: Path) -> ModelRegistry:
+    text = read_text(path, "models file")
+    shipped = _shipped_registry_or_none()
+    models: dict[str, ModelInfo] = {}
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        parts = line.split(maxsplit=1)
+        if len(parts) != 2:
+            raise VisposeError("expected 'name path' on each line", path=path, line=lineno)
+        name, raw = parts
+        if name in models:
+            raise VisposeError(f"model {name!r} listed twice", path=path, line=lineno)
+        sym = shipped.models[name].symmetry if shipped and name in shipped.models else Symmetry()
+        models[name] = ModelInfo(name, _resolve_model_path(raw, path.parent), 1.0, sym, None)
+    if not models:
+        raise VisposeError("models file lists no models", path=path, hint="write 'name path' lines")
+    return ModelRegistry(models, path)
+
+
+def _load_models_yaml(path: Path) -> ModelRegistry:
+    data = load_yaml(path, "models registry")
+    if not isinstance(data, dict) or not isinstance(data.get("models"), dict) or not data["models"]:
+        raise VisposeError("expected a 'models:' mapping of name -> {file, units, symmetry}", path=path, key="models")
+    models: dict[str, ModelInfo] = {}
+    for name, entry in data["models"].items():
+        key = f"models.{name}"
+        if not isinstance(entry, dict) or not isinstance(entry.get("file"), str):
+            raise VisposeError("each model needs a 'file' string", path=path, key=key)
+        units = _parse_units(entry.get("units"), path, f"{key}.units")
+        sym = _parse_symmetry(entry.get("symmetry") or {}, path, f"{key}.symmetry")
+        diameter = entry.get("diameter")
+        if diameter is not None and (
+            isinstance(diameter, bool) or not isinstance(diameter, int | float) or not (0 < diameter < 1e3)
+        ):
+            raise VisposeError(f"diameter must be a positive number of metres, got {diameter!r}", path=path, key=key)
+        models[str(name)] = ModelInfo(
+            str(name),
+            _resolve_model_path(entry["file"], path.parent),
+            units,
+            sym,
+            None if diameter is None else float(diameter),
+        )
+    return ModelRegistry(models, path)
+
+
+def load_registry(path: str | Path) -> ModelRegistry:
+    """Read ``models.yaml`` (or ``.yml``) or the original tool's ``models.txt``."""
+    p = Path(path)
+    if not p.is_file():
+        raise VisposeError("models registry not found", path=p, hint="give a models.yaml or models.txt")
+    if p.suffix.lower() in (".yaml", ".yml"):
+        return _load_models_yaml(p)
+    return _load_models_txt(p)
+
+
+def save_registry(path: str | Path, registry: ModelRegistry) -> None:
+    """Write a ``models.yaml`` with file paths relative to its folder where possible."""
+    import os
+
+    import yaml
+
+    from vispose.io_utils import atomic_write
+
+    out = Path(path)
+    models: dict[str, Any] = {}
+    for name, info in registry.models.items():
+        try:
+            rel = os.path.relpath(info.path, out.parent.resolve())
+        except ValueError:
+            rel = str(info.path)
+        entry: dict[str, Any] = {"file": rel, "units": info.units}
+        if info.diameter is not None:
+            entry["diameter"] = info.diameter
+        entry["symmetry"] = {
+            "discrete": [np.round(np.asarray(R), 12).ravel().tolist() for R in info.symmetry.discrete[1:]],
+            "continuous": [np.asarray(a).tolist() for a in info.symmetry.continuous],
+        }
+        models[name] = entry
+    with atomic_write(out) as f:
+        yaml.safe_dump({"models": models}, f, sort_keys=False)
+
+
+def _shipped_registry_or_none() -> ModelRegistry | None:
+    try:
+        return _load_models_yaml(default_models_registry())
+    except VisposeError:
+        return None
+
+
+def default_registry() -> ModelRegistry:
+    """The shipped handle models (``assets/models/models.yaml``)."""
+    return load_registry(default_models_registry())
+
+
+def resolve_model(name_or_file: str, registry: ModelRegistry | None = None) -> ModelInfo:
+    """A registry name (default: the shipped models) or a mesh file path (metres, no symmetry)."""
+    reg = registry if registry is not None else default_registry()
+    if name_or_file in reg:
+        return reg.get(name_or_file)
+    p = Path(name_or_file)
+    if p.suffix.lower() in MESH_SUFFIXES:
+        if not p.is_file():
+            raise VisposeError("model file not found", path=p)
+        return ModelInfo(p.stem, p.resolve())
+    raise VisposeError(
+        f"{name_or_file!r} is neither a known model nor a mesh file", hint=f"known models: {', '.join(reg.names())}"
+    )
+
+
+__all__ = [
+    "MAX_FACES",
+    "ModelInfo",
+    "ModelRegistry",
+    "Symmetry",
+    "default_registry",
+    "load_mesh",
+    "load_registry",
+    "mesh_diameter",
+    "resolve_model",
+    "save_registry",
+]
