@@ -115,7 +115,7 @@ def load_mesh(path: str | Path, units: float = 1.0, *, max_faces: int = MAX_FACE
             geoms = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)] if loaded.geometry else []
             if not geoms:
                 raise VisposeError("model has no triangle geometry", path=p)
-            mesh = geoms[0] if len(geoms) == 1 else trimesh.util.concatenate(geoms)
+            mesh: trimesh.Trimesh = geoms[0] if len(geoms) == 1 else trimesh.util.concatenate(geoms)  # type: ignore[assignment]
         elif isinstance(loaded, trimesh.Trimesh):
             mesh = loaded
         else:
@@ -134,7 +134,7 @@ def load_mesh(path: str | Path, units: float = 1.0, *, max_faces: int = MAX_FACE
             mesh.apply_scale(units)
         _MESH_CACHE[key] = mesh
         cached = mesh
-    return cached.copy()
+    return cached.copy()  # type: ignore[return-value]
 
 
 def mesh_diameter(mesh: trimesh.Trimesh) -> float:
