@@ -227,6 +227,8 @@ class ModelRegistry:
 
 
 def _resolve_model_path(raw: str, base: Path) -> Path:
+    if "\x00" in raw:
+        raise VisposeError("model path contains a NUL character", path=base, hint="fix the models file")
     p = Path(raw).expanduser()
     if not p.is_absolute():
         return (base / p).resolve()
@@ -252,6 +254,8 @@ def _load_models_txt(path: Path) -> ModelRegistry:
         if len(parts) != 2:
             raise VisposeError("expected 'name path' on each line", path=path, line=lineno)
         name, raw = parts
+        if "\x00" in raw:
+            raise VisposeError("model path contains a NUL character", path=path, line=lineno)
         if name in models:
             raise VisposeError(f"model {name!r} listed twice", path=path, line=lineno)
         sym = shipped.models[name].symmetry if shipped and name in shipped.models else Symmetry()

@@ -49,8 +49,9 @@ def parse_pose_rows(text: str, path: str | Path = "<poses>", *, inverse: bool = 
         if not all(math.isfinite(v) for v in vals):
             raise VisposeError("pose has NaN or infinite values", path=path, line=lineno)
         q = np.array(vals[3:])
+        q = q / max(float(np.max(np.abs(q))), 1e-300)  # no overflow in the norm
         n = float(np.linalg.norm(q))
-        if n < 1e-6:
+        if n < 1e-6 or float(np.max(np.abs(vals[3:]))) < 1e-6:
             raise VisposeError(
                 "quaternion has zero norm", path=path, line=lineno, hint="write qw,qx,qy,qz of a rotation"
             )

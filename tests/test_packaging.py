@@ -1,0 +1,49 @@
+"""Shaders and models are found from a built wheel installed in a fresh virtual environment."""
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_wheel_in_fresh_venv_finds_shaders_and_models(tmp_path):
+    wheels = tmp_path / "wheels"
+    build = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(wheels), str(ROOT)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    if build.returncode != 0 and "hatchling" in build.stderr:
+        pytest.skip("hatchling not installed for an offline wheel build")
+    assert build.returncode == 0, build.stderr
+    (wheel,) = wheels.glob("vispose-*.whl")
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True, timeout=300)
+    py = venv / "bin" / "python"
+    subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(wheel)], check=True, timeout=300)
+    probe = textwrap.dedent(
+        """
+        import vispose, pathlib
+        from vispose.resources import shaders_dir, assets_dir
+        from vispose.models import default_registry
+        pkg = pathlib.Path(vispose.__file__).parent
+        assert shaders_dir() == pkg / "shaders", shaders_dir()
+        assert assets_dir() == pkg / "assets", assets_dir()
+        assert any(shaders_dir().glob("*.glsl")), "no shaders in the wheel"
+        reg = default_registry()
+        for name in reg.names():
+            assert len(reg.get(name).load_mesh().faces) > 0
+        print("OK", pkg)
+        """
+    )
+    out = subprocess.run([str(py), "-c", probe], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "site-packages" in out.stdout
+    cli = subprocess.run([str(venv / "bin" / "vispose"), "--help"], capture_output=True, text=True, cwd=tmp_path)
+    assert cli.returncode == 0, cli.stderr
