@@ -1,0 +1,87 @@
+"""Longer fuzzing run of every text loader (the CI test runs fewer examples).
+
+Usage: python bench/fuzz.py [--examples 20000]
+Prints one JSON line: examples per loader, escapes (exceptions other than VisposeError; must be 0),
+and the time per fuzzed example against loading the valid seed in the same run (a ratio).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+from fuzz_loaders import LOADERS, mutated
+from hypothesis import HealthCheck, given, settings
+
+from vispose.errors import VisposeError
+
+
+def _fuzz(name, seed, loader, target, counts, escapes, examples) -> None:
+    @settings(max_examples=examples, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+    @given(mutated(seed))
+    def run(data: bytes) -> None:
+        counts["n"] += 1
+        target.write_bytes(data)
+        try:
+            loader(target)
+        except VisposeError:
+            counts["errors"] += 1
+        except Exception:
+            escapes.append(f"{name}: {traceback.format_exc(limit=2)}")
+
+    run()
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--examples", type=int, default=20000)
+    ap.add_argument("--only", nargs="*", help="loader names (default: all)")
+    args = ap.parse_args()
+    results: dict[str, dict[str, float | int]] = {}
+    escapes: list[str] = []
+    for name in args.only or sorted(LOADERS):
+        filename, seed, loader = LOADERS[name]
+        folder = Path(tempfile.mkdtemp(prefix=f"fuzz-{name}-"))
+        target = folder / filename
+        target.write_text(seed)
+        t0 = time.perf_counter()
+        for _ in range(50):
+            loader(target)
+        seed_s = (time.perf_counter() - t0) / 50
+        counts = {"n": 0, "errors": 0}
+
+        t0 = time.perf_counter()
+        _fuzz(name, seed, loader, target, counts, escapes, args.examples)
+        fuzz_s = (time.perf_counter() - t0) / max(counts["n"], 1)
+        results[name] = {
+            "examples": counts["n"],
+            "rejected": counts["errors"],
+            "ms_per_example": round(fuzz_s * 1e3, 3),
+            "ratio_vs_valid_load": round(fuzz_s / max(seed_s, 1e-9), 2),
+        }
+    total = sum(int(r["examples"]) for r in results.values())
+    print(
+        json.dumps(
+            {
+                "bench": "fuzz",
+                "loaders": len(results),
+                "examples": total,
+                "escapes": len(escapes),
+                "per_loader": results,
+            }
+        )
+    )
+    for e in escapes[:5]:
+        print(e, file=sys.stderr)
+    return 1 if escapes else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
