@@ -95,3 +95,25 @@ def load_yaml(path: str | os.PathLike[str], what: str = "YAML file") -> Any:
         raise VisposeError(f"malformed YAML: {exc.problem}", path=path, line=line) from None
     except (yaml.YAMLError, RecursionError, ValueError) as exc:
         raise VisposeError(f"malformed YAML: {exc}", path=path) from None
+
+
+def resolve_inside(
+    root: str | os.PathLike[str], relative: str, *, allow_outside: bool = False, what: str = "path"
+) -> Path:
+    """Resolve ``relative`` (a path written inside a project or annotation file) against ``root``.
+
+    Absolute paths and paths that climb out of ``root`` (``..``) are refused unless
+    ``allow_outside`` (the CLIs' ``--allow-outside``): a dataset file cannot make a tool read or
+    write elsewhere on the machine.
+    """
+    if not isinstance(relative, str) or relative == "" or "\x00" in relative:
+        raise VisposeError(f"{what} must be a non-empty string without NUL characters, got {relative!r}")
+    base = Path(root).resolve()
+    p = Path(relative)
+    target = (p if p.is_absolute() else base / p).resolve()
+    if not allow_outside and base != target and base not in target.parents:
+        raise VisposeError(
+            f"{what} {relative!r} points outside its dataset root {base}",
+            hint="keep files below the root, or pass --allow-outside if you trust this file",
+        )
+    return target
