@@ -81,14 +81,24 @@ def kb_project(
     """
     p = _points3(points_cam)
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
-    r = np.hypot(x, y)
+    r = np.sqrt(x * x + y * y)  # not np.hypot: 7x slower, and camera coordinates never overflow
     theta = np.arctan2(r, z)
-    theta_d = kb_distort_theta(theta, k)
+    scale = kb_distort_theta(theta, k)
     # theta_d / r, with its limit 1/z (times the distortion factor 1) on the axis
-    small = r < 1e-9 * np.maximum(np.abs(z), 1e-300)
-    safe_r = np.where(small, 1.0, r)
-    scale = np.where(small, 1.0 / np.where(np.abs(z) > _EPS, z, 1.0), theta_d / safe_r)
-    return np.stack([fx * x * scale + cx, fy * y * scale + cy], axis=1)
+    small = r < 1e-9 * np.abs(z)
+    small |= r == 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale /= r
+    if small.any():
+        zs = z[small]
+        scale[small] = 1.0 / np.where(np.abs(zs) > _EPS, zs, 1.0)
+    out = np.empty((p.shape[0], 2))
+    for j, (coord, f, c) in enumerate(((x, fx, cx), (y, fy, cy))):  # column-wise: fast inner loops
+        col = out[:, j]
+        np.multiply(coord, scale, out=col)
+        col *= f
+        col += c
+    return out
 
 
 def kb_unproject(
@@ -228,14 +238,28 @@ def pinhole_unproject(
 
 @runtime_checkable
 class CameraModel(Protocol):
-    """What every camera model offers (see :class:`KannalaBrandt` and :class:`Pinhole`)."""
+    """What every camera model offers (see :class:`KannalaBrandt` and :class:`Pinhole`).
 
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
+    The fields are read-only (the models are frozen dataclasses).
+    """
+
+    @property
+    def width(self) -> int: ...
+
+    @property
+    def height(self) -> int: ...
+
+    @property
+    def fx(self) -> float: ...
+
+    @property
+    def fy(self) -> float: ...
+
+    @property
+    def cx(self) -> float: ...
+
+    @property
+    def cy(self) -> float: ...
 
     @property
     def model(self) -> str: ...
@@ -557,15 +581,30 @@ def camera_from_dict(data: dict[str, Any]) -> KannalaBrandt | Pinhole:
     try:
         model = data["model"]
         args = (data["width"], data["height"], data["fx"], data["fy"], data["cx"], data["cy"])
-        dist = data.get("distortion", [])
+        dist = list(data.get("distortion") or [])
         max_angle = data.get("max_angle")
     except (KeyError, TypeError) as exc:
-        raise VisposeError(f"camera entry lacks key {exc}", key=str(exc)) from None
+        raise VisposeError(f"camera entry lacks key {exc}", key=str(exc).strip("'")) from None
+    try:
+        return _camera_from_parts(model, args, dist, max_angle)
+    except (TypeError, ValueError) as exc:
+        raise VisposeError(f"camera entry has a bad value ({exc})", hint="numbers expected") from None
+
+
+def _camera_from_parts(model: Any, args: tuple[Any, ...], dist: list[Any], max_angle: Any) -> KannalaBrandt | Pinhole:
+    w, h, fx, fy, cx, cy = args
     if model == KannalaBrandt.model_name:
-        return KannalaBrandt.create(*args, k=dist or (0, 0, 0, 0), max_angle=max_angle)
+        return KannalaBrandt.create(w, h, fx, fy, cx, cy, k=dist or (0, 0, 0, 0), max_angle=max_angle)
     if model == Pinhole.model_name:
-        return Pinhole.create(*args, d=dist or (0, 0, 0, 0, 0), max_angle=max_angle)
-    raise VisposeError(f"unknown camera model {model!r}", hint="use kannala_brandt or pinhole")
+        return Pinhole.create(w, h, fx, fy, cx, cy, d=dist or (0, 0, 0, 0, 0), max_angle=max_angle)
+    from vispose.camera_unified import EUCM, DoubleSphere  # the unified-family extras
+
+    for cls in (DoubleSphere, EUCM):
+        if model == cls.model_name:
+            if len(dist) != 2:
+                raise VisposeError(f"{model} needs 2 distortion values, got {len(dist)}", key="distortion")
+            return cls.create(w, h, fx, fy, cx, cy, dist[0], dist[1], max_angle=max_angle)  # type: ignore[return-value]
+    raise VisposeError(f"unknown camera model {model!r}", hint="use kannala_brandt, pinhole, double_sphere or eucm")
 
 
 #: The real UWHandles fisheye calibration (FLIR BFLY-PGE-50S5C-C, Fujinon FE185C086HA-1, 185 deg).

@@ -1,0 +1,76 @@
+"""``vispose camera-info``: what a calibration file holds, and the field of view it gives."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+NAME = "camera-info"
+HELP = "print a calibration file's camera: model, intrinsics, distortion, resolution, field of view (degrees)"
+EXAMPLE = "vispose camera-info fisheye_calib.yaml --name fisheye --json"
+
+#: names of the distortion values of each model, in ``camera.distortion`` order
+DISTORTION_NAMES = {
+    "kannala_brandt": ("k1", "k2", "k3", "k4"),
+    "pinhole": ("k1", "k2", "p1", "p2", "k3"),
+    "double_sphere": ("xi", "alpha"),
+    "eucm": ("alpha", "beta"),
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE", help="Kalibr/TagSLAM/VisPose YAML, OpenCV %%YAML:1.0, or Basalt JSON")
+    parser.add_argument("--name", metavar="ENTRY", help="which camera entry (default cam0; e.g. fisheye, cam1)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+
+
+def describe(cf: object) -> dict[str, object]:
+    """The JSON-able summary printed by ``--json`` (``cf``: a :class:`vispose.calib.CameraFile`)."""
+    from vispose.calib import CameraFile
+
+    assert isinstance(cf, CameraFile)
+    cam = cf.camera
+    names = DISTORTION_NAMES.get(cam.model, tuple(f"d{i}" for i in range(len(cam.distortion))))
+    return {
+        "file": str(cf.path),
+        "format": cf.format,
+        "name": cf.name,
+        "entries": list(cf.entries),
+        "model": cam.model,
+        "resolution": [cam.width, cam.height],
+        "intrinsics": {"fx": cam.fx, "fy": cam.fy, "cx": cam.cx, "cy": cam.cy},
+        "distortion": dict(zip(names, cam.distortion)),
+        "max_angle_deg": math.degrees(cam.max_angle),
+        "fov_deg": cam.fov_deg(),
+        "camera": cam.to_dict(),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from vispose.calib import load_camera_file
+
+    cf = load_camera_file(args.file, args.name)
+    info = describe(cf)
+    if args.json:
+        print(json.dumps(info, indent=1))
+        return 0
+    fov = info["fov_deg"]
+    assert isinstance(fov, dict)
+    others = [e for e in cf.entries if e != cf.name]
+    lines = [
+        f"file:         {cf.path}",
+        f"format:       {cf.format}",
+        f"entry:        {cf.name}"
+        + (f"   (also in this file: {', '.join(others)}; choose with --name)" if others else ""),
+        f"model:        {cf.camera.model}",
+        f"resolution:   {cf.camera.width} x {cf.camera.height}",
+        "intrinsics:   " + "  ".join(f"{k}={v:.6g}" for k, v in info["intrinsics"].items()),  # type: ignore[attr-defined]
+        "distortion:   " + ("  ".join(f"{k}={v:.6g}" for k, v in info["distortion"].items()) or "none"),  # type: ignore[attr-defined]
+        f"field of view: horizontal {fov['horizontal']:.1f} deg, vertical {fov['vertical']:.1f} deg, "
+        f"diagonal {fov['diagonal']:.1f} deg",
+        f"max angle:    {info['max_angle_deg']:.2f} deg off the optical axis (rays beyond it are invalid)",
+    ]
+    print("\n".join(lines))
+    return 0

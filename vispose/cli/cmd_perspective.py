@@ -1,0 +1,107 @@
+"""``vispose perspective``: the virtual perspective view of a fisheye image (the paper's "perspective" input)."""
+
+from __future__ import annotations
+
+import argparse
+
+from vispose.cli.framework import parse_floats
+
+NAME = "perspective"
+HELP = "render the virtual perspective (gnomonic) view of a fisheye image, centred on a pixel or a 3D direction"
+EXAMPLE = "vispose perspective 000123.png --camera fisheye_calib.yaml --name fisheye --pixel 1800,900 -o view.png"
+
+
+def _size(text: str) -> tuple[int, int]:
+    parts = text.lower().replace(",", "x").split("x")
+    try:
+        vals = [int(p) for p in parts]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must be N or WxH, got {text!r}") from None
+    if len(vals) not in (1, 2) or min(vals) <= 0:
+        raise argparse.ArgumentTypeError(f"size must be N or WxH with positive integers, got {text!r}")
+    return (vals[0], vals[-1])
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("image", metavar="IMAGE", help="fisheye image (png, jpg, ...)")
+    parser.add_argument("--camera", required=True, metavar="FILE", help="calibration file of the image (any format)")
+    parser.add_argument("--name", metavar="ENTRY", help="camera entry in FILE (default cam0; e.g. fisheye)")
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument(
+        "--pixel", metavar="U,V", type=lambda t: parse_floats(t, 2, "--pixel"), help="centre on this fisheye pixel"
+    )
+    where.add_argument(
+        "--direction",
+        metavar="X,Y,Z",
+        type=lambda t: parse_floats(t, 3, "--direction"),
+        help="centre on this ray (camera frame)",
+    )
+    parser.add_argument(
+        "--size", type=_size, default=(400, 400), metavar="N|WxH", help="virtual image size (default 400)"
+    )
+    parser.add_argument(
+        "--focal", type=float, default=350.0, metavar="PX", help="virtual focal length in pixels (default 350)"
+    )
+    parser.add_argument(
+        "--scale-camera", action="store_true", help="accept an image that is a uniform resize of the calibrated size"
+    )
+    parser.add_argument("-o", "--output", required=True, metavar="OUT.png", help="image to write")
+
+
+def run(args: argparse.Namespace) -> int:
+    import math
+    from pathlib import Path
+
+    import cv2
+    import numpy as np
+
+    from vispose.calib import load_camera_file
+    from vispose.errors import VisposeError
+    from vispose.io_utils import save_bytes
+    from vispose.progress import say
+    from vispose.sequence import load_image
+    from vispose.spherical import perspective_view, viewpoint
+
+    cf = load_camera_file(args.camera, args.name)
+    cam = cf.camera
+    img = load_image(args.image)
+    h, w = img.shape[:2]
+    if (w, h) != (cam.width, cam.height):
+        s = w / cam.width
+        uniform = round(cam.width * s) == w and round(cam.height * s) == h
+        if not (args.scale_camera and uniform):
+            raise VisposeError(
+                f"image is {w}x{h} but camera {cf.name} of {args.camera} is {cam.width}x{cam.height}",
+                path=args.image,
+                hint="use the calibration of this image"
+                + (", or --scale-camera for a resized image" if uniform else "; the aspect ratios differ"),
+            )
+        cam = cam.scaled(s)
+    if not (math.isfinite(args.focal) and args.focal > 0):
+        raise VisposeError(f"--focal must be positive, got {args.focal}", key="--focal")
+    if args.pixel is not None:
+        if not cam.in_image([args.pixel])[0]:
+            raise VisposeError(f"pixel {args.pixel} lies outside the {w}x{h} image", key="--pixel")
+        ray, ok = cam.unproject_valid([args.pixel])
+        if not ok[0]:
+            raise VisposeError(f"pixel {args.pixel} is outside the lens's field of view", key="--pixel")
+        direction = ray[0]
+    else:
+        direction = np.asarray(args.direction, dtype=np.float64)
+        if not np.all(np.isfinite(direction)) or np.linalg.norm(direction) == 0:
+            raise VisposeError("--direction must be a nonzero finite vector", key="--direction")
+    theta0, phi0 = viewpoint(direction)
+    view = perspective_view(img, cam, theta0, phi0, size=args.size, focal=args.focal, cache=False)
+    ext = Path(args.output).suffix.lower() or ".png"
+    try:
+        ok_enc, buf = cv2.imencode(ext, view)
+    except cv2.error:
+        ok_enc = False
+    if not ok_enc:
+        raise VisposeError(f"cannot encode an image as {ext!r}", path=args.output, hint="use .png or .jpg")
+    save_bytes(args.output, buf.tobytes())
+    say(
+        f"wrote {args.output} ({args.size[0]}x{args.size[1]}, focal {args.focal:g} px) looking at "
+        f"theta0={math.degrees(theta0):.2f} deg, phi0={math.degrees(phi0):.2f} deg"
+    )
+    return 0
