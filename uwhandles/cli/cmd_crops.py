@@ -1,0 +1,45 @@
+"""``uwhandles crops``: a virtual perspective image per annotation, centred on the object."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+NAME = "crops"
+HELP = "virtual perspective crops centred on each annotated object (the paper's 'perspective' input) + their COCO file"
+EXAMPLE = "uwhandles crops annotations.json --images dataset/ -o crops/ --size 400 --focal 350 --workers 2"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("coco", type=Path, help="COCO export with poses")
+    parser.add_argument("--images", required=True, type=Path, help="folder the images' file_name are relative to")
+    parser.add_argument("-o", "--out", required=True, type=Path, help="output folder (images/ and crops.json)")
+    parser.add_argument("--size", type=int, default=400, help="crop width = height in pixels (default 400)")
+    parser.add_argument("--focal", type=float, default=350.0, help="virtual focal length in pixels (default 350)")
+    parser.add_argument("--ext", default=".png", choices=[".png", ".jpg"], help="crop image type (default .png)")
+    parser.add_argument("--skip-ignored", action="store_true", help="no crops for annotations marked ignore")
+    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from uwhandles.dataset.coco import load_coco
+    from uwhandles.dataset.crops import CropOptions, make_crops
+    from vispose.errors import VisposeError
+    from vispose.io_utils import save_json
+    from vispose.progress import say
+
+    if args.workers < 1:
+        raise VisposeError("--workers must be at least 1")
+    if not args.images.is_dir():
+        raise VisposeError("image folder not found", path=args.images)
+    ds = load_coco(args.coco)
+    opts = CropOptions(size=args.size, focal=args.focal, ext=args.ext, include_ignored=not args.skip_ignored)
+    data = make_crops(ds, args.images, args.out, opts, workers=args.workers)
+    save_json(args.out / "crops.json", data)
+    skipped = data["info"]["skipped_images"]
+    say(f"wrote {len(data['images'])} crops and {args.out / 'crops.json'}")
+    if skipped:
+        say(f"skipped {len(skipped)} images:")
+        for s in skipped:
+            say(f"  {s['file_name']}: {s['reason']}")
+    return 0

@@ -1,0 +1,31 @@
+"""``uwhandles merge``: several COCO exports into one (unique ids, shared categories)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+NAME = "merge"
+HELP = "merge COCO exports into one file (new unique ids, categories shared by name, sequence names kept)"
+EXAMPLE = "uwhandles merge seq01/annotations.json seq02/annotations.json -o all.json"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("coco", nargs="+", type=Path, help="COCO exports to merge")
+    parser.add_argument("-o", "--output", required=True, type=Path, help="merged COCO file")
+
+
+def run(args: argparse.Namespace) -> int:
+    from uwhandles.dataset.coco import load_coco
+    from uwhandles.dataset.merge import merge_coco
+    from vispose.io_utils import save_json
+    from vispose.progress import say
+
+    merged = merge_coco([load_coco(p, require_poses=False) for p in args.coco])
+    save_json(args.output, merged)
+    seqs = sorted({img["sequence"] for img in merged["images"]})
+    say(
+        f"wrote {args.output}: {len(merged['images'])} images, {len(merged['annotations'])} annotations, "
+        f"{len(merged['categories'])} categories, {len(seqs)} sequences"
+    )
+    return 0

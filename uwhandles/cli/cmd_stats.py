@@ -1,0 +1,43 @@
+"""``uwhandles stats``: per-sequence and per-category statistics of COCO exports, with plots."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+NAME = "stats"
+HELP = "dataset statistics per sequence and category (counts, visibility, distance, off-axis angle, boxes, viewpoints)"
+EXAMPLE = "uwhandles stats train.json val.json --plots stats_plots/ --json stats.json"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("coco", nargs="+", type=Path, help="COCO export(s) (several are pooled)")
+    parser.add_argument("--plots", type=Path, metavar="DIR", help="write histograms.png, fov_polar.png, viewpoints.png")
+    parser.add_argument(
+        "--json", nargs="?", const="-", metavar="FILE", help="write the statistics as JSON to FILE (no FILE: to stdout)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+
+    from uwhandles.dataset import load_many
+    from uwhandles.dataset.stats import annotation_table, dataset_stats, stats_markdown
+    from uwhandles.dataset.stats_plots import write_plots
+    from vispose.io_utils import save_json
+    from vispose.progress import say
+
+    ds = load_many(args.coco, require_poses=False)
+    tab = annotation_table(ds)
+    stats = dataset_stats(ds, tab)
+    if args.json == "-":
+        print(json.dumps(stats, indent=1))
+    else:
+        print(stats_markdown(stats))
+        if args.json:
+            save_json(args.json, stats)
+    if args.plots:
+        limits = list(stats["camera_max_angle_deg"].values())
+        paths = write_plots(tab, args.plots, max(limits) if limits else None)
+        say("wrote " + ", ".join(str(p) for p in paths))
+    return 0

@@ -1,0 +1,276 @@
+"""Reading and validating the COCO files ``vispose export`` writes (docs/format.md).
+
+The toolkit never trusts its inputs: every image, camera, category and annotation is checked
+here once, and the rest of ``uwhandles.dataset`` / ``uwhandles.metrics`` works on the validated
+:class:`CocoDataset`. The raw JSON entries are kept (``raw_images`` etc.) so that merge and
+split write every field they were given, including ones this reader does not interpret.
+
+Poses: ``cam_R_m2c`` / ``cam_t_m2c`` (object -> camera, metres) are preferred; ``pose``
+(pose7 ``x, y, z, qw, qx, qy, qz``) is used when they are absent. Arrays over annotations are
+in the order of ``annotations``: ``R (N, 3, 3)``, ``t (N, 3)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vispose.camera import KannalaBrandt, Pinhole, camera_from_dict
+from vispose.errors import VisposeError
+from vispose.io_utils import load_json
+from vispose.models import Symmetry
+from vispose.transforms import quat_to_matrix
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Category:
+    """One object category (a handle type): ``symmetry`` in the model frame, ``diameter`` in metres."""
+
+    id: int
+    name: str
+    symmetry: Symmetry
+    diameter: float | None = None
+    model_file: str | None = None
+
+
+@dataclass(frozen=True)
+class CocoDataset:
+    """A validated COCO export.
+
+    ``images``/``annotations``/``categories``/``cameras`` are keyed by id (annotations also as
+    an ordered tuple). ``R``/``t``/``has_pose`` are arrays over ``annotations`` (rows of a
+    pose-less annotation are NaN when ``require_poses=False``).
+    """
+
+    path: Path | None
+    info: dict[str, Any]
+    images: dict[int, dict[str, Any]]
+    cameras: dict[int, KannalaBrandt | Pinhole]
+    raw_cameras: tuple[dict[str, Any], ...]
+    categories: dict[int, Category]
+    raw_categories: tuple[dict[str, Any], ...]
+    annotations: tuple[dict[str, Any], ...]
+    R: F64
+    t: F64
+    has_pose: NDArray[np.bool_]
+
+    @property
+    def where(self) -> str:
+        return str(self.path) if self.path is not None else "<coco>"
+
+    def annotation_index(self) -> dict[int, int]:
+        """Annotation id -> row in ``annotations`` / ``R`` / ``t``."""
+        return {int(a["id"]): i for i, a in enumerate(self.annotations)}
+
+    def sequence_of(self, image_id: int) -> str:
+        """The image's ``sequence`` (``""`` when the export named none)."""
+        return str(self.images[image_id].get("sequence") or "")
+
+    def camera_of(self, image_id: int) -> KannalaBrandt | Pinhole | None:
+        cam_id = self.images[image_id].get("camera_id")
+        return self.cameras.get(cam_id) if cam_id is not None else None
+
+    def category_by_name(self) -> dict[str, Category]:
+        return {c.name: c for c in self.categories.values()}
+
+    def ignored(self) -> NDArray[np.bool_]:
+        """``ignore`` flag per annotation."""
+        return np.array([bool(a.get("ignore", False)) for a in self.annotations], dtype=bool)
+
+
+def _int_id(value: Any, path: Path | str, key: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise VisposeError(f"id must be an integer, got {value!r}", path=path, key=key)
+    return int(value)
+
+
+def _floats(value: Any, n: int, path: Path | str, key: str) -> F64:
+    try:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise VisposeError(f"expected {n} numbers, got {value!r}", path=path, key=key) from None
+    if arr.size != n:
+        raise VisposeError(f"expected {n} numbers, got {arr.size}", path=path, key=key)
+    if not np.all(np.isfinite(arr)):
+        raise VisposeError("NaN or infinite value", path=path, key=key, hint="re-export the annotations")
+    return arr
+
+
+def parse_pose(entry: dict[str, Any], path: Path | str, key: str) -> tuple[F64, F64] | None:
+    """``(R (3,3), t (3,))`` of an annotation/prediction dict, or None when it carries no pose.
+
+    Uses ``cam_R_m2c``/``cam_t_m2c`` when both are present, else ``pose`` (pose7).
+    """
+    if entry.get("cam_R_m2c") is not None and entry.get("cam_t_m2c") is not None:
+        R = _floats(entry["cam_R_m2c"], 9, path, f"{key}.cam_R_m2c").reshape(3, 3)
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
+            raise VisposeError("cam_R_m2c is not a rotation matrix", path=path, key=f"{key}.cam_R_m2c")
+        return R, _floats(entry["cam_t_m2c"], 3, path, f"{key}.cam_t_m2c")
+    if entry.get("pose") is not None:
+        p = _floats(entry["pose"], 7, path, f"{key}.pose")
+        if np.linalg.norm(p[3:]) < 1e-6:
+            raise VisposeError("pose quaternion has zero norm", path=path, key=f"{key}.pose")
+        return quat_to_matrix(p[3:]), p[:3]
+    return None
+
+
+def _list(data: dict[str, Any], name: str, path: Path | str, required: bool = True) -> list[Any]:
+    value = data.get(name)
+    if value is None and not required:
+        return []
+    if not isinstance(value, list):
+        raise VisposeError(f"'{name}' must be a list", path=path, key=name, hint="is this a vispose COCO export?")
+    return value
+
+
+def parse_category(entry: Any, path: Path | str, key: str) -> Category:
+    if not isinstance(entry, dict):
+        raise VisposeError("category must be an object", path=path, key=key)
+    cid = _int_id(entry.get("id"), path, f"{key}.id")
+    name = entry.get("name")
+    if not isinstance(name, str) or not name:
+        raise VisposeError("category needs a non-empty 'name'", path=path, key=f"{key}.name")
+    try:
+        sym = Symmetry.from_dict(entry.get("symmetry"))
+    except VisposeError as exc:
+        raise VisposeError(exc.message, path=path, key=f"{key}.symmetry", hint=exc.hint) from None
+    diameter = entry.get("diameter")
+    if diameter is not None and (not isinstance(diameter, int | float) or not math.isfinite(diameter) or diameter <= 0):
+        raise VisposeError(
+            f"diameter must be a positive number (metres), got {diameter!r}", path=path, key=f"{key}.diameter"
+        )
+    model_file = entry.get("model_file")
+    return Category(
+        cid,
+        name,
+        sym,
+        None if diameter is None else float(diameter),
+        model_file if isinstance(model_file, str) else None,
+    )
+
+
+def dataset_from_dict(data: Any, path: Path | str | None = None, *, require_poses: bool = True) -> CocoDataset:
+    """Validate a parsed COCO export; see :func:`load_coco`."""
+    where: Path | str = path if path is not None else "<coco>"
+    if not isinstance(data, dict):
+        raise VisposeError("a COCO file must be a JSON object", path=where, hint="is this a predictions list?")
+    images: dict[int, dict[str, Any]] = {}
+    for i, img in enumerate(_list(data, "images", where)):
+        key = f"images[{i}]"
+        if not isinstance(img, dict):
+            raise VisposeError("image entry must be an object", path=where, key=key)
+        iid = _int_id(img.get("id"), where, f"{key}.id")
+        if iid in images:
+            raise VisposeError(f"duplicate image id {iid}", path=where, key=key)
+        if not isinstance(img.get("file_name"), str):
+            raise VisposeError("image needs a 'file_name'", path=where, key=f"{key}.file_name")
+        for dim in ("width", "height"):
+            v = img.get(dim)
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise VisposeError(f"'{dim}' must be a positive integer", path=where, key=f"{key}.{dim}")
+        images[iid] = img
+    cameras: dict[int, KannalaBrandt | Pinhole] = {}
+    raw_cameras = _list(data, "cameras", where, required=False)
+    for i, cam in enumerate(raw_cameras):
+        key = f"cameras[{i}]"
+        if not isinstance(cam, dict):
+            raise VisposeError("camera entry must be an object", path=where, key=key)
+        cam_id = _int_id(cam.get("id"), where, f"{key}.id")
+        try:
+            cameras[cam_id] = camera_from_dict(cam)
+        except VisposeError as exc:
+            raise VisposeError(exc.message, path=where, key=key, hint=exc.hint) from None
+    for iid, img in images.items():
+        img_cam = img.get("camera_id")
+        if img_cam is not None and img_cam not in cameras:
+            raise VisposeError(f"image {iid} names unknown camera_id {img_cam!r}", path=where, key="images")
+    categories: dict[int, Category] = {}
+    raw_categories = _list(data, "categories", where)
+    for i, cat in enumerate(raw_categories):
+        c = parse_category(cat, where, f"categories[{i}]")
+        if c.id in categories:
+            raise VisposeError(f"duplicate category id {c.id}", path=where, key=f"categories[{i}]")
+        if any(o.name == c.name for o in categories.values()):
+            raise VisposeError(f"duplicate category name {c.name!r}", path=where, key=f"categories[{i}]")
+        categories[c.id] = c
+    anns = _list(data, "annotations", where)
+    R = np.full((len(anns), 3, 3), np.nan)
+    t = np.full((len(anns), 3), np.nan)
+    has_pose = np.zeros(len(anns), dtype=bool)
+    seen: set[int] = set()
+    for i, ann in enumerate(anns):
+        key = f"annotations[{i}]"
+        if not isinstance(ann, dict):
+            raise VisposeError("annotation must be an object", path=where, key=key)
+        aid = _int_id(ann.get("id"), where, f"{key}.id")
+        if aid in seen:
+            raise VisposeError(f"duplicate annotation id {aid}", path=where, key=key)
+        seen.add(aid)
+        if ann.get("image_id") not in images:
+            raise VisposeError(f"unknown image_id {ann.get('image_id')!r}", path=where, key=f"{key}.image_id")
+        if ann.get("category_id") not in categories:
+            raise VisposeError(f"unknown category_id {ann.get('category_id')!r}", path=where, key=f"{key}.category_id")
+        if ann.get("bbox") is not None:
+            _floats(ann["bbox"], 4, where, f"{key}.bbox")
+        pose = parse_pose(ann, where, key)
+        if pose is None:
+            if require_poses:
+                raise VisposeError(
+                    "annotation has no 6D pose (cam_R_m2c/cam_t_m2c or pose)",
+                    path=where,
+                    key=key,
+                    hint="use a COCO file written by 'vispose export' (plain COCO has no poses)",
+                )
+            continue
+        R[i], t[i] = pose
+        has_pose[i] = True
+    raw_info = data.get("info")
+    info: dict[str, Any] = dict(raw_info) if isinstance(raw_info, dict) else {}
+    return CocoDataset(
+        path=Path(path) if path is not None else None,
+        info=info,
+        images=images,
+        cameras=cameras,
+        raw_cameras=tuple(raw_cameras),
+        categories=categories,
+        raw_categories=tuple(raw_categories),
+        annotations=tuple(anns),
+        R=R,
+        t=t,
+        has_pose=has_pose,
+    )
+
+
+def load_coco(path: str | Path, *, require_poses: bool = True) -> CocoDataset:
+    """Load and validate a COCO export. Bad structure, unknown ids, NaN values, or (with
+    ``require_poses``) an annotation without a pose raise :class:`VisposeError` naming the key."""
+    return dataset_from_dict(load_json(path, "COCO annotation file"), path, require_poses=require_poses)
+
+
+def dataset_to_dict(ds: CocoDataset) -> dict[str, Any]:
+    """The JSON form of ``ds`` (the raw entries it was read from)."""
+    return {
+        "info": ds.info,
+        "images": list(ds.images.values()),
+        "cameras": list(ds.raw_cameras),
+        "annotations": list(ds.annotations),
+        "categories": list(ds.raw_categories),
+    }
+
+
+__all__ = [
+    "Category",
+    "CocoDataset",
+    "dataset_from_dict",
+    "dataset_to_dict",
+    "load_coco",
+    "parse_category",
+    "parse_pose",
+]

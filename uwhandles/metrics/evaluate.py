@@ -1,0 +1,193 @@
+"""Evaluation of pose predictions against a COCO export: per-instance errors and their summary.
+
+Only annotations with a pose and ``ignore: false`` are evaluated; predictions matched to an
+ignored annotation are dropped (neither hit nor false positive). A missed instance has every
+error ``inf``: it counts in ``n`` and never under a threshold (the paper's Tables I-III).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from uwhandles.dataset.coco import CocoDataset
+from uwhandles.metrics.auc import AUC_MAX_THRESHOLD, percent_below, vocap_auc
+from uwhandles.metrics.pose_errors import DEFAULT_POINTS, AddsIndex, add_error, sample_model_points, translation_error
+from uwhandles.metrics.predictions import Predictions, match_predictions
+from uwhandles.metrics.symmetry import symmetric_rotation_error
+from vispose.errors import VisposeError
+
+F64 = NDArray[np.float64]
+
+#: The paper's thresholds: Table I (metres) and Table II (degrees).
+TRANSLATION_THRESHOLDS_M = (0.05, 0.10, 0.20, 0.30)
+ROTATION_THRESHOLDS_DEG = (5.0, 10.0, 20.0, 30.0)
+ALL = "ALL"
+
+
+@dataclass(frozen=True)
+class InstanceErrors:
+    """Errors per evaluated ground-truth instance (rows of ``gt.annotations`` in ``gt_row``).
+
+    ``translation`` and the ADD values are metres, ``rotation`` radians; all ``inf`` where missed,
+    ADD/ADD-S NaN for categories without model points.
+    """
+
+    gt_row: NDArray[np.int64]
+    category_id: NDArray[np.int64]
+    matched: NDArray[np.bool_]
+    translation: F64
+    rotation: F64
+    add: F64
+    adds: F64
+    n_false_positive: int
+    n_duplicates: int
+
+
+def model_points(
+    gt: CocoDataset,
+    *,
+    registry: Any = None,
+    n_points: int = DEFAULT_POINTS,
+    points: Mapping[str, ArrayLike] | None = None,
+) -> dict[int, F64]:
+    """Model points ``(M, 3)`` (metres, model frame) per category id, for ADD/ADD-S.
+
+    Per category, by name: ``points`` given directly; else the model of that name in
+    ``registry`` (a ``vispose.models.ModelRegistry``; default: the shipped models); else the
+    category's ``model_file`` (relative to the COCO file's folder). Surface points are sampled
+    deterministically (:func:`sample_model_points`). Categories with no model are left out.
+    """
+    from vispose.models import default_registry, load_mesh
+
+    reg = registry if registry is not None else default_registry()
+    base = gt.path.parent if gt.path is not None else Path.cwd()
+    out: dict[int, F64] = {}
+    for cid, cat in gt.categories.items():
+        if points is not None and cat.name in points:
+            pts = np.asarray(points[cat.name], dtype=np.float64).reshape(-1, 3)
+            if len(pts) == 0 or not np.all(np.isfinite(pts)):
+                raise VisposeError(f"model points for {cat.name!r} are empty or not finite")
+            out[cid] = pts
+            continue
+        mesh = None
+        if cat.name in reg:
+            mesh = reg.get(cat.name).load_mesh()
+        elif cat.model_file:
+            path = Path(cat.model_file)
+            path = path if path.is_absolute() else base / path
+            if path.is_file():
+                mesh = load_mesh(path)
+        if mesh is not None:
+            out[cid] = sample_model_points(mesh, n_points)
+    return out
+
+
+def evaluate(gt: CocoDataset, pred: Predictions, points: Mapping[int, ArrayLike] | None = None) -> InstanceErrors:
+    """Match ``pred`` to ``gt`` and compute every instance's errors (``points`` per category id)."""
+    matching = match_predictions(gt, pred)
+    ignored = gt.ignored()
+    rows = np.nonzero(gt.has_pose & ~ignored)[0]
+    cat = np.array([int(gt.annotations[r]["category_id"]) for r in rows], dtype=np.int64)
+    pj = matching.pred_of_gt[rows]
+    matched = pj >= 0
+    n = len(rows)
+    trans = np.full(n, np.inf)
+    rot = np.full(n, np.inf)
+    add = np.full(n, np.inf)
+    adds = np.full(n, np.inf)
+    m_rows, m_pred = rows[matched], pj[matched]
+    trans[matched] = translation_error(pred.t[m_pred], gt.t[m_rows])
+    for cid in np.unique(cat).tolist():
+        in_cat = cat == cid
+        sel = matched & in_cat
+        has_points = points is not None and cid in points
+        if not has_points:
+            add[in_cat] = np.nan
+            adds[in_cat] = np.nan
+        if not np.any(sel):
+            continue
+        gr, pr = rows[sel], pj[sel]
+        rot[sel] = symmetric_rotation_error(pred.R[pr], gt.R[gr], gt.categories[cid].symmetry)
+        if has_points:
+            assert points is not None
+            P = np.asarray(points[cid], dtype=np.float64)
+            add[sel] = add_error(P, pred.R[pr], pred.t[pr], gt.R[gr], gt.t[gr])
+            adds[sel] = AddsIndex(P).adds(pred.R[pr], pred.t[pr], gt.R[gr], gt.t[gr])
+    return InstanceErrors(rows, cat, matched, trans, rot, add, adds, matching.n_false_positive, matching.n_duplicates)
+
+
+def _finite_stat(x: F64, fn: Any) -> float | None:
+    f = x[np.isfinite(x)]
+    return float(fn(f)) if f.size else None
+
+
+def _summary(err: InstanceErrors, sel: NDArray[np.bool_], max_threshold: float) -> dict[str, Any]:
+    tr, ro = err.translation[sel], err.rotation[sel]
+    add, adds = err.add[sel], err.adds[sel]
+    has_points = bool(sel.any()) and not np.any(np.isnan(adds))
+    return {
+        "n": int(np.count_nonzero(sel)),
+        "matched": int(np.count_nonzero(err.matched[sel])),
+        "translation_pct": {
+            f"{th * 100:g}cm": float(v) if tr.size else None
+            for th, v in zip(TRANSLATION_THRESHOLDS_M, percent_below(tr, TRANSLATION_THRESHOLDS_M))
+        },
+        "rotation_pct": {
+            f"{th:g}deg": float(v) if ro.size else None
+            for th, v in zip(ROTATION_THRESHOLDS_DEG, percent_below(np.degrees(ro), ROTATION_THRESHOLDS_DEG))
+        },
+        "adds_auc": 100.0 * vocap_auc(adds, max_threshold) if has_points else None,
+        "add_auc": 100.0 * vocap_auc(add, max_threshold) if has_points else None,
+        "translation_median_m": _finite_stat(tr, np.median),
+        "rotation_median_deg": None if (m := _finite_stat(ro, np.median)) is None else math.degrees(m),
+        "adds_mean_m": _finite_stat(adds, np.mean) if has_points else None,
+        "add_mean_m": _finite_stat(add, np.mean) if has_points else None,
+    }
+
+
+def summarize(err: InstanceErrors, gt: CocoDataset, max_threshold: float = AUC_MAX_THRESHOLD) -> dict[str, Any]:
+    """Per category (by name, in category-id order) and ``ALL`` (pooled instances): counts,
+    percentages under the paper's thresholds, ADD-S / ADD AUC (percent), medians and means."""
+    per: dict[str, Any] = {}
+    for cid in sorted(gt.categories):
+        sel = err.category_id == cid
+        if np.any(sel):
+            per[gt.categories[cid].name] = _summary(err, sel, max_threshold)
+    per[ALL] = _summary(err, np.ones(len(err.category_id), dtype=bool), max_threshold)
+    return {
+        "categories": per,
+        "false_positives": err.n_false_positive,
+        "duplicates": err.n_duplicates,
+        "auc_max_threshold_m": max_threshold,
+    }
+
+
+def evaluate_methods(
+    gt: CocoDataset, methods: Sequence[tuple[str, Predictions]], points: Mapping[int, ArrayLike] | None = None
+) -> tuple[dict[str, dict[str, Any]], dict[str, InstanceErrors]]:
+    """Summaries and instance errors for several named prediction sets (one per method)."""
+    summaries: dict[str, dict[str, Any]] = {}
+    errors: dict[str, InstanceErrors] = {}
+    for name, pred in methods:
+        errors[name] = evaluate(gt, pred, points)
+        summaries[name] = summarize(errors[name], gt)
+    return summaries, errors
+
+
+__all__ = [
+    "ALL",
+    "ROTATION_THRESHOLDS_DEG",
+    "TRANSLATION_THRESHOLDS_M",
+    "InstanceErrors",
+    "evaluate",
+    "evaluate_methods",
+    "model_points",
+    "summarize",
+]
