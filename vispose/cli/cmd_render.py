@@ -1,0 +1,130 @@
+"""``vispose render``: draw models through the calibrated camera over an image (alignment check)."""
+
+from __future__ import annotations
+
+import argparse
+
+from vispose.cli.framework import parse_floats
+
+NAME = "render"
+HELP = "draw models at given camera-frame poses over an image, through the real (fisheye) camera model"
+EXAMPLE = (
+    "vispose render --camera camchain.yaml --image 000123.png --model umichhandle "
+    "--T-cam-obj 0.1,0.05,0.6,1,0,0,0 -o overlay.png --mode outline"
+)
+
+
+def _pose7(text: str) -> list[float]:
+    return parse_floats(text, 7, "--T-cam-obj")
+
+
+def _bgr(text: str) -> list[float]:
+    vals = parse_floats(text, 3, "--color")
+    if not all(0.0 <= v <= 255.0 for v in vals):
+        raise argparse.ArgumentTypeError(f"--color needs three values b,g,r in 0..255, got {text!r}")
+    return vals
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--camera", required=True, metavar="FILE", help="calibration file (any supported format)")
+    parser.add_argument("--camera-name", metavar="ENTRY", help="camera entry in FILE (default: the only / cam0)")
+    parser.add_argument("--image", metavar="IMG", help="image to draw over (default: black at the camera size)")
+    parser.add_argument(
+        "--model",
+        action="append",
+        required=True,
+        metavar="NAME_OR_FILE",
+        help="model name in the registry or a mesh file (OBJ, PLY, STL, GLB); repeat for several objects",
+    )
+    parser.add_argument(
+        "--T-cam-obj",
+        dest="poses",
+        action="append",
+        required=True,
+        type=_pose7,
+        metavar="x,y,z,qw,qx,qy,qz",
+        help="object pose in the camera frame (metres, quaternion w first); one per --model; "
+        "write --T-cam-obj=-0.1,... when the first value is negative",
+    )
+    parser.add_argument("--registry", metavar="MODELS.yaml", help="models registry (default: the shipped one)")
+    parser.add_argument(
+        "--mode",
+        choices=("solid", "textured", "wireframe", "outline"),
+        default="textured",
+        help="draw mode (default textured: the mesh's own colours)",
+    )
+    parser.add_argument("--color", type=_bgr, metavar="B,G,R", help="flat colour 0..255 (default: per object)")
+    parser.add_argument("--alpha", type=float, default=0.6, help="opacity over the image, 0..1 (default 0.6)")
+    parser.add_argument("--outline-px", type=int, choices=(1, 2), default=2, help="outline width (default 2)")
+    parser.add_argument("--no-lighting", action="store_true", help="flat colours without shading")
+    parser.add_argument(
+        "--scale-camera", action="store_true", help="accept an image that is a resize of the calibrated size"
+    )
+    parser.add_argument("-o", "--output", required=True, metavar="OUT.png", help="image to write")
+
+
+_PALETTE = ((0.2, 0.9, 0.2), (0.2, 0.4, 1.0), (1.0, 0.6, 0.2), (0.9, 0.2, 0.9), (0.2, 0.9, 0.9))
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import cv2
+    import numpy as np
+
+    from vispose.calib import load_camera
+    from vispose.errors import VisposeError
+    from vispose.io_utils import save_bytes
+    from vispose.models import load_registry, resolve_model
+    from vispose.progress import say
+    from vispose.render import Renderer, RenderObject
+    from vispose.render.gl_camera import camera_for_size
+    from vispose.sequence import load_image
+    from vispose.transforms import pose7_to_T
+
+    if len(args.model) != len(args.poses):
+        raise VisposeError(
+            f"got {len(args.model)} --model but {len(args.poses)} --T-cam-obj",
+            hint="give one --T-cam-obj per --model, in the same order",
+        )
+    if not 0.0 <= args.alpha <= 1.0:
+        raise VisposeError(f"--alpha must be within 0..1, got {args.alpha}")
+    cam = load_camera(args.camera, args.camera_name)
+    background = None
+    if args.image:
+        background = load_image(args.image)
+        h, w = background.shape[:2]
+        if (w, h) != (cam.width, cam.height):
+            s = w / cam.width
+            uniform = round(cam.width * s) == w and round(cam.height * s) == h
+            if not (args.scale_camera and uniform):
+                raise VisposeError(
+                    f"image is {w}x{h} but the camera is {cam.width}x{cam.height}",
+                    path=args.image,
+                    hint="use the calibration of this image"
+                    + (", or --scale-camera for a resized image" if uniform else "; the aspect ratios differ"),
+                )
+            cam = camera_for_size(cam, w, h)
+    registry = load_registry(args.registry) if args.registry else None
+    renderer = Renderer(cam, outline_px=args.outline_px)
+    objects = []
+    for i, (name, pose) in enumerate(zip(args.model, args.poses)):
+        info = resolve_model(name, registry)
+        handle = renderer.upload(info.load_mesh())
+        color = tuple(v / 255.0 for v in args.color) if args.color else None
+        if color is None and args.mode != "textured":
+            color = _PALETTE[i % len(_PALETTE)]
+        objects.append(RenderObject(handle, pose7_to_T(pose), i + 1, color=color, alpha=args.alpha, mode=args.mode))
+    result = renderer.render(np.eye(4), objects, background, lighting=not args.no_lighting)
+    ext = Path(args.output).suffix.lower() or ".png"
+    ok, buf = cv2.imencode(ext, result.color)
+    if not ok:
+        raise VisposeError("cannot encode the output image", path=args.output, hint="use a .png or .jpg name")
+    save_bytes(args.output, buf.tobytes())
+    for st in result.stats().values():
+        say(f"object {st.object_id} ({args.model[st.object_id - 1]}): {st.pixel_count} visible px, box {st.bbox_xywh}")
+    missing = {o.object_id for o in objects} - set(result.stats())
+    for oid in sorted(missing):
+        say(f"object {oid} ({args.model[oid - 1]}): not visible (behind the camera, outside the view or the image)")
+    say(f"wrote {args.output}")
+    return 0
