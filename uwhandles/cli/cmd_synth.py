@@ -1,0 +1,72 @@
+"""``uwhandles synth``: generate a synthetic UWHandles sequence with exact ground truth."""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "synth"
+HELP = "generate a synthetic underwater fisheye sequence (handles, tags, seafloor) with exact ground truth"
+EXAMPLE = (
+    "uwhandles synth out/tiny --preset tiny --seed 3   |   uwhandles synth out/full --preset uwhandles --frames 200"
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from uwhandles.synth.presets import PRESETS
+
+    parser.add_argument("out", metavar="OUT", help="output folder (new or empty, or holding this very sequence)")
+    parser.add_argument(
+        "--preset",
+        default="tiny",
+        metavar="NAME",
+        help="; ".join(f"{p.name}: {p.description}" for p in PRESETS.values()) + " (default tiny)",
+    )
+    parser.add_argument("--frames", type=int, metavar="N", help="number of frames (default: the preset's)")
+    parser.add_argument("--seed", type=int, default=0, metavar="S", help="random seed of scene and path (default 0)")
+    parser.add_argument(
+        "--scale", type=float, metavar="s", help="image scale of the 2448 x 2048 camera (default: the preset's)"
+    )
+    parser.add_argument(
+        "--turbidity",
+        type=float,
+        default=1.0,
+        metavar="t",
+        help="water turbidity: 0 clear, 1 typical (default), 3 murky",
+    )
+    parser.add_argument(
+        "--motion-blur",
+        type=float,
+        metavar="SEC",
+        help="exposure time for motion blur in seconds, 0 = none (default: the preset's)",
+    )
+    parser.add_argument(
+        "--camera",
+        metavar="FILE",
+        help="another calibration (Kalibr, ROS, OpenCV ...); default: the real UWHandles lens",
+    )
+    parser.add_argument("--camera-name", metavar="NAME", help="which camera of a multi-camera file (e.g. cam0)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from uwhandles.synth import generate
+    from vispose.progress import say
+
+    camera = None
+    if args.camera:
+        from vispose.calib import load_camera
+
+        camera = load_camera(args.camera, args.camera_name)
+    result = generate(
+        args.out,
+        preset=args.preset,
+        frames=args.frames,
+        seed=args.seed,
+        scale=args.scale,
+        turbidity=args.turbidity,
+        quiet=args.quiet,
+        motion_blur_s=args.motion_blur,
+        camera=camera,
+    )
+    if not result.skipped:
+        say(f"images: {result.images_dir}  ground truth: {result.ground_truth}  tag SLAM input: {result.tags}")
+    return 0

@@ -1,0 +1,260 @@
+"""``generate()``: one synthetic UWHandles sequence, from settings to files.
+
+Pipeline per frame: one renderer pass (seafloor, plates, tags, handles; colour, ids and
+distance), one id pass with the handles alone (amodal counts), the water model on the colour
+and distance buffers (optionally after motion blur), PNG encoding on a writer thread. Meshes are
+uploaded once. Random streams are derived from the seed by purpose (scene, path, frame ``i``),
+so equal settings give byte-identical files and the frames do not depend on each other.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+from numpy.typing import NDArray
+
+from uwhandles.synth import writer
+from uwhandles.synth.blur import motion_blur
+from uwhandles.synth.meshes import plates_mesh, tags_mesh, terrain_tiles
+from uwhandles.synth.presets import SynthSettings, resolve_settings
+from uwhandles.synth.scene import HANDLE_MODELS, TAG_BORDER_BITS, TAG_FAMILY, Scene, build_scene
+from uwhandles.synth.trajectory import make_trajectory
+from uwhandles.synth.visibility import amodal_stats, best_anchor, tag_rows, visibility_rows
+from uwhandles.synth.water import WaterModel, WaterParams
+from vispose import __version__ as vispose_version
+from vispose.camera import UWHANDLES_CAMERA, KannalaBrandt, Pinhole
+from vispose.errors import VisposeError
+from vispose.progress import progress, say
+from vispose.transforms import invert_T, transform_points
+
+#: Render ids of the scenery (handles use their object ids 1, 2, 3).
+TERRAIN_ID = 1000
+PLATES_ID = 2000
+TAGS_ID = 3000
+#: Largest deviation (px) of a rasterized edge from its exact curved image.
+RENDER_TOLERANCE_PX = 0.1
+#: The seafloor is drawn as TERRAIN_TILES^2 tiles, those outside the view culled per frame.
+TERRAIN_TILES = 4
+STREAM_SCENE, STREAM_PATH, STREAM_FRAME, STREAM_NOISE = 1, 2, 3, 4
+
+
+@dataclass(frozen=True)
+class SynthResult:
+    """Where a generated sequence lies, and how it went."""
+
+    out_dir: Path
+    settings: SynthSettings
+    n_frames: int
+    skipped: bool
+    seconds: float
+    frame_seconds: float
+
+    @property
+    def images_dir(self) -> Path:
+        return self.out_dir / "images"
+
+    @property
+    def camchain(self) -> Path:
+        return self.out_dir / "camchain.yaml"
+
+    @property
+    def tags(self) -> Path:
+        return self.out_dir / "tags.yaml"
+
+    @property
+    def models(self) -> Path:
+        return self.out_dir / "models.yaml"
+
+    @property
+    def timestamps(self) -> Path:
+        return self.out_dir / "timestamps.csv"
+
+    @property
+    def ground_truth(self) -> Path:
+        return self.out_dir / "ground_truth"
+
+    @property
+    def camera_poses(self) -> Path:
+        return self.ground_truth / "camera_poses.csv"
+
+    @property
+    def objects(self) -> Path:
+        return self.ground_truth / "objects.yaml"
+
+    @property
+    def gt_tags(self) -> Path:
+        return self.ground_truth / "tags.yaml"
+
+    @property
+    def visibility(self) -> Path:
+        return self.ground_truth / "visibility.csv"
+
+    @property
+    def frames_per_second(self) -> float:
+        """Frames per second of the frame loop (render, water, PNG writing)."""
+        return self.n_frames / self.frame_seconds if self.frame_seconds > 0 else float("inf")
+
+
+def _manifest(settings: SynthSettings, camera: Any) -> dict[str, Any]:
+    return {
+        "generator": writer.GENERATOR,
+        "vispose_version": vispose_version,
+        "settings": settings.to_dict(),
+        "camera": camera.to_dict(),
+    }
+
+
+def _camera(camera: Any, scale: float) -> KannalaBrandt | Pinhole:
+    base = UWHANDLES_CAMERA if camera is None else camera
+    if not isinstance(base, KannalaBrandt | Pinhole):
+        raise VisposeError(f"unsupported camera {type(base).__name__}", hint="give a Kannala-Brandt or pinhole camera")
+    return base if scale == 1.0 else base.scaled(scale)
+
+
+@dataclass(frozen=True, eq=False)
+class _Tile:
+    obj: Any
+    center: NDArray[np.float64]
+    radius: float
+
+
+def _render_objects(
+    renderer: Any, scene: Scene, handle_meshes: dict[str, trimesh.Trimesh]
+) -> tuple[list[_Tile], list[Any], list[Any]]:
+    """Upload every mesh once: seafloor tiles, the other scenery, and the handles."""
+    from vispose.render import RenderObject
+
+    tiles = [
+        _Tile(RenderObject(renderer.upload(t.mesh), np.eye(4), TERRAIN_ID), t.center, t.radius)
+        for t in terrain_tiles(scene.terrain, TERRAIN_TILES)
+    ]
+    plates = plates_mesh([(p.extents, p.color_rgb, p.world_T_plate) for p in scene.plates])
+    tags = tags_mesh([(t.tag_id, t.size, t.world_T_tag) for t in scene.tags], TAG_FAMILY, TAG_BORDER_BITS)
+    scenery = [
+        RenderObject(renderer.upload(plates), np.eye(4), PLATES_ID),
+        RenderObject(renderer.upload(tags, texture_filter="nearest"), np.eye(4), TAGS_ID),
+    ]
+    uploaded = {name: renderer.upload(mesh) for name, mesh in handle_meshes.items()}
+    handles = [RenderObject(uploaded[o.model], o.world_T_obj, o.object_id) for o in scene.objects]
+    return tiles, scenery, handles
+
+
+def _visible_tiles(tiles: list[_Tile], world_T_cam: NDArray[np.float64], max_angle: float) -> list[Any]:
+    """Tiles whose bounding sphere reaches into the camera's field-of-view cone."""
+    centers = transform_points(invert_T(world_T_cam), np.array([t.center for t in tiles]))
+    radii = np.array([t.radius for t in tiles])
+    dist = np.linalg.norm(centers, axis=1)
+    angle = np.arctan2(np.hypot(centers[:, 0], centers[:, 1]), centers[:, 2])
+    spread = np.arcsin(np.clip(radii / np.maximum(dist, 1e-9), 0.0, 1.0))
+    keep = (dist <= radii) | (angle - spread <= max_angle + 1e-3)
+    return [t.obj for t, k in zip(tiles, keep) if k]
+
+
+def generate(
+    out_dir: str | Path,
+    preset: str = "tiny",
+    frames: int | None = None,
+    seed: int = 0,
+    scale: float | None = None,
+    turbidity: float = 1.0,
+    quiet: bool = False,
+    *,
+    motion_blur_s: float | None = None,
+    camera: Any = None,
+) -> SynthResult:
+    """Generate a synthetic UWHandles sequence into ``out_dir`` (layout: :mod:`uwhandles.synth.writer`).
+
+    ``preset``: ``tiny`` | ``demo`` | ``uwhandles`` (:data:`uwhandles.synth.presets.PRESETS`);
+    ``frames``, ``scale``, ``motion_blur_s`` (exposure, s) override the preset; ``turbidity``
+    scales the water's particles (0 = clear water, 1 = typical); ``camera``: another lens
+    (default: the real UWHandles calibration), shrunk by ``scale``. A folder already holding
+    this very sequence is left as it is (``skipped``); one holding anything else is refused.
+    """
+    from vispose.models import default_registry
+    from vispose.render import Renderer, object_stats
+
+    start = time.perf_counter()
+    settings = resolve_settings(preset, frames, seed, scale, turbidity, motion_blur_s)
+    cam = _camera(camera, settings.scale)
+    out = Path(out_dir)
+    manifest = _manifest(settings, cam)
+    if writer.check_output_dir(out, manifest):
+        if not quiet:
+            say(f"{out}: already holds this sequence ({settings.frames} frames), nothing to do")
+        return SynthResult(out, settings, settings.frames, True, time.perf_counter() - start, 0.0)
+    writer.free_space_ok(out, int(settings.frames * cam.width * cam.height * 3 * 0.7) + 50_000_000)
+
+    registry = default_registry()
+    infos = [registry.get(name) for name in HANDLE_MODELS]
+    handle_meshes = {info.name: info.load_mesh() for info in infos}
+    base_y = {name: float(mesh.bounds[0, 1]) for name, mesh in handle_meshes.items()}
+    scene = build_scene(
+        np.random.default_rng([settings.seed, STREAM_SCENE]),
+        base_y,
+        texture_size=settings.texture_size,
+        terrain_cells=settings.terrain_cells,
+        n_rocks=settings.n_rocks,
+    )
+    path = make_trajectory(
+        np.random.default_rng([settings.seed, STREAM_PATH]), scene, settings.frames, settings.frame_rate_hz
+    )
+    plate_tags = [t for t in scene.tags if t.plate.startswith("tag_plate")]
+    scene = replace(scene, anchor_tag=best_anchor(cam, plate_tags, path.world_T_cam))
+    names = [writer.image_name(i) for i in range(settings.frames)]
+
+    renderer = Renderer(cam, tolerance_px=RENDER_TOLERANCE_PX)  # before any file: no GL, no folder
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        writer.write_manifest(out, manifest, complete=False)
+        writer.write_static(out, scene, cam, infos, names, path.times, path.world_T_cam)
+    except BaseException:
+        renderer.release()
+        raise
+    water = WaterModel(cam, WaterParams(turbidity=settings.turbidity), noise_seed=settings.seed)
+    rows: list[tuple[object, ...]] = []
+    tag_table: list[tuple[object, ...]] = []
+    pending: deque[Future[None]] = deque()
+    loop_start = time.perf_counter()
+    try:
+        tiles, scenery, handles = _render_objects(renderer, scene, handle_meshes)
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-png") as pool:
+            frames_iter = range(settings.frames)
+            for i in frames_iter if quiet else progress(frames_iter, desc="synth", total=settings.frames, unit="frame"):
+                world_T_cam = path.world_T_cam[i]
+                objects = _visible_tiles(tiles, world_T_cam, cam.max_angle) + scenery + handles
+                result = renderer.render(world_T_cam, objects)
+                rng = np.random.default_rng([settings.seed, STREAM_FRAME, i])
+                radiance = water.radiance(result.color, result.distance)
+                if settings.exposure_s > 0:
+                    radiance = motion_blur(
+                        radiance, result.distance, cam, path, float(path.times[i]), settings.exposure_s
+                    )
+                image = water.encode(radiance, rng)
+                pending.append(pool.submit(writer.write_image, out / "images" / names[i], image))
+                amodal = amodal_stats(renderer, world_T_cam, handles)
+                visible = object_stats(np.where(result.ids < TERRAIN_ID, result.ids, 0))
+                rows.extend(visibility_rows(names[i], world_T_cam, handles, visible, amodal))
+                tag_table.extend(tag_rows(names[i], cam, world_T_cam, scene.tags, result.ids, TAGS_ID))
+                while len(pending) > 2:
+                    pending.popleft().result()
+            while pending:
+                pending.popleft().result()
+    finally:
+        renderer.release()
+    loop_seconds = time.perf_counter() - loop_start
+    writer.write_visibility(out, rows, tag_table)
+    writer.write_manifest(out, manifest, complete=True)
+    total = time.perf_counter() - start
+    if not quiet:
+        say(f"{out}: {settings.frames} frames in {total:.1f} s ({settings.frames / loop_seconds:.1f} frames/s)")
+    return SynthResult(out, settings, settings.frames, False, total, loop_seconds)
+
+
+__all__ = ["SynthResult", "generate"]

@@ -1,0 +1,268 @@
+"""Files of a synthetic sequence: the layout a real recording plus its calibration gives.
+
+::
+
+    OUT/images/000000.png ...            the frames (BGR PNG)
+    OUT/timestamps.csv                   image,time_s (3 Hz)
+    OUT/camchain.yaml                    Kalibr camchain (vispose.calib.save_camera_kalibr)
+    OUT/tags.yaml                        tag SLAM input: sizes, family, the anchor tag's pose
+    OUT/models.yaml, OUT/models/*.ply    the handle models used (a vispose.models registry)
+    OUT/ground_truth/camera_poses.csv    world_T_cam per image (pose CSV)
+    OUT/ground_truth/objects.yaml        objects: [{id, model, world_T_obj: pose7}]
+    OUT/ground_truth/tags.yaml           tags: {id: {size, world_T_tag: pose7, plate}}
+    OUT/ground_truth/visibility.csv      per image and object: visible fraction, pixels, angle, boxes
+    OUT/ground_truth/tag_visibility.csv  per image and tag in view: visible fraction, side, angles
+    OUT/synth.json                       the generator settings (and whether the run completed)
+
+``synth.json`` lets a second run with the same settings finish or skip the sequence, and makes a
+run with other settings refuse the folder instead of mixing two sequences. Every file is
+written atomically; nothing is ever deleted.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import shutil
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from uwhandles.synth.scene import TAG_FAMILY, Scene
+from vispose.errors import VisposeError
+from vispose.io_utils import atomic_write, load_json, save_bytes, save_json
+from vispose.models import ModelInfo, ModelRegistry, save_registry
+from vispose.poses import save_pose_csv
+from vispose.transforms import T_to_pose7
+
+MANIFEST = "synth.json"
+GENERATOR = "uwhandles.synth/1"
+#: PNG settings: fast zlib level, Huffman-only (sensor noise defeats LZ77 matching), "up" filter.
+PNG_PARAMS = [
+    cv2.IMWRITE_PNG_COMPRESSION,
+    1,
+    cv2.IMWRITE_PNG_STRATEGY,
+    cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
+    cv2.IMWRITE_PNG_FILTER,
+    cv2.IMWRITE_PNG_FILTER_UP,
+]
+VISIBILITY_HEADER = (
+    "image",
+    "object_id",
+    "visib_fract",
+    "px_count_visib",
+    "px_count_all",
+    "off_axis_deg",
+    "distance_m",
+    "bbox_x",
+    "bbox_y",
+    "bbox_w",
+    "bbox_h",
+    "bbox_amodal_x",
+    "bbox_amodal_y",
+    "bbox_amodal_w",
+    "bbox_amodal_h",
+)
+
+
+TAG_VISIBILITY_HEADER = (
+    "image",
+    "tag_id",
+    "size",
+    "visib_fract",
+    "px_count_visib",
+    "px_count_all",
+    "min_side_px",
+    "view_angle_deg",
+    "off_axis_deg",
+    "in_image",
+)
+
+
+def image_name(index: int) -> str:
+    return f"{index:06d}.png"
+
+
+def _pose7(T: NDArray[np.float64]) -> list[float]:
+    return [round(float(v), 12) for v in T_to_pose7(T)]
+
+
+def _dump_yaml(path: Path, data: Any, header: str = "") -> None:
+    text = header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None)
+    with atomic_write(path) as f:
+        f.write(text)
+
+
+def check_output_dir(out: Path, manifest: Mapping[str, Any]) -> bool:
+    """Decide whether ``out`` may receive the sequence described by ``manifest``.
+
+    Returns True when ``out`` already holds exactly this sequence, complete (nothing to do).
+    Raises :class:`VisposeError` (touching nothing) when ``out`` is a file, a non-empty folder
+    without a synthetic sequence, or holds a sequence made with other settings.
+    """
+    if out.exists() and not out.is_dir():
+        raise VisposeError("output path is a file, not a folder", path=out, hint="give a new or empty folder")
+    if not out.exists() or not any(out.iterdir()):
+        return False
+    mpath = out / MANIFEST
+    if not mpath.is_file():
+        raise VisposeError(
+            "output folder is not empty and holds no synthetic sequence",
+            path=out,
+            hint="give a new or empty folder; nothing was changed",
+        )
+    old = load_json(mpath, "synthetic sequence manifest")
+    if not isinstance(old, dict) or old.get("generator") != manifest["generator"]:
+        raise VisposeError(
+            "output folder holds a sequence from another generator version",
+            path=mpath,
+            hint="give a new or empty folder; nothing was changed",
+        )
+    if old.get("settings") != manifest["settings"] or old.get("camera") != manifest["camera"]:
+        differ = sorted(
+            k for k in manifest["settings"] if (old.get("settings") or {}).get(k) != manifest["settings"][k]
+        )
+        if old.get("camera") != manifest["camera"]:
+            differ.append("camera")
+        raise VisposeError(
+            "output folder already holds a different synthetic sequence (differs in " + ", ".join(differ) + ")",
+            path=out,
+            hint="give another folder, or delete this one yourself; nothing was changed",
+        )
+    n = int(manifest["settings"]["frames"])
+    complete = bool(old.get("complete")) and all((out / "images" / image_name(i)).is_file() for i in range(n))
+    return complete
+
+
+def write_manifest(out: Path, manifest: Mapping[str, Any], complete: bool) -> None:
+    save_json(out / MANIFEST, {**manifest, "complete": bool(complete)})
+
+
+def write_static(
+    out: Path,
+    scene: Scene,
+    camera: Any,
+    models: Sequence[ModelInfo],
+    image_names: Sequence[str],
+    times: NDArray[np.float64],
+    world_T_cam: NDArray[np.float64],
+) -> None:
+    """Everything but the images and the visibility table."""
+    from vispose.calib import save_camera_kalibr
+
+    (out / "images").mkdir(parents=True, exist_ok=True)
+    gt = out / "ground_truth"
+    gt.mkdir(parents=True, exist_ok=True)
+    save_camera_kalibr(out / "camchain.yaml", camera, name="cam0")
+
+    anchor = next(t for t in scene.tags if t.tag_id == scene.anchor_tag)
+    sizes = sorted({t.size for t in scene.tags})
+    default = max(sizes)
+    tags_cfg = {
+        "default_tag_size": default,
+        "tag_family": TAG_FAMILY,
+        "tag_sizes": {int(t.tag_id): float(t.size) for t in scene.tags if t.size != default},
+        "anchor": {"id": int(anchor.tag_id), "pose": _pose7(anchor.world_T_tag)},
+        "unknown_tags": "ignore",
+    }
+    _dump_yaml(
+        out / "tags.yaml",
+        tags_cfg,
+        "# Tag SLAM input for this synthetic sequence (sizes in metres; anchor pose = world_T_tag).\n",
+    )
+
+    model_dir = out / "models"
+    model_dir.mkdir(exist_ok=True)
+    copied: dict[str, ModelInfo] = {}
+    for info in models:
+        target = model_dir / info.path.name
+        if not target.is_file() or target.read_bytes() != info.path.read_bytes():
+            save_bytes(target, info.path.read_bytes())
+        copied[info.name] = ModelInfo(info.name, target.resolve(), info.units, info.symmetry, info.diameter)
+    save_registry(out / "models.yaml", ModelRegistry(copied))
+
+    _dump_yaml(
+        gt / "objects.yaml",
+        {
+            "objects": [
+                {"id": o.object_id, "model": o.model, "world_T_obj": _pose7(o.world_T_obj)} for o in scene.objects
+            ]
+        },
+        "# Ground-truth object poses (world_T_obj: x, y, z, qw, qx, qy, qz; metres).\n",
+    )
+    _dump_yaml(
+        gt / "tags.yaml",
+        {
+            "tag_family": TAG_FAMILY,
+            "tags": {
+                int(t.tag_id): {"size": float(t.size), "world_T_tag": _pose7(t.world_T_tag), "plate": t.plate}
+                for t in scene.tags
+            },
+        },
+        "# Ground-truth tag poses (vispose.tagslam.tag_model frame; size = black-border edge, m).\n",
+    )
+    save_pose_csv(gt / "camera_poses.csv", dict(zip(image_names, world_T_cam)))
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(("image", "time_s"))
+    for name, t in zip(image_names, times):
+        w.writerow((name, f"{float(t):.6f}"))
+    with atomic_write(out / "timestamps.csv") as f:
+        f.write(buf.getvalue())
+
+
+def encode_png(image: NDArray[np.uint8]) -> bytes:
+    ok, buf = cv2.imencode(".png", image, PNG_PARAMS)
+    if not ok:  # pragma: no cover - OpenCV always encodes uint8 BGR
+        raise VisposeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def write_image(path: Path, image: NDArray[np.uint8]) -> None:
+    save_bytes(path, encode_png(image))
+
+
+def _write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[object]]) -> None:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    w.writerows(rows)
+    with atomic_write(path) as f:
+        f.write(buf.getvalue())
+
+
+def write_visibility(out: Path, rows: Sequence[Sequence[object]], tag_rows: Sequence[Sequence[object]]) -> None:
+    """``ground_truth/visibility.csv`` (handles) and ``ground_truth/tag_visibility.csv``."""
+    _write_csv(out / "ground_truth" / "visibility.csv", VISIBILITY_HEADER, rows)
+    _write_csv(out / "ground_truth" / "tag_visibility.csv", TAG_VISIBILITY_HEADER, tag_rows)
+
+
+def free_space_ok(out: Path, needed_bytes: int) -> None:
+    """Raise :class:`VisposeError` when the disk holding ``out`` has less than ``needed_bytes``."""
+    probe = out if out.exists() else next((p for p in out.parents if p.exists()), Path("."))
+    free = shutil.disk_usage(probe).free
+    if free < needed_bytes:
+        raise VisposeError(
+            f"not enough disk space: about {needed_bytes / 1e9:.1f} GB needed, {free / 1e9:.1f} GB free",
+            path=probe,
+            hint="use --frames or --scale to make a smaller sequence",
+        )
+
+
+__all__ = [
+    "MANIFEST",
+    "TAG_VISIBILITY_HEADER",
+    "VISIBILITY_HEADER",
+    "check_output_dir",
+    "encode_png",
+    "image_name",
+    "write_image",
+    "write_manifest",
+    "write_static",
+    "write_visibility",
+]
