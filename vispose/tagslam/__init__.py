@@ -1,0 +1,1 @@
+"""Tag SLAM: globally consistent camera poses from AprilTags in raw fisheye images (GTSAM)."""

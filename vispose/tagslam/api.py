@@ -1,0 +1,217 @@
+"""``run_tagslam``: detect, initialise, optimise, assess, write (the whole tag SLAM pipeline)."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vispose.errors import VisposeError
+from vispose.sequence import ImageSequence
+from vispose.tagslam.config import TagConfig, load_tags_config
+from vispose.tagslam.detect import (
+    CACHE_NAME,
+    DetectorSettings,
+    FilterReport,
+    FilterSettings,
+    FrameDetections,
+    detect_images,
+    filter_detections,
+)
+from vispose.tagslam.graph import GraphOptions, GraphResult, solve_graph
+from vispose.tagslam.init import InitOptions, InitResult, initialize
+from vispose.tagslam.observations import Observations, build_observations
+from vispose.tagslam.quality import FrameQuality, assess_frames, interpolate_missing
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TagSlamOptions:
+    workers: int = 1
+    decimate: float = 2.0
+    pixel_noise: float = 1.0
+    max_hamming: int = 0
+    min_tag_area_px: float = 300.0
+    max_off_axis_deg: float = 85.0
+    drop_rms_px: float = 3.0
+    drop_single_corners: bool = True  # one displaced corner explains the error: drop only that corner
+    motion_sigmas: tuple[float, float] | None = None  # smooth-motion prior (m, rad per frame), off by default
+    interpolate: bool = False
+    flag_rms_px: float = 2.0
+    flag_position_sigma_m: float = 0.02
+    flag_rotation_sigma_deg: float = 1.0
+    tag_map: Path | None = None
+    use_cache: bool = True
+    refine_corners: bool = True
+    init: InitOptions = field(default_factory=InitOptions)
+
+
+@dataclass
+class TagSlamResult:
+    images: list[str]
+    world_T_cam: dict[str, F64]  # posed frames (interpolated ones included, marked in quality)
+    world_T_tag: dict[int, F64]
+    tag_sizes: dict[int, float]
+    tag_cov: dict[int, F64]
+    quality: list[FrameQuality]
+    unreadable: list[tuple[str, str]]
+    unposed: list[str]
+    unmapped_tags: list[int]
+    unconstrained: list[str]
+    filters: FilterReport
+    observations: Observations
+    graph: GraphResult
+    timings: dict[str, float]
+
+    def summary(self) -> str:
+        n = len(self.images)
+        posed = sum(1 for q in self.quality if not math.isnan(q.rms_px))
+        interp = sum(1 for q in self.quality if q.interpolated)
+        flagged = sum(1 for q in self.quality if q.flag)
+        rms = [q.rms_px for q in self.quality if not math.isnan(q.rms_px)]
+        lines = [
+            f"frames: {n}, posed {posed}" + (f" (+{interp} interpolated)" if interp else "") + f", flagged {flagged}",
+            f"tags mapped: {len(self.world_T_tag)}, observations used {int(self.graph.used.sum())}"
+            f" of {len(self.observations)}",
+            f"corner RMS: median {np.median(rms):.3f} px, max {np.max(rms):.3f} px" if rms else "corner RMS: -",
+            f"time: detect {self.timings.get('detect', 0):.1f} s, solve {self.timings.get('solve', 0):.2f} s",
+        ]
+        if self.unreadable:
+            lines.append(
+                f"unreadable images ({len(self.unreadable)}): " + ", ".join(n for n, _ in self.unreadable[:10])
+            )
+        if self.unposed:
+            lines.append(f"frames without pose ({len(self.unposed)}): " + ", ".join(self.unposed[:10]))
+        if self.unmapped_tags:
+            lines.append("tags not connected to the anchor: " + ", ".join(map(str, self.unmapped_tags)))
+        if self.unconstrained:
+            lines.append("unconstrained (removed): " + ", ".join(self.unconstrained[:10]))
+        return "\n".join(lines)
+
+
+def _check_sizes(frames: list[FrameDetections], camera: Any, folder: Path) -> list[tuple[str, str]]:
+    """Images of another size than the calibration are skipped; all of them is an error."""
+    want = (camera.width, camera.height)
+    bad = [(fd.name, f"image is {fd.size[0]}x{fd.size[1]}") for fd in frames if fd.size and fd.size != want]
+    readable = [fd for fd in frames if fd.size]
+    if readable and len(bad) == len(readable):
+        w, h = readable[0].size  # type: ignore[misc]
+        raise VisposeError(
+            f"images are {w}x{h} but the calibration is {want[0]}x{want[1]}",
+            path=folder,
+            hint="use this camera's calibration (or scale it to the image size)",
+        )
+    return bad
+
+
+def run_tagslam(
+    images_dir: str | Path,
+    camera: Any,
+    tags_config: TagConfig | str | Path,
+    out_dir: str | Path | None,
+    options: TagSlamOptions | None = None,
+) -> TagSlamResult:
+    """Camera poses of every frame in ``images_dir`` from the AprilTags it shows.
+
+    ``camera`` is a camera model (vispose.camera) or a calibration file; ``tags_config`` a
+    :class:`TagConfig` or a tags file (:func:`load_tags_config`). With ``out_dir`` the outputs
+    (:mod:`vispose.tagslam.outputs`) and the detection cache are written there.
+    """
+    opt = options or TagSlamOptions()
+    if isinstance(camera, (str, Path)):
+        from vispose.calib import load_camera
+
+        camera = load_camera(camera)
+    cfg = tags_config if isinstance(tags_config, TagConfig) else load_tags_config(tags_config, opt.tag_map)
+    seq = ImageSequence.from_folder(images_dir)
+    out = Path(out_dir) if out_dir is not None else None
+    timings: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    settings = DetectorSettings(
+        family=cfg.family, decimate=opt.decimate, max_hamming=max(2, opt.max_hamming), refine_corners=opt.refine_corners
+    )
+    cache = out / CACHE_NAME if (out is not None and opt.use_cache) else None
+    frames = detect_images(
+        [seq.path(i) for i in range(len(seq))], settings, workers=opt.workers, cache_path=cache, camera=camera
+    )
+    timings["detect"] = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    unreadable = [(fd.name, fd.error) for fd in frames if fd.error]
+    if len(unreadable) == len(frames):
+        raise VisposeError("no image in the folder could be read", path=seq.folder, hint=unreadable[0][1])
+    wrong_size = _check_sizes(frames, camera, seq.folder)
+    unreadable += wrong_size
+    skip = {n for n, _ in wrong_size}
+    report = FilterReport()
+    fset = FilterSettings(opt.max_hamming, opt.min_tag_area_px, opt.max_off_axis_deg)
+    per_frame = [
+        [] if fd.name in skip else filter_detections(fd, camera, fset, lambda t: cfg.size_of(t) is not None, report)
+        for fd in frames
+    ]
+    sizes = {d.tag_id: float(cfg.size_of(d.tag_id)) for dets in per_frame for d in dets}  # type: ignore[arg-type]
+    obs, _ = build_observations(per_frame, sizes, camera)
+    seen = sorted({int(t) for t in obs.tag})
+    if len(obs) == 0:
+        raise VisposeError(
+            "no usable tag detection in any image", path=seq.folder, hint="check the tag family and sizes"
+        )
+    known_seen = [t for t in cfg.known if t in sizes]
+    if not known_seen:
+        what = f"anchor tag {cfg.anchor_id}" if cfg.anchor_id is not None else "no known tag"
+        raise VisposeError(
+            f"{what} is never seen, so the world frame is undefined",
+            path=cfg.source,
+            key="anchor",
+            hint="tags seen: " + ", ".join(map(str, seen[:30])),
+        )
+    known_T = {t: cfg.known[t].world_T_tag for t in known_seen}
+    init: InitResult = initialize(obs, known_T, camera, opt.init)
+    known_noise = {
+        t: (cfg.known[t].world_T_tag, cfg.known[t].position_noise, cfg.known[t].rotation_noise) for t in known_seen
+    }
+    gopt = GraphOptions(
+        pixel_noise=opt.pixel_noise,
+        drop_rms_px=opt.drop_rms_px,
+        drop_single_corners=opt.drop_single_corners,
+        motion_sigmas=opt.motion_sigmas,
+    )
+    graph = solve_graph(obs, camera, init.world_T_cam, init.world_T_tag, known_noise, gopt)
+    timings["solve"] = time.perf_counter() - t1
+
+    quality = assess_frames(seq.frames, obs, init, graph, camera, opt)
+    world_T_cam = {seq.frames[f]: T for f, T in sorted(graph.world_T_cam.items())}
+    if opt.interpolate:
+        world_T_cam = interpolate_missing(seq.frames, world_T_cam, quality)
+    unposed = [q.image for q in quality if q.image not in world_T_cam]
+    result = TagSlamResult(
+        list(seq.frames),
+        world_T_cam,
+        dict(graph.world_T_tag),
+        {t: sizes[t] for t in graph.world_T_tag if t in sizes},
+        dict(graph.tag_cov),
+        quality,
+        unreadable,
+        unposed,
+        list(init.unmapped_tags),
+        list(graph.unconstrained),
+        report,
+        obs,
+        graph,
+        timings,
+    )
+    if out is not None:
+        from vispose.tagslam.outputs import write_outputs
+
+        write_outputs(out, result, camera)
+    return result
+
+
+__all__ = ["TagSlamOptions", "TagSlamResult", "run_tagslam"]

@@ -1,0 +1,208 @@
+"""Per-tag geometry: undistortion for IPPE, both IPPE solutions, reprojection in raw pixels.
+
+All projection goes through :mod:`vispose.camera` (``camera.project``); this module only adds
+the undistortion OpenCV's IPPE needs and batched scoring helpers.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from vispose.tagslam.tag_model import tag_corners_tag
+
+F64 = NDArray[np.float64]
+
+_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
+
+
+def normalized_image_points(camera: Any, pixels_uv: F64) -> tuple[F64, NDArray[np.bool_]]:
+    """Undistorted normalized coordinates ``(N, 2)`` (x/z, y/z) of raw pixels ``(N, 2)``, and validity.
+
+    The one dispatch on the camera model: ``cv2.fisheye.undistortPoints`` for Kannala-Brandt,
+    ``cv2.undistortPoints`` for a radtan pinhole; any other model through ``camera.unproject``.
+    A point is valid when it re-projects to its pixel within 0.01 px and lies in front of the camera.
+    """
+    uv = np.asarray(pixels_uv, dtype=np.float64).reshape(-1, 2)
+    if len(uv) == 0:
+        return np.zeros((0, 2)), np.zeros(0, dtype=bool)
+    K = camera.K
+    if camera.model == "kannala_brandt":
+        D = np.asarray(camera.distortion, dtype=np.float64).reshape(4, 1)
+        xy = cv2.fisheye.undistortPoints(uv.reshape(-1, 1, 2), K, D, criteria=_CRITERIA).reshape(-1, 2)
+    elif camera.model == "pinhole":
+        D = np.asarray(camera.distortion, dtype=np.float64)
+        xy = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, D, criteria=_CRITERIA).reshape(-1, 2)
+    else:
+        rays, _ok = camera.unproject_valid(uv)
+        z = np.where(rays[:, 2] > 1e-9, rays[:, 2], np.nan)
+        xy = rays[:, :2] / z[:, None]
+    points = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+    back, in_fov = camera.project_valid(points)
+    valid = np.all(np.isfinite(xy), axis=1) & in_fov & (np.linalg.norm(back - uv, axis=1) < 1e-2)
+    return np.where(np.isfinite(xy), xy, 0.0), valid
+
+
+_EYE3 = np.eye(3)
+
+
+def ippe_solutions(xy_norm: F64, size: float) -> list[F64]:
+    """Both IPPE_SQUARE solutions ``cam_T_tag`` (4, 4) for normalized corners ``(4, 2)``
+    (those with the tag in front of the camera)."""
+    obj = tag_corners_tag(size)
+    try:
+        n, rvecs, tvecs, _ = cv2.solvePnPGeneric(
+            obj, xy_norm.reshape(4, 1, 2), _EYE3, None, flags=cv2.SOLVEPNP_IPPE_SQUARE
+        )
+    except cv2.error:
+        return []
+    out = []
+    for rv, tv in zip(rvecs[:n], tvecs[:n]):
+        t = np.asarray(tv, dtype=np.float64).ravel()
+        if t[2] > 0:
+            T = np.eye(4)
+            T[:3, :3] = cv2.Rodrigues(rv)[0]
+            T[:3, 3] = t
+            out.append(T)
+    return out
+
+
+def project_corners(camera: Any, cam_T_tag: F64, size: Any) -> tuple[F64, NDArray[np.bool_]]:
+    """Pixels ``(..., 4, 2)`` of tag corners for poses ``(..., 4, 4)`` and whether all 4 are valid.
+
+    ``size`` is a scalar or an array broadcasting against the poses' batch shape.
+    """
+    T = np.asarray(cam_T_tag, dtype=np.float64)
+    sizes = np.asarray(size, dtype=np.float64)[..., None, None]
+    corners = tag_corners_tag(1.0) * sizes  # (..., 4, 3)
+    pts = corners @ np.swapaxes(T[..., :3, :3], -1, -2) + T[..., None, :3, 3]
+    uv, ok = camera.project_valid(pts.reshape(-1, 3))
+    shape = pts.shape[:-1]
+    return uv.reshape(*shape, 2), np.all(ok.reshape(shape), axis=-1)
+
+
+def corner_rms(camera: Any, cam_T_tag: F64, size: Any, corners_uv: F64, invalid: float = 1e6) -> F64:
+    """RMS reprojection error (px) of corners ``(..., 4, 2)`` under poses ``(..., 4, 4)``.
+
+    Poses that put a corner outside the model's field of view score ``invalid``.
+    """
+    uv, ok = project_corners(camera, cam_T_tag, size)
+    err = np.sqrt(np.mean(np.sum((uv - corners_uv) ** 2, axis=-1), axis=-1))
+    return np.where(ok & np.isfinite(err), err, invalid)
+
+
+def _exp_se3_small(delta: F64) -> F64:
+    """``(K, 4, 4)`` transforms for twists ``(K, 6)`` (rotation vector first): Rodrigues rotation,
+    translation added directly (enough for Gauss-Newton steps)."""
+    w = delta[:, :3]
+    theta = np.linalg.norm(w, axis=1)
+    small = theta < 1e-12
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0, np.sin(theta) / safe)
+    b = np.where(small, 0.5, (1.0 - np.cos(theta)) / (safe * safe))
+    K = np.zeros((len(delta), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    T = np.zeros((len(delta), 4, 4))
+    T[:, :3, :3] = np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
+    T[:, :3, 3] = delta[:, 3:]
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def refine_pose(
+    residual: Any,
+    T0: F64,
+    *,
+    iterations: int = 8,
+    huber_px: float = 2.0,
+    step: float = 1e-6,
+) -> F64:
+    """Gauss-Newton with Huber weights on a left perturbation ``T = exp(delta) T0``.
+
+    ``residual(T (K, 4, 4)) -> (K, R)`` evaluates R pixel residuals for a batch of poses (the
+    batch holds the current pose and its 6 numerical-derivative perturbations, so every
+    iteration is one vectorized call). Returns the refined ``(4, 4)``.
+    """
+    T = np.asarray(T0, dtype=np.float64).copy()
+    eye6 = np.eye(6) * step
+    for _ in range(iterations):
+        batch = np.concatenate([T[None], _exp_se3_small(eye6) @ T[None]], axis=0)
+        r_all = residual(batch)
+        r0 = r_all[0]
+        if not np.all(np.isfinite(r_all)):
+            break
+        J = (r_all[1:] - r0).T / step  # (R, 6)
+        a = np.abs(r0)
+        w = np.where(a <= huber_px, 1.0, huber_px / np.maximum(a, 1e-12))
+        H = J.T @ (J * w[:, None]) + 1e-9 * np.eye(6)
+        g = J.T @ (w * r0)
+        try:
+            delta = -np.linalg.solve(H, g)
+        except np.linalg.LinAlgError:
+            break
+        T = _exp_se3_small(delta[None])[0] @ T
+        if np.linalg.norm(delta) < 1e-10:
+            break
+    return T
+
+
+def refine_camera_poses(
+    camera: Any,
+    world_T_cam: F64,
+    points_world: F64,
+    pixels_uv: F64,
+    weight: F64,
+    *,
+    iterations: int = 6,
+    huber_px: float = 2.0,
+    step: float = 1e-6,
+) -> F64:
+    """Batched Gauss-Newton (Huber) of F camera poses ``(F, 4, 4)`` on their own points.
+
+    ``points_world`` ``(F, N, 3)``, ``pixels_uv`` ``(F, N, 2)``, ``weight`` ``(F, N)`` (0 for
+    padding or outliers). Residuals are raw-pixel reprojection errors through ``camera.project``;
+    the left perturbation ``world_T_cam = exp(delta) world_T_cam`` with numerical Jacobians,
+    all frames and all 7 evaluations per iteration in one projection call.
+    """
+    T = np.array(world_T_cam, dtype=np.float64, copy=True)
+    F, N = points_world.shape[:2]
+    if F == 0:
+        return T
+    perturb = _exp_se3_small(np.concatenate([np.zeros((1, 6)), np.eye(6) * step]))  # (7, 4, 4)
+    w_xy = np.repeat(np.asarray(weight, dtype=np.float64), 2, axis=1)  # (F, 2N)
+    for _ in range(iterations):
+        batch = perturb[None] @ T[:, None]  # (F, 7, 4, 4)
+        R = np.swapaxes(batch[..., :3, :3], -1, -2)  # cam_R_world
+        t = -np.einsum("fkij,fkj->fki", R, batch[..., :3, 3])
+        pts = points_world[:, None] @ np.swapaxes(R, -1, -2) + t[:, :, None, :]
+        proj = camera.project(pts.reshape(-1, 3)).reshape(F, 7, N, 2)
+        r = (proj - pixels_uv[:, None]).reshape(F, 7, 2 * N)
+        r0 = r[:, 0]
+        J = np.swapaxes(r[:, 1:] - r0[:, None], 1, 2) / step  # (F, 2N, 6)
+        a = np.abs(r0)
+        w = w_xy * np.where(a <= huber_px, 1.0, huber_px / np.maximum(a, 1e-12))
+        w = np.where(np.isfinite(r0), w, 0.0)
+        r0 = np.where(np.isfinite(r0), r0, 0.0)
+        J = np.where(np.isfinite(J), J, 0.0)
+        Jw = J * w[..., None]
+        H = np.swapaxes(Jw, 1, 2) @ J + 1e-9 * np.eye(6)
+        g = (np.swapaxes(Jw, 1, 2) @ r0[..., None])[..., 0]
+        delta = -np.linalg.solve(H, g[..., None])[..., 0]
+        T = _exp_se3_small(np.asarray(delta, dtype=np.float64)) @ T
+        if np.max(np.abs(delta)) < 1e-10:
+            break
+    return T
+
+
+__all__ = [
+    "corner_rms",
+    "ippe_solutions",
+    "normalized_image_points",
+    "project_corners",
+    "refine_camera_poses",
+    "refine_pose",
+]

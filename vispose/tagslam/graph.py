@@ -1,0 +1,442 @@
+"""The factor graph (GTSAM): tag-corner projection factors in raw fisheye pixels.
+
+Variables: ``x(f)`` = ``world_T_cam`` of frame f; ``p(t)`` = ``tag_T_world`` of tag t (GTSAM's
+``ReferenceFrameFactor`` wants the global-to-local transform); ``w(4t+k)`` the world position of
+corner k of tag t, tied rigidly to the tag by ``ReferenceFrameFactorPoint3Pose3`` with its
+tag-frame position ``l(4t+k)`` (pinned by a tight prior). Every detected corner is a native
+``GenericProjectionFactorCal3Fisheye`` (Kannala-Brandt, exactly ``cv2.fisheye``) or
+``GenericProjectionFactorCal3DS2`` (radtan pinhole without k3) on ``x(f)`` and ``w(4t+k)``, with a
+Huber loss on ``pixel_noise``; other camera models use a ``CustomFactor`` through
+``camera.project``. Known tags (the anchor) get pose priors; an optional smooth-motion prior
+ties consecutive frames. Batch Levenberg-Marquardt; observations whose corner RMS exceeds
+``drop_rms_px`` are dropped and the graph solved again; sigmas come from ``gtsam.Marginals``.
+An indeterminate system does not abort: the offending variable is reported and removed.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vispose.tagslam.observations import Observations
+from vispose.tagslam.tag_model import tag_corners_tag
+from vispose.transforms import invert_T
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class GraphOptions:
+    pixel_noise: float = 1.0  # corner detector noise (px)
+    huber_k: float = 1.5  # Huber threshold in sigmas
+    drop_rms_px: float = 3.0
+    drop_single_corners: bool = True  # drop only the culprit corner when one corner explains the error
+    motion_sigmas: tuple[float, float] | None = None  # (position m, rotation rad) per frame step
+    corner_sigma_m: float = 1e-5  # rigidity of the printed tag
+    max_iterations: int = 100
+    covariances: bool = True
+    covariance_method: str = "auto"  # "auto" (Schur pass when possible) or "marginals" (one query per frame)
+
+
+@dataclass
+class GraphResult:
+    world_T_cam: dict[int, F64]
+    world_T_tag: dict[int, F64]
+    residuals_px: F64  # (M, 4) corner reprojection errors of every observation (final poses; nan if unposed)
+    used: NDArray[np.bool_]  # (M,) kept in the final graph
+    corner_used: NDArray[np.bool_] | None = None  # (M, 4) corners kept (all 4 unless single corners were dropped)
+    cam_cov: dict[int, F64] = field(default_factory=dict)  # 6x6 (rotation, translation) in the camera frame
+    tag_cov: dict[int, F64] = field(default_factory=dict)  # 6x6 of world_T_tag in the tag frame
+    obs_error: F64 | None = None  # (M,) GTSAM factor error of each observation's 4 corners
+    prior_error: dict[int, float] = field(default_factory=dict)  # GTSAM error of each tag prior
+    variance_factor: float = 1.0  # a-posteriori (sum (e / pixel_noise)^2 / dof); scales the covariances
+    unconstrained: list[str] = field(default_factory=list)  # variables removed as indeterminate
+    iterations: int = 0
+    initial_error: float = 0.0
+    final_error: float = 0.0
+
+
+def _pose3(T: F64) -> Any:
+    import gtsam
+
+    return gtsam.Pose3(gtsam.Rot3(np.asarray(T[:3, :3])), np.asarray(T[:3, 3], dtype=np.float64))
+
+
+def _projection_factory(camera: Any, noise: Any) -> Any:
+    """A function ``(uv (2,), x_key, w_key) -> factor`` for this camera model."""
+    import gtsam
+
+    if camera.model == "kannala_brandt":
+        k = camera.distortion
+        cal = gtsam.Cal3Fisheye(camera.fx, camera.fy, 0.0, camera.cx, camera.cy, k[0], k[1], k[2], k[3])
+        return lambda uv, xk, wk: gtsam.GenericProjectionFactorCal3Fisheye(uv, noise, xk, wk, cal, False, False)
+    if camera.model == "pinhole" and abs(camera.distortion[4]) == 0.0:
+        d = camera.distortion
+        cal2 = gtsam.Cal3DS2(camera.fx, camera.fy, 0.0, camera.cx, camera.cy, d[0], d[1], d[2], d[3])
+        return lambda uv, xk, wk: gtsam.GenericProjectionFactorCal3DS2(uv, noise, xk, wk, cal2, False, False)
+    return lambda uv, xk, wk: _custom_projection(camera, uv, noise, xk, wk)
+
+
+def _custom_projection(camera: Any, uv: F64, noise: Any, xk: int, wk: int) -> Any:
+    """Projection through ``camera.project`` for models GTSAM lacks (numerical Jacobians)."""
+    import gtsam
+
+    h = 1e-7
+    eye = np.eye(6) * h
+
+    def error(this: Any, values: Any, H: Any) -> F64:
+        pose = values.atPose3(xk)
+        pw = values.atPoint3(wk)
+        poses = [pose] + [pose.retract(e) for e in eye] if H is not None else [pose]
+        pts = [p.transformTo(pw) for p in poses]
+        if H is not None:
+            pts += [pose.transformTo(pw + e) for e in np.eye(3) * h]
+        proj = camera.project(np.asarray(pts))
+        r = proj[0] - uv
+        if H is not None:
+            H[0] = ((proj[1:7] - proj[0]) / h).T
+            H[1] = ((proj[7:10] - proj[0]) / h).T
+        return r
+
+    return gtsam.CustomFactor(noise, [xk, wk], error)
+
+
+def _prior_noise(world_T_tag: F64, position_noise: F64, rotation_noise: F64) -> Any:
+    """Noise of a prior on ``tag_T_world`` given sigmas of ``world_T_tag`` in its own tangent space."""
+    import gtsam
+
+    cov = np.diag(np.concatenate([rotation_noise, position_noise]) ** 2)
+    ad = _pose3(world_T_tag).AdjointMap()  # xi(tag_T_world) = -Ad(world_T_tag) eta(world_T_tag)
+    return gtsam.noiseModel.Gaussian.Covariance(ad @ cov @ ad.T)
+
+
+@dataclass(frozen=True)
+class _Problem:
+    obs: Observations
+    camera: Any
+    known: Mapping[int, tuple[F64, F64, F64]]  # tag -> (world_T_tag, position_noise, rotation_noise)
+    options: GraphOptions
+
+
+def _build(
+    prob: _Problem, use: NDArray[np.bool_], cams: dict[int, F64], tags: dict[int, F64], corner_use: NDArray[np.bool_]
+) -> tuple[Any, Any, Any]:
+    import gtsam
+    from gtsam.symbol_shorthand import L, P, W, X
+
+    o, opt = prob.obs, prob.options
+    graph = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    pix = gtsam.noiseModel.Isotropic.Sigma(2, opt.pixel_noise)
+    noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(opt.huber_k), pix)
+    make = _projection_factory(prob.camera, noise)
+    factor_obs = []
+    live_tags = sorted({int(t) for t in o.tag[use]} & set(tags))
+    rigid = gtsam.noiseModel.Isotropic.Sigma(3, opt.corner_sigma_m)
+    pinned = gtsam.noiseModel.Isotropic.Sigma(3, opt.corner_sigma_m * 1e-2)
+    tag_size = {int(t): float(s) for t, s in zip(o.tag, o.size)}
+    for t in live_tags:
+        P_t = invert_T(tags[t])
+        values.insert(P(t), _pose3(P_t))
+        corners = tag_corners_tag(tag_size[t])
+        world = corners @ tags[t][:3, :3].T + tags[t][:3, 3]
+        for k in range(4):
+            values.insert(W(4 * t + k), world[k])
+            values.insert(L(4 * t + k), corners[k])
+            graph.add(gtsam.PriorFactorPoint3(L(4 * t + k), corners[k], pinned))
+            graph.add(gtsam.ReferenceFrameFactorPoint3Pose3(W(4 * t + k), P(t), L(4 * t + k), rigid))
+            factor_obs.append(-1)
+            factor_obs.append(-1)
+        if t in prob.known:
+            T_known, pn, rn = prob.known[t]
+            graph.add(gtsam.PriorFactorPose3(P(t), _pose3(invert_T(T_known)), _prior_noise(T_known, pn, rn)))
+            factor_obs.append(-2 - t)  # a tag prior: decoded by solve_graph
+    live_frames = sorted({int(f) for f in o.frame[use]} & set(cams))
+    for f in live_frames:
+        values.insert(X(f), _pose3(cams[f]))
+    for i in np.nonzero(use)[0]:
+        f, t = int(o.frame[i]), int(o.tag[i])
+        if f not in cams or t not in tags:
+            continue
+        for k in range(4):
+            if corner_use[i, k]:
+                graph.add(make(o.corners_uv[i, k], X(f), W(4 * t + k)))
+                factor_obs.append(int(i))
+    if opt.motion_sigmas is not None:
+        sig = np.array([opt.motion_sigmas[1]] * 3 + [opt.motion_sigmas[0]] * 3)
+        for a, b in itertools.pairwise(live_frames):
+            step = gtsam.noiseModel.Diagonal.Sigmas(sig * np.sqrt(b - a))
+            graph.add(gtsam.BetweenFactorPose3(X(a), X(b), gtsam.Pose3(), step))
+            factor_obs.append(-1)
+    return graph, values, np.asarray(factor_obs, dtype=np.int64)
+
+
+_KEY_RE = re.compile(r"Symbol:\s*([a-zA-Z])(\d+)")
+
+
+def _optimize(
+    prob: _Problem,
+    use: NDArray[np.bool_],
+    cams: dict[int, F64],
+    tags: dict[int, F64],
+    removed: list[str],
+    corner_use: NDArray[np.bool_],
+):
+    """LM on the graph; on an indeterminate system remove the named variable and retry."""
+    import gtsam
+
+    for _ in range(50):
+        graph, values, factor_obs = _build(prob, use, cams, tags, corner_use)
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(prob.options.max_iterations)
+        params.setRelativeErrorTol(1e-7)
+        params.setAbsoluteErrorTol(1e-9)
+        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+        try:
+            initial = graph.error(values)
+            result = opt.optimize()
+            return graph, result, factor_obs, opt.iterations(), initial
+        except RuntimeError as exc:
+            m = _KEY_RE.search(str(exc))
+            if m is None:
+                raise
+            sym, idx = m.group(1), int(m.group(2))
+            if sym == "x":
+                cams.pop(idx, None)
+                removed.append(f"frame {idx}")
+            elif sym in ("p", "w", "l"):
+                t = idx if sym == "p" else idx // 4
+                tags.pop(t, None)
+                removed.append(f"tag {t}")
+            else:
+                raise
+    raise RuntimeError("too many indeterminate variables")  # pragma: no cover
+
+
+def _residuals(o: Observations, camera: Any, cams: dict[int, F64], tags: dict[int, F64]) -> F64:
+    """Corner reprojection errors ``(M, 4)`` in pixels (nan where the frame or tag has no pose)."""
+    out = np.full((len(o), 4), np.nan)
+    ok = np.array([int(f) in cams and int(t) in tags for f, t in zip(o.frame, o.tag)], dtype=bool)
+    if not np.any(ok):
+        return out
+    idx = np.flatnonzero(ok)
+    C = invert_T(np.stack([cams[int(f)] for f in o.frame[idx]]))
+    Tt = np.stack([tags[int(t)] for t in o.tag[idx]])
+    M = C @ Tt
+    corners = tag_corners_tag(1.0)[None] * o.size[idx][:, None, None]
+    pts = np.einsum("nij,nkj->nki", M[:, :3, :3], corners) + M[:, None, :3, 3]
+    uv = camera.project(pts.reshape(-1, 3)).reshape(-1, 4, 2)
+    out[idx] = np.linalg.norm(uv - o.corners_uv[idx], axis=2)
+    return out
+
+
+def _huber_error(residual_px: F64, sigma: float, k: float) -> F64:
+    """GTSAM's robust error of each corner factor: rho(|e| / sigma), Huber rho."""
+    r = residual_px / sigma
+    return np.where(r <= k, 0.5 * r * r, k * r - 0.5 * k * k)
+
+
+def solve_graph(
+    obs: Observations,
+    camera: Any,
+    init_cams: Mapping[int, F64],
+    init_tags: Mapping[int, F64],
+    known: Mapping[int, tuple[F64, F64, F64]],
+    options: GraphOptions | None = None,
+) -> GraphResult:
+    """Optimize camera and tag poses; see the module docstring."""
+    from gtsam.symbol_shorthand import P, X
+
+    opt = options or GraphOptions()
+    prob = _Problem(obs, camera, known, opt)
+    cams = {int(f): np.asarray(T) for f, T in init_cams.items()}
+    tags = {int(t): np.asarray(T) for t, T in init_tags.items()}
+    use = np.array([int(f) in cams and int(t) in tags for f, t in zip(obs.frame, obs.tag)], dtype=bool)
+    removed: list[str] = []
+    total_iter = 0
+    initial_error = None
+    corner_use = np.ones((len(obs), 4), dtype=bool)
+    for rnd in range(2):
+        graph, result, factor_obs, iters, err0 = _optimize(prob, use, cams, tags, removed, corner_use)
+        total_iter += iters
+        initial_error = err0 if initial_error is None else initial_error
+        cams = {f: result.atPose3(X(f)).matrix() for f in cams if result.exists(X(f))}
+        tags = {t: invert_T(result.atPose3(P(t)).matrix()) for t in tags if result.exists(P(t))}
+        res = _residuals(obs, camera, cams, tags)
+        with np.errstate(invalid="ignore"):
+            rms = np.sqrt(np.mean(res**2, axis=1)) if len(obs) else np.zeros(0)
+        bad = use & ~(rms <= opt.drop_rms_px)
+        if rnd == 1 or not np.any(bad):
+            break
+        if opt.drop_single_corners:
+            # one displaced corner explains the error: drop that corner only, keep the other three
+            worst = np.argmax(np.nan_to_num(res, nan=np.inf), axis=1)
+            others = np.sort(np.nan_to_num(res, nan=np.inf), axis=1)[:, :3]
+            single = bad & (np.sqrt(np.mean(others**2, axis=1)) <= 0.5 * opt.drop_rms_px)
+            corner_use[np.flatnonzero(single), worst[single]] = False
+            bad &= ~single
+        use = use & ~bad
+        # frames / tags left without observations have nothing to pin them: drop them
+        for f in [f for f in cams if not np.any(use & (obs.frame == f))]:
+            cams.pop(f)
+            removed.append(f"frame {f} (all observations rejected)")
+        for t in [t for t in tags if not (np.any(use & (obs.tag == t)) or t in known)]:
+            tags.pop(t)
+            removed.append(f"tag {t} (all observations rejected)")
+    residuals = _residuals(obs, camera, cams, tags)
+    obs_error = np.nansum(np.where(corner_use, _huber_error(residuals, opt.pixel_noise, opt.huber_k), 0.0), axis=1)
+    prior_error = {-2 - int(i): float(graph.at(j).error(result)) for j, i in enumerate(factor_obs) if i <= -2}
+    out = GraphResult(
+        cams,
+        tags,
+        residuals,
+        use & np.array([int(f) in cams and int(t) in tags for f, t in zip(obs.frame, obs.tag)], dtype=bool),
+        corner_used=corner_use,
+        obs_error=obs_error,
+        prior_error=prior_error,
+        unconstrained=removed,
+        iterations=total_iter,
+        initial_error=float(initial_error or 0.0),
+        final_error=float(graph.error(result)),
+    )
+    if opt.covariances and (cams or tags):
+        kept = corner_use & out.used[:, None]
+        dof = 2 * int(kept.sum()) - 6 * (len(cams) + len(tags))
+        used_res = residuals[kept]
+        out.variance_factor = float(np.sum((used_res / opt.pixel_noise) ** 2) / dof) if dof > 0 else 1.0
+        try:
+            _covariances(out, graph, result, factor_obs, obs, opt)
+        except RuntimeError:
+            out.cam_cov.clear()
+            out.tag_cov.clear()
+        if out.unconstrained:  # variables Marginals found indeterminate were removed
+            posed = np.array(
+                [int(f) in out.world_T_cam and int(t) in out.world_T_tag for f, t in zip(obs.frame, obs.tag)],
+                dtype=bool,
+            )
+            out.used &= posed
+            out.residuals_px[~posed] = np.nan
+    return out
+
+
+def _without(graph: Any, values: Any, drop: set[int], factor_obs: NDArray[np.int64]) -> tuple[Any, Any, Any]:
+    """The graph, values and factor tags without the variables ``drop`` (and factors touching them)."""
+    import gtsam
+
+    g2 = gtsam.NonlinearFactorGraph()
+    kept = []
+    for j in range(graph.size()):
+        f = graph.at(j)
+        if f is not None and not (set(f.keys()) & drop):
+            g2.add(f)
+            kept.append(j)
+    v2 = gtsam.Values()
+    for k in values.keys():
+        if k not in drop:
+            v2.insert(k, values.atPose3(k) if gtsam.Symbol(k).chr() in (ord("x"), ord("p")) else values.atPoint3(k))
+    return g2, v2, factor_obs[np.asarray(kept, dtype=np.int64)]
+
+
+def _marginals(graph: Any, result: Any, out: GraphResult, factor_obs: NDArray[np.int64]) -> tuple[Any, Any, Any, Any]:
+    """``gtsam.Marginals``; a frame or tag it finds indeterminate is reported and left out."""
+    import gtsam
+    from gtsam.symbol_shorthand import L, P, W, X
+
+    for _ in range(20):
+        try:
+            return gtsam.Marginals(graph, result), graph, result, factor_obs
+        except RuntimeError as exc:
+            m = _KEY_RE.search(str(exc))
+            if m is None:
+                raise
+            sym, idx = m.group(1), int(m.group(2))
+            if sym == "x":
+                drop = {X(idx)}
+                out.world_T_cam.pop(idx, None)
+                out.unconstrained.append(f"frame {idx}")
+            elif sym in ("p", "w", "l"):
+                t = idx if sym == "p" else idx // 4
+                drop = {P(t)} | {W(4 * t + k) for k in range(4)} | {L(4 * t + k) for k in range(4)}
+                out.world_T_tag.pop(t, None)
+                out.unconstrained.append(f"tag {t}")
+            else:
+                raise
+            graph, result, factor_obs = _without(graph, result, drop, factor_obs)
+            # frames that only saw a removed tag are indeterminate now; the next pass finds them
+    raise RuntimeError("too many indeterminate variables")
+
+
+def _covariances(
+    out: GraphResult, graph: Any, result: Any, factor_obs: NDArray[np.int64], obs: Observations, opt: GraphOptions
+) -> None:
+    """Marginal covariances (scaled by the a-posteriori variance factor) into ``out``.
+
+    Tags: ``gtsam.Marginals.jointMarginalCovariance`` of the map. Frames: without a motion prior
+    a frame only touches its tags' corners, so its marginal is exactly
+    ``A^-1 + A^-1 B S B^T A^-1`` (A: the frame's own information, B: its coupling to the corners,
+    S: the corners' joint marginal covariance), assembled from the linearized factors in one
+    vectorized pass instead of one Bayes-tree query per frame.
+    """
+    import gtsam
+    from gtsam.symbol_shorthand import P, W, X
+
+    scale = out.variance_factor
+    marg, graph, result, factor_obs = _marginals(graph, result, out, factor_obs)
+    tags = sorted(out.world_T_tag)
+    for t in tags:
+        cov_p = np.asarray(marg.marginalCovariance(P(t)))
+        ad = result.atPose3(P(t)).AdjointMap()  # eta(world_T_tag) = -Ad(tag_T_world) xi
+        out.tag_cov[t] = scale * (ad @ cov_p @ ad.T)
+    frames = sorted(out.world_T_cam)
+    if opt.motion_sigmas is not None or opt.covariance_method == "marginals" or not frames:
+        for f in frames:
+            out.cam_cov[f] = scale * np.asarray(marg.marginalCovariance(X(f)))
+        return
+    wkeys = [W(4 * t + k) for t in tags for k in range(4)]
+    kv = gtsam.KeyVector(wkeys)
+    joint = marg.jointMarginalCovariance(kv)
+    nw = len(wkeys)
+    S = np.zeros((3 * nw, 3 * nw))
+    for i, ki in enumerate(wkeys):
+        for j in range(i, nw):
+            blk = np.asarray(joint.at(ki, wkeys[j]))
+            S[3 * i : 3 * i + 3, 3 * j : 3 * j + 3] = blk
+            S[3 * j : 3 * j + 3, 3 * i : 3 * i + 3] = blk.T
+    # columns of the whitened sparse Jacobian: variables in sorted key order, 6 (Pose3) or 3 (Point3) each
+    from scipy import sparse
+
+    gfg = graph.linearize(result)
+    trip = np.asarray(gfg.sparseJacobian_())
+    keys = sorted(int(k) for k in result.keys())
+    dims = [6 if gtsam.Symbol(k).chr() in (ord("x"), ord("p")) else 3 for k in keys]
+    start = dict(zip(keys, np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(np.int64)))
+    rows, cols, vals = trip[0].astype(np.int64) - 1, trip[1].astype(np.int64) - 1, trip[2]
+    n_cols = int(sum(dims))
+    keep = cols < n_cols  # the last column is the right-hand side
+    J = sparse.csc_matrix((vals[keep], (rows[keep], cols[keep])), shape=(int(rows.max()) + 1, n_cols))
+    xcols = np.concatenate([start[int(X(f))] + np.arange(6) for f in frames])
+    wcols = np.concatenate([start[int(k)] + np.arange(3) for k in wkeys])
+    Jx, Jw = J[:, xcols], J[:, wcols]
+    Hxx = (Jx.T @ Jx).tocoo()
+    fr, fc = Hxx.row // 6, Hxx.col // 6
+    if np.any(fr != fc):  # frames coupled directly: not the structure this shortcut needs
+        for f in frames:
+            out.cam_cov[f] = scale * np.asarray(marg.marginalCovariance(X(f)))
+        return
+    H = np.zeros((len(frames), 6, 6))
+    H[fr, Hxx.row % 6, Hxx.col % 6] = Hxx.data
+    B = np.asarray((Jx.T @ Jw).todense()).reshape(len(frames), 6, 3 * nw)
+    Hinv = np.linalg.inv(H)
+    HB = Hinv @ B
+    cov = Hinv + HB @ S[None] @ np.swapaxes(HB, 1, 2)
+    for n, f in enumerate(frames):
+        out.cam_cov[f] = scale * cov[n]
+
+
+__all__ = ["GraphOptions", "GraphResult", "solve_graph"]
