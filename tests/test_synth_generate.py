@@ -67,8 +67,10 @@ def test_layout_and_ground_truth_files(seq):
     assert tags_cfg["tag_family"] == "tag36h11" and tags_cfg["default_tag_size"] == pytest.approx(0.1016)
     anchor = tags_cfg["anchor"]
     assert np.allclose(anchor["pose"], gt_tags[anchor["id"]]["world_T_tag"])
+    assert set(tags_cfg["tag_sizes"]) == set(gt_tags)  # every tag listed: none is "unknown"
     for tid, size in tags_cfg["tag_sizes"].items():
-        assert gt_tags[tid]["size"] == pytest.approx(size) == pytest.approx(0.0508)
+        assert gt_tags[tid]["size"] == pytest.approx(size)
+        assert size == pytest.approx(0.0508) or size == pytest.approx(0.1016)
     registry = load_registry(seq.models)
     objects = yaml.safe_load(seq.objects.read_text())["objects"]
     assert sorted(o["model"] for o in objects) == sorted(registry.names()) == ["soihandle", "umichhandle", "whoihandle"]

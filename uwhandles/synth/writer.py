@@ -166,7 +166,8 @@ def write_static(
     tags_cfg = {
         "default_tag_size": default,
         "tag_family": TAG_FAMILY,
-        "tag_sizes": {int(t.tag_id): float(t.size) for t in scene.tags if t.size != default},
+        # every tag of the scene is listed, so ``unknown_tags: ignore`` only drops foreign ids
+        "tag_sizes": {int(t.tag_id): float(t.size) for t in sorted(scene.tags, key=lambda t: t.tag_id)},
         "anchor": {"id": int(anchor.tag_id), "pose": _pose7(anchor.world_T_tag)},
         "unknown_tags": "ignore",
     }
