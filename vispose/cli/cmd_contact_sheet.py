@@ -1,0 +1,38 @@
+"""``vispose contact-sheet``: a PNG grid of exported frames with model outlines and boxes."""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "contact-sheet"
+HELP = "draw every N-th exported frame with its model outlines (through the fisheye model) and boxes into one PNG"
+EXAMPLE = "vispose contact-sheet annotations.json --images seq/images -o sheet.png --every 20"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("annotations", metavar="annotations.json", help="COCO file written by vispose export")
+    parser.add_argument("--images", required=True, metavar="DIR", help="folder holding the images' file_name")
+    parser.add_argument("-o", "--output", required=True, metavar="sheet.png", help="PNG to write")
+    parser.add_argument("--every", type=int, default=20, metavar="N", help="take every N-th image (default 20)")
+    parser.add_argument("--tile-width", type=int, default=480, metavar="PX", help="width of each frame (default 480)")
+    parser.add_argument("--columns", type=int, default=4, metavar="N", help="frames per row (default 4)")
+    parser.add_argument(
+        "--models", metavar="FILE", help="models registry to find the models by name (default: model_file)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from vispose.export.contact_sheet import contact_sheet
+    from vispose.progress import say
+
+    n = contact_sheet(
+        args.annotations,
+        args.images,
+        args.output,
+        every=args.every,
+        tile_width=args.tile_width,
+        columns=args.columns,
+        models=args.models,
+    )
+    say(f"wrote {args.output} ({n} frames)")
+    return 0

@@ -1,0 +1,43 @@
+"""``vispose cull``: drop frames (by index, or by tag-SLAM quality) from an exported COCO file."""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "cull"
+HELP = "remove frames and their annotations from an exported COCO file, by index or by tag-SLAM quality"
+EXAMPLE = "vispose cull annotations.json --frames 10-20,33 --from-quality slam/quality.csv --max-rms 2.0 -o culled.json"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("annotations", metavar="annotations.json", help="COCO file written by vispose export")
+    parser.add_argument("--frames", default="", metavar="RANGES", help="frame indices to remove, e.g. 10-20,33")
+    parser.add_argument("--from-quality", metavar="quality.csv", help="remove the frames tag SLAM flagged")
+    parser.add_argument(
+        "--max-rms", type=float, metavar="PX", help="with --from-quality: also remove frames with RMS > PX"
+    )
+    parser.add_argument("-o", "--output", required=True, metavar="culled.json", help="COCO file to write")
+
+
+def run(args: argparse.Namespace) -> int:
+    from vispose.errors import VisposeError
+    from vispose.export.cull import check_coco, cull_coco, parse_frame_ranges
+    from vispose.io_utils import load_json, save_json
+    from vispose.progress import say
+    from vispose.project.quality import load_quality_csv
+
+    if args.max_rms is not None and not args.from_quality:
+        raise VisposeError("--max-rms needs --from-quality", key="--max-rms")
+    frames = parse_frame_ranges(args.frames)
+    if not frames and not args.from_quality:
+        raise VisposeError("nothing to cull", hint="give --frames and/or --from-quality")
+    coco = load_json(args.annotations, "COCO file")
+    check_coco(coco, args.annotations)
+    quality = load_quality_csv(args.from_quality) if args.from_quality else None
+    culled, removed = cull_coco(coco, frames, quality, args.max_rms)
+    save_json(args.output, culled)
+    say(
+        f"removed {len(removed)} of {len(coco['images'])} images and "
+        f"{len(coco['annotations']) - len(culled['annotations'])} annotations; wrote {args.output}"
+    )
+    return 0

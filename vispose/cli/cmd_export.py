@@ -1,0 +1,52 @@
+"""``vispose export``: headless COCO 6D (and BOP) export of an annotation project."""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "export"
+HELP = "render every posed, non-excluded frame of a project headless and write COCO 6D (and BOP) annotations"
+EXAMPLE = (
+    "vispose export seq.vispose.json -o annotations.json --masks masks/ --bop bop/ --min-visibility 0.1 --workers 2"
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("project", metavar="P.vispose.json", help="annotation project")
+    parser.add_argument("-o", "--output", required=True, metavar="annotations.json", help="COCO file to write")
+    parser.add_argument("--masks", metavar="DIR", help="also write one PNG mask per annotation into DIR")
+    parser.add_argument("--bop", metavar="DIR", help="also write the annotations in BOP layout into DIR")
+    parser.add_argument(
+        "--min-visibility",
+        type=float,
+        default=0.1,
+        metavar="F",
+        help="mark annotations less visible than F ignore (default 0.1)",
+    )
+    parser.add_argument("--workers", type=int, default=1, metavar="N", help="render N frames in parallel (default 1)")
+    parser.add_argument("--no-verify", action="store_true", help="export even if an input's sha256 changed")
+
+
+def run(args: argparse.Namespace) -> int:
+    from vispose.errors import VisposeError
+    from vispose.export import export_coco
+    from vispose.progress import say
+    from vispose.project import load_project
+
+    if args.workers < 1:
+        raise VisposeError(f"--workers must be at least 1, got {args.workers}", key="--workers")
+    project = load_project(args.project, verify="skip" if args.no_verify else "error")
+    summary = export_coco(
+        project,
+        args.output,
+        masks_dir=args.masks,
+        bop_dir=args.bop,
+        min_visibility=args.min_visibility,
+        workers=args.workers,
+        verify=not args.no_verify,
+    )
+    for line in summary.lines():
+        if not line.startswith("warning:"):
+            say(line)
+    say(f"wrote {args.output}")
+    return 0

@@ -1,0 +1,256 @@
+"""COCO 6D export: ``export_coco`` renders every posed, non-excluded frame of a project and
+writes the annotation file (and optionally per-annotation masks and a BOP copy).
+
+The export is a pure function of the project and its inputs: no clock, no widget state, so
+the same project gives byte-identical files; everything is staged and renamed into place at
+the end (:mod:`vispose.export.staging`). Field meanings are in ``docs/format.md``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vispose import __version__
+from vispose.errors import VisposeError
+from vispose.export.staging import Staging
+from vispose.export.workers import FrameResult, WorkerSpec, mask_file_name, render_frames
+from vispose.progress import progress, say
+from vispose.project.inputs import OpenedInputs, open_inputs
+from vispose.project.model import AnnotationProject
+from vispose.transforms import T_to_pose7
+
+COCO_FORMAT_VERSION = 1
+CAMERA_ID = 1
+
+
+@dataclass
+class ExportSummary:
+    """What an export wrote (counts over exported frames)."""
+
+    out_path: Path
+    frames: int = 0
+    annotations: int = 0
+    ignored: int = 0
+    fully_occluded: int = 0
+    outside_view: int = 0
+    excluded_frames: int = 0
+    poseless_frames: int = 0
+    warnings: list[str] = field(default_factory=list)
+
+    def lines(self) -> list[str]:
+        out = [
+            f"frames exported: {self.frames}",
+            f"annotations: {self.annotations} ({self.ignored} marked ignore)",
+            f"object-frame pairs without an annotation: {self.outside_view} outside the view, "
+            f"{self.fully_occluded} fully occluded",
+            f"frames left out: {self.excluded_frames} excluded, {self.poseless_frames} without a camera pose",
+        ]
+        return out + [f"warning: {w}" for w in self.warnings]
+
+
+def _relpath(path: Path, start: Path) -> str:
+    try:
+        return Path(os.path.relpath(path.resolve(), start.resolve())).as_posix()
+    except ValueError:
+        return path.resolve().as_posix()
+
+
+def _floats(a: Any) -> list[float]:
+    return [float(v) for v in np.asarray(a, dtype=np.float64).ravel()]
+
+
+def category_entries(opened: OpenedInputs, out_dir: Path) -> tuple[list[dict[str, Any]], dict[int, Any]]:
+    """COCO ``categories`` and ``{category_id: ModelInfo}`` for every category of the project.
+
+    A category no instance uses any more is written only if its model still resolves.
+    """
+    project = opened.project
+    used = {inst.model for inst in project.instances.values()}
+    entries: list[dict[str, Any]] = []
+    infos: dict[int, Any] = {}
+    for cat in project.categories():
+        try:
+            info = opened.model_info(cat.name)
+        except VisposeError:
+            if cat.name in used:
+                raise
+            continue
+        sym = info.symmetry
+        entries.append(
+            {
+                "id": cat.id,
+                "name": cat.name,
+                "supercategory": "object",
+                "model_file": _relpath(Path(info.path), out_dir),
+                "symmetry": {
+                    "discrete": [_floats(R) for R in sym.discrete],
+                    "continuous": [_floats(a) for a in sym.continuous],
+                },
+                "diameter": float(info.model_diameter()),
+                "model_units": float(info.units),
+            }
+        )
+        infos[cat.id] = info
+    return entries, infos
+
+
+def image_entry(res: FrameResult, sequence_name: str) -> dict[str, Any]:
+    return {
+        "id": res.frame_index + 1,
+        "file_name": res.file_name,
+        "width": res.width,
+        "height": res.height,
+        "frame_index": res.frame_index,
+        "camera_id": CAMERA_ID,
+        "sequence": sequence_name,
+        "world_T_cam": _floats(T_to_pose7(res.world_T_cam)),
+    }
+
+
+def annotation_entries(
+    res: FrameResult, first_id: int, min_visibility: float, with_mask_files: bool
+) -> list[dict[str, Any]]:
+    """The COCO annotations of one frame: one per record with visible pixels."""
+    out: list[dict[str, Any]] = []
+    for rec in res.records:
+        if rec.bbox_visib is None or rec.rle is None:
+            continue
+        R = rec.cam_T_obj[:3, :3]
+        t = rec.cam_T_obj[:3, 3]
+        ann: dict[str, Any] = {
+            "id": first_id + len(out),
+            "image_id": res.frame_index + 1,
+            "category_id": rec.category_id,
+            "instance_id": rec.instance_id,
+            "bbox": list(rec.bbox_visib),
+            "bbox_amodal": list(rec.bbox_obj),
+            "area": rec.px_count_visib,
+            "segmentation": rec.rle,
+            "visib_fract": rec.visib_fract,
+            "px_count_all": rec.px_count_all,
+            "iscrowd": 0,
+            "pose": rec.pose7,
+            "cam_R_m2c": _floats(R),
+            "cam_t_m2c": _floats(t),
+            "center_uv": list(rec.center_uv),
+            "viewpoint": {"theta0": rec.viewpoint[0], "phi0": rec.viewpoint[1]},
+            "apparent_q": list(rec.apparent_q),
+            "ignore": bool(rec.visib_fract < min_visibility),
+        }
+        if with_mask_files:
+            ann["mask_file"] = mask_file_name(res.file_name, rec.instance_id)
+        out.append(ann)
+    return out
+
+
+def export_coco(
+    project: AnnotationProject,
+    out_path: str | Path,
+    masks_dir: str | Path | None = None,
+    bop_dir: str | Path | None = None,
+    min_visibility: float = 0.1,
+    workers: int = 1,
+    *,
+    verify: bool = True,
+    frames: Sequence[int] | None = None,
+) -> ExportSummary:
+    """Render and write the COCO 6D annotation file of ``project`` (see ``docs/format.md``).
+
+    ``masks_dir``: per-annotation PNG masks; ``bop_dir``: the same annotations in BOP layout;
+    ``min_visibility``: annotations below this visible fraction get ``ignore: true``;
+    ``workers``: processes rendering frames in parallel (each its own EGL context);
+    ``verify``: refuse inputs whose sha256 changed; ``frames``: a subset of frame indices
+    (default: every posed, non-excluded frame). Nothing is replaced unless all succeeds.
+
+    With ``workers > 1`` the worker processes are started with ``spawn`` (about a second or two
+    each, once per export), so a script calling this needs the usual
+    ``if __name__ == "__main__":`` guard.
+    """
+    from vispose.export.bop import prepare_bop, write_bop
+
+    if not (0.0 <= min_visibility <= 1.0) or not math.isfinite(min_visibility):
+        raise VisposeError(f"min_visibility must be in [0, 1], got {min_visibility}", key="--min-visibility")
+    out = Path(out_path)
+    opened = open_inputs(project, verify=verify)
+    summary = ExportSummary(out)
+    todo = opened.export_frames() if frames is None else sorted(set(int(i) for i in frames))
+    poseless = opened.poseless_frames()
+    summary.poseless_frames = len(poseless)
+    summary.excluded_frames = sum(1 for f in opened.sequence.frames if project.is_frame_excluded(f))
+    if poseless:
+        names = ", ".join(opened.sequence.frames[i] for i in poseless[:3])
+        more = f" and {len(poseless) - 3} more" if len(poseless) > 3 else ""
+        summary.warnings.append(f"{len(poseless)} frames have no camera pose and are skipped ({names}{more})")
+    if opened.unmatched_poses:
+        summary.warnings.append(
+            f"{len(opened.unmatched_poses)} pose rows name images not in the folder (e.g. {opened.unmatched_poses[0]})"
+        )
+    for i in todo:
+        if not (0 <= i < len(opened.sequence)) or opened.world_T_cam[i] is None:
+            raise VisposeError(f"frame {i} cannot be exported (no such frame, or no camera pose)")
+    if not todo:
+        raise VisposeError(
+            "no frame to export: every frame is excluded or has no camera pose",
+            path=project.inputs.poses.path,
+            hint="check the pose file matches the image names",
+        )
+    if not project.instances:
+        summary.warnings.append("the project has no objects: images only, no annotations")
+    categories, infos = category_entries(opened, out.absolute().parent)
+
+    with Staging(out, {"masks": masks_dir, "bop": bop_dir}) as staging:
+        bop_scene = prepare_bop(staging.path("bop"))
+        spec = WorkerSpec(
+            project=project.to_dict(),
+            masks_dir=None if staging.path("masks") is None else str(staging.path("masks")),
+            bop_scene_dir=None if bop_scene is None else str(bop_scene),
+        )
+        images: list[dict[str, Any]] = []
+        annotations: list[dict[str, Any]] = []
+        results: list[FrameResult] = []
+        n_instances = len(project.instances)
+        for res in progress(
+            render_frames(spec, todo, workers, opened=opened), desc="export", total=len(todo), unit="frame"
+        ):
+            images.append(image_entry(res, project.name))
+            anns = annotation_entries(res, len(annotations) + 1, min_visibility, masks_dir is not None)
+            annotations.extend(anns)
+            summary.ignored += sum(1 for a in anns if a["ignore"])
+            summary.fully_occluded += sum(1 for r in res.records if r.px_count_visib == 0)
+            excluded_here = sum(1 for iid in project.instances if project.is_object_excluded(res.file_name, iid))
+            summary.outside_view += n_instances - excluded_here - len(res.records)
+            if bop_scene is not None:
+                results.append(res)
+        summary.frames = len(images)
+        summary.annotations = len(annotations)
+        coco = {
+            "info": {
+                "description": f"VisPose COCO 6D export of {project.name or 'a project'}",
+                "format_version": COCO_FORMAT_VERSION,
+                "tool": f"vispose {__version__}",
+                "project": project.name,
+                "project_modified": project.provenance.modified,
+                "annotator": project.provenance.annotator,
+                "image_root": _relpath(project.inputs.images.path, out.absolute().parent),
+                "min_visibility": float(min_visibility),
+                "units": "metres, radians",
+            },
+            "images": images,
+            "cameras": [{"id": CAMERA_ID, **opened.camera.to_dict()}],
+            "annotations": annotations,
+            "categories": categories,
+        }
+        if bop_scene is not None:
+            assert bop_dir is not None
+            write_bop(staging.path("bop"), bop_scene, Path(bop_dir), opened, results, infos)  # type: ignore[arg-type]
+        staging.commit(coco)
+    for w in summary.warnings:
+        say(f"warning: {w}")
+    return summary

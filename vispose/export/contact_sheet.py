@@ -1,0 +1,162 @@
+"""A contact sheet of an exported COCO file: a grid of frames with each annotated model's
+outline drawn through the fisheye camera model and its visible box, for a look without a window.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from vispose.camera import camera_from_dict
+from vispose.errors import VisposeError
+from vispose.export.cull import check_coco
+from vispose.io_utils import load_json, save_bytes
+from vispose.progress import progress, say
+from vispose.transforms import pose7_to_T
+
+#: BGR colours by category id (cycled).
+PALETTE = (
+    (0.2, 0.9, 1.0),
+    (1.0, 0.5, 0.2),
+    (0.4, 1.0, 0.3),
+    (0.9, 0.3, 1.0),
+    (0.3, 0.4, 1.0),
+    (1.0, 1.0, 0.3),
+)
+
+
+def _colour(category_id: int) -> tuple[float, float, float]:
+    return PALETTE[(int(category_id) - 1) % len(PALETTE)]
+
+
+def _category_models(coco: dict[str, Any], coco_dir: Path, registry: Any) -> dict[int, Any]:
+    """``{category_id: ModelInfo}``: by name from ``registry`` if given, else the exported
+    ``model_file`` (relative to the COCO file) with its ``model_units``."""
+    from vispose.models import ModelInfo
+
+    out: dict[int, Any] = {}
+    for c in coco["categories"]:
+        cid = int(c["id"])
+        if registry is not None and c.get("name") in registry:
+            out[cid] = registry.get(c["name"])
+            continue
+        mf = c.get("model_file")
+        if not mf:
+            raise VisposeError(f"category {c.get('name')!r} has no model_file", key="categories", hint="pass --models")
+        path = Path(mf) if Path(mf).is_absolute() else coco_dir / mf
+        out[cid] = ModelInfo(str(c.get("name", cid)), path, float(c.get("model_units", 1.0)))
+    return out
+
+
+def _label(img: NDArray[np.uint8], text: str, org: tuple[int, int], colour: tuple[int, int, int], scale: float) -> None:
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv2.LINE_AA)
+
+
+def contact_sheet(
+    coco_path: str | Path,
+    images_dir: str | Path,
+    out_path: str | Path,
+    *,
+    every: int = 20,
+    tile_width: int = 480,
+    columns: int = 4,
+    models: str | Path | None = None,
+) -> int:
+    """Write a PNG grid of every ``every``-th exported image; returns the number of tiles.
+
+    Outlines are rendered by :class:`vispose.render.Renderer` with the exported camera scaled to
+    the tile (so they curve exactly as the lens does); boxes are the exported visible boxes
+    (``ignore`` ones thin). A missing image becomes a grey tile with a warning.
+    """
+    from vispose.models import load_registry
+    from vispose.render import Renderer, RenderObject
+
+    if every < 1 or tile_width < 32 or columns < 1:
+        raise VisposeError("need --every >= 1, tile width >= 32 and columns >= 1")
+    coco_path = Path(coco_path)
+    coco = load_json(coco_path, "COCO file")
+    check_coco(coco, coco_path)
+    images = sorted(coco["images"], key=lambda im: int(im["id"]))[::every]
+    if not images:
+        raise VisposeError("COCO file has no images", path=coco_path)
+    cameras = {int(c["id"]): c for c in coco.get("cameras", [])}
+    if not cameras:
+        raise VisposeError("COCO file has no cameras", path=coco_path, key="cameras", hint="is it a vispose export?")
+    registry = load_registry(models) if models is not None else None
+    infos = _category_models(coco, coco_path.absolute().parent, registry)
+    by_image: dict[int, list[dict[str, Any]]] = {}
+    for a in coco["annotations"]:
+        by_image.setdefault(int(a["image_id"]), []).append(a)
+
+    renderer: Any = None
+    handles: dict[int, Any] = {}
+    scaled: dict[int, Any] = {}
+    tiles: list[NDArray[np.uint8]] = []
+    missing = 0
+    for im in progress(images, desc="contact sheet", unit="frame"):
+        cid = int(im.get("camera_id", next(iter(cameras))))
+        if cid not in cameras:
+            raise VisposeError(f"image {im['file_name']} names camera {cid}, which is not in cameras", path=coco_path)
+        if cid not in scaled:
+            cam = camera_from_dict({k: v for k, v in cameras[cid].items() if k != "id"})
+            scaled[cid] = cam.scaled(tile_width / cam.width)
+        cam_s = scaled[cid]
+        if renderer is None:
+            renderer = Renderer(cam_s)
+        elif renderer.camera is not cam_s:
+            renderer.set_camera(cam_s)
+        path = Path(images_dir) / str(im["file_name"])
+        if path.is_file():
+            from vispose.sequence import load_image
+
+            frame = load_image(path)
+            tile: NDArray[np.uint8] = np.asarray(
+                cv2.resize(frame, (cam_s.width, cam_s.height), interpolation=cv2.INTER_AREA), dtype=np.uint8
+            )
+        else:
+            missing += 1
+            tile = np.full((cam_s.height, cam_s.width, 3), 64, np.uint8)
+        anns = by_image.get(int(im["id"]), [])
+        objects = []
+        for k, a in enumerate(anns):
+            cat = int(a["category_id"])
+            if cat not in handles:
+                handles[cat] = renderer.upload(infos[cat].load_mesh())
+            T = pose7_to_T(np.asarray(a["pose"], dtype=np.float64))
+            objects.append(RenderObject(handles[cat], T, k + 1, color=_colour(cat), mode="outline"))
+        if objects:
+            tile = np.array(renderer.render(np.eye(4), objects, background=tile, lighting=False).color, dtype=np.uint8)
+        sx = cam_s.width / float(im["width"])
+        sy = cam_s.height / float(im["height"])
+        for a in anns:
+            x, y, w, h = (float(v) for v in a["bbox"])
+            colour = tuple(int(255 * c) for c in _colour(int(a["category_id"])))
+            p0 = (int(math.floor(x * sx)), int(math.floor(y * sy)))
+            p1 = (int(math.ceil((x + w) * sx)) - 1, int(math.ceil((y + h) * sy)) - 1)
+            cv2.rectangle(tile, p0, p1, colour, 1 if a.get("ignore") else 2, cv2.LINE_AA)
+            _label(tile, str(a.get("instance_id", "")), (p0[0] + 2, max(p0[1] - 3, 10)), colour, 0.4)  # type: ignore[arg-type]
+        _label(tile, str(im["file_name"]), (4, 16), (255, 255, 255), 0.45)
+        tiles.append(tile)
+    th = max(t.shape[0] for t in tiles)
+    tw = max(t.shape[1] for t in tiles)
+    cols = min(columns, len(tiles))
+    rows = math.ceil(len(tiles) / cols)
+    gap = 4
+    sheet = np.full((rows * th + (rows + 1) * gap, cols * tw + (cols + 1) * gap, 3), 24, np.uint8)
+    for i, t in enumerate(tiles):
+        r, c = divmod(i, cols)
+        y0, x0 = gap + r * (th + gap), gap + c * (tw + gap)
+        sheet[y0 : y0 + t.shape[0], x0 : x0 + t.shape[1]] = t
+    ok, buf = cv2.imencode(".png", sheet)
+    if not ok:
+        raise VisposeError("cannot encode the contact sheet", path=out_path)
+    save_bytes(out_path, buf.tobytes())
+    if missing:
+        say(f"warning: {missing} images not found under {images_dir} (grey tiles)")
+    return len(tiles)

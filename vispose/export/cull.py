@@ -1,0 +1,82 @@
+"""Removing frames from an exported COCO file (``vispose cull``)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from vispose.errors import VisposeError
+from vispose.project.quality import FrameQuality
+
+
+def parse_frame_ranges(text: str) -> set[int]:
+    """``"10-20,33"`` -> {10, ..., 20, 33} (inclusive ranges of frame indices)."""
+    out: set[int] = set()
+    for part in text.replace(" ", "").split(","):
+        if not part:
+            continue
+        try:
+            if "-" in part[1:]:
+                cut = part.index("-", 1)
+                a, b = int(part[:cut]), int(part[cut + 1 :])
+                if a < 0 or b < a:
+                    raise ValueError
+                out.update(range(a, b + 1))
+            else:
+                v = int(part)
+                if v < 0:
+                    raise ValueError
+                out.add(v)
+        except ValueError:
+            raise VisposeError(
+                f"bad frame range {part!r}", key="--frames", hint="write indices and inclusive ranges, e.g. 10-20,33"
+            ) from None
+    return out
+
+
+def check_coco(coco: Any, path: str | Path | None = None) -> None:
+    """The minimal structure every reader of an export relies on."""
+    if not isinstance(coco, dict):
+        raise VisposeError("a COCO file holds a JSON object", path=path)
+    for key in ("images", "annotations", "categories"):
+        if not isinstance(coco.get(key), list):
+            raise VisposeError(f"COCO file has no '{key}' list", path=path, key=key, hint="is it a vispose export?")
+    for i, im in enumerate(coco["images"]):
+        if not isinstance(im, dict) or "id" not in im or "file_name" not in im:
+            raise VisposeError("image entry lacks id or file_name", path=path, key=f"images[{i}]")
+    for i, a in enumerate(coco["annotations"]):
+        if not isinstance(a, dict) or "image_id" not in a:
+            raise VisposeError("annotation lacks image_id", path=path, key=f"annotations[{i}]")
+
+
+def cull_coco(
+    coco: Mapping[str, Any],
+    frames: Iterable[int] = (),
+    quality: Mapping[str, FrameQuality] | None = None,
+    max_rms: float | None = None,
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """A copy of ``coco`` without the images whose ``frame_index`` is in ``frames`` or that
+    ``quality`` marks bad (flagged, or RMS above ``max_rms`` px), and without their
+    annotations. Ids are kept (a culled file still matches its masks). Returns the new dict and
+    the removed image entries."""
+    drop = set(int(f) for f in frames)
+    bad_names: set[str] = set()
+    if quality is not None:
+        for name, q in quality.items():
+            if q.is_bad(max_rms):
+                bad_names.add(name)
+                bad_names.add(Path(name).stem)
+    kept, removed = [], []
+    for im in coco["images"]:
+        name = str(im["file_name"])
+        idx = im.get("frame_index")
+        if (idx is not None and int(idx) in drop) or name in bad_names or Path(name).stem in bad_names:
+            removed.append(im)
+        else:
+            kept.append(im)
+    kept_ids = {im["id"] for im in kept}
+    out = dict(coco)
+    out["images"] = kept
+    out["annotations"] = [a for a in coco["annotations"] if a["image_id"] in kept_ids]
+    return out, removed

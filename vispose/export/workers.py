@@ -1,0 +1,263 @@
+"""Rendering frames for the export, in this process or in a pool of worker processes.
+
+Each worker opens the project's inputs itself, creates its own headless EGL context and uploads
+every model once; it then renders the id buffer and amodal masks of each frame it is given,
+writes that frame's mask files into the staged output folders, and returns the frame's records.
+Results are merged in frame order, so the output is the same for any number of workers.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from vispose.errors import VisposeError
+from vispose.export.frame import FrameObject, MaskCrop, ObjectMasks, ObjectRecord, annotate_frame, full_mask
+from vispose.export.occlusion import ModelBox, boxes_overlap, object_image_region, unoccluded
+from vispose.project.model import AnnotationProject
+from vispose.transforms import invert_T
+
+F64 = NDArray[np.float64]
+
+_PNG_FLAGS = [cv2.IMWRITE_PNG_COMPRESSION, 3, cv2.IMWRITE_PNG_BILEVEL, 1]
+
+
+@dataclass(frozen=True)
+class WorkerSpec:
+    """Everything a worker needs, picklable: the project (absolute paths) and the options."""
+
+    project: dict[str, Any]
+    masks_dir: str | None = None
+    bop_scene_dir: str | None = None
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """One exported frame: image facts and the records of its objects (instance-id order)."""
+
+    frame_index: int
+    file_name: str
+    width: int
+    height: int
+    world_T_cam: F64
+    records: tuple[ObjectRecord, ...]
+
+
+def mask_file_name(file_name: str, instance_id: int) -> str:
+    """Name of an annotation's PNG under ``--masks``: ``<image stem>_<instance id:06d>.png``."""
+    return f"{Path(file_name).stem}_{instance_id:06d}.png"
+
+
+def bop_mask_name(frame_index: int, gt_index: int) -> str:
+    """BOP's ``{im_id:06d}_{gt_id:06d}.png``."""
+    return f"{frame_index:06d}_{gt_index:06d}.png"
+
+
+def write_png(path: Path, mask: NDArray[np.uint8]) -> None:
+    ok, buf = cv2.imencode(".png", mask, _PNG_FLAGS)
+    if not ok:
+        raise VisposeError("cannot encode mask PNG", path=path)
+    path.write_bytes(buf.tobytes())
+
+
+def image_size(path: Path) -> tuple[int, int]:
+    """(width, height) of an image from its header, without decoding the pixels."""
+    from PIL import Image, UnidentifiedImageError
+
+    if not path.is_file():
+        raise VisposeError("image of the project not found", path=path, hint="restore it, or re-create the project")
+    try:
+        with Image.open(path) as im:
+            return int(im.size[0]), int(im.size[1])
+    except (UnidentifiedImageError, OSError):
+        raise VisposeError(
+            "image is corrupt or not an image", path=path, hint="re-export or remove the frame"
+        ) from None
+
+
+class FrameWorker:
+    """Renders and annotates frames of one project (one EGL context, models uploaded once)."""
+
+    def __init__(self, spec: WorkerSpec, *, opened: Any = None) -> None:
+        from vispose.project.inputs import open_inputs
+        from vispose.render import Renderer, RenderObject
+
+        if opened is None:
+            opened = open_inputs(AnnotationProject.from_dict(spec.project), verify=False)
+        self.inputs = opened
+        self.project = self.inputs.project
+        self.camera = self.inputs.camera
+        self.masks_dir = None if spec.masks_dir is None else Path(spec.masks_dir)
+        self.bop_scene_dir = None if spec.bop_scene_dir is None else Path(spec.bop_scene_dir)
+        self.renderer = Renderer(self.camera)
+        handles: dict[str, Any] = {}
+        model_boxes: dict[str, ModelBox] = {}
+        self.objects: list[tuple[FrameObject, Any]] = []
+        self.model_boxes: list[ModelBox] = []
+        for inst in self.project.sorted_instances():
+            if inst.model not in handles:
+                mesh = self.inputs.model_info(inst.model).load_mesh()
+                handles[inst.model] = self.renderer.upload(mesh)
+                model_boxes[inst.model] = ModelBox.of_vertices(np.asarray(mesh.vertices))
+            self.model_boxes.append(model_boxes[inst.model])
+            fo = FrameObject(inst.id, self.project.category_ids[inst.model], np.asarray(inst.world_T_obj))
+            self.objects.append((fo, RenderObject(handles[inst.model], np.asarray(inst.world_T_obj), inst.id)))
+
+    def run(self, frame_index: int) -> FrameResult:
+        seq = self.inputs.sequence
+        file_name = seq.frames[frame_index]
+        width, height = image_size(seq.path(frame_index))
+        if (width, height) != (self.camera.width, self.camera.height):
+            raise VisposeError(
+                f"image is {width}x{height} but the camera is {self.camera.width}x{self.camera.height}",
+                path=seq.path(frame_index),
+                hint="use the calibration of this camera",
+            )
+        world_T_cam = self.inputs.world_T_cam[frame_index]
+        if world_T_cam is None:
+            raise VisposeError("frame has no camera pose", path=seq.path(frame_index))
+        world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
+        render_objects = [ro for _, ro in self.objects]
+        frame_objects = [
+            FrameObject(
+                fo.instance_id,
+                fo.category_id,
+                fo.world_T_obj,
+                self.project.is_object_excluded(file_name, fo.instance_id),
+            )
+            for fo, _ in self.objects
+        ]
+        cam_T_world = invert_T(world_T_cam)
+        boxes: dict[int, tuple[int, int, int, int]] = {}
+        amodal: dict[int, Any] = {}
+        if render_objects:
+            ids, _distance, stats = self.renderer.render_stats(world_T_cam, render_objects)
+            boxes = {k: s.bbox for k, s in stats.items()}
+            pending: list[tuple[Any, Any]] = []
+            for fo, ro, model_box in zip(frame_objects, render_objects, self.model_boxes):
+                if fo.excluded:
+                    continue
+                region = object_image_region(self.camera, cam_T_world @ fo.world_T_obj, model_box)
+                if region is not None and unoccluded(ids, fo.instance_id, region, boxes.get(fo.instance_id)):
+                    if fo.instance_id in boxes:
+                        amodal[fo.instance_id] = None  # amodal = visible: no render needed
+                else:
+                    pending.append((ro, None if region is None else region.box))
+            amodal.update(self._amodal(world_T_cam, pending))
+        else:
+            ids = np.zeros((height, width), np.int32)
+        keep = self.masks_dir is not None or self.bop_scene_dir is not None
+        records, masks = annotate_frame(
+            np.asarray(ids), amodal, self.camera, cam_T_world, frame_objects, boxes=boxes, keep_masks=keep
+        )
+        if keep:
+            self._write_masks(frame_index, file_name, records, masks, height, width)
+        return FrameResult(frame_index, file_name, width, height, world_T_cam, tuple(records))
+
+    def _amodal(self, world_T_cam: F64, pending: Sequence[tuple[Any, Any]]) -> dict[int, Any]:
+        """Amodal masks of ``(render object, image box or None)`` pairs. Objects whose image
+        boxes are disjoint cannot overlap, so they share one render (greedy grouping)."""
+        groups: list[list[tuple[Any, Any]]] = []
+        for ro, region in pending:
+            for g in groups:
+                if region is not None and all(r is not None and not boxes_overlap(region, r) for _, r in g):
+                    g.append((ro, region))
+                    break
+            else:
+                groups.append([(ro, region)])
+        out: dict[int, Any] = {}
+        for g in groups:
+            ids, _, stats = self.renderer.render_stats(world_T_cam, [ro for ro, _ in g])
+            for ro, _ in g:
+                s = stats.get(ro.object_id)
+                if s is not None:  # no pixel at all: outside the view, no record
+                    x0, y0, x1, y1 = s.bbox
+                    out[ro.object_id] = MaskCrop(ids[y0 : y1 + 1, x0 : x1 + 1] == ro.object_id, x0, y0)
+        return out
+
+    def _write_masks(
+        self,
+        frame_index: int,
+        file_name: str,
+        records: Sequence[ObjectRecord],
+        masks: Sequence[ObjectMasks],
+        height: int,
+        width: int,
+    ) -> None:
+        for gt_index, (rec, m) in enumerate(zip(records, masks)):
+            visible = full_mask(m.visible, m.x0, m.y0, height, width)
+            if self.masks_dir is not None and rec.px_count_visib > 0:
+                write_png(self.masks_dir / mask_file_name(file_name, rec.instance_id), visible)
+            if self.bop_scene_dir is not None:
+                name = bop_mask_name(frame_index, gt_index)
+                write_png(self.bop_scene_dir / "mask_visib" / name, visible)
+                write_png(self.bop_scene_dir / "mask" / name, full_mask(m.amodal, m.x0, m.y0, height, width))
+
+
+_WORKER: FrameWorker | None = None
+_SPEC: WorkerSpec | None = None
+
+
+def _init(spec: WorkerSpec) -> None:
+    global _SPEC
+    _SPEC = spec  # the worker itself is built on the first frame, so a failure there is reported
+
+
+def _run_chunk(frame_indices: list[int]) -> list[FrameResult]:
+    global _WORKER
+    if _WORKER is None:
+        assert _SPEC is not None
+        _WORKER = FrameWorker(_SPEC)
+    return [_WORKER.run(i) for i in frame_indices]
+
+
+def render_frames(
+    spec: WorkerSpec, frames: Sequence[int], workers: int = 1, *, opened: Any = None
+) -> Iterator[FrameResult]:
+    """Yield a :class:`FrameResult` per frame of ``frames``, in that order.
+
+    ``workers <= 1`` renders in this process. Otherwise this process renders too, beside
+    ``workers - 1`` helper processes (started with ``spawn``: a GL context does not survive
+    ``fork``). Work is handed out a small chunk at a time, so this process keeps rendering while
+    the helpers start up, and results are put back in frame order.
+    """
+    frames = list(frames)
+    worker = FrameWorker(spec, opened=opened)
+    helpers = min(int(workers), len(frames)) - 1
+    if helpers <= 0:
+        for i in frames:
+            yield worker.run(i)
+        return
+    chunk = max(1, min(4, len(frames) // (8 * (helpers + 1))))
+    results: dict[int, FrameResult] = {}
+    in_flight: list[tuple[list[int], Any]] = []
+    next_pos = 0  # next position of ``frames`` not yet handed out
+    done_pos = 0  # next position to yield
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(helpers, initializer=_init, initargs=(spec,)) as pool:
+        while done_pos < len(frames):
+            while len(in_flight) < 2 * helpers and next_pos < len(frames):  # keep each helper fed
+                positions = list(range(next_pos, min(next_pos + chunk, len(frames))))
+                next_pos = positions[-1] + 1
+                in_flight.append((positions, pool.apply_async(_run_chunk, ([frames[p] for p in positions],))))
+            for entry in [e for e in in_flight if e[1].ready()]:
+                in_flight.remove(entry)
+                results.update(zip(entry[0], entry[1].get()))
+            if done_pos not in results:
+                if next_pos < len(frames):  # render one frame here meanwhile
+                    results[next_pos] = worker.run(frames[next_pos])
+                    next_pos += 1
+                else:  # all handed out: wait for the helper that holds the next frame
+                    owner = next(e for e in in_flight if done_pos in e[0])
+                    in_flight.remove(owner)
+                    results.update(zip(owner[0], owner[1].get()))
+            while done_pos in results:
+                yield results.pop(done_pos)
+                done_pos += 1

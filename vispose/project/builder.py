@@ -1,0 +1,126 @@
+"""Creating projects: ``new_project`` from inputs, objects from a known map, frame flags."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from vispose.errors import VisposeError
+from vispose.io_utils import load_yaml
+from vispose.project.model import AnnotationProject, ExcludeReason, ProjectInputs, fresh_provenance
+from vispose.project.quality import bad_frames, load_quality_csv
+from vispose.project.store import make_ref
+from vispose.sequence import ImageSequence
+from vispose.transforms import pose7_to_T
+
+
+def load_objects_yaml(path: str | Path) -> list[dict[str, Any]]:
+    """Read an object map: ``objects: [{id: 1, model: NAME, world_T_obj: [x,y,z,qw,qx,qy,qz],
+    name: optional}, ...]`` (the synthetic generator's ``ground_truth/objects.yaml``).
+
+    Returns ``[{"id", "model", "name" or None, "world_T_obj" (4, 4)}]`` in file order.
+    """
+    data = load_yaml(path, "object map")
+    if not isinstance(data, dict) or not isinstance(data.get("objects"), list):
+        raise VisposeError("expected a mapping with an 'objects' list", path=path, key="objects")
+    out: list[dict[str, Any]] = []
+    seen: set[int] = set()
+    for i, o in enumerate(data["objects"]):
+        key = f"objects[{i}]"
+        if not isinstance(o, dict):
+            raise VisposeError("each object is a mapping", path=path, key=key)
+        try:
+            oid = int(o["id"])
+            model = str(o["model"])
+            pose = o["world_T_obj"]
+        except KeyError as exc:
+            raise VisposeError(f"missing key {exc}", path=path, key=key, hint="give id, model, world_T_obj") from None
+        except (TypeError, ValueError):
+            raise VisposeError("id must be an integer", path=path, key=f"{key}.id") from None
+        if oid <= 0 or oid in seen:
+            raise VisposeError(f"object id {oid} is not positive or not unique", path=path, key=f"{key}.id")
+        seen.add(oid)
+        try:
+            T = pose7_to_T(np.asarray(pose, dtype=np.float64))
+        except (VisposeError, ValueError, TypeError) as exc:
+            msg = exc.message if isinstance(exc, VisposeError) else str(exc)
+            raise VisposeError(
+                f"bad pose: {msg}", path=path, key=f"{key}.world_T_obj", hint="write [x, y, z, qw, qx, qy, qz]"
+            ) from None
+        name = o.get("name")
+        out.append({"id": oid, "model": model, "name": None if name is None else str(name), "world_T_obj": T})
+    return out
+
+
+def blurry_frames(sequence: ImageSequence, threshold: float, *, scale: float = 0.25) -> list[str]:
+    """Frames whose variance of the Laplacian (grayscale, resized by ``scale``) is below
+    ``threshold``: a standard sharpness measure; tune the threshold per camera."""
+    from vispose.progress import progress
+
+    out: list[str] = []
+    for i in progress(range(len(sequence)), desc="blur check", unit="frame"):
+        gray: Any = sequence.read(i, color=False)
+        if scale != 1.0:
+            gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        if float(cv2.Laplacian(gray, cv2.CV_64F).var()) < threshold:
+            out.append(sequence.frames[i])
+    return out
+
+
+def new_project(
+    images: str | Path,
+    camera: str | Path,
+    poses: str | Path,
+    *,
+    camera_name: str | None = None,
+    quality: str | Path | None = None,
+    models: str | Path | None = None,
+    objects: str | Path | Sequence[dict[str, Any]] | None = None,
+    name: str = "",
+    annotator: str | None = None,
+    exclude_bad_quality: bool = True,
+    max_rms: float | None = None,
+    blur_threshold: float | None = None,
+) -> AnnotationProject:
+    """A new project over these inputs (each hashed now).
+
+    ``objects`` is an object-map YAML (see :func:`load_objects_yaml`) or its loaded list.
+    With ``quality``, frames tag SLAM flagged (when ``exclude_bad_quality``) and frames whose
+    RMS exceeds ``max_rms`` px are excluded with reason ``tagslam_quality``; with ``blur_threshold``,
+    blurry frames with reason ``blur``. The camera file is checked to load.
+    """
+    from vispose.calib import load_camera
+
+    load_camera(camera, camera_name)  # fail now, not at export
+    sequence = ImageSequence.from_folder(images)
+    inputs = ProjectInputs(
+        images=make_ref(images, folder=True, what="image"),
+        camera=make_ref(camera, what="camera file"),
+        poses=make_ref(poses, what="pose file"),
+        camera_name=camera_name,
+        quality=None if quality is None else make_ref(quality, what="quality file"),
+        models=None if models is None else make_ref(models, what="models registry"),
+    )
+    project = AnnotationProject(inputs=inputs, provenance=fresh_provenance(annotator), name=name)
+    if objects is not None:
+        entries = load_objects_yaml(objects) if isinstance(objects, (str, Path)) else list(objects)
+        for e in entries:
+            project.add_instance(e["model"], e["world_T_obj"], name=e.get("name"), instance_id=e.get("id"))
+    if quality is not None and (exclude_bad_quality or max_rms is not None):
+        frames = []
+        for image in bad_frames(load_quality_csv(quality), max_rms, use_flags=exclude_bad_quality):
+            idx = sequence.index_of(image)
+            if idx is not None:
+                frames.append(sequence.frames[idx])
+        if frames:
+            project.exclude_frames(frames, ExcludeReason.TAGSLAM_QUALITY)
+    if blur_threshold is not None:
+        blurry = [f for f in blurry_frames(sequence, blur_threshold) if not project.is_frame_excluded(f)]
+        if blurry:
+            project.exclude_frames(blurry, ExcludeReason.BLUR)
+    project.revision = 0
+    return project

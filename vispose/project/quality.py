@@ -1,0 +1,65 @@
+"""Tag-SLAM per-frame quality (``quality.csv``) as the project and ``vispose cull`` read it.
+
+Columns (written by ``vispose tagslam``): ``image,n_tags,rms_px,max_px,single_tag,ambiguous,
+interpolated,position_sigma_m,rotation_sigma_deg,flag``. Only ``image`` is required here;
+``rms_px`` and ``flag`` are used when present (``flag`` empty or ``ok`` means a good frame).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from vispose.errors import VisposeError
+from vispose.io_utils import read_text
+
+GOOD_FLAGS = ("", "ok", "good")
+
+
+@dataclass(frozen=True)
+class FrameQuality:
+    """One row of ``quality.csv`` (``rms_px`` NaN when not given)."""
+
+    image: str
+    rms_px: float
+    flag: str
+
+    @property
+    def flagged(self) -> bool:
+        """Tag SLAM flagged the frame (``flag`` not empty and not ``ok``)."""
+        return self.flag.strip().lower() not in GOOD_FLAGS
+
+    def is_bad(self, max_rms: float | None = None, *, use_flags: bool = True) -> bool:
+        """Flagged by tag SLAM (when ``use_flags``), or reprojection RMS above ``max_rms`` px."""
+        if use_flags and self.flagged:
+            return True
+        return max_rms is not None and math.isfinite(self.rms_px) and self.rms_px > max_rms
+
+
+def load_quality_csv(path: str | Path) -> dict[str, FrameQuality]:
+    """``{image: FrameQuality}`` from a tag-SLAM quality file."""
+    text = read_text(path, "quality file")
+    reader = csv.DictReader(io.StringIO(text))
+    if reader.fieldnames is None or "image" not in [f.strip() for f in reader.fieldnames]:
+        raise VisposeError("quality file needs a header with an 'image' column", path=path, line=1)
+    out: dict[str, FrameQuality] = {}
+    for lineno, row in enumerate(reader, start=2):
+        row = {(k or "").strip(): (v or "").strip() for k, v in row.items()}
+        image = row.get("image", "")
+        if not image:
+            raise VisposeError("row has no image name", path=path, line=lineno)
+        rms_text = row.get("rms_px", "")
+        try:
+            rms = float(rms_text) if rms_text not in ("", "nan", "NaN") else math.nan
+        except ValueError:
+            raise VisposeError(f"rms_px must be a number, got {rms_text!r}", path=path, line=lineno) from None
+        out[image] = FrameQuality(image, rms, row.get("flag", ""))
+    return out
+
+
+def bad_frames(quality: dict[str, FrameQuality], max_rms: float | None = None, *, use_flags: bool = True) -> list[str]:
+    """Image names the quality file marks bad (see :meth:`FrameQuality.is_bad`)."""
+    return [name for name, q in quality.items() if q.is_bad(max_rms, use_flags=use_flags)]

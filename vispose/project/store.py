@@ -1,0 +1,179 @@
+"""Reading and writing ``*.vispose.json`` project files, and checking their inputs.
+
+``save_project`` writes atomically (temporary file, then rename) and keeps the previous file
+as ``<name>.bak``. ``load_project`` refuses a newer schema, and by default a missing input or
+an input whose sha256 changed since the project accepted it (``vispose project rehash``
+accepts the current inputs).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Literal
+
+from vispose.errors import VisposeError
+from vispose.io_utils import load_json, save_bytes, save_json
+from vispose.project.model import AnnotationProject, InputRef, ProjectInputs
+from vispose.project.schema import PROJECT_SUFFIX
+from vispose.sequence import ImageSequence
+
+Verify = Literal["error", "skip"]
+
+_CHUNK = 1 << 20
+
+
+def sha256_file(path: str | Path) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while True:
+            chunk = f.read(_CHUNK)
+            if not chunk:
+                break
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def sha256_image_folder(folder: str | Path) -> str:
+    """Hex sha256 of an image folder's listing: one ``name<TAB>size<LF>`` line per image, in
+    frame order. Cheap (no pixels are read) yet it notices frames added, removed, renamed or
+    re-encoded."""
+    seq = ImageSequence.from_folder(folder)
+    h = hashlib.sha256()
+    for name in seq.frames:
+        h.update(f"{name}\t{(seq.folder / name).stat().st_size}\n".encode())
+    return h.hexdigest()
+
+
+def hash_input(path: str | Path, *, folder: bool = False) -> str:
+    """sha256 of an input: a file's bytes, or an image folder's listing."""
+    return sha256_image_folder(path) if folder else sha256_file(path)
+
+
+def make_ref(path: str | Path, *, folder: bool = False, what: str = "input") -> InputRef:
+    """An :class:`InputRef` for an existing file (or image folder), hashed now."""
+    p = Path(os.path.normpath(Path(path).absolute()))
+    if folder:
+        if not p.is_dir():
+            raise VisposeError(f"{what} folder not found", path=p, hint="check the path")
+    elif not p.is_file():
+        raise VisposeError(f"{what} not found", path=p, hint="check the path")
+    return InputRef(p, hash_input(p, folder=folder))
+
+
+@dataclass(frozen=True)
+class InputProblem:
+    """One input that is missing or changed: ``kind`` is ``"missing"`` or ``"changed"``."""
+
+    key: str
+    path: Path
+    kind: str
+
+    def error(self, project_path: str | Path | None = None) -> VisposeError:
+        where = f" (project {project_path})" if project_path else ""
+        if self.kind == "missing":
+            return VisposeError(
+                f"project input {self.key} is missing{where}",
+                path=self.path,
+                key=f"inputs.{self.key}",
+                hint=f"restore it, or fix inputs.{self.key}.path in the project file",
+            )
+        return VisposeError(
+            f"project input {self.key} changed since the project was saved (sha256 differs){where}",
+            path=self.path,
+            key=f"inputs.{self.key}",
+            hint="if the change is intended, run: vispose project rehash PROJECT",
+        )
+
+
+def check_inputs(project: AnnotationProject) -> list[InputProblem]:
+    """Every input that is missing or whose sha256 no longer matches (empty when all is well)."""
+    problems: list[InputProblem] = []
+    for key, ref in project.inputs.named():
+        folder = key == "images"
+        exists = ref.path.is_dir() if folder else ref.path.is_file()
+        if not exists:
+            problems.append(InputProblem(key, ref.path, "missing"))
+            continue
+        try:
+            digest = hash_input(ref.path, folder=folder)
+        except VisposeError:
+            problems.append(InputProblem(key, ref.path, "missing"))
+            continue
+        if digest != ref.sha256:
+            problems.append(InputProblem(key, ref.path, "changed"))
+    return sorted(problems, key=lambda p: p.kind != "missing")  # missing first, else schema order
+
+
+def rehash_inputs(project: AnnotationProject) -> list[str]:
+    """Accept the inputs as they are now: record fresh sha256s; returns the keys that changed.
+    Missing inputs are still an error."""
+    changed: list[str] = []
+    fields: dict[str, InputRef] = {}
+    for key, ref in project.inputs.named():
+        fresh = make_ref(ref.path, folder=key == "images", what=key)
+        if fresh.sha256 != ref.sha256:
+            changed.append(key)
+        fields[key] = fresh
+    if changed:
+        project.inputs = replace(project.inputs, **fields)  # type: ignore[arg-type]
+        project._changed()
+    return changed
+
+
+def load_project(path: str | Path, *, verify: Verify = "error") -> AnnotationProject:
+    """Read a project file. ``verify="error"`` raises on a missing or changed input;
+    ``"skip"`` leaves that to :func:`check_inputs` (the GUI asks the user)."""
+    p = Path(path)
+    data = load_json(p, "project file")
+    project = AnnotationProject.from_dict(data, base_dir=p.absolute().parent, path=p)
+    if not project.name:
+        project.name = project_stem(p)
+    if verify == "error":
+        problems = check_inputs(project)
+        if problems:
+            raise problems[0].error(p)
+    return project
+
+
+def backup_path(path: str | Path) -> Path:
+    p = Path(path)
+    return p.with_name(p.name + ".bak")
+
+
+def save_project(project: AnnotationProject, path: str | Path) -> Path:
+    """Write the project atomically; the file it replaces is kept as ``<path>.bak`` (one
+    backup, replaced on every save). Returns the path written."""
+    p = Path(path)
+    if p.is_dir():
+        raise VisposeError("project path is a folder", path=p, hint=f"name a file ending in {PROJECT_SUFFIX}")
+    data = project.to_dict(base_dir=p.absolute().parent)
+    if p.is_file():
+        save_bytes(backup_path(p), p.read_bytes())
+    save_json(p, data)
+    return p
+
+
+def project_stem(path: str | Path) -> str:
+    """``scene`` for ``scene.vispose.json``."""
+    name = Path(path).name
+    return name[: -len(PROJECT_SUFFIX)] if name.endswith(PROJECT_SUFFIX) else Path(name).stem
+
+
+__all__ = [
+    "InputProblem",
+    "ProjectInputs",
+    "backup_path",
+    "check_inputs",
+    "hash_input",
+    "load_project",
+    "make_ref",
+    "project_stem",
+    "rehash_inputs",
+    "save_project",
+    "sha256_file",
+    "sha256_image_folder",
+]
