@@ -1,0 +1,229 @@
+"""Benchmark of the annotator's render loop (prints one JSON line).
+
+A real annotator window (Xvfb when no DISPLAY is set) of 1280x1071 over a synthetic sequence of
+2448x2048 JPEG frames with three models, measuring on this machine (Mesa llvmpipe):
+
+* ``idle_fps``: frames/s of the render loop while nothing changes (the viewport's composite
+  is cached; imgui redraws everything);
+* ``edit_fps``: frames/s while the selected object moves every frame (composite re-rendered);
+* ``switch_ms`` / ``switch_cold_ms``: time from stepping to the next frame until it is on screen
+  at full resolution with the models, when the frame was prefetched / not yet decoded;
+* ``play_fps`` and ``play_interval_p95_ms``: frames shown per second while playing at 10 fps;
+* ``baseline_fps``: the naive loop (upload the full frame and render the models at full
+  resolution every frame), measured in the same run; ``idle_speedup`` = idle_fps / baseline_fps.
+
+Targets (the issue): idle >= 30 fps, switch <= 100 ms, smooth 10 fps playback.
+
+Usage: ``python3 bench/gui_bench.py [--frames 12] [--play-seconds 3]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+WINDOW = (1280, 1071)
+FRAME = (2448, 2048)
+
+
+@contextlib.contextmanager
+def display():
+    if os.environ.get("DISPLAY"):
+        yield os.environ["DISPLAY"]
+        return
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        raise SystemExit("gui_bench: no DISPLAY and no Xvfb")
+    n = next(i for i in range(120, 200) if not Path(f"/tmp/.X11-unix/X{i}").exists())
+    proc = subprocess.Popen(
+        [exe, f":{n}", "-screen", "0", "1600x1200x24", "-nolisten", "tcp"], stderr=subprocess.DEVNULL
+    )
+    for _ in range(100):
+        if Path(f"/tmp/.X11-unix/X{n}").exists():
+            break
+        time.sleep(0.05)
+    os.environ["DISPLAY"] = f":{n}"
+    try:
+        yield f":{n}"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=5)
+
+
+def make_data(root: Path, n_frames: int) -> Path:
+    """A 2448x2048 sequence, its camera and poses, and a project with three models."""
+    from vispose.calib import save_camera_kalibr
+    from vispose.camera import KannalaBrandt
+    from vispose.poses import save_pose_csv
+    from vispose.project import new_project, save_project
+    from vispose.transforms import make_T, rotvec_to_matrix
+
+    W, H = FRAME
+    cam = KannalaBrandt.create(W, H, 700.0, 700.0, (W - 1) / 2, (H - 1) / 2, (0.01, -0.005, 0.0, 0.0), np.radians(95))
+    images = root / "images"
+    images.mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    base = cv2.resize((rng.random((H // 8, W // 8, 3)) * 255).astype(np.uint8), (W, H), interpolation=cv2.INTER_CUBIC)
+    poses = {}
+    for i in range(n_frames):
+        img = np.roll(base, 16 * i, axis=1)
+        cv2.imwrite(str(images / f"{i:06d}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+        poses[f"{i:06d}.jpg"] = make_T(rotvec_to_matrix([0.0, 0.01 * i, 0.0]), [0.005 * i, 0.0, 0.0])
+    save_camera_kalibr(root / "camchain.yaml", cam)
+    save_pose_csv(root / "poses.csv", poses)
+    project = new_project(images, root / "camchain.yaml", root / "poses.csv", name="bench")
+    for k, model in enumerate(("umichhandle", "soihandle", "whoihandle")):
+        project.add_instance(model, make_T(rotvec_to_matrix([0.3 * k, 0.5, 0.0]), [-0.25 + 0.25 * k, 0.05, 0.7]))
+    path = root / "bench.vispose.json"
+    save_project(project, path)
+    return path
+
+
+def _fps(times: list[float]) -> float:
+    return 1.0 / float(np.median(times)) if times else 0.0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=12)
+    ap.add_argument("--play-seconds", type=float, default=3.0)
+    ap.add_argument("--idle-frames", type=int, default=40)
+    args = ap.parse_args(argv)
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from vispose.gui.app import AnnotatorApp
+    from vispose.gui.panels.viewport_panel import frame_scale
+    from vispose.gui.session import open_session
+    from vispose.render import RenderObject
+
+    tmp = Path(tempfile.mkdtemp(prefix="gui_bench_"))
+    try:
+        path = make_data(tmp, args.frames)
+        with display():
+            session = open_session(path, autosave_delay=600.0)
+            app = AnnotatorApp(session, size=WINDOW)
+            app.open()
+            try:
+                session.prefetcher.wait_for(0)
+                for _ in range(6):
+                    app.render_frame()
+                # idle
+                idle = []
+                for _ in range(args.idle_frames):
+                    t0 = time.perf_counter()
+                    app.render_frame()
+                    idle.append(time.perf_counter() - t0)
+                # editing: the selection moves every frame
+                edit = []
+                for k in range(15):
+                    t0 = time.perf_counter()
+                    app.nudge_translate(0, 1 if k % 2 else -1, fine=True)
+                    app.render_frame()
+                    edit.append(time.perf_counter() - t0)
+                # frame switch, paused: prefetched (warm) and not yet decoded (cold)
+                warm, cold = [], []
+                scale = frame_scale(app)
+
+                def shown(i: int) -> bool:
+                    """Frame i on screen with its models, from the full-resolution decode."""
+                    key = app.scene.composite.key
+                    full = session.prefetcher.get(i, 1.0)
+                    return key is not None and key[1][0] == i and full is not None and full.shape[1] == FRAME[0]
+
+                for i in range(1, min(args.frames, 7)):
+                    session.prefetcher.wait_for(i)  # what the paused viewport prefetches:
+                    session.prefetcher.wait_for(i, scale)  # the frame and its display copy
+                    t0 = time.perf_counter()
+                    app.goto(i)
+                    app.render_frame()
+                    assert shown(i)
+                    warm.append(time.perf_counter() - t0)
+                    for _ in range(2):
+                        app.render_frame()
+                far = [i for i in range(args.frames - 1, 6, -2)][:3]
+                for i in far:
+                    t0 = time.perf_counter()
+                    app.goto(i)
+                    while not shown(i) and time.perf_counter() - t0 < 10.0:
+                        app.render_frame()
+                    cold.append(time.perf_counter() - t0)
+                # playback at 10 fps
+                app.goto(0)
+                app.state.playback.fps = 10.0
+                app.play(session.clock())
+                shown: list[float] = []
+                last = app.state.frame
+                t_end = time.perf_counter() + args.play_seconds
+                while time.perf_counter() < t_end:
+                    app.render_frame()
+                    key = app.scene.composite.key
+                    if key is not None and key[1][0] == app.state.frame and app.state.frame != last:
+                        shown.append(time.perf_counter())
+                        last = app.state.frame
+                app.pause()
+                intervals = np.diff(shown) if len(shown) > 1 else np.array([np.inf])
+                # baseline: upload the full frame and render the models at full resolution every frame
+                scene = app.scene
+                cam = session.camera
+                image = session.prefetcher.wait_for(0)
+                objs = [
+                    RenderObject(scene.handle(i.model), i.world_T_obj, i.id, (0.2, 0.9, 0.2), 0.8, "outline")
+                    for i in session.project.sorted_instances()
+                ]
+                full_tex = scene.ctx.texture(FRAME, 3, alignment=1)
+                out_tex = scene.ctx.texture(FRAME, 4)
+                fbo = scene.ctx.framebuffer([out_tex])
+                base = []
+                for _ in range(5):
+                    t0 = time.perf_counter()
+                    full_tex.write(image.tobytes(), alignment=1)
+                    scene.renderer.set_camera(cam)
+                    scene.renderer.draw_to_framebuffer(fbo, session.world_T_cam(0), objs, full_tex, (0, 0, *FRAME))
+                    scene.composite.key = None  # the loop's own composite is redone too
+                    app.render_frame()
+                    base.append(time.perf_counter() - t0)
+                fbo.release()
+                out_tex.release()
+                full_tex.release()
+                result = {
+                    "bench": "gui",
+                    "window": f"{WINDOW[0]}x{WINDOW[1]}",
+                    "frame": f"{FRAME[0]}x{FRAME[1]}",
+                    "models": 3,
+                    "renderer": scene.ctx.info.get("GL_RENDERER", ""),
+                    "idle_fps": round(_fps(idle), 1),
+                    "idle_frame_ms": round(1000 * float(np.median(idle)), 1),
+                    "edit_fps": round(_fps(edit), 1),
+                    "switch_ms": round(1000 * float(np.median(warm)), 1),
+                    "switch_max_ms": round(1000 * float(np.max(warm)), 1),
+                    "switch_cold_ms": round(1000 * float(np.median(cold)), 1) if cold else None,
+                    "play_fps": round(len(shown) / args.play_seconds, 2),
+                    "play_interval_p95_ms": round(1000 * float(np.percentile(intervals, 95)), 1),
+                    "baseline_fps": round(_fps(base), 2),
+                    "idle_speedup": round(_fps(idle) / max(_fps(base), 1e-9), 1),
+                    "targets_met": bool(
+                        _fps(idle) >= 30 and np.median(warm) <= 0.100 and len(shown) / args.play_seconds >= 9.0
+                    ),
+                    "cpus": os.cpu_count(),
+                    "load_avg_1m": round(os.getloadavg()[0], 2),  # other work sharing the CPUs
+                }
+            finally:
+                app.close()
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

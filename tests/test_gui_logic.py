@@ -1,0 +1,336 @@
+"""Annotator logic without GL: undo/redo, autosave and recovery, timeline, picking, viewport, keys."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+from gui_fixtures import make_sequence
+
+from vispose.gui import autosave, commands, picking, shortcuts, timeline, viewport
+from vispose.gui.state import Enhancement, GuiState
+from vispose.project import AnnotationProject, load_project, save_project
+from vispose.transforms import make_T, rotvec_to_matrix
+
+
+@pytest.fixture(scope="module")
+def seq(tmp_path_factory):
+    return make_sequence(tmp_path_factory.mktemp("guiseq"), n_frames=4, size=(96, 80))
+
+
+@pytest.fixture
+def project(seq) -> AnnotationProject:
+    return load_project(seq.project)
+
+
+def _T(x: float, angle: float = 0.0) -> np.ndarray:
+    return make_T(rotvec_to_matrix([0.0, angle, 0.0]), [x, 0.0, 0.5])
+
+
+# ------------------------------------------------------------------------------- commands
+
+
+def test_undo_redo_every_edit_kind(project):
+    stack = commands.CommandStack(project)
+    iid = project.sorted_instances()[0].id
+    before = project.to_dict()
+    T0 = np.array(project.instance(iid).world_T_obj)
+    stack.push(commands.SetPose(iid, T0, _T(0.1)))
+    add = stack.push(commands.AddInstance("soihandle", _T(0.2), name="second"))
+    new_id = add.instance_id
+    stack.push(commands.Rename(new_id, "second", "renamed"))
+    stack.push(commands.SetCategory(new_id, "soihandle", "whoihandle"))
+    stack.push(commands.SetObjectExcluded("000001.png", new_id, True))
+    stack.push(commands.SetFrameExcluded("000002.png", True))
+    stack.push(commands.DeleteInstance(new_id))
+    assert new_id not in project.instances
+    assert np.allclose(project.instance(iid).world_T_obj, _T(0.1))
+    assert project.is_frame_excluded("000002.png")
+    after = project.to_dict()
+    for _ in range(7):
+        assert stack.undo() is not None
+    assert stack.undo() is None
+    now = project.to_dict()
+    for key in ("objects", "excluded_frames", "excluded_objects"):
+        if key in before:
+            assert now[key] == before[key], key
+    assert np.allclose(project.instance(iid).world_T_obj, T0)
+    for _ in range(7):
+        stack.redo()
+    assert project.to_dict().get("objects") == after.get("objects")
+    assert project.to_dict().get("excluded_frames") == after.get("excluded_frames")
+
+
+def test_delete_undo_restores_per_frame_exclusions(project):
+    stack = commands.CommandStack(project)
+    iid = project.sorted_instances()[0].id
+    stack.push(commands.SetObjectExcluded("000003.png", iid, True))
+    stack.push(commands.DeleteInstance(iid))
+    assert not project.is_object_excluded("000003.png", iid)
+    stack.undo()
+    assert project.is_object_excluded("000003.png", iid)
+
+
+def test_gesture_merges_into_one_undo_step_and_dirty_tracks_saves(project):
+    stack = commands.CommandStack(project)
+    iid = project.sorted_instances()[0].id
+    T0 = np.array(project.instance(iid).world_T_obj)
+    assert not stack.dirty
+    token = object()
+    for k in range(5):
+        stack.push(commands.SetPose(iid, T0, _T(0.01 * (k + 1)), gesture=token))
+    assert len(stack) == 1 and stack.dirty
+    stack.mark_saved()
+    assert not stack.dirty
+    stack.push(commands.SetPose(iid, _T(0.05), _T(0.3), gesture=token))  # never merges into the saved step
+    assert len(stack) == 2 and stack.dirty
+    stack.undo()
+    assert not stack.dirty  # back at the saved state
+    stack.undo()
+    assert stack.dirty
+    assert np.allclose(project.instance(iid).world_T_obj, T0)
+
+
+def test_listeners_called_and_redo_cleared(project):
+    stack = commands.CommandStack(project)
+    calls = []
+    stack.listeners.append(lambda s: calls.append(s.state))
+    iid = project.sorted_instances()[0].id
+    T0 = np.array(project.instance(iid).world_T_obj)
+    stack.push(commands.SetPose(iid, T0, _T(0.1)))
+    stack.undo()
+    assert stack.can_redo
+    stack.push(commands.SetPose(iid, T0, _T(0.2)))
+    assert not stack.can_redo
+    assert len(calls) == 3
+
+
+# ------------------------------------------------------------------------------- autosave
+
+
+def test_autosave_writes_within_delay_and_recovers(seq, project, tmp_path):
+    path = tmp_path / "p.vispose.json"
+    save_project(project, path)
+    saver = autosave.Autosaver(path, delay=2.0)
+    iid = project.sorted_instances()[0].id
+    project.set_world_T_obj(iid, _T(0.123))
+    saver.edited(100.0)
+    assert not saver.tick(101.0, project)
+    saver.edited(101.5)  # later edits do not postpone the write
+    assert saver.tick(102.0, project)
+    rec = autosave.find_recovery(path)
+    assert rec is not None and rec.newer_than_project
+    assert "autosaved" in rec.describe()
+    restored = autosave.load_recovery(path)
+    assert np.allclose(restored.instance(iid).world_T_obj, _T(0.123))
+    # the real project file is untouched by autosave
+    assert np.allclose(load_project(path).instance(iid).world_T_obj, project.instance(iid).world_T_obj) is False
+    saver.saved()
+    assert autosave.find_recovery(path) is None
+
+
+def test_autosave_is_atomic_and_keeps_trying_on_error(project, tmp_path, monkeypatch):
+    path = tmp_path / "q.vispose.json"
+    saver = autosave.Autosaver(path, delay=0.0)
+    saver.edited(0.0)
+
+    def boom(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(autosave, "save_json", boom)
+    assert not saver.tick(1.0, project)
+    assert saver.last_error and "No space" in saver.last_error and saver.pending
+    assert not autosave.recovery_path(path).exists()
+    monkeypatch.undo()
+    assert saver.tick(5.0, project)
+    assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []
+
+
+# ------------------------------------------------------------------------------- timeline
+
+
+def test_playback_clock_drops_instead_of_bursting():
+    clock = timeline.PlaybackClock(fps=10.0)
+    clock.start(0.0)
+    assert not clock.due(0.05)
+    assert clock.due(0.1)
+    assert not clock.due(0.15)
+    assert clock.due(1.0)  # a long stall: one step, then re-anchored
+    assert not clock.due(1.05)
+    assert clock.due(1.1)
+
+
+def test_step_flagged_spread_and_contact_sheet():
+    assert timeline.step_frame(3, 1, 5) == 4
+    assert timeline.step_frame(4, 1, 5) == 4
+    assert timeline.step_frame(4, 1, 5, loop=True) == 0
+    assert timeline.step_frame(0, -10, 5) == 0
+    flags = [False, True, False, False, True]
+    assert timeline.next_flagged(flags, 1, 1) == 4
+    assert timeline.next_flagged(flags, 4, 1) == 1
+    assert timeline.next_flagged(flags, 1, -1) == 4
+    assert timeline.next_flagged([False] * 3, 0) is None
+    assert timeline.spread_frames(range(100), 5) == [0, 25, 50, 74, 99]
+    assert timeline.spread_frames([3, 7], 5) == [3, 7]
+    sheet = timeline.contact_sheet_frames(list(range(0, 50)), 4, pinned=[10])
+    assert 10 in sheet and len(sheet) == 4 and sheet == sorted(sheet)
+    assert timeline.contact_sheet_frames(list(range(50)), 4, pinned=[1, 2], auto=False) == [1, 2]
+    assert timeline.suggested_outliers([0.5, 3.0, None, float("nan")], [False, False, True, False]) == [
+        False,
+        True,
+        True,
+        False,
+    ]
+
+
+def test_prefetcher_decodes_ahead_in_a_thread_and_reduces():
+    main = threading.get_ident()
+    threads = set()
+
+    def decode(i):
+        threads.add(threading.get_ident())
+        if i == 7:
+            raise ValueError("corrupt frame")
+        time.sleep(0.01)
+        return np.full((40, 60, 3), i, np.uint8)
+
+    pf = timeline.FramePrefetcher(decode, capacity=8)
+    try:
+        assert pf.request(0) is None
+        img = pf.wait_for(0)
+        assert img is not None and img.shape == (40, 60, 3)
+        pf.prefetch([1, 2, 3], scale=0.5)
+        deadline = time.time() + 5
+        while pf.get(3, 0.5) is None and time.time() < deadline:
+            time.sleep(0.01)
+        small = pf.get(3, 0.5)
+        assert small is not None and small.shape == (20, 30, 3) and small[0, 0, 0] == 3
+        assert pf.get(0, 0.5) is img  # a full frame serves reduced requests
+        assert pf.best(3) is small and pf.best(99) is None
+        assert pf.request(11, 1.0, low=True) is None and pf.request(12, 1.0) is None
+        assert pf.wait_for(11) is not None and pf.wait_for(12) is not None
+        assert pf.wait_for(7, timeout=2) is None and "corrupt" in (pf.error(7) or "")
+        assert main not in threads
+        for i in range(20):
+            pf.wait_for(i + 20)
+        assert pf.get(0) is None  # LRU evicted
+    finally:
+        pf.close()
+
+
+# ------------------------------------------------------------------------------- picking / viewport
+
+
+def test_pick_direct_near_and_scaled_buffers():
+    ids = np.zeros((20, 30), np.int32)
+    ids[5:8, 10:12] = 3
+    ids[15, 25] = 2
+    assert picking.pick_id(ids, (10, 5)) == 3
+    assert picking.pick_id(ids, (14, 6), radius=4) == 3
+    assert picking.pick_id(ids, (14, 6), radius=1) == 0
+    assert picking.pick_id(ids, (-1, 6)) == 0
+    # a half-resolution id buffer of a 60x40 image
+    assert picking.pick_at(ids, (21.0, 11.0), (60, 40), radius=0) == 3
+    assert picking.ids_near(ids, (12, 8), radius=20)[0] == 3
+    assert set(picking.ids_near(ids, (20, 12), radius=20)) == {2, 3}
+    assert picking.cycle_pick([3, 2], 3) == 2 and picking.cycle_pick([3, 2], None) == 3
+
+
+def test_view_transform_round_trip_zoom_about_and_pan():
+    vt = viewport.ViewTransform((2448, 2048), (1000.0, 800.0), 0.5, (1223.5, 1023.5))
+    uv = np.array([[100.0, 200.0], [2000.0, 1500.0]])
+    assert np.allclose(vt.screen_to_image(vt.image_to_screen(uv)), uv)
+    z, c = viewport.zoom_about(vt, (300.0, 250.0), 4.0)
+    vt2 = viewport.ViewTransform(vt.image_size, vt.view_size, z, c)
+    assert np.allclose(vt2.screen_to_image([(300.0, 250.0)]), vt.screen_to_image([(300.0, 250.0)]))
+    zoom, centre = viewport.fit_zoom((2448, 2048), (1000.0, 800.0))
+    fit = viewport.ViewTransform((2448, 2048), (1000.0, 800.0), zoom, centre)
+    x0, y0, x1, y1 = fit.image_rect_on_screen()
+    assert x0 >= -1e-6 and y0 >= -1e-6 and x1 <= 1000 + 1e-6 and y1 <= 800 + 1e-6
+    assert max(x1 - x0 - 1000, y1 - y0 - 800) > -1e-6
+    c2 = viewport.pan_by(vt, (50.0, -20.0))
+    assert np.allclose(c2, (1223.5 - 100.0, 1023.5 + 40.0))
+    t = vt.texture_uv((-0.5, -0.5, 2447.5, 2047.5))
+    assert np.allclose(t, (0, 0, 1, 1))
+
+
+def test_enhancement_is_display_only():
+    rng = np.random.default_rng(1)
+    img = (rng.random((64, 80, 3)) * 60 + 50).astype(np.uint8)
+    keep = img.copy()
+    for mode in ("stretch", "clahe"):
+        out = viewport.enhance(img, Enhancement(mode=mode, gamma=1.5))
+        assert out.shape == img.shape and out.dtype == np.uint8
+        assert out.std() > img.std()
+    assert viewport.enhance(img, Enhancement()) is img
+    assert np.array_equal(img, keep)
+
+
+def test_shortcuts_unique_and_matching():
+    assert shortcuts.check_unique() == []
+    sc, fine = shortcuts.match("d", frozenset())
+    assert sc.action == "nudge_translate" and not fine
+    sc, fine = shortcuts.match("d", frozenset({"shift"}))
+    assert sc.action == "nudge_translate" and fine
+    assert shortcuts.match("z", frozenset({"ctrl"}))[0].action == "undo"
+    assert shortcuts.match("z", frozenset({"ctrl", "shift"}))[0].action == "redo"
+    assert shortcuts.match("z", frozenset()) is None
+
+
+def test_gui_state_display_defaults_and_frame_cycle():
+    st = GuiState()
+    assert st.display_of(3).mode == "outline"
+    k = st.display_key()
+    st.display_of(3).alpha = 0.3
+    assert st.display_key() != k
+    assert [st.edit.cycle_frame() for _ in range(3)] == ["object", "world", "camera"]
+    st.edit.fine = True
+    assert st.edit.translation_step == st.edit.fine_translation
+
+
+def test_recovery_path_beside_project(tmp_path):
+    p = tmp_path / "a.vispose.json"
+    assert autosave.recovery_path(p) == tmp_path / "a.vispose.json.autosave"
+    assert autosave.find_recovery(p) is None
+    autosave.discard_recovery(p)  # absent: no error
+    assert not os.path.exists(autosave.recovery_path(p))
+
+
+# ------------------------------------------------------------------------------- tag overlay
+
+
+def test_tag_overlay_reprojects_the_mapped_corners(seq, tmp_path):
+    import yaml
+
+    from vispose.gui.tag_overlay import load_tag_overlay, parse_tag_corners
+    from vispose.tagslam.outputs import tag_map_document
+    from vispose.tagslam.tag_model import tag_corners_tag
+
+    cam, T_cam = seq.camera, seq.world_T_cam[1]
+    world_T_tag = make_T(rotvec_to_matrix([0.0, 0.2, 0.0]), [0.02, 0.01, 0.05])
+    corners_world = tag_corners_tag(0.05) @ world_T_tag[:3, :3].T + world_T_tag[:3, 3]
+    cam_T_world = np.linalg.inv(T_cam)
+    uv = cam.project(corners_world @ cam_T_world[:3, :3].T + cam_T_world[:3, 3])
+    lines = ["# time_stamp tagid cameraid corner u v"]
+    for k in range(4):
+        lines.append(f"1 7 0 {k} {uv[k, 0] + (2.0 if k == 0 else 0.0):.4f} {uv[k, 1]:.4f}")
+    (tmp_path / "tag_corners.txt").write_text("\n".join(lines) + "\n")
+    doc = tag_map_document({7: world_T_tag}, {7: 0.05}, {})
+    (tmp_path / "poses.yaml").write_text(yaml.safe_dump(doc))
+    overlay = load_tag_overlay(tmp_path / "camera_poses.csv")
+    assert overlay is not None
+    (obs,) = overlay.observations(1, T_cam, cam)
+    assert obs.tag_id == 7 and np.all(obs.valid)
+    assert np.allclose(obs.projected_uv[1:], obs.detected_uv[1:], atol=1e-3)
+    assert np.isclose(obs.rms_px(), 1.0, atol=1e-3)  # one corner 2 px off: sqrt(4 / 4)
+    assert overlay.observations(0, T_cam, cam) == []
+    assert overlay.observations(1, None, cam)[0].projected_uv is None
+    assert load_tag_overlay(tmp_path / "elsewhere" / "camera_poses.csv") is None
+    (tmp_path / "bad.txt").write_text("1 7 0 9 1.0 2.0\n")
+    from vispose.errors import VisposeError
+
+    with pytest.raises(VisposeError, match=r"bad\.txt:1"):
+        parse_tag_corners(tmp_path / "bad.txt")

@@ -1,0 +1,345 @@
+"""The annotator's window: glfw + moderngl + imgui-bundle (docking), and its main loop.
+
+:class:`AnnotatorApp` is :class:`vispose.gui.actions.Actions` plus a window: every action is a
+method (scripts and tests call them), the panels (:mod:`vispose.gui.panels`) are functions of
+the app's state, and the renderer only reads that state. ``run()`` is the interactive loop;
+``render_frame()`` draws one frame (tests and the benchmark drive it), ``screenshot()`` reads
+the window back with ``glReadPixels``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vispose.errors import VisposeError
+from vispose.gui.actions import Actions
+from vispose.gui.session import Session
+from vispose.gui.shortcuts import SHORTCUTS
+from vispose.gui.state import GuiState
+
+#: The renderer tessellates on the GPU: the window needs an OpenGL 4.1 core context.
+GL_VERSION = (4, 1)
+
+
+def _imgui_key(name: str) -> Any:
+    from imgui_bundle import imgui
+
+    attr = f"_{name}" if name.isdigit() else name
+    return getattr(imgui.Key, attr)
+
+
+class AnnotatorApp(Actions):
+    """The desktop annotator over one :class:`Session` (see the module docstring)."""
+
+    def __init__(
+        self,
+        session: Session,
+        state: GuiState | None = None,
+        *,
+        size: tuple[int, int] = (1600, 1000),
+        title: str = "VisPose annotator",
+        ini_path: str | Path | None = None,
+        vsync: bool = False,
+    ) -> None:
+        super().__init__(session, state)
+        self.size = size
+        self.title = title
+        self.ini_path = None if ini_path is None else str(ini_path)
+        self.vsync = vsync
+        self.window: Any = None
+        self.ctx: Any = None
+        self.impl: Any = None
+        self.scene: Any = None
+        self.frames_drawn = 0
+        self.view: Any = None  # the viewport's ViewTransform of the last frame
+        self.viewport_origin = (0.0, 0.0)  # screen position of the viewport's content region
+        self._layout_done = False
+        self._key_table = [(sc, _imgui_key(sc.key)) for sc in SHORTCUTS]
+        self.focus_lock: Any = None  # virtual camera frozen while the gizmo is in use
+        self.gizmo_op = "translate"
+        self.gizmo_local = False
+        self.export_path = str(session.path.with_name(session.path.name.replace(".vispose.json", "") + "_coco.json"))
+        self.last_frame_ms = 0.0
+        #: Screen rectangles (x0, y0, x1, y1) of named widgets of the last frame (tests click them).
+        self.widgets: dict[str, tuple[float, float, float, float]] = {}
+        self._export_thread: threading.Thread | None = None
+        self._capture = False
+        self._captured: NDArray[np.uint8] | None = None
+
+    # ------------------------------------------------------------------ window
+    def open(self) -> None:
+        """Create the window, the GL context, imgui and the scene."""
+        import glfw
+        import moderngl
+        from imgui_bundle import imgui
+
+        from vispose.gui.scene import Scene
+
+        if not glfw.init():
+            raise VisposeError("could not initialise GLFW (no display?)", hint="set DISPLAY, or run under Xvfb")
+        glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, GL_VERSION[0])
+        glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, GL_VERSION[1])
+        glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
+        glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, True)
+        self.window = glfw.create_window(int(self.size[0]), int(self.size[1]), self.title, None, None)
+        if not self.window:
+            glfw.terminate()
+            raise VisposeError(
+                f"could not open an OpenGL {GL_VERSION[0]}.{GL_VERSION[1]} window",
+                hint="install Mesa (libgl1-mesa-dri) or a GPU driver offering OpenGL 4.1",
+            )
+        glfw.make_context_current(self.window)
+        glfw.swap_interval(1 if self.vsync else 0)
+        self.ctx = moderngl.create_context()
+        imgui.create_context()
+        io = imgui.get_io()
+        io.config_flags |= imgui.ConfigFlags_.docking_enable
+        io.set_ini_filename(self.ini_path)
+        self.impl = _backend(self.window)
+        glfw.set_window_close_callback(self.window, lambda _w: self._on_close_button())
+        self.scene = Scene(self.ctx, self.session)
+
+    def _on_close_button(self) -> None:
+        import glfw
+
+        glfw.set_window_should_close(self.window, False)
+        self.request_quit()
+
+    def close(self) -> None:
+        """Release GL resources, destroy the window, stop the prefetch thread."""
+        import glfw
+        from imgui_bundle import imgui
+
+        if self.scene is not None:
+            self.scene.release()
+            self.scene = None
+        if self.impl is not None:
+            import OpenGL.GL as gl
+            from OpenGL.error import GLError
+
+            while gl.glGetError() != gl.GL_NO_ERROR:  # errors of earlier calls are not the backend's
+                pass
+            try:
+                self.impl.shutdown()
+            except GLError:
+                pass
+            imgui.destroy_context()
+            self.impl = None
+        if self.window is not None:
+            glfw.destroy_window(self.window)
+            glfw.terminate()
+            self.window = None
+        self.session.close()
+
+    # ------------------------------------------------------------------ loop
+    def run(self, max_frames: int | None = None) -> int:
+        """The interactive loop; returns when the user quits (after the unsaved-changes prompt)."""
+        import glfw
+
+        if self.window is None:
+            self.open()
+        try:
+            n = 0
+            while not self.state.should_close:
+                busy = self.state.playback.playing or self.state.drag is not None or self.session.autosaver.pending
+                if busy or self.frames_drawn < 3:
+                    glfw.poll_events()
+                else:
+                    glfw.wait_events_timeout(0.05)  # idle: do not spin the CPU
+                self.render_frame(poll=False)
+                n += 1
+                if max_frames is not None and n >= max_frames:
+                    break
+        finally:
+            self.session.tick(force=True)
+        return 0
+
+    def render_frame(self, *, poll: bool = True) -> None:
+        """Process input and draw one frame (the panels, the viewport, the prompts)."""
+        import glfw
+        from imgui_bundle import imgui, imguizmo
+
+        from vispose.gui import panels
+
+        t0 = time.perf_counter()
+        if poll:
+            glfw.poll_events()
+        now = self.session.clock()
+        self.advance_playback(now)
+        self.session.tick()
+        if self._export_thread is not None and not self._export_thread.is_alive():
+            self._export_done()
+        self.impl.process_inputs()
+        imgui.new_frame()
+        imguizmo.im_guizmo.begin_frame()
+        if self.scene is not None:
+            self.scene.busy = False
+        panels.draw_all(self)
+        if not imgui.get_io().want_text_input and self.state.prompt is None:  # a prompt waits for its answer
+            self._dispatch_keys()
+        imgui.render()
+        io = imgui.get_io()
+        fb = (
+            int(io.display_size.x * io.display_framebuffer_scale.x),
+            int(io.display_size.y * io.display_framebuffer_scale.y),
+        )
+        self.ctx.screen.use()
+        self.ctx.viewport = (0, 0, *fb)
+        self.ctx.clear(0.08, 0.08, 0.09)
+        self.impl.render(imgui.get_draw_data())
+        if self._capture:
+            self._capture = False
+            self._read_back()
+        glfw.swap_buffers(self.window)
+        self.frames_drawn += 1
+        self.last_frame_ms = (time.perf_counter() - t0) * 1000
+
+    def _dispatch_keys(self) -> None:
+        from imgui_bundle import imgui
+
+        io = imgui.get_io()
+        mods = frozenset(m for m, on in (("ctrl", io.key_ctrl), ("shift", io.key_shift), ("alt", io.key_alt)) if on)
+        for sc, key in self._key_table:
+            if not imgui.is_key_pressed(key, sc.repeat):
+                continue
+            if sc.mods == mods:
+                self.call(sc.action, *sc.args)
+                return
+            if sc.fine_with_shift and mods == sc.mods | {"shift"}:
+                self.call(sc.action, *sc.args, fine=True)
+                return
+
+    def call(self, action: str, *args: Any, **kwargs: Any) -> Any:
+        """Run an action by name (what a key binding does); errors go to the status line."""
+        fn = getattr(self, action)
+        try:
+            return fn(*args, **kwargs)
+        except VisposeError as exc:
+            self.say(str(exc))
+            return None
+
+    # ------------------------------------------------------------------ export
+    def export(self, out_path: str | Path, *, wait: bool = True, **options: Any) -> Path:
+        """The COCO export of ``vispose export``, run in a worker thread (it renders with its own
+        headless context, so the window's context stays current here). ``wait=False`` returns at
+        once; the status line reports the result."""
+        from vispose.export import export_coco
+
+        snapshot = self.project.copy()
+        out = Path(out_path)
+        self._export_result: dict[str, Any] = {}
+
+        def work() -> None:
+            try:
+                self._export_result["summary"] = export_coco(snapshot, out, **options)
+            except Exception as exc:  # reported on the status line / re-raised when waiting
+                self._export_result["error"] = exc
+
+        self._export_thread = threading.Thread(target=work, name="vispose-export", daemon=True)
+        self._export_thread.start()
+        self.say(f"exporting {out.name} ...")
+        if wait:
+            self._export_thread.join()
+            self._export_done()
+            err = self._export_result.get("error")
+            if err is not None:
+                raise err
+        return out
+
+    def _export_done(self) -> None:
+        err = self._export_result.get("error")
+        if err is not None:
+            self.say(f"export failed: {err}")
+        else:
+            summary = self._export_result.get("summary")
+            self.say(
+                f"exported {getattr(summary, 'annotations', 0)} annotations of {getattr(summary, 'frames', 0)} frames to {getattr(summary, 'out_path', '')}"
+            )
+        self._export_thread = None
+
+    # ------------------------------------------------------------------ actions needing the view
+    def zoom_pixel(self) -> None:
+        """One image pixel per screen pixel, about the mouse (or the viewport centre)."""
+        from imgui_bundle import imgui
+
+        from vispose.gui.viewport import zoom_about
+
+        if self.view is None:
+            return
+        mx, my = imgui.get_io().mouse_pos
+        x, y = mx - self.viewport_origin[0], my - self.viewport_origin[1]
+        w, h = self.view.view_size
+        if not (0 <= x < w and 0 <= y < h):
+            x, y = w / 2, h / 2
+        zoom, center = zoom_about(self.view, (x, y), 1.0 / self.view.zoom)
+        self.state.view.zoom, self.state.view.center_uv, self.state.view.fit = zoom, center, False
+
+    def select_at(self, screen_xy: tuple[float, float]) -> int:
+        """Select the object under a viewport position (id-buffer pick); returns its id or 0."""
+        T_cam = self.world_T_cam()
+        if self.scene is None or self.view is None or T_cam is None:
+            return 0
+        objs = self.scene.render_objects(self.state, self.frame_name())
+        picked = self.scene.pick(self.view, screen_xy, T_cam, objs)
+        if picked:
+            self.state.selected = picked
+            self.say(f"selected {self.project.instance(picked).name}")
+        return picked
+
+    def screenshot(self) -> NDArray[np.uint8]:
+        """Draw one frame and return it as an RGB ``(H, W, 3)`` uint8 image (row 0 at the top),
+        read with ``glReadPixels`` from the back buffer just before it is shown."""
+        self._capture = True
+        self.render_frame()
+        img, self._captured = self._captured, None
+        assert img is not None
+        return img
+
+    def _read_back(self) -> None:
+        import glfw
+        import OpenGL.GL as gl
+
+        w, h = glfw.get_framebuffer_size(self.window)
+        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, 0)
+        gl.glReadBuffer(gl.GL_BACK)
+        gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
+        data = gl.glReadPixels(0, 0, w, h, gl.GL_RGB, gl.GL_UNSIGNED_BYTE)
+        img = np.frombuffer(data, dtype=np.uint8).reshape(h, w, 3)
+        self._captured = np.ascontiguousarray(img[::-1])
+
+    def window_rect(self, title: str) -> tuple[float, float, float, float] | None:
+        """Screen rectangle ``(x0, y0, x1, y1)`` of a panel (``"Viewport"``, ``"Focus view"``, ...)
+        as of the last frame, or None when it is not shown."""
+        from imgui_bundle import imgui
+
+        win = imgui.internal.find_window_by_name(title)
+        if win is None or not win.was_active:
+            return None
+        return (float(win.pos.x), float(win.pos.y), float(win.pos.x + win.size.x), float(win.pos.y + win.size.y))
+
+    def image_to_window(self, uv: Any) -> NDArray[np.float64]:
+        """Window positions ``(N, 2)`` of image pixels (for tests and overlays)."""
+        if self.view is None:
+            raise VisposeError("the viewport has not been drawn yet")
+        return self.view.image_to_screen(uv) + np.asarray(self.viewport_origin)
+
+
+def _backend(window: Any) -> Any:
+    """imgui's glfw backend, taking mouse positions even when the window has no focus (a window
+    under Xvfb without a window manager never gets it)."""
+    from imgui_bundle.python_backends.glfw_backend import GlfwRenderer
+
+    class FocusFreeGlfwRenderer(GlfwRenderer):  # type: ignore[misc]
+        def mouse_callback(self, window: Any, x: float, y: float) -> None:
+            self.io.add_mouse_pos_event(x, y)
+
+    return FocusFreeGlfwRenderer(window)
+
+
+__all__ = ["GL_VERSION", "AnnotatorApp"]

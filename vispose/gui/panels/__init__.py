@@ -1,0 +1,110 @@
+"""The annotator's panels: one function per panel, each a function of the app's state.
+
+:func:`draw_all` lays out the dock space (first frame: the default layout), the menu bar, the
+status bar, every open panel and the modal prompts. Panels read ``app.state``,
+``app.session`` and ``app.scene`` and act only through ``app``'s action methods.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from imgui_bundle import imgui
+
+from vispose.gui.focus_view import draw_focus_panel
+from vispose.gui.panels.contact_sheet import draw_contact_sheet
+from vispose.gui.panels.help import draw_help
+from vispose.gui.panels.menu import draw_menu, draw_prompts, draw_status_bar
+from vispose.gui.panels.objects import draw_objects
+from vispose.gui.panels.pose import draw_pose
+from vispose.gui.panels.review import draw_review
+from vispose.gui.panels.timeline_panel import draw_timeline
+from vispose.gui.panels.viewport_panel import draw_viewport
+
+STATUS_HEIGHT = 26.0
+DOCK_NAME = "MainDock"
+
+PANELS = (
+    ("focus", draw_focus_panel),
+    ("objects", draw_objects),
+    ("pose", draw_pose),
+    ("contact", draw_contact_sheet),
+    ("timeline", draw_timeline),
+    ("review", draw_review),
+    ("help", draw_help),
+)
+
+
+def _split(node: Any, direction: Any, ratio: float) -> tuple[Any, Any]:
+    """(node at ``direction``, the rest) of a dock split (the binding returns (ret, at_dir, opposite))."""
+    out = imgui.internal.dock_builder_split_node_py(node, direction, ratio)
+    return out[-2], out[-1]
+
+
+def _default_layout(dock_id: Any, size: tuple[float, float]) -> None:
+    """Viewport in the middle; focus view, objects and pose on the right; timeline, contact
+    sheet and review below."""
+    internal = imgui.internal
+    internal.dock_builder_remove_node(dock_id)
+    internal.dock_builder_add_node(dock_id, imgui.internal.DockNodeFlagsPrivate_.dock_space)
+    internal.dock_builder_set_node_size(dock_id, size)
+    right, main = _split(dock_id, imgui.Dir.right, 0.30)
+    bottom, main = _split(main, imgui.Dir.down, 0.26)
+    right_top, right_bottom = _split(right, imgui.Dir.up, 0.45)
+    internal.dock_builder_dock_window("Viewport", main)
+    internal.dock_builder_dock_window("Focus view", right_top)
+    internal.dock_builder_dock_window("Objects", right_bottom)
+    internal.dock_builder_dock_window("Pose", right_bottom)
+    internal.dock_builder_dock_window("Help", right_bottom)
+    internal.dock_builder_dock_window("Timeline", bottom)
+    internal.dock_builder_dock_window("Contact sheet", bottom)
+    internal.dock_builder_dock_window("Review", bottom)
+    internal.dock_builder_finish(dock_id)
+
+
+def draw_all(app: Any) -> None:
+    """Everything of one frame (see the module docstring)."""
+    vp = imgui.get_main_viewport()
+    menu_h = draw_menu(app)
+    host_pos = (vp.pos.x, vp.pos.y + menu_h)
+    host_size = (vp.size.x, max(vp.size.y - menu_h - STATUS_HEIGHT, 50.0))
+    imgui.set_next_window_pos(host_pos)
+    imgui.set_next_window_size(host_size)
+    flags = (
+        imgui.WindowFlags_.no_title_bar
+        | imgui.WindowFlags_.no_resize
+        | imgui.WindowFlags_.no_move
+        | imgui.WindowFlags_.no_collapse
+        | imgui.WindowFlags_.no_docking
+        | imgui.WindowFlags_.no_bring_to_front_on_focus
+        | imgui.WindowFlags_.no_nav_focus
+        | imgui.WindowFlags_.no_background
+    )
+    imgui.push_style_var(imgui.StyleVar_.window_padding, (0.0, 0.0))
+    imgui.push_style_var(imgui.StyleVar_.window_border_size, 0.0)
+    imgui.begin("##dockhost", None, flags)
+    imgui.pop_style_var(2)
+    dock_id = imgui.get_id(DOCK_NAME)
+    if not app._layout_done:
+        if app.ini_path is None or imgui.internal.dock_builder_get_node(dock_id) is None:
+            _default_layout(dock_id, host_size)
+        app._layout_done = True
+    imgui.dock_space(dock_id, (0.0, 0.0))
+    imgui.end()
+    app.widgets.clear()
+    draw_viewport(app)
+    # one panel brought to the front per frame, once the default layout has docked every window
+    pending = app.state.raise_panels
+    raising = pending[0] if pending and app.frames_drawn >= 2 else None
+    for name, fn in PANELS:
+        if app.state.panels.get(name, False):
+            if name == raising:
+                imgui.set_next_window_focus()
+            fn(app)
+    if raising is not None:
+        pending.pop(0)
+    draw_status_bar(app, (vp.pos.x, vp.pos.y + vp.size.y - STATUS_HEIGHT), (vp.size.x, STATUS_HEIGHT))
+    draw_prompts(app)
+
+
+__all__ = ["PANELS", "draw_all"]

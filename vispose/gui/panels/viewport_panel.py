@@ -1,0 +1,217 @@
+"""The main viewport: the raw fisheye frame, the models drawn through the lens, mouse editing."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from imgui_bundle import imgui
+
+from vispose.gui.scene import display_scale, plan_crop
+from vispose.gui.state import DragState, object_color
+from vispose.gui.viewport import ViewTransform, fit_zoom, pan_by, zoom_about
+
+WHEEL_ZOOM = 1.15
+
+
+def _col(bgr: tuple[float, float, float], a: float = 1.0) -> int:
+    b, g, r = bgr
+    return imgui.color_convert_float4_to_u32(imgui.ImVec4(r, g, b, a))
+
+
+def frame_scale(app: Any) -> float:
+    """Resolution the viewport decodes the current frame at: what the zoom needs
+    (:func:`display_scale`), and at most half resolution while playing."""
+    s = display_scale(app.state.view.zoom)
+    return min(s, 0.5) if app.state.playback.playing else s
+
+
+def _prefetch(app: Any, scale: float) -> None:
+    st, sess = app.state, app.session
+    n = sess.n_frames
+    if st.playback.playing:
+        ahead = max(2, int(st.playback.fps))
+        sess.prefetcher.prefetch([(st.frame + k) % n for k in range(1, ahead + 1)], scale)
+    else:  # neighbours at full resolution, and at the viewport's (resized from it, not decoded)
+        near = [i for i in (st.frame + 1, st.frame - 1, st.frame + 2) if 0 <= i < n]
+        sess.prefetcher.prefetch(near, (1.0, scale) if scale < 1.0 else 1.0)
+
+
+def draw_viewport(app: Any) -> None:
+    st, sess, scene = app.state, app.session, app.scene
+    imgui.push_style_var(imgui.StyleVar_.window_padding, (0.0, 0.0))
+    flags = imgui.WindowFlags_.no_scrollbar | imgui.WindowFlags_.no_scroll_with_mouse
+    imgui.begin("Viewport", None, flags)
+    imgui.pop_style_var()
+    pos = imgui.get_cursor_screen_pos()
+    avail = imgui.get_content_region_avail()
+    w, h = max(float(avail.x), 16.0), max(float(avail.y), 16.0)
+    cam = sess.camera
+    size = (cam.width, cam.height)
+    if st.view.fit:
+        st.view.zoom, st.view.center_uv = fit_zoom(size, (w, h))
+    view = ViewTransform(size, (w, h), st.view.zoom, st.view.center_uv)
+    app.view, app.viewport_origin = view, (float(pos.x), float(pos.y))
+
+    scale = frame_scale(app)
+    image = sess.prefetcher.request(st.frame, scale)
+    if not st.playback.playing:
+        sess.prefetcher.request(st.frame, 1.0)  # full resolution when paused (served first)
+    _prefetch(app, scale)
+    T_cam = sess.world_T_cam(st.frame)
+    enh_key = st.view.enhancement.key()
+    if image is not None:
+        frame_key = (st.frame, image.shape, enh_key)
+        disp = scene.enhanced(frame_key, image, st)
+        scene.update_underlay(frame_key, disp, max_width=int(max(64, round(cam.width * display_scale(st.view.zoom)))))
+        if T_cam is not None:
+            objs = scene.render_objects(st, sess.frame_name(st.frame))
+            state_key = (id(sess.project), sess.stack.state, st.display_key())
+            scene.update_composite(view, T_cam, objs, frame_key, disp, state_key)
+    dl = imgui.get_window_draw_list()
+    dl.push_clip_rect((pos.x, pos.y), (pos.x + w, pos.y + h), True)
+    ox, oy = float(pos.x), float(pos.y)
+    comp_key = scene.composite.key
+    comp_ok = (
+        T_cam is not None
+        and comp_key is not None
+        and comp_key[1][0] == st.frame
+        and scene.composite.texture is not None
+    )
+    covered = comp_ok and comp_key[0] == plan_crop(view, cam)  # the composite shows all of it
+    if (
+        not covered
+        and scene.underlay.texture is not None
+        and scene.underlay.key is not None
+        and scene.underlay.key[0][0] == st.frame
+    ):
+        x0, y0, x1, y1 = view.image_rect_on_screen()
+        dl.add_image(imgui.ImTextureRef(scene.underlay.glo), (ox + x0, oy + y0), (ox + x1, oy + y1))
+    if comp_ok:
+        u0, v0, u1, v1 = scene.composite.rect
+        a = view.image_to_screen([[u0, v0], [u1, v1]])
+        dl.add_image(
+            imgui.ImTextureRef(scene.composite.glo),
+            (ox + a[0, 0], oy + a[0, 1]),
+            (ox + a[1, 0], oy + a[1, 1]),
+            (0, 1),
+            (1, 0),
+        )
+    if image is None:
+        err = sess.prefetcher.error(st.frame)
+        dl.add_text((ox + 10, oy + 30), _col((0.3, 0.3, 1.0)), err or "decoding ...")
+    if T_cam is None:
+        dl.add_text((ox + 10, oy + 10), _col((0.2, 0.4, 1.0)), f"frame {sess.frame_name(st.frame)} has no camera pose")
+    if sess.project.is_frame_excluded(sess.frame_name(st.frame)):
+        reason = sess.project.frame_exclusion(sess.frame_name(st.frame))
+        dl.add_text((ox + 10, oy + h - 24), _col((0.2, 0.6, 1.0)), f"EXCLUDED ({reason})")
+    if st.view.show_boxes and T_cam is not None:
+        _draw_boxes(app, dl, view, T_cam, ox, oy)
+    if st.view.show_tags and sess.tags is not None:
+        _draw_tags(app, dl, view, T_cam, ox, oy)
+    dl.pop_clip_rect()
+    _interact(app, view, pos, w, h)
+    imgui.end()
+
+
+def _draw_boxes(app: Any, dl: Any, view: ViewTransform, T_cam: np.ndarray, ox: float, oy: float) -> None:
+    from vispose.transforms import invert_T
+
+    sess, st = app.session, app.state
+    cam_T_world = invert_T(T_cam)
+    for inst in sess.project.sorted_instances():
+        if not st.display_of(inst.id).visible:
+            continue
+        verts = app.box_vertices(inst.model)
+        T = cam_T_world @ inst.world_T_obj
+        pts = verts @ T[:3, :3].T + T[:3, 3]
+        uv, ok = sess.camera.project_valid(pts)
+        if not np.any(ok):
+            continue
+        uv = uv[ok]
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        a = view.image_to_screen([lo, hi])
+        col = _col(object_color(inst.id))
+        thickness = 2.0 if inst.id == st.selected else 1.0
+        dl.add_rect((ox + a[0, 0], oy + a[0, 1]), (ox + a[1, 0], oy + a[1, 1]), col, 0.0, thickness)
+        dl.add_text((ox + a[0, 0], oy + a[0, 1] - 16), col, inst.name)
+
+
+def _draw_tags(app: Any, dl: Any, view: ViewTransform, T_cam: Any, ox: float, oy: float) -> None:
+    """Detected corners (yellow rings), their reprojection (cyan dots) and the error between (red)."""
+    sess = app.session
+    yellow, cyan, red = _col((0.1, 0.9, 1.0)), _col((1.0, 0.9, 0.2)), _col((0.2, 0.2, 1.0))
+    for obs in sess.tags.observations(app.state.frame, T_cam, sess.camera):
+        det = view.image_to_screen(obs.detected_uv) + (ox, oy)
+        for k in range(4):
+            if np.all(np.isfinite(det[k])):
+                dl.add_circle((det[k, 0], det[k, 1]), 4.0, yellow, 0, 1.5)
+        if obs.projected_uv is not None and obs.valid is not None:
+            proj = view.image_to_screen(obs.projected_uv) + (ox, oy)
+            for k in range(4):
+                if obs.valid[k] and np.all(np.isfinite(det[k])):
+                    dl.add_line((det[k, 0], det[k, 1]), (proj[k, 0], proj[k, 1]), red, 1.5)
+                    dl.add_circle_filled((proj[k, 0], proj[k, 1]), 2.5, cyan)
+        rms = obs.rms_px()
+        label = f"tag {obs.tag_id}" + ("" if rms is None else f"  {rms:.1f} px")
+        if np.all(np.isfinite(det[0])):
+            dl.add_text((det[0, 0] + 6, det[0, 1] + 2), yellow, label)
+
+
+def _interact(app: Any, view: ViewTransform, pos: Any, w: float, h: float) -> None:
+    st = app.state
+    io = imgui.get_io()
+    imgui.set_cursor_screen_pos(pos)
+    buttons = (
+        imgui.ButtonFlags_.mouse_button_left
+        | imgui.ButtonFlags_.mouse_button_right
+        | imgui.ButtonFlags_.mouse_button_middle
+    )
+    imgui.invisible_button("##canvas", (w, h), buttons)
+    hovered = imgui.is_item_hovered()
+    mouse = (float(io.mouse_pos.x - pos.x), float(io.mouse_pos.y - pos.y))
+    if hovered and io.mouse_wheel != 0.0:
+        if io.key_shift:
+            app.call("wheel_object", float(io.mouse_wheel), bool(io.key_alt), gesture=("wheel", st.frame))
+        else:
+            st.view.zoom, st.view.center_uv = zoom_about(view, mouse, WHEEL_ZOOM ** float(io.mouse_wheel))
+            st.view.fit = False
+    if hovered and st.drag is None:
+        if imgui.is_mouse_clicked(imgui.MouseButton_.left):
+            _start_object_drag(app, mouse, io)
+        elif imgui.is_mouse_clicked(imgui.MouseButton_.right) or imgui.is_mouse_clicked(imgui.MouseButton_.middle):
+            st.drag = DragState("pan", mouse, start_center=st.view.center_uv)
+    drag = st.drag
+    if drag is None:
+        return
+    down = any(
+        imgui.is_mouse_down(b) for b in (imgui.MouseButton_.left, imgui.MouseButton_.right, imgui.MouseButton_.middle)
+    )
+    delta = np.array(mouse) - np.array(drag.start_screen)
+    if float(np.hypot(*delta)) > 1.0:
+        drag.moved = True
+    if drag.kind == "pan":
+        if drag.moved:
+            start = ViewTransform(view.image_size, view.view_size, view.zoom, drag.start_center)
+            st.view.center_uv = pan_by(start, (float(delta[0]), float(delta[1])))
+            st.view.fit = False
+    elif drag.moved and drag.start_world_T_obj is not None:
+        if drag.kind == "translate":
+            app.call("drag_object", "translate", drag.start_world_T_obj, delta / view.zoom, drag)
+        else:
+            app.call("drag_object", drag.kind, drag.start_world_T_obj, delta, drag)
+    if not down:
+        st.drag = None
+
+
+def _start_object_drag(app: Any, mouse: tuple[float, float], io: Any) -> None:
+    st = app.state
+    picked = app.select_at(mouse)
+    if io.key_ctrl:
+        target = st.selected
+        T = app.selected_pose() if target is not None else None
+        st.drag = DragState("roll" if io.key_shift else "rotate", mouse, T, target)
+    else:
+        target = picked if picked else None
+        T = app.selected_pose() if target is not None else None
+        st.drag = DragState("translate", mouse, T, target)

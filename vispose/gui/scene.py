@@ -1,0 +1,321 @@
+"""GL resources of the annotator window: frame textures, the model overlay, picking.
+
+The viewport is drawn in two layers:
+
+* the *underlay*: the current frame (display-enhanced, at reduced resolution while playing or
+  zoomed out) as a texture that imgui draws at the zoom/pan transform, so panning and zooming
+  are instant;
+* the *composite*: the models drawn through the fisheye model by
+  :meth:`vispose.render.Renderer.draw_to_framebuffer` over the frame, for exactly the part of
+  the image on screen and at screen resolution (a cropped, scaled copy of the calibrated
+  camera), so its cost follows the window size, not the 5 MP frame. It is re-rendered only
+  when its inputs change (frame, poses, display settings, visible region), and drawn at its own
+  image rectangle, so a stale composite stays in place while a pan is in progress.
+
+The renderer only reads state; nothing here edits the project.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, replace
+from typing import Any
+
+import cv2
+import moderngl
+import numpy as np
+from numpy.typing import NDArray
+
+from vispose.gui.state import GuiState, object_color
+from vispose.gui.viewport import ViewTransform, enhance
+from vispose.render import Renderer, RenderObject
+from vispose.render.gl_camera import camera_for_size
+
+U8 = NDArray[np.uint8]
+F64 = NDArray[np.float64]
+
+
+def crop_camera(camera: Any, scaled_size: tuple[int, int], x0: int, y0: int, width: int, height: int) -> Any:
+    """The camera of the ``width x height`` window at ``(x0, y0)`` of the image resized to
+    ``scaled_size``: the same lens, principal point shifted by the window origin, so rendering
+    with it draws exactly that part of the (resized) image."""
+    cam = camera_for_size(camera, *scaled_size)
+    return replace(cam, width=int(width), height=int(height), cx=cam.cx - x0, cy=cam.cy - y0)
+
+
+@dataclass(frozen=True)
+class CropPlan:
+    """Which part of the image the composite covers: the window ``(x0, y0, width, height)`` of
+    the image resized to ``scaled_size`` (``sx``, ``sy``: resized pixels per image pixel, <= 1)."""
+
+    sx: float
+    sy: float
+    x0: int
+    y0: int
+    width: int
+    height: int
+    scaled_size: tuple[int, int]
+
+    def image_rect(self) -> tuple[float, float, float, float]:
+        """The covered image rectangle in image pixel-edge coordinates ``(u0, v0, u1, v1)``."""
+        return (
+            self.x0 / self.sx - 0.5,
+            self.y0 / self.sy - 0.5,
+            (self.x0 + self.width) / self.sx - 0.5,
+            (self.y0 + self.height) / self.sy - 0.5,
+        )
+
+    def window_pixel(self, uv: F64) -> tuple[int, int]:
+        """Integer ``(col, row)`` inside the window of image pixel ``uv``."""
+        return int(math.floor((uv[0] + 0.5) * self.sx)) - self.x0, int(math.floor((uv[1] + 0.5) * self.sy)) - self.y0
+
+
+def display_scale(zoom: float) -> float:
+    """Resolution (fraction of the frame's) the viewport needs at ``zoom``: the zoom rounded up to
+    an eighth of an octave (at most 9 % more pixels than the screen shows), at most 1, so that
+    zooming does not re-decode at every step."""
+    if zoom >= 1.0:
+        return 1.0
+    return float(min(1.0, 2.0 ** (math.ceil(math.log2(max(zoom, 1e-3)) * 8.0 - 1e-9) / 8.0)))
+
+
+def plan_crop(view: ViewTransform, camera: Any, scale: float | None = None) -> CropPlan | None:
+    """The composite window for the visible part of the image (None when nothing is visible),
+    at ``scale`` (default :func:`display_scale` of the zoom)."""
+    s = display_scale(view.zoom) if scale is None else float(min(1.0, scale))
+    W, H = camera.width, camera.height
+    sw, sh = (W, H) if s == 1.0 else (max(1, int(round(W * s))), max(1, int(round(H * s))))
+    sx, sy = sw / W, sh / H
+    u0, v0, u1, v1 = view.visible_image_rect()
+    x0 = int(max(0, math.floor((u0 + 0.5) * sx)))
+    y0 = int(max(0, math.floor((v0 + 0.5) * sy)))
+    x1 = int(min(sw, math.ceil((u1 + 0.5) * sx)))
+    y1 = int(min(sh, math.ceil((v1 + 0.5) * sy)))
+    if x1 - x0 < 1 or y1 - y0 < 1:
+        return None
+    return CropPlan(sx, sy, x0, y0, x1 - x0, y1 - y0, (sw, sh))
+
+
+class Layer:
+    """A texture (and framebuffer) of a given size, reallocated only when the size changes."""
+
+    def __init__(self, ctx: moderngl.Context) -> None:
+        self.ctx = ctx
+        self.texture: moderngl.Texture | None = None
+        self.fbo: moderngl.Framebuffer | None = None
+        self.key: object = None
+        self.rect: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    def ensure(self, size: tuple[int, int], components: int = 4, fbo: bool = True) -> moderngl.Texture:
+        if self.texture is None or self.texture.size != size or self.texture.components != components:
+            self.release()
+            self.texture = self.ctx.texture(size, components, alignment=1)
+            self.texture.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            if fbo:
+                self.fbo = self.ctx.framebuffer([self.texture])
+        return self.texture
+
+    @property
+    def glo(self) -> int:
+        return 0 if self.texture is None else int(self.texture.glo)
+
+    def release(self) -> None:
+        if self.fbo is not None:
+            self.fbo.release()
+            self.fbo = None
+        if self.texture is not None:
+            self.texture.release()
+            self.texture = None
+
+
+class Scene:
+    """Owns the renderer, the uploaded meshes and the textures the panels show."""
+
+    def __init__(self, ctx: moderngl.Context, session: Any) -> None:
+        self.ctx = ctx
+        self.session = session
+        self.renderer = Renderer(session.camera, ctx)
+        self.handles: dict[str, Any] = {}
+        self.underlay = Layer(ctx)
+        self.composite = Layer(ctx)
+        self.focus = Layer(ctx)
+        self.thumbs: dict[int, Layer] = {}
+        self._bg = Layer(ctx)
+        self._scaled: tuple[object, U8] | None = None
+        self._enhanced: OrderedDict[object, U8] = OrderedDict()
+        self.timings: dict[str, float] = {}
+        self.renders = 0
+        #: Set when the viewport's composite was re-rendered during the current GUI frame: the
+        #: focus view and the thumbnails then wait a frame, so a new frame shows at once.
+        self.busy = False
+        self._crop_cameras: dict[CropPlan, Any] = {}
+
+    # -- inputs ----------------------------------------------------------------------
+    def handle(self, model: str) -> Any:
+        h = self.handles.get(model)
+        if h is None:
+            h = self.handles[model] = self.renderer.upload(self.session.mesh(model))
+        return h
+
+    def render_objects(self, state: GuiState, frame_name: str) -> list[RenderObject]:
+        """What the renderer draws for the current state (display settings, exclusions)."""
+        if not state.view.show_models:
+            return []
+        project = self.session.project
+        out = []
+        for inst in project.sorted_instances():
+            d = state.display_of(inst.id)
+            if not d.visible:
+                continue
+            alpha = d.alpha * (0.35 if project.is_object_excluded(frame_name, inst.id) else 1.0)
+            color = None if d.mode == "textured" else object_color(inst.id)
+            out.append(RenderObject(self.handle(inst.model), inst.world_T_obj, inst.id, color, alpha, d.mode))
+        return out
+
+    def enhanced(self, key: object, image: U8, state: GuiState) -> U8:
+        """The display copy of ``image`` (cached by frame key and enhancement settings)."""
+        full_key = (key, image.shape, state.view.enhancement.key())
+        out = self._enhanced.get(full_key)
+        if out is None:
+            out = self._enhanced[full_key] = enhance(image, state.view.enhancement)
+            while len(self._enhanced) > 24:
+                self._enhanced.popitem(last=False)
+        self._enhanced.move_to_end(full_key)
+        return out
+
+    # -- underlay --------------------------------------------------------------------
+    def update_underlay(self, key: object, image: U8, max_width: int | None = None) -> None:
+        """Upload the (display) frame as the underlay texture, reduced to ``max_width``."""
+        full_key = (key, image.shape, max_width)
+        if self.underlay.key == full_key:
+            return
+        shown: np.ndarray = image
+        if max_width is not None and image.shape[1] > max_width:
+            s = max_width / image.shape[1]
+            shown = cv2.resize(image, (max_width, max(1, round(image.shape[0] * s))), interpolation=cv2.INTER_AREA)
+        t0 = time.perf_counter()
+        tex = self.underlay.ensure((shown.shape[1], shown.shape[0]), 3, fbo=False)
+        tex.swizzle = "BGR1"  # BGR bytes shown as RGB without a CPU conversion
+        tex.write(np.ascontiguousarray(shown).tobytes(), alignment=1)
+        self.underlay.key = full_key
+        self.timings["underlay_ms"] = (time.perf_counter() - t0) * 1000
+
+    # -- composite -------------------------------------------------------------------
+    def _scaled_frame(self, key: object, image: U8, plan: CropPlan) -> U8:
+        want = plan.scaled_size
+        full_key = (key, image.shape, want)
+        if self._scaled is None or self._scaled[0] != full_key:
+            img: np.ndarray = image
+            if (image.shape[1], image.shape[0]) == want:
+                pass
+            else:
+                interp = cv2.INTER_AREA if image.shape[1] > want[0] else cv2.INTER_LINEAR
+                img = cv2.resize(image, want, interpolation=interp)
+            self._scaled = (full_key, np.asarray(img, dtype=np.uint8))
+        return self._scaled[1]
+
+    def update_composite(
+        self,
+        view: ViewTransform,
+        world_T_cam: F64,
+        objects: list[RenderObject],
+        frame_key: object,
+        image: U8,
+        state_key: object,
+    ) -> bool:
+        """Re-render the composite if anything it shows changed; True when it rendered."""
+        plan = plan_crop(view, self.session.camera)
+        if plan is None:
+            return False
+        key = (plan, frame_key, image.shape, state_key)
+        if self.composite.key == key:
+            return False
+        t0 = time.perf_counter()
+        scaled = self._scaled_frame(frame_key, image, plan)
+        crop = np.ascontiguousarray(scaled[plan.y0 : plan.y0 + plan.height, plan.x0 : plan.x0 + plan.width])
+        bg = self._bg.ensure((plan.width, plan.height), 3, fbo=False)
+        bg.write(crop.tobytes(), alignment=1)
+        self.composite.ensure((plan.width, plan.height), 4)
+        assert self.composite.fbo is not None
+        self.renderer.set_camera(self._crop_camera(plan))
+        self.renderer.draw_to_framebuffer(self.composite.fbo, world_T_cam, objects, bg, (0, 0, plan.width, plan.height))
+        self.ctx.screen.use()
+        nearest = view.zoom > 1.5
+        assert self.composite.texture is not None
+        self.composite.texture.filter = (
+            (moderngl.NEAREST, moderngl.NEAREST) if nearest else (moderngl.LINEAR, moderngl.LINEAR)
+        )
+        self.composite.key = key
+        self.composite.rect = plan.image_rect()
+        self.renders += 1
+        self.busy = True
+        self.timings["composite_ms"] = (time.perf_counter() - t0) * 1000
+        return True
+
+    def _crop_camera(self, plan: CropPlan) -> Any:
+        """:func:`crop_camera` of a plan, cached (building a camera checks its distortion)."""
+        cam = self._crop_cameras.get(plan)
+        if cam is None:
+            if len(self._crop_cameras) > 16:
+                self._crop_cameras.clear()
+            cam = crop_camera(self.session.camera, plan.scaled_size, plan.x0, plan.y0, plan.width, plan.height)
+            self._crop_cameras[plan] = cam
+        return cam
+
+    # -- picking ---------------------------------------------------------------------
+    def pick(
+        self, view: ViewTransform, screen_xy: tuple[float, float], world_T_cam: F64, objects: list[RenderObject]
+    ) -> int:
+        """Object id under a viewport position (id buffer of the visible window, 0 = none)."""
+        from vispose.gui.picking import pick_id
+
+        plan = plan_crop(view, self.session.camera)
+        if plan is None or not objects:
+            return 0
+        solid = [replace(o, mode="solid", alpha=1.0) for o in objects]
+        self.renderer.set_camera(self._crop_camera(plan))
+        ids, _ = self.renderer.render_ids(world_T_cam, solid)
+        self.ctx.screen.use()
+        uv = view.screen_to_image([screen_xy])[0]
+        return pick_id(ids, plan.window_pixel(uv), radius=4)
+
+    # -- small views -----------------------------------------------------------------
+    def draw_small(
+        self, layer: Layer, camera: Any, world_T_cam: F64, objects: list[RenderObject], image: U8, key: object
+    ) -> bool:
+        """Render ``objects`` over ``image`` (already at ``camera``'s size) into ``layer``."""
+        if layer.key == key:
+            return False
+        size = (camera.width, camera.height)
+        bg = self._bg.ensure(size, 3, fbo=False)
+        bg.write(np.ascontiguousarray(image).tobytes(), alignment=1)
+        layer.ensure(size, 4)
+        assert layer.fbo is not None
+        self.renderer.set_camera(camera)
+        self.renderer.draw_to_framebuffer(layer.fbo, world_T_cam, objects, bg, (0, 0, *size))
+        self.ctx.screen.use()
+        layer.key = key
+        self.renders += 1
+        return True
+
+    def thumb(self, index: int) -> Layer:
+        layer = self.thumbs.get(index)
+        if layer is None:
+            layer = self.thumbs[index] = Layer(self.ctx)
+        return layer
+
+    def drop_thumbs(self, keep: set[int]) -> None:
+        for i in list(self.thumbs):
+            if i not in keep:
+                self.thumbs.pop(i).release()
+
+    def release(self) -> None:
+        for layer in (self.underlay, self.composite, self.focus, self._bg, *self.thumbs.values()):
+            layer.release()
+        self.thumbs.clear()
+        self.renderer.release()
+
+
+__all__ = ["CropPlan", "Layer", "Scene", "crop_camera", "display_scale", "plan_crop"]

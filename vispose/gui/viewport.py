@@ -1,0 +1,134 @@
+"""The main viewport's zoom/pan transform and the display-only image enhancement (no GL).
+
+Screen coordinates are pixels of the viewport's content region, origin at its top-left corner;
+image coordinates are OpenCV pixels of the raw frame (pixel centres at integers, the image
+spans ``[-0.5, W - 0.5] x [-0.5, H - 0.5]``). ``zoom`` is screen pixels per image pixel.
+
+The enhancement (contrast stretch, CLAHE, gamma) only changes what is shown: it is applied to a
+copy of the frame before upload, and nothing exported or saved ever reads that copy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from vispose.gui.state import Enhancement
+
+F64 = NDArray[np.float64]
+U8 = NDArray[np.uint8]
+
+MIN_ZOOM = 0.02
+MAX_ZOOM = 32.0
+
+
+@dataclass(frozen=True)
+class ViewTransform:
+    """Maps between viewport (screen) pixels and image pixels for one zoom and centre."""
+
+    image_size: tuple[int, int]  # (W, H)
+    view_size: tuple[float, float]  # (w, h) of the content region
+    zoom: float
+    center_uv: tuple[float, float]
+
+    def image_to_screen(self, uv: ArrayLike) -> F64:
+        """Screen positions ``(N, 2)`` of image pixels ``(N, 2)``."""
+        p = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+        half = np.array(self.view_size) / 2.0
+        return (p - np.array(self.center_uv)) * self.zoom + half
+
+    def screen_to_image(self, xy: ArrayLike) -> F64:
+        """Image pixels ``(N, 2)`` under screen positions ``(N, 2)``."""
+        p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        half = np.array(self.view_size) / 2.0
+        return (p - half) / self.zoom + np.array(self.center_uv)
+
+    def image_rect_on_screen(self) -> tuple[float, float, float, float]:
+        """Screen rectangle ``(x0, y0, x1, y1)`` covered by the whole image (may exceed the view)."""
+        W, H = self.image_size
+        a = self.image_to_screen([[-0.5, -0.5], [W - 0.5, H - 0.5]])
+        return float(a[0, 0]), float(a[0, 1]), float(a[1, 0]), float(a[1, 1])
+
+    def visible_image_rect(self) -> tuple[float, float, float, float]:
+        """Image rectangle ``(u0, v0, u1, v1)`` (pixel edges) that is on screen, clipped to the image."""
+        W, H = self.image_size
+        a = self.screen_to_image([[0.0, 0.0], list(self.view_size)])
+        u0 = float(np.clip(a[0, 0], -0.5, W - 0.5))
+        v0 = float(np.clip(a[0, 1], -0.5, H - 0.5))
+        u1 = float(np.clip(a[1, 0], -0.5, W - 0.5))
+        v1 = float(np.clip(a[1, 1], -0.5, H - 0.5))
+        return u0, v0, u1, v1
+
+    def texture_uv(self, rect_uv: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+        """Normalized texture coordinates of an image rectangle (pixel edges)."""
+        W, H = self.image_size
+        u0, v0, u1, v1 = rect_uv
+        return ((u0 + 0.5) / W, (v0 + 0.5) / H, (u1 + 0.5) / W, (v1 + 0.5) / H)
+
+
+def fit_zoom(image_size: tuple[int, int], view_size: tuple[float, float]) -> tuple[float, tuple[float, float]]:
+    """Zoom and centre showing the whole image inside the view."""
+    W, H = image_size
+    w, h = view_size
+    zoom = float(np.clip(min(w / max(W, 1), h / max(H, 1)), MIN_ZOOM, MAX_ZOOM))
+    return zoom, ((W - 1) / 2.0, (H - 1) / 2.0)
+
+
+def zoom_about(view: ViewTransform, screen_xy: tuple[float, float], factor: float) -> tuple[float, tuple[float, float]]:
+    """New (zoom, centre) after zooming by ``factor`` keeping the image point under ``screen_xy`` fixed."""
+    anchor = view.screen_to_image([screen_xy])[0]
+    zoom = float(np.clip(view.zoom * factor, MIN_ZOOM, MAX_ZOOM))
+    half = np.array(view.view_size) / 2.0
+    center = anchor - (np.asarray(screen_xy, dtype=np.float64) - half) / zoom
+    return zoom, (float(center[0]), float(center[1]))
+
+
+def pan_by(view: ViewTransform, screen_delta: tuple[float, float]) -> tuple[float, float]:
+    """New centre after dragging the image by ``screen_delta`` screen pixels."""
+    c = np.array(view.center_uv) - np.asarray(screen_delta, dtype=np.float64) / view.zoom
+    W, H = view.image_size
+    return float(np.clip(c[0], -0.5, W - 0.5)), float(np.clip(c[1], -0.5, H - 0.5))
+
+
+# ---------------------------------------------------------------------------------------------
+# Display-only enhancement
+# ---------------------------------------------------------------------------------------------
+
+
+def _gamma_lut(gamma: float) -> U8:
+    x = np.arange(256, dtype=np.float64) / 255.0
+    return np.clip(np.round(255.0 * x ** (1.0 / max(gamma, 1e-3))), 0, 255).astype(np.uint8)
+
+
+def enhance(image_bgr: U8, settings: Enhancement) -> U8:
+    """A display copy of ``image_bgr`` (BGR uint8) with contrast stretch or CLAHE, then gamma.
+
+    The input is never modified. ``stretch`` maps the 1st-99th percentile of the luminance to
+    the full range; ``clahe`` equalizes the L channel of Lab locally; gamma > 1 brightens.
+    """
+    img = np.asarray(image_bgr)
+    if settings.mode == "none" and abs(settings.gamma - 1.0) < 1e-6:
+        return img
+    out: np.ndarray = img
+    if settings.mode == "stretch":
+        step = max(1, img.shape[0] // 256)
+        sample = cv2.cvtColor(np.ascontiguousarray(img[::step, ::step]), cv2.COLOR_BGR2GRAY)
+        lo, hi = np.percentile(sample, (1.0, 99.0))
+        if hi - lo >= 1.0:
+            scale = 255.0 / (hi - lo)
+            lut = np.clip(np.round((np.arange(256) - lo) * scale), 0, 255).astype(np.uint8)
+            out = cv2.LUT(img, lut)
+    elif settings.mode == "clahe":
+        lab = cv2.cvtColor(img, cv2.COLOR_BGR2LAB)
+        clahe = cv2.createCLAHE(clipLimit=float(settings.clahe_clip), tileGridSize=(8, 8))
+        lab[:, :, 0] = clahe.apply(np.ascontiguousarray(lab[:, :, 0]))
+        out = cv2.cvtColor(lab, cv2.COLOR_LAB2BGR)
+    if abs(settings.gamma - 1.0) >= 1e-6:
+        out = cv2.LUT(out, _gamma_lut(settings.gamma))
+    return np.asarray(out, dtype=np.uint8)
+
+
+__all__ = ["MAX_ZOOM", "MIN_ZOOM", "ViewTransform", "enhance", "fit_zoom", "pan_by", "zoom_about"]
