@@ -60,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
     from vispose.io_utils import load_json, save_json
     from vispose.poses import load_pose_csv
     from vispose.progress import say
-    from vispose.project import load_quality_csv, new_project, save_project
+    from vispose.project import load_objects_yaml, load_quality_csv, new_project, save_project
+    from vispose.project.anchoring import align_objects_to_tag_map, load_tag_map_yaml
     from vispose.sequence import ImageSequence
     from vispose.tagslam.api import TagSlamOptions, run_tagslam
 
@@ -87,8 +88,15 @@ def run(args: argparse.Namespace) -> int:
         decimate=2.0 if camera.width >= 1600 else 1.0,
         min_tag_area_px=TagSlamOptions().min_tag_area_px * shrink**2,
     )
-    run_tagslam(seq / "images", camera, seq / "tags.yaml", slam_dir, options)
-    say("[3/5] project from the known object map")
+    slam_result = run_tagslam(seq / "images", camera, seq / "tags.yaml", slam_dir, options)
+    say("[3/5] project from the known object map, placed by each object's mount-plate tags")
+    # As in the paper's data collection, each handle's pose follows from the tags on its mount
+    # plate: re-express the known object map in tag SLAM's frame through those tags.
+    known_objects = load_objects_yaml(seq / "ground_truth" / "objects.yaml")
+    anchored = align_objects_to_tag_map(
+        known_objects, load_tag_map_yaml(seq / "ground_truth" / "tags.yaml"), slam_result.world_T_tag
+    )
+    placed = [dict(o, world_T_obj=a.world_T_obj) for o, a in zip(known_objects, anchored, strict=True)]
     project = new_project(
         seq / "images",
         camera_file,
@@ -97,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
         exclude_bad_quality=False,  # tag SLAM's flags are shown in the summary; bad fits are excluded
         max_rms=DEMO_MAX_RMS_PX,
         models=seq / "models.yaml",
-        objects=seq / "ground_truth" / "objects.yaml",
+        objects=placed,
         name="demo",
         annotator="vispose demo",
     )
@@ -135,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
             "median": math.degrees(slam.median_rotation_rad),
             "max": math.degrees(slam.max_rotation_rad),
         },
+        "objects_placed_by_own_plate_tags": sum(1 for a in anchored if a.from_plate),
         "box_iou_vs_ground_truth": {"matched": boxes.matched, "median": boxes.median_iou, "min": boxes.min_iou},
         "boxes_missing_vs_ground_truth": boxes.missing,
         "boxes_extra_vs_ground_truth": boxes.extra,

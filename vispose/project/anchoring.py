@@ -1,0 +1,121 @@
+"""Place objects from the tags on their mount plates, as the UWHandles ground truth was made.
+
+The paper's data collection attached AprilTags to mount plates at the base of each handle, so a
+handle's pose follows from the poses of its plate's tags. Given an object map and a tag map in
+one frame (e.g. a synthetic sequence's ground truth) and a tag map estimated by tag SLAM in
+another, :func:`align_objects_to_tag_map` re-expresses each object in the estimated frame
+through the rigid fit of its own plate's tag corners (all mapped tags when its plate has none).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vispose.errors import VisposeError
+from vispose.io_utils import load_yaml
+from vispose.tagslam.tag_model import tag_corners_tag
+from vispose.transforms import make_T, pose7_to_T, transform_points
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class MapTag:
+    """A tag of a known map: ``world_T_tag`` (4, 4), black-border ``size`` (m), its ``plate`` label."""
+
+    world_T_tag: F64
+    size: float
+    plate: str | None = None
+
+
+def load_tag_map_yaml(path: str | Path) -> dict[int, MapTag]:
+    """Read ``tags: {id: {size, world_T_tag: pose7, plate?}}`` (a synthetic sequence's
+    ``ground_truth/tags.yaml``)."""
+    data = load_yaml(path, "tag map")
+    if not isinstance(data, dict) or not isinstance(data.get("tags"), dict) or not data["tags"]:
+        raise VisposeError("expected a 'tags:' mapping of id -> {size, world_T_tag}", path=path, key="tags")
+    out: dict[int, MapTag] = {}
+    for raw_id, entry in data["tags"].items():
+        key = f"tags.{raw_id}"
+        try:
+            tag_id = int(raw_id)
+            size = float(entry["size"])
+            T = pose7_to_T(np.asarray(entry["world_T_tag"], dtype=np.float64))
+        except (KeyError, TypeError, ValueError, VisposeError) as exc:
+            raise VisposeError(f"bad tag entry ({exc})", path=path, key=key, hint="give size and world_T_tag") from None
+        if not 0.0 < size < 10.0:
+            raise VisposeError(f"tag size {size} m is not plausible", path=path, key=f"{key}.size")
+        plate = entry.get("plate")
+        out[tag_id] = MapTag(T, size, None if plate is None else str(plate))
+    return out
+
+
+def rigid_fit(points_src: F64, points_dst: F64) -> F64:
+    """``T_dst_src`` minimising the squared distances ``|T p_src - p_dst|`` (Kabsch, (N, 3) each, N >= 3)."""
+    src = np.asarray(points_src, dtype=np.float64)
+    dst = np.asarray(points_dst, dtype=np.float64)
+    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3 or len(src) < 3:
+        raise ValueError("rigid_fit needs two (N, 3) arrays with N >= 3")
+    cs, cd = src.mean(axis=0), dst.mean(axis=0)
+    H = (src - cs).T @ (dst - cd)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(Vt.T @ U.T)) or 1.0)])
+    R = Vt.T @ D @ U.T
+    return make_T(R, cd - R @ cs)
+
+
+def _corners_world(tag: MapTag, world_T_tag: F64) -> F64:
+    return transform_points(world_T_tag, tag_corners_tag(tag.size))
+
+
+@dataclass(frozen=True)
+class AnchoredObject:
+    """An object placed in the estimated frame, with the tags that placed it."""
+
+    object_id: int
+    world_T_obj: F64
+    tag_ids: tuple[int, ...]
+    residual_m: float  # RMS corner distance of the fit
+    from_plate: bool  # False: no tag of its own plate was mapped; placed by all mapped tags
+
+
+def align_objects_to_tag_map(
+    objects: Sequence[Mapping[str, Any]],
+    known_tags: Mapping[int, MapTag],
+    est_world_T_tag: Mapping[int, F64],
+) -> list[AnchoredObject]:
+    """Re-express ``objects`` (each ``{"id", "world_T_obj" (4, 4)}`` in the known map's frame)
+    in the frame of ``est_world_T_tag`` through the tags of each object's nearest mount plate."""
+    common = [t for t in known_tags if t in est_world_T_tag]
+    if not common:
+        raise VisposeError("no tag of the known map was mapped by tag SLAM", hint="check the tag ids and sizes")
+    plates: dict[str, list[int]] = {}
+    for t in common:
+        label = known_tags[t].plate
+        if label is not None and label.startswith("mount"):
+            plates.setdefault(label, []).append(t)
+    # each mount plate belongs to the object whose origin is nearest to its tags
+    owner: dict[str, int] = {}
+    for label, ids in plates.items():
+        centre = np.mean([known_tags[t].world_T_tag[:3, 3] for t in ids], axis=0)
+        dists = [np.linalg.norm(np.asarray(o["world_T_obj"])[:3, 3] - centre) for o in objects]
+        owner[label] = int(objects[int(np.argmin(dists))]["id"])
+    out: list[AnchoredObject] = []
+    for o in objects:
+        oid = int(o["id"])
+        own = [t for label, ids in plates.items() if owner[label] == oid for t in ids]
+        ids = own if own else common
+        src = np.concatenate([_corners_world(known_tags[t], known_tags[t].world_T_tag) for t in ids])
+        dst = np.concatenate([_corners_world(known_tags[t], est_world_T_tag[t]) for t in ids])
+        est_T_known = rigid_fit(src, dst)
+        residual = float(np.sqrt(np.mean(np.sum((transform_points(est_T_known, src) - dst) ** 2, axis=1))))
+        out.append(
+            AnchoredObject(oid, est_T_known @ np.asarray(o["world_T_obj"]), tuple(sorted(ids)), residual, bool(own))
+        )
+    return out
