@@ -1,0 +1,226 @@
+"""Training throughput and peak memory of the six SilhoNet-Fisheye variants at the paper's image scales.
+
+Each variant runs real training steps (stage 1 forward/backward/Adam, plus the stage-2 step for
+the silhouette variants) on synthetic batches shaped like the paper's: 2448x2048 fisheye images
+downsampled by 3 (baseline, projective; 2 images per batch) or by 2 (perspective; 3 ROIs, i.e.
+3 virtual 400x400 images, per batch). Data loading and rendering are not timed.
+
+Prints ONE JSON line: per variant steps/s and seconds/step (median over the timed steps; the mean
+too), peak memory (CUDA: max allocated; CPU:
+peak RSS of this process since a per-variant reset through /proc/self/clear_refs, with the RSS at
+the reset, which includes what earlier variants left mapped), the ratio of
+each variant's steps/s to the baseline's measured in the same run, and the hours a 400,000-step
+six-variant study (356,000 for perspective_direct, as in the paper) would take at these rates.
+
+    python3 bench/train_bench.py                      # CPU, full VGG16 width (slow: a few steps)
+    python3 bench/train_bench.py --device cuda --steps 20
+    python3 bench/train_bench.py --width 16 --steps 2 # quick look on a laptop
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np
+import torch
+
+from uwhandles.train.config import VARIANTS, config_from_dict
+from uwhandles.train.data import net_camera
+from uwhandles.train.loop import stage1_losses
+from uwhandles.train.losses import rotation_loss, symmetry_tables
+from uwhandles.train.predict import build_networks
+from uwhandles.train.roi import frame_kind, roi_frames, roi_geometry
+from uwhandles.train.sampling import camera_params
+from vispose.camera import UWHANDLES_CAMERA
+from vispose.models import Symmetry
+
+PAPER_STEPS = {v: 400_000 for v in VARIANTS} | {"perspective_direct": 356_000}
+
+
+def _rss_peak_mb() -> float:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _reset_rss_peak() -> bool:
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
+def synthetic_batch(
+    cfg: Any, rois_per_image: int, rng: np.random.Generator, device: torch.device
+) -> dict[str, torch.Tensor]:
+    """A batch like :class:`uwhandles.train.data.Collate` makes, with random images and ROIs."""
+    cam = net_camera(UWHANDLES_CAMERA, cfg.effective_downsample)
+    per_roi = cfg.base_variant == "perspective"
+    n_img = cfg.effective_batch_size
+    n_roi = n_img if per_roi else n_img * rois_per_image
+    roi_image = np.arange(n_roi) if per_roi else np.repeat(np.arange(n_img), rois_per_image)
+    size = rng.uniform(0.04, 0.12, size=(n_roi, 2)) * cam.width
+    centre = np.stack([rng.uniform(0.25, 0.75, n_roi) * cam.width, rng.uniform(0.25, 0.75, n_roi) * cam.height], axis=1)
+    boxes = np.concatenate([centre - size / 2, centre + size / 2], axis=1)
+    fr = roi_frames(boxes, cam)
+    s = cfg.model.silhouette_size
+    q = rng.normal(size=(n_roi, 4))
+    batch = {
+        "images": torch.from_numpy(rng.integers(0, 255, size=(n_img, 3, cam.height, cam.width), dtype=np.uint8)),
+        "roi_image": torch.from_numpy(roi_image.astype(np.int64)),
+        "boxes": torch.from_numpy(fr.boxes),
+        "theta0": torch.from_numpy(fr.theta0),
+        "phi0": torch.from_numpy(fr.phi0),
+        "half_tan": torch.from_numpy(fr.half_tan),
+        "camera": camera_params(cam)[None].expand(n_roi, -1).contiguous(),
+        "geometry": torch.from_numpy(roi_geometry(frame_kind(cfg.base_variant), fr, cam)).float(),
+        "class_index": torch.from_numpy(rng.integers(0, 3, n_roi)),
+        "offset": torch.from_numpy(rng.uniform(-0.2, 0.2, (n_roi, 2))).float(),
+        "distance": torch.from_numpy(rng.uniform(0.5, 2.0, n_roi)).float(),
+        "q_apparent": torch.from_numpy(q / np.linalg.norm(q, axis=1, keepdims=True)).float(),
+        "silhouette": torch.from_numpy((rng.uniform(size=(n_roi, 1, s, s)) > 0.5).astype(np.float32)),
+    }
+    out = {k: v.to(device) for k, v in batch.items()}
+    out["images"] = out["images"].float().div_(255.0).sub_(0.5)
+    return out
+
+
+def bench_variant(variant: str, args: argparse.Namespace, device: torch.device) -> dict[str, Any]:
+    overrides: dict[str, Any] = {
+        "variant": variant,
+        "model": {"width": args.width, "fuse_channels": max(16, 4 * args.width)},
+    }
+    cfg = config_from_dict(overrides)
+    rng = np.random.default_rng(0)
+    refs = torch.from_numpy(
+        rng.integers(0, 255, (3, cfg.references.views, cfg.references.size, cfg.references.size), dtype=np.uint8)
+    )
+    model, stage2 = build_networks(cfg, 3, refs, 1.0)
+    model.to(device).train()
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    opt2 = None
+    if stage2 is not None:
+        stage2.to(device).train()
+        opt2 = torch.optim.Adam(stage2.parameters(), lr=cfg.stage2.lr)
+    tables = symmetry_tables([Symmetry()] * 3).to(device)
+    batch = synthetic_batch(cfg, args.rois_per_image, rng, device)
+    s = cfg.model.silhouette_size
+    bank = torch.rand(cfg.stage2.batch_size, 1, s, s, device=device)
+    bank_q = torch.nn.functional.normalize(torch.randn(cfg.stage2.batch_size, 4, device=device), dim=1)
+    bank_c = torch.zeros(cfg.stage2.batch_size, dtype=torch.long, device=device)
+
+    def step() -> None:
+        parts = stage1_losses(cfg, model(batch), batch, tables)
+        opt.zero_grad(set_to_none=True)
+        parts["total"].backward()
+        opt.step()
+        if stage2 is not None and opt2 is not None:
+            loss2 = rotation_loss(stage2(bank, bank_c), bank_q, bank_c, tables, cfg.loss.rotation_eps).mean()
+            opt2.zero_grad(set_to_none=True)
+            loss2.backward()
+            opt2.step()
+
+    def sync() -> None:
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+
+    if device.type == "cuda":
+        torch.cuda.empty_cache()
+        torch.cuda.reset_peak_memory_stats(device)
+    rss_reset = _reset_rss_peak()
+    rss0 = _rss_peak_mb()
+    for _ in range(args.warmup):
+        step()
+    sync()
+    times = []
+    for _ in range(args.steps):
+        t0 = time.perf_counter()
+        step()
+        sync()
+        times.append(time.perf_counter() - t0)
+    dt = float(np.median(times))  # the median resists other processes' bursts on a shared machine
+    if device.type == "cuda":
+        peak = torch.cuda.max_memory_allocated(device) / 2**20
+        peak_kind = "cuda_max_allocated"
+    else:  # peak resident set since the reset (includes what earlier variants left mapped)
+        peak = _rss_peak_mb()
+        peak_kind = "rss_peak" if rss_reset else "rss_peak_process"
+    cam = net_camera(UWHANDLES_CAMERA, cfg.effective_downsample)
+    n_params = sum(p.numel() for p in model.parameters()) + (
+        sum(p.numel() for p in stage2.parameters()) if stage2 else 0
+    )
+    return {
+        "steps_per_s": round(1.0 / dt, 4),
+        "s_per_step": round(dt, 4),
+        "s_per_step_mean": round(float(np.mean(times)), 4),
+        "peak_mem_mb": round(peak, 1),
+        "peak_mem_kind": peak_kind,
+        "rss_at_start_mb": round(rss0, 1) if device.type != "cuda" else None,
+        "input": f"{cam.width}x{cam.height}",
+        "downsample": cfg.effective_downsample,
+        "batch": cfg.effective_batch_size,
+        "rois": int(batch["roi_image"].shape[0]),
+        "params_m": round(n_params / 1e6, 2),
+    }
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--device", default="cpu", help="cpu | cuda | cuda:N")
+    p.add_argument(
+        "--variants",
+        default=",".join(VARIANTS),
+        help="comma-separated (baseline is always measured: the ratio's reference)",
+    )
+    p.add_argument("--steps", type=int, default=2, help="timed steps per variant (default 2)")
+    p.add_argument("--warmup", type=int, default=1, help="untimed steps first (default 1)")
+    p.add_argument("--width", type=int, default=64, help="first VGG block channels (VGG16: 64, the default)")
+    p.add_argument("--rois-per-image", type=int, default=3, help="ROIs per image for baseline/projective (default 3)")
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
+    args = p.parse_args()
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        print("train_bench: no CUDA device", file=sys.stderr)
+        return 2
+    wanted = [v.strip() for v in args.variants.split(",") if v.strip()]
+    variants = ["baseline"] + [v for v in VARIANTS if v in wanted and v != "baseline"]
+    results = {v: bench_variant(v, args, device) for v in variants}
+    base = results["baseline"]["steps_per_s"]
+    hours = {v: round(PAPER_STEPS[v] / r["steps_per_s"] / 3600.0, 2) for v, r in results.items()}
+    line = {
+        "bench": "train_steps",
+        "device": torch.cuda.get_device_name(device)
+        if device.type == "cuda"
+        else f"cpu ({torch.get_num_threads()} threads, {os.cpu_count()} cores)",
+        "torch": torch.__version__,
+        "width": args.width,
+        "steps": args.steps,
+        "source_image": f"{UWHANDLES_CAMERA.width}x{UWHANDLES_CAMERA.height}",
+        "variants": results,
+        "ratio_vs_baseline": {v: round(r["steps_per_s"] / base, 3) for v, r in results.items()},
+        "paper_study_hours": hours,
+        "paper_study_hours_total": round(sum(hours.values()), 1) if len(results) == len(VARIANTS) else None,
+    }
+    print(json.dumps(line))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,418 @@
+"""Every SilhoNet-Fisheye variant trains on tiny rendered fisheye data: the loss falls, translation
+beats a constant-mean predictor on the training frames, checkpoints round-trip and resume,
+predict + eval run, and bad input fails with clear errors."""
+
+from __future__ import annotations
+
+import copy
+import functools
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+import train_fixtures as tf  # noqa: E402
+
+from uwhandles.cli import main as uwh_main  # noqa: E402
+from uwhandles.train.config import VARIANTS, config_from_dict  # noqa: E402
+from vispose.errors import VisposeError  # noqa: E402
+
+torch.set_num_threads(1)
+pytestmark = [pytest.mark.train, pytest.mark.gl, pytest.mark.slow]
+
+
+def tiny_cfg(variant: str, **changes):
+    d = copy.deepcopy(tf.TINY_CONFIG)
+    d["variant"] = variant
+    d.update(changes)
+    return config_from_dict(d)
+
+
+@functools.cache
+def cache_dir() -> str:
+    return str(tf.temp_dir("uwh-train-cache-"))
+
+
+@functools.cache
+def trained(variant: str) -> Path:
+    """Train ``variant`` once per test process (tiny config, shared render cache); the run folder."""
+    from uwhandles.train.loop import train
+
+    ann = tf.tiny_dataset()
+    run = tf.temp_dir(f"uwh-run-{variant}-")
+    train(tiny_cfg(variant, cache_dir=cache_dir()), ann, tf.tiny_images(), run, val_file=ann)
+    return run
+
+
+def _train_rows(run: Path) -> list[dict]:
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    return [r for r in rows if r["kind"] == "train"]
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_variant_learns_and_predicts(variant, tmp_path):
+    from uwhandles.dataset.coco import load_coco
+
+    run = trained(variant)
+    ann = tf.tiny_dataset()
+    rows = _train_rows(run)
+    assert len(rows) >= 4 and rows[-1]["step"] == tf.TINY_CONFIG["iterations"]
+    # the loss falls: the last logged window is well below the first
+    assert rows[-1]["total"] < rows[0]["total"] - 0.1, [r["total"] for r in rows]
+    if not variant.endswith("_direct"):
+        assert rows[-1]["silhouette"] < rows[0]["silhouette"]
+        assert "stage2_rotation" in rows[-1]
+    for name in ("config.yaml", "last.pt", "best.pt", "summary.json"):
+        assert (run / name).is_file(), name
+
+    # predict on the training frames through the CLI; translation beats a constant-mean predictor
+    pred_path = tmp_path / "pred.json"
+    assert (
+        uwh_main(
+            [
+                "predict",
+                "-q",
+                "--checkpoint",
+                str(run / "best.pt"),
+                str(ann),
+                "--images",
+                str(tf.tiny_images()),
+                "-o",
+                str(pred_path),
+            ]
+        )
+        == 0
+    )
+    preds = json.loads(pred_path.read_text())
+    gt = load_coco(ann)
+    by_ann = {a["id"]: i for i, a in enumerate(gt.annotations)}
+    assert len(preds) == len(gt.annotations)
+    t_pred = np.array([p["pose"][:3] for p in preds])
+    t_gt = np.array([gt.t[by_ann[p["annotation_id"]]] for p in preds])
+    err = np.linalg.norm(t_pred - t_gt, axis=1).mean()
+    const = np.linalg.norm(t_gt.mean(axis=0) - t_gt, axis=1).mean()
+    assert err < 0.5 * const, (err, const)
+    q = np.array([p["pose"][3:] for p in preds])
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6)
+
+
+def test_checkpoint_round_trip_and_eval(tmp_path):
+    """best.pt reloads to the same outputs; `uwhandles eval` reads the predictions."""
+    from uwhandles.train.data import load_roi_set
+    from uwhandles.train.predict import infer, load_trained
+
+    run = trained("perspective")
+    ann = tf.tiny_dataset()
+    a = load_trained(run / "best.pt")
+    b = load_trained(run / "best.pt")
+    rs = load_roi_set(
+        ann,
+        tf.tiny_images(),
+        downsample=a.cfg.effective_downsample,
+        base_variant=a.cfg.base_variant,
+        categories=a.categories,
+    )
+    oa = infer(a.model, a.stage2, rs, a.cfg, torch.device("cpu"))
+    ob = infer(b.model, b.stage2, rs, b.cfg, torch.device("cpu"))
+    for k in oa:
+        np.testing.assert_array_equal(oa[k], ob[k])
+    assert a.categories.names == tuple(
+        c["name"] for c in sorted(json.loads(ann.read_text())["categories"], key=lambda c: c["id"])
+    )
+    # state survives save -> load exactly
+    for (ka, va), (kb, vb) in zip(
+        a.model.state_dict().items(), torch.load(run / "best.pt", weights_only=True)["model"].items()
+    ):
+        assert ka == kb and torch.equal(va, vb)
+
+    pred = tmp_path / "pred.json"
+    assert (
+        uwh_main(
+            [
+                "predict",
+                "-q",
+                "--checkpoint",
+                str(run / "best.pt"),
+                str(ann),
+                "--images",
+                str(tf.tiny_images()),
+                "-o",
+                str(pred),
+            ]
+        )
+        == 0
+    )
+    assert (
+        uwh_main(["eval", "-q", "--gt", str(ann), "--pred", f"Perspective={pred}", "-o", str(tmp_path / "eval")]) == 0
+    )
+    results = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert "Perspective" in json.dumps(results)
+    # detections instead of the annotated boxes (--rois): same poses for the same boxes, scores kept
+    gt_preds = json.loads(pred.read_text())
+    data = json.loads(ann.read_text())
+    dets = [
+        {"image_id": a["image_id"], "category_id": a["category_id"], "bbox": a["bbox"], "score": 0.5}
+        for a in data["annotations"]
+        if not a.get("ignore")
+    ]
+    (tmp_path / "dets.json").write_text(json.dumps(dets))
+    pred2 = tmp_path / "pred_rois.json"
+    assert (
+        uwh_main(
+            [
+                "predict",
+                "-q",
+                "--checkpoint",
+                str(run / "best.pt"),
+                str(ann),
+                "--images",
+                str(tf.tiny_images()),
+                "-o",
+                str(pred2),
+                "--rois",
+                str(tmp_path / "dets.json"),
+            ]
+        )
+        == 0
+    )
+    roi_preds = json.loads(pred2.read_text())
+    assert len(roi_preds) == len(gt_preds) and all(p["score"] == 0.5 and "annotation_id" not in p for p in roi_preds)
+    np.testing.assert_allclose([p["pose"] for p in roi_preds], [p["pose"] for p in gt_preds], atol=1e-5)
+
+
+def test_resume_continues_from_last(tmp_path):
+    from uwhandles.train.checkpoint import load_checkpoint
+    from uwhandles.train.loop import train
+
+    ann = tf.tiny_dataset()
+    run = tmp_path / "run"
+    cfg = tiny_cfg("baseline_direct", iterations=20, checkpoint_every=10, log_every=5, cache_dir=cache_dir())
+    train(cfg, ann, tf.tiny_images(), run)
+    assert load_checkpoint(run / "last.pt")["step"] == 20
+    res = train(
+        tiny_cfg("baseline_direct", iterations=30, checkpoint_every=10, log_every=5, cache_dir=cache_dir()),
+        ann,
+        tf.tiny_images(),
+        run,
+    )
+    assert res.steps == 30
+    steps = [r["step"] for r in _train_rows(run)]
+    assert steps == sorted(steps) and steps[-1] == 30 and steps.count(20) == 1
+    wider = tiny_cfg(
+        "baseline_direct", iterations=40, cache_dir=cache_dir(), model={**tf.TINY_CONFIG["model"], "width": 8}
+    )
+    with pytest.raises(VisposeError, match="cannot resume"):
+        train(wider, ann, tf.tiny_images(), run)
+    with pytest.raises(VisposeError, match="not 'perspective'"):
+        train(tiny_cfg("perspective", iterations=30, cache_dir=cache_dir()), ann, tf.tiny_images(), run)
+
+
+def test_corrupt_checkpoint_is_a_clear_error(tmp_path):
+    bad = tmp_path / "best.pt"
+    bad.write_bytes(b"PK\x03\x04 this is not a checkpoint")
+    ann = tf.tiny_dataset()
+    with pytest.raises(VisposeError, match="corrupt"):
+        from uwhandles.train.predict import load_trained
+
+        load_trained(bad)
+    # through the CLI: one line, exit status 2
+    assert (
+        uwh_main(
+            [
+                "predict",
+                "-q",
+                "--checkpoint",
+                str(bad),
+                str(ann),
+                "--images",
+                str(tf.tiny_images()),
+                "-o",
+                str(tmp_path / "p.json"),
+            ]
+        )
+        == 2
+    )
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    with pytest.raises(VisposeError, match="not a uwhandles training checkpoint"):
+        load_trained(foreign)
+    # a truncated real checkpoint
+    good = (trained("baseline") / "best.pt").read_bytes()
+    cut = tmp_path / "cut.pt"
+    cut.write_bytes(good[: len(good) // 2])
+    with pytest.raises(VisposeError, match="corrupt"):
+        load_trained(cut)
+
+
+def test_category_missing_from_reference_views(tmp_path):
+    from uwhandles.train.predict import predict_file
+
+    ann = tf.tiny_dataset()
+    data = json.loads(ann.read_text())
+    data["categories"].append(
+        {"id": 99, "name": "mysteryhandle", "symmetry": {"discrete": [], "continuous": []}, "diameter": 0.23}
+    )
+    data["annotations"][0]["category_id"] = 99
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(data))
+    with pytest.raises(VisposeError, match="'mysteryhandle' is not among the network's reference views"):
+        predict_file(trained("baseline") / "best.pt", other, tf.tiny_images(), tmp_path / "p.json")
+
+
+def test_images_of_another_resolution(tmp_path):
+    import cv2
+
+    from uwhandles.train.data import load_roi_set
+    from uwhandles.train.predict import predict_file
+
+    ann = tf.tiny_dataset()
+    data = json.loads(ann.read_text())
+    w, h = data["cameras"][0]["width"], data["cameras"][0]["height"]
+    # the COCO file says the image is larger than its camera
+    data["images"][0]["width"] = 2 * w
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    with pytest.raises(VisposeError, match=f"is {2 * w}x{h} but its camera is {w}x{h}"):
+        load_roi_set(bad, tf.tiny_images(), downsample=2.0, base_variant="baseline")
+    # the file on disk is of another resolution than the camera
+    imgs = tmp_path / "images"
+    imgs.mkdir()
+    for p in (tf.tiny_images()).iterdir():
+        img = cv2.imread(str(p))
+        cv2.imwrite(str(imgs / p.name), cv2.resize(img, (w // 2, h // 2)))
+    with pytest.raises(VisposeError, match=f"image is {w // 2}x{h // 2} but the calibration is {w}x{h}"):
+        predict_file(trained("baseline") / "best.pt", ann, imgs, tmp_path / "p.json")
+
+
+def test_init_loads_a_local_backbone(tmp_path):
+    from uwhandles.train.loop import train
+    from uwhandles.train.predict import load_trained
+
+    base = load_trained(trained("baseline") / "best.pt")
+    init = tmp_path / "vgg.pt"
+    # a torchvision-style state dict: 'features.N.weight' in VGG16 order
+    convs = base.model.backbone.conv_layers()
+    torch.save({f"features.{2 * i}.weight": c.weight.detach().clone() + 1.0 for i, c in enumerate(convs)}, init)
+    ann = tf.tiny_dataset()
+    run = tmp_path / "run"
+    train(
+        tiny_cfg("baseline", iterations=1, lr=1e-12, stage2={"batch_size": 2, "lr": 1e-12}, cache_dir=cache_dir()),
+        ann,
+        tf.tiny_images(),
+        run,
+        init=init,
+    )
+    got = load_trained(run / "last.pt").model.backbone.conv_layers()
+    for c_new, c_old in zip(got, convs):
+        np.testing.assert_allclose(c_new.weight.detach().numpy(), c_old.weight.detach().numpy() + 1.0, atol=1e-6)
+    wrong = tmp_path / "wrong.pt"
+    torch.save({"features.0.weight": torch.zeros(64, 3, 3, 3)}, wrong)
+    with pytest.raises(VisposeError, match="3x3 convolution weights"):
+        train(
+            tiny_cfg("baseline", iterations=1, cache_dir=cache_dir()),
+            ann,
+            tf.tiny_images(),
+            tmp_path / "run2",
+            init=wrong,
+        )
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"\x80\x02not a torch file")
+    with pytest.raises(VisposeError, match="corrupt"):
+        train(
+            tiny_cfg("baseline", iterations=1, cache_dir=cache_dir()),
+            ann,
+            tf.tiny_images(),
+            tmp_path / "run3",
+            init=garbage,
+        )
+
+
+def test_study_writes_the_three_tables(tmp_path):
+    """`uwhandles study`: six variants, one config, one report with the paper's three tables."""
+    import yaml
+
+    ann = tf.tiny_dataset()
+    cfg = copy.deepcopy(tf.TINY_CONFIG)
+    cfg.update(iterations=4, log_every=2, val_every=4, checkpoint_every=4)
+    cfg_path = tmp_path / "study.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    out = tmp_path / "study"
+    argv = [
+        "study",
+        "-q",
+        "--train",
+        str(ann),
+        "--test",
+        str(ann),
+        "--images",
+        str(tf.tiny_images()),
+        "-o",
+        str(out),
+        "--config",
+        str(cfg_path),
+    ]
+    assert uwh_main(argv) == 0
+    report = (out / "report.md").read_text()
+    for name in ("Baseline", "Projective", "Perspective", "Baseline-Direct", "Projective-Direct", "Perspective-Direct"):
+        assert f"| {name} |" in report
+    assert "< 5cm" in report and "< 5°" in report and "umichhandle" in report and "ALL" in report
+    results = json.loads((out / "results.json").read_text())
+    assert len(json.loads((out / "study.json").read_text())["variants"]) == 6 and results
+    for v in VARIANTS:
+        assert (out / v / "best.pt").is_file() and (out / v / "predictions.json").is_file()
+    assert list((out / "cache").glob("bank-*.npz"))  # one render cache shared by the variants
+    # a second run reuses a trained variant
+    assert uwh_main([*argv, "--variants", "baseline"]) == 0
+    again = json.loads((out / "study.json").read_text())["variants"]
+    assert list(again) == ["baseline"] and not again["baseline"]["trained_now"]
+
+
+def test_torchrun_ddp_two_processes(tmp_path):
+    """`torchrun --nproc_per_node 2 -m uwhandles train` (gloo on the CPU): rank 0 writes the run."""
+    import os
+    import subprocess
+    import sys
+
+    import yaml
+
+    ann = tf.tiny_dataset()
+    cfg = copy.deepcopy(tf.TINY_CONFIG)
+    cfg.update(iterations=4, log_every=2, val_every=4, checkpoint_every=2, cache_dir=cache_dir())
+    (tmp_path / "cfg.yaml").write_text(yaml.safe_dump(cfg))
+    run = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node",
+        "2",
+        "-m",
+        "uwhandles",
+        "train",
+    ]
+    cmd += [
+        "-q",
+        "--variant",
+        "baseline_direct",
+        "--train",
+        str(ann),
+        "--val",
+        str(ann),
+        "--images",
+        str(tf.tiny_images()),
+    ]
+    cmd += ["-o", str(run), "--config", str(tmp_path / "cfg.yaml")]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=120, env=env, cwd=Path(__file__).resolve().parents[1]
+    )
+    assert res.returncode == 0, res.stderr[-2000:]
+    steps = [r["step"] for r in _train_rows(run)]
+    assert steps == [2, 4]
+    from uwhandles.train.checkpoint import load_checkpoint
+
+    assert load_checkpoint(run / "last.pt")["step"] == 4 and (run / "best.pt").is_file()

@@ -1,0 +1,51 @@
+"""``uwhandles predict``: 6D poses from a trained SilhoNet-Fisheye checkpoint (ground-truth or given ROIs)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+NAME = "predict"
+HELP = "predict camera-frame 6D poses for the ROIs of a COCO file with a trained checkpoint (then: uwhandles eval)"
+EXAMPLE = "uwhandles predict --checkpoint runs/perspective/best.pt test.json --images data/ -o predictions.json"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("annotations", type=Path, help="COCO file whose annotated boxes are the ROIs (as in the paper)")
+    parser.add_argument("--checkpoint", required=True, type=Path, help="RUNDIR/best.pt (or last.pt) of uwhandles train")
+    parser.add_argument("--images", required=True, type=Path, help="folder the file_name entries are relative to")
+    parser.add_argument(
+        "-o", "--out", required=True, type=Path, help="predictions JSON list (the format uwhandles eval reads)"
+    )
+    parser.add_argument(
+        "--rois",
+        type=Path,
+        help="detections [{image_id, category_id, bbox, score}] to use instead of the annotated boxes",
+    )
+    parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N (default auto)")
+    parser.add_argument(
+        "--batch-size", type=int, help="images (perspective: ROIs) per batch (default: the training batch size)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from uwhandles.train import require_torch
+    from vispose.errors import VisposeError
+    from vispose.progress import say
+
+    if args.batch_size is not None and args.batch_size < 1:
+        raise VisposeError("--batch-size must be at least 1")
+    require_torch()
+    from uwhandles.train.predict import predict_file
+
+    preds = predict_file(
+        args.checkpoint,
+        args.annotations,
+        args.images,
+        args.out,
+        rois=args.rois,
+        device=args.device,
+        batch_size=args.batch_size,
+    )
+    say(f"wrote {len(preds)} predictions to {args.out}")
+    return 0

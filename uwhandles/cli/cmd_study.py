@@ -1,0 +1,65 @@
+"""``uwhandles study``: train, predict and evaluate all six SilhoNet-Fisheye variants; one combined report."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+NAME = "study"
+HELP = "the paper's six-variant study: train each variant with one config, predict the test set, write the three tables"
+EXAMPLE = (
+    "uwhandles study --train train.json --val val.json --test test.json --images data/ -o study/ --config study.yaml"
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--train", required=True, type=Path, help="training COCO file")
+    parser.add_argument("--test", required=True, type=Path, help="test COCO file (ground-truth ROIs are the input)")
+    parser.add_argument("--images", required=True, type=Path, help="image folder of --train (and --val)")
+    parser.add_argument("--test-images", type=Path, help="image folder of --test (default: --images)")
+    parser.add_argument("--val", type=Path, help="validation COCO file (chooses each variant's best.pt)")
+    parser.add_argument(
+        "-o",
+        "--out",
+        required=True,
+        type=Path,
+        help="study folder: one run folder per variant, report.md, results.json",
+    )
+    parser.add_argument(
+        "--config", type=Path, help="YAML config shared by every variant (its 'variant' key is ignored)"
+    )
+    parser.add_argument("--variants", help="comma-separated subset (default: all six)")
+    parser.add_argument("--iterations", type=int, help="override the config's iterations")
+    parser.add_argument("--device", help="auto | cpu | cuda | cuda:N")
+    parser.add_argument("--models", type=Path, help="models.yaml for ADD-S points (default: the shipped models)")
+    parser.add_argument("--init", type=Path, help="local backbone checkpoint for every variant")
+
+
+def run(args: argparse.Namespace) -> int:
+    from uwhandles.train import require_torch
+
+    require_torch()
+    from uwhandles.train.study import parse_variants, run_study
+
+    variants = parse_variants(args.variants)
+
+    overrides: dict[str, object] = {}
+    if args.iterations is not None:
+        overrides["iterations"] = args.iterations
+    if args.device:
+        overrides["device"] = args.device
+    run_study(
+        args.train,
+        args.test,
+        args.images,
+        args.out,
+        config=args.config,
+        overrides=overrides,
+        val_file=args.val,
+        test_images=args.test_images,
+        variants=variants,
+        models=args.models,
+        init=args.init,
+    )
+    print((args.out / "report.md").read_text(encoding="utf-8"))
+    return 0

@@ -1,0 +1,70 @@
+"""``uwhandles train``: train one SilhoNet-Fisheye variant on a COCO export (docs/training.md)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+NAME = "train"
+HELP = "train a SilhoNet-Fisheye variant (baseline, projective, perspective, each also _direct) on a COCO export"
+EXAMPLE = "uwhandles train --variant perspective --train train.json --val val.json --images data/ -o runs/perspective --config tiny.yaml"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from uwhandles.train.config import VARIANTS  # torch-free
+
+    parser.add_argument("--variant", choices=VARIANTS, help="network variant (default: the config's, else baseline)")
+    parser.add_argument("--train", type=Path, help="training COCO file (vispose export)")
+    parser.add_argument("--val", type=Path, help="validation COCO file (best.pt is chosen on it)")
+    parser.add_argument("--images", type=Path, help="folder the file_name entries of --train are relative to")
+    parser.add_argument("--val-images", type=Path, help="image folder of --val (default: --images)")
+    parser.add_argument("-o", "--out", type=Path, help="run folder (config.yaml, metrics.jsonl, last.pt, best.pt)")
+    parser.add_argument("--config", type=Path, help="YAML config (see --print-config for every key and default)")
+    parser.add_argument("--iterations", type=int, help="override the config's iterations")
+    parser.add_argument("--device", help="auto | cpu | cuda | cuda:N (overrides the config)")
+    parser.add_argument(
+        "--init", type=Path, help="local backbone checkpoint (e.g. a VGG16 state dict); never downloaded"
+    )
+    parser.add_argument(
+        "--restart", action="store_true", help="start from scratch even if the run folder holds last.pt"
+    )
+    parser.add_argument("--print-config", action="store_true", help="print the documented default config and exit")
+
+
+def run(args: argparse.Namespace) -> int:
+    from uwhandles.train import require_torch
+    from uwhandles.train.config import DEFAULTS_YAML, load_config
+    from vispose.errors import VisposeError
+    from vispose.progress import say
+
+    if args.print_config:
+        print(DEFAULTS_YAML, end="")
+        return 0
+    missing = [flag for flag, v in (("--train", args.train), ("--images", args.images), ("-o", args.out)) if v is None]
+    if missing:
+        raise VisposeError(f"missing {', '.join(missing)}", hint=f"example: {EXAMPLE}")
+    require_torch()
+    from uwhandles.train.loop import train
+
+    overrides: dict[str, object] = {}
+    if args.variant:
+        overrides["variant"] = args.variant
+    if args.iterations is not None:
+        overrides["iterations"] = args.iterations
+    if args.device:
+        overrides["device"] = args.device
+    cfg = load_config(args.config, overrides)
+    res = train(
+        cfg,
+        args.train,
+        args.images,
+        args.out,
+        val_file=args.val,
+        val_images=args.val_images,
+        init=args.init,
+        resume=not args.restart,
+    )
+    say(
+        f"{cfg.variant}: {res.steps} steps, loss {res.first_loss:.4f} -> {res.last_loss:.4f}; best checkpoint {res.best}"
+    )
+    return 0

@@ -1,0 +1,32 @@
+"""SilhoNet-Fisheye training and evaluation: the six variants of the paper (Sec. III-B), in PyTorch.
+
+Needs the ``[train]`` extra (``pip install 'vispose[train]'``); the rest of the project imports
+without torch. Modules, by concern:
+
+* :mod:`~uwhandles.train.sampling`: the one bilinear sampling primitive and the ROI / gnomonic /
+  virtual-perspective grids (torch versions of :mod:`vispose.spherical`);
+* :mod:`~uwhandles.train.roi`: ROI frames and translation targets (numpy, via :mod:`vispose.spherical`);
+* :mod:`~uwhandles.train.data`: COCO export -> ROI samples, image downsampling, batches;
+* :mod:`~uwhandles.train.references`: rendered reference views, silhouette bank and targets (cached);
+* :mod:`~uwhandles.train.model`, :mod:`~uwhandles.train.losses`: networks and symmetry-aware losses;
+* :mod:`~uwhandles.train.config`: the YAML configuration; :mod:`~uwhandles.train.checkpoint`;
+* :mod:`~uwhandles.train.loop` (``uwhandles train``), :mod:`~uwhandles.train.predict`
+  (``uwhandles predict``), :mod:`~uwhandles.train.study` (``uwhandles study``).
+"""
+
+from __future__ import annotations
+
+from vispose.errors import VisposeError
+
+
+def require_torch() -> None:
+    """Raise a :class:`VisposeError` with the install hint when torch is missing."""
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        raise VisposeError(
+            "training needs PyTorch, which is not installed", hint="pip install 'vispose[train]'"
+        ) from None
+
+
+__all__ = ["require_torch"]

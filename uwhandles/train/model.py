@@ -1,0 +1,301 @@
+"""SilhoNet-Fisheye networks (after Billings & Johnson-Roberson's SilhoNet, adapted as in Sec. III-B).
+
+Stage 1 (:class:`SilhoNetFisheye`):
+
+* a VGG16-style backbone (5 blocks of 3x3 convolutions, 2-2-3-3-3 layers, ``1,2,4,8,8 x width``
+  channels) whose blocks 3-5 are fused at stride 4 (1x1 projections, upsampled and summed);
+* ROI features: the fused map sampled on the variant's ROI grid (:mod:`uwhandles.train.sampling`);
+  ``perspective`` first samples a virtual perspective image per ROI and runs the backbone on it;
+* the category's rendered reference views, encoded and concatenated to the ROI features;
+* a silhouette decoder to ``silhouette_size`` (128x128; no occluded-silhouette branch);
+* a translation branch: the normalised offset of the object centre in the ROI (no sigmoid,
+  clipped to the ROI, i.e. to ``[-1, 1]``) and the distance along the centre ray (metres);
+* for ``_direct`` variants, a rotation branch shaped like the translation branch with ``4 x classes``
+  outputs; the category's quaternion is picked and L2-normalised.
+
+Stage 2 (:class:`SilhouetteToQuaternion`): the apparent orientation ``R_p`` (quaternion ``w, x, y, z``)
+from a silhouette, trained on perfect rendered silhouettes only.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from uwhandles.train.config import TrainConfig
+from uwhandles.train.sampling import (
+    image_roi_grid,
+    image_to_map,
+    perspective_grid,
+    sample_bilinear,
+    tangent_grid,
+    tangent_to_pixels,
+)
+
+#: Output stride of the fused feature map.
+FEATURE_STRIDE = 4
+#: Length of the per-ROI geometry vector (see :func:`uwhandles.train.data.roi_geometry`).
+GEOMETRY_DIM = 4
+VGG16_LAYERS = (2, 2, 3, 3, 3)
+
+
+def _norm(channels: int) -> nn.Module:
+    return nn.GroupNorm(min(8, channels), channels)
+
+
+def _conv(cin: int, cout: int, stride: int = 1) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(cin, cout, 3, stride=stride, padding=1), _norm(cout), nn.ReLU(inplace=True))
+
+
+class VGGBackbone(nn.Module):
+    """VGG16 convolution blocks with multi-scale fusion of blocks 3, 4, 5 at stride 4."""
+
+    def __init__(self, width: int, fuse_channels: int) -> None:
+        super().__init__()
+        chans = [width, 2 * width, 4 * width, 8 * width, 8 * width]
+        blocks = []
+        cin = 3
+        for n_layers, c in zip(VGG16_LAYERS, chans):
+            layers: list[nn.Module] = []
+            for _ in range(n_layers):
+                layers.append(_conv(cin, c))
+                cin = c
+            blocks.append(nn.Sequential(*layers))
+        self.blocks = nn.ModuleList(blocks)
+        self.lateral = nn.ModuleList([nn.Conv2d(c, fuse_channels, 1) for c in chans[2:]])
+        self.out_channels = fuse_channels
+
+    def forward(self, x: Tensor) -> Tensor:
+        feats = []
+        for i, block in enumerate(self.blocks):
+            if i > 0:
+                x = F.max_pool2d(x, 2, ceil_mode=True)
+            x = block(x)
+            if i >= 2:
+                feats.append(x)
+        size = feats[0].shape[-2:]
+        fused = self.lateral[0](feats[0])
+        for lat, f in zip(self.lateral[1:], feats[1:]):
+            fused = fused + F.interpolate(lat(f), size=size, mode="bilinear", align_corners=False)
+        return F.relu(fused)
+
+    def conv_layers(self) -> list[nn.Conv2d]:
+        """The 13 3x3 convolutions in order (for ``--init``)."""
+        return [m for m in self.blocks.modules() if isinstance(m, nn.Conv2d)]
+
+
+class ReferenceEncoder(nn.Module):
+    """Encodes a category's ``V`` rendered reference views ``(K, V, s, s)`` to ``(K, C, S, S)``."""
+
+    def __init__(self, views: int, channels: int, roi_size: int) -> None:
+        super().__init__()
+        self.net = nn.Sequential(_conv(views, channels), _conv(channels, channels, stride=2), _conv(channels, channels))
+        self.roi_size = roi_size
+
+    def forward(self, refs: Tensor) -> Tensor:
+        return F.interpolate(self.net(refs), size=(self.roi_size, self.roi_size), mode="bilinear", align_corners=False)
+
+
+class VectorBranch(nn.Module):
+    """Two stride-2 convolutions, then FC - ReLU - dropout - FC: the translation / direct-rotation branch."""
+
+    def __init__(self, cin: int, roi_size: int, fc_width: int, dropout: float, extra: int, out: int) -> None:
+        super().__init__()
+        self.conv = nn.Sequential(_conv(cin, cin, stride=2), _conv(cin, cin, stride=2))
+        flat = cin * ((roi_size + 3) // 4) ** 2
+        self.fc = nn.Sequential(nn.Linear(flat + extra, fc_width), nn.ReLU(inplace=True), nn.Dropout(dropout))
+        self.out = nn.Linear(fc_width, out)
+
+    def forward(self, x: Tensor, extra: Tensor | None) -> Tensor:
+        h = self.conv(x).flatten(1)
+        if extra is not None:
+            h = torch.cat([h, extra.to(h.dtype)], dim=1)
+        return self.out(self.fc(h))
+
+
+class SilhouetteDecoder(nn.Module):
+    """ROI features ``(R, C, S, S)`` to silhouette logits ``(R, 1, out, out)`` by transposed convolutions."""
+
+    def __init__(self, cin: int, roi_size: int, out_size: int) -> None:
+        super().__init__()
+        layers: list[nn.Module] = [_conv(cin, cin)]
+        size = roi_size
+        c = cin
+        while size < out_size:
+            c2 = max(c // 2, 8)
+            layers += [nn.ConvTranspose2d(c, c2, 4, stride=2, padding=1), _norm(c2), nn.ReLU(inplace=True)]
+            c, size = c2, size * 2
+        layers.append(nn.Conv2d(c, 1, 3, padding=1))
+        self.net = nn.Sequential(*layers)
+        self.out_size = out_size
+
+    def forward(self, x: Tensor) -> Tensor:
+        y = self.net(x)
+        if y.shape[-1] != self.out_size:
+            y = F.interpolate(y, size=(self.out_size, self.out_size), mode="bilinear", align_corners=False)
+        return y
+
+
+def pick_quaternion(raw: Tensor, class_index: Tensor) -> Tensor:
+    """The category's quaternion from ``(R, 4 K)`` outputs, L2-normalised ``(R, 4)``."""
+    q = raw.view(raw.shape[0], -1, 4)[torch.arange(raw.shape[0], device=raw.device), class_index]
+    return F.normalize(q, dim=1, eps=1e-8)
+
+
+class SilhoNetFisheye(nn.Module):
+    """Stage 1 of every variant; see the module docstring.
+
+    ``references``: ``(K, V, s, s)`` in [0, 1]; ``distance_scale``: typical object distance (metres),
+    the distance output is ``distance_scale * exp(raw)``.
+    """
+
+    def __init__(self, cfg: TrainConfig, n_classes: int, references: Tensor, distance_scale: float = 1.0) -> None:
+        super().__init__()
+        m = cfg.model
+        self.variant = cfg.variant
+        self.base_variant = cfg.base_variant
+        self.direct = cfg.direct
+        self.n_classes = n_classes
+        self.roi_size = m.roi_size
+        self.silhouette_size = m.silhouette_size
+        self.perspective_size = cfg.perspective.size
+        self.perspective_focal = cfg.perspective.focal
+        self.roi_geometry = m.roi_geometry
+        self.backbone = VGGBackbone(m.width, m.fuse_channels)
+        self.register_buffer("references", references.float().clone())
+        self.register_buffer("distance_scale", torch.tensor(float(distance_scale)))
+        self.ref_encoder = ReferenceEncoder(references.shape[1], cfg.references.channels, m.roi_size)
+        cin = m.fuse_channels + cfg.references.channels
+        self.trunk = nn.Sequential(_conv(cin, m.head_channels), _conv(m.head_channels, m.head_channels))
+        extra = GEOMETRY_DIM if m.roi_geometry else 0
+        self.translation = VectorBranch(m.head_channels, m.roi_size, m.fc_width, m.dropout, extra, 3 * n_classes)
+        if self.direct:
+            self.rotation = VectorBranch(m.head_channels, m.roi_size, m.fc_width, m.dropout, extra, 4 * n_classes)
+        else:
+            self.silhouette = SilhouetteDecoder(m.head_channels, m.roi_size, m.silhouette_size)
+
+    def distance_scale_tensor(self) -> Tensor:
+        scale = self.distance_scale
+        assert isinstance(scale, Tensor)
+        return scale
+
+    # --- ROI grids -----------------------------------------------------------------------
+    def roi_grid(self, batch: dict[str, Tensor], size: int) -> Tensor:
+        """Image pixels ``(R, size, size, 2)`` (network-input scale) of the ROI grid of this variant.
+
+        ``baseline``: axis-aligned over the box; ``projective``/``perspective``: the tangent-plane
+        box of the ROI mapped onto the fisheye image (both variants see the ROI in that frame).
+        """
+        return roi_pixel_grid(self.base_variant, batch, size)
+
+    def roi_features(self, batch: dict[str, Tensor]) -> Tensor:
+        images = batch["images"]
+        S = self.roi_size
+        if self.base_variant == "perspective":
+            P = self.perspective_size
+            vgrid = perspective_grid(batch["theta0"], batch["phi0"], batch["camera"], (P, P), self.perspective_focal)
+            virtual = sample_bilinear(images, vgrid, batch["roi_image"])
+            feats = self.backbone(virtual)
+            c = (P - 1) / 2.0
+            grid_v = c + self.perspective_focal * tangent_grid(batch["half_tan"].to(torch.float64), (S, S))
+            return sample_bilinear(feats, image_to_map(grid_v, FEATURE_STRIDE))
+        feats = self.backbone(images)
+        grid = self.roi_grid(batch, S)
+        return sample_bilinear(feats, image_to_map(grid, FEATURE_STRIDE), batch["roi_image"])
+
+    def forward(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Predictions for the ROIs of ``batch`` (see :func:`uwhandles.train.data.collate`).
+
+        Returns ``offset (R, 2)`` in ``[-1, 1]``, ``distance (R,)`` metres, and ``silhouette_logits
+        (R, 1, s, s)`` or (``_direct``) ``quat (R, 4)``.
+        """
+        cls = batch["class_index"]
+        roi = self.roi_features(batch)
+        refs = self.ref_encoder(self.references).index_select(0, cls)
+        h = self.trunk(torch.cat([roi, refs], dim=1))
+        extra = batch["geometry"] if self.roi_geometry else None
+        tr = self.translation(h, extra).view(h.shape[0], self.n_classes, 3)
+        tr = tr[torch.arange(h.shape[0], device=h.device), cls]
+        out = {
+            "offset_raw": tr[:, :2],
+            "offset": tr[:, :2].clamp(-1.0, 1.0),
+            "distance": self.distance_scale_tensor() * torch.exp(tr[:, 2].clamp(-5.0, 5.0)),
+        }
+        if self.direct:
+            out["quat"] = pick_quaternion(self.rotation(h, extra), cls)
+        else:
+            out["silhouette_logits"] = self.silhouette(h)
+        return out
+
+
+def roi_pixel_grid(base_variant: str, batch: dict[str, Tensor], size: int) -> Tensor:
+    """See :meth:`SilhoNetFisheye.roi_grid` (also used for the silhouette targets)."""
+    if base_variant == "baseline":
+        return image_roi_grid(batch["boxes"].to(torch.float64), (size, size))
+    xy = tangent_grid(batch["half_tan"].to(torch.float64), (size, size))
+    return tangent_to_pixels(xy, batch["theta0"], batch["phi0"], batch["camera"].to(torch.float64))
+
+
+class SilhouetteToQuaternion(nn.Module):
+    """Stage 2: silhouette ``(R, 1, s, s)`` in [0, 1] to the apparent orientation quaternion ``(R, 4)``."""
+
+    def __init__(self, width: int, n_classes: int, dropout: float = 0.5) -> None:
+        super().__init__()
+        chans = [width, 2 * width, 4 * width, 8 * width]
+        layers: list[nn.Module] = []
+        cin = 1
+        for c in chans:
+            layers += [_conv(cin, c), _conv(c, c), nn.MaxPool2d(2)]
+            cin = c
+        self.features = nn.Sequential(*layers)
+        self.fc = nn.Sequential(
+            nn.Linear(cin * 16, 256), nn.ReLU(inplace=True), nn.Dropout(dropout), nn.Linear(256, 4 * n_classes)
+        )
+
+    def forward(self, silhouettes: Tensor, class_index: Tensor) -> Tensor:
+        h = F.adaptive_avg_pool2d(self.features(silhouettes - 0.5), 4).flatten(1)
+        return pick_quaternion(self.fc(h), class_index)
+
+
+def load_backbone_init(backbone: VGGBackbone, state: dict[str, Any], where: str) -> int:
+    """Copy a local checkpoint's 3x3 convolutions onto ``backbone`` in order; returns how many.
+
+    Accepts our own ``backbone.*`` keys or any state dict whose 4-D weights come in VGG16 order
+    (e.g. a torchvision ``vgg16`` file). Shapes must match; raises ``ValueError`` otherwise.
+    """
+    convs = backbone.conv_layers()
+    if any(k.startswith("backbone.") for k in state):
+        state = {k[len("backbone.") :]: v for k, v in state.items() if k.startswith("backbone.")}
+        backbone.load_state_dict(state, strict=False)
+        return len(state)
+    weights = [(k, v) for k, v in state.items() if isinstance(v, Tensor) and v.dim() == 4 and v.shape[-1] == 3]
+    if len(weights) < len(convs):
+        raise ValueError(f"{where}: {len(weights)} 3x3 convolution weights, the backbone needs {len(convs)}")
+    n = 0
+    with torch.no_grad():
+        for conv, (key, w) in zip(convs, weights):
+            if tuple(w.shape) != tuple(conv.weight.shape):
+                raise ValueError(
+                    f"{where}: {key} has shape {tuple(w.shape)}, the backbone needs {tuple(conv.weight.shape)}"
+                )
+            conv.weight.copy_(w)
+            bias = state.get(key[: -len("weight")] + "bias") if key.endswith("weight") else None
+            if isinstance(bias, Tensor) and conv.bias is not None and bias.shape == conv.bias.shape:
+                conv.bias.copy_(bias)
+            n += 1
+    return n
+
+
+__all__ = [
+    "FEATURE_STRIDE",
+    "GEOMETRY_DIM",
+    "SilhoNetFisheye",
+    "SilhouetteToQuaternion",
+    "VGGBackbone",
+    "load_backbone_init",
+    "pick_quaternion",
+    "roi_pixel_grid",
+]
