@@ -85,11 +85,47 @@ def load_json(path: str | os.PathLike[str], what: str = "JSON file") -> Any:
         raise VisposeError("JSON nested too deeply", path=path) from None
 
 
+class _UniqueKeySafeLoader(yaml.SafeLoader):
+    """The safe loader, refusing a key written twice in one mapping (plain YAML keeps the last
+    one silently, so a duplicated camera, tag or model entry would be lost without a word)."""
+
+
+def _unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> Any:
+    first_line: dict[Any, int] = {}
+    for key_node, _ in node.value:
+        if key_node.tag == "tag:yaml.org,2002:merge":  # `<<: *base` entries may be overridden
+            continue
+        key = loader.construct_object(key_node, deep=True)
+        try:
+            seen = first_line.get(key)
+        except TypeError:  # an unhashable key: the base constructor reports it
+            continue
+        if seen is not None:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r} (first given on line {seen})", key_node.start_mark
+            )
+        first_line[key] = key_node.start_mark.line + 1
+    return yaml.SafeLoader.construct_mapping(loader, node, deep)
+
+
+_UniqueKeySafeLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
+def parse_yaml(text: str) -> Any:
+    """``yaml.safe_load(text)`` that also refuses duplicated keys; raises ``yaml.YAMLError``."""
+    loader = _UniqueKeySafeLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
 def load_yaml(path: str | os.PathLike[str], what: str = "YAML file") -> Any:
-    """Parse a YAML file with the safe loader; malformed YAML names the line."""
+    """Parse a YAML file with the safe loader; malformed YAML (or a key given twice in one
+    mapping) names the line."""
     text = read_text(path, what)
     try:
-        return yaml.safe_load(text)
+        return parse_yaml(text)
     except yaml.MarkedYAMLError as exc:
         line = exc.problem_mark.line + 1 if exc.problem_mark is not None else None
         raise VisposeError(f"malformed YAML: {exc.problem}", path=path, line=line) from None
@@ -117,3 +153,42 @@ def resolve_inside(
             hint="keep files below the root, or pass --allow-outside if you trust this file",
         )
     return target
+
+
+def read_csv_table(
+    path: str | os.PathLike[str], what: str, required: tuple[str, ...] = ()
+) -> tuple[list[str], list[tuple[int, dict[str, str]]]]:
+    """Read a CSV file with a header: ``(columns, [(line number, {column: stripped text})])``.
+
+    A missing required column, a row with more cells than the header, or a malformed CSV is a
+    :class:`VisposeError` naming the line.
+    """
+    import csv
+    import io
+
+    text = read_text(path, what)
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = next(reader, None)
+        if header is None:
+            raise VisposeError(f"{what} is empty", path=path, hint="expected a header line")
+        columns = [c.strip() for c in header]
+        missing = [c for c in required if c not in columns]
+        if missing:
+            raise VisposeError(
+                f"{what} lacks the column(s) {', '.join(missing)}", path=path, line=1, hint="check the header line"
+            )
+        rows: list[tuple[int, dict[str, str]]] = []
+        for cells in reader:
+            lineno = reader.line_num
+            if not cells or all(c.strip() == "" for c in cells):
+                continue
+            if len(cells) > len(columns):
+                raise VisposeError(
+                    f"row has {len(cells)} cells but the header has {len(columns)}", path=path, line=lineno
+                )
+            row = {col: (cells[i].strip() if i < len(cells) else "") for i, col in enumerate(columns)}
+            rows.append((lineno, row))
+    except csv.Error as exc:
+        raise VisposeError(f"malformed CSV: {exc}", path=path, line=reader.line_num) from None
+    return columns, rows

@@ -7,8 +7,6 @@ see :func:`load_visibility_csv`).
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -19,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vispose.errors import VisposeError
-from vispose.io_utils import read_text
+from vispose.io_utils import read_csv_table
 from vispose.transforms import rotation_angle
 
 F64 = NDArray[np.float64]
@@ -42,16 +40,9 @@ def box_iou(a: Any, b: Any) -> float:
 def load_visibility_csv(path: str | Path) -> dict[tuple[str, int], tuple[float, float, float, float]]:
     """``{(image stem, object id): [x, y, w, h]}`` of the visible boxes in a ground-truth
     visibility file; rows without a box (nothing visible) are left out."""
-    text = read_text(path, "visibility file")
-    reader = csv.DictReader(io.StringIO(text))
-    fields = [f.strip() for f in (reader.fieldnames or [])]
-    if "image" not in fields or "object_id" not in fields:
-        raise VisposeError("visibility file needs 'image' and 'object_id' columns", path=path, line=1)
-    if not all(k in fields for k in _BOX):
-        raise VisposeError("visibility file has no box columns", path=path, line=1, hint="expected " + ",".join(_BOX))
+    _, rows = read_csv_table(path, "visibility file", required=("image", "object_id", *_BOX))
     out: dict[tuple[str, int], tuple[float, float, float, float]] = {}
-    for lineno, row in enumerate(reader, start=2):
-        row = {(k or "").strip(): (v or "").strip() for k, v in row.items()}
+    for lineno, row in rows:
         if any(row.get(k, "") in ("", "nan") for k in _BOX):
             continue
         try:

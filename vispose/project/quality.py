@@ -7,14 +7,12 @@ interpolated,position_sigma_m,rotation_sigma_deg,flag``. Only ``image`` is requi
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 from vispose.errors import VisposeError
-from vispose.io_utils import read_text
+from vispose.io_utils import read_csv_table
 
 GOOD_FLAGS = ("", "ok", "good")
 
@@ -41,13 +39,9 @@ class FrameQuality:
 
 def load_quality_csv(path: str | Path) -> dict[str, FrameQuality]:
     """``{image: FrameQuality}`` from a tag-SLAM quality file."""
-    text = read_text(path, "quality file")
-    reader = csv.DictReader(io.StringIO(text))
-    if reader.fieldnames is None or "image" not in [f.strip() for f in reader.fieldnames]:
-        raise VisposeError("quality file needs a header with an 'image' column", path=path, line=1)
+    _, rows = read_csv_table(path, "quality file", required=("image",))
     out: dict[str, FrameQuality] = {}
-    for lineno, row in enumerate(reader, start=2):
-        row = {(k or "").strip(): (v or "").strip() for k, v in row.items()}
+    for lineno, row in rows:
         image = row.get("image", "")
         if not image:
             raise VisposeError("row has no image name", path=path, line=lineno)
