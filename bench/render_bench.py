@@ -9,6 +9,10 @@ is missing) in front of the UWHandles fisheye at 2448x2048 with a 2448x2048 back
   and pixel counts (object_stats). Target >= 25.
 * baseline_fps: the original tool's approach, projecting every mesh vertex on the CPU for
   a box per object (no mask), same poses; export_cost_ratio = baseline_fps / export_fps.
+* export_all_edges_exact_fps: the export pass with every edge and patch interior subdivided to
+  the silhouette tolerance (``inner_ratio=0``, the subdivision before edges inside the visible
+  surface were relaxed); relaxed_speedup = export_fps / export_all_edges_exact_fps, and the
+  primitives each generates for frame 0.
 
 Usage: python3 bench/render_bench.py [--frames N]
 """
@@ -20,6 +24,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -106,8 +111,35 @@ def main() -> None:
                 uv = uv[ok]
                 _ = (uv.min(axis=0), uv.max(axis=0))
 
+    def primitives() -> int:
+        query = ctx.query(primitives=True)
+        with query:
+            renderer.render_ids(np.eye(4), objects(0))
+        return int(query.primitives)
+
+    relaxed = renderer.settings
+    exact = replace(relaxed, inner_ratio=0.0)
+    spent = {"relaxed": 0.0, "exact": 0.0}
+
+    def export_both(i: int) -> None:
+        # the two subdivisions frame by frame, in alternating order, so that both see the
+        # same machine load
+        pair = (("relaxed", relaxed), ("exact", exact))
+        for name, settings in pair if i % 2 else pair[::-1]:
+            renderer.settings = settings
+            t0 = time.perf_counter()
+            export(i)
+            spent[name] += time.perf_counter() - t0
+        renderer.settings = relaxed
+
     overlay_fps = _fps(overlay, args.frames)
-    export_fps = _fps(export, args.frames)
+    _fps(export_both, args.frames)
+    export_fps = (args.frames + 1) / spent["relaxed"]
+    exact_fps = (args.frames + 1) / spent["exact"]
+    prims_relaxed = primitives()
+    renderer.settings = exact
+    prims_exact = primitives()
+    renderer.settings = relaxed
     baseline_fps = _fps(baseline, args.frames)
     print(
         json.dumps(
@@ -125,6 +157,10 @@ def main() -> None:
                 "export_target_fps": 25,
                 "baseline_cpu_vertex_box_fps": round(baseline_fps, 1),
                 "export_cost_ratio": round(baseline_fps / export_fps, 2),
+                "export_all_edges_exact_fps": round(exact_fps, 1),
+                "relaxed_speedup": round(export_fps / exact_fps, 2),
+                "primitives": prims_relaxed,
+                "primitives_all_edges_exact": prims_exact,
                 "objects_visible": len(boxes),
                 "mesh_faces": [h.n_faces for h in handles],
             }

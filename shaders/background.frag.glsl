@@ -1,23 +1,14 @@
 #version 410 core
-// First composite step: the background image (or black) over the whole viewport.
-// Compiled in variants (software rasterizers run uniform branches per pixel): HAS_BACKGROUND,
-// FLIP (image row 0 at the top of the window), SWAP_RB (write RGB, as windows show).
+// First composite step: the background image over the whole viewport (background.vert.glsl;
+// without a background the renderer clears to black instead). SWAP_RB writes RGB, as windows
+// show, from the BGR texture.
 uniform sampler2D u_background;
-uniform vec2 u_origin;       // viewport origin in window pixels
-uniform vec2 u_size;         // viewport size in pixels
 
+in vec2 v_uv;
 out vec4 frag;
 
 void main() {
-#ifdef HAS_BACKGROUND
-    vec2 q = (gl_FragCoord.xy - u_origin) / u_size;
-#ifdef FLIP
-    q.y = 1.0 - q.y;
-#endif
-    vec3 bg = texture(u_background, q).rgb;
-#else
-    vec3 bg = vec3(0.0);
-#endif
+    vec3 bg = texture(u_background, v_uv).rgb;
 #ifdef SWAP_RB
     bg = bg.bgr;
 #endif

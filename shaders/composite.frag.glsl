@@ -1,7 +1,8 @@
 #version 410 core
 // Second composite step, run inside each object's rectangle only (scissor): scene colour over
-// the background, and the silhouette outline of objects drawn in outline mode (negative ids:
-// pixels of the object with another id within OUTLINE_PX). Compiled in variants like
+// the background where an object is (elsewhere the first step's background stays), and the
+// silhouette outline of objects drawn in outline mode (negative ids: pixels of the object with
+// another id within OUTLINE_PX). Compiled in variants like
 // background.frag.glsl: HAS_BACKGROUND, FLIP, SWAP_RB, and OUTLINE_PX (1 or 2).
 uniform sampler2D u_background;
 uniform sampler2D u_color;
@@ -16,31 +17,31 @@ void main() {
 #ifdef FLIP
     px.y = u_size.y - 1 - px.y;
 #endif
+    int id = texelFetch(u_ids, px, 0).r;
+    if (id == 0) {
+        discard;  // no object here: the background pass has drawn this pixel
+    }
 #ifdef HAS_BACKGROUND
     vec3 bg = texture(u_background, (vec2(px) + 0.5) / vec2(u_size)).rgb;
 #else
     vec3 bg = vec3(0.0);
 #endif
-    vec3 rgb = bg;
-    int id = texelFetch(u_ids, px, 0).r;
-    if (id != 0) {
-        vec4 c = texelFetch(u_color, px, 0);
-        float a = c.a;
-        if (id < 0) {
-            bool edge = false;
-            for (int dy = -OUTLINE_PX; dy <= OUTLINE_PX; ++dy) {
-                for (int dx = -OUTLINE_PX; dx <= OUTLINE_PX; ++dx) {
-                    ivec2 q = px + ivec2(dx, dy);
-                    bool inside = all(greaterThanEqual(q, ivec2(0))) && all(lessThan(q, u_size));
-                    if (!inside || texelFetch(u_ids, q, 0).r != id) {
-                        edge = true;
-                    }
+    vec4 c = texelFetch(u_color, px, 0);
+    float a = c.a;
+    if (id < 0) {
+        bool edge = false;
+        for (int dy = -OUTLINE_PX; dy <= OUTLINE_PX; ++dy) {
+            for (int dx = -OUTLINE_PX; dx <= OUTLINE_PX; ++dx) {
+                ivec2 q = px + ivec2(dx, dy);
+                bool inside = all(greaterThanEqual(q, ivec2(0))) && all(lessThan(q, u_size));
+                if (!inside || texelFetch(u_ids, q, 0).r != id) {
+                    edge = true;
                 }
             }
-            a = edge ? c.a : 0.0;
         }
-        rgb = mix(bg, c.rgb, a);
+        a = edge ? c.a : 0.0;
     }
+    vec3 rgb = mix(bg, c.rgb, a);
 #ifdef SWAP_RB
     rgb = rgb.bgr;
 #endif

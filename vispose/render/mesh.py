@@ -29,11 +29,15 @@ MAX_EDGE_FRACTION = 1.0 / 4.0
 MAX_SUBDIVIDED_FACES = 4_000_000
 TEXTURE_FILTERS = ("linear", "nearest")
 
-# vertex layout: position 3f, normal 3f, uv 2f, colour 4f (b, g, r, a), original-edge bits 1f.
-# Triangles are stored unindexed (three vertices per face) so that each face's vertices carry
-# its edge bits (bit i: edge v_i -> v_i+1 is an edge of the mesh as loaded, not an upload split).
-VERTEX_FORMAT = "3f 3f 2f 4f 1f"
-VERTEX_ATTRIBUTES = ("in_position", "in_normal", "in_uv", "in_color", "in_edges")
+# vertex layout: position 3f, normal 3f, uv 2f, colour 4f (b, g, r, a), original-edge bits 1f,
+# across-edge neighbour 4f. Triangles are stored unindexed (three vertices per face) so that
+# each face's vertices carry its edge bits (bit i: edge v_i -> v_i+1 is an edge of the mesh as
+# loaded, not an upload split) and, for edge v_i -> v_i+1, the corner of the neighbouring face
+# opposite that edge (xyz; w = 1, or 0 where the edge has no single consistently wound
+# neighbour). The tessellation control shader uses the neighbour to tell silhouette edges
+# (exact subdivision) from edges inside the visible surface (attributes only).
+VERTEX_FORMAT = "3f 3f 2f 4f 1f 4f"
+VERTEX_ATTRIBUTES = ("in_position", "in_normal", "in_uv", "in_color", "in_edges", "in_opposite")
 
 COLOR_FLAT, COLOR_TEXTURE, COLOR_VERTEX = 0, 1, 2
 
@@ -134,6 +138,37 @@ def _blocks(tri: NDArray[np.float64]) -> dict[str, NDArray[Any]]:
     }
 
 
+def neighbour_corners(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> NDArray[np.float64]:
+    """For each face corner i, the neighbour across edge (v_i, v_i+1): (F, 3, 4), xyz the
+    neighbour's corner opposite the edge, w 1; w 0 (xyz 0) where the edge is on a boundary,
+    shared by more than two faces, or by a face wound the other way.
+
+    Vertices are matched by position (seams in UV-mapped meshes duplicate vertices).
+    """
+    _, pos_id = np.unique(vertices, axis=0, return_inverse=True)
+    pid = pos_id.reshape(-1)[faces]  # (F, 3)
+    n = len(faces)
+    a, b = pid, np.roll(pid, -1, axis=1)
+    opposite = np.roll(faces, -2, axis=1)  # corner opposite edge i: v_{i+2}
+    # key of the directed edge a -> b and of its consistent twin b -> a
+    m = int(pid.max()) + 1
+    key = (a * m + b).ravel()
+    twin = (b * m + a).ravel()
+    order = np.argsort(key, kind="stable")
+    sorted_keys = key[order]
+    lo = np.searchsorted(sorted_keys, twin, side="left")
+    hi = np.searchsorted(sorted_keys, twin, side="right")
+    # directed duplicates (same edge in the same direction twice) make the edge non-manifold
+    same_lo = np.searchsorted(sorted_keys, key, side="left")
+    same_hi = np.searchsorted(sorted_keys, key, side="right")
+    ok = (hi - lo == 1) & (same_hi - same_lo == 1)
+    out = np.zeros((n * 3, 4))
+    match = order[np.minimum(lo, len(order) - 1)][ok]  # flat corner index of the twin edge
+    out[ok, :3] = vertices[opposite.ravel()[match]]
+    out[ok, 3] = 1.0
+    return out.reshape(n, 3, 4)
+
+
 def _is_closed(mesh: trimesh.Trimesh) -> bool:
     """Watertight, consistently wound with outward normals (then back faces are always hidden
     while the camera is outside the mesh, and can be skipped)."""
@@ -186,7 +221,14 @@ def _part_arrays(
     edge_bits = (original * np.array([1.0, 2.0, 4.0])).sum(axis=1)
     corners = faces.ravel()
     data = np.hstack(
-        [vertices[corners], normals[corners], uv[corners], colors[corners], np.repeat(edge_bits, 3)[:, None]]
+        [
+            vertices[corners],
+            normals[corners],
+            uv[corners],
+            colors[corners],
+            np.repeat(edge_bits, 3)[:, None],
+            neighbour_corners(vertices, faces).reshape(-1, 4),
+        ]
     )
     return (
         np.ascontiguousarray(data.astype(np.float32)),

@@ -42,6 +42,7 @@ class SceneTargets:
     dirty: Rect | None = None
     dirty_color: Rect | None = None
     rects: tuple[Rect, ...] = ()  # the objects' rectangles of the last pass
+    rect_ids: tuple[int, ...] = ()  # and their object ids
 
     @classmethod
     def create(cls, ctx: moderngl.Context, size: tuple[int, int]) -> SceneTargets:
@@ -116,12 +117,19 @@ def _mat3(m: NDArray[np.float64]) -> tuple[float, ...]:
 class SceneSettings:
     """Pass-wide settings: subdivision tolerances (px: the edge's bend across its chord; the
     uneven spacing along it, which only shifts interpolated attributes; a coarse one setting
-    the largest angle per piece), near / far (m), line widths (px)."""
+    the largest angle per piece), near / far (m), line widths (px).
+
+    ``inner_ratio``: edges inside the visible surface bend at most this fraction of the
+    thinner neighbouring face's image thickness (0: every edge held to ``tolerance_px``, the
+    slower reference the tests and the benchmark compare with); ``grazing_cos``: faces seen
+    at a smaller |cos| of the view angle count as edge-on (their edges stay exact).
+    See ``shaders/mesh.tesc.glsl``."""
 
     tolerance_px: float = 0.01
     angle_tolerance_px: float = 0.25
     along_tolerance_px: float = 0.25
-    inner_ratio: float = 1.0
+    inner_ratio: float = 0.25
+    grazing_cos: float = 0.1
     near: float = 0.005
     far: float = 1.0e4
     outline_px: int = 1
@@ -171,6 +179,7 @@ def draw_scene(
         u_tess_tolerance_px=settings.tolerance_px,
         u_tess_along_px=settings.along_tolerance_px,
         u_tess_inner_ratio=settings.inner_ratio,
+        u_tess_grazing=settings.grazing_cos,
         u_near=settings.near,
         u_log_depth_scale=1.0 / math.log(settings.far / settings.near),
         u_lighting=bool(lighting),
@@ -183,6 +192,7 @@ def draw_scene(
     f_eff = pixels_per_radian(camera)
     drawn: Rect | None = None
     rects: list[Rect] = []
+    rect_ids: list[int] = []
     for obj in objects:
         if not obj.visible:
             continue
@@ -192,6 +202,7 @@ def draw_scene(
             continue
         drawn = union(drawn, rect)
         rects.append(rect)
+        rect_ids.append(obj.object_id)
         normal_m = np.asarray(np.linalg.inv(cam_T_obj[:3, :3]).T, dtype=np.float64)
         set_uniforms(
             prog, {"u_cam_T_obj": _mat4(cam_T_obj), "u_cam_R_obj": _mat3(normal_m), "u_object_id": obj.object_id}
@@ -224,6 +235,7 @@ def draw_scene(
     ctx.disable(moderngl.DEPTH_TEST)
     targets.dirty = drawn
     targets.rects = tuple(rects)
+    targets.rect_ids = tuple(rect_ids)
     if color_pass:
         targets.dirty_color = drawn
     return drawn
@@ -274,14 +286,22 @@ def composite(
     ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
     if background is not None:
         background.use(0)
-    x, y, w, h = viewport
+    x, y, _w, h = viewport
     defines = tuple(
         d for d, on in (("HAS_BACKGROUND", background is not None), ("FLIP", flip), ("SWAP_RB", swap_rb)) if on
     )
-    # the background everywhere (a cheap pass), then the scene inside each object's rectangle
-    bg_prog = program(ctx, "fullscreen.vert.glsl", "background.frag.glsl", defines=defines)
-    set_uniforms(bg_prog, {"u_background": 0, "u_origin": (float(x), float(y)), "u_size": (float(w), float(h))})
-    _fullscreen_vao(ctx, bg_prog).render(moderngl.TRIANGLES, vertices=3)
+    # the background everywhere (a plain textured quad, or a clear), then the scene inside
+    # each object's rectangle
+    if background is not None:
+        bg_defines = tuple(d for d, on in (("FLIP", flip), ("SWAP_RB", swap_rb)) if on)
+        bg_prog = program(ctx, "background.vert.glsl", "background.frag.glsl", defines=bg_defines)
+        set_uniforms(bg_prog, {"u_background": 0})
+        _fullscreen_vao(ctx, bg_prog).render(moderngl.TRIANGLE_STRIP, vertices=4)
+    else:  # black, leaving the target's depth buffer as it is
+        depth_mask = fbo.depth_mask
+        fbo.depth_mask = False
+        fbo.clear(0.0, 0.0, 0.0, 1.0, viewport=viewport)
+        fbo.depth_mask = depth_mask
     if not targets.rects:
         return
     prog = program(

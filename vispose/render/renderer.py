@@ -1,10 +1,11 @@
 """The fisheye renderer: models drawn exactly through the camera model, headless or on screen.
 
 Projection runs on the GPU (``shaders/camera.glsl``, the formulas of :mod:`vispose.camera`);
-triangles are subdivided adaptively in tessellation shaders so that every piece of every edge
-spans at most ``sqrt(8 tolerance / f)`` radians as seen from the camera, which keeps the
-rasterized silhouettes within ``tolerance_px`` of the curved image of the straight edges.
-Geometry beyond ``camera.max_angle`` (or behind the camera) is discarded per fragment.
+triangles are subdivided adaptively in tessellation shaders so that every edge that can
+bound the image (silhouettes, occluding contours, mesh boundaries) stays within
+``tolerance_px`` of the curved image of the straight edge, and edges inside the visible
+surface within the attribute tolerance (docs/rendering.md). Geometry beyond
+``camera.max_angle`` (or behind the camera) is discarded per fragment.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from vispose.render.gl_camera import camera_for_size, camera_uniforms
 from vispose.render.mesh import MeshHandle, upload_mesh
 from vispose.render.objects import RenderObject, RenderResult
 from vispose.render.passes import SceneSettings, SceneTargets, composite, draw_scene
-from vispose.render.stats import ObjectStats, object_stats
+from vispose.render.readback import OutputPool, stats_in_rects
+from vispose.render.stats import ObjectStats
 
 
 class Renderer:
@@ -65,6 +67,7 @@ class Renderer:
         self._background: moderngl.Texture | None = None
         self._scaled: dict[tuple[int, int], Any] = {}
         self._camera: Any = None
+        self._outputs = OutputPool()
         self.set_camera(camera)
 
     # -- camera ------------------------------------------------------------------------------
@@ -159,7 +162,7 @@ class Renderer:
         composite(
             self.ctx, targets, targets.fbo_output, (0, 0, *size), bg_tex, self.settings, flip=False, swap_rb=False
         )
-        color = np.empty((cam.height, cam.width, 3), dtype=np.uint8)
+        color = self._outputs.take((cam.height, cam.width, 3), np.uint8, None)
         targets.fbo_output.read_into(color, components=3, alignment=1)
         ids, distance = self._read_ids(targets, rect, absolute=True)
         return RenderResult(color=color, ids=ids, distance=distance, region=rect)
@@ -185,8 +188,9 @@ class Renderer:
     ) -> tuple[NDArray[np.int32], NDArray[np.float32], dict[int, ObjectStats]]:
         """:meth:`render_ids` plus each object's visible pixel count and box (the fast export path:
         only the part of the image the objects can reach is read back and scanned)."""
-        ids, distance, rect = self._render_ids(world_T_cam, objects)
-        return ids, distance, object_stats(ids, region=rect)
+        ids, distance, _ = self._render_ids(world_T_cam, objects)
+        targets = self._targets_for((self._camera.width, self._camera.height))
+        return ids, distance, stats_in_rects(ids, targets.rects, targets.rect_ids)
 
     def amodal_masks(
         self, world_T_cam: NDArray[np.float64], objects: Sequence[RenderObject]
@@ -205,8 +209,8 @@ class Renderer:
         """Full-size id and distance arrays; only the objects' rectangles are read from the GPU
         (each, or their union ``rect`` when that is smaller); the rest is clear."""
         w, h = targets.size
-        ids = np.zeros((h, w), dtype=np.int32)
-        distance = np.full((h, w), np.inf, dtype=np.float32)
+        ids = self._outputs.take((h, w), np.int32, 0)
+        distance = self._outputs.take((h, w), np.float32, np.inf)
         if rect is None:
             return ids, distance
         rects: Sequence[Rect] = targets.rects
@@ -280,6 +284,7 @@ class Renderer:
         for t in self._targets.values():
             t.release()
         self._targets.clear()
+        self._outputs.clear()
         if self._background is not None:
             self._background.release()
             self._background = None
