@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from gui_fixtures import make_sequence
 
+from vispose.errors import VisposeError
 from vispose.gui import autosave, commands, picking, shortcuts, timeline, viewport
 from vispose.gui.state import Enhancement, GuiState
 from vispose.project import AnnotationProject, load_project, save_project
@@ -124,10 +125,14 @@ def test_autosave_writes_within_delay_and_recovers(seq, project, tmp_path):
     rec = autosave.find_recovery(path)
     assert rec is not None and rec.newer_than_project
     assert "autosaved" in rec.describe()
-    restored = autosave.load_recovery(path)
+    # this project's inputs lie in another folder: recovery, like opening, needs --allow-outside
+    with pytest.raises(VisposeError, match="outside"):
+        autosave.load_recovery(path)
+    restored = autosave.load_recovery(path, allow_outside=True)
     assert np.allclose(restored.instance(iid).world_T_obj, _T(0.123))
     # the real project file is untouched by autosave
-    assert np.allclose(load_project(path).instance(iid).world_T_obj, project.instance(iid).world_T_obj) is False
+    saved = load_project(path, allow_outside=True)
+    assert np.allclose(saved.instance(iid).world_T_obj, project.instance(iid).world_T_obj) is False
     saver.saved()
     assert autosave.find_recovery(path) is None
 

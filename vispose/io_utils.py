@@ -192,3 +192,11 @@ def read_csv_table(
     except csv.Error as exc:
         raise VisposeError(f"malformed CSV: {exc}", path=path, line=reader.line_num) from None
     return columns, rows
+
+
+def require_int(value: Any, path: str | os.PathLike[str] | None, key: str) -> int:
+    """An integer id or index from a parsed file (not a bool, float, string or list), or a
+    :class:`VisposeError` naming the key."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise VisposeError(f"must be an integer, got {value!r}", path=path, key=key)
+    return int(value)

@@ -19,6 +19,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ext", default=".png", choices=[".png", ".jpg"], help="crop image type (default .png)")
     parser.add_argument("--skip-ignored", action="store_true", help="no crops for annotations marked ignore")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument(
+        "--allow-outside",
+        action="store_true",
+        help="accept file_name entries outside --images (only for annotation files you trust)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -33,7 +38,13 @@ def run(args: argparse.Namespace) -> int:
     if not args.images.is_dir():
         raise VisposeError("image folder not found", path=args.images)
     ds = load_coco(args.coco)
-    opts = CropOptions(size=args.size, focal=args.focal, ext=args.ext, include_ignored=not args.skip_ignored)
+    opts = CropOptions(
+        size=args.size,
+        focal=args.focal,
+        ext=args.ext,
+        include_ignored=not args.skip_ignored,
+        allow_outside=args.allow_outside,
+    )
     data = make_crops(ds, args.images, args.out, opts, workers=args.workers)
     save_json(args.out / "crops.json", data)
     skipped = data["info"]["skipped_images"]

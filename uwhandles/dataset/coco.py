@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from vispose.camera import KannalaBrandt, Pinhole, camera_from_dict
 from vispose.errors import VisposeError
 from vispose.io_utils import load_json
+from vispose.io_utils import require_int as int_id
 from vispose.models import Symmetry
 from vispose.transforms import quat_to_matrix
 
@@ -85,12 +86,6 @@ class CocoDataset:
         return np.array([bool(a.get("ignore", False)) for a in self.annotations], dtype=bool)
 
 
-def _int_id(value: Any, path: Path | str, key: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise VisposeError(f"id must be an integer, got {value!r}", path=path, key=key)
-    return int(value)
-
-
 def _floats(value: Any, n: int, path: Path | str, key: str) -> F64:
     try:
         arr = np.asarray(value, dtype=np.float64).reshape(-1)
@@ -133,7 +128,7 @@ def _list(data: dict[str, Any], name: str, path: Path | str, required: bool = Tr
 def parse_category(entry: Any, path: Path | str, key: str) -> Category:
     if not isinstance(entry, dict):
         raise VisposeError("category must be an object", path=path, key=key)
-    cid = _int_id(entry.get("id"), path, f"{key}.id")
+    cid = int_id(entry.get("id"), path, f"{key}.id")
     name = entry.get("name")
     if not isinstance(name, str) or not name:
         raise VisposeError("category needs a non-empty 'name'", path=path, key=f"{key}.name")
@@ -166,7 +161,7 @@ def dataset_from_dict(data: Any, path: Path | str | None = None, *, require_pose
         key = f"images[{i}]"
         if not isinstance(img, dict):
             raise VisposeError("image entry must be an object", path=where, key=key)
-        iid = _int_id(img.get("id"), where, f"{key}.id")
+        iid = int_id(img.get("id"), where, f"{key}.id")
         if iid in images:
             raise VisposeError(f"duplicate image id {iid}", path=where, key=key)
         if not isinstance(img.get("file_name"), str):
@@ -182,7 +177,7 @@ def dataset_from_dict(data: Any, path: Path | str | None = None, *, require_pose
         key = f"cameras[{i}]"
         if not isinstance(cam, dict):
             raise VisposeError("camera entry must be an object", path=where, key=key)
-        cam_id = _int_id(cam.get("id"), where, f"{key}.id")
+        cam_id = int_id(cam.get("id"), where, f"{key}.id")
         try:
             cameras[cam_id] = camera_from_dict(cam)
         except VisposeError as exc:
@@ -209,13 +204,13 @@ def dataset_from_dict(data: Any, path: Path | str | None = None, *, require_pose
         key = f"annotations[{i}]"
         if not isinstance(ann, dict):
             raise VisposeError("annotation must be an object", path=where, key=key)
-        aid = _int_id(ann.get("id"), where, f"{key}.id")
+        aid = int_id(ann.get("id"), where, f"{key}.id")
         if aid in seen:
             raise VisposeError(f"duplicate annotation id {aid}", path=where, key=key)
         seen.add(aid)
-        if ann.get("image_id") not in images:
+        if int_id(ann.get("image_id"), where, f"{key}.image_id") not in images:
             raise VisposeError(f"unknown image_id {ann.get('image_id')!r}", path=where, key=f"{key}.image_id")
-        if ann.get("category_id") not in categories:
+        if int_id(ann.get("category_id"), where, f"{key}.category_id") not in categories:
             raise VisposeError(f"unknown category_id {ann.get('category_id')!r}", path=where, key=f"{key}.category_id")
         if ann.get("bbox") is not None:
             _floats(ann["bbox"], 4, where, f"{key}.bbox")

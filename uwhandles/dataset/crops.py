@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from uwhandles.dataset.coco import CocoDataset
 from vispose.errors import VisposeError
 from vispose.export.frame import mask_box, rle_from_crop
+from vispose.io_utils import resolve_inside
 from vispose.transforms import T_to_pose7, matrix_to_quat, pose7_to_T
 
 F64 = NDArray[np.float64]
@@ -45,6 +46,7 @@ class CropOptions:
     focal: float = 350.0
     ext: str = ".png"
     include_ignored: bool = True
+    allow_outside: bool = False  # file_name may point outside the image folder (--allow-outside)
 
 
 @dataclass(frozen=True)
@@ -264,7 +266,11 @@ def plan_jobs(ds: CocoDataset, images_dir: str | Path, out_dir: str | Path, opts
         jobs.append(
             CropJob(
                 image=img,
-                image_path=str(Path(images_dir) / str(img["file_name"])),
+                image_path=str(
+                    resolve_inside(
+                        images_dir, str(img["file_name"]), allow_outside=opts.allow_outside, what="file_name"
+                    )
+                ),
                 camera=raw_cams[cam_id],
                 annotations=tuple(ds.annotations[r] for r in rows),
                 R=ds.R[rows],

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-from uwhandles.dataset.coco import CocoDataset
+from uwhandles.dataset.coco import CocoDataset, int_id
 from vispose.errors import VisposeError
 from vispose.io_utils import load_json
 from vispose.transforms import quat_to_matrix
@@ -68,11 +68,11 @@ def predictions_from_list(data: Any, gt: CocoDataset, source: str | Path = "<pre
         key = f"[{i}]"
         if not isinstance(p, dict):
             raise VisposeError("prediction must be an object", path=source, key=key)
-        if p.get("image_id") not in gt.images:
+        if int_id(p.get("image_id"), source, f"{key}.image_id") not in gt.images:
             raise VisposeError(
                 f"unknown image_id {p.get('image_id')!r}", path=source, key=f"{key}.image_id", hint=f"not in {gt.where}"
             )
-        if p.get("category_id") not in gt.categories:
+        if int_id(p.get("category_id"), source, f"{key}.category_id") not in gt.categories:
             known = ", ".join(f"{c.id}={c.name}" for c in gt.categories.values())
             raise VisposeError(
                 f"unknown category_id {p.get('category_id')!r}",

@@ -281,7 +281,7 @@ def _coerce(value: Any, default: Any, annotation: str, key: str, where: str | No
 
 def _build(cls: type, data: dict[str, Any], prefix: str, where: str | None) -> Any:
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted(str(k) for k in set(data) - set(fields))
     if unknown:
         raise VisposeError(
             f"unknown key {unknown[0]!r}",

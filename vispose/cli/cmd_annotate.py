@@ -51,6 +51,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="autosave within S seconds of an edit (default 2)",
     )
     parser.add_argument("--reset-layout", action="store_true", help="start from the default panel layout")
+    parser.add_argument(
+        "--allow-outside",
+        action="store_true",
+        help="accept input paths outside the project file's folder (only for project files you trust)",
+    )
 
 
 def _layout_file() -> Path:
@@ -73,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
             f"--autosave-delay must be within 0.05..600 s, got {args.autosave_delay}", key="--autosave-delay"
         )
     if args.project:
-        session = open_session(args.project, autosave_delay=args.autosave_delay)
+        session = open_session(args.project, autosave_delay=args.autosave_delay, allow_outside=args.allow_outside)
     elif starting:
         missing = [f"--{k}" for k in ("images", "camera", "poses") if not getattr(args, k)]
         if missing:

@@ -25,6 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--workers", type=int, default=1, metavar="N", help="render N frames in parallel (default 1)")
     parser.add_argument("--no-verify", action="store_true", help="export even if an input's sha256 changed")
+    parser.add_argument(
+        "--allow-outside",
+        action="store_true",
+        help="accept input paths outside the project file's folder (only for project files you trust)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -35,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.workers < 1:
         raise VisposeError(f"--workers must be at least 1, got {args.workers}", key="--workers")
-    project = load_project(args.project, verify="skip" if args.no_verify else "error")
+    project = load_project(args.project, verify="skip" if args.no_verify else "error", allow_outside=args.allow_outside)
     summary = export_coco(
         project,
         args.output,

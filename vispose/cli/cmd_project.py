@@ -53,6 +53,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     info.add_argument("project", metavar="P.vispose.json")
+    info.add_argument(
+        "--allow-outside",
+        action="store_true",
+        help="accept input paths outside the project file's folder (only for project files you trust)",
+    )
     rehash = sub.add_parser(
         "rehash",
         help="accept the project's inputs as they are now (record new sha256s)",
@@ -60,6 +65,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     rehash.add_argument("project", metavar="P.vispose.json")
+    rehash.add_argument(
+        "--allow-outside",
+        action="store_true",
+        help="accept input paths outside the project file's folder (only for project files you trust)",
+    )
     for p in (new, info, rehash):  # also accept --quiet after the action
         p.add_argument(
             "--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help="no progress or status lines"
@@ -72,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     from vispose.errors import VisposeError
     from vispose.progress import say
     from vispose.project import check_inputs, load_project, new_project, rehash_inputs, save_project
-    from vispose.project.store import project_stem
+    from vispose.project.store import check_inputs_inside, project_stem
 
     if args.action == "new":
         out = Path(args.output)
@@ -94,9 +104,13 @@ def run(args: argparse.Namespace) -> int:
         )
         save_project(project, out)
         say(f"wrote {out}: {len(project.instances)} objects, {len(project.excluded_frames)} frames excluded")
+        try:
+            check_inputs_inside(project, out)
+        except VisposeError as exc:
+            say(f"note: {exc.message}; open it with --allow-outside, or keep the inputs below {out.parent}")
         return 0
     if args.action == "rehash":
-        project = load_project(args.project, verify="skip")
+        project = load_project(args.project, verify="skip", allow_outside=args.allow_outside)
         changed = rehash_inputs(project)
         if changed:
             save_project(project, args.project)
@@ -104,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             print("all inputs unchanged")
         return 0
-    project = load_project(args.project, verify="skip")
+    project = load_project(args.project, verify="skip", allow_outside=args.allow_outside)
     print(f"project: {project.name}  (schema written by vispose {project.provenance.tool_version})")
     prov = project.provenance
     print(f"created {prov.created}, modified {prov.modified}, annotator {prov.annotator or '-'}")

@@ -65,9 +65,10 @@ def find_recovery(project_path: str | Path) -> RecoveryInfo | None:
     return RecoveryInfo(rec, datetime.datetime.fromtimestamp(mtime), newer)
 
 
-def load_recovery(project_path: str | Path) -> AnnotationProject:
-    """The project stored in the recovery file (inputs checked later, as for the project)."""
-    return load_project(recovery_path(project_path), verify="skip")
+def load_recovery(project_path: str | Path, *, allow_outside: bool = False) -> AnnotationProject:
+    """The project stored in the recovery file (inputs checked later, as for the project;
+    input paths held to the project's folder unless ``allow_outside``)."""
+    return load_project(recovery_path(project_path), verify="skip", allow_outside=allow_outside)
 
 
 def discard_recovery(project_path: str | Path) -> None:

@@ -53,6 +53,7 @@ class Session:
     autosave_delay: float = 2.0
     clock: Callable[[], float] = time.monotonic
     warnings: list[str] = field(default_factory=list)
+    allow_outside: bool = False  # inputs may lie outside the project's folder (--allow-outside)
 
     def __post_init__(self) -> None:
         self.stack = CommandStack(self.project)
@@ -147,7 +148,7 @@ class Session:
 
     def recover(self) -> None:
         """Replace the project by the autosaved one (an undoable state: it marks unsaved)."""
-        restored = autosave.load_recovery(self.path)
+        restored = autosave.load_recovery(self.path, allow_outside=self.allow_outside)
         restored.name = self.project.name or restored.name
         self.project = restored
         self.stack = CommandStack(restored)
@@ -163,14 +164,14 @@ def _default_project_path(images: Path) -> Path:
     return images.absolute().parent / f"{images.absolute().name}{PROJECT_SUFFIX}"
 
 
-def open_session(path: str | Path, *, autosave_delay: float = 2.0) -> Session:
+def open_session(path: str | Path, *, autosave_delay: float = 2.0, allow_outside: bool = False) -> Session:
     """Open an existing project file. Missing or changed inputs become warnings (the GUI shows
     them) unless an input cannot be opened at all."""
     p = Path(path)
-    project = load_project(p, verify="skip")
+    project = load_project(p, verify="skip", allow_outside=allow_outside)
     warnings = [pr.error(p).message for pr in check_inputs(project)]
     inputs = open_inputs(project, verify=False)
-    return Session(project, p, inputs, autosave_delay=autosave_delay, warnings=warnings)
+    return Session(project, p, inputs, autosave_delay=autosave_delay, warnings=warnings, allow_outside=allow_outside)
 
 
 def start_session(

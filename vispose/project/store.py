@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Literal
 
 from vispose.errors import VisposeError
-from vispose.io_utils import load_json, save_bytes, save_json
+from vispose.io_utils import load_json, resolve_inside, save_bytes, save_json
 from vispose.project.model import AnnotationProject, InputRef, ProjectInputs
 from vispose.project.schema import PROJECT_SUFFIX
 from vispose.sequence import ImageSequence
@@ -124,12 +124,17 @@ def rehash_inputs(project: AnnotationProject) -> list[str]:
     return changed
 
 
-def load_project(path: str | Path, *, verify: Verify = "error") -> AnnotationProject:
+def load_project(path: str | Path, *, verify: Verify = "error", allow_outside: bool = False) -> AnnotationProject:
     """Read a project file. ``verify="error"`` raises on a missing or changed input;
-    ``"skip"`` leaves that to :func:`check_inputs` (the GUI asks the user)."""
+    ``"skip"`` leaves that to :func:`check_inputs` (the GUI asks the user).
+
+    Input paths must lie below the project file's folder unless ``allow_outside`` (the CLIs'
+    ``--allow-outside``): a project file cannot make the tools read elsewhere on the machine.
+    """
     p = Path(path)
     data = load_json(p, "project file")
     project = AnnotationProject.from_dict(data, base_dir=p.absolute().parent, path=p)
+    check_inputs_inside(project, p, allow_outside=allow_outside)
     if not project.name:
         project.name = project_stem(p)
     if verify == "error":
@@ -137,6 +142,16 @@ def load_project(path: str | Path, *, verify: Verify = "error") -> AnnotationPro
         if problems:
             raise problems[0].error(p)
     return project
+
+
+def check_inputs_inside(project: AnnotationProject, project_path: str | Path, *, allow_outside: bool = False) -> None:
+    """Refuse inputs outside the project file's folder (see :func:`vispose.io_utils.resolve_inside`)."""
+    root = Path(project_path).absolute().parent
+    for key, ref in project.inputs.named():
+        try:
+            resolve_inside(root, str(ref.path), allow_outside=allow_outside, what=f"input {key}")
+        except VisposeError as exc:
+            raise VisposeError(exc.message, path=project_path, key=f"inputs.{key}", hint=exc.hint) from None
 
 
 def backup_path(path: str | Path) -> Path:

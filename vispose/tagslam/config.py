@@ -87,9 +87,16 @@ class TagConfig:
         return TagConfig(self.family, self.default_size, merged, known, self.anchor_id, self.unknown_tags, self.source)
 
 
+#: Plausible tag edge lengths (metres): a 1 mm sticker to a 5 m board.
+TAG_SIZE_LIMITS_M = (0.001, 5.0)
+#: Number of ids of each AprilTag family.
+FAMILY_IDS = {"tag36h11": 587, "tag25h9": 35, "tag16h5": 30, "tagStandard41h12": 2115, "tagCircle21h7": 38}
+
+
 class _Reader:
     def __init__(self, path: Path) -> None:
         self.path = path
+        self.family: str | None = None  # set once known: ids are checked against it
 
     def fail(self, message: str, key: str | None = None, hint: str | None = None) -> VisposeError:
         return VisposeError(message, path=self.path, key=key, hint=hint)
@@ -103,6 +110,14 @@ class _Reader:
             raise self.fail(f"expected a {'positive ' if positive else ''}finite number, got {value!r}", key)
         return x
 
+    def size(self, value: Any, key: str) -> float:
+        """A tag edge length in metres, within :data:`TAG_SIZE_LIMITS_M`."""
+        x = self.number(value, key, positive=True)
+        lo, hi = TAG_SIZE_LIMITS_M
+        if not lo <= x <= hi:
+            raise self.fail(f"tag size {x} m is outside {lo}..{hi} m", key, "sizes are the black-border edge in metres")
+        return x
+
     def tag_id(self, value: Any, key: str) -> int:
         if isinstance(value, bool) or not isinstance(value, (int, str)):
             raise self.fail(f"tag id must be an integer, got {value!r}", key)
@@ -112,6 +127,9 @@ class _Reader:
             raise self.fail(f"tag id must be an integer, got {value!r}", key) from None
         if i < 0:
             raise self.fail(f"tag id must be >= 0, got {i}", key)
+        n_ids = FAMILY_IDS.get(self.family or "")
+        if n_ids is not None and i >= n_ids:
+            raise self.fail(f"tag id {i} does not exist in {self.family} (ids 0..{n_ids - 1})", key)
         return i
 
     def mapping(self, value: Any, key: str) -> dict[Any, Any]:
@@ -155,16 +173,22 @@ class _Reader:
         return make_T(rotvec_to_matrix(rv), t), pn, rn
 
 
-def load_tags_config(path: str | Path, tag_map: str | Path | None = None) -> TagConfig:
+def load_tags_config(
+    path: str | Path, tag_map: str | Path | None = None, *, _seen: frozenset[Path] = frozenset()
+) -> TagConfig:
     """Read ``tags.yaml`` (ours), a TagSLAM ``tagslam.yaml`` or a saved ``poses.yaml``.
 
     ``tag_map`` (a saved ``poses.yaml``) adds known tags, like the file's own ``tag_map`` key.
     """
     p = Path(path)
+    if p.resolve() in _seen:
+        raise VisposeError("tag_map refers back to a file already being read", path=p, key="tag_map")
+    _seen = _seen | {p.resolve()}
     data = load_yaml(p, "tags file")
     r = _Reader(p)
     if not isinstance(data, dict):
         raise r.fail("tags file must be a mapping", hint="see docs/tagslam.md for the format")
+    r.family = _family(data, r)
     if "bodies" in data:
         cfg = _from_tagslam(data, r)
     else:
@@ -177,7 +201,7 @@ def load_tags_config(path: str | Path, tag_map: str | Path | None = None) -> Tag
     if tag_map is not None:
         maps.append(Path(tag_map))
     for m in maps:
-        saved = load_tags_config(m)
+        saved = load_tags_config(m, _seen=_seen)
         cfg = cfg.with_known(saved.known, saved.sizes)
     if not cfg.known:
         raise r.fail(
@@ -204,9 +228,9 @@ def _from_ours(data: dict[str, Any], r: _Reader) -> TagConfig:
     if extra:
         raise r.fail(f"unknown key {extra[0]!r}", extra[0], "allowed: " + ", ".join(sorted(allowed)))
     default = data.get("default_tag_size")
-    default_size = None if default is None else r.number(default, "default_tag_size", positive=True)
+    default_size = None if default is None else r.size(default, "default_tag_size")
     sizes = {
-        r.tag_id(k, "tag_sizes"): r.number(v, f"tag_sizes.{k}", positive=True)
+        r.tag_id(k, "tag_sizes"): r.size(v, f"tag_sizes.{k}")
         for k, v in r.mapping(data.get("tag_sizes") or {}, "tag_sizes").items()
     }
     unknown = data.get("unknown_tags", "default_size")
@@ -258,7 +282,7 @@ def _from_tagslam(data: dict[str, Any], r: _Reader) -> TagConfig:
         if kind != "simple":
             raise r.fail(f"body type {kind!r} is not supported", f"{key}.type", "list the board's tags as simple tags")
         if "default_tag_size" in body:
-            default_size = r.number(body["default_tag_size"], f"{key}.default_tag_size", positive=True)
+            default_size = r.size(body["default_tag_size"], f"{key}.default_tag_size")
         world_T_body = np.eye(4)
         body_pn = r.noise3(defaults.get("position_noise"), "body_defaults.position_noise", 1e-4)
         body_rn = r.noise3(defaults.get("rotation_noise"), "body_defaults.rotation_noise", 1e-4)
@@ -274,7 +298,7 @@ def _from_tagslam(data: dict[str, Any], r: _Reader) -> TagConfig:
             size = tag.get("size", body.get("default_tag_size"))
             if size is None:
                 raise r.fail("tag has no size and its body no default_tag_size", f"{tkey}.size")
-            sizes[tid] = r.number(size, f"{tkey}.size", positive=True)
+            sizes[tid] = r.size(size, f"{tkey}.size")
             if tag.get("pose") is not None:
                 if not has_body_pose:
                     raise r.fail("a tag pose in a body without pose", f"{key}.pose", "give the body a pose")
