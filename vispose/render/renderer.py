@@ -51,6 +51,7 @@ class Renderer:
         far: float = 1.0e4,
         outline_px: int = 1,
     ) -> None:
+        self._owns_ctx = ctx is None  # a headless context made here is released with the renderer
         self.ctx = ctx if ctx is not None else create_headless_context()
         check_context(self.ctx)
         if outline_px not in (1, 2):
@@ -280,7 +281,8 @@ class Renderer:
         )
 
     def release(self) -> None:
-        """Free this renderer's buffers (meshes are released by their handles)."""
+        """Free this renderer's buffers (meshes are released by their handles). A headless
+        context the renderer created itself is released too, with every mesh uploaded to it."""
         for t in self._targets.values():
             t.release()
         self._targets.clear()
@@ -288,6 +290,9 @@ class Renderer:
         if self._background is not None:
             self._background.release()
             self._background = None
+        if self._owns_ctx:
+            self._owns_ctx = False
+            self.ctx.release()
 
 
 def _pose(world_T_cam: NDArray[np.float64]) -> NDArray[np.float64]:
