@@ -19,8 +19,6 @@ def test_wheel_in_fresh_venv_finds_shaders_and_models(tmp_path):
         text=True,
         timeout=300,
     )
-    if build.returncode != 0 and "hatchling" in build.stderr:
-        pytest.skip("hatchling not installed for an offline wheel build")
     assert build.returncode == 0, build.stderr
     (wheel,) = wheels.glob("vispose-*.whl")
     venv = tmp_path / "venv"
