@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -285,6 +285,9 @@ class CameraModel(Protocol):
     def to_dict(self) -> dict[str, Any]: ...
 
 
+_Cam = TypeVar("_Cam", bound="_CameraBase")
+
+
 class _CameraBase:
     """Shared, model-independent behaviour (no flags: each subclass is one model)."""
 
@@ -369,6 +372,36 @@ class _CameraBase:
         out["max"] = math.degrees(2 * self.max_angle)
         return out
 
+    def scaled(self: _Cam, s: float) -> _Cam:
+        """The same lens for an image resized by ``s`` (cx' = s (cx + 0.5) - 0.5)."""
+        return replace(
+            self,  # type: ignore[type-var]
+            width=int(round(self.width * s)),
+            height=int(round(self.height * s)),
+            fx=self.fx * s,
+            fy=self.fy * s,
+            cx=_scale_principal(self.cx, s),
+            cy=_scale_principal(self.cy, s),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The form stored in project and COCO files (see :func:`camera_from_dict`)."""
+        return {
+            "model": self.model,
+            "width": self.width,
+            "height": self.height,
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "distortion": list(self.distortion),  # type: ignore[attr-defined]
+            "max_angle": self.max_angle,
+        }
+
+    def with_max_angle(self: _Cam, max_angle: float) -> _Cam:
+        """A copy imaging up to ``max_angle`` radians off axis."""
+        return replace(self, _max_angle=float(max_angle))  # type: ignore[type-var]
+
 
 def _scale_principal(c: float, s: float) -> float:
     """Principal point after resizing an image by s (pixel centres at integers)."""
@@ -432,35 +465,6 @@ class KannalaBrandt(_CameraBase):
     def unproject_valid(self, pixels_uv: ArrayLike) -> tuple[F64, Mask]:
         """Unit rays ``(N, 3)`` and validity for pixels ``(N, 2)`` (Newton on theta_d)."""
         return kb_unproject(pixels_uv, self.fx, self.fy, self.cx, self.cy, self.k, self.max_angle)
-
-    def scaled(self, s: float) -> KannalaBrandt:
-        """The same lens for an image resized by ``s`` (cx' = s (cx + 0.5) - 0.5)."""
-        return replace(
-            self,
-            width=int(round(self.width * s)),
-            height=int(round(self.height * s)),
-            fx=self.fx * s,
-            fy=self.fy * s,
-            cx=_scale_principal(self.cx, s),
-            cy=_scale_principal(self.cy, s),
-        )
-
-    def with_max_angle(self, max_angle: float) -> KannalaBrandt:
-        """A copy imaging up to ``max_angle`` radians off axis."""
-        return replace(self, _max_angle=float(max_angle))
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "model": self.model,
-            "width": self.width,
-            "height": self.height,
-            "fx": self.fx,
-            "fy": self.fy,
-            "cx": self.cx,
-            "cy": self.cy,
-            "distortion": list(self.k),
-            "max_angle": self.max_angle,
-        }
 
 
 @dataclass(frozen=True)
@@ -536,30 +540,8 @@ class Pinhole(_CameraBase):
         return pinhole_unproject(pixels_uv, self.fx, self.fy, self.cx, self.cy, self.d, self.max_angle)
 
     def scaled(self, s: float) -> Pinhole:
-        """The same camera for an image resized by ``s`` (cx' = s (cx + 0.5) - 0.5)."""
-        return replace(
-            self,
-            width=int(round(self.width * s)),
-            height=int(round(self.height * s)),
-            fx=self.fx * s,
-            fy=self.fy * s,
-            cx=_scale_principal(self.cx, s),
-            cy=_scale_principal(self.cy, s),
-            _max_angle=None,
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "model": self.model,
-            "width": self.width,
-            "height": self.height,
-            "fx": self.fx,
-            "fy": self.fy,
-            "cx": self.cx,
-            "cy": self.cy,
-            "distortion": list(self.d),
-            "max_angle": self.max_angle,
-        }
+        """The same camera for an image resized by ``s``; ``max_angle`` follows the new corners."""
+        return replace(super().scaled(s), _max_angle=None)
 
 
 def _check_intrinsics(cam: Any) -> None:

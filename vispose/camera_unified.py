@@ -20,13 +20,13 @@ model's own limit (where the projection stops being one-to-one) and the value gi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
-from typing import Any, ClassVar
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from vispose.camera import F64, Mask, _CameraBase, _check_intrinsics, _pixels2, _points3, _scale_principal
+from vispose.camera import F64, Mask, _CameraBase, _check_intrinsics, _pixels2, _points3
 from vispose.errors import VisposeError
 
 # ---------------------------------------------------------------------------------------------
@@ -125,39 +125,8 @@ def eucm_angle_limit(alpha: float, beta: float) -> float:
 # ---------------------------------------------------------------------------------------------
 
 
-class _UnifiedBase(_CameraBase):
-    def scaled(self, s: float) -> Any:
-        """The same lens for an image resized by ``s`` (cx' = s (cx + 0.5) - 0.5)."""
-        return replace(
-            self,  # type: ignore[type-var]
-            width=int(round(self.width * s)),
-            height=int(round(self.height * s)),
-            fx=self.fx * s,
-            fy=self.fy * s,
-            cx=_scale_principal(self.cx, s),
-            cy=_scale_principal(self.cy, s),
-        )
-
-    def with_max_angle(self, max_angle: float) -> Any:
-        """A copy imaging up to ``max_angle`` radians off axis."""
-        return replace(self, _max_angle=float(max_angle))  # type: ignore[type-var]
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "model": self.model,
-            "width": self.width,
-            "height": self.height,
-            "fx": self.fx,
-            "fy": self.fy,
-            "cx": self.cx,
-            "cy": self.cy,
-            "distortion": list(self.distortion),  # type: ignore[attr-defined]
-            "max_angle": self.max_angle,
-        }
-
-
 @dataclass(frozen=True)
-class DoubleSphere(_UnifiedBase):
+class DoubleSphere(_CameraBase):
     """Double Sphere fisheye model (Basalt/Kalibr ``ds``); ``distortion`` is ``(xi, alpha)``."""
 
     width: int
@@ -207,7 +176,7 @@ class DoubleSphere(_UnifiedBase):
 
 
 @dataclass(frozen=True)
-class EUCM(_UnifiedBase):
+class EUCM(_CameraBase):
     """Extended Unified Camera Model (Basalt/Kalibr ``eucm``); ``distortion`` is ``(alpha, beta)``."""
 
     width: int
