@@ -134,3 +134,26 @@ def test_trajectory_constraints_and_variety(scene):
     # the spline poses at the frame times are the frames
     assert np.allclose(path.poses_at(path.times[:5]), path.world_T_cam[:5])
     assert math.isfinite(float(path.poses_at(np.array([-1.0]))[0, 0, 3]))
+
+
+def test_visible_stats_scan_only_the_amodal_boxes():
+    """visible_stats (scanning each handle's amodal box) equals a scan of the whole id buffer."""
+    from uwhandles.synth.visibility import visible_stats
+    from vispose.render import object_stats
+
+    rng = np.random.default_rng(3)
+    ids = np.zeros((60, 80), np.int32)
+    ids[rng.random(ids.shape) < 0.3] = 1000  # scenery ids are ignored
+    ids[10:20, 5:30] = 1
+    ids[15:18, 8:12] = 2000  # a rock in front of handle 1
+    ids[40:55, 60:79] = 2
+    ids[0, 0] = 3
+    amodal = {
+        1: object_stats(np.where(ids == 1, 1, 0))[1],
+        2: object_stats(np.pad(np.ones((20, 20), np.int32) * 2, ((38, 2), (59, 1))))[2],
+    }
+    amodal[3] = object_stats(np.pad(np.full((4, 4), 3, np.int32), ((0, 56), (0, 76))))[3]
+    got = visible_stats(ids, amodal)
+    full = {k: v for k, v in object_stats(np.where(ids < 1000, ids, 0)).items()}
+    assert got == full and set(got) == {1, 2, 3}
+    assert visible_stats(ids, {}) == {}

@@ -98,3 +98,32 @@ def test_motion_blur():
     dx = np.abs(np.diff(blurred[c][..., 0], axis=1)).mean()
     dy = np.abs(np.diff(blurred[c][..., 0], axis=0)).mean()
     assert dx < dy
+
+
+def test_work_arrays_neither_leak_between_frames_nor_threads(water):
+    """The model reuses per-thread work arrays: results equal a fresh model's, in any order and
+    from several threads at once (the generator post-processes frames on worker threads)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(5)
+    frames = [
+        (
+            rng.integers(0, 256, (CAM.height, CAM.width, 3), dtype=np.uint8),
+            rng.uniform(0.2, 30.0, (CAM.height, CAM.width)).astype(np.float32),
+        )
+        for _ in range(4)
+    ]
+    frames[1][1][:20] = np.inf
+    fresh = [
+        WaterModel(CAM, WaterParams(), noise_seed=0).apply(c, d, np.random.default_rng(k))
+        for k, (c, d) in enumerate(frames)
+    ]
+    again = [water.apply(c, d, np.random.default_rng(k)) for k, (c, d) in enumerate(frames)]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        threaded = list(pool.map(lambda k: water.apply(*frames[k], np.random.default_rng(k)), [3, 2, 1, 0, 0, 1, 2, 3]))
+    for k in range(4):
+        assert np.array_equal(again[k], fresh[k])
+        assert np.array_equal(threaded[3 - k], fresh[k]) and np.array_equal(threaded[4 + k], fresh[k])
+    out = np.empty((CAM.height, CAM.width, 3), np.float32)
+    assert water.radiance(*frames[0], out=out) is out
+    assert np.array_equal(out, water.radiance(*frames[0]))

@@ -1,10 +1,12 @@
 """``generate()``: one synthetic UWHandles sequence, from settings to files.
 
 Pipeline per frame: one renderer pass (seafloor, plates, tags, handles; colour, ids and
-distance), one id pass with the handles alone (amodal counts), the water model on the colour
-and distance buffers (optionally after motion blur), PNG encoding on a writer thread. Meshes are
-uploaded once. Random streams are derived from the seed by purpose (scene, path, frame ``i``),
-so equal settings give byte-identical files and the frames do not depend on each other.
+distance) and one id pass with the handles alone (amodal counts) on the main thread (the GL
+context's); then, on a worker thread while the GPU renders the next frame, the water model on
+the colour and distance buffers (optionally after motion blur), noise and the visibility rows;
+PNG encoding on a pool of writer threads. Meshes are uploaded once. Random streams are derived
+from the seed by purpose (scene, path, frame ``i``) and results are gathered in frame order, so
+equal settings give byte-identical files and the frames do not depend on each other.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from uwhandles.synth.meshes import plates_mesh, tags_mesh, terrain_tiles
 from uwhandles.synth.presets import SynthSettings, resolve_settings
 from uwhandles.synth.scene import HANDLE_MODELS, TAG_BORDER_BITS, TAG_FAMILY, Scene, build_scene
 from uwhandles.synth.trajectory import make_trajectory
-from uwhandles.synth.visibility import amodal_stats, best_anchor, tag_rows, visibility_rows
+from uwhandles.synth.visibility import amodal_stats, best_anchor, tag_rows, visibility_rows, visible_stats
 from uwhandles.synth.water import WaterModel, WaterParams
 from vispose import __version__ as vispose_version
 from vispose.camera import UWHANDLES_CAMERA, KannalaBrandt, Pinhole
@@ -43,6 +45,8 @@ RENDER_TOLERANCE_PX = 0.1
 #: The seafloor is drawn as TERRAIN_TILES^2 tiles, those outside the view culled per frame.
 TERRAIN_TILES = 4
 STREAM_SCENE, STREAM_PATH, STREAM_FRAME, STREAM_NOISE = 1, 2, 3, 4
+#: Threads encoding PNG files (zlib releases the GIL).
+PNG_WORKERS = 2
 
 
 @dataclass(frozen=True)
@@ -178,7 +182,7 @@ def generate(
     this very sequence is left as it is (``skipped``); one holding anything else is refused.
     """
     from vispose.models import default_registry
-    from vispose.render import Renderer, object_stats
+    from vispose.render import Renderer
 
     start = time.perf_counter()
     settings = resolve_settings(preset, frames, seed, scale, turbidity, motion_blur_s)
@@ -220,32 +224,51 @@ def generate(
     water = WaterModel(cam, WaterParams(turbidity=settings.turbidity), noise_seed=settings.seed)
     rows: list[tuple[object, ...]] = []
     tag_table: list[tuple[object, ...]] = []
-    pending: deque[Future[None]] = deque()
+    writes: deque[Future[None]] = deque()
+    posts: deque[Future[tuple[list[tuple[object, ...]], list[tuple[object, ...]]]]] = deque()
+
+    def post(i: int, world_T_cam: NDArray[np.float64], result: Any, amodal: dict[int, Any]) -> tuple[list, list]:
+        """Everything after the GPU for frame ``i`` (a pure function of its inputs): the water
+        model, noise, visibility rows; the PNG goes to the writer pool."""
+        radiance = water.radiance(result.color, result.distance, out=water.frame_buffer(result.distance.shape))
+        if settings.exposure_s > 0:
+            radiance = motion_blur(radiance, result.distance, cam, path, float(path.times[i]), settings.exposure_s)
+        image = water.encode(radiance, np.random.default_rng([settings.seed, STREAM_FRAME, i]))
+        writes.append(png_pool.submit(writer.write_image, out / "images" / names[i], image))
+        visible = visible_stats(result.ids, amodal)
+        return (
+            visibility_rows(names[i], world_T_cam, handles, visible, amodal),
+            tag_rows(names[i], cam, world_T_cam, scene.tags, result.ids, TAGS_ID),
+        )
+
+    def collect(keep: int) -> None:
+        while len(posts) > keep:
+            frame_rows, frame_tags = posts.popleft().result()
+            rows.extend(frame_rows)
+            tag_table.extend(frame_tags)
+        while len(writes) > PNG_WORKERS + 1:
+            writes.popleft().result()
+
     loop_start = time.perf_counter()
     try:
         tiles, scenery, handles = _render_objects(renderer, scene, handle_meshes)
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-png") as pool:
+        # the GPU renders frame i + 1 while a worker post-processes frame i (in frame order)
+        with (
+            ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-post") as post_pool,
+            ThreadPoolExecutor(max_workers=PNG_WORKERS, thread_name_prefix="synth-png") as png_pool,
+        ):
             frames_iter = range(settings.frames)
             for i in frames_iter if quiet else progress(frames_iter, desc="synth", total=settings.frames, unit="frame"):
                 world_T_cam = path.world_T_cam[i]
                 objects = _visible_tiles(tiles, world_T_cam, cam.max_angle) + scenery + handles
+                collect(1)  # at most one frame in flight: the renderer's reused buffers stay few
                 result = renderer.render(world_T_cam, objects)
-                rng = np.random.default_rng([settings.seed, STREAM_FRAME, i])
-                radiance = water.radiance(result.color, result.distance)
-                if settings.exposure_s > 0:
-                    radiance = motion_blur(
-                        radiance, result.distance, cam, path, float(path.times[i]), settings.exposure_s
-                    )
-                image = water.encode(radiance, rng)
-                pending.append(pool.submit(writer.write_image, out / "images" / names[i], image))
                 amodal = amodal_stats(renderer, world_T_cam, handles)
-                visible = object_stats(np.where(result.ids < TERRAIN_ID, result.ids, 0))
-                rows.extend(visibility_rows(names[i], world_T_cam, handles, visible, amodal))
-                tag_table.extend(tag_rows(names[i], cam, world_T_cam, scene.tags, result.ids, TAGS_ID))
-                while len(pending) > 2:
-                    pending.popleft().result()
-            while pending:
-                pending.popleft().result()
+                posts.append(post_pool.submit(post, i, world_T_cam, result, amodal))
+                del result
+            collect(0)
+            while writes:
+                writes.popleft().result()
     finally:
         renderer.release()
     loop_seconds = time.perf_counter() - loop_start

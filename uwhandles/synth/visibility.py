@@ -55,8 +55,7 @@ def amodal_stats(renderer: Renderer, world_T_cam: F64, handles: Sequence[RenderO
     cam = renderer.camera
     cam_T_world = invert_T(world_T_cam)
     boxes = {h.object_id: _projected_box(cam, cam_T_world @ h.world_T_obj, h.mesh.bounds) for h in handles}
-    ids, _ = renderer.render_ids(world_T_cam, handles)
-    stats = object_stats(ids)
+    _, _, stats = renderer.render_stats(world_T_cam, handles)  # scans only each handle's rectangle
     for h in handles:
         box = boxes[h.object_id]
         others = [boxes[o.object_id] for o in handles if o.object_id != h.object_id]
@@ -69,6 +68,20 @@ def amodal_stats(renderer: Renderer, world_T_cam: F64, handles: Sequence[RenderO
             continue
         stats[h.object_id] = object_stats(mask.astype(np.int32) * h.object_id)[h.object_id]
     return stats
+
+
+def visible_stats(ids: NDArray[np.int32], amodal: dict[int, ObjectStats]) -> dict[int, ObjectStats]:
+    """Visible pixel count and box of each handle in the frame's id buffer ``ids`` (H, W).
+
+    A handle's visible pixels lie inside its amodal box, so only that box is scanned."""
+    out: dict[int, ObjectStats] = {}
+    for oid, full in amodal.items():
+        x0, y0, x1, y1 = full.bbox
+        sub = object_stats(np.where(ids[y0 : y1 + 1, x0 : x1 + 1] == oid, np.int32(oid), np.int32(0)))
+        s = sub.get(oid)
+        if s is not None:
+            out[oid] = ObjectStats(oid, s.pixel_count, (s.bbox[0] + x0, s.bbox[1] + y0, s.bbox[2] + x0, s.bbox[3] + y0))
+    return out
 
 
 def visibility_rows(
@@ -171,4 +184,4 @@ def best_anchor(camera, tags: Sequence, world_T_cams: F64, min_side_px: float = 
     return -best[2]
 
 
-__all__ = ["amodal_stats", "best_anchor", "tag_rows", "visibility_rows"]
+__all__ = ["amodal_stats", "best_anchor", "tag_rows", "visibility_rows", "visible_stats"]

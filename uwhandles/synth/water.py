@@ -30,6 +30,7 @@ each frame uses a window at a seeded offset.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 
 import cv2
@@ -134,6 +135,7 @@ class WaterModel:
     _B: F32 = field(init=False, repr=False)
     _noise: F32 = field(init=False, repr=False)
     _decode: F32 = field(init=False, repr=False)
+    _local: threading.local = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         cam = self.camera
@@ -145,35 +147,67 @@ class WaterModel:
         self._A, self._B = water_tables(self.params, cam.max_angle)
         rng = np.random.default_rng([self.noise_seed, 7])
         self._noise = rng.standard_normal((cam.height + _NOISE_PAD, cam.width + _NOISE_PAD, 3), dtype=np.float32)
+        self._local = threading.local()
         self._decode = ((np.arange(256, dtype=np.float32) / 255.0) ** 2).astype(np.float32)
 
-    def radiance(self, color: U8, distance: F32) -> F32:
-        """Linear radiance ``I`` ``(H, W, 3)`` float32 of a rendered frame (no noise)."""
+    def _scratch(self, name: str, shape: tuple[int, ...]) -> F32:
+        """A per-thread work array (frames may be post-processed on several threads at once).
+
+        Fresh full-size arrays are new memory mappings the kernel faults in on first touch,
+        which costs more than the arithmetic; every array returned is overwritten completely.
+        """
+        buffers: dict[tuple[str, tuple[int, ...]], F32] | None = getattr(self._local, "buffers", None)
+        if buffers is None:
+            buffers = {}
+            self._local.buffers = buffers
+        key = (name, shape)
+        buf = buffers.get(key)
+        if buf is None:
+            buf = np.empty(shape, dtype=np.float32)
+            buffers[key] = buf
+        return buf
+
+    def frame_buffer(self, shape: tuple[int, ...]) -> F32:
+        """A per-thread radiance array ``(H, W, 3)`` for :meth:`radiance`'s ``out`` (valid until
+        the same thread asks again)."""
+        buf = self._scratch("I", (*shape[:2], 3))
+        return buf
+
+    def radiance(self, color: U8, distance: F32, out: F32 | None = None) -> F32:
+        """Linear radiance ``I`` ``(H, W, 3)`` float32 of a rendered frame (no noise), written
+        into ``out`` when given (else a new array)."""
+        h, w = distance.shape[:2]
         scale = float((N_DIST - 1) ** 2 / MAX_DIST)
-        d = cv2.min(distance, MAX_DIST)  # inf (open water) -> the farthest column
-        idx = cv2.sqrt(cv2.multiply(d, scale))
-        idx = cv2.max(idx, self._sentinel)
-        A = cv2.remap(self._A, idx, self._theta_idx, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        B = cv2.remap(self._B, idx, self._theta_idx, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        J = cv2.LUT(color, self._decode)
-        out: F32 = np.asarray(cv2.multiply(J, A), np.float32)
-        cv2.add(out, B, dst=out)
-        return out
+        idx = self._scratch("idx", (h, w))
+        cv2.min(distance, MAX_DIST, dst=idx)  # inf (open water) -> the farthest column
+        cv2.multiply(idx, scale, dst=idx)
+        cv2.sqrt(idx, dst=idx)
+        cv2.max(idx, self._sentinel, dst=idx)
+        result: F32 = np.empty((h, w, 3), np.float32) if out is None else out
+        work = self._scratch("work", (h, w, 3))
+        flags = {"borderMode": cv2.BORDER_CONSTANT, "borderValue": 0}
+        cv2.remap(self._A, idx, self._theta_idx, cv2.INTER_LINEAR, dst=result, **flags)  # A
+        cv2.LUT(color, self._decode, dst=work)  # J
+        cv2.multiply(work, result, dst=result)  # J A
+        cv2.remap(self._B, idx, self._theta_idx, cv2.INTER_LINEAR, dst=work, **flags)  # B
+        cv2.add(result, work, dst=result)
+        return result
 
     def encode(self, radiance: F32, rng: np.random.Generator) -> U8:
         """Camera response, noise and quantization: ``uint8 = 255 (sqrt(I) + sigma n + black)``."""
-        y = cv2.sqrt(radiance)
-        h, w = y.shape[:2]
+        h, w = radiance.shape[:2]
+        y = self._scratch("work", (h, w, 3))  # radiance's work array, free again
+        cv2.sqrt(radiance, dst=y)
         oy, ox = (int(v) for v in rng.integers(0, _NOISE_PAD + 1, 2))
         noise = self._noise[oy : oy + h, ox : ox + w]
         sign = 1.0 if rng.integers(0, 2) else -1.0  # doubles the distinct noise fields
-        y = cv2.scaleAdd(noise, sign * self.params.noise_sigma, y)
+        cv2.scaleAdd(noise, sign * self.params.noise_sigma, y, dst=y)
         image: U8 = np.asarray(cv2.convertScaleAbs(y, alpha=255.0, beta=255.0 * self.params.black_level), np.uint8)
         return image
 
     def apply(self, color: U8, distance: F32, rng: np.random.Generator) -> U8:
         """Rendered colour (BGR uint8) and distance (m, inf = none) -> the underwater image."""
-        return self.encode(self.radiance(color, distance), rng)
+        return self.encode(self.radiance(color, distance, out=self.frame_buffer(distance.shape)), rng)
 
 
 __all__ = ["MAX_DIST", "WaterModel", "WaterParams", "water_tables"]

@@ -313,11 +313,25 @@ def composite(
         prog, {"u_background": 0, "u_color": 1, "u_ids": 2, "u_origin": (float(x), float(y)), "u_size": targets.size}
     )
     vao = _fullscreen_vao(ctx, prog)
-    for x0, y0, x1, y1 in targets.rects:
+    for x0, y0, x1, y1 in _composite_rects(targets.rects):
         wy = y + (h - y1 if flip else y0)
         fbo.scissor = (x + x0, wy, x1 - x0, y1 - y0)
         vao.render(moderngl.TRIANGLES, vertices=3)
     fbo.scissor = None  # type: ignore[assignment]
+
+
+def _composite_rects(rects: Sequence[Rect]) -> Sequence[Rect]:
+    """The rectangles the composite step shades: the objects' own, or their union when they
+    overlap so much that the union is smaller than their summed area (a pixel shaded twice
+    gives the same value, so this only saves work; e.g. a terrain drawn as many tiles)."""
+    if len(rects) < 2:
+        return rects
+    area = sum((r[2] - r[0]) * (r[3] - r[1]) for r in rects)
+    whole: Rect | None = None
+    for r in rects:
+        whole = union(whole, r)
+    assert whole is not None
+    return [whole] if area >= (whole[2] - whole[0]) * (whole[3] - whole[1]) else rects
 
 
 _VAOS: dict[tuple[int, int], moderngl.VertexArray] = {}

@@ -160,12 +160,18 @@ class Renderer:
         rect = draw_scene(
             self.ctx, targets, cam, _pose(world_T_cam), objects, self.settings, color_pass=True, lighting=lighting
         )
-        composite(
-            self.ctx, targets, targets.fbo_output, (0, 0, *size), bg_tex, self.settings, flip=False, swap_rb=False
-        )
         color = self._outputs.take((cam.height, cam.width, 3), np.uint8, None)
-        targets.fbo_output.read_into(color, components=3, alignment=1)
-        ids, distance = self._read_ids(targets, rect, absolute=True)
+        if bg_tex is None and all(_opaque(o) for o in objects):
+            # over black with opaque solid objects the composite is the scene colour itself
+            # (mix(0, c, 1) = c, black where nothing is drawn): read it directly
+            targets.fbo_color.read_into(color, components=3, attachment=2, alignment=1)
+        else:
+            composite(
+                self.ctx, targets, targets.fbo_output, (0, 0, *size), bg_tex, self.settings, flip=False, swap_rb=False
+            )
+            targets.fbo_output.read_into(color, components=3, alignment=1)
+        outlined = any(o.visible and o.mode == "outline" for o in objects)
+        ids, distance = self._read_ids(targets, rect, absolute=outlined)
         return RenderResult(color=color, ids=ids, distance=distance, region=rect)
 
     def render_ids(
@@ -210,14 +216,22 @@ class Renderer:
         """Full-size id and distance arrays; only the objects' rectangles are read from the GPU
         (each, or their union ``rect`` when that is smaller); the rest is clear."""
         w, h = targets.size
-        ids = self._outputs.take((h, w), np.int32, 0)
-        distance = self._outputs.take((h, w), np.float32, np.inf)
+        rects: Sequence[Rect] = targets.rects
+        if rect is not None:
+            area = sum((r[2] - r[0]) * (r[3] - r[1]) for r in rects)
+            if not rects or area >= (rect[2] - rect[0]) * (rect[3] - rect[1]):
+                rects = [rect]
+        whole = rect is not None and list(rects) == [(0, 0, w, h)]  # all read back: no clearing
+        ids = self._outputs.take((h, w), np.int32, None if whole else 0)
+        distance = self._outputs.take((h, w), np.float32, None if whole else np.inf)
         if rect is None:
             return ids, distance
-        rects: Sequence[Rect] = targets.rects
-        area = sum((r[2] - r[0]) * (r[3] - r[1]) for r in rects)
-        if not rects or area >= (rect[2] - rect[0]) * (rect[3] - rect[1]):
-            rects = [rect]
+        if whole:  # straight into the outputs (no full-size temporaries)
+            targets.fbo_ids.read_into(ids, viewport=(0, 0, w, h), components=1, attachment=0, dtype="i4")
+            targets.fbo_ids.read_into(distance, viewport=(0, 0, w, h), components=1, attachment=1, dtype="f4")
+            if absolute:
+                np.abs(ids, out=ids)
+            return ids, distance
         for x0, y0, x1, y1 in rects:
             vp = (x0, y0, x1 - x0, y1 - y0)
             sub_ids = np.empty((y1 - y0, x1 - x0), dtype=np.int32)
@@ -293,6 +307,11 @@ class Renderer:
         if self._owns_ctx:
             self._owns_ctx = False
             self.ctx.release()
+
+
+def _opaque(obj: RenderObject) -> bool:
+    """Whether ``obj`` composites as its plain scene colour (no transparency, no outline)."""
+    return not obj.visible or (obj.mode in ("solid", "textured") and float(obj.alpha) >= 1.0)
 
 
 def _pose(world_T_cam: NDArray[np.float64]) -> NDArray[np.float64]:
