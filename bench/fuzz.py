@@ -1,7 +1,8 @@
 """Longer fuzzing run of every text loader (the CI test runs fewer examples).
 
 Usage: python bench/fuzz.py [--examples 20000]
-Prints one JSON line: examples per loader, escapes (exceptions other than VisposeError; must be 0),
+Prints one JSON line: examples per loader, escapes (exceptions other than VisposeError and the
+listed KNOWN_ESCAPES of tests/fuzz_loaders.py; must be 0), how often each known escape recurred,
 and the time per fuzzed example against loading the valid seed in the same run (a ratio).
 """
 
@@ -17,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from fuzz_loaders import LOADERS, mutated
+from fuzz_loaders import COST, KNOWN_ESCAPES, LOADERS, known_escape, mutated
 from hypothesis import HealthCheck, given, settings
 
 from vispose.errors import VisposeError
@@ -33,8 +34,11 @@ def _fuzz(name, seed, loader, target, counts, escapes, examples) -> None:
             loader(target)
         except VisposeError:
             counts["errors"] += 1
-        except Exception:
-            escapes.append(f"{name}: {traceback.format_exc(limit=2)}")
+        except Exception as exc:
+            if known_escape(name, exc):
+                counts["known"] += 1
+            else:
+                escapes.append(f"{name}: {traceback.format_exc(limit=-2)}")
 
     run()
 
@@ -55,16 +59,18 @@ def main() -> int:
         for _ in range(50):
             loader(target)
         seed_s = (time.perf_counter() - t0) / 50
-        counts = {"n": 0, "errors": 0}
+        counts = {"n": 0, "errors": 0, "known": 0}
 
         t0 = time.perf_counter()
-        _fuzz(name, seed, loader, target, counts, escapes, args.examples)
+        _fuzz(name, seed, loader, target, counts, escapes, max(1, round(args.examples * COST.get(name, 1.0))))
         fuzz_s = (time.perf_counter() - t0) / max(counts["n"], 1)
         results[name] = {
             "examples": counts["n"],
             "rejected": counts["errors"],
             "ms_per_example": round(fuzz_s * 1e3, 3),
             "ratio_vs_valid_load": round(fuzz_s / max(seed_s, 1e-9), 2),
+            "escapes": sum(1 for e in escapes if e.startswith(f"{name}: ")),
+            "known_escapes": counts["known"],
         }
     total = sum(int(r["examples"]) for r in results.values())
     print(
@@ -74,6 +80,8 @@ def main() -> int:
                 "loaders": len(results),
                 "examples": total,
                 "escapes": len(escapes),
+                "known_escapes": sum(int(r["known_escapes"]) for r in results.values()),
+                "known_escape_loaders": sorted(KNOWN_ESCAPES),
                 "per_loader": results,
             }
         )

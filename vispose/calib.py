@@ -39,7 +39,7 @@ import yaml
 from vispose.camera import KannalaBrandt, Pinhole, camera_from_dict
 from vispose.camera_unified import EUCM, DoubleSphere
 from vispose.errors import VisposeError
-from vispose.io_utils import atomic_write, load_json, read_text
+from vispose.io_utils import atomic_write, load_json, parse_yaml, read_text
 
 Camera = KannalaBrandt | Pinhole | DoubleSphere | EUCM
 PathLike = str | os.PathLike[str]
@@ -80,7 +80,7 @@ def load_camera_file(path: PathLike, name: str | None = None) -> CameraFile:
         return _load_basalt(p, load_json(p, "calibration file"), name)
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
+        data = parse_yaml(text)
     except yaml.MarkedYAMLError as exc:
         line = exc.problem_mark.line + 1 if exc.problem_mark is not None else None
         raise VisposeError(f"malformed YAML: {exc.problem}", path=p, line=line) from None
@@ -313,7 +313,11 @@ def _exact_degrees(angle: float) -> float:
 
 
 def _from_matrix(ctx: _Ctx, K: Any, dist: list[float], w: int, h: int, fisheye: bool, kkey: str, dkey: str) -> Camera:
-    Km = np.asarray(_floats(ctx, np.asarray(K, dtype=float).ravel().tolist(), kkey, (9,))).reshape(3, 3)
+    try:
+        flat = np.asarray(K, dtype=float).ravel().tolist()
+    except (TypeError, ValueError):
+        raise ctx.error(f"expected 9 numbers (3x3 matrix), got {K!r}", kkey) from None
+    Km = np.asarray(_floats(ctx, flat, kkey, (9,))).reshape(3, 3)
     if abs(Km[0, 1]) > 1e-9 or np.abs(Km[2] - (0, 0, 1)).max() > 1e-9:
         raise ctx.error("camera_matrix must be [[fx,0,cx],[0,fy,cy],[0,0,1]] (no skew)", kkey)
     fx, fy, cx, cy = Km[0, 0], Km[1, 1], Km[0, 2], Km[1, 2]
@@ -354,15 +358,16 @@ _CV_LINE = re.compile(r"\((\d+)\)")
 def _load_opencv(path: Path, name: str | None) -> CameraFile:
     import cv2
 
-    try:
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except Exception as exc:  # cv2.error / SystemError from the parser
+    def malformed(exc: Exception) -> VisposeError:
         cause = exc.__cause__ or exc
         m = _CV_LINE.search(str(cause))
         msg = str(cause).split("error: ", 1)[-1].strip()
-        raise VisposeError(
-            f"malformed OpenCV FileStorage: {msg}", path=path, line=int(m.group(1)) if m else None
-        ) from None
+        return VisposeError(f"malformed OpenCV FileStorage: {msg}", path=path, line=int(m.group(1)) if m else None)
+
+    try:
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    except Exception as exc:  # cv2.error / SystemError from the parser
+        raise malformed(exc) from None
     try:
         if not fs.isOpened():
             raise VisposeError("cannot open as OpenCV FileStorage", path=path)
@@ -371,6 +376,8 @@ def _load_opencv(path: Path, name: str | None) -> CameraFile:
         if "camera_matrix" in keys:
             return _opencv_classic(ctx, fs, keys, name)
         return _opencv_orbslam(ctx, fs, keys, name)
+    except (cv2.error, SystemError) as exc:  # a node read as the wrong type (e.g. a matrix without dt)
+        raise malformed(exc) from None
     finally:
         fs.release()
 
@@ -391,7 +398,10 @@ def _cv_number(ctx: _Ctx, fs: Any, keys: set[str], candidates: Sequence[str], de
 
 
 def _opencv_orbslam(ctx: _Ctx, fs: Any, keys: set[str], name: str | None) -> CameraFile:
-    index = {"cam0": 1, "cam1": 2} if any(k.startswith("Camera1.") for k in keys) else {"cam0": 0}
+    if any(k.startswith("Camera1.") for k in keys):  # ORB-SLAM3 layout; Camera2.* only for stereo
+        index = {"cam0": 1, "cam1": 2} if any(k.startswith("Camera2.") for k in keys) else {"cam0": 1}
+    else:
+        index = {"cam0": 0}
     entries = list(index)
     chosen = _pick(ctx, entries, name)
     pre = f"Camera{index[chosen]}." if index[chosen] else "Camera."
@@ -418,21 +428,47 @@ def _opencv_orbslam(ctx: _Ctx, fs: Any, keys: set[str], name: str | None) -> Cam
     return CameraFile(cam, chosen, "opencv", ctx.path, tuple(entries))
 
 
+def _cv_matrix(ctx: _Ctx, fs: Any, key: str) -> list[float]:
+    """The numbers of an ``!!opencv-matrix`` node, read element by element.
+
+    ``FileNode.mat()`` can abort the whole process on a malformed matrix node (OpenCV asserts in
+    C++), so the structure is checked here first and the data read as plain numbers.
+    """
+    node = fs.getNode(key)
+    if not node.isMap():
+        raise ctx.error("must be an !!opencv-matrix (rows, cols, dt, data)", key)
+    rows, cols, data = node.getNode("rows"), node.getNode("cols"), node.getNode("data")
+    if not (rows.isInt() and cols.isInt()):
+        raise ctx.error("matrix rows and cols must be integers", key)
+    if not data.isSeq():
+        raise ctx.error("matrix data must be a list of numbers", f"{key}.data")
+    n = int(rows.real()) * int(cols.real())
+    if n <= 0 or n > 64 or data.size() != n:
+        raise ctx.error(f"matrix is {int(rows.real())}x{int(cols.real())} but holds {data.size()} values", key)
+    values = []
+    for i in range(n):
+        item = data.at(i)
+        if not (item.isReal() or item.isInt()):
+            raise ctx.error(f"matrix value {i} is not a number", f"{key}.data")
+        values.append(float(item.real()))
+    return values
+
+
 def _opencv_classic(ctx: _Ctx, fs: Any, keys: set[str], name: str | None) -> CameraFile:
     chosen = _pick(ctx, ["cam0"], name)
-    K = fs.getNode("camera_matrix").mat()
-    if K is None or K.size != 9:
+    K = _cv_matrix(ctx, fs, "camera_matrix")
+    if len(K) != 9:
         raise ctx.error("must be a 3x3 !!opencv-matrix", "camera_matrix")
     dkey = "distortion_coefficients"
-    D = fs.getNode(dkey).mat() if dkey in keys else None
-    if D is None:
+    if dkey not in keys:
         raise ctx.error("missing key", dkey)
+    D = _cv_matrix(ctx, fs, dkey)
     w = int(_cv_number(ctx, fs, keys, ["image_width"]))
     h = int(_cv_number(ctx, fs, keys, ["image_height"]))
     fisheye = "fisheye_model" in keys and _cv_number(ctx, fs, keys, ["fisheye_model"]) != 0
     if "distortion_model" in keys:
         fisheye = fisheye or (fs.getNode("distortion_model").string() or "").lower() in KB_NAMES
-    cam = _from_matrix(ctx, K, [float(v) for v in D.ravel()], w, h, fisheye, "camera_matrix", dkey)
+    cam = _from_matrix(ctx, K, D, w, h, fisheye, "camera_matrix", dkey)
     return CameraFile(cam, chosen, "opencv", ctx.path, (chosen,))
 
 
@@ -450,7 +486,7 @@ _BASALT_FIELDS = {
 
 def _load_basalt(path: Path, data: Any, name: str | None) -> CameraFile:
     ctx = _Ctx(path, {})
-    if isinstance(data, dict) and "model" in data and "fx" in data:  # our own camera.to_dict() JSON
+    if isinstance(data, dict) and "model" in data and "value0" not in data:  # our own camera.to_dict() JSON
         chosen = _pick(ctx, ["cam0"], name)
         try:
             cam = camera_from_dict(data)

@@ -122,19 +122,25 @@ def load_mesh(path: str | Path, units: float = 1.0, *, max_faces: int = MAX_FACE
             raise VisposeError("model has no triangle geometry (point cloud or empty file)", path=p)
         if len(mesh.faces) == 0:
             raise VisposeError("model has no faces", path=p)
-        if len(mesh.faces) > max_faces:
-            raise VisposeError(
-                f"model has {len(mesh.faces)} faces, more than the limit of {max_faces}",
-                path=p,
-                hint="decimate it (e.g. in Blender or MeshLab) first",
-            )
+        if len(mesh.faces) > max_faces:  # refused before it is cached
+            raise _too_many_faces(p, len(mesh.faces), max_faces)
         if not np.all(np.isfinite(mesh.vertices)):
             raise VisposeError("model has NaN or infinite vertices", path=p)
         if units != 1.0:
             mesh.apply_scale(units)
         _MESH_CACHE[key] = mesh
         cached = mesh
+    if len(cached.faces) > max_faces:  # a cached mesh meets every caller's budget too
+        raise _too_many_faces(p, len(cached.faces), max_faces)
     return cached.copy()  # type: ignore[return-value]
+
+
+def _too_many_faces(path: Path, faces: int, max_faces: int) -> VisposeError:
+    return VisposeError(
+        f"model has {faces} faces, more than the limit of {max_faces}",
+        path=path,
+        hint="decimate it (e.g. in Blender or MeshLab) first",
+    )
 
 
 def mesh_diameter(mesh: trimesh.Trimesh) -> float:

@@ -184,7 +184,7 @@ def dataset_from_dict(data: Any, path: Path | str | None = None, *, require_pose
             raise VisposeError(exc.message, path=where, key=key, hint=exc.hint) from None
     for iid, img in images.items():
         img_cam = img.get("camera_id")
-        if img_cam is not None and img_cam not in cameras:
+        if img_cam is not None and int_id(img_cam, where, f"images[id={iid}].camera_id") not in cameras:
             raise VisposeError(f"image {iid} names unknown camera_id {img_cam!r}", path=where, key="images")
     categories: dict[int, Category] = {}
     raw_categories = _list(data, "categories", where)
