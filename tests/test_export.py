@@ -275,3 +275,19 @@ def test_amodal_shortcut_equals_rendering_every_object_alone(tmp_path):
         assert got == want, f"frame {i}"
     # both paths ran: some objects needed no render of their own, some did
     assert len(cams) < fast_renders[0] < len(cams) * (1 + len(placements))
+
+
+def test_a_folder_swap_killed_between_its_renames_is_undone(tmp_path):
+    """A kill after the old masks folder was renamed aside, before the new one took its name."""
+    from vispose.export.staging import MARKER, Staging
+
+    masks = tmp_path / "masks"
+    masks.mkdir()
+    (masks / MARKER).write_text("written by vispose export\n")
+    (masks / "1.png").write_bytes(b"old mask")
+    aside = tmp_path / ".masks.abc123.old"
+    masks.rename(aside)  # the state such a kill leaves
+    with Staging(tmp_path / "annotations.json", {"masks": masks}):
+        pass  # constructing the next export's staging restores the folder
+    assert (masks / "1.png").read_bytes() == b"old mask"
+    assert not aside.exists()

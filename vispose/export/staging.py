@@ -21,6 +21,19 @@ from vispose.errors import VisposeError
 MARKER = ".vispose-export"
 
 
+def recover_interrupted_swap(target: Path) -> bool:
+    """Undo a swap killed between its two renames: the old folder then sits beside ``target`` as
+    ``.NAME.*.old`` (with our marker) and nothing has ``target``'s name. Puts it back; returns
+    whether it did."""
+    if target.exists() or not target.parent.is_dir():
+        return False
+    olds = [o for o in sorted(target.parent.glob(f".{target.name}.*.old")) if (o / MARKER).is_file()]
+    if len(olds) != 1:
+        return False
+    os.replace(olds[0], target)
+    return True
+
+
 def _check_replaceable(target: Path) -> None:
     if not target.exists():
         return
@@ -58,6 +71,7 @@ class Staging:
                     path=target,
                     hint="write the annotation file beside the folder",
                 )
+            recover_interrupted_swap(target)
             _check_replaceable(target)
             self.targets[key] = target
         for a in self.targets.values():
