@@ -530,3 +530,23 @@ def _load_basalt(path: Path, data: Any, name: str | None) -> CameraFile:
 
 
 __all__ = ["Camera", "CameraFile", "load_camera", "load_camera_file", "save_camera_kalibr"]
+
+
+def fit_camera_to_image(
+    camera: Any, width: int, height: int, *, scale_camera: bool, image: str | Path, label: str = "the camera"
+) -> Any:
+    """``camera`` for an image of ``width`` x ``height``: itself when the sizes agree, the same
+    lens scaled uniformly when ``scale_camera`` (the CLIs' ``--scale-camera``) and the image is a
+    uniform resize, else a :class:`VisposeError` naming the image and both sizes."""
+    if (width, height) == (camera.width, camera.height):
+        return camera
+    s = width / camera.width
+    uniform = round(camera.width * s) == width and round(camera.height * s) == height
+    if not (scale_camera and uniform):
+        raise VisposeError(
+            f"image is {width}x{height} but {label} is {camera.width}x{camera.height}",
+            path=image,
+            hint="use the calibration of this image"
+            + (", or --scale-camera for a resized image" if uniform else "; the aspect ratios differ"),
+        )
+    return camera.scaled(s)

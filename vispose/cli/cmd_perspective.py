@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from vispose.calib import load_camera_file
+    from vispose.calib import fit_camera_to_image, load_camera_file
     from vispose.errors import VisposeError
     from vispose.io_utils import save_bytes
     from vispose.progress import say
@@ -66,17 +66,9 @@ def run(args: argparse.Namespace) -> int:
     cam = cf.camera
     img = load_image(args.image)
     h, w = img.shape[:2]
-    if (w, h) != (cam.width, cam.height):
-        s = w / cam.width
-        uniform = round(cam.width * s) == w and round(cam.height * s) == h
-        if not (args.scale_camera and uniform):
-            raise VisposeError(
-                f"image is {w}x{h} but camera {cf.name} of {args.camera} is {cam.width}x{cam.height}",
-                path=args.image,
-                hint="use the calibration of this image"
-                + (", or --scale-camera for a resized image" if uniform else "; the aspect ratios differ"),
-            )
-        cam = cam.scaled(s)
+    cam = fit_camera_to_image(
+        cam, w, h, scale_camera=args.scale_camera, image=args.image, label=f"camera {cf.name} of {args.camera}"
+    )
     if not (math.isfinite(args.focal) and args.focal > 0):
         raise VisposeError(f"--focal must be positive, got {args.focal}", key="--focal")
     if args.pixel is not None:

@@ -72,13 +72,12 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
-    from vispose.calib import load_camera
+    from vispose.calib import fit_camera_to_image, load_camera
     from vispose.errors import VisposeError
     from vispose.io_utils import save_bytes
     from vispose.models import load_registry, resolve_model
     from vispose.progress import say
     from vispose.render import Renderer, RenderObject
-    from vispose.render.gl_camera import camera_for_size
     from vispose.sequence import load_image
     from vispose.transforms import pose7_to_T
 
@@ -94,17 +93,7 @@ def run(args: argparse.Namespace) -> int:
     if args.image:
         background = load_image(args.image)
         h, w = background.shape[:2]
-        if (w, h) != (cam.width, cam.height):
-            s = w / cam.width
-            uniform = round(cam.width * s) == w and round(cam.height * s) == h
-            if not (args.scale_camera and uniform):
-                raise VisposeError(
-                    f"image is {w}x{h} but the camera is {cam.width}x{cam.height}",
-                    path=args.image,
-                    hint="use the calibration of this image"
-                    + (", or --scale-camera for a resized image" if uniform else "; the aspect ratios differ"),
-                )
-            cam = camera_for_size(cam, w, h)
+        cam = fit_camera_to_image(cam, w, h, scale_camera=args.scale_camera, image=args.image)
     registry = load_registry(args.registry) if args.registry else None
     renderer = Renderer(cam, outline_px=args.outline_px)
     objects = []
