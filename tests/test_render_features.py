@@ -124,6 +124,32 @@ def test_obj_with_two_textured_materials(renderer, tmp_path):
         renderer.upload(mesh, texture_filter="cubic")
 
 
+def test_anisotropic_filtering_keeps_detail_at_grazing_angles(renderer):
+    from vispose.render import RenderObject
+
+    # a fine checkerboard on a floor seen almost edge-on
+    checker = ((np.indices((512, 512)).sum(axis=0) // 4) % 2 * 255).astype(np.uint8)
+    quad = trimesh.Trimesh(
+        vertices=[[-0.3, 0, 0], [0.3, 0, 0], [0.3, 0, 2.0], [-0.3, 0, 2.0]], faces=[[0, 1, 2], [0, 2, 3]], process=False
+    )
+    uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], dtype=np.float64)
+    quad.visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.fromarray(np.dstack([checker] * 3)))
+    world_T_floor = pose((0.0, 0.05, 0.1))  # 5 cm below the camera (y down), reaching 2 m ahead
+    spread = {}
+    for aniso in (1.0, 8.0):
+        handle = renderer.upload(quad, anisotropy=aniso)
+        res = renderer.render(np.eye(4), [RenderObject(handle, world_T_floor, 5)], lighting=False)
+        far = res.ids == 5
+        rows = np.arange(CAM_612.height)
+        far[(rows < CAM_612.cy + 5) | (rows > CAM_612.cy + 45)] = False  # just below the horizon
+        assert far.sum() > 500
+        spread[aniso] = float(res.color[far].std())
+    assert spread[8.0] > 1.5 * spread[1.0]  # trilinear alone blurs the foreshortened checks away
+    for bad in (0.5, 32.0):
+        with pytest.raises(VisposeError, match="anisotropy"):
+            renderer.upload(quad, anisotropy=bad)
+
+
 def test_ply_vertex_colours_stl_and_glb(renderer, tmp_path):
     from vispose.models import load_mesh
     from vispose.render import RenderObject
@@ -166,7 +192,6 @@ def test_set_camera_and_draw_to_framebuffer(renderer, box):
     from scipy.ndimage import binary_dilation, binary_erosion
 
     from vispose.render import RenderObject
-    from vispose.render.gl_camera import camera_for_size
 
     objs = [RenderObject(box, T_FRONT, 1, color=(0.2, 0.4, 0.9), alpha=0.8)]
     bg = _background()
@@ -189,7 +214,7 @@ def test_set_camera_and_draw_to_framebuffer(renderer, box):
     renderer.draw_to_framebuffer(big, np.eye(4), objs, None, viewport=(10, 20, 306, 256))
     img = np.frombuffer(big.read(components=3), np.uint8).reshape(400, 400, 3)
     assert img[:20].max() == 0 and img[:, :10].max() == 0 and img[:, 316:].max() == 0
-    half = camera_for_size(CAM_612, 306, 256)
+    half = CAM_612.resized(306, 256)
     renderer.set_camera(half)
     ids_half, _ = renderer.render_ids(np.eye(4), objs)
     assert ids_half.shape == (256, 306)

@@ -282,6 +282,8 @@ class CameraModel(Protocol):
 
     def scaled(self, s: float) -> CameraModel: ...
 
+    def resized(self, width: int, height: int) -> CameraModel: ...
+
     def to_dict(self) -> dict[str, Any]: ...
 
 
@@ -374,14 +376,26 @@ class _CameraBase:
 
     def scaled(self: _Cam, s: float) -> _Cam:
         """The same lens for an image resized by ``s`` (cx' = s (cx + 0.5) - 0.5)."""
+        return self._rescaled(int(round(self.width * s)), int(round(self.height * s)), s, s)
+
+    def resized(self: _Cam, width: int, height: int) -> _Cam:
+        """The same lens for the image resized to ``width`` x ``height`` (each axis by its own
+        factor, e.g. a viewport; the field of view is kept as it is)."""
+        if (width, height) == (self.width, self.height):
+            return self
+        return self._rescaled(int(width), int(height), width / self.width, height / self.height, self.max_angle)
+
+    def _rescaled(self: _Cam, width: int, height: int, sx: float, sy: float, max_angle: float | None = None) -> _Cam:
+        kept = {} if max_angle is None else {"_max_angle": float(max_angle)}
         return replace(
             self,  # type: ignore[type-var]
-            width=int(round(self.width * s)),
-            height=int(round(self.height * s)),
-            fx=self.fx * s,
-            fy=self.fy * s,
-            cx=_scale_principal(self.cx, s),
-            cy=_scale_principal(self.cy, s),
+            **kept,
+            width=width,
+            height=height,
+            fx=self.fx * sx,
+            fy=self.fy * sy,
+            cx=_scale_principal(self.cx, sx),
+            cy=_scale_principal(self.cy, sy),
         )
 
     def to_dict(self) -> dict[str, Any]:

@@ -31,7 +31,6 @@ from numpy.typing import NDArray
 from vispose.gui.state import GuiState, object_color
 from vispose.gui.viewport import ViewTransform, enhance
 from vispose.render import Renderer, RenderObject
-from vispose.render.gl_camera import camera_for_size
 
 U8 = NDArray[np.uint8]
 F64 = NDArray[np.float64]
@@ -41,7 +40,7 @@ def crop_camera(camera: Any, scaled_size: tuple[int, int], x0: int, y0: int, wid
     """The camera of the ``width x height`` window at ``(x0, y0)`` of the image resized to
     ``scaled_size``: the same lens, principal point shifted by the window origin, so rendering
     with it draws exactly that part of the (resized) image."""
-    cam = camera_for_size(camera, *scaled_size)
+    cam = camera.resized(*scaled_size)
     return replace(cam, width=int(width), height=int(height), cx=cam.cx - x0, cy=cam.cy - y0)
 
 

@@ -12,7 +12,6 @@ field of view's image is the ellipse ``|normalized pixel| <= R(max_angle)`` (the
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from functools import lru_cache
 from typing import Any
 
@@ -110,20 +109,3 @@ def tess_step(camera: Any, tolerance_px: float) -> float:
     a = sqrt(8 tolerance / f).
     """
     return math.sqrt(8.0 * tolerance_px / pixels_per_radian(camera))
-
-
-def camera_for_size(camera: Any, width: int, height: int) -> Any:
-    """``camera`` for an image resized to ``width`` x ``height`` (the same lens)."""
-    if (width, height) == (camera.width, camera.height):
-        return camera
-    sx, sy = width / camera.width, height / camera.height
-    return replace(
-        camera,
-        width=int(width),
-        height=int(height),
-        fx=camera.fx * sx,
-        fy=camera.fy * sy,
-        cx=sx * (camera.cx + 0.5) - 0.5,
-        cy=sy * (camera.cy + 0.5) - 0.5,
-        _max_angle=camera.max_angle,
-    )

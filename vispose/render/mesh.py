@@ -244,19 +244,23 @@ def upload_mesh(
     mesh: trimesh.Trimesh | trimesh.Scene,
     *,
     texture_filter: str = "linear",
+    anisotropy: float = 8.0,
     max_edge: float | str | None = "auto",
 ) -> MeshHandle:
     """Upload ``mesh`` (object frame, metres) to ``ctx``.
 
     A ``trimesh.Scene`` becomes one part per geometry (its own texture each). Textures are
-    sampled with ``texture_filter``: ``"linear"`` (mipmapped, trilinear) or ``"nearest"``
-    (crisp, e.g. AprilTag textures). ``max_edge`` (metres; ``"auto"``: see
-    :func:`auto_max_edge`; None: never) bounds edge length (conforming splits).
+    sampled with ``texture_filter``: ``"linear"`` (mipmapped, trilinear, anisotropic up to
+    ``anisotropy``: 1 = plain trilinear, which on llvmpipe costs a third less per textured
+    pixel than 8) or ``"nearest"`` (crisp, e.g. AprilTag textures). ``max_edge`` (metres;
+    ``"auto"``: see :func:`auto_max_edge`; None: never) bounds edge length (conforming splits).
     """
     if texture_filter not in TEXTURE_FILTERS:
         raise VisposeError(
             f"unknown texture filter {texture_filter!r}", hint=f"use one of {', '.join(TEXTURE_FILTERS)}"
         )
+    if not 1.0 <= float(anisotropy) <= 16.0:
+        raise VisposeError(f"anisotropy must lie in [1, 16], got {anisotropy}", key="anisotropy")
     if isinstance(mesh, trimesh.Scene):
         geoms = [g for g in mesh.dump() if isinstance(g, trimesh.Trimesh)]
     elif isinstance(mesh, trimesh.Trimesh):
@@ -281,7 +285,7 @@ def upload_mesh(
             else:
                 texture.build_mipmaps()
                 texture.filter = (moderngl.LINEAR_MIPMAP_LINEAR, moderngl.LINEAR)
-                texture.anisotropy = 8.0
+                texture.anisotropy = float(anisotropy)
         part = MeshPart(
             vbo=ctx.buffer(data.tobytes()),
             n_faces=len(faces),

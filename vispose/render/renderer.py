@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from vispose.errors import VisposeError
 from vispose.render.bounds import Rect
 from vispose.render.context import check_context, create_headless_context
-from vispose.render.gl_camera import camera_for_size, camera_uniforms
+from vispose.render.gl_camera import camera_uniforms
 from vispose.render.mesh import MeshHandle, upload_mesh
 from vispose.render.objects import RenderObject, RenderResult
 from vispose.render.passes import SceneSettings, SceneTargets, composite, draw_scene
@@ -87,7 +87,7 @@ class Renderer:
     def _camera_at(self, width: int, height: int) -> Any:
         cam = self._scaled.get((width, height))
         if cam is None:
-            cam = camera_for_size(self._camera, width, height)
+            cam = self._camera.resized(width, height)
             self._scaled[(width, height)] = cam
         return cam
 
@@ -109,16 +109,18 @@ class Renderer:
         mesh: trimesh.Trimesh | trimesh.Scene,
         *,
         texture_filter: str = "linear",
+        anisotropy: float = 8.0,
         max_edge: float | str | None = "auto",
     ) -> MeshHandle:
         """Upload a mesh once (object frame, metres) for use in any number of frames.
 
-        ``texture_filter``: ``"linear"`` (trilinear, mipmapped) or ``"nearest"`` (crisp).
+        ``texture_filter``: ``"linear"`` (trilinear, mipmapped; anisotropic up to
+        ``anisotropy``, 1 = none) or ``"nearest"`` (crisp).
         ``max_edge``: edges longer than this (metres) are split at upload, conforming (no
         T-junctions); ``"auto"`` = min(0.25 m, diameter / 4); None: never. Short edges keep
         the GPU subdivision cheap (its cost grows with the square of a triangle's edge).
         """
-        return upload_mesh(self.ctx, mesh, texture_filter=texture_filter, max_edge=max_edge)
+        return upload_mesh(self.ctx, mesh, texture_filter=texture_filter, anisotropy=anisotropy, max_edge=max_edge)
 
     def background_texture(self, image_bgr: NDArray[np.uint8]) -> moderngl.Texture:
         """A texture holding a BGR uint8 image, for :meth:`draw_to_framebuffer`.

@@ -10,7 +10,6 @@ from imgui_bundle import imgui
 
 from vispose.gui.panels.menu import remember
 from vispose.gui.timeline import contact_sheet_frames
-from vispose.render.gl_camera import camera_for_size
 
 RENDERS_PER_FRAME = 2
 
@@ -42,7 +41,7 @@ def draw_contact_sheet(app: Any) -> None:
     cols = max(1, min(len(frames), int(avail // 170)))
     tw = int(max(96, min(c.thumb_width, avail / cols - 10)))
     th = int(round(tw * cam.height / cam.width))
-    tcam = camera_for_size(cam, tw, th)
+    tcam = cam.resized(tw, th)
     scale = tw / cam.width
     budget = 0 if scene.busy else RENDERS_PER_FRAME
     state_key = (id(sess.project), sess.stack.state, st.display_key(), st.view.enhancement.key(), tw)
