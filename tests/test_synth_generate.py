@@ -162,7 +162,8 @@ def test_tags_detected_where_the_ground_truth_says(seq):
 
 
 def test_same_seed_same_bytes_other_seed_other_scene(synth, seq, tmp_path):
-    again = synth.generate(tmp_path / "again", preset="tiny", frames=FRAMES, seed=0, quiet=True)
+    # one finishing thread instead of several: frames finish in another order, same bytes
+    again = synth.generate(tmp_path / "again", preset="tiny", frames=FRAMES, seed=0, quiet=True, finish_workers=1)
     assert tree_hashes(again.out_dir) == tree_hashes(seq.out_dir)
     other = synth.generate(tmp_path / "other", preset="tiny", frames=2, seed=1, quiet=True)
     a, b = tree_hashes(seq.out_dir), tree_hashes(other.out_dir)

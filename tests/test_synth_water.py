@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uwhandles.synth.blur import motion_blur
+from uwhandles.synth.blur import exposure_poses, motion_blur
 from uwhandles.synth.water import MAX_DIST, N_DIST, WaterModel, WaterParams, water_tables
 from vispose.camera import UWHANDLES_CAMERA
 from vispose.transforms import make_T
@@ -88,8 +88,8 @@ def test_motion_blur():
     rng = np.random.default_rng(0)
     radiance = rng.random((CAM.height, CAM.width, 3)).astype(np.float32)
     distance = np.full((CAM.height, CAM.width), 0.5, np.float32)
-    assert motion_blur(radiance, distance, CAM, _Path(0.0), 1.0, 0.01) is radiance
-    blurred = motion_blur(radiance, distance, CAM, _Path(2.0), 1.0, 0.02)
+    assert motion_blur(radiance, distance, CAM, exposure_poses(_Path(0.0), 1.0, 0.01)) is radiance
+    blurred = motion_blur(radiance, distance, CAM, exposure_poses(_Path(2.0), 1.0, 0.02))
     assert blurred.shape == radiance.shape and blurred.dtype == np.float32
     c = (slice(CAM.height // 2 - 20, CAM.height // 2 + 20), slice(CAM.width // 2 - 20, CAM.width // 2 + 20))
     assert blurred[c].std() < 0.8 * radiance[c].std()  # averaging along the motion smooths noise
@@ -127,3 +127,28 @@ def test_work_arrays_neither_leak_between_frames_nor_threads(water):
     out = np.empty((CAM.height, CAM.width, 3), np.float32)
     assert water.radiance(*frames[0], out=out) is out
     assert np.array_equal(out, water.radiance(*frames[0]))
+
+
+def test_png_encoder_round_trips_through_two_decoders():
+    import io
+
+    import cv2
+    from PIL import Image
+
+    from uwhandles.synth.writer import encode_png
+    from vispose.errors import VisposeError
+
+    rng = np.random.default_rng(3)
+    smooth = np.clip(np.cumsum(rng.integers(-3, 4, (61, 47, 3)), axis=0) + 128, 0, 255).astype(np.uint8)
+    noisy = rng.integers(0, 256, (33, 70, 3), dtype=np.uint8)
+    for image in (smooth, noisy, noisy[:, ::3], np.zeros((1, 1, 3), np.uint8), np.full((2, 9, 3), 255, np.uint8)):
+        data = encode_png(image)
+        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+        decoded = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        assert decoded.shape == image.shape and np.array_equal(decoded, image)  # BGR in, BGR out
+        with Image.open(io.BytesIO(data)) as pil:
+            assert pil.mode == "RGB" and np.array_equal(np.asarray(pil)[..., ::-1], image)
+    assert len(encode_png(smooth)) < 0.6 * smooth.nbytes  # the "up" filter pays on smooth images
+    for bad in (np.zeros((4, 4), np.uint8), np.zeros((4, 4, 3), np.float32), np.zeros((0, 4, 3), np.uint8)):
+        with pytest.raises(VisposeError, match="BGR uint8"):
+            encode_png(bad)

@@ -72,10 +72,17 @@ def pixel_displacement(
     return fx, fy
 
 
-def motion_blur(radiance: F32, distance: F32, camera: Any, path: Any, t: float, exposure_s: float) -> F32:
-    """``radiance`` (H, W, 3) averaged over the exposure ``[t - e/2, t + e/2]`` of ``path``
-    (a :class:`uwhandles.synth.trajectory.Trajectory`); unchanged when it moves < 0.5 px."""
-    T = path.poses_at(np.array([t, t - 0.5 * exposure_s, t + 0.5 * exposure_s]))
+def exposure_poses(path: Any, t: float, exposure_s: float) -> NDArray[np.float64]:
+    """``world_T_cam`` ``(3, 4, 4)`` of ``path`` (a :class:`uwhandles.synth.trajectory.Trajectory`)
+    at mid-exposure ``t``, when the shutter opens (``t - e/2``) and when it closes (``t + e/2``)."""
+    poses: NDArray[np.float64] = path.poses_at(np.array([t, t - 0.5 * exposure_s, t + 0.5 * exposure_s]))
+    return poses
+
+
+def motion_blur(radiance: F32, distance: F32, camera: Any, world_T_cam: NDArray[np.float64]) -> F32:
+    """``radiance`` (H, W, 3) averaged over the exposure, the camera moving through the poses
+    ``world_T_cam`` (3, 4, 4) of :func:`exposure_poses`; unchanged when it moves < 0.5 px."""
+    T = np.asarray(world_T_cam, np.float64)
     step = max(4, int(round(min(camera.width, camera.height) / 128)))
     fx, fy = pixel_displacement(camera, distance, T[0], invert_T(T[1]), invert_T(T[2]), step)
     longest = float(np.sqrt(np.max(fx * fx + fy * fy)))
@@ -96,4 +103,4 @@ def motion_blur(radiance: F32, distance: F32, camera: Any, path: Any, t: float, 
     return acc * np.float32(1.0 / k)
 
 
-__all__ = ["motion_blur", "pixel_displacement"]
+__all__ = ["exposure_poses", "motion_blur", "pixel_displacement"]

@@ -1,19 +1,17 @@
 """``generate()``: one synthetic UWHandles sequence, from settings to files.
 
-Pipeline per frame: one renderer pass (seafloor, plates, tags, handles; colour, ids and
-distance) and one id pass with the handles alone (amodal counts) on the main thread (the GL
-context's); then, on a worker thread while the GPU renders the next frame, the water model on
-the colour and distance buffers (optionally after motion blur), noise and the visibility rows;
-PNG encoding on a pool of writer threads. Meshes are uploaded once. Random streams are derived
-from the seed by purpose (scene, path, frame ``i``) and results are gathered in frame order, so
+Pipeline per frame, on the main thread (the GL context's): one renderer pass (seafloor, plates,
+tags, handles; colour, ids and distance), one id pass with the handles alone (amodal counts) and
+the visibility rows; then, while the GPU renders the next frames, the water model (optionally
+after motion blur), noise and PNG writing on the threads of
+:class:`uwhandles.synth.finish.Finisher`. Meshes are uploaded once. Random streams are derived
+from the seed by purpose (scene, path, frame ``i``) and rows are gathered in frame order, so
 equal settings give byte-identical files and the frames do not depend on each other.
 """
 
 from __future__ import annotations
 
 import time
-from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -23,13 +21,14 @@ import trimesh
 from numpy.typing import NDArray
 
 from uwhandles.synth import writer
-from uwhandles.synth.blur import motion_blur
+from uwhandles.synth.blur import exposure_poses
+from uwhandles.synth.finish import Finisher, FinishSpec
 from uwhandles.synth.meshes import plates_mesh, tags_mesh, terrain_tiles
 from uwhandles.synth.presets import SynthSettings, resolve_settings
 from uwhandles.synth.scene import HANDLE_MODELS, TAG_BORDER_BITS, TAG_FAMILY, Scene, build_scene
 from uwhandles.synth.trajectory import make_trajectory
 from uwhandles.synth.visibility import amodal_stats, best_anchor, tag_rows, visibility_rows, visible_stats
-from uwhandles.synth.water import WaterModel, WaterParams
+from uwhandles.synth.water import WaterParams
 from vispose import __version__ as vispose_version
 from vispose.camera import UWHANDLES_CAMERA, KannalaBrandt, Pinhole
 from vispose.errors import VisposeError
@@ -42,11 +41,13 @@ PLATES_ID = 2000
 TAGS_ID = 3000
 #: Largest deviation (px) of a rasterized edge from its exact curved image.
 RENDER_TOLERANCE_PX = 0.1
+#: Anisotropic filtering of the seafloor texture (1: plain trilinear; see docs/synthetic.md).
+TERRAIN_ANISOTROPY = 1.0
 #: The seafloor is drawn as TERRAIN_TILES^2 tiles, those outside the view culled per frame.
 TERRAIN_TILES = 4
-STREAM_SCENE, STREAM_PATH, STREAM_FRAME, STREAM_NOISE = 1, 2, 3, 4
-#: Threads encoding PNG files (zlib releases the GIL).
-PNG_WORKERS = 2
+#: Random streams by purpose: ``default_rng([seed, stream])``; frame ``i``'s noise uses
+#: ``[seed, finish.STREAM_FRAME, i]``.
+STREAM_SCENE, STREAM_PATH = 1, 2
 
 
 @dataclass(frozen=True)
@@ -135,8 +136,12 @@ def _render_objects(
     """Upload every mesh once: seafloor tiles, the other scenery, and the handles."""
     from vispose.render import RenderObject
 
-    tiles = [
-        _Tile(RenderObject(renderer.upload(t.mesh), np.eye(4), TERRAIN_ID), t.center, t.radius)
+    tiles = [  # trilinear without anisotropic filtering: on llvmpipe that is a third of the frame
+        _Tile(
+            RenderObject(renderer.upload(t.mesh, anisotropy=TERRAIN_ANISOTROPY), np.eye(4), TERRAIN_ID),
+            t.center,
+            t.radius,
+        )
         for t in terrain_tiles(scene.terrain, TERRAIN_TILES)
     ]
     plates = plates_mesh([(p.extents, p.color_rgb, p.world_T_plate) for p in scene.plates])
@@ -172,6 +177,7 @@ def generate(
     *,
     motion_blur_s: float | None = None,
     camera: Any = None,
+    finish_workers: int | None = None,
 ) -> SynthResult:
     """Generate a synthetic UWHandles sequence into ``out_dir`` (layout: :mod:`uwhandles.synth.writer`).
 
@@ -180,6 +186,8 @@ def generate(
     scales the water's particles (0 = clear water, 1 = typical); ``camera``: another lens
     (default: the real UWHandles calibration), shrunk by ``scale``. A folder already holding
     this very sequence is left as it is (``skipped``); one holding anything else is refused.
+    ``finish_workers``: threads for the water model and PNG writing (default: the cores, at
+    most 4; the files are the same for any number).
     """
     from vispose.models import default_registry
     from vispose.render import Renderer
@@ -195,83 +203,50 @@ def generate(
         return SynthResult(out, settings, settings.frames, True, time.perf_counter() - start, 0.0)
     writer.free_space_ok(out, int(settings.frames * cam.width * cam.height * 3 * 0.7) + 50_000_000)
 
-    registry = default_registry()
-    infos = [registry.get(name) for name in HANDLE_MODELS]
-    handle_meshes = {info.name: info.load_mesh() for info in infos}
-    base_y = {name: float(mesh.bounds[0, 1]) for name, mesh in handle_meshes.items()}
-    scene = build_scene(
-        np.random.default_rng([settings.seed, STREAM_SCENE]),
-        base_y,
-        texture_size=settings.texture_size,
-        terrain_cells=settings.terrain_cells,
-        n_rocks=settings.n_rocks,
-    )
-    path = make_trajectory(
-        np.random.default_rng([settings.seed, STREAM_PATH]), scene, settings.frames, settings.frame_rate_hz
-    )
-    plate_tags = [t for t in scene.tags if t.plate.startswith("tag_plate")]
-    scene = replace(scene, anchor_tag=best_anchor(cam, plate_tags, path.world_T_cam))
-    names = [writer.image_name(i) for i in range(settings.frames)]
-
-    renderer = Renderer(cam, tolerance_px=RENDER_TOLERANCE_PX)  # before any file: no GL, no folder
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        writer.write_manifest(out, manifest, complete=False)
-        writer.write_static(out, scene, cam, infos, names, path.times, path.world_T_cam)
-    except BaseException:
-        renderer.release()
-        raise
-    water = WaterModel(cam, WaterParams(turbidity=settings.turbidity), noise_seed=settings.seed)
-    rows: list[tuple[object, ...]] = []
-    tag_table: list[tuple[object, ...]] = []
-    writes: deque[Future[None]] = deque()
-    posts: deque[Future[tuple[list[tuple[object, ...]], list[tuple[object, ...]]]]] = deque()
-
-    def post(i: int, world_T_cam: NDArray[np.float64], result: Any, amodal: dict[int, Any]) -> tuple[list, list]:
-        """Everything after the GPU for frame ``i`` (a pure function of its inputs): the water
-        model, noise, visibility rows; the PNG goes to the writer pool."""
-        radiance = water.radiance(result.color, result.distance, out=water.frame_buffer(result.distance.shape))
-        if settings.exposure_s > 0:
-            radiance = motion_blur(radiance, result.distance, cam, path, float(path.times[i]), settings.exposure_s)
-        image = water.encode(radiance, np.random.default_rng([settings.seed, STREAM_FRAME, i]))
-        writes.append(png_pool.submit(writer.write_image, out / "images" / names[i], image))
-        visible = visible_stats(result.ids, amodal)
-        return (
-            visibility_rows(names[i], world_T_cam, handles, visible, amodal),
-            tag_rows(names[i], cam, world_T_cam, scene.tags, result.ids, TAGS_ID),
+    spec = FinishSpec(cam, WaterParams(turbidity=settings.turbidity), settings.seed, out / "images")
+    with Finisher(spec, finish_workers) as finisher:
+        registry = default_registry()
+        infos = [registry.get(name) for name in HANDLE_MODELS]
+        handle_meshes = {info.name: info.load_mesh() for info in infos}
+        base_y = {name: float(mesh.bounds[0, 1]) for name, mesh in handle_meshes.items()}
+        scene = build_scene(
+            np.random.default_rng([settings.seed, STREAM_SCENE]),
+            base_y,
+            texture_size=settings.texture_size,
+            terrain_cells=settings.terrain_cells,
+            n_rocks=settings.n_rocks,
         )
+        path = make_trajectory(
+            np.random.default_rng([settings.seed, STREAM_PATH]), scene, settings.frames, settings.frame_rate_hz
+        )
+        plate_tags = [t for t in scene.tags if t.plate.startswith("tag_plate")]
+        scene = replace(scene, anchor_tag=best_anchor(cam, plate_tags, path.world_T_cam))
+        names = [writer.image_name(i) for i in range(settings.frames)]
 
-    def collect(keep: int) -> None:
-        while len(posts) > keep:
-            frame_rows, frame_tags = posts.popleft().result()
-            rows.extend(frame_rows)
-            tag_table.extend(frame_tags)
-        while len(writes) > PNG_WORKERS + 1:
-            writes.popleft().result()
-
-    loop_start = time.perf_counter()
-    try:
-        tiles, scenery, handles = _render_objects(renderer, scene, handle_meshes)
-        # the GPU renders frame i + 1 while a worker post-processes frame i (in frame order)
-        with (
-            ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-post") as post_pool,
-            ThreadPoolExecutor(max_workers=PNG_WORKERS, thread_name_prefix="synth-png") as png_pool,
-        ):
+        renderer = Renderer(cam, tolerance_px=RENDER_TOLERANCE_PX)  # before any file: no GL, no folder
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            writer.write_manifest(out, manifest, complete=False)
+            writer.write_static(out, scene, cam, infos, names, path.times, path.world_T_cam)
+            tiles, scenery, handles = _render_objects(renderer, scene, handle_meshes)
+            loop_start = time.perf_counter()
+            rows: list[tuple[object, ...]] = []
+            tag_table: list[tuple[object, ...]] = []
             frames_iter = range(settings.frames)
             for i in frames_iter if quiet else progress(frames_iter, desc="synth", total=settings.frames, unit="frame"):
                 world_T_cam = path.world_T_cam[i]
                 objects = _visible_tiles(tiles, world_T_cam, cam.max_angle) + scenery + handles
-                collect(1)  # at most one frame in flight: the renderer's reused buffers stay few
                 result = renderer.render(world_T_cam, objects)
                 amodal = amodal_stats(renderer, world_T_cam, handles)
-                posts.append(post_pool.submit(post, i, world_T_cam, result, amodal))
+                blur = exposure_poses(path, float(path.times[i]), settings.exposure_s) if settings.exposure_s else None
+                finisher.submit(i, result.color, result.distance, blur)  # water, noise, PNG: beside the GPU
+                visible = visible_stats(result.ids, amodal)
+                rows.extend(visibility_rows(names[i], world_T_cam, handles, visible, amodal))
+                tag_table.extend(tag_rows(names[i], cam, world_T_cam, scene.tags, result.ids, TAGS_ID))
                 del result
-            collect(0)
-            while writes:
-                writes.popleft().result()
-    finally:
-        renderer.release()
-    loop_seconds = time.perf_counter() - loop_start
+        finally:
+            renderer.release()
+    loop_seconds = time.perf_counter() - loop_start  # every image written
     writer.write_visibility(out, rows, tag_table)
     writer.write_manifest(out, manifest, complete=True)
     total = time.perf_counter() - start

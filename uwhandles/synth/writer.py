@@ -24,6 +24,7 @@ from __future__ import annotations
 import csv
 import io
 import shutil
+import struct
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -42,15 +43,13 @@ from vispose.transforms import T_to_pose7
 
 MANIFEST = "synth.json"
 GENERATOR = "uwhandles.synth/1"
-#: PNG settings: fast zlib level, Huffman-only (sensor noise defeats LZ77 matching), "up" filter.
-PNG_PARAMS = [
-    cv2.IMWRITE_PNG_COMPRESSION,
-    1,
-    cv2.IMWRITE_PNG_STRATEGY,
-    cv2.IMWRITE_PNG_STRATEGY_HUFFMAN_ONLY,
-    cv2.IMWRITE_PNG_FILTER,
-    cv2.IMWRITE_PNG_FILTER_UP,
-]
+try:  # zlib-ng codes Huffman-only streams about twice as fast as the standard library's zlib
+    from zlib_ng import zlib_ng as _zlib
+except ImportError:  # pragma: no cover - zlib-ng is a dependency; the files stay valid PNGs
+    import zlib as _zlib  # type: ignore[no-redef]
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_FILTER_UP = 2
 VISIBILITY_HEADER = (
     "image",
     "object_id",
@@ -217,11 +216,31 @@ def write_static(
         f.write(buf.getvalue())
 
 
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", _zlib.crc32(data, _zlib.crc32(kind)))
+
+
 def encode_png(image: NDArray[np.uint8]) -> bytes:
-    ok, buf = cv2.imencode(".png", image, PNG_PARAMS)
-    if not ok:  # pragma: no cover - OpenCV always encodes uint8 BGR
-        raise VisposeError("PNG encoding failed")
-    return buf.tobytes()
+    """PNG file bytes of a BGR uint8 image ``(H, W, 3)`` (stored as 8-bit RGB).
+
+    Every row is "up"-filtered (the difference to the row above) and the zlib stream is
+    Huffman-coded only: sensor noise defeats LZ77 matching, so that is as small as zlib's
+    level 1 at half its time (and zlib-ng codes it about twice as fast again).
+    """
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8 or 0 in img.shape:
+        raise VisposeError(f"expected a non-empty BGR uint8 image (H, W, 3), got {img.dtype} {img.shape}")
+    h, w = img.shape[:2]
+    rgb = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)  # contiguous: the subtraction below runs 10x faster
+    filtered = np.empty((h, 1 + 3 * w), np.uint8)  # each row: its filter type, then its bytes
+    filtered[:, 0] = _FILTER_UP
+    pixels = filtered[:, 1:].reshape(h, w, 3)  # a view
+    pixels[0] = rgb[0]
+    np.subtract(rgb[1:], rgb[:-1], out=pixels[1:])  # modulo 256
+    coder = _zlib.compressobj(1, _zlib.DEFLATED, 15, 9, _zlib.Z_HUFFMAN_ONLY)
+    idat = coder.compress(filtered.data) + coder.flush()
+    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)  # 8-bit RGB, deflate, no interlace
+    return _PNG_SIGNATURE + _png_chunk(b"IHDR", header) + _png_chunk(b"IDAT", idat) + _png_chunk(b"IEND", b"")
 
 
 def write_image(path: Path, image: NDArray[np.uint8]) -> None:
