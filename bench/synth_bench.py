@@ -4,16 +4,19 @@ Runs ``uwhandles.synth.generate`` for the ``tiny`` preset and at full resolution
 ``uwhandles`` preset's settings, a few frames), into temporary folders. The baseline, measured in
 the same run on the same frames, is the renderer alone (one colour pass per frame, no water
 model, no visibility pass, no PNG): ``ratio`` = generator fps / render-only fps says what the
-rest of the pipeline costs. Prints one JSON line. Targets on the 2-core CI machine: >= 10 fps
-for tiny, >= 2 fps at full resolution.
+rest of the pipeline costs. Each generator run is repeated (``--repeats``) and the median
+reported with every run's figure, since the shared machine's load makes single runs of a few
+seconds vary by +-20 %. Prints one JSON line. Targets on the 2-core CI machine: >= 10 fps for
+tiny, >= 2 fps at full resolution.
 
-    python3 bench/synth_bench.py [--tiny-frames 30] [--full-frames 6]
+    python3 bench/synth_bench.py [--tiny-frames 30] [--full-frames 8] [--repeats 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 import tempfile
 import time
@@ -70,7 +73,8 @@ def render_only_fps(preset: str, frames: int, seed: int) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--tiny-frames", type=int, default=30)
-    ap.add_argument("--full-frames", type=int, default=6)
+    ap.add_argument("--full-frames", type=int, default=8)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     out: dict[str, object] = {"bench": "synth"}
@@ -78,13 +82,19 @@ def main() -> int:
         for key, preset, n in (("tiny", "tiny", args.tiny_frames), ("full", "uwhandles", args.full_frames)):
             if n <= 0:
                 continue
-            res = generate(Path(tmp) / key, preset=preset, frames=n, seed=args.seed, quiet=True)
+            runs = [
+                generate(Path(tmp) / f"{key}{r}", preset=preset, frames=n, seed=args.seed, quiet=True)
+                for r in range(max(1, args.repeats))
+            ]
+            fps = [r.frames_per_second for r in runs]
+            res = runs[0]
             base = render_only_fps(preset, n, args.seed)
             out[f"{key}_frames"] = n
-            out[f"{key}_fps"] = round(res.frames_per_second, 3)
-            out[f"{key}_setup_s"] = round(res.seconds - res.frame_seconds, 3)
+            out[f"{key}_fps"] = round(statistics.median(fps), 3)
+            out[f"{key}_fps_runs"] = [round(f, 3) for f in fps]
+            out[f"{key}_setup_s"] = round(statistics.median([r.seconds - r.frame_seconds for r in runs]), 3)
             out[f"{key}_render_only_fps"] = round(base, 3)
-            out[f"{key}_ratio"] = round(res.frames_per_second / base, 3)
+            out[f"{key}_ratio"] = round(statistics.median(fps) / base, 3)
             out[f"{key}_mb_per_frame"] = round(sum(p.stat().st_size for p in res.images_dir.iterdir()) / n / 1e6, 3)
     out["targets"] = {"tiny_fps": 10.0, "full_fps": 2.0}
     print(json.dumps(out))
