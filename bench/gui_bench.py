@@ -8,7 +8,10 @@ A real annotator window (Xvfb when no DISPLAY is set) of 1280x1071 over a synthe
 * ``edit_fps``: frames/s while the selected object moves every frame (composite re-rendered);
 * ``switch_ms`` / ``switch_cold_ms``: time from stepping to the next frame until it is on screen
   at full resolution with the models, when the frame was prefetched / not yet decoded;
-* ``play_fps`` and ``play_interval_p95_ms``: frames shown per second while playing at 10 fps;
+* ``play_fps`` and ``play_interval_p95_ms``: frames shown per second while playing at 10 fps
+  (from the intervals between shown frames: counting frames in a fixed window would lose up
+  to one at its ends) and the 95th percentile of those intervals; ``play_skipped``: frames the
+  playhead jumped over (none when every due frame was shown);
 * ``baseline_fps``: the naive loop (upload the full frame and render the models at full
   resolution every frame), measured in the same run; ``idle_speedup`` = idle_fps / baseline_fps.
 
@@ -162,16 +165,20 @@ def main(argv: list[str] | None = None) -> int:
                 app.state.playback.fps = 10.0
                 app.play(session.clock())
                 shown: list[float] = []
+                shown_frames: list[int] = []
                 last = app.state.frame
                 t_end = time.perf_counter() + args.play_seconds
                 while time.perf_counter() < t_end:
-                    app.render_frame()
+                    app.loop_iteration()  # the interactive loop's own pass (with its pacing)
                     key = app.scene.composite.key
                     if key is not None and key[1][0] == app.state.frame and app.state.frame != last:
                         shown.append(time.perf_counter())
+                        shown_frames.append(app.state.frame)
                         last = app.state.frame
                 app.pause()
                 intervals = np.diff(shown) if len(shown) > 1 else np.array([np.inf])
+                play_fps = 1.0 / float(np.mean(intervals))
+                skipped = int(np.sum(np.maximum(np.diff(shown_frames) - 1, 0))) if len(shown_frames) > 1 else 0
                 # baseline: upload the full frame and render the models at full resolution every frame
                 scene = app.scene
                 cam = session.camera
@@ -207,12 +214,14 @@ def main(argv: list[str] | None = None) -> int:
                     "switch_ms": round(1000 * float(np.median(warm)), 1),
                     "switch_max_ms": round(1000 * float(np.max(warm)), 1),
                     "switch_cold_ms": round(1000 * float(np.median(cold)), 1) if cold else None,
-                    "play_fps": round(len(shown) / args.play_seconds, 2),
+                    "play_fps": round(play_fps, 2),
+                    "play_frames_shown": len(shown),
+                    "play_skipped": skipped,
                     "play_interval_p95_ms": round(1000 * float(np.percentile(intervals, 95)), 1),
                     "baseline_fps": round(_fps(base), 2),
                     "idle_speedup": round(_fps(idle) / max(_fps(base), 1e-9), 1),
                     "targets_met": bool(
-                        _fps(idle) >= 30 and np.median(warm) <= 0.100 and len(shown) / args.play_seconds >= 9.0
+                        _fps(idle) >= 30 and np.median(warm) <= 0.100 and play_fps >= 9.5 and skipped == 0
                     ),
                     "cpus": os.cpu_count(),
                     "load_avg_1m": round(os.getloadavg()[0], 2),  # other work sharing the CPUs

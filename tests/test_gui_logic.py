@@ -168,6 +168,33 @@ def test_playback_clock_drops_instead_of_bursting():
     assert clock.due(1.1)
 
 
+def _simulated_playback(frame_time: float, paced: bool, seconds: float = 3.0) -> list[float]:
+    """Times at which playback steps reach the screen, for a loop whose frames take
+    ``frame_time`` seconds to draw (the interactive loop's pass, simulated)."""
+    clock = timeline.PlaybackClock(fps=10.0)
+    t, shown = 0.0, []
+    clock.start(t)
+    while t < seconds:
+        if paced:
+            t += timeline.pacing_wait(clock.time_to_next(t), frame_time)
+        stepped = clock.due(t)
+        t += frame_time  # drawing the frame
+        if stepped:
+            shown.append(t)
+    return shown
+
+
+def test_pacing_shows_each_step_at_a_steady_interval():
+    for frame_time in (0.013, 0.045, 0.07):
+        paced = np.diff(_simulated_playback(frame_time, paced=True))
+        assert len(paced) >= 28 and np.allclose(paced, 0.1, atol=1e-9), frame_time
+        unpaced = np.diff(_simulated_playback(frame_time, paced=False))
+        assert abs(unpaced.mean() - 0.1) < 0.01 and unpaced.max() - unpaced.min() > 0.005  # jitter
+    assert timeline.pacing_wait(0.03, 0.05) == 0.03  # due within a frame: wait for it
+    assert timeline.pacing_wait(0.2, 0.05) == 0.0  # far off: draw now, stay responsive
+    assert timeline.pacing_wait(0.0, 0.05) == 0.0
+
+
 def test_step_flagged_spread_and_contact_sheet():
     assert timeline.step_frame(3, 1, 5) == 4
     assert timeline.step_frame(4, 1, 5) == 4

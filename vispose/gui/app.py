@@ -22,6 +22,7 @@ from vispose.gui.actions import Actions
 from vispose.gui.session import Session
 from vispose.gui.shortcuts import SHORTCUTS
 from vispose.gui.state import GuiState
+from vispose.gui.timeline import pacing_wait
 
 #: The renderer tessellates on the GPU: the window needs an OpenGL 4.1 core context.
 GL_VERSION = (4, 1)
@@ -140,25 +141,41 @@ class AnnotatorApp(Actions):
     # ------------------------------------------------------------------ loop
     def run(self, max_frames: int | None = None) -> int:
         """The interactive loop; returns when the user quits (after the unsaved-changes prompt)."""
-        import glfw
-
         if self.window is None:
             self.open()
         try:
             n = 0
             while not self.state.should_close:
-                busy = self.state.playback.playing or self.state.drag is not None or self.session.autosaver.pending
-                if busy or self.frames_drawn < 3:
-                    glfw.poll_events()
-                else:
-                    glfw.wait_events_timeout(0.05)  # idle: do not spin the CPU
-                self.render_frame(poll=False)
+                self.loop_iteration()
                 n += 1
                 if max_frames is not None and n >= max_frames:
                     break
         finally:
             self.session.tick(force=True)
         return 0
+
+    def loop_iteration(self) -> None:
+        """One pass of the interactive loop: take input, then draw a frame.
+
+        Idle, it waits for input (without spinning the CPU). Playing, it draws continuously,
+        and when the next playback step falls due before another frame could be drawn it
+        waits for that moment first, so each step reaches the screen one frame time after it
+        is due (steady intervals), not up to a frame time late (a frame takes ~50 ms on
+        llvmpipe).
+        """
+        import glfw
+
+        playing = self.state.playback.playing
+        busy = playing or self.state.drag is not None or self.session.autosaver.pending
+        if playing:
+            wait = pacing_wait(self.clock.time_to_next(self.session.clock()), self.last_frame_ms / 1000.0)
+            if wait > 0.0:
+                time.sleep(wait)
+        if busy or self.frames_drawn < 3:
+            glfw.poll_events()
+        else:
+            glfw.wait_events_timeout(0.05)  # idle: do not spin the CPU
+        self.render_frame(poll=False)
 
     def render_frame(self, *, poll: bool = True) -> None:
         """Process input and draw one frame (the panels, the viewport, the prompts)."""

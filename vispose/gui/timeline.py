@@ -52,6 +52,16 @@ class PlaybackClock:
         return 0.0 if self._next_due is None else max(0.0, self._next_due - now)
 
 
+def pacing_wait(time_to_next: float, frame_time: float) -> float:
+    """Seconds the interactive loop should wait before drawing its next frame while playing.
+
+    When the next playback step falls due before another frame could be drawn
+    (``time_to_next <= frame_time``, the last frame's drawing time), wait for it, so that the
+    step reaches the screen one frame time after it is due every time; otherwise draw now
+    (0: the interface keeps answering input)."""
+    return time_to_next if 0.0 < time_to_next <= frame_time else 0.0
+
+
 def step_frame(current: int, delta: int, n_frames: int, *, loop: bool = False) -> int:
     """Frame index after stepping ``delta`` frames (clamped, or wrapped with ``loop``)."""
     if n_frames <= 0:
