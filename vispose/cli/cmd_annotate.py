@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 from pathlib import Path
 
@@ -69,6 +70,7 @@ def run(args: argparse.Namespace) -> int:
     from vispose.gui.app import AnnotatorApp
     from vispose.gui.session import open_session, start_session
     from vispose.progress import say
+    from vispose.project.lock import project_lock
 
     starting = any(getattr(args, k) for k in ("images", "camera", "poses"))
     if args.project and starting:
@@ -77,42 +79,46 @@ def run(args: argparse.Namespace) -> int:
         raise VisposeError(
             f"--autosave-delay must be within 0.05..600 s, got {args.autosave_delay}", key="--autosave-delay"
         )
-    if args.project:
-        session = open_session(args.project, autosave_delay=args.autosave_delay, allow_outside=args.allow_outside)
-    elif starting:
-        missing = [f"--{k}" for k in ("images", "camera", "poses") if not getattr(args, k)]
-        if missing:
-            raise VisposeError(f"a new project needs {', '.join(missing)}", hint=EXAMPLE)
-        session = start_session(
-            args.images,
-            args.camera,
-            args.poses,
-            camera_name=args.camera_name,
-            models=args.models,
-            quality=args.quality,
-            objects=args.objects,
-            project_path=args.output,
-            autosave_delay=args.autosave_delay,
-        )
-        say(f"started {session.path}")
-    else:
-        raise VisposeError("nothing to open", hint=EXAMPLE)
-    ini = _layout_file()
-    ini_path: Path | None = ini
-    try:
-        ini.parent.mkdir(parents=True, exist_ok=True)
-        if args.reset_layout:
-            ini.unlink(missing_ok=True)
-    except OSError:  # a read-only home: the default layout, nothing remembered
-        ini_path = None
-    app = AnnotatorApp(session, size=args.size, ini_path=ini_path)
-    if args.frame is not None:
-        if not 0 <= args.frame < session.n_frames:
-            session.close()
-            raise VisposeError(f"--frame {args.frame} is outside 0..{session.n_frames - 1}", key="--frame")
-        app.goto(args.frame)
-    try:
-        app.open()
-        return app.run()
-    finally:
-        app.close()
+    with contextlib.ExitStack() as held:
+        if args.project:
+            if Path(args.project).is_file():  # (a missing one gets open_session's message)
+                held.enter_context(project_lock(args.project))  # one annotator per project
+            session = open_session(args.project, autosave_delay=args.autosave_delay, allow_outside=args.allow_outside)
+        elif starting:
+            missing = [f"--{k}" for k in ("images", "camera", "poses") if not getattr(args, k)]
+            if missing:
+                raise VisposeError(f"a new project needs {', '.join(missing)}", hint=EXAMPLE)
+            session = start_session(
+                args.images,
+                args.camera,
+                args.poses,
+                camera_name=args.camera_name,
+                models=args.models,
+                quality=args.quality,
+                objects=args.objects,
+                project_path=args.output,
+                autosave_delay=args.autosave_delay,
+            )
+            held.enter_context(project_lock(session.path))
+            say(f"started {session.path}")
+        else:
+            raise VisposeError("nothing to open", hint=EXAMPLE)
+        held.callback(session.close)
+        ini = _layout_file()
+        ini_path: Path | None = ini
+        try:
+            ini.parent.mkdir(parents=True, exist_ok=True)
+            if args.reset_layout:
+                ini.unlink(missing_ok=True)
+        except OSError:  # a read-only home: the default layout, nothing remembered
+            ini_path = None
+        app = AnnotatorApp(session, size=args.size, ini_path=ini_path)
+        if args.frame is not None:
+            if not 0 <= args.frame < session.n_frames:
+                raise VisposeError(f"--frame {args.frame} is outside 0..{session.n_frames - 1}", key="--frame")
+            app.goto(args.frame)
+        try:
+            app.open()
+            return app.run()
+        finally:
+            app.close()
