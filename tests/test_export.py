@@ -4,6 +4,8 @@ view, determinism, atomicity, bad input. Uses a real EGL context (Mesa llvmpipe)
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import sys
 from pathlib import Path
 
@@ -277,17 +279,90 @@ def test_amodal_shortcut_equals_rendering_every_object_alone(tmp_path):
     assert len(cams) < fast_renders[0] < len(cams) * (1 + len(placements))
 
 
-def test_a_folder_swap_killed_between_its_renames_is_undone(tmp_path):
-    """A kill after the old masks folder was renamed aside, before the new one took its name."""
-    from vispose.export.staging import MARKER, Staging
+def test_a_commit_killed_at_any_rename_is_completed_by_the_next_export(tmp_path, monkeypatch):
+    """A kill at each of the commit's renames: before the journal the old export stays whole;
+    after it, the loader refuses the half-committed export and completing it makes it all new."""
+    import vispose.export.staging as staging
+    from uwhandles.dataset.coco import load_coco
 
-    masks = tmp_path / "masks"
-    masks.mkdir()
-    (masks / MARKER).write_text("written by vispose export\n")
-    (masks / "1.png").write_bytes(b"old mask")
-    aside = tmp_path / ".masks.abc123.old"
-    masks.rename(aside)  # the state such a kill leaves
-    with Staging(tmp_path / "annotations.json", {"masks": masks}):
-        pass  # constructing the next export's staging restores the folder
-    assert (masks / "1.png").read_bytes() == b"old mask"
-    assert not aside.exists()
+    out, masks, bop = tmp_path / "annotations.json", tmp_path / "masks", tmp_path / "bop"
+
+    def export(tag: str) -> None:
+        with staging.Staging(out, {"masks": masks, "bop": bop}) as st:
+            (st.path("masks") / "1.png").write_text(f"{tag} mask")
+            (st.path("bop") / "scene.json").write_text(f"{tag} bop")
+            st.commit({"version": tag})
+
+    def state() -> tuple[str, str, str]:
+        return (
+            json.loads(out.read_text())["version"],
+            (masks / "1.png").read_text().split()[0],
+            (bop / "scene.json").read_text().split()[0],
+        )
+
+    class Killed(BaseException):
+        pass
+
+    real_replace = os.replace
+    outcomes = []
+    for kill_at in range(8):
+        for p in tmp_path.iterdir():
+            shutil.rmtree(p) if p.is_dir() else p.unlink()
+        export("old")
+        calls = [0]
+
+        def dying_replace(src, dst, _kill_at=kill_at, _calls=calls):
+            _calls[0] += 1
+            if _calls[0] > _kill_at:
+                raise Killed
+            return real_replace(src, dst)
+
+        monkeypatch.setattr(staging.os, "replace", dying_replace)
+        try:
+            export("new")
+            finished = True
+        except Killed:
+            finished = False
+        monkeypatch.setattr(staging.os, "replace", real_replace)
+        journal = staging.journal_path(out)
+        if finished:
+            assert state() == ("new", "new", "new") and not journal.exists()
+            outcomes.append("finished")
+            break
+        if journal.exists():  # killed mid-commit: refused until completed, then all new
+            with pytest.raises(VisposeError, match="interrupted"):
+                load_coco(out)
+            assert staging.complete_interrupted_commit(out)
+            assert state() == ("new", "new", "new"), kill_at
+            outcomes.append("completed")
+        else:  # killed before the journal: the old export, untouched
+            assert state() == ("old", "old", "old"), kill_at
+            outcomes.append("old")
+        assert not journal.exists()
+        assert not [p for p in tmp_path.iterdir() if p.name.endswith(".old")]
+    # kills before the journal, at each of its renames (2 folders x 2, the file), then none
+    assert outcomes == ["old"] + ["completed"] * 5 + ["finished"], outcomes
+
+
+def test_the_next_export_sweeps_temporaries_of_dead_processes_only(tmp_path):
+    from vispose.export.staging import MARKER, Staging
+    from vispose.io_utils import temp_prefix
+
+    out, masks = tmp_path / "annotations.json", tmp_path / "masks"
+
+    def dead(target, suffix):  # this host, a process id that is not running
+        prefix = temp_prefix(target)
+        return tmp_path / (prefix[: prefix.rstrip(".").rfind(".") + 1] + "999999999.abc" + suffix)
+
+    dead_file, dead_dir, dead_old = dead(out, ".tmp"), dead(masks, ".tmp"), dead(masks, ".old")
+    live_file = tmp_path / (temp_prefix(out) + "xyz.tmp")  # this (running) process's
+    dead_file.write_text("half")
+    live_file.write_text("half")
+    for d in (dead_dir, dead_old):
+        d.mkdir()
+        (d / MARKER).write_text("x")
+    (tmp_path / ".masks.someone.else.tmp").mkdir()  # not ours: never touched
+    with Staging(out, {"masks": masks}) as st:
+        st.commit({"v": 1})
+    assert not dead_file.exists() and not dead_dir.exists() and not dead_old.exists()
+    assert live_file.exists() and (tmp_path / ".masks.someone.else.tmp").is_dir()

@@ -22,6 +22,8 @@ from pathlib import Path
 import pytest
 from hardening_fixtures import write_tiny_scene
 
+from vispose.gui.autosave import recovery_path
+from vispose.io_utils import sweep_stale_temporaries
 from vispose.project import backup_path, load_project, save_project
 
 KILLS = int(os.environ.get("VISPOSE_KILLS", "100"))
@@ -88,8 +90,10 @@ def test_sigkill_while_saving_a_project(tmp_path, writer):
 
         leftovers = _tmp_leftovers(path.parent)
         mid_write += bool(leftovers)
-        for p in leftovers:  # what a killed writer leaves: never read as the project
-            p.unlink()
+        # what a killed writer leaves is never read as the project, and the next save sweeps it
+        for target in (path, backup_path(path), recovery_path(path)):
+            sweep_stale_temporaries(target)
+        assert not _tmp_leftovers(path.parent)
         after = _version(written)
         assert after >= before, "a kill made the file go back to an older version"
         assert written.read_bytes() == canonical(after), "the file is not a complete version"
@@ -148,8 +152,11 @@ def test_sigkill_while_exporting(tmp_path, fork_server):
     export_s = max(seconds)
 
     rng = random.Random(1)
+    from vispose.export.staging import complete_interrupted_commit, journal_path
+    from vispose.io_utils import sweep_stale_temporaries
+
     mid_export = 0
-    masks_missing = 0
+    mid_commit = 0
     for _ in range(KILLS):
         pid = int(fork_server(f"go {scene.project_path} {out} {masks}"))
         time.sleep(rng.uniform(0.0, 1.5 * export_s))
@@ -159,21 +166,18 @@ def test_sigkill_while_exporting(tmp_path, fork_server):
         data = out.read_bytes()
         assert data in (refs["0.1"][0], refs["0.2"][0]), "annotations.json is not a complete export"
         json.loads(data)
-        if masks.is_dir():
-            assert sorted(p.name for p in masks.iterdir()) == refs["0.1"][1]
-        else:
-            masks_missing += 1  # killed between the two renames that swap the folder
         leftovers = _tmp_leftovers(scene.root)
         mid_export += bool(leftovers)
-        for p in leftovers:
-            if p.is_dir():
-                import shutil
-
-                shutil.rmtree(p)
-            else:
-                p.unlink()
-        if not masks.is_dir():  # put the previous folder back for the next try
-            ok = fork_server(f"once {scene.project_path} {out} {masks} 0.1").split()
-            assert ok[2] == "0"
-    print(f"exports: {KILLS} kills survived, {mid_export} mid-export, masks folder missing after {masks_missing}")
+        # what the next export does first: complete a commit the kill interrupted
+        if complete_interrupted_commit(out):
+            mid_commit += 1
+        assert masks.is_dir(), "the masks folder is missing after completing the commit"
+        assert sorted(p.name for p in masks.iterdir()) == refs["0.1"][1]
+        # ... and sweep the dead process's temporaries
+        for target in (out, journal_path(out), masks):
+            sweep_stale_temporaries(target)
+        assert not _tmp_leftovers(scene.root)
+        data = out.read_bytes()
+        assert data in (refs["0.1"][0], refs["0.2"][0])
+    print(f"exports: {KILLS} kills survived, {mid_export} mid-export, {mid_commit} mid-commit (completed)")
     assert mid_export >= KILLS // 10, "too few kills landed in the middle of an export to test anything"

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import glob
 import json
 import os
+import re
+import shutil
+import socket
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,6 +17,53 @@ from typing import IO, Any
 import yaml
 
 from vispose.errors import VisposeError
+
+#: A folder holding this file is a temporary of ours that a sweep may remove whole.
+TEMP_MARKER = ".vispose-export"
+
+
+def _host_tag() -> str:
+    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:32] or "host"
+
+
+def temp_prefix(target: str | os.PathLike[str]) -> str:
+    """Prefix of the temporaries written beside ``target``: ``.NAME.HOST.PID.`` (hidden, and
+    naming the process, so that :func:`sweep_stale_temporaries` can tell a dead one's)."""
+    return f".{Path(target).name}.{_host_tag()}.{os.getpid()}."
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def sweep_stale_temporaries(target: str | os.PathLike[str]) -> list[Path]:
+    """Remove the temporaries beside ``target`` left by processes of this host that no longer
+    run (a SIGKILL cannot clean up after itself): files ``.NAME.HOST.PID.*.tmp`` and folders
+    ``.NAME.HOST.PID.*.tmp|.old`` holding :data:`TEMP_MARKER`. Returns what was removed."""
+    t = Path(target)
+    if not t.parent.is_dir():
+        return []
+    pattern = re.compile(re.escape(f".{t.name}.{_host_tag()}.") + r"(\d+)\.[^/]*\.(tmp|old)$")
+    removed = []
+    for entry in t.parent.glob(f".{glob.escape(t.name)}.*"):
+        m = pattern.match(entry.name)
+        if m is None or _pid_alive(int(m.group(1))):
+            continue
+        with contextlib.suppress(OSError):
+            if entry.is_dir() and not entry.is_symlink():
+                if (entry / TEMP_MARKER).is_file():
+                    shutil.rmtree(entry)
+                    removed.append(entry)
+            elif m.group(2) == "tmp":
+                entry.unlink()
+                removed.append(entry)
+    return removed
 
 
 @contextlib.contextmanager
@@ -23,7 +74,7 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "w", encoding: str | 
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(target), suffix=".tmp", dir=target.parent)
     try:
         if "b" in mode:
             f: IO[Any] = os.fdopen(fd, mode)

@@ -245,7 +245,17 @@ def dataset_from_dict(data: Any, path: Path | str | None = None, *, require_pose
 
 def load_coco(path: str | Path, *, require_poses: bool = True) -> CocoDataset:
     """Load and validate a COCO export. Bad structure, unknown ids, NaN values, or (with
-    ``require_poses``) an annotation without a pose raise :class:`VisposeError` naming the key."""
+    ``require_poses``) an annotation without a pose raise :class:`VisposeError` naming the key.
+    So does an export that was killed while putting its files in place (its masks may not
+    match this file yet; the next ``vispose export`` to it completes it)."""
+    from vispose.export.staging import journal_path
+
+    if journal_path(path).is_file():
+        raise VisposeError(
+            "this export was interrupted while putting its files in place (its journal is beside it)",
+            path=path,
+            hint="run the same vispose export again: it completes the interrupted one first",
+        )
     return dataset_from_dict(load_json(path, "COCO annotation file"), path, require_poses=require_poses)
 
 

@@ -4,6 +4,13 @@ targets and renamed into place only when the whole export succeeded.
 A folder target (``--masks``, ``--bop``) is replaced only if it is absent, empty, or an
 earlier vispose export (it holds the marker file ``.vispose-export``): never a folder of the
 user's own files.
+
+The commit is journaled: once every temporary is complete, ``.NAME.commit`` lists the renames,
+which are then carried out and the journal removed. A kill in between leaves the journal; the
+next export to the same file (and ``uwhandles.dataset.load_coco``, which refuses to read such a
+half-committed export) completes it first, so the annotation file and its mask and BOP folders
+always come from the same export. Temporaries of processes that died are swept at the start of
+the next export (:func:`vispose.io_utils.sweep_stale_temporaries`).
 """
 
 from __future__ import annotations
@@ -17,20 +24,70 @@ from pathlib import Path
 from typing import Any
 
 from vispose.errors import VisposeError
+from vispose.io_utils import TEMP_MARKER, save_json, sweep_stale_temporaries, temp_prefix
 
-MARKER = ".vispose-export"
+MARKER = TEMP_MARKER
 
 
-def recover_interrupted_swap(target: Path) -> bool:
-    """Undo a swap killed between its two renames: the old folder then sits beside ``target`` as
-    ``.NAME.*.old`` (with our marker) and nothing has ``target``'s name. Puts it back; returns
-    whether it did."""
-    if target.exists() or not target.parent.is_dir():
+def journal_path(out_path: str | Path) -> Path:
+    """Where a commit in progress writes down its renames: ``.NAME.commit`` beside the file."""
+    p = Path(out_path)
+    return p.with_name(f".{p.name}.commit")
+
+
+def _old_name(tmp: Path) -> Path:
+    return tmp.with_name(tmp.name[: -len(".tmp")] + ".old")
+
+
+def _fsync_dir(folder: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _roll_forward(journal: dict[str, Any]) -> None:
+    """Carry out a commit's renames; safe to repeat after a kill at any point (each step is
+    skipped once done): every staged folder replaces its target (the old one goes aside as
+    ``.NAME....old`` and is removed), then the annotation file takes its name."""
+    for tmp_s, target_s in journal["folders"]:
+        tmp, target = Path(tmp_s), Path(target_s)
+        old = _old_name(tmp)
+        if tmp.exists():
+            if target.exists():
+                _check_replaceable(target)
+                os.replace(target, old)
+            os.replace(tmp, target)
+        if old.exists():
+            shutil.rmtree(old, ignore_errors=True)
+    tmp_json, out = Path(journal["json"][0]), Path(journal["json"][1])
+    if tmp_json.exists():
+        os.replace(tmp_json, out)
+    _fsync_dir(out.parent)
+
+
+def complete_interrupted_commit(out_path: str | Path) -> bool:
+    """Finish an export into ``out_path`` that was killed while putting its files in place
+    (its journal is there): afterwards the annotation file and the folders are all the new
+    export's. Returns whether there was one."""
+    jpath = journal_path(out_path)
+    if not jpath.is_file():
         return False
-    olds = [o for o in sorted(target.parent.glob(f".{target.name}.*.old")) if (o / MARKER).is_file()]
-    if len(olds) != 1:
-        return False
-    os.replace(olds[0], target)
+    try:
+        journal = json.loads(jpath.read_text(encoding="utf-8"))
+        folders = [(str(a), str(b)) for a, b in journal["folders"]]
+        json_step = [str(v) for v in journal["json"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        # a journal is written atomically, so a damaged one is not ours: leave everything
+        raise VisposeError(
+            "unreadable export journal beside the annotation file",
+            path=jpath,
+            hint="delete it if no export is running, then export again",
+        ) from None
+    _roll_forward({"folders": folders, "json": json_step})
+    jpath.unlink()
     return True
 
 
@@ -61,6 +118,9 @@ class Staging:
             raise VisposeError("output path is a folder", path=self.out_path, hint="name a .json file")
         self.targets: dict[str, Path] = {}
         self.staged: dict[str, Path] = {}
+        complete_interrupted_commit(self.out_path)
+        sweep_stale_temporaries(self.out_path)
+        sweep_stale_temporaries(journal_path(self.out_path))
         for key, d in dirs.items():
             if d is None:
                 continue
@@ -71,7 +131,7 @@ class Staging:
                     path=target,
                     hint="write the annotation file beside the folder",
                 )
-            recover_interrupted_swap(target)
+            sweep_stale_temporaries(target)
             _check_replaceable(target)
             self.targets[key] = target
         for a in self.targets.values():
@@ -84,7 +144,7 @@ class Staging:
         try:
             for key, target in self.targets.items():
                 target.parent.mkdir(parents=True, exist_ok=True)
-                tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+                tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(target), suffix=".tmp", dir=target.parent))
                 (tmp / MARKER).write_text("written by vispose export; safe to replace with a new export\n")
                 self.staged[key] = tmp
         except BaseException:
@@ -105,40 +165,29 @@ class Staging:
             shutil.rmtree(tmp, ignore_errors=True)
 
     def commit(self, annotations: Any) -> None:
-        """Write the annotation JSON to a temporary file, swap every staged folder into place,
-        then rename the JSON over the target."""
+        """Write the annotation JSON to a temporary file, then journal and carry out the
+        renames: every staged folder into place, the JSON over the target last."""
         self.out_path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_json = tempfile.mkstemp(prefix=f".{self.out_path.name}.", suffix=".tmp", dir=self.out_path.parent)
+        fd, tmp_json = tempfile.mkstemp(prefix=temp_prefix(self.out_path), suffix=".tmp", dir=self.out_path.parent)
+        jpath = journal_path(self.out_path)
         try:
             with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
                 json.dump(annotations, f, separators=(",", ":"), allow_nan=False)
                 f.write("\n")
                 f.flush()
                 os.fsync(f.fileno())
-            for key, tmp in list(self.staged.items()):
-                self._swap(self.targets[key], tmp)
-                del self.staged[key]
-            os.replace(tmp_json, self.out_path)
+            for key in self.staged:
+                _check_replaceable(self.targets[key])
+            journal = {
+                "folders": [[str(tmp), str(self.targets[key])] for key, tmp in self.staged.items()],
+                "json": [tmp_json, str(self.out_path)],
+            }
+            save_json(jpath, journal)  # from here on the export completes, even after a kill
         except BaseException:
             with contextlib.suppress(OSError):
                 os.unlink(tmp_json)
             raise
+        self.staged = {}
+        _roll_forward(journal)
+        jpath.unlink()
         self._committed = True
-
-    @staticmethod
-    def _swap(target: Path, tmp: Path) -> None:
-        old = None
-        if target.exists():
-            _check_replaceable(target)
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".old", dir=target.parent))
-            os.rmdir(old)
-            os.replace(target, old)
-        try:
-            os.replace(tmp, target)
-        except BaseException:
-            if old is not None:
-                with contextlib.suppress(OSError):
-                    os.replace(old, target)
-            raise
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)

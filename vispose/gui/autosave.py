@@ -21,7 +21,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from vispose.io_utils import save_json
+from vispose.io_utils import save_json, sweep_stale_temporaries
 from vispose.project import AnnotationProject, load_project
 
 RECOVERY_SUFFIX = ".autosave"
@@ -36,6 +36,7 @@ def recovery_path(project_path: str | Path) -> Path:
 def write_recovery(project: AnnotationProject, project_path: str | Path) -> Path:
     """Atomically write ``project`` to the recovery file of ``project_path``."""
     target = recovery_path(project_path)
+    sweep_stale_temporaries(target)  # what killed autosaves left behind
     save_json(target, project.to_dict(base_dir=Path(project_path).absolute().parent))
     return target
 

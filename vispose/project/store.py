@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Literal
 
 from vispose.errors import VisposeError
-from vispose.io_utils import load_json, resolve_inside, save_bytes, save_json
+from vispose.io_utils import load_json, resolve_inside, save_bytes, save_json, sweep_stale_temporaries
 from vispose.project.model import AnnotationProject, InputRef, ProjectInputs
 from vispose.project.schema import PROJECT_SUFFIX
 from vispose.sequence import ImageSequence
@@ -166,6 +166,8 @@ def save_project(project: AnnotationProject, path: str | Path) -> Path:
     if p.is_dir():
         raise VisposeError("project path is a folder", path=p, hint=f"name a file ending in {PROJECT_SUFFIX}")
     data = project.to_dict(base_dir=p.absolute().parent)
+    for target in (p, backup_path(p)):  # what killed saves left behind
+        sweep_stale_temporaries(target)
     if p.is_file():
         save_bytes(backup_path(p), p.read_bytes())
     save_json(p, data)
