@@ -150,7 +150,7 @@ CAMERA_JSON_SEED = (
 LOADERS: dict[str, tuple[str, str, Callable[[Path], Any]]] = {
     "pose_csv": (
         "poses.csv",
-        "image,x,y,z,qw,qx,qy,qz\n000000.png,0.1,0.2,0.3,1,0,0,0\n000001.png,0.1,0.2,0.35,0.9,0.1,0,0\n",
+        "image,x,y,z,qw,qx,qy,qz\n000000.png,0.1,0.2,0.3,1,0,0,0\n000001.png,0.1,0.2,0.35,0.99498744,0.1,0,0\n",
         _pose_csv,
     ),
     "models_yaml": (
@@ -316,7 +316,7 @@ def _coco(p: Path) -> Any:
 
 PREDICTIONS_SEED = (
     '[{"image_id": 1, "category_id": 1, "pose": [0.1, 0.0, 1.0, 1, 0, 0, 0], "score": 0.9, "annotation_id": 1},\n'
-    ' {"image_id": 2, "category_id": 1, "pose": [0.1, 0.01, 0.9, 0.9, 0, 0.4, 0], "score": 0.5}]\n'
+    ' {"image_id": 2, "category_id": 1, "pose": [0.1, 0.01, 0.9, 0.9165151, 0, 0.4, 0], "score": 0.5}]\n'
 )
 
 _GT: list[Any] = []

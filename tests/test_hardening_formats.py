@@ -309,6 +309,14 @@ CASES: list[Case] = [
     ),
     (
         "pose_csv",
+        "non-unit quaternion",
+        "poses.csv",
+        POSE_HEADER + b"000000.png,0,0,0,1,1,0,0\n",
+        loader_of("pose_csv"),
+        r"poses\.csv:2: quaternion is not of unit length \(norm 1\.41421\)",
+    ),
+    (
+        "pose_csv",
         "duplicated image",
         "poses.csv",
         POSE_HEADER + b"a.png,0,0,0,1,0,0,0\na.png,0,0,1,1,0,0,0\n",

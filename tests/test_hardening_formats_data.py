@@ -117,6 +117,14 @@ CASES: list[Case] = [
     ),
     (
         "tags_yaml",
+        "non-unit quaternion",
+        "tags.yaml",
+        seed_of("tags_yaml").replace("[0, 0, 0, 1, 0, 0, 0]", "[0, 0, 0, 2, 0, 0, 0]").encode(),
+        loader_of("tags_yaml"),
+        r"anchor\.pose.*not of unit length \(norm 2\)",
+    ),
+    (
+        "tags_yaml",
         "missing anchor id",
         "tags.yaml",
         seed_of("tags_yaml").replace("{id: 0, ", "{").encode(),
@@ -219,6 +227,14 @@ CASES: list[Case] = [
     ),
     (
         "project",
+        "non-unit quaternion",
+        "scene.vispose.json",
+        json_edit("project", set_key("objects[1].world_T_obj", [0, 0, 0, 1, 1, 0, 0])),
+        loader_of("project"),
+        r"objects\[1\]\.world_T_obj: bad pose.*unit length",
+    ),
+    (
+        "project",
         "NaN pose",
         "scene.vispose.json",
         json_edit("project", set_key("objects[1].world_T_obj", [float("nan")] * 7)),
@@ -294,6 +310,14 @@ CASES: list[Case] = [
     ),
     (
         "coco",
+        "non-unit quaternion",
+        "annotations.json",
+        json_edit("coco", set_key("annotations[1].pose", [0, 0, 1, 0.5, 0, 0, 0])),
+        loader_of("coco"),
+        r"annotations\[1\]\.pose.*not of unit length",
+    ),
+    (
+        "coco",
         "wrong type",
         "annotations.json",
         json_edit("coco", set_key("images[0].width", "64")),
@@ -348,6 +372,14 @@ CASES: list[Case] = [
         json_edit("predictions", set_key("[0].pose", [0, 0, 1, 0, 0, 0, 0])),
         loader_of("predictions"),
         r"zero norm",
+    ),
+    (
+        "predictions",
+        "non-unit quaternion",
+        "predictions.json",
+        json_edit("predictions", set_key("[0].pose", [0, 0, 1, 3, 0, 0, 0])),
+        loader_of("predictions"),
+        r"\[0\]\.pose.*not of unit length",
     ),
     (
         "predictions",
@@ -421,6 +453,14 @@ CASES: list[Case] = [
         seed_of("objects_yaml").replace("0.0, 1, 0, 0, 0]", "0.0, 0, 0, 0, 0]").encode(),
         loader_of("objects_yaml"),
         r"objects\[0\]\.world_T_obj: bad pose",
+    ),
+    (
+        "objects_yaml",
+        "non-unit quaternion",
+        "objects.yaml",
+        seed_of("objects_yaml").replace("0.0, 1, 0, 0, 0]", "0.0, 1e308, 0, 0, 0]").encode(),
+        loader_of("objects_yaml"),
+        r"objects\[0\]\.world_T_obj.*unit length",
     ),
     (
         "objects_yaml",

@@ -27,10 +27,18 @@ def test_natural_sort_and_lazy_read(tmp_path):
 
 def test_pose_csv_round_trip_without_header(tmp_path):
     p = tmp_path / "poses.csv"
-    p.write_text("0.png,1,2,3,2,0,0,0\n1.png,0,0,0,0,0,0,1\nmissing.png,0,0,0,1,0,0,0\n")
+    p.write_text("0.png,1,2,3,1,0,0,0\n1.png,0,0,0,0,0,0,1\nmissing.png,0,0,0,1,0,0,0\nr.png,0,0,0,0.7071,0,0,0.7071\n")
     poses = load_pose_csv(p)
     np.testing.assert_allclose(poses["0.png"][:3, 3], [1, 2, 3])
-    np.testing.assert_allclose(poses["0.png"][:3, :3], np.eye(3))  # normalized quaternion
+    np.testing.assert_allclose(poses["0.png"][:3, :3], np.eye(3))
+    R = poses["r.png"][:3, :3]  # four written digits: normalized exactly
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(R, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-4)
+    bad = tmp_path / "bad.csv"
+    for q in ("2,0,0,0", "0.5,0,0,0", "1,1,0,0", "1e308,0,1e308,0"):  # not rotations as written
+        bad.write_text(f"0.png,0,0,0,{q}\n")
+        with pytest.raises(VisposeError, match=r"bad\.csv:1: quaternion is not of unit length"):
+            load_pose_csv(bad)
     save_pose_csv(tmp_path / "out.csv", poses)
     again = load_pose_csv(tmp_path / "out.csv")
     for k in poses:

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from vispose.errors import VisposeError
 from vispose.io_utils import atomic_write, read_text
 from vispose.sequence import ImageSequence
-from vispose.transforms import invert_T, make_T, matrix_to_quat, quat_to_matrix
+from vispose.transforms import invert_T, make_T, matrix_to_quat, quat_to_matrix, unit_quat
 
 F64 = NDArray[np.float64]
 
@@ -48,16 +48,13 @@ def parse_pose_rows(text: str, path: str | Path = "<poses>", *, inverse: bool = 
             raise VisposeError("pose values must be numbers", path=path, line=lineno) from None
         if not all(math.isfinite(v) for v in vals):
             raise VisposeError("pose has NaN or infinite values", path=path, line=lineno)
-        q = np.array(vals[3:])
-        q = q / max(float(np.max(np.abs(q))), 1e-300)  # no overflow in the norm
-        n = float(np.linalg.norm(q))
-        if n < 1e-6 or float(np.max(np.abs(vals[3:]))) < 1e-6:
-            raise VisposeError(
-                "quaternion has zero norm", path=path, line=lineno, hint="write qw,qx,qy,qz of a rotation"
-            )
+        try:
+            q = unit_quat(vals[3:])
+        except VisposeError as exc:
+            raise VisposeError(exc.message, path=path, line=lineno, hint=exc.hint or "write qw,qx,qy,qz") from None
         if name in poses:
             raise VisposeError(f"image {name!r} has two poses", path=path, line=lineno)
-        T = make_T(quat_to_matrix(q / n), vals[:3])
+        T = make_T(quat_to_matrix(q), vals[:3])
         poses[name] = invert_T(T) if inverse else T
     return poses
 

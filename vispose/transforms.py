@@ -19,6 +19,19 @@ from vispose.errors import VisposeError
 F64 = NDArray[np.float64]
 
 
+#: Quaternions read from files may differ from unit length by this much (rounding of written
+#: digits); farther off they are refused (:func:`unit_quat`).
+UNIT_QUAT_TOL = 1e-3
+
+
+def _quat_norm(q: F64) -> F64:
+    """Norms of ``(..., 4)`` without overflow for huge finite components."""
+    scale = np.max(np.abs(q), axis=-1, keepdims=True)
+    safe = np.where(scale > 0, scale, 1.0)
+    norm: F64 = np.linalg.norm(q / safe, axis=-1, keepdims=True) * safe
+    return norm
+
+
 def normalize_quat(q_wxyz: ArrayLike, *, tol: float = 1e-6) -> F64:
     """Normalize quaternion(s) ``(..., 4)``; raise on zero norm or non-finite values."""
     q = np.asarray(q_wxyz, dtype=np.float64)
@@ -26,10 +39,27 @@ def normalize_quat(q_wxyz: ArrayLike, *, tol: float = 1e-6) -> F64:
         raise VisposeError(f"a quaternion needs 4 values (w, x, y, z), got {q.shape[-1]}")
     if not np.all(np.isfinite(q)):
         raise VisposeError("quaternion has NaN or infinite values")
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    n = _quat_norm(q)
     if np.any(n < tol):
         raise VisposeError("quaternion has zero norm", hint="write a unit quaternion w, x, y, z")
-    return q / n
+    out: F64 = q / n
+    return out
+
+
+def unit_quat(q_wxyz: ArrayLike) -> F64:
+    """A quaternion ``(..., 4)`` (w, x, y, z) read from a file: refused when non-finite, zero or
+    not of unit length (off by more than :data:`UNIT_QUAT_TOL`: a file holding ``2, 0, 0, 0``
+    is wrong, not a rotation), and normalized exactly (written digits are rounded)."""
+    q = normalize_quat(q_wxyz)  # (its errors: shape, NaN, zero)
+    n = _quat_norm(np.asarray(q_wxyz, dtype=np.float64))
+    worst = float(np.max(np.abs(n - 1.0)))
+    if worst > UNIT_QUAT_TOL:
+        bad = float(n.ravel()[int(np.argmax(np.abs(n - 1.0)))])
+        raise VisposeError(
+            f"quaternion is not of unit length (norm {bad:.6g})",
+            hint="write a unit quaternion w, x, y, z (divide it by its norm)",
+        )
+    return q
 
 
 def quat_to_matrix(q_wxyz: ArrayLike) -> F64:
@@ -169,13 +199,14 @@ def transform_points(T_a_b: ArrayLike, points_b: ArrayLike) -> F64:
 
 
 def pose7_to_T(pose7: ArrayLike) -> F64:
-    """``(..., 4, 4)`` from ``(..., 7)`` rows ``x, y, z, qw, qx, qy, qz``."""
+    """``(..., 4, 4)`` from ``(..., 7)`` rows ``x, y, z, qw, qx, qy, qz`` (as read from files: the
+    quaternion must be of unit length, :func:`unit_quat`)."""
     p = np.asarray(pose7, dtype=np.float64)
     if p.shape[-1] != 7:
         raise VisposeError(f"a pose needs 7 values x,y,z,qw,qx,qy,qz, got {p.shape[-1]}")
     if not np.all(np.isfinite(p)):
         raise VisposeError("pose has NaN or infinite values")
-    return make_T(quat_to_matrix(p[..., 3:]), p[..., :3])
+    return make_T(quat_to_matrix(unit_quat(p[..., 3:])), p[..., :3])
 
 
 def T_to_pose7(T: ArrayLike) -> F64:
@@ -271,6 +302,7 @@ __all__ = [
     "matrix_to_quat",
     "matrix_to_rotvec",
     "normalize_quat",
+    "unit_quat",
     "pose7_to_T",
     "quat_multiply",
     "quat_to_matrix",

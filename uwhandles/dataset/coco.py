@@ -25,7 +25,7 @@ from vispose.errors import VisposeError
 from vispose.io_utils import load_json
 from vispose.io_utils import require_int as int_id
 from vispose.models import Symmetry
-from vispose.transforms import quat_to_matrix
+from vispose.transforms import quat_to_matrix, unit_quat
 
 F64 = NDArray[np.float64]
 
@@ -110,9 +110,11 @@ def parse_pose(entry: dict[str, Any], path: Path | str, key: str) -> tuple[F64, 
         return R, _floats(entry["cam_t_m2c"], 3, path, f"{key}.cam_t_m2c")
     if entry.get("pose") is not None:
         p = _floats(entry["pose"], 7, path, f"{key}.pose")
-        if np.linalg.norm(p[3:]) < 1e-6:
-            raise VisposeError("pose quaternion has zero norm", path=path, key=f"{key}.pose")
-        return quat_to_matrix(p[3:]), p[:3]
+        try:
+            q = unit_quat(p[3:])
+        except VisposeError as exc:
+            raise VisposeError(f"pose {exc.message}", path=path, key=f"{key}.pose", hint=exc.hint) from None
+        return quat_to_matrix(q), p[:3]
     return None
 
 

@@ -25,7 +25,7 @@ from scipy.optimize import linear_sum_assignment
 from uwhandles.dataset.coco import CocoDataset, int_id
 from vispose.errors import VisposeError
 from vispose.io_utils import load_json
-from vispose.transforms import quat_to_matrix
+from vispose.transforms import quat_to_matrix, unit_quat
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -93,8 +93,10 @@ def predictions_from_list(data: Any, gt: CocoDataset, source: str | Path = "<pre
             raise VisposeError(f"pose must be 7 numbers, got {pose!r}", path=source, key=f"{key}.pose") from None
         if not all(math.isfinite(v) for v in vals):
             raise VisposeError("pose has NaN or infinite values", path=source, key=f"{key}.pose")
-        if sum(v * v for v in vals[3:]) < 1e-12:
-            raise VisposeError("pose quaternion has zero norm", path=source, key=f"{key}.pose")
+        try:
+            vals[3:] = unit_quat(vals[3:]).tolist()
+        except VisposeError as exc:
+            raise VisposeError(f"pose {exc.message}", path=source, key=f"{key}.pose", hint=exc.hint) from None
         pose7[i] = vals
         image_id[i], category_id[i] = int(p["image_id"]), int(p["category_id"])
         if p.get("score") is not None:
