@@ -444,6 +444,7 @@ class KannalaBrandt(_CameraBase):
         k = tuple(float(v) for v in self.k)
         if len(k) != 4:
             raise VisposeError(f"Kannala-Brandt needs 4 distortion coefficients, got {len(k)}")
+        _check_distortion(k, "Kannala-Brandt")
         object.__setattr__(self, "k", k)
         _check_intrinsics(self)
         limit = _kb_monotonic_limit(k)  # type: ignore[arg-type]
@@ -504,6 +505,7 @@ class Pinhole(_CameraBase):
             d.append(0.0)
         if len(d) != 5:
             raise VisposeError(f"radtan distortion needs 4 or 5 coefficients, got {len(d)}")
+        _check_distortion(tuple(d), "radtan")
         object.__setattr__(self, "d", tuple(d))
         _check_intrinsics(self)
         if self._max_angle is None:
@@ -556,6 +558,19 @@ class Pinhole(_CameraBase):
     def scaled(self, s: float) -> Pinhole:
         """The same camera for an image resized by ``s``; ``max_angle`` follows the new corners."""
         return replace(super().scaled(s), _max_angle=None)
+
+
+#: Largest magnitude accepted for a distortion coefficient (real lenses stay below ~10).
+MAX_DISTORTION = 1e3
+
+
+def _check_distortion(coefficients: tuple[float, ...], model: str) -> None:
+    for i, c in enumerate(coefficients):
+        if not math.isfinite(c) or abs(c) > MAX_DISTORTION:
+            raise VisposeError(
+                f"{model} distortion coefficient {i + 1} is {c:g}, outside +-{MAX_DISTORTION:g}",
+                hint="check the calibration file's distortion values",
+            )
 
 
 def _check_intrinsics(cam: Any) -> None:

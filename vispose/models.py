@@ -174,10 +174,12 @@ def _parse_axis(value: Any, path: str | Path, key: str) -> F64:
         axis = np.asarray(value, dtype=np.float64).reshape(3)
     except (ValueError, TypeError):
         raise VisposeError(f"an axis needs 3 numbers, got {value!r}", path=path, key=key) from None
-    n = float(np.linalg.norm(axis))
-    if not math.isfinite(n) or n < 1e-9:
+    big = float(np.max(np.abs(axis))) if np.all(np.isfinite(axis)) else math.inf
+    if not math.isfinite(big) or big < 1e-9:
         raise VisposeError("axis must be a finite non-zero vector", path=path, key=key)
-    return axis / n
+    axis = axis / big  # (scaled first: the norm of huge components would overflow)
+    unit: F64 = axis / float(np.linalg.norm(axis))
+    return unit
 
 
 def _parse_symmetry(data: Any, path: str | Path, key: str) -> Symmetry:
@@ -197,7 +199,8 @@ def _parse_symmetry(data: Any, path: str | Path, key: str) -> Symmetry:
                 R = np.asarray(entry, dtype=np.float64).reshape(3, 3)
             except (ValueError, TypeError):
                 raise VisposeError("a discrete symmetry is {axis, angle_deg} or 9 numbers", path=path, key=k) from None
-            if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            bounded = bool(np.all(np.isfinite(R)) and np.max(np.abs(R)) <= 1.0 + 1e-6)  # rotation entries
+            if not bounded or not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
                 raise VisposeError("a discrete symmetry must be a rotation matrix", path=path, key=k)
         if not any(np.allclose(R, D, atol=1e-9) for D in discrete):
             discrete.append(R)

@@ -168,6 +168,8 @@ class _Reader:
             raise self.fail("a pose needs position and rotation", key, "see TagSLAM's tagslam.yaml")
         t = self.xyz(m["position"], f"{key}.position")
         rv = self.xyz(m["rotation"], f"{key}.rotation")
+        if float(np.max(np.abs(rv))) > 1e3:  # an angle of more than 1000 rad is not a rotation vector
+            raise self.fail("rotation must be a rotation vector (axis times angle in radians)", f"{key}.rotation")
         pn = self.noise3(m.get("position_noise"), f"{key}.position_noise", 1e-4)
         rn = self.noise3(m.get("rotation_noise"), f"{key}.rotation_noise", 1e-4)
         return make_T(rotvec_to_matrix(rv), t), pn, rn
