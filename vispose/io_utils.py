@@ -32,7 +32,8 @@ def temp_prefix(target: str | os.PathLike[str]) -> str:
     return f".{Path(target).name}.{_host_tag()}.{os.getpid()}."
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this id runs on this host (someone else's counts)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -53,7 +54,7 @@ def sweep_stale_temporaries(target: str | os.PathLike[str]) -> list[Path]:
     removed = []
     for entry in t.parent.glob(f".{glob.escape(t.name)}.*"):
         m = pattern.match(entry.name)
-        if m is None or _pid_alive(int(m.group(1))):
+        if m is None or pid_alive(int(m.group(1))):
             continue
         with contextlib.suppress(OSError):
             if entry.is_dir() and not entry.is_symlink():
@@ -64,6 +65,16 @@ def sweep_stale_temporaries(target: str | os.PathLike[str]) -> list[Path]:
                 entry.unlink()
                 removed.append(entry)
     return removed
+
+
+def fsync_dir(folder: str | os.PathLike[str]) -> None:
+    """Flush a folder's entries (renames into it) to disk, where the platform allows it."""
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 @contextlib.contextmanager
@@ -85,12 +96,7 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "w", encoding: str | 
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, target)
-        with contextlib.suppress(OSError):  # make the rename durable
-            dfd = os.open(target.parent, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
+        fsync_dir(target.parent)  # make the rename durable
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)

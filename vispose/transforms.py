@@ -32,8 +32,9 @@ def _quat_norm(q: F64) -> F64:
     return norm
 
 
-def normalize_quat(q_wxyz: ArrayLike, *, tol: float = 1e-6) -> F64:
-    """Normalize quaternion(s) ``(..., 4)``; raise on zero norm or non-finite values."""
+def _checked_norm(q_wxyz: ArrayLike, tol: float) -> tuple[F64, F64]:
+    """``(q, |q|)`` of quaternion(s) ``(..., 4)``; raise on a bad shape, non-finite values or a
+    norm below ``tol``."""
     q = np.asarray(q_wxyz, dtype=np.float64)
     if q.shape[-1] != 4:
         raise VisposeError(f"a quaternion needs 4 values (w, x, y, z), got {q.shape[-1]}")
@@ -42,6 +43,12 @@ def normalize_quat(q_wxyz: ArrayLike, *, tol: float = 1e-6) -> F64:
     n = _quat_norm(q)
     if np.any(n < tol):
         raise VisposeError("quaternion has zero norm", hint="write a unit quaternion w, x, y, z")
+    return q, n
+
+
+def normalize_quat(q_wxyz: ArrayLike, *, tol: float = 1e-6) -> F64:
+    """Normalize quaternion(s) ``(..., 4)``; raise on zero norm or non-finite values."""
+    q, n = _checked_norm(q_wxyz, tol)
     out: F64 = q / n
     return out
 
@@ -50,16 +57,15 @@ def unit_quat(q_wxyz: ArrayLike) -> F64:
     """A quaternion ``(..., 4)`` (w, x, y, z) read from a file: refused when non-finite, zero or
     not of unit length (off by more than :data:`UNIT_QUAT_TOL`: a file holding ``2, 0, 0, 0``
     is wrong, not a rotation), and normalized exactly (written digits are rounded)."""
-    q = normalize_quat(q_wxyz)  # (its errors: shape, NaN, zero)
-    n = _quat_norm(np.asarray(q_wxyz, dtype=np.float64))
-    worst = float(np.max(np.abs(n - 1.0)))
-    if worst > UNIT_QUAT_TOL:
-        bad = float(n.ravel()[int(np.argmax(np.abs(n - 1.0)))])
+    q, n = _checked_norm(q_wxyz, 1e-6)
+    off = np.abs(n - 1.0).ravel()
+    if float(off.max()) > UNIT_QUAT_TOL:
         raise VisposeError(
-            f"quaternion is not of unit length (norm {bad:.6g})",
+            f"quaternion is not of unit length (norm {float(n.ravel()[int(np.argmax(off))]):.6g})",
             hint="write a unit quaternion w, x, y, z (divide it by its norm)",
         )
-    return q
+    out: F64 = q / n
+    return out
 
 
 def quat_to_matrix(q_wxyz: ArrayLike) -> F64:

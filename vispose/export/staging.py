@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from vispose.errors import VisposeError
-from vispose.io_utils import TEMP_MARKER, save_json, sweep_stale_temporaries, temp_prefix
+from vispose.io_utils import TEMP_MARKER, fsync_dir, save_json, sweep_stale_temporaries, temp_prefix
 
 MARKER = TEMP_MARKER
 
@@ -37,15 +37,6 @@ def journal_path(out_path: str | Path) -> Path:
 
 def _old_name(tmp: Path) -> Path:
     return tmp.with_name(tmp.name[: -len(".tmp")] + ".old")
-
-
-def _fsync_dir(folder: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(folder, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
 
 
 def _roll_forward(journal: dict[str, Any]) -> None:
@@ -65,7 +56,7 @@ def _roll_forward(journal: dict[str, Any]) -> None:
     tmp_json, out = Path(journal["json"][0]), Path(journal["json"][1])
     if tmp_json.exists():
         os.replace(tmp_json, out)
-    _fsync_dir(out.parent)
+    fsync_dir(out.parent)
 
 
 def complete_interrupted_commit(out_path: str | Path) -> bool:

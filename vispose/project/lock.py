@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from vispose.errors import VisposeError
+from vispose.io_utils import pid_alive
 
 LOCK_SUFFIX = ".lock"
 
@@ -27,16 +28,6 @@ LOCK_SUFFIX = ".lock"
 def lock_path(project_path: str | Path) -> Path:
     p = Path(project_path)
     return p.with_name(p.name + LOCK_SUFFIX)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's process: it exists
-        return True
-    return True
 
 
 def _read(path: Path) -> dict[str, Any] | None:
@@ -54,7 +45,7 @@ def _holder_is_gone(info: dict[str, Any]) -> bool:
     pid, host = info.get("pid"), info.get("host")
     if not isinstance(pid, int) or host != socket.gethostname():
         return not isinstance(pid, int)  # no usable pid: stale; another host: cannot tell
-    return pid != os.getpid() and not _alive(pid)
+    return pid != os.getpid() and not pid_alive(pid)
 
 
 def acquire(project_path: str | Path) -> Path:
