@@ -322,6 +322,12 @@ class _CameraBase:
         assert self._max_angle is not None
         return self._max_angle
 
+    def _settle_max_angle(self, limit: float) -> None:
+        """Set the field of view (in ``__post_init__``): the given ``max_angle`` within the
+        model's own ``limit``, or the limit itself when none is given."""
+        given = limit if self._max_angle is None else min(float(self._max_angle), limit)
+        object.__setattr__(self, "_max_angle", float(given))
+
     def valid(self, points_cam: ArrayLike) -> Mask:
         """Which points ``(N, 3)`` lie inside the model's field of view (angle <= max_angle)."""
         p = _points3(points_cam)
@@ -447,11 +453,7 @@ class KannalaBrandt(_CameraBase):
         _check_distortion(k, "Kannala-Brandt")
         object.__setattr__(self, "k", k)
         _check_intrinsics(self)
-        limit = _kb_monotonic_limit(k)  # type: ignore[arg-type]
-        if self._max_angle is None:
-            object.__setattr__(self, "_max_angle", limit)
-        else:
-            object.__setattr__(self, "_max_angle", float(min(self._max_angle, limit)))
+        self._settle_max_angle(_kb_monotonic_limit(k))  # type: ignore[arg-type]
 
     @classmethod
     def create(

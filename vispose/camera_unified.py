@@ -148,9 +148,7 @@ class DoubleSphere(_CameraBase):
                 f"double sphere needs 0 <= alpha < 1 and a finite xi, got xi={self.xi}, alpha={self.alpha}"
             )
         _check_intrinsics(self)
-        limit = ds_angle_limit(self.xi, self.alpha)
-        given = limit if self._max_angle is None else min(float(self._max_angle), limit)
-        object.__setattr__(self, "_max_angle", given)
+        self._settle_max_angle(ds_angle_limit(self.xi, self.alpha))
 
     @classmethod
     def create(
@@ -196,9 +194,7 @@ class EUCM(_CameraBase):
         if not (0.0 <= self.alpha < 1.0) or not (self.beta > 0.0 and math.isfinite(self.beta)):
             raise VisposeError(f"EUCM needs 0 <= alpha < 1 and beta > 0, got alpha={self.alpha}, beta={self.beta}")
         _check_intrinsics(self)
-        limit = eucm_angle_limit(self.alpha, self.beta)
-        given = limit if self._max_angle is None else min(float(self._max_angle), limit)
-        object.__setattr__(self, "_max_angle", given)
+        self._settle_max_angle(eucm_angle_limit(self.alpha, self.beta))
 
     @classmethod
     def create(
