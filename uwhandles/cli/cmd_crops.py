@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vispose.cli.framework import add_allow_outside
+
 NAME = "crops"
 HELP = "virtual perspective crops centred on each annotated object (the paper's 'perspective' input) + their COCO file"
 EXAMPLE = "uwhandles crops annotations.json --images dataset/ -o crops/ --size 400 --focal 350 --workers 2"
@@ -19,11 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ext", default=".png", choices=[".png", ".jpg"], help="crop image type (default .png)")
     parser.add_argument("--skip-ignored", action="store_true", help="no crops for annotations marked ignore")
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    parser.add_argument(
-        "--allow-outside",
-        action="store_true",
-        help="accept file_name entries outside --images (only for annotation files you trust)",
-    )
+    add_allow_outside(parser, "file_name entries outside --images", "annotation files")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -7,6 +7,8 @@ import contextlib
 import os
 from pathlib import Path
 
+from vispose.cli.framework import add_allow_outside
+
 NAME = "annotate"
 HELP = "align object models over a fisheye sequence in the desktop annotator (opens a window)"
 EXAMPLE = (
@@ -52,11 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="autosave within S seconds of an edit (default 2)",
     )
     parser.add_argument("--reset-layout", action="store_true", help="start from the default panel layout")
-    parser.add_argument(
-        "--allow-outside",
-        action="store_true",
-        help="accept input paths outside the project file's folder (only for project files you trust)",
-    )
+    add_allow_outside(parser)
 
 
 def _layout_file() -> Path:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from vispose.cli.framework import add_allow_outside
+
 NAME = "export"
 HELP = "render every posed, non-excluded frame of a project headless and write COCO 6D (and BOP) annotations"
 EXAMPLE = (
@@ -25,11 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--workers", type=int, default=1, metavar="N", help="render N frames in parallel (default 1)")
     parser.add_argument("--no-verify", action="store_true", help="export even if an input's sha256 changed")
-    parser.add_argument(
-        "--allow-outside",
-        action="store_true",
-        help="accept input paths outside the project file's folder (only for project files you trust)",
-    )
+    add_allow_outside(parser)
 
 
 def run(args: argparse.Namespace) -> int:

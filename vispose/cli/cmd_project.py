@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from vispose.cli.framework import add_allow_outside
+
 NAME = "project"
 HELP = "create (new), inspect (info) or accept changed inputs (rehash) of an annotation project"
 EXAMPLE = (
@@ -53,11 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     info.add_argument("project", metavar="P.vispose.json")
-    info.add_argument(
-        "--allow-outside",
-        action="store_true",
-        help="accept input paths outside the project file's folder (only for project files you trust)",
-    )
+    add_allow_outside(info)
     rehash = sub.add_parser(
         "rehash",
         help="accept the project's inputs as they are now (record new sha256s)",
@@ -65,11 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     rehash.add_argument("project", metavar="P.vispose.json")
-    rehash.add_argument(
-        "--allow-outside",
-        action="store_true",
-        help="accept input paths outside the project file's folder (only for project files you trust)",
-    )
+    add_allow_outside(rehash)
     for p in (new, info, rehash):  # also accept --quiet after the action
         p.add_argument(
             "--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help="no progress or status lines"

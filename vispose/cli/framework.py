@@ -97,6 +97,16 @@ def run_cli(prog: str, package: str, description: str, argv: Sequence[str] | Non
         return 1
 
 
+def add_allow_outside(
+    parser: argparse.ArgumentParser,
+    what: str = "input paths outside the project file's folder",
+    trusted: str = "project files",
+) -> None:
+    """The ``--allow-outside`` flag (:func:`vispose.io_utils.resolve_inside`): accept ``what``,
+    meant only for ``trusted`` the user trusts."""
+    parser.add_argument("--allow-outside", action="store_true", help=f"accept {what} (only for {trusted} you trust)")
+
+
 def parse_floats(text: str, n: int | None = None, what: str = "value") -> list[float]:
     """Parse ``"1,2,3"`` into floats (argparse ``type=`` helper); ``n`` checks the count."""
     try:
