@@ -180,6 +180,21 @@ def _build(
 _KEY_RE = re.compile(r"Symbol:\s*([a-zA-Z])(\d+)")
 
 
+def _indeterminate(exc: RuntimeError) -> tuple[str, int] | None:
+    """What GTSAM's "indeterminant system" error names: ``("frame", index)`` for a camera key
+    (``x``), ``("tag", id)`` for a tag pose or corner key (``p``, ``w``, ``l``); None when the
+    error names no variable of ours."""
+    m = _KEY_RE.search(str(exc))
+    if m is None:
+        return None
+    sym, idx = m.group(1), int(m.group(2))
+    if sym == "x":
+        return "frame", idx
+    if sym in ("p", "w", "l"):
+        return "tag", idx if sym == "p" else idx // 4
+    return None
+
+
 def _optimize(
     prob: _Problem,
     use: NDArray[np.bool_],
@@ -203,19 +218,12 @@ def _optimize(
             result = opt.optimize()
             return graph, result, factor_obs, opt.iterations(), initial
         except RuntimeError as exc:
-            m = _KEY_RE.search(str(exc))
-            if m is None:
+            found = _indeterminate(exc)
+            if found is None:
                 raise
-            sym, idx = m.group(1), int(m.group(2))
-            if sym == "x":
-                cams.pop(idx, None)
-                removed.append(f"frame {idx}")
-            elif sym in ("p", "w", "l"):
-                t = idx if sym == "p" else idx // 4
-                tags.pop(t, None)
-                removed.append(f"tag {t}")
-            else:
-                raise
+            kind, idx = found
+            (cams if kind == "frame" else tags).pop(idx, None)
+            removed.append(f"{kind} {idx}")
     raise RuntimeError("too many indeterminate variables")  # pragma: no cover
 
 
@@ -352,21 +360,17 @@ def _marginals(graph: Any, result: Any, out: GraphResult, factor_obs: NDArray[np
         try:
             return gtsam.Marginals(graph, result), graph, result, factor_obs
         except RuntimeError as exc:
-            m = _KEY_RE.search(str(exc))
-            if m is None:
+            found = _indeterminate(exc)
+            if found is None:
                 raise
-            sym, idx = m.group(1), int(m.group(2))
-            if sym == "x":
+            kind, idx = found
+            if kind == "frame":
                 drop = {X(idx)}
                 out.world_T_cam.pop(idx, None)
-                out.unconstrained.append(f"frame {idx}")
-            elif sym in ("p", "w", "l"):
-                t = idx if sym == "p" else idx // 4
-                drop = {P(t)} | {W(4 * t + k) for k in range(4)} | {L(4 * t + k) for k in range(4)}
-                out.world_T_tag.pop(t, None)
-                out.unconstrained.append(f"tag {t}")
             else:
-                raise
+                drop = {P(idx)} | {W(4 * idx + k) for k in range(4)} | {L(4 * idx + k) for k in range(4)}
+                out.world_T_tag.pop(idx, None)
+            out.unconstrained.append(f"{kind} {idx}")
             graph, result, factor_obs = _without(graph, result, drop, factor_obs)
             # frames that only saw a removed tag are indeterminate now; the next pass finds them
     raise RuntimeError("too many indeterminate variables")
