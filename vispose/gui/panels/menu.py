@@ -93,6 +93,24 @@ def draw_status_bar(app: Any, pos: tuple[float, float], size: tuple[float, float
     imgui.end()
 
 
+#: Prompts that ask for an answer: the app method taking it, and its buttons (label, answer,
+#: the name the GUI tests find the button by, or None).
+_PROMPT_ANSWERS: dict[str, tuple[str, tuple[tuple[str, str, str | None], ...]]] = {
+    "recover": (
+        "answer_recovery",
+        (("Restore autosaved work", "recover", "prompt:recover"), ("Discard it", "discard", None)),
+    ),
+    "quit": (
+        "answer_quit",
+        (
+            ("Save and quit", "save", "prompt:save"),
+            ("Quit without saving", "discard", "prompt:discard"),
+            ("Cancel", "cancel", "prompt:cancel"),
+        ),
+    ),
+}
+
+
 def draw_prompts(app: Any) -> None:
     """Modal questions: restore autosaved work after a crash; unsaved changes on quit; notices."""
     prompt = app.state.prompt
@@ -110,30 +128,17 @@ def draw_prompts(app: Any) -> None:
         return
     imgui.text_wrapped(prompt.message)
     imgui.spacing()
-    if prompt.kind == "recover":
-        if imgui.button("Restore autosaved work"):
-            app.call("answer_recovery", "recover")
-            imgui.close_current_popup()
-        remember(app, "prompt:recover")
-        imgui.same_line()
-        if imgui.button("Discard it"):
-            app.call("answer_recovery", "discard")
-            imgui.close_current_popup()
-    elif prompt.kind == "quit":
-        if imgui.button("Save and quit"):
-            app.call("answer_quit", "save")
-            imgui.close_current_popup()
-        remember(app, "prompt:save")
-        imgui.same_line()
-        if imgui.button("Quit without saving"):
-            app.call("answer_quit", "discard")
-            imgui.close_current_popup()
-        remember(app, "prompt:discard")
-        imgui.same_line()
-        if imgui.button("Cancel"):
-            app.call("answer_quit", "cancel")
-            imgui.close_current_popup()
-        remember(app, "prompt:cancel")
+    answers = _PROMPT_ANSWERS.get(prompt.kind)
+    if answers is not None:
+        action, buttons = answers
+        for i, (label, answer, key) in enumerate(buttons):
+            if i:
+                imgui.same_line()
+            if imgui.button(label):
+                app.call(action, answer)
+                imgui.close_current_popup()
+            if key is not None:
+                remember(app, key)
     elif imgui.button("OK"):
         app.state.prompt = None
         imgui.close_current_popup()
