@@ -52,6 +52,12 @@ def _train_rows(run: Path) -> list[dict]:
     return [r for r in rows if r["kind"] == "train"]
 
 
+def _predict_cli(run: Path, ann: Path, out: Path) -> None:
+    """``uwhandles predict`` with the run's best checkpoint on the tiny dataset, into ``out``."""
+    argv = ["predict", "-q", "--checkpoint", str(run / "best.pt"), str(ann), "--images", str(tf.tiny_images())]
+    assert uwh_main([*argv, "-o", str(out)]) == 0
+
+
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_variant_learns_and_predicts(variant, tmp_path):
     from uwhandles.dataset.coco import load_coco
@@ -70,22 +76,7 @@ def test_variant_learns_and_predicts(variant, tmp_path):
 
     # predict on the training frames through the CLI; translation beats a constant-mean predictor
     pred_path = tmp_path / "pred.json"
-    assert (
-        uwh_main(
-            [
-                "predict",
-                "-q",
-                "--checkpoint",
-                str(run / "best.pt"),
-                str(ann),
-                "--images",
-                str(tf.tiny_images()),
-                "-o",
-                str(pred_path),
-            ]
-        )
-        == 0
-    )
+    _predict_cli(run, ann, pred_path)
     preds = json.loads(pred_path.read_text())
     gt = load_coco(ann)
     by_ann = {a["id"]: i for i, a in enumerate(gt.annotations)}
@@ -129,22 +120,7 @@ def test_checkpoint_round_trip_and_eval(tmp_path):
         assert ka == kb and torch.equal(va, vb)
 
     pred = tmp_path / "pred.json"
-    assert (
-        uwh_main(
-            [
-                "predict",
-                "-q",
-                "--checkpoint",
-                str(run / "best.pt"),
-                str(ann),
-                "--images",
-                str(tf.tiny_images()),
-                "-o",
-                str(pred),
-            ]
-        )
-        == 0
-    )
+    _predict_cli(run, ann, pred)
     assert (
         uwh_main(["eval", "-q", "--gt", str(ann), "--pred", f"Perspective={pred}", "-o", str(tmp_path / "eval")]) == 0
     )
