@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from uwhandles.synth.water import upsample_coarse
 from vispose.transforms import invert_T, transform_points
 
 F32 = NDArray[np.float32]
@@ -58,17 +59,8 @@ def pixel_displacement(
     uv0, ok0 = camera.project_valid(p0)
     uv1, ok1 = camera.project_valid(p1)
     flow = np.where((valid & ok0 & ok1)[:, None], uv1 - uv0, 0.0).reshape(*shape, 2).astype(np.float32)
-    mx, my = np.meshgrid(
-        np.arange(camera.width, dtype=np.float32) / step, np.arange(camera.height, dtype=np.float32) / step
-    )
-    fx: F32 = np.asarray(
-        cv2.remap(np.ascontiguousarray(flow[..., 0]), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
-        np.float32,
-    )
-    fy: F32 = np.asarray(
-        cv2.remap(np.ascontiguousarray(flow[..., 1]), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
-        np.float32,
-    )
+    fx = upsample_coarse(flow[..., 0], step, camera.width, camera.height)
+    fy = upsample_coarse(flow[..., 1], step, camera.width, camera.height)
     return fx, fy
 
 

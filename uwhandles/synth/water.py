@@ -32,6 +32,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -113,9 +114,22 @@ def _off_axis_map(camera: KannalaBrandt | Pinhole, step: int = 8) -> F32:
     ang = np.arccos(np.clip(rays[:, 2], -1.0, 1.0))
     # beyond the model's range the solver does not converge: those pixels are outside anyway
     ang = np.where(valid | (ang > camera.max_angle), ang, math.pi).reshape(V.shape).astype(np.float32)
-    mx, my = np.meshgrid(np.arange(w, dtype=np.float32) / step, np.arange(h, dtype=np.float32) / step)
+    return upsample_coarse(ang, step, w, h)
+
+
+@lru_cache(maxsize=4)
+def _coarse_coordinates(width: int, height: int, step: int) -> tuple[F32, F32]:
+    mx, my = np.meshgrid(np.arange(width, dtype=np.float32) / step, np.arange(height, dtype=np.float32) / step)
+    return np.asarray(mx, np.float32), np.asarray(my, np.float32)
+
+
+def upsample_coarse(coarse: F32, step: int, width: int, height: int) -> F32:
+    """A map ``(height, width[, C])`` from its samples every ``step`` px (``coarse[j, i]`` at pixel
+    ``(i step, j step)``), bilinear between them, edges replicated."""
+    mx, my = _coarse_coordinates(width, height, step)
     out: F32 = np.asarray(
-        cv2.remap(ang, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), np.float32
+        cv2.remap(np.ascontiguousarray(coarse), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE),
+        np.float32,
     )
     return out
 
@@ -210,4 +224,4 @@ class WaterModel:
         return self.encode(self.radiance(color, distance, out=self.frame_buffer(distance.shape)), rng)
 
 
-__all__ = ["MAX_DIST", "WaterModel", "WaterParams", "water_tables"]
+__all__ = ["MAX_DIST", "WaterModel", "WaterParams", "upsample_coarse", "water_tables"]
