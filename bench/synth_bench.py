@@ -24,39 +24,18 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np
 
 from uwhandles.synth import generate
-from uwhandles.synth.generate import (
-    RENDER_TOLERANCE_PX,
-    STREAM_PATH,
-    STREAM_SCENE,
-    _render_objects,
-    _visible_tiles,
-)
+from uwhandles.synth.generate import RENDER_TOLERANCE_PX, _camera, _render_objects, _visible_tiles, scene_and_path
 from uwhandles.synth.presets import resolve_settings
-from uwhandles.synth.scene import HANDLE_MODELS, build_scene
-from uwhandles.synth.trajectory import make_trajectory
-from vispose.camera import UWHANDLES_CAMERA
-from vispose.models import default_registry
 from vispose.render import Renderer
 
 
 def render_only_fps(preset: str, frames: int, seed: int) -> float:
     """Frames per second of the bare colour pass over the same scene and path."""
     s = resolve_settings(preset, frames, seed)
-    reg = default_registry()
-    meshes = {n: reg.get(n).load_mesh() for n in HANDLE_MODELS}
-    base = {n: float(m.bounds[0, 1]) for n, m in meshes.items()}
-    scene = build_scene(
-        np.random.default_rng([seed, STREAM_SCENE]),
-        base,
-        texture_size=s.texture_size,
-        terrain_cells=s.terrain_cells,
-        n_rocks=s.n_rocks,
-    )
-    path = make_trajectory(np.random.default_rng([seed, STREAM_PATH]), scene, frames, s.frame_rate_hz)
-    cam = UWHANDLES_CAMERA.scaled(s.scale) if s.scale != 1.0 else UWHANDLES_CAMERA
+    cam = _camera(None, s.scale)
+    _, meshes, scene, path = scene_and_path(s, cam)  # the generator's own scene and path
     renderer = Renderer(cam, tolerance_px=RENDER_TOLERANCE_PX)
     try:
         tiles, scenery, handles = _render_objects(renderer, scene, meshes)

@@ -166,6 +166,31 @@ def _visible_tiles(tiles: list[_Tile], world_T_cam: NDArray[np.float64], max_ang
     return [t.obj for t, k in zip(tiles, keep) if k]
 
 
+def scene_and_path(settings: SynthSettings, camera: Any) -> tuple[list[Any], dict[str, trimesh.Trimesh], Scene, Any]:
+    """What a sequence shows, from its settings: the handle models (registry entries and
+    meshes), the scene with its anchor tag chosen for ``camera`` along the path, and the
+    camera path (:class:`uwhandles.synth.trajectory.Trajectory`)."""
+    from vispose.models import default_registry
+
+    registry = default_registry()
+    infos = [registry.get(name) for name in HANDLE_MODELS]
+    handle_meshes = {info.name: info.load_mesh() for info in infos}
+    base_y = {name: float(mesh.bounds[0, 1]) for name, mesh in handle_meshes.items()}
+    scene = build_scene(
+        np.random.default_rng([settings.seed, STREAM_SCENE]),
+        base_y,
+        texture_size=settings.texture_size,
+        terrain_cells=settings.terrain_cells,
+        n_rocks=settings.n_rocks,
+    )
+    path = make_trajectory(
+        np.random.default_rng([settings.seed, STREAM_PATH]), scene, settings.frames, settings.frame_rate_hz
+    )
+    plate_tags = [t for t in scene.tags if t.plate.startswith("tag_plate")]
+    scene = replace(scene, anchor_tag=best_anchor(camera, plate_tags, path.world_T_cam))
+    return infos, handle_meshes, scene, path
+
+
 def generate(
     out_dir: str | Path,
     preset: str = "tiny",
@@ -189,7 +214,6 @@ def generate(
     ``finish_workers``: threads for the water model and PNG writing (default: the cores, at
     most 4; the files are the same for any number).
     """
-    from vispose.models import default_registry
     from vispose.render import Renderer
 
     start = time.perf_counter()
@@ -205,22 +229,7 @@ def generate(
 
     spec = FinishSpec(cam, WaterParams(turbidity=settings.turbidity), settings.seed, out / "images")
     with Finisher(spec, finish_workers) as finisher:
-        registry = default_registry()
-        infos = [registry.get(name) for name in HANDLE_MODELS]
-        handle_meshes = {info.name: info.load_mesh() for info in infos}
-        base_y = {name: float(mesh.bounds[0, 1]) for name, mesh in handle_meshes.items()}
-        scene = build_scene(
-            np.random.default_rng([settings.seed, STREAM_SCENE]),
-            base_y,
-            texture_size=settings.texture_size,
-            terrain_cells=settings.terrain_cells,
-            n_rocks=settings.n_rocks,
-        )
-        path = make_trajectory(
-            np.random.default_rng([settings.seed, STREAM_PATH]), scene, settings.frames, settings.frame_rate_hz
-        )
-        plate_tags = [t for t in scene.tags if t.plate.startswith("tag_plate")]
-        scene = replace(scene, anchor_tag=best_anchor(cam, plate_tags, path.world_T_cam))
+        infos, handle_meshes, scene, path = scene_and_path(settings, cam)
         names = [writer.image_name(i) for i in range(settings.frames)]
 
         renderer = Renderer(cam, tolerance_px=RENDER_TOLERANCE_PX)  # before any file: no GL, no folder
@@ -255,4 +264,4 @@ def generate(
     return SynthResult(out, settings, settings.frames, False, total, loop_seconds)
 
 
-__all__ = ["SynthResult", "generate"]
+__all__ = ["SynthResult", "generate", "scene_and_path"]
