@@ -82,6 +82,16 @@ class TagSlamResult:
             f"corner RMS: median {np.median(rms):.3f} px, max {np.max(rms):.3f} px" if rms else "corner RMS: -",
             f"time: detect {self.timings.get('detect', 0):.1f} s, solve {self.timings.get('solve', 0):.2f} s",
         ]
+        f = self.filters
+        dropped = [
+            (f.area, "smaller than --min-tag-area"),
+            (f.off_axis, "beyond --max-off-axis"),
+            (f.hamming, "above --max-hamming"),
+            (f.border, "cut by the image border"),
+            (f.margin, "with a weak decision margin"),
+        ]
+        if any(n for n, _ in dropped):
+            lines.append("detections dropped: " + ", ".join(f"{n} {why}" for n, why in dropped if n))
         if self.unreadable:
             lines.append(
                 f"unreadable images ({len(self.unreadable)}): " + ", ".join(n for n, _ in self.unreadable[:10])
