@@ -13,7 +13,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("annotations", metavar="annotations.json", help="COCO file written by vispose export")
     parser.add_argument("--images", required=True, metavar="DIR", help="folder holding the images' file_name")
     parser.add_argument("-o", "--output", required=True, metavar="sheet.png", help="PNG to write")
-    parser.add_argument("--every", type=int, default=20, metavar="N", help="take every N-th image (default 20)")
+    parser.add_argument(
+        "--every", type=int, metavar="N", help="take every N-th image (default: about 12 frames spread over the export)"
+    )
     parser.add_argument("--tile-width", type=int, default=480, metavar="PX", help="width of each frame (default 480)")
     parser.add_argument("--columns", type=int, default=4, metavar="N", help="frames per row (default 4)")
     parser.add_argument(

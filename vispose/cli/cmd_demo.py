@@ -116,10 +116,8 @@ def run(args: argparse.Namespace) -> int:
     summary = export_coco(project, ann_file, bop_dir=out / "bop", workers=args.workers)
     coco = load_json(ann_file)
     say("[5/5] contact sheet")
-    n_images = len(coco["images"])
-    every = args.every or max(1, math.ceil(n_images / 12))
     sheet = out / "contact_sheet.png"
-    contact_sheet(ann_file, seq / "images", sheet, every=every, tile_width=400)
+    contact_sheet(ann_file, seq / "images", sheet, every=args.every, tile_width=400)
 
     slam = compare_camera_poses(
         load_pose_csv(slam_dir / "camera_poses.csv"), load_pose_csv(seq / "ground_truth" / "camera_poses.csv")

@@ -58,17 +58,22 @@ def _label(img: NDArray[np.uint8], text: str, org: tuple[int, int], colour: tupl
     cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv2.LINE_AA)
 
 
+#: Frames a contact sheet shows when no ``every`` is given.
+SHEET_FRAMES = 12
+
+
 def contact_sheet(
     coco_path: str | Path,
     images_dir: str | Path,
     out_path: str | Path,
     *,
-    every: int = 20,
+    every: int | None = None,
     tile_width: int = 480,
     columns: int = 4,
     models: str | Path | None = None,
 ) -> int:
-    """Write a PNG grid of every ``every``-th exported image; returns the number of tiles.
+    """Write a PNG grid of every ``every``-th exported image (default: about
+    :data:`SHEET_FRAMES` frames spread over the export); returns the number of tiles.
 
     Outlines are rendered by :class:`vispose.render.Renderer` with the exported camera scaled to
     the tile (so they curve exactly as the lens does); boxes are the exported visible boxes
@@ -77,11 +82,13 @@ def contact_sheet(
     from vispose.models import load_registry
     from vispose.render import Renderer, RenderObject
 
-    if every < 1 or tile_width < 32 or columns < 1:
+    if (every is not None and every < 1) or tile_width < 32 or columns < 1:
         raise VisposeError("need --every >= 1, tile width >= 32 and columns >= 1")
     coco_path = Path(coco_path)
     coco = load_json(coco_path, "COCO file")
     check_coco(coco, coco_path)
+    if every is None:
+        every = max(1, math.ceil(len(coco["images"]) / SHEET_FRAMES))
     images = sorted(coco["images"], key=lambda im: int(im["id"]))[::every]
     if not images:
         raise VisposeError("COCO file has no images", path=coco_path)
