@@ -354,6 +354,36 @@ def save_yaml(path: str | os.PathLike[str], data: Any, *, header: str = "", flow
         f.write(text)
 
 
+#: The mesh formats a model may be given in (``vispose.models.load_mesh`` reads them).
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
+
+
+def is_mesh_path(model: str) -> bool:
+    """Whether a project's or object map's ``model`` text names a mesh file rather than a
+    registry entry: a mesh suffix, an absolute path, or a path with a folder in it."""
+    p = Path(model)
+    return p.suffix.lower() in MESH_SUFFIXES or p.is_absolute() or len(p.parts) > 1
+
+
+def model_path_text(model: str, base_dir: str | os.PathLike[str] | None, *, to_file: bool) -> str:
+    """A model's text between its file form (a mesh path relative to ``base_dir``, the folder of
+    the file it is written in) and its in-memory form (an absolute, normalised path).
+
+    Registry names pass unchanged, as does everything when ``base_dir`` is None. ``to_file``:
+    absolute -> relative (a path on another drive stays absolute); else relative -> absolute.
+    """
+    if base_dir is None or not is_mesh_path(model):
+        return model
+    base = Path(base_dir).absolute()
+    if to_file:
+        try:
+            return Path(os.path.relpath(Path(model).absolute(), base)).as_posix()
+        except ValueError:  # another drive (Windows)
+            return Path(model).as_posix()
+    p = Path(model)
+    return Path(os.path.normpath(p if p.is_absolute() else base / p)).as_posix()
+
+
 def resolve_inside(
     root: str | os.PathLike[str], relative: str, *, allow_outside: bool = False, what: str = "path"
 ) -> Path:

@@ -31,14 +31,13 @@ import numpy as np
 import trimesh
 
 from vispose.errors import VisposeError
-from vispose.io_utils import read_text, save_yaml
+from vispose.io_utils import MESH_SUFFIXES, read_text, save_yaml
 from vispose.keyed import Keyed
 from vispose.keyed import load_yaml as load_keyed_yaml
 from vispose.resources import default_models_registry
 from vispose.transforms import rotvec_to_matrix
 from vispose.typing import F64
 
-MESH_SUFFIXES = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
 UNIT_SCALES = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 #: Meshes with more faces than this are refused (a hint says how to decimate).
 MAX_FACES = 2_000_000

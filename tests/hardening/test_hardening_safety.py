@@ -222,8 +222,59 @@ def test_project_object_model_files_stay_inside(tmp_path, capsys, where):
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "objects[0].model" in err and "outside" in err and "--allow-outside" in err, err
     assert not out.exists()
-    assert load_project(scene.project_path, verify="skip", allow_outside=True).instances[1].model == model
+    loaded = load_project(scene.project_path, verify="skip", allow_outside=True).instances[1].model
+    assert Path(loaded) == (elsewhere / "box.ply").absolute()
     # a mesh path inside the project's folder is fine
     data["objects"][0]["model"] = data["categories"][0]["name"] = "box.ply"
     scene.project_path.write_text(json.dumps(data))
-    assert load_project(scene.project_path, verify="skip").instances[1].model == "box.ply"
+    assert Path(load_project(scene.project_path, verify="skip").instances[1].model) == scene.root / "box.ply"
+
+
+def test_relative_model_files_are_relative_to_the_project(tmp_path, monkeypatch, capsys):
+    """A model written as a relative mesh path (``models/box.ply``) is relative to the project
+    file's folder, whatever the working folder: export finds it (the COCO category is named by
+    the file's stem, not a path of this machine), a save keeps it relative, and a project saved
+    into another folder (``cull -o``) is rewritten to point at the same file."""
+    import json
+    import shutil
+
+    from hardening_fixtures import write_tiny_scene
+
+    from vispose.cli import main as vispose_main
+    from vispose.project import load_project
+
+    scene = write_tiny_scene(tmp_path / "scene", frames=2, objects=1)
+    (scene.root / "models").mkdir()
+    shutil.move(scene.root / "box.ply", scene.root / "models" / "box.ply")
+    data = json.loads(scene.project_path.read_text())
+    data["objects"][0]["model"] = data["categories"][0]["name"] = "models/box.ply"
+    scene.project_path.write_text(json.dumps(data))
+    elsewhere = tmp_path / "cwd"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # nothing named models/box.ply here
+    out = scene.root / "annotations.json"
+    assert vispose_main(["export", str(scene.project_path), "-o", str(out), "--no-verify", "-q"]) == 0, (
+        capsys.readouterr().err
+    )
+    coco = json.loads(out.read_text())
+    assert [c["name"] for c in coco["categories"]] == ["box"]
+    assert (out.parent / coco["categories"][0]["model_file"]).resolve() == (scene.root / "models" / "box.ply").resolve()
+    # saved again where it is: still relative, byte for byte the same model text
+    from vispose.project import save_project
+
+    save_project(load_project(scene.project_path, verify="skip"), scene.project_path)
+    again = json.loads(scene.project_path.read_text())
+    assert again["objects"][0]["model"] == again["categories"][0]["name"] == "models/box.ply"
+    # saved into another folder: rewritten relative to the new file, the same mesh
+    moved = tmp_path / "other" / "p.vispose.json"
+    save_project(load_project(scene.project_path, verify="skip"), moved)
+    text = json.loads(moved.read_text())["objects"][0]["model"]
+    assert (moved.parent / text).resolve() == (scene.root / "models" / "box.ply").resolve()
+    # an object map's relative mesh path is relative to the object map
+    from vispose.project import load_objects_yaml
+
+    (scene.root / "objects.yaml").write_text(
+        "objects:\n  - {id: 1, model: models/box.ply, world_T_obj: [0, 0, 1, 1, 0, 0, 0]}\n"
+    )
+    [entry] = load_objects_yaml(scene.root / "objects.yaml")
+    assert Path(entry["model"]) == scene.root / "models" / "box.ply"

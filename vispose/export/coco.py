@@ -21,6 +21,7 @@ from vispose import __version__
 from vispose.errors import VisposeError
 from vispose.export.staging import Staging
 from vispose.export.workers import FrameResult, WorkerSpec, mask_file_name, render_frames
+from vispose.io_utils import is_mesh_path
 from vispose.progress import progress, say
 from vispose.project.inputs import OpenedInputs, open_inputs
 from vispose.project.model import AnnotationProject
@@ -131,6 +132,7 @@ def category_entries(opened: OpenedInputs, out_dir: Path) -> tuple[list[dict[str
     used = {inst.model for inst in project.instances.values()}
     entries: list[dict[str, Any]] = []
     infos: dict[int, Any] = {}
+    names = {c.name for c in project.categories() if not is_mesh_path(c.name)}
     for cat in project.categories():
         try:
             info = opened.model_info(cat.name)
@@ -138,11 +140,15 @@ def category_entries(opened: OpenedInputs, out_dir: Path) -> tuple[list[dict[str
             if cat.name in used:
                 raise
             continue
+        name = cat.name
+        if is_mesh_path(name):  # a model file: named by its stem (never a path of this machine)
+            name = info.name if info.name not in names else f"{info.name}_{cat.id}"
+            names.add(name)
         sym = info.symmetry
         entries.append(
             {
                 "id": cat.id,
-                "name": cat.name,
+                "name": name,
                 "supercategory": "object",
                 "model_file": relpath_posix(Path(info.path), out_dir),
                 "symmetry": {

@@ -27,6 +27,7 @@ from vispose.gui.session import Session
 from vispose.gui.state import GuiState, Prompt
 from vispose.gui.timeline import PlaybackClock
 from vispose.gui.view_actions import ViewActions
+from vispose.io_utils import model_path_text
 from vispose.typing import F64
 
 _AXES = np.eye(3)
@@ -154,7 +155,9 @@ class Actions(PlaceActions, ViewActions):
 
     def add_object(self, model: str, world_T_obj: ArrayLike | None = None, name: str | None = None) -> int:
         """Add an instance of ``model`` (registry name or mesh file); placed in front of the
-        camera when no pose is given. Selects and returns it."""
+        camera when no pose is given. Selects and returns it. A relative mesh path is relative
+        to the working folder (held absolute; the project file stores it relative to itself)."""
+        model = model_path_text(model, Path.cwd(), to_file=False)
         if world_T_obj is None:
             T_cam = self.world_T_cam()
             if T_cam is None:
@@ -194,6 +197,7 @@ class Actions(PlaceActions, ViewActions):
 
     def set_category(self, instance_id: int, model: str) -> None:
         old = self.project.instance(instance_id).model
+        model = model_path_text(model, Path.cwd(), to_file=False)
         if model != old:
             self.session.inputs.model_info(model)  # a model that cannot be drawn is refused here
             self.session.apply(SetCategory(instance_id, old, model))

@@ -8,6 +8,7 @@ from typing import Any
 
 import cv2
 
+from vispose.io_utils import model_path_text
 from vispose.keyed import load_yaml
 from vispose.project.model import AnnotationProject, ExcludeReason, ProjectInputs, fresh_provenance
 from vispose.project.quality import bad_frames, load_quality_csv
@@ -30,7 +31,8 @@ def load_objects_yaml(path: str | Path) -> list[dict[str, Any]]:
         if oid <= 0 or oid in seen:
             raise o["id"].fail(f"object id {oid} is not positive or not unique")
         seen.add(oid)
-        model = o["model"].str()
+        # a mesh path is relative to the object map's folder (held absolute, as in a project)
+        model = model_path_text(o["model"].str(), Path(path).absolute().parent, to_file=False)
         name = o["name"].str(None)
         out.append({"id": oid, "model": model, "name": name, "world_T_obj": o["world_T_obj"].pose7()})
     return out

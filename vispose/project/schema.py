@@ -10,6 +10,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from vispose.io_utils import model_path_text
 from vispose.keyed import Keyed
 from vispose.project.model import (
     REASONS,
@@ -73,11 +74,13 @@ def project_to_dict(project: AnnotationProject, base_dir: str | Path | None = No
             "quality": ref(inp.quality),
             "models": ref(inp.models),
         },
-        "categories": [{"id": c.id, "name": c.name} for c in project.categories()],
+        "categories": [
+            {"id": c.id, "name": model_path_text(c.name, base_dir, to_file=True)} for c in project.categories()
+        ],
         "objects": [
             {
                 "id": inst.id,
-                "model": inst.model,
+                "model": model_path_text(inst.model, base_dir, to_file=True),
                 "name": inst.name,
                 "world_T_obj": [[float(v) for v in row] for row in inst.world_T_obj],
             }
@@ -151,12 +154,13 @@ def _inputs(inputs_d: Keyed, base_dir: str | Path | None) -> ProjectInputs:
     return ProjectInputs(images, camera, poses, cam_name, ref("quality", True), ref("models", True))
 
 
-def _objects(doc: Keyed) -> tuple[dict[str, int], dict[int, ObjectInstance]]:
-    """``{category name: id}`` and ``{object id: instance}`` (ids positive and unique)."""
+def _objects(doc: Keyed, base_dir: str | Path | None) -> tuple[dict[str, int], dict[int, ObjectInstance]]:
+    """``{category name: id}`` and ``{object id: instance}`` (ids positive and unique). A model
+    given as a mesh path is relative to ``base_dir`` (the project file's folder) and held absolute."""
     category_ids: dict[str, int] = {}
     for c in doc["categories"].list(what="list of categories"):
         cid = c["id"].int()
-        cname = c["name"].str()
+        cname = model_path_text(c["name"].str(), base_dir, to_file=False)
         if cid <= 0 or cid in category_ids.values() or cname in category_ids:
             raise c["id"].fail(f"category {cname!r} id {cid} is not positive or not unique")
         category_ids[cname] = cid
@@ -166,7 +170,7 @@ def _objects(doc: Keyed) -> tuple[dict[str, int], dict[int, ObjectInstance]]:
         oid = o["id"].int()
         if oid <= 0 or oid in instances:
             raise o["id"].fail(f"object id {oid} is not positive or not unique")
-        model = o["model"].str()
+        model = model_path_text(o["model"].str(), base_dir, to_file=False)
         if model not in category_ids:
             raise o["model"].fail(f"model {model!r} has no entry in categories")
         name = o["name"].str()
@@ -201,7 +205,7 @@ def project_from_dict(
     _check_header(doc, data)
     prov = _provenance(doc["provenance"])
     inputs = _inputs(doc["inputs"], base_dir)
-    category_ids, instances = _objects(doc)
+    category_ids, instances = _objects(doc, base_dir)
     excluded_frames, excluded_objects = _exclusions(doc, instances)
     return AnnotationProject(
         inputs=inputs,

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Literal
 
 from vispose.errors import VisposeError
-from vispose.io_utils import load_json, resolve_inside, save_bytes, save_json, sweep_stale_temporaries
+from vispose.io_utils import is_mesh_path, load_json, resolve_inside, save_bytes, save_json, sweep_stale_temporaries
 from vispose.project.lock import writing
 from vispose.project.model import AnnotationProject, InputRef, ProjectInputs
 from vispose.project.schema import PROJECT_SUFFIX, project_from_dict, project_to_dict
@@ -154,13 +154,12 @@ def check_inputs_inside(project: AnnotationProject, project_path: str | Path, *,
             resolve_inside(root, str(ref.path), allow_outside=allow_outside, what=f"input {key}")
         except VisposeError as exc:
             raise VisposeError(exc.message, path=project_path, key=f"inputs.{key}", hint=exc.hint) from None
-    from vispose.models import MESH_SUFFIXES  # trimesh: only when there is a project to check
-
     for i, inst in enumerate(project.sorted_instances()):
         model = inst.model
-        # a model that is not a registry name is read as a mesh file (vispose.models.resolve_model):
-        # the same root rule as every other input
-        if Path(model).suffix.lower() in MESH_SUFFIXES or Path(model).is_absolute() or ".." in Path(model).parts:
+        # a model that is not a registry name is read as a mesh file (vispose.models.resolve_model),
+        # held as an absolute path resolved against the project file's folder: the same root rule
+        # as every other input
+        if is_mesh_path(model):
             try:
                 resolve_inside(root, model, allow_outside=allow_outside, what=f"object {inst.id}'s model file")
             except VisposeError as exc:
