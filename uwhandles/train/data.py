@@ -215,14 +215,7 @@ class _ImageRows:
                 key="images",
                 hint="re-export with vispose export",
             )
-        cam = self.cameras[self.cam_index[cid]]
-        if (int(img["width"]), int(img["height"])) != (cam.width, cam.height):
-            raise VisposeError(
-                f"image {image_id} is {img['width']}x{img['height']} but its camera is {cam.width}x{cam.height}",
-                path=self.coco_path,
-                key=f"images[id={image_id}]",
-                hint="use the calibration of the camera that took the images",
-            )
+        # the image's size against its camera is checked by the COCO reader (vispose.export.coco_read)
         self.rows[image_id] = len(self.image_ids)
         self.image_ids.append(image_id)
         self.image_files.append(str(img["file_name"]))

@@ -158,7 +158,9 @@ def _cameras(raw_cameras: list[Keyed], images: dict[int, Keyed]) -> dict[int, Ca
         cam_id = img["camera_id"].int(None)
         if cam_id is not None and cam_id not in cameras:
             raise img["camera_id"].fail(f"image {iid} names unknown camera_id {cam_id}")
-        camera = cameras.get(cam_id) if cam_id is not None else None
+        # an image without camera_id belongs to the file's only camera (as every consumer reads it)
+        only = next(iter(cameras.values())) if len(cameras) == 1 else None
+        camera = cameras.get(cam_id) if cam_id is not None else only
         if camera is not None and (img.value["width"], img.value["height"]) != (camera.width, camera.height):
             raise img["width"].fail(
                 f"image {iid} is {img.value['width']}x{img.value['height']} but its camera is "

@@ -30,6 +30,19 @@ def test_image_larger_than_its_camera_is_refused_before_its_masks() -> None:
     assert "a.json" in str(err.value) and "\n" not in str(err.value)
 
 
+def test_image_without_camera_id_is_checked_against_the_only_camera() -> None:
+    """An image without ``camera_id`` in a one-camera file is that camera's (as the trainer and
+    every other consumer read it), so its size is checked against it too."""
+    data = _seed()
+    assert len(data["cameras"]) == 1
+    w, h = data["cameras"][0]["width"], data["cameras"][0]["height"]
+    del data["images"][1]["camera_id"]
+    dataset_from_dict(data, "a.json", require_poses=False)  # the right size: fine
+    data["images"][1]["height"] = h + 1
+    with pytest.raises(VisposeError, match=f"image 2 is {w}x{h + 1} but its camera is {w}x{h}"):
+        dataset_from_dict(data, "a.json", require_poses=False)
+
+
 @pytest.mark.parametrize("bad", [1e308, 10**30, "7", True, 1.5])
 def test_instance_id_must_be_a_bounded_integer(bad: object) -> None:
     data = _seed()
