@@ -1,5 +1,5 @@
 """Small boundary helpers: atomic writes and safe text reading (the temporaries they write
-through: :mod:`vispose.temp_files`, re-exported here)."""
+through: :mod:`vispose.temp_files`)."""
 
 from __future__ import annotations
 
@@ -15,16 +15,7 @@ import numpy as np
 import yaml
 
 from vispose.errors import VisposeError
-from vispose.temp_files import TEMP_MARKER as TEMP_MARKER
-from vispose.temp_files import current_umask as current_umask
-from vispose.temp_files import fsync_dir as fsync_dir
-from vispose.temp_files import make_temp_dir as make_temp_dir
-from vispose.temp_files import make_temp_file as make_temp_file
-from vispose.temp_files import own_temporary as own_temporary
-from vispose.temp_files import pid_alive as pid_alive
-from vispose.temp_files import sweep_stale_temporaries as sweep_stale_temporaries
-from vispose.temp_files import temp_prefix as temp_prefix
-from vispose.temp_files import temporary_name as temporary_name
+from vispose.temp_files import fsync_dir, make_temp_file
 
 
 @contextlib.contextmanager

@@ -12,7 +12,7 @@ import pytest
 
 from vispose.errors import VisposeError
 from vispose.export.staging import MARKER, Staging, complete_interrupted_commit, journal_path
-from vispose.io_utils import sweep_stale_temporaries, temp_prefix
+from vispose.temp_files import sweep_stale_temporaries, temp_prefix
 
 
 def _digest(root: Path) -> dict[str, str]:

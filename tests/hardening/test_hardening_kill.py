@@ -24,8 +24,8 @@ from hardening_fixtures import write_tiny_scene
 from paths import FIXTURES, ROOT
 
 from vispose.gui.autosave import recovery_path
-from vispose.io_utils import sweep_stale_temporaries
 from vispose.project import backup_path, load_project, save_project
+from vispose.temp_files import sweep_stale_temporaries
 
 KILLS = int(os.environ.get("VISPOSE_KILLS", "100"))
 
@@ -153,7 +153,7 @@ def test_sigkill_while_exporting(tmp_path, fork_server):
 
     rng = random.Random(1)
     from vispose.export.staging import complete_interrupted_commit, journal_path
-    from vispose.io_utils import sweep_stale_temporaries
+    from vispose.temp_files import sweep_stale_temporaries
 
     mid_export = 0
     mid_commit = 0

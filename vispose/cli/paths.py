@@ -153,7 +153,7 @@ ANY_FILE = file_kind("file", lambda p: True)
 
 
 def _export_marker() -> str:
-    from vispose.io_utils import TEMP_MARKER
+    from vispose.temp_files import TEMP_MARKER
 
     return TEMP_MARKER
 

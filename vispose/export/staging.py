@@ -10,7 +10,7 @@ which are then carried out and the journal removed. A kill in between leaves the
 next export to the same file (and ``uwhandles.dataset.load_coco``, which refuses to read such a
 half-committed export) completes it first, so the annotation file and its mask and BOP folders
 always come from the same export. Temporaries of processes that died are swept at the start of
-the next export (:func:`vispose.io_utils.sweep_stale_temporaries`).
+the next export (:func:`vispose.temp_files.sweep_stale_temporaries`).
 """
 
 from __future__ import annotations
@@ -24,14 +24,13 @@ from pathlib import Path
 from typing import Any
 
 from vispose.errors import VisposeError
-from vispose.io_utils import (
+from vispose.io_utils import OutputLock, save_json
+from vispose.temp_files import (
     TEMP_MARKER,
-    OutputLock,
     fsync_dir,
     make_temp_dir,
     make_temp_file,
     own_temporary,
-    save_json,
     sweep_stale_temporaries,
     temporary_name,
 )
@@ -82,8 +81,8 @@ def _checked_journal(
     """The journal's renames, each checked to name our own temporary of a target of this
     export: the annotation file is ``out_path`` itself, a folder target lies beside it or is
     one of the folders this export writes (``expected``), and every temporary is a sibling of
-    its target named ``.TARGET.HOST.PID.*.tmp`` (:func:`vispose.io_utils.temporary_name`; where
-    it exists, a folder holding our marker: :func:`vispose.io_utils.own_temporary`). A journal
+    its target named ``.TARGET.HOST.PID.*.tmp`` (:func:`vispose.temp_files.temporary_name`; where
+    it exists, a folder holding our marker: :func:`vispose.temp_files.own_temporary`). A journal
     that names anything else did not come from us (a dataset can arrive as an archive holding
     one): it is refused, and nothing is renamed or removed."""
 

@@ -21,10 +21,11 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from vispose.io_utils import save_json, sweep_stale_temporaries
+from vispose.io_utils import save_json
 from vispose.project import AnnotationProject, load_project
 from vispose.project.lock import writing
 from vispose.project.schema import project_to_dict
+from vispose.temp_files import sweep_stale_temporaries
 
 RECOVERY_SUFFIX = ".autosave"
 

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from vispose.errors import VisposeError
-from vispose.io_utils import pid_alive
+from vispose.temp_files import pid_alive
 
 LOCK_SUFFIX = ".lock"
 

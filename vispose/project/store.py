@@ -15,11 +15,12 @@ from pathlib import Path
 from typing import Literal
 
 from vispose.errors import VisposeError
-from vispose.io_utils import is_mesh_path, load_json, resolve_inside, save_bytes, save_json, sweep_stale_temporaries
+from vispose.io_utils import is_mesh_path, load_json, resolve_inside, save_bytes, save_json
 from vispose.project.lock import writing
 from vispose.project.model import AnnotationProject, InputRef, ProjectInputs
 from vispose.project.schema import PROJECT_SUFFIX, project_from_dict, project_to_dict
 from vispose.sequence import ImageSequence
+from vispose.temp_files import sweep_stale_temporaries
 
 Verify = Literal["error", "skip"]
 

@@ -343,7 +343,7 @@ def test_a_commit_killed_at_any_rename_is_completed_by_the_next_export(tmp_path,
 
 def test_the_next_export_sweeps_temporaries_of_dead_processes_only(tmp_path):
     from vispose.export.staging import MARKER, Staging
-    from vispose.io_utils import temp_prefix
+    from vispose.temp_files import temp_prefix
 
     out, masks = tmp_path / "annotations.json", tmp_path / "masks"
 
