@@ -76,7 +76,7 @@ def make_data(root: Path, sequences: int, seed: int) -> dict[str, Path]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("-o", "--output", type=Path, required=True, help="work folder (data/ and study/)")
-    ap.add_argument("--sequences", type=int, default=3, help="synthetic sequences (default 3)")
+    ap.add_argument("--sequences", type=int, default=12, help="synthetic sequences (default 12)")
     ap.add_argument("--iterations", type=int, help="steps per variant (default: the cpu_study preset's)")
     ap.add_argument("--full-iterations", type=int, help="steps per variant of the study to extrapolate to")
     ap.add_argument("--variants", help="comma-separated subset (default: all six)")

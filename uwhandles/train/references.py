@@ -321,7 +321,7 @@ class RenderedData:
 
         def compute() -> dict[str, NDArray[Any]]:
             if len(quats) > 200:
-                say(f"rendering {len(quats)} {what} silhouettes of {label}")
+                say(f"rendering {len(quats)} {'random ' if what == 'random' else ''}silhouettes of {label}")
             return {"masks": canonical_silhouettes(self.renderer(), mesh, quats, size, sc.distance)}
 
         return cached_arrays(self.cache_dir, f"{what}-{label}", key, compute)["masks"]

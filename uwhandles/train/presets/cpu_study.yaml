@@ -1,18 +1,18 @@
 # cpu_study: the reduced six-variant study for a CPU (bench/cpu_study.py: tiny synthetic data,
-# 2,000 steps per variant, about an hour at the rates measured on a shared 2-core machine). It is
+# 8,000 steps per variant, under an hour on one core of this 2-core machine). It is
 # meant to show that every variant learns (errors below a constant predictor's on held-out
 # frames); it cannot rank the variants. Stack it on a preset: --config improved --config cpu_study.
 downsample: 4.0
 batch_size: 4
-iterations: 2000
+iterations: 8000
 lr: 1.0e-3
 lr_decay_every: 0
 grad_clip: 10.0
 num_workers: 0
 cache_images: true
 log_every: 100
-val_every: 1000
-checkpoint_every: 500
+val_every: 2000
+checkpoint_every: 1000
 max_val_samples: 0
 best_metric: adds_auc
 model:
@@ -39,4 +39,4 @@ stage2:
   lr: 1.0e-3
   threshold: 0.3
 silhouettes:
-  random: 0               # random orientations made stage 2 worse here (bench/stage2_random_bench.py)
+  random: 500             # uniform on SO(3): stage 2 must answer for viewpoints the training frames never show
