@@ -18,6 +18,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from vispose.project.regions import mask_runs
 from vispose.transforms import invert_T
 from vispose.typing import F32, F64, U8, Mask
 
@@ -25,6 +26,8 @@ from vispose.typing import F32, F64, U8, Mask
 EDGE_PERCENTILE = 60.0
 #: Boundary pixels of a rendered mask lie this far inside the true silhouette on average.
 OUTLINE_SHIFT_PX = 0.25
+#: Images are blurred by this (Gaussian sigma, pixels) before their edges are looked for.
+EDGE_BLUR_PX = 1.0
 
 
 # ---------------------------------------------------------------------------------- frames
@@ -102,16 +105,17 @@ class EdgeMaps:
     image: F32
     strong: float
     origin: tuple[float, float] = (0.0, 0.0)  # (u0, v0) of the crop in the (scaled) image
+    raw: F32 | None = None  # the crop unblurred (float32), for the colour contour
 
 
 def edge_maps(image_bgr: U8, origin: tuple[float, float] = (0.0, 0.0)) -> EdgeMaps:
     """Edge lookup of an image crop whose top-left pixel is ``origin`` (u0, v0) of the image."""
-    img = cv2.GaussianBlur(image_bgr.astype(np.float32), (0, 0), 1.0)
+    img = cv2.GaussianBlur(image_bgr.astype(np.float32), (0, 0), EDGE_BLUR_PX)
     gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3) / 8.0
     gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3) / 8.0
     mag = np.sqrt(np.sum(gx * gx + gy * gy, axis=2))
     strong = max(float(np.percentile(mag, EDGE_PERCENTILE)), 1.0)
-    return EdgeMaps(np.asarray(img, dtype=np.float32), strong, origin)
+    return EdgeMaps(np.asarray(img, dtype=np.float32), strong, origin, image_bgr.astype(np.float32))
 
 
 def match_edges(maps: EdgeMaps, uv: F64, normals: F64, radius: float) -> tuple[F64, Mask]:
@@ -159,10 +163,12 @@ def outline(
     object_id: int,
     max_points: int,
     roi: tuple[int, int, int, int] | None = None,
-) -> tuple[F64, F64, F64]:
-    """Silhouette pixels of ``object_id`` (N, 2), their outward unit normals in the image (N, 2)
-    and the surface points behind them in camera coordinates (N, 3), within ``roi`` (u0, v0,
-    u1, v1) of the image. Boundaries against a nearer object (the occluder's outline) are left out."""
+) -> tuple[F64, F64, F64, F64]:
+    """Silhouette pixels of ``object_id`` (N, 2), their outward unit normals in the image (N, 2),
+    the surface points behind them in camera coordinates (N, 3) and how far each normal's line
+    runs inside and outside the silhouette (N, 2; :func:`vispose.project.regions.mask_runs`),
+    within ``roi`` (u0, v0, u1, v1) of the image. Boundaries against a nearer object (the
+    occluder's outline) are left out."""
     ids_full, dist_full = renderer.render_ids(world_T_cam, objects)
     h_full, w_full = ids_full.shape
     u0, v0, u1, v1 = roi if roi is not None else (0, 0, w_full, h_full)
@@ -170,7 +176,7 @@ def outline(
     ids, dist = ids_full[v0:v1, u0:u1], dist_full[v0:v1, u0:u1]
     mine = ids == object_id
     if not mine.any():
-        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 3))
+        return np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 3)), np.zeros((0, 2))
     m8 = mine.astype(np.uint8)
     kernel = np.ones((3, 3), np.uint8)
     eroded = cv2.erode(m8, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
@@ -194,12 +200,14 @@ def outline(
     u, v, gx, gy, norm = u[keep], v[keep], gx[keep], gy[keep], norm[keep]
     normals = -np.stack([gx / norm, gy / norm], axis=1)  # the mask decreases outward
     d = dist[v, u].astype(np.float64)
-    # boundary pixel centres lie half a pixel inside the silhouette on average: move them out
-    uv = np.stack([u + u0, v + v0], axis=1).astype(np.float64) + OUTLINE_SHIFT_PX * normals
+    local = np.stack([u, v], axis=1).astype(np.float64)
+    runs = mask_runs(mine, local, normals)
+    # boundary pixel centres lie inside the silhouette: move them out
+    uv = local + OUTLINE_SHIFT_PX * normals + np.array([u0, v0], dtype=np.float64)
     rays, ok = camera.unproject_valid(uv)
     ok &= np.isfinite(d)
     rays = rays / np.linalg.norm(rays, axis=1, keepdims=True)
-    return uv[ok], normals[ok], rays[ok] * d[ok, None]
+    return uv[ok], normals[ok], rays[ok] * d[ok, None], runs[ok]
 
 
 __all__ = [

@@ -33,7 +33,7 @@ class RefineOptions:
     scale); ``max_points``: outline points per frame and step."""
 
     frames: int = 8
-    scales: tuple[float, ...] = (0.25, 0.5, 1.0)
+    scales: tuple[float, ...] = (0.5, 0.5, 1.0)
     iterations: tuple[int, ...] = (3, 3, 2)
     radius_px: tuple[float, ...] = (4.0, 3.0, 3.0)
     max_points: int = 300
@@ -43,6 +43,9 @@ class RefineOptions:
     #: a first coarse level that only moves the object (wider matching radius): a start off by
     #: centimetres is not "explained" by a wrong turn (which then sticks in a local minimum)
     shift_first: bool = True
+    #: match outline points to the colour contour between object and surroundings where that
+    #: decides (:mod:`vispose.project.regions`), to the nearest edge elsewhere
+    regions: bool = True
 
     def __post_init__(self) -> None:
         if self.frames < 1:

@@ -13,6 +13,7 @@ import numpy as np
 
 from vispose.project.outline import EdgeMaps, edge_maps, match_edges, outline
 from vispose.project.refine.options import SCORE_TRUNCATE_PX, RefineOptions
+from vispose.project.regions import colour_posterior, match_regions
 from vispose.transforms import invert_T, rotvec_to_matrix
 from vispose.typing import F32, F64, U8
 
@@ -28,8 +29,9 @@ class Frame:
     chamfer: dict[float, F32] = field(default_factory=dict)
 
 
-#: Per frame: outline points in the object frame, their image normals, the camera and its scale.
-Observation = tuple[Frame, F64, F64, Any, float]
+#: Per frame: outline points in the object frame, their image normals, the camera, its scale and
+#: how far each normal's line runs inside and outside the silhouette (pixels of that scale).
+Observation = tuple[Frame, F64, F64, Any, float, F64]
 
 
 def apply_step(x: F64, T0: F64, centre_world: F64) -> F64:
@@ -62,6 +64,7 @@ class Problem:
         self.renderer, self.camera, self.frames = renderer, camera, frames
         self.objects_for, self.object_id, self.options = objects_for, object_id, options
         self.centre_obj = centre_obj
+        self._posteriors: dict[int, tuple[F64, F32 | None]] = {}
 
     def _camera_at(self, scale: float) -> Any:
         full = max(self.camera.width, self.camera.height)
@@ -87,6 +90,7 @@ class Problem:
         """Per frame: outline points in the object frame, their image normals, the camera and scale."""
         cam, s = self._camera_at(scale)
         self.renderer.set_camera(cam)
+        self._posteriors.clear()
         out = []
         for f in self.frames:
             roi = (
@@ -95,30 +99,53 @@ class Problem:
                 int(math.ceil(f.roi[2] * s)) + 1,
                 int(math.ceil(f.roi[3] * s)) + 1,
             )
-            uv, normals, pts_cam = outline(
+            uv, normals, pts_cam, runs = outline(
                 self.renderer, cam, f.world_T_cam, self.objects_for(T), self.object_id, self.options.max_points, roi
             )
             if len(uv) == 0:
                 continue
             obj_T_cam = invert_T(T) @ f.world_T_cam
             pts_obj = pts_cam @ obj_T_cam[:3, :3].T + obj_T_cam[:3, 3]
-            out.append((f, pts_obj, normals, cam, s))
+            out.append((f, pts_obj, normals, cam, s, runs))
         return out
 
-    def residuals(self, T: F64, obs: list[Observation], radius: float) -> tuple[F64, F64, F64]:
+    def residuals(self, T: F64, obs: list[Observation], radius: float, regions: bool = False) -> tuple[F64, F64]:
         """Normal distances (pixels of each level) of the outline points at ``T`` to their
-        nearest edges, the match validity (0/1) and the Jacobian (N, 6) of the residuals w.r.t. a
-        small turn (rotation vector, about the model centre) and move (metres) in the world frame."""
-        centre = T[:3, :3] @ self.centre_obj + T[:3, 3]
-        rs, ws, Js = [], [], []
-        for f, pts_obj, normals, cam, s in obs:
+        nearest edges and the match validity (0/1). ``regions``: the colour contour
+        (:func:`vispose.project.regions.match_regions`) where a line decides it, the nearest
+        edge elsewhere."""
+        rs, ws = [], []
+        for f, pts_obj, normals, cam, s, runs in obs:
             maps = self.maps(f, s, cam)
+            uv = np.asarray(cam.project(self._points_cam(T, f, pts_obj)), dtype=np.float64)
+            if regions:  # the colour contour where it decides, the nearest edge elsewhere
+                image = maps.raw if maps.raw is not None else maps.image
+                cached = self._posteriors.get(id(runs))
+                if cached is None or cached[0] is not runs:  # colours at the rendered pose, once per outline
+                    cached = self._posteriors[id(runs)] = (
+                        runs,
+                        colour_posterior(image, maps.origin, uv, normals, runs),
+                    )
+                offset, ok = match_regions(image, maps.origin, uv, normals, runs, radius, cached[1])
+                rest = ~ok
+                if rest.any():
+                    offset[rest], ok[rest] = match_edges(maps, uv[rest], normals[rest], radius)
+            else:
+                offset, ok = match_edges(maps, uv, normals, radius)
+            rs.append(np.where(ok, -offset, 0.0))  # the edge lies at uv + offset * normal
+            ws.append(ok.astype(np.float64))
+        if not rs:
+            return np.zeros(0), np.zeros(0)
+        return np.concatenate(rs), np.concatenate(ws)
+
+    def jacobian(self, T: F64, obs: list[Observation]) -> F64:
+        """The Jacobian (N, 6) of :meth:`residuals` w.r.t. a small turn (rotation vector, about
+        the model centre) and move (metres) in the world frame."""
+        centre = T[:3, :3] @ self.centre_obj + T[:3, 3]
+        Js = []
+        for f, pts_obj, normals, cam, _s, _runs in obs:
             cam_T_world = invert_T(f.world_T_cam)
-            pw = pts_obj @ T[:3, :3].T + T[:3, 3]
-            pc = pw @ cam_T_world[:3, :3].T + cam_T_world[:3, 3]
-            uv = np.asarray(cam.project(pc), dtype=np.float64)
-            offset, ok = match_edges(maps, uv, normals, radius)
-            r = np.where(ok, -offset, 0.0)  # the edge lies at uv + offset * normal
+            pc = self._points_cam(T, f, pts_obj)
             # d uv / d p_cam by central differences through the camera model (3 projections each way)
             eps = 1e-6 * np.maximum(np.linalg.norm(pc, axis=1), 1e-3)
             duv_dpc = np.empty((len(pc), 2, 3))
@@ -129,18 +156,19 @@ class Problem:
                     2 * eps[:, None]
                 )
             g = np.einsum("ni,nij->nj", normals, duv_dpc) @ cam_T_world[:3, :3]  # d r / d p_world (N, 3)
-            q = pw - centre
-            J = np.concatenate([np.cross(q, g), g], axis=1)  # d(w x q)/dw . g = q x g
-            rs.append(r)
-            ws.append(ok.astype(np.float64))
-            Js.append(J)
-        if not rs:
-            return np.zeros(0), np.zeros(0), np.zeros((0, 6))
-        return np.concatenate(rs), np.concatenate(ws), np.concatenate(Js)
+            q = pts_obj @ T[:3, :3].T + T[:3, 3] - centre
+            Js.append(np.concatenate([np.cross(q, g), g], axis=1))  # d(w x q)/dw . g = q x g
+        return np.concatenate(Js) if Js else np.zeros((0, 6))
+
+    @staticmethod
+    def _points_cam(T: F64, f: Frame, pts_obj: F64) -> F64:
+        cam_T_obj = invert_T(f.world_T_cam) @ T
+        return pts_obj @ cam_T_obj[:3, :3].T + cam_T_obj[:3, 3]
 
     def scores(self, T: F64) -> list[float]:
-        """Mean outline-to-edge distance per frame, full-resolution pixels (truncated)."""
-        obs = {id(f): (f, p, n, c, s) for f, p, n, c, s in self.observations(T, 1.0)}
+        """Mean outline-to-edge distance per frame, full-resolution pixels (truncated); with
+        ``options.regions`` the colour contour stands for the edge where it decides."""
+        obs = {id(item[0]): item for item in self.observations(T, 1.0)}
         out = []
         for f in self.frames:
             item = obs.get(id(f))
@@ -148,7 +176,7 @@ class Problem:
                 out.append(math.nan)
                 continue
             s = item[4]
-            r, w, _ = self.residuals(T, [item], SCORE_TRUNCATE_PX * s)
+            r, w = self.residuals(T, [item], SCORE_TRUNCATE_PX * s, self.options.regions)
             d = np.where(w > 0, np.abs(r), SCORE_TRUNCATE_PX * s)
             out.append(float(np.minimum(d, SCORE_TRUNCATE_PX * s).mean() / s))
         return out

@@ -33,7 +33,7 @@ def _grid_best(problem: Problem, T: F64, obs: list[Observation], kind: str, grid
     centre = T[:3, :3] @ problem.centre_obj + T[:3, 3]
     poses = [apply_step(np.r_[x, 0, 0, 0] if kind == "turn" else np.r_[0, 0, 0, x], T, centre) for x in grid]
     cost = np.zeros(len(grid))
-    for f, pts_obj, normals, cam, s in obs:
+    for f, pts_obj, normals, cam, s, _runs in obs:
         dt = chamfer_map(problem, f, s, cam)
         bins = np.rint(np.mod(np.arctan2(normals[:, 1], normals[:, 0]), np.pi) / np.pi * N_BINS).astype(int) % N_BINS
         cam_T_world = invert_T(f.world_T_cam)
