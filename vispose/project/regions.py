@@ -29,6 +29,10 @@ from vispose.typing import F32, F64, Mask
 BINS = 16
 #: Pixels sampled inside and outside the outline along each line for the histograms and the fit.
 LINE_PX = 8
+#: The colour models leave out this many pixels either side of the predicted contour.
+HIST_GAP_PX = 2
+#: Colour contours are looked for within this many pixels (the edge match reaches further).
+REGION_MAX_PX = 4.0
 #: Width (pixels) of the smoothed step that models the blurred contour.
 STEP_SIGMA_PX = 0.8
 #: A line is used only where its samples tell the object from the background by this much: the
@@ -76,8 +80,10 @@ def colour_posterior(image: F32, origin: tuple[float, float], uv: F64, normals: 
     normals, as far as ``runs`` allow (:func:`mask_runs`). None with too few samples."""
     col, on_image = _line_samples(image, origin, uv, normals, LINE_PX)
     t = np.arange(-LINE_PX, LINE_PX + 1)[None, :]
-    fg = (t < 0) & (-t <= runs[:, 0:1]) & on_image
-    bg = (t > 0) & (t <= runs[:, 1:2]) & on_image
+    # not the pixels next to the predicted contour: they are mixed, or on the wrong side while
+    # the pose is off, and would teach the model that whatever lies there is what it predicts
+    fg = (t <= -HIST_GAP_PX) & (-t <= runs[:, 0:1]) & on_image
+    bg = (t >= HIST_GAP_PX) & (t <= runs[:, 1:2]) & on_image
     b = _bins(col)
     hist_f = np.bincount(b[fg], minlength=BINS**3).astype(np.float64)
     hist_b = np.bincount(b[bg], minlength=BINS**3).astype(np.float64)
@@ -148,4 +154,4 @@ def _smooth(hist: F64) -> F64:
     return out.reshape(-1) + 1e-6
 
 
-__all__ = ["BINS", "LINE_PX", "MIN_CONTRAST", "colour_posterior", "mask_runs", "match_regions"]
+__all__ = ["BINS", "LINE_PX", "MIN_CONTRAST", "REGION_MAX_PX", "colour_posterior", "mask_runs", "match_regions"]

@@ -65,7 +65,7 @@ def descend(problem: Problem, T0: F64) -> F64:
             J = problem.jacobian(T, obs)
             cost = robust_cost(r, w, radius)
             damping = 1e-3
-            for _inner in range(6):  # Levenberg-Marquardt on this outline, re-matched each step
+            for _inner in range(4):  # Levenberg-Marquardt on this outline, re-matched each step
                 wh = w * huber(r, 1.0)
                 if wh.sum() < 12:
                     break

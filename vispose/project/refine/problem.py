@@ -13,7 +13,7 @@ import numpy as np
 
 from vispose.project.outline import EdgeMaps, edge_maps, match_edges, outline
 from vispose.project.refine.options import SCORE_TRUNCATE_PX, RefineOptions
-from vispose.project.regions import colour_posterior, match_regions
+from vispose.project.regions import REGION_MAX_PX, colour_posterior, match_regions
 from vispose.transforms import invert_T, rotvec_to_matrix
 from vispose.typing import F32, F64, U8
 
@@ -126,7 +126,7 @@ class Problem:
                         runs,
                         colour_posterior(image, maps.origin, uv, normals, runs),
                     )
-                offset, ok = match_regions(image, maps.origin, uv, normals, runs, radius, cached[1])
+                offset, ok = match_regions(image, maps.origin, uv, normals, runs, min(radius, REGION_MAX_PX), cached[1])
                 rest = ~ok
                 if rest.any():
                     offset[rest], ok[rest] = match_edges(maps, uv[rest], normals[rest], radius)
