@@ -16,7 +16,7 @@ An indeterminate system does not abort: the offending variable is reported and r
 from __future__ import annotations
 
 import itertools
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -192,30 +192,134 @@ def _build(
     return graph, values, np.asarray(factor_obs, dtype=np.int64)
 
 
+#: Information (1 / sigma^2, SI units) of the temporary damping on loosely held directions.
+_DAMPING = 1e6
+
+
+def _damping_factor(dims: Sequence[tuple[int, Sequence[int]]], beta: F64) -> Any:
+    """Linear factors ``sqrt(d) * delta_key[dims] = beta[rows]`` over the damped directions."""
+    import gtsam
+
+    graph, row = gtsam.GaussianFactorGraph(), 0
+    for key, ds in dims:
+        A = np.zeros((len(ds), 6))
+        A[np.arange(len(ds)), list(ds)] = np.sqrt(_DAMPING)
+        b = np.asarray(beta[row : row + len(ds)], dtype=np.float64)
+        graph.push_back(gtsam.JacobianFactor(key, A, b, gtsam.noiseModel.Unit.Create(len(ds))))
+        row += len(ds)
+    return graph
+
+
+class NewtonStep:
+    """The Gauss-Newton step of a linearized graph, solved by multifrontal Cholesky in one fixed
+    COLAMD ordering.
+
+    A direction the graph holds only loosely (a tag prior of 1 rad that alone fixes the map's
+    rotation about the vertical, as in TagSLAM's test_20) leaves the information matrix ``H`` so
+    badly conditioned that GTSAM's Cholesky refuses it as indeterminate, although it is positive
+    definite. Then those ``damped`` directions (``(key, tangent dims)``) get a temporary damping
+    ``d``: ``M = H + U U^T`` is well conditioned, and the exact step follows by the
+    Sherman-Morrison-Woodbury identity ``H^-1 g = M^-1 g + W (I - U^T W)^-1 U^T M^-1 g`` with
+    ``W = M^-1 U``, one extra solve per damped direction. ``covariance_correction`` gives the
+    matching low-rank term of ``H^-1 = M^-1 + W (I - U^T W)^-1 W^T``.
+    """
+
+    def __init__(self, graph: Any, damped: Sequence[tuple[int, Sequence[int]]] = ()) -> None:
+        import gtsam
+
+        self.ordering = gtsam.Ordering.Colamd(gtsam.VariableIndex(graph))
+        self.damped = [(k, list(d)) for k, d in damped if len(d)]
+        self.active = False  # damping in use (switched on by the first indeterminate system)
+        self.W: list[Any] = []
+        self.C: F64 = np.zeros((0, 0))
+
+    def solve(self, lin: Any) -> Any:
+        if not self.active:
+            try:
+                return lin.optimize(self.ordering)
+            except RuntimeError as exc:
+                if not self.damped or indeterminate(exc) is None:
+                    raise
+                self.active = True
+        return self._woodbury(lin)
+
+    def _solve_with(self, lin: Any, beta: F64) -> Any:
+        import gtsam
+
+        g = gtsam.GaussianFactorGraph()
+        g.push_back(lin)
+        g.push_back(_damping_factor(self.damped, beta))
+        return g.optimize(self.ordering)
+
+    def _rows(self, v: Any) -> F64:
+        return np.concatenate([np.asarray(v.at(k))[d] for k, d in self.damped])
+
+    def _woodbury(self, lin: Any) -> Any:
+        k = sum(len(d) for _, d in self.damped)
+        s0 = self._solve_with(lin, np.zeros(k))
+        self.W = [self._solve_with(lin, np.eye(k)[j]).subtract(s0) for j in range(k)]
+        UtW = np.sqrt(_DAMPING) * np.stack([self._rows(w) for w in self.W], axis=1)
+        self.C = np.linalg.inv(np.eye(k) - UtW)
+        c = self.C @ (np.sqrt(_DAMPING) * self._rows(s0))
+        step = s0
+        for j in range(k):
+            step = step.add(self.W[j].scale(float(c[j])))
+        return step
+
+    def covariance_correction(self, key: int) -> F64 | None:
+        """The low-rank term to add to ``key``'s marginal covariance from the damped graph."""
+        if not self.active or not self.W:
+            return None
+        Wk = np.stack([np.asarray(w.at(key)) for w in self.W], axis=1)
+        return np.asarray(Wk @ self.C @ Wk.T)
+
+    def damping_graph(self, values: Any) -> Any:
+        """The damping as nonlinear priors at ``values`` (for ``gtsam.Marginals`` of ``M``)."""
+        import gtsam
+
+        out = gtsam.NonlinearFactorGraph()
+        for key, d in self.damped:
+            prec = np.full(6, 1e-12)
+            prec[d] = _DAMPING
+            out.add(gtsam.PriorFactorPose3(key, values.atPose3(key), gtsam.noiseModel.Diagonal.Precisions(prec)))
+        return out
+
+
 def optimize(
-    graph: Any, values: Any, max_iterations: int = 100, relative_tol: float = 1e-7, gn_iterations: int = 25
+    graph: Any,
+    values: Any,
+    max_iterations: int = 100,
+    relative_tol: float = 1e-7,
+    gn_iterations: int = 25,
+    step: NewtonStep | None = None,
 ) -> tuple[Any, int]:
-    """Gauss-Newton from the (good) initial values, Levenberg-Marquardt where it fails.
+    r"""Gauss-Newton from the (good) initial values, Levenberg-Marquardt where it fails.
 
     The rigid corner ties make the problem stiff: LM's first trial steps raise the error, so it
     keeps a large damping and crawls (100 iterations on 3,000 frames), while Gauss-Newton
     converges in 3-5. A Gauss-Newton result worse than the start (or not finite) is discarded.
-    ``gn_iterations=0``: Levenberg-Marquardt only (the solver before this change).
+    ``gn_iterations=0``: Levenberg-Marquardt only (the solver before this change). The
+    Gauss-Newton loop is ours (:class:`NewtonStep`, one COLAMD ordering for all iterations):
+    GTSAM's ``GaussNewtonOptimizer.iterate`` took 30 s a step on test_20's rig graph where
+    linearize + eliminate take 2 s (its Python ``CustomFactor``\ s are called from its threads).
     """
     import gtsam
 
     start = graph.error(values)
-    gn_params = gtsam.GaussNewtonParams()
-    gn = gtsam.GaussNewtonOptimizer(graph, values, gn_params)
+    if gn_iterations > 0 and step is None:
+        step = NewtonStep(graph)
     best, best_err, prev = values, start, start
+    current = values
     try:
         for it in range(1, gn_iterations + 1):
-            gn.iterate()  # the first step may overshoot; GTSAM's optimize() would stop there
-            err = gn.error()
+            assert step is not None
+            delta = step.solve(graph.linearize(current))
+            current = current.retract(delta)  # the first step may overshoot; keep going
+            err = graph.error(current)
             if not np.isfinite(err):
                 break
             if err < best_err:
-                best, best_err = gtsam.Values(gn.values()), err  # a copy: values() is the optimizer's own
+                best, best_err = current, err
             if it >= 2 and abs(prev - err) <= relative_tol * max(prev, 1e-12):
                 return best, it
             prev = err

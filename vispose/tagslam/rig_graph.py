@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vispose.camera import CameraModel
-from vispose.tagslam.graph import _pose3, _prior_noise, _projection_factory, optimize
+from vispose.tagslam.graph import NewtonStep, _pose3, _prior_noise, _projection_factory, optimize
 from vispose.tagslam.graph_cov import indeterminate
 from vispose.tagslam.observations import Observations
 from vispose.tagslam.tag_model import tag_corners_tag
@@ -36,6 +36,9 @@ from vispose.typing import F64
 
 #: prior sigmas at or below this (m, rad) make an extrinsic a constant
 FIXED_SIGMA = 1e-5
+#: prior sigmas above this (m, rad) hold a direction loosely: damped when the system is ill-conditioned
+LOOSE_SIGMA = 1e-3
+_MAX_DAMPED = 12
 _NCAM = 16
 
 
@@ -45,6 +48,7 @@ class RigOptions:
     huber_k: float | None = None  # None: plain least squares (TagSLAM's choice)
     drop_rms_px: float | None = None  # reject observations above this RMS and solve again
     corner_sigma_m: float = 1e-5
+    pin_ratio: float = 1e-2  # the corners' tag-frame positions pinned at corner_sigma_m * pin_ratio
     tie_sigma: float = 1e-4  # rig/camera tie (m, rad): tighter makes GTSAM call the system indeterminate
     max_iterations: int = 100
     relative_tol: float = 1e-7
@@ -174,7 +178,7 @@ def _add_tags(graph: Any, values: Any, prob: RigProblem, st: RigState, opt: RigO
 
     B, _, L, P, W, _, _ = _keys()
     rigid = gtsam.noiseModel.Isotropic.Sigma(3, opt.corner_sigma_m)
-    pinned = gtsam.noiseModel.Isotropic.Sigma(3, opt.corner_sigma_m * 1e-2)
+    pinned = gtsam.noiseModel.Isotropic.Sigma(3, opt.corner_sigma_m * opt.pin_ratio)
     sizes = {int(t): float(s) for o in prob.obs for t, s in zip(o.tag, o.size)}
     bodies_used: set[int] = set()
     for t in sorted(live):
@@ -287,12 +291,37 @@ def rig_residuals(prob: RigProblem, st: RigState) -> list[F64]:
     return out
 
 
+def _loose_dims(prob: RigProblem, values: Any) -> list[tuple[int, list[int]]]:
+    """The tangent directions (rotation 0-2, translation 3-5) of tag and body poses that only a
+    loose prior holds (sigma above :data:`LOOSE_SIGMA`): where they leave the information matrix
+    too ill-conditioned for Cholesky, :class:`~vispose.tagslam.graph.NewtonStep` damps them and
+    corrects the step exactly. At most ``_MAX_DAMPED`` (one extra solve each), else none."""
+    B, _, _, P, _, _, _ = _keys()
+
+    def dims(pr: PosePrior) -> list[int]:
+        rot = [0, 1, 2] if float(np.max(pr.rotation_noise)) > LOOSE_SIGMA else []
+        return rot + ([3, 4, 5] if float(np.max(pr.position_noise)) > LOOSE_SIGMA else [])
+
+    out = []
+    for t, (k, pr) in sorted(prob.tag_body.items()):
+        if values.exists(P(t)) and values.exists(B(k)) and dims(pr):
+            out.append((int(P(t)), dims(pr)))
+    for t, pr in sorted(prob.tag_prior.items()):
+        if values.exists(P(t)) and dims(pr):
+            out.append((int(P(t)), dims(pr)))
+    for k, pr in sorted(prob.body_prior.items()):
+        if values.exists(B(k)) and dims(pr):
+            out.append((int(B(k)), dims(pr)))
+    return out if sum(len(d) for _, d in out) <= _MAX_DAMPED else []
+
+
 def _solve_once(prob: RigProblem, st: RigState, use: list[NDArray[np.bool_]], opt: RigOptions, removed: list[str]):
     for _ in range(50):
         graph, values, meta = build_rig_graph(prob, st, use, opt)
+        step = NewtonStep(graph, _loose_dims(prob, values))
         try:
-            result, iters = optimize(graph, values, opt.max_iterations, opt.relative_tol, opt.gn_iterations)
-            return graph, result, meta, iters
+            result, iters = optimize(graph, values, opt.max_iterations, opt.relative_tol, opt.gn_iterations, step)
+            return graph, result, meta, iters, step
         except RuntimeError as exc:
             found = indeterminate(exc)
             if found is None:
@@ -311,7 +340,7 @@ def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = Non
     removed: list[str] = []
     iters_total = 0
     for rnd in range(2):
-        graph, result, meta, iters = _solve_once(prob, st, use, opt, removed)
+        graph, result, meta, iters, step = _solve_once(prob, st, use, opt, removed)
         iters_total += iters
         st = _read_state(result, st, prob)
         res = rig_residuals(prob, st)
@@ -328,7 +357,7 @@ def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = Non
     if opt.covariances:
         from vispose.tagslam.rig_cov import rig_covariances
 
-        rig_covariances(out, graph, result, prob)
+        rig_covariances(out, graph, result, prob, step)
     return out
 
 

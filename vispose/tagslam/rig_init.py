@@ -15,7 +15,7 @@ import numpy as np
 
 from vispose.tagslam.init import InitOptions, initialize
 from vispose.tagslam.rig_graph import RigProblem, RigState, initial_bodies
-from vispose.transforms import invert_T, make_T
+from vispose.transforms import invert_T, make_T, rotation_angle
 from vispose.typing import F64
 
 
@@ -36,12 +36,14 @@ def _with_boards(prob: RigProblem, map_T_tag: dict[int, F64]) -> dict[int, F64]:
 
 
 def _init_cameras(
-    prob: RigProblem, map_T_tag: dict[int, F64], opt: InitOptions
-) -> tuple[dict[int, F64], dict[int, dict[int, F64]], dict[int, dict[int, int]]]:
-    """Per-camera initialisation, twice (an early camera then uses tags a later one mapped)."""
-    order = sorted(prob.fixed) + sorted(prob.free)
+    prob: RigProblem, map_T_tag: dict[int, F64], opt: InitOptions, cameras: list[int] | None = None
+) -> tuple[dict[int, F64], dict[int, dict[int, F64]], dict[int, dict[int, int]], dict[int, set[int]]]:
+    """Per-camera initialisation, twice (an early camera then uses tags a later one mapped);
+    returns the map, per camera its frames' poses, their tag counts and its reliable frames."""
+    order = [c for c in sorted(prob.fixed) + sorted(prob.free) if cameras is None or c in cameras]
     cam_poses: dict[int, dict[int, F64]] = {}
     n_tags: dict[int, dict[int, int]] = {}
+    reliable: dict[int, set[int]] = {}
     for _ in range(2):
         before = len(map_T_tag)
         for c in order:
@@ -52,9 +54,10 @@ def _init_cameras(
             map_T_tag = _with_boards(prob, {**res.world_T_tag, **map_T_tag})
             cam_poses[c] = res.world_T_cam
             n_tags[c] = {f: fi.n_tags for f, fi in res.frames.items()}
+            reliable[c] = {f for f, fi in res.frames.items() if not fi.ambiguous or fi.resolved_by_time}
         if len(map_T_tag) == before:
             break
-    return map_T_tag, cam_poses, n_tags
+    return map_T_tag, cam_poses, n_tags, reliable
 
 
 def _rig_poses(
@@ -81,10 +84,110 @@ def _rig_poses(
     return map_T_rig, rig_T_cam
 
 
+def _robust_mean_T(Ts: F64, iterations: int = 20) -> F64:
+    """A pose mean that outliers (a flipped IPPE frame, a bad detection) cannot drag: the geometric
+    median of the rotation matrices (Weiszfeld, projected onto SO(3)) and of the translations,
+    then the plain mean of the poses within 3 robust deviations of it."""
+    R, t = Ts[:, :3, :3].reshape(-1, 9), Ts[:, :3, 3]
+    m_R, m_t = np.median(R, axis=0), np.median(t, axis=0)
+    for _ in range(iterations):
+        m_R = _weiszfeld_step(R, m_R)
+        m_t = _weiszfeld_step(t, m_t)
+    center = make_T(_project_so3(m_R.reshape(3, 3)), m_t)
+    ang = rotation_angle(Ts[:, :3, :3], center[None, :3, :3])
+    dist = np.linalg.norm(t - m_t, axis=1)
+    keep = (ang <= max(3.0 * 1.4826 * float(np.median(ang)), 1e-3)) & (
+        dist <= max(3.0 * 1.4826 * float(np.median(dist)), 1e-3)
+    )
+    if not np.any(keep):
+        return center
+    return make_T(_project_so3(R[keep].mean(axis=0).reshape(3, 3)), t[keep].mean(axis=0))
+
+
+def _weiszfeld_step(x: F64, m: F64) -> F64:
+    w = 1.0 / np.maximum(np.linalg.norm(x - m, axis=1), 1e-9)
+    return np.asarray((w[:, None] * x).sum(axis=0) / w.sum())
+
+
+def _project_so3(M: F64) -> F64:
+    u, _, vt = np.linalg.svd(M)
+    return np.asarray(u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt)
+
+
+def _local_rig(
+    rig_T_cam: dict[int, F64],
+    cam_poses: dict[int, dict[int, F64]],
+    n_tags: dict[int, dict[int, int]],
+    reliable: dict[int, set[int]],
+) -> dict[int, F64]:
+    """``X_T_rig`` per stamp from the given cameras' poses in some frame X (reliable frames with
+    most tags first; a constant or prior extrinsic takes the camera to the rig)."""
+    out: dict[int, F64] = {}
+    best: dict[int, tuple[bool, int]] = {}
+    for c in sorted(cam_poses):
+        if c not in rig_T_cam:
+            continue
+        for s, T in cam_poses[c].items():
+            rank = (s in reliable.get(c, set()), n_tags[c][s])
+            if rank > best.get(s, (False, 0)):
+                out[s], best[s] = T @ invert_T(rig_T_cam[c]), rank
+    return out
+
+
+def _join_components(
+    prob: RigProblem,
+    map_T_tag: dict[int, F64],
+    cam_poses: dict[int, dict[int, F64]],
+    n_tags: dict[int, dict[int, int]],
+    reliable: dict[int, set[int]],
+    opt: InitOptions,
+) -> dict[int, F64]:
+    """Tags no chain of shared tags connects to the map (e.g. cameras of a rig that never see a tag
+    with a known pose, nor a tag another camera sees) are mapped in a frame of their own, anchored
+    on their most-seen tag, and that frame is put into the map through the rig: at every stamp
+    posed in both, the cameras' known extrinsics give ``map_T_rig`` and ``local_T_rig``, and the
+    robust mean of ``map_T_rig @ local_T_rig^-1`` over those stamps places the whole local map
+    (camera poses included). Repeated while a component joins; updates the dicts in place."""
+    rig_T_cam = dict(prob.fixed)
+    rig_T_cam.update({c: prior[0] for c, prior in prob.free.items() if prior is not None})
+    tried: set[int] = set()
+    while True:
+        seen = np.concatenate([o.tag for o in prob.obs]) if prob.obs else np.zeros(0, dtype=np.int64)
+        left = seen[~np.isin(seen, np.fromiter(map_T_tag, dtype=np.int64)) & ~np.isin(seen, list(tried))]
+        if left.size == 0:
+            return map_T_tag
+        ids, counts = np.unique(left, return_counts=True)
+        anchor = int(ids[np.argmax(counts)])
+        tried.add(anchor)
+        cams = [c for c, o in enumerate(prob.obs) if np.isin(o.tag, left).any()]
+        local = _with_boards(prob, {anchor: np.eye(4)})
+        local_tags, local_poses, local_n, local_rel = _init_cameras(prob, local, opt, cams)
+        local_tags = {t: T for t, T in local_tags.items() if t not in map_T_tag}
+        map_rig = _local_rig(rig_T_cam, cam_poses, n_tags, reliable)
+        loc_rig = _local_rig(rig_T_cam, local_poses, local_n, local_rel)
+        both = sorted(set(map_rig) & set(loc_rig))
+        if not both or len(local_tags) == 0:
+            continue
+        pairs = np.stack([map_rig[s] @ invert_T(loc_rig[s]) for s in both])
+        map_T_local = _robust_mean_T(pairs)
+        for t, T in local_tags.items():
+            map_T_tag[t] = map_T_local @ T
+        tried.update(local_tags)
+        for c, poses in local_poses.items():
+            mine = cam_poses.setdefault(c, {})
+            for s, T in poses.items():
+                if s not in mine:
+                    mine[s] = map_T_local @ T
+                    n_tags.setdefault(c, {})[s] = local_n[c][s]
+                    if s in local_rel[c]:
+                        reliable.setdefault(c, set()).add(s)
+
+
 def initial_state(prob: RigProblem, known: dict[int, F64], options: InitOptions | None = None) -> RigState:
     """Initial ``map_T_rig`` per stamp, ``map_T_tag``, ``map_T_body`` and every ``rig_T_cam``."""
     opt = options or InitOptions()
-    map_T_tag, cam_poses, n_tags = _init_cameras(prob, _with_boards(prob, dict(known)), opt)
+    map_T_tag, cam_poses, n_tags, reliable = _init_cameras(prob, _with_boards(prob, dict(known)), opt)
+    map_T_tag = _with_boards(prob, _join_components(prob, map_T_tag, cam_poses, n_tags, reliable, opt))
     map_T_rig, rig_T_cam = _rig_poses(prob, cam_poses, n_tags)
     return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam)
 
