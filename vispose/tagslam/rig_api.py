@@ -82,6 +82,11 @@ class BagRunResult:
             lines.append("tags not connected to the map: " + ", ".join(map(str, unmapped[:20])))
         if self.config.ignored:
             lines.append("ignored settings: " + ", ".join(self.config.ignored))
+        if res.damped:
+            lines.append(
+                "held only by a loose prior (too ill-conditioned for Cholesky; damped, step corrected exactly): "
+                + ", ".join(res.damped)
+            )
         if res.unconstrained:
             lines.append("unconstrained (removed): " + ", ".join(res.unconstrained[:10]))
         return "\n".join(lines)

@@ -88,6 +88,7 @@ class RigResult:
     unconstrained: list[str] = field(default_factory=list)
     iterations: int = 0
     final_error: float = 0.0
+    damped: list[str] = field(default_factory=list)  # loose prior directions the solver damped (and corrected)
 
 
 def _keys() -> Any:
@@ -315,6 +316,15 @@ def _loose_dims(prob: RigProblem, values: Any) -> list[tuple[int, list[int]]]:
     return out if sum(len(d) for _, d in out) <= _MAX_DAMPED else []
 
 
+def _describe(key: int, dims: list[int]) -> str:
+    import gtsam
+
+    sym = gtsam.Symbol(key)
+    what = {"p": "tag", "b": "body"}.get(chr(sym.chr()), chr(sym.chr()))
+    parts = [n for n, ds in (("rotation", {0, 1, 2}), ("position", {3, 4, 5})) if ds & set(dims)]
+    return f"{what} {sym.index()} {' and '.join(parts)}"
+
+
 def _solve_once(prob: RigProblem, st: RigState, use: list[NDArray[np.bool_]], opt: RigOptions, removed: list[str]):
     for _ in range(50):
         graph, values, meta = build_rig_graph(prob, st, use, opt)
@@ -354,6 +364,8 @@ def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = Non
     out = RigResult(st, [u & np.all(np.isfinite(r), axis=1) for u, r in zip(use, res)], res)
     out.unconstrained, out.iterations, out.final_error = removed, iters_total, float(graph.error(result))
     out.factor_errors = _factor_errors(graph, result, meta)
+    if step.active:
+        out.damped = [_describe(k, d) for k, d in step.damped]
     if opt.covariances:
         from vispose.tagslam.rig_cov import rig_covariances
 
