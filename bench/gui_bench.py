@@ -10,6 +10,12 @@ A real annotator window (Xvfb when no DISPLAY is set) of 1280x1071 over a synthe
   ratio that load on the machine does not move (1 = editing costs nothing over idle);
 * ``switch_ms`` / ``switch_cold_ms``: time from stepping to the next frame until it is on screen
   at full resolution with the models, when the frame was prefetched / not yet decoded;
+* ``scrub_step_p95_ms`` (and ``_median_ms``, ``_max_ms``): the timeline dragged back and forth
+  across the whole sequence twice, one frame per step as the slider reports it, each step taken
+  as soon as the last frame is on screen (a drag as fast as the viewer follows): time from the
+  slider's change (``goto`` through the app's call, as the slider does) until that frame is on
+  screen with its models (at the resolution the viewport shows first); the 95th percentile
+  over all steps;
 * ``play_fps`` and ``play_interval_p95_ms``: frames shown per second while playing at 10 fps
   (from the intervals between shown frames: counting frames in a fixed window would lose up
   to one at its ends) and the 95th percentile of those intervals; ``play_skipped``: frames the
@@ -17,7 +23,8 @@ A real annotator window (Xvfb when no DISPLAY is set) of 1280x1071 over a synthe
 * ``baseline_fps``: the naive loop (upload the full frame and render the models at full
   resolution every frame), measured in the same run; ``idle_speedup`` = idle_fps / baseline_fps.
 
-Targets (the issue): idle >= 30 fps, switch <= 100 ms, smooth 10 fps playback.
+Targets (issue 19): dragging >= 30 fps, a warm frame step <= 50 ms and a cold one <= 150 ms,
+p95 frame step while scrubbing <= 100 ms, playback at 10 fps with no skipped frame.
 
 Usage: ``python3 bench/gui_bench.py [--frames 12] [--play-seconds 3]``
 """
@@ -162,6 +169,26 @@ def main(argv: list[str] | None = None) -> int:
                     while not shown(i) and time.perf_counter() - t0 < 10.0:
                         app.render_frame()
                     cold.append(time.perf_counter() - t0)
+                # scrubbing: the timeline dragged back and forth, one frame per step
+                app.goto(0)
+                session.prefetcher.wait_for(0)
+                for _ in range(3):
+                    app.render_frame()
+
+                def on_screen(i: int) -> bool:
+                    key = app.scene.composite.key
+                    return key is not None and key[1][0] == i
+
+                n = args.frames
+                sweep = list(range(1, n)) + list(range(n - 2, -1, -1))
+                scrub = []
+                for i in sweep * 2:
+                    t0 = time.perf_counter()
+                    app.call("goto", i)
+                    app.render_frame()
+                    while not on_screen(i) and time.perf_counter() - t0 < 10.0:
+                        app.render_frame()
+                    scrub.append(time.perf_counter() - t0)
                 # playback at 10 fps
                 app.goto(0)
                 app.state.playback.fps = 10.0
@@ -217,6 +244,10 @@ def main(argv: list[str] | None = None) -> int:
                     "switch_ms": round(1000 * float(np.median(warm)), 1),
                     "switch_max_ms": round(1000 * float(np.max(warm)), 1),
                     "switch_cold_ms": round(1000 * float(np.median(cold)), 1) if cold else None,
+                    "scrub_steps": len(scrub),
+                    "scrub_step_median_ms": round(1000 * float(np.median(scrub)), 1),
+                    "scrub_step_p95_ms": round(1000 * float(np.percentile(scrub, 95)), 1),
+                    "scrub_step_max_ms": round(1000 * float(np.max(scrub)), 1),
                     "play_fps": round(play_fps, 2),
                     "play_frames_shown": len(shown),
                     "play_skipped": skipped,
@@ -224,7 +255,12 @@ def main(argv: list[str] | None = None) -> int:
                     "baseline_fps": round(_fps(base), 2),
                     "idle_speedup": round(_fps(idle) / max(_fps(base), 1e-9), 1),
                     "targets_met": bool(
-                        _fps(idle) >= 30 and np.median(warm) <= 0.100 and play_fps >= 9.5 and skipped == 0
+                        _fps(edit) >= 30
+                        and np.median(warm) <= 0.050
+                        and (np.median(cold) <= 0.150 if cold else True)
+                        and np.percentile(scrub, 95) <= 0.100
+                        and play_fps >= 9.5
+                        and skipped == 0
                     ),
                     "cpus": os.cpu_count(),
                     "load_avg_1m": round(os.getloadavg()[0], 2),  # other work sharing the CPUs

@@ -166,6 +166,10 @@ class Scene:
         self.focus = Layer(ctx)
         self.thumbs: dict[int, Layer] = {}
         self._bg = Layer(ctx)
+        #: Backgrounds of the small views (focus view, depth strip, thumbnails) by size, apart
+        #: from the composite's: sharing one texture reallocated it at every size change and
+        #: made the composite upload its frame again on every edit
+        self._small_bgs: OrderedDict[tuple[int, int], Layer] = OrderedDict()
         #: The composite's frame with every object but the moving one drawn over it, and the
         #: key it would have after the last full render (reused from the next render on).
         self._static = StaticCache(Layer(ctx))
@@ -440,9 +444,7 @@ class Scene:
         if layer.key == key:
             return False
         size = (camera.width, camera.height)
-        bg = self._bg.ensure(size, 3, fbo=False)
-        bg.write(np.ascontiguousarray(image).tobytes(), alignment=1)
-        self._bg.key = None  # the shared background texture now holds this small image
+        bg = self._small_bg(size, image)
         layer.ensure(size, 4)
         assert layer.fbo is not None
         self.renderer.set_camera(camera)
@@ -458,6 +460,21 @@ class Scene:
         layer.key = key
         self.renders += 1
         return True
+
+    def _small_bg(self, size: tuple[int, int], image: U8) -> moderngl.Texture:
+        """The background texture of a small view of ``size`` holding ``image`` (uploaded
+        unless it already holds that very array, as the focus view's while only models move)."""
+        layer = self._small_bgs.get(size)
+        if layer is None:
+            layer = self._small_bgs[size] = Layer(self.ctx)
+            while len(self._small_bgs) > 8:
+                self._small_bgs.popitem(last=False)[1].release()
+        self._small_bgs.move_to_end(size)
+        tex = layer.ensure(size, 3, fbo=False)
+        if layer.key is not image:  # the array itself is held as the key: its identity stays its own
+            tex.write(np.ascontiguousarray(image).tobytes(), alignment=1)
+            layer.key = image
+        return tex
 
     def thumb(self, index: int) -> Layer:
         layer = self.thumbs.get(index)
@@ -479,9 +496,11 @@ class Scene:
             self._static.layer,
             self._focus_static.layer,
             *self.thumbs.values(),
+            *self._small_bgs.values(),
         ):
             layer.release()
         self.thumbs.clear()
+        self._small_bgs.clear()
         self.renderer.release()
 
 

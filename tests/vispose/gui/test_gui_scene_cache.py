@@ -156,3 +156,50 @@ def test_focus_view_cache_draws_the_full_render(ctx: Any) -> None:
         assert taken >= 2
     finally:
         scene.release()
+
+
+def test_small_views_between_edits_leave_the_composite_right(ctx: Any) -> None:
+    """Each edit frame also draws the focus view and thumbnails (other sizes, other images):
+    the composite, which keeps its frame uploaded while dragging, still draws the full render
+    (a thumbnail of the composite's own size over another image included)."""
+    session = _Session(CAM_612)
+    image = _frame()
+    poses = {1: pose((-0.2, 0.0, 0.5), (0.3, 0.5, 0.0)), 2: pose((0.2, 0.0, 0.5))}
+    size = (CAM_612.width, CAM_612.height)
+    view = ViewTransform(size, (500.0, 420.0), *fit_zoom(size, (500.0, 420.0)))
+    scene = Scene(ctx, session)
+    try:
+        _composite(scene, view, _objects(scene, poses, "outline", 0.8), image, -1, None)
+        assert scene.composite.texture is not None
+        small = CAM_612.resized(*scene.composite.texture.size)
+        other = np.ascontiguousarray(np.roll(_frame(), 40, axis=1)[: small.height, : small.width])
+        for step, dx in enumerate((0.0, 0.005, 0.01, 0.015)):
+            moved = dict(poses)
+            moved[1] = poses[1].copy()
+            moved[1][0, 3] += dx
+            objs = _objects(scene, moved, "outline", 0.8)
+            got = _composite(scene, view, objs, image, step, 1)
+            if step == 0:
+                scene.draw_small(scene.focus, CAM_612, np.eye(4), objs, image, ("focus", step), 1)
+            scene.draw_small(scene.thumb(0), small, np.eye(4), objs, other, ("thumb", step))
+            fresh = Scene(ctx, session)
+            try:
+                assert got == _composite(fresh, view, _objects(fresh, moved, "outline", 0.8), image, step, None)
+            finally:
+                fresh.release()
+        # and the composite drawn in full after them (the selection cleared) is right too
+        got = _composite(scene, view, _objects(scene, moved, "outline", 0.8), image, 99, None)
+        fresh = Scene(ctx, session)
+        try:
+            assert got == _composite(fresh, view, _objects(fresh, moved, "outline", 0.8), image, 99, None)
+            # a thumbnail over another image of the same size shows that image, not the last one
+            third = np.ascontiguousarray(other[::-1])
+            objs = _objects(scene, moved, "outline", 0.8)
+            scene.draw_small(scene.thumb(0), small, np.eye(4), objs, third, ("thumb", "third"))
+            fresh.draw_small(fresh.thumb(0), small, np.eye(4), _objects(fresh, moved, "outline", 0.8), third, 0)
+            assert scene.thumb(0).texture is not None and fresh.thumb(0).texture is not None
+            assert bytes(scene.thumb(0).texture.read()) == bytes(fresh.thumb(0).texture.read())
+        finally:
+            fresh.release()
+    finally:
+        scene.release()
