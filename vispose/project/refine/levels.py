@@ -11,6 +11,9 @@ from vispose.project.refine.problem import Problem, apply_step, huber
 from vispose.project.refine.search import search
 from vispose.typing import F64
 
+#: Residuals (pixels of each level) up to this count quadratically, beyond it linearly.
+HUBER_PX = 1.0
+
 
 def solve(problem: Problem, T0: F64) -> tuple[F64, list[float]]:
     """The refined pose and its per-frame scores: the levels from the start and, when the
@@ -39,8 +42,9 @@ def robust_cost(r: F64, w: F64, radius: float) -> float:
     costing as much as one at ``radius``: losing a match is not free, so a step cannot win by
     moving the outline off the edges it cannot fit."""
     a = np.abs(r)
-    c = np.where(a <= 1.0, 0.5 * a * a, a - 0.5)
-    cap = radius - 0.5
+    k = HUBER_PX
+    c = np.where(a <= k, 0.5 * a * a / k, a - 0.5 * k)
+    cap = radius - 0.5 * k
     return float(np.where(w > 0, np.minimum(c, cap), cap).mean()) if len(r) else 0.0
 
 
@@ -66,7 +70,7 @@ def descend(problem: Problem, T0: F64) -> F64:
             cost = robust_cost(r, w, radius)
             damping = 1e-3
             for _inner in range(4):  # Levenberg-Marquardt on this outline, re-matched each step
-                wh = w * huber(r, 1.0)
+                wh = w * huber(r, HUBER_PX)
                 if wh.sum() < 12:
                     break
                 Jf = J[:, free]

@@ -10,7 +10,7 @@ import numpy as np
 
 from vispose.project.refine.options import CHAMFER_TRUNCATE_PX, N_BINS, SEARCH_GAIN
 from vispose.project.refine.problem import Frame, Observation, Problem, apply_step
-from vispose.transforms import invert_T
+from vispose.transforms import invert_T, rotvec_to_matrix
 from vispose.typing import F32, F64
 
 
@@ -31,16 +31,22 @@ def search(problem: Problem, T: F64, scale: float, span_m: float, span_rad: floa
 
 def _grid_best(problem: Problem, T: F64, obs: list[Observation], kind: str, grid: F64) -> F64:
     centre = T[:3, :3] @ problem.centre_obj + T[:3, 3]
-    poses = [apply_step(np.r_[x, 0, 0, 0] if kind == "turn" else np.r_[0, 0, 0, x], T, centre) for x in grid]
+    # the grid's poses at once (as apply_step, each a turn about the centre or a move)
+    if kind == "turn":
+        dR = rotvec_to_matrix(grid)
+        Rs = dR @ T[:3, :3]
+        ts = (dR @ (T[:3, 3] - centre)) + centre
+    else:
+        Rs = np.broadcast_to(T[:3, :3], (len(grid), 3, 3))
+        ts = T[:3, 3] + grid
     cost = np.zeros(len(grid))
     for f, pts_obj, normals, cam, s, _runs in obs:
         dt = chamfer_map(problem, f, s, cam)
         bins = np.rint(np.mod(np.arctan2(normals[:, 1], normals[:, 0]), np.pi) / np.pi * N_BINS).astype(int) % N_BINS
         cam_T_world = invert_T(f.world_T_cam)
-        Rs = np.stack([P[:3, :3] for P in poses])
-        ts = np.stack([P[:3, 3] for P in poses])
-        pw = np.einsum("gij,nj->gni", Rs, pts_obj) + ts[:, None, :]
-        pc = pw @ cam_T_world[:3, :3].T + cam_T_world[:3, 3]
+        M = cam_T_world[:3, :3] @ Rs  # each grid pose's cam_R_obj (G, 3, 3) and cam_t_obj (G, 3)
+        t = ts @ cam_T_world[:3, :3].T + cam_T_world[:3, 3]
+        pc = pts_obj @ M.transpose(0, 2, 1) + t[:, None, :]
         uv, ok = cam.project_valid(pc.reshape(-1, 3))
         uv = uv.reshape(len(grid), -1, 2) - np.asarray(f.maps[s].origin, dtype=np.float64)
         h, w = dt.shape[1:]
@@ -53,7 +59,8 @@ def _grid_best(problem: Problem, T: F64, obs: list[Observation], kind: str, grid
     i_zero = int(np.argmin(np.linalg.norm(grid, axis=1)))
     if cost[i_best] > SEARCH_GAIN * cost[i_zero]:  # not clearly better: keep the start
         return T
-    return poses[i_best]
+    x = grid[i_best]
+    return apply_step(np.r_[x, 0, 0, 0] if kind == "turn" else np.r_[0, 0, 0, x], T, centre)
 
 
 def chamfer_map(problem: Problem, f: Frame, s: float, cam: Any) -> F32:
