@@ -216,12 +216,15 @@ class NewtonStep:
 
     A direction the graph holds only loosely (a tag prior of 1 rad that alone fixes the map's
     rotation about the vertical, as in TagSLAM's test_20) leaves the information matrix ``H`` so
-    badly conditioned that GTSAM's Cholesky refuses it as indeterminate, although it is positive
-    definite. Then those ``damped`` directions (``(key, tangent dims)``) get a temporary damping
-    ``d``: ``M = H + U U^T`` is well conditioned, and the exact step follows by the
-    Sherman-Morrison-Woodbury identity ``H^-1 g = M^-1 g + W (I - U^T W)^-1 U^T M^-1 g`` with
-    ``W = M^-1 U``, one extra solve per damped direction. ``covariance_correction`` gives the
-    matching low-rank term of ``H^-1 = M^-1 + W (I - U^T W)^-1 W^T``.
+    badly conditioned that GTSAM's Cholesky refuses it as indeterminate (its equilibrated
+    condition check), although it is positive definite. Then those ``damped`` directions
+    (``(key, tangent dims)``, ``E`` selecting them) get an auxiliary variable ``z`` and the factor
+    ``sqrt(d) (E delta - z)``, eliminated last: eliminating ``delta`` first works on the well
+    conditioned ``M = H + d E^T E``, and marginalising ``z`` out removes the damping exactly
+    (``min_z`` of the factor is 0), so the step and the marginals are those of ``H`` itself.
+    Should even the small ``z`` block be refused, the step comes from ``M`` and the
+    Sherman-Morrison-Woodbury identity ``H^-1 g = M^-1 g + W (I - U^T W)^-1 U^T M^-1 g``
+    (``U = sqrt(d) E^T``, ``W = M^-1 U``: one extra solve per damped direction).
     """
 
     def __init__(self, graph: Any, damped: Sequence[tuple[int, Sequence[int]]] = ()) -> None:
@@ -230,8 +233,11 @@ class NewtonStep:
         self.ordering = gtsam.Ordering.Colamd(gtsam.VariableIndex(graph))
         self.damped = [(k, list(d)) for k, d in damped if len(d)]
         self.active = False  # damping in use (switched on by the first indeterminate system)
+        self.woodbury = False  # the auxiliary block was refused too: Woodbury solves
         self.W: list[Any] = []
         self.C: F64 = np.zeros((0, 0))
+        self._aux_keys = [int(gtsam.symbol("z", j)) for j in range(len(self.damped))]
+        self._aux_ordering: Any = None
 
     def solve(self, lin: Any) -> Any:
         if not self.active:
@@ -241,7 +247,68 @@ class NewtonStep:
                 if not self.damped or indeterminate(exc) is None:
                     raise
                 self.active = True
+        if not self.woodbury:
+            try:
+                return self._augmented(lin).optimize(self._aux_order())
+            except RuntimeError as exc:
+                if indeterminate(exc) is None:
+                    raise
+                self.woodbury = True
         return self._woodbury(lin)
+
+    def marginal_covariances(self, graph: Any, values: Any, keys: Sequence[int]) -> dict[int, F64]:
+        """Marginal covariances (tangent space) of ``keys`` at ``values``, through the same path
+        as the steps (plain ``gtsam.Marginals`` unless the damping is in use)."""
+        import gtsam
+
+        if not self.active:
+            marg = gtsam.Marginals(graph, values)
+            return {k: np.asarray(marg.marginalCovariance(k)) for k in keys}
+        lin = graph.linearize(values)
+        if not self.woodbury:
+            bt = self._augmented(lin).eliminateMultifrontal(self._aux_order())
+            return {k: np.asarray(bt.marginalCovariance(k)) for k in keys}
+        self._woodbury(lin)  # W at this linearization
+        g = gtsam.NonlinearFactorGraph(graph)
+        g.push_back(self.damping_graph(values))
+        marg = gtsam.Marginals(g, values)
+        out = {}
+        for k in keys:
+            Wk = np.stack([np.asarray(w.at(k)) for w in self.W], axis=1)
+            out[k] = np.asarray(marg.marginalCovariance(k)) + Wk @ self.C @ Wk.T
+        return out
+
+    # -- the auxiliary-variable form --------------------------------------------------------------
+
+    def _aux_order(self) -> Any:
+        import gtsam
+
+        if self._aux_ordering is None:
+            order = gtsam.Ordering()
+            for i in range(self.ordering.size()):
+                order.push_back(self.ordering.at(i))
+            for z in self._aux_keys:
+                order.push_back(z)
+            self._aux_ordering = order
+        return self._aux_ordering
+
+    def _augmented(self, lin: Any) -> Any:
+        import gtsam
+
+        g = gtsam.GaussianFactorGraph()
+        g.push_back(lin)
+        for (key, ds), z in zip(self.damped, self._aux_keys):
+            n = len(ds)
+            A = np.zeros((n, 6))
+            A[np.arange(n), ds] = np.sqrt(_DAMPING)
+            g.push_back(
+                gtsam.JacobianFactor(
+                    key, A, z, -np.sqrt(_DAMPING) * np.eye(n), np.zeros(n), gtsam.noiseModel.Unit.Create(n)
+                )
+            )
+        return g
+
+    # -- Woodbury ---------------------------------------------------------------------------------
 
     def _solve_with(self, lin: Any, beta: F64) -> Any:
         import gtsam
@@ -265,13 +332,6 @@ class NewtonStep:
         for j in range(k):
             step = step.add(self.W[j].scale(float(c[j])))
         return step
-
-    def covariance_correction(self, key: int) -> F64 | None:
-        """The low-rank term to add to ``key``'s marginal covariance from the damped graph."""
-        if not self.active or not self.W:
-            return None
-        Wk = np.stack([np.asarray(w.at(key)) for w in self.W], axis=1)
-        return np.asarray(Wk @ self.C @ Wk.T)
 
     def damping_graph(self, values: Any) -> Any:
         """The damping as nonlinear priors at ``values`` (for ``gtsam.Marginals`` of ``M``)."""

@@ -54,6 +54,14 @@ class BagRunResult:
         r = np.concatenate([res[u].ravel() for res, u in zip(self.result.residuals_px, self.result.used)])
         return float(np.sqrt(np.mean(r**2))) if r.size else math.nan
 
+    def camera_rms(self) -> dict[str, float]:
+        """Corner RMS (px) of the used observations per camera."""
+        out = {}
+        for cam, res, u in zip(self.cameras, self.result.residuals_px, self.result.used):
+            r = res[u]
+            out[cam.name] = float(np.sqrt(np.mean(r**2))) if r.size else math.nan
+        return out
+
     def summary(self) -> str:
         res, st = self.result, self.result.state
         n_stamps = len(self.stamps_ns)
@@ -64,7 +72,13 @@ class BagRunResult:
             f"stamps: {n_stamps}, with tags {len(seen)}, posed {len(st.map_T_rig)}",
             f"tags mapped: {len(st.map_T_tag)}, observations used {sum(int(u.sum()) for u in res.used)}"
             f" of {sum(len(o) for o in self.problem.obs)}",
-            f"corner RMS: {self.corner_rms():.3f} px; extrinsics estimated: {', '.join(est) or '-'}",
+            f"corner RMS: {self.corner_rms():.3f} px"
+            + (
+                " (" + ", ".join(f"{n} {v:.3f}" for n, v in self.camera_rms().items()) + ")"
+                if len(self.cameras) > 1
+                else ""
+            )
+            + f"; extrinsics estimated: {', '.join(est) or '-'}",
             "time: " + ", ".join(f"{k} {v:.1f} s" for k, v in self.timings.items()),
         ]
         if self.anchor is not None:

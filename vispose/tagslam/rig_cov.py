@@ -61,36 +61,28 @@ def _is_pose(key: int) -> bool:
 
 def rig_covariances(out: Any, graph: Any, result: Any, prob: Any, step: Any = None) -> None:
     """Fill ``out.tag_cov``, ``out.extrinsic_cov`` and ``out.rig_cov`` (a RigResult). ``step``: the
-    solver's :class:`~vispose.tagslam.graph.NewtonStep`; where it damped loose directions the
-    marginals are those of the damped graph plus its exact low-rank correction."""
+    solver's :class:`~vispose.tagslam.graph.NewtonStep`, so that the marginals go the way the
+    steps went (exact also where it damped loose directions)."""
     import gtsam
     from gtsam.symbol_shorthand import E, P
 
-    damped = step is not None and step.active
+    tags = [t for t in sorted(out.state.map_T_tag) if result.exists(P(t))]
+    cams = [c for c in sorted(prob.free) if result.exists(E(c))]
+    keys = [P(t) for t in tags] + [E(c) for c in cams]
     try:
-        if damped:
-            g = gtsam.NonlinearFactorGraph(graph)
-            g.push_back(step.damping_graph(result))
-            marg = gtsam.Marginals(g, result)
-        else:
+        if step is None:
             marg = gtsam.Marginals(graph, result)
+            covs = {k: np.asarray(marg.marginalCovariance(k)) for k in keys}
+        else:
+            covs = step.marginal_covariances(graph, result, keys)
     except RuntimeError as exc:
         out.unconstrained.append(f"covariances skipped: {str(exc).splitlines()[0][:80]}")
         return
-
-    def marginal(key: int) -> np.ndarray:
-        cov = np.asarray(marg.marginalCovariance(key))
-        extra = step.covariance_correction(key) if damped else None
-        return cov if extra is None else cov + extra
-
-    for t in sorted(out.state.map_T_tag):
-        if result.exists(P(t)):
-            cov = marginal(P(t))
-            ad = result.atPose3(P(t)).AdjointMap()
-            out.tag_cov[t] = ad @ cov @ ad.T
-    for c in sorted(prob.free):
-        if result.exists(E(c)):
-            out.extrinsic_cov[c] = marginal(E(c))
+    for t in tags:
+        ad = result.atPose3(P(t)).AdjointMap()
+        out.tag_cov[t] = ad @ covs[P(t)] @ ad.T
+    for c in cams:
+        out.extrinsic_cov[c] = covs[E(c)]
     out.rig_cov.update(_stamp_blocks(graph, result, sorted(out.state.map_T_rig)))
 
 

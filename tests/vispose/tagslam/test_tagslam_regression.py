@@ -106,3 +106,38 @@ def test_regression_against_tagslam(name: str, tmp_path: Path, capsys) -> None:
     assert np.median(ang) <= 0.5
     # at least as good a fit, to 1e-4 relative (test_13: 0.38701 vs 0.38698 px: equal to 4 digits)
     assert math.isfinite(rms_ours) and rms_ours <= rms_ref * (1 + 1e-4)
+
+
+def test_test_20_four_cameras_as_one_rig(tmp_path: Path, capsys) -> None:
+    """test_20 (no reference: TagSLAM stops on it on purpose): cam0 and cam3 never see tag 45, the
+    one tag with a pose, nor any tag cam1 or cam2 sees; tag 45's rotation is held at 1 rad only.
+    All four cameras as one rig: every stamp with tags posed, every tag mapped, a plausible fit."""
+    from types import SimpleNamespace
+
+    d = SUITE / "test_20"
+    out = tmp_path / "out"
+    args = ["tagslam", "--tagslam-config", str(d / "tagslam.yaml"), "--cameras", str(d / "cameras.yaml")]
+    args += ["--camera-poses", str(d / "camera_poses.yaml"), "--bag", str(d / "tag_detections.bag.bz2")]
+    assert cli_main([*args, "-o", str(out), "--no-covariances", "--quiet"]) == 0
+    summary = capsys.readouterr().out
+    cfg = load_tagslam_config(d / "tagslam.yaml")
+    cams = load_rig_cameras(d / "cameras.yaml")
+    det = load_bag_detections(d / "tag_detections.bag.bz2", [c.tagtopic for c in cams], [c.name for c in cams])
+    prob, stamps, _, _ = build_rig_problem(det, cfg, cams, load_camera_poses(d / "camera_poses.yaml"))
+    ours = load_tum(out / "trajectory_rig.tum")
+    with_tags = {int(stamps[int(f)]) for o in prob.obs for f in o.frame}
+    our_map = _our_map(out)
+    seen = {int(t) for o in prob.obs for t in o.tag}
+    our_ex = load_camera_poses(out / "camera_poses.yaml")
+    rms = {}
+    for c, cam in enumerate(cams):
+        one = SimpleNamespace(obs=[prob.obs[c]], cameras=[prob.cameras[c]])
+        rms[cam.name] = _corner_rms(one, stamps, [our_ex[cam.name].rig_T_cam], ours, our_map, set(ours))
+    posed = len(with_tags & set(ours)) / len(with_tags)
+    with capsys.disabled():
+        print(f"\n| test_20 rig | {len(set(ours))} of {len(with_tags)} stamps with tags | {len(our_map)} tags |", rms)
+        print(summary)
+    assert posed >= 0.99
+    assert seen <= set(our_map)
+    assert all(v <= 3.0 for v in rms.values())
+    assert np.linalg.norm(our_map[45][:3, 3]) < 0.005  # the tag with the configured pose stays there

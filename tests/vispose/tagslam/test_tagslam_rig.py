@@ -133,16 +133,12 @@ def test_newton_step_woodbury_correction_is_exact() -> None:
         values.insert(X(a), _pose3(T @ make_T(rotvec_to_matrix(rng.normal(0, 0.05, 3)), rng.normal(0, 0.05, 3))))
     lin = graph.linearize(values)
     plain = NewtonStep(graph).solve(lin)
-    step = NewtonStep(graph, [(X(0), [0, 1, 2])])
-    step.active = True  # as after an indeterminate system
-    damped = step.solve(lin)
-    for a in range(4):
-        assert np.allclose(np.asarray(damped.at(X(a))), np.asarray(plain.at(X(a))), atol=1e-7)
-    # covariance: damped marginals plus the correction equal the plain marginals
-    cov_plain = gtsam.Marginals(graph, values).marginalCovariance(X(2))
-    g = gtsam.NonlinearFactorGraph(graph)
-    g.push_back(step.damping_graph(values))
-    extra = step.covariance_correction(X(2))
-    assert extra is not None
-    cov = gtsam.Marginals(g, values).marginalCovariance(X(2)) + extra
-    assert np.allclose(cov, cov_plain, rtol=1e-4, atol=1e-6)
+    cov_plain = NewtonStep(graph).marginal_covariances(graph, values, [X(2)])[X(2)]
+    for woodbury in (False, True):
+        step = NewtonStep(graph, [(X(0), [0, 1, 2])])
+        step.active, step.woodbury = True, woodbury  # as after an indeterminate system
+        damped = step.solve(lin)
+        for a in range(4):
+            assert np.allclose(np.asarray(damped.at(X(a))), np.asarray(plain.at(X(a))), atol=1e-7)
+        cov = step.marginal_covariances(graph, values, [X(2)])[X(2)]
+        assert np.allclose(cov, cov_plain, rtol=1e-4, atol=1e-6)
