@@ -278,7 +278,15 @@ def bench_bag(bag: Path, camera: str, rig: bool, baseline: bool) -> dict[str, ob
     if rig:
         run4, wall4, cpu4 = _timed(run_tagslam_bag, config, cameras, poses, bag, None, BagOptions())
         out.update(rig_cameras=len(run4.cameras), rig_frames_posed=len(run4.map_T_rig), rig_s=wall4, rig_cpu_s=cpu4)
-        out["rig_target_s"] = 90.0
+        out.update(
+            rig_target_s=90.0,
+            rig_tags=len(run4.result.state.map_T_tag),
+            rig_stages_s={k: round(v, 2) for k, v in run4.timings.items()},
+            rig_camera_rms_px={k: round(v, 3) for k, v in run4.camera_rms().items()},
+            rig_damped=run4.result.damped,
+            rig_over_one_camera_cpu=round(cpu4 / cpu, 2) if cpu > 0 else None,
+            load_average_1min_after=round(os.getloadavg()[0], 2),
+        )
     if not baseline:
         return out
     prob, known, priors = _baseline_problem(bag, camera)

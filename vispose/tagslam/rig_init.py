@@ -3,10 +3,13 @@ then rig poses from the cameras with known extrinsics and estimated extrinsics f
 
 Cameras with a constant extrinsic go first; each camera's initialisation starts from every tag
 mapped so far (and the whole board of any board one of whose tags is mapped), so a second camera
-sees the first one's map. Rig poses come from the cameras whose extrinsic is known (constant, or
-its prior from camera_poses.yaml), the camera with most tags at each stamp; ``rig_T_cam`` of a
-camera without a prior is the chordal mean of ``map_T_rig^-1 map_T_cam`` over the stamps both
-are posed.
+sees the first one's map. Tags that no chain of shared tags connects to the map (cameras of a rig
+that never see a tag with a known pose, nor one the others see) are mapped in a frame of their
+own and that frame is placed through the rig: the robust mean, over the stamps posed in both, of
+``map_T_rig @ local_T_rig^-1`` (:func:`_join_components`). Rig poses come from the cameras whose
+extrinsic is known (constant, or its prior from camera_poses.yaml), the camera with most tags at
+each stamp; ``rig_T_cam`` of a camera without a prior is the chordal mean of
+``map_T_rig^-1 map_T_cam`` over the stamps both are posed.
 """
 
 from __future__ import annotations
@@ -163,16 +166,16 @@ def _join_components(
         local = _with_boards(prob, {anchor: np.eye(4)})
         local_tags, local_poses, local_n, local_rel = _init_cameras(prob, local, opt, cams)
         local_tags = {t: T for t, T in local_tags.items() if t not in map_T_tag}
+        tried.update(local_tags)  # the whole component: joined now or not at all
         map_rig = _local_rig(rig_T_cam, cam_poses, n_tags, reliable)
         loc_rig = _local_rig(rig_T_cam, local_poses, local_n, local_rel)
         both = sorted(set(map_rig) & set(loc_rig))
         if not both or len(local_tags) == 0:
-            continue
+            continue  # no stamp posed in both (or no camera with a known extrinsic sees it)
         pairs = np.stack([map_rig[s] @ invert_T(loc_rig[s]) for s in both])
         map_T_local = _robust_mean_T(pairs)
         for t, T in local_tags.items():
             map_T_tag[t] = map_T_local @ T
-        tried.update(local_tags)
         for c, poses in local_poses.items():
             mine = cam_poses.setdefault(c, {})
             for s, T in poses.items():
