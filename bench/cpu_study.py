@@ -12,7 +12,10 @@ Prints ONE JSON line: per variant steps/s, seconds, and the two ratios; the cons
 medians; the wall time, and the full study's estimated minutes at the measured rates
 (``--full-iterations``, default that of the cpu_study preset).
 
-    python3 bench/cpu_study.py -o /tmp/cpu_study                   # the reduced study (< 1 h on 2 cores)
+    python3 bench/cpu_study.py -o /tmp/cpu_study                   # the reduced study (~45 min of one idle core)
+    python3 bench/cpu_study.py -o D --threads 1 --variants baseline,projective_direct,perspective_direct &
+    python3 bench/cpu_study.py -o D --threads 1 --variants projective,perspective,baseline_direct; wait
+    python3 bench/cpu_study.py -o D                                # the same on two cores, then the report of all six
     python3 bench/cpu_study.py -o /tmp/cpu_study --iterations 300  # a short version, to extrapolate
 
 What such a budget can show: that each variant's pipeline (framing, targets, both stages,
