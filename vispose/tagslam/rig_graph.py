@@ -19,7 +19,7 @@ optionally robust (Huber), and observations above ``drop_rms_px`` dropped and re
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -52,6 +52,8 @@ class RigOptions:
     tie_sigma: float = 1e-4  # rig/camera tie (m, rad): tighter makes GTSAM call the system indeterminate
     max_iterations: int = 100
     relative_tol: float = 1e-7
+    robust_relative_tol: float = 1e-6  # Huber rounds: Gauss-Newton on a Huber loss converges linearly,
+    robust_gn_iterations: int = 60  # so more, looser steps rather than GTSAM's slow Levenberg-Marquardt
     gn_iterations: int = 25
     covariances: bool = True
 
@@ -330,7 +332,12 @@ def _solve_once(prob: RigProblem, st: RigState, use: list[NDArray[np.bool_]], op
         graph, values, meta = build_rig_graph(prob, st, use, opt)
         step = NewtonStep(graph, _loose_dims(prob, values))
         try:
-            result, iters = optimize(graph, values, opt.max_iterations, opt.relative_tol, opt.gn_iterations, step)
+            tol, gn = (
+                (opt.relative_tol, opt.gn_iterations)
+                if opt.huber_k is None
+                else (opt.robust_relative_tol, opt.robust_gn_iterations)
+            )
+            result, iters = optimize(graph, values, opt.max_iterations, tol, gn, step)
             return graph, result, meta, iters, step
         except RuntimeError as exc:
             found = indeterminate(exc)
@@ -349,6 +356,13 @@ def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = Non
     use = [np.ones(len(o), dtype=bool) for o in prob.obs]
     removed: list[str] = []
     iters_total = 0
+    if opt.huber_k is not None:
+        # plain least squares first: from initial values still pixels off (cameras placed through
+        # prior extrinsics), Huber down-weights whole cameras and leaves rarely seen tags
+        # indeterminate; from the least-squares optimum it only has the outliers left to discount
+        _, result, _, iters, _ = _solve_once(prob, st, use, replace(opt, huber_k=None), removed)
+        iters_total += iters
+        st = _read_state(result, st, prob)
     for rnd in range(2):
         graph, result, meta, iters, step = _solve_once(prob, st, use, opt, removed)
         iters_total += iters
