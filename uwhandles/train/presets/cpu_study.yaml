@@ -27,7 +27,7 @@ model:
   stage2_width: 8
 perspective:
   size: 48
-  focal: 40.0
+  focal: 60.0            # +-22 deg (the paper's 400 px at f 350: +-30): at 48 px a handle needs the pixels (40: orientation 0.82 -> 0.52 of the constant's)
 references:
   views: 4
   size: 16
