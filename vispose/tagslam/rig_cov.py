@@ -61,7 +61,7 @@ def _is_pose(key: int) -> bool:
 
 def rig_covariances(out: Any, graph: Any, result: Any, prob: Any, step: Any = None) -> None:
     """Fill ``out.tag_cov``, ``out.extrinsic_cov`` and ``out.rig_cov`` (a RigResult). ``step``: the
-    solver's :class:`~vispose.tagslam.graph.NewtonStep`, so that the marginals go the way the
+    solver's :class:`~vispose.tagslam.newton.NewtonStep`, so that the marginals go the way the
     steps went (exact also where it damped loose directions)."""
     import gtsam
     from gtsam.symbol_shorthand import E, P

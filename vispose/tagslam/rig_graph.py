@@ -26,8 +26,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vispose.camera import CameraModel
-from vispose.tagslam.graph import NewtonStep, _pose3, _prior_noise, _projection_factory, optimize
+from vispose.tagslam.graph import _pose3, _prior_noise, _projection_factory, optimize
 from vispose.tagslam.graph_cov import indeterminate
+from vispose.tagslam.newton import NewtonStep
 from vispose.tagslam.observations import Observations
 from vispose.tagslam.tag_model import tag_corners_tag
 from vispose.tagslam.tagslam_config import Measurement, PosePrior
@@ -297,7 +298,7 @@ def rig_residuals(prob: RigProblem, st: RigState) -> list[F64]:
 def _loose_dims(prob: RigProblem, values: Any) -> list[tuple[int, list[int]]]:
     """The tangent directions (rotation 0-2, translation 3-5) of tag and body poses that only a
     loose prior holds (sigma above :data:`LOOSE_SIGMA`): where they leave the information matrix
-    too ill-conditioned for Cholesky, :class:`~vispose.tagslam.graph.NewtonStep` damps them and
+    too ill-conditioned for Cholesky, :class:`~vispose.tagslam.newton.NewtonStep` damps them and
     corrects the step exactly. At most ``_MAX_DAMPED`` (one extra solve each), else none."""
     B, _, _, P, _, _, _ = _keys()
 

@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 from vispose.camera import KannalaBrandt, Pinhole
 from vispose.gui import editing
+from vispose.gui.crop_plan import crop_camera, display_scale, plan_crop
 from vispose.gui.focus_view import auto_focal, focus_camera, gl_projection, gl_view_matrix
-from vispose.gui.scene import crop_camera, display_scale, plan_crop
 from vispose.gui.viewport import ViewTransform
 from vispose.spherical import fisheye_to_virtual
 from vispose.transforms import invert_T, make_T, rotation_angle, rotvec_to_matrix

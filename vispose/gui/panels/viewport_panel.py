@@ -7,9 +7,9 @@ from typing import Any
 import numpy as np
 from imgui_bundle import imgui
 
+from vispose.gui.crop_plan import display_scale, plan_crop
 from vispose.gui.editing import DRAG_RADIANS_PER_PX, swept_angle
 from vispose.gui.panels.place_panel import draw_pairs_in_viewport
-from vispose.gui.scene import display_scale, plan_crop
 from vispose.gui.state import DragState, object_color
 from vispose.gui.viewport import ViewTransform, fit_zoom, pan_by, zoom_about
 
