@@ -90,6 +90,10 @@ class AnnotatorApp(Actions):
         glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, GL_VERSION[1])
         glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
         glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, True)
+        # imgui draws the window without depth or stencil (the renderer uses its own targets):
+        # none is allocated, cleared or presented with it
+        glfw.window_hint(glfw.DEPTH_BITS, 0)
+        glfw.window_hint(glfw.STENCIL_BITS, 0)
         self.window = glfw.create_window(int(self.size[0]), int(self.size[1]), self.title, None, None)
         if not self.window:
             glfw.terminate()

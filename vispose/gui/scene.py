@@ -175,7 +175,7 @@ class Scene:
         t0 = time.perf_counter()
         tex = self.underlay.ensure((shown.shape[1], shown.shape[0]), 3, fbo=False)
         tex.swizzle = "BGR1"  # BGR bytes shown as RGB without a CPU conversion
-        tex.write(np.ascontiguousarray(shown).tobytes(), alignment=1)
+        tex.write(np.ascontiguousarray(shown), alignment=1)  # no copy into bytes first
         self.underlay.key = full_key
         self.timings["underlay_ms"] = (time.perf_counter() - t0) * 1000
 
@@ -223,7 +223,7 @@ class Scene:
         if self._bg.key != bg_key:  # while dragging only the models change: keep the frame
             scaled = self._scaled_frame(frame_key, image, plan)
             crop = np.ascontiguousarray(scaled[plan.y0 : plan.y0 + plan.height, plan.x0 : plan.x0 + plan.width])
-            bg.write(crop.tobytes(), alignment=1)
+            bg.write(crop, alignment=1)
             self._bg.key = bg_key
         self.composite.ensure(size, 4)
         assert self.composite.fbo is not None
