@@ -59,6 +59,7 @@ def test_sigkill_while_saving_a_project(tmp_path, writer):
     project.name = "v0"
     path = scene.project_path
     written = writer(project, path)  # the file this writer maintains
+    writer(project, path)  # twice: the backup is v0 too, not the fixture's file (named otherwise)
     reference = path.with_name("reference.vispose.json")  # same folder: same relative input paths
 
     def canonical(version: int) -> bytes:
