@@ -61,11 +61,24 @@ def _roll_forward(journal: dict[str, Any]) -> None:
                 os.replace(target, old)
             os.replace(tmp, target)
         if old.exists():
-            shutil.rmtree(old, ignore_errors=True)
+            _remove_marker_last(old)
     tmp_json, out = Path(journal["json"][0]), Path(journal["json"][1])
     if tmp_json.exists():
         os.replace(tmp_json, out)
     fsync_dir(out.parent)
+
+
+def _remove_marker_last(folder: Path) -> None:
+    """Remove a displaced export folder, its marker last: a kill part-way leaves a folder that is
+    still recognisably ours (marker inside) or empty, so the next commit can finish the job."""
+    for entry in folder.iterdir():
+        if entry.name != MARKER:
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+    (folder / MARKER).unlink(missing_ok=True)
+    folder.rmdir()
 
 
 def _same_path(a: Path, b: Path) -> bool:
@@ -99,7 +112,11 @@ def _checked_journal(
             if named is None or (candidate is tmp and named[1] != "tmp"):
                 raise refuse(f"the temporary {candidate}")
             there = candidate.exists() or candidate.is_symlink()
-            if there and (own_temporary(candidate, target) is None or candidate.is_dir() != folder):
+            # a displaced folder whose removal was killed after its marker went is left empty
+            emptied = candidate is not tmp and candidate.is_dir() and not candidate.is_symlink()
+            emptied = emptied and not any(candidate.iterdir())
+            ours = emptied or own_temporary(candidate, target) is not None
+            if there and (not ours or candidate.is_dir() != folder):
                 raise refuse(f"the temporary {candidate}")
 
     if len(json_step) != 2:
