@@ -138,6 +138,37 @@ def test_a_genuine_journal_is_still_completed(tmp_path):
     assert not journal_path(out).exists()
 
 
+@pytest.mark.parametrize("left", ["marker", "empty", "foreign"])
+def test_a_commit_killed_while_removing_the_old_folder(tmp_path, left):
+    """A kill inside the removal of the displaced folder (``.masks....old``) leaves it with its
+    marker (removed last) or empty: the journal is completed and the folder goes. A non-empty
+    ``.old`` without the marker is not ours and is refused, nothing moved."""
+    data = tmp_path / "d"
+    data.mkdir()
+    out, masks = data / "annotations.json", data / "masks"
+    out.write_text('{"v": 2}\n')  # the json step was done before the kill
+    masks.mkdir()
+    (masks / MARKER).write_text("x")
+    (masks / "new.txt").write_text("new")
+    staged = _dead(masks)  # already renamed into place: gone
+    old = _dead(masks, ".old")
+    old.mkdir()
+    if left == "marker":
+        (old / MARKER).write_text("x")
+    elif left == "foreign":
+        (old / "user.txt").write_text("mine")
+    journal = {"folders": [[str(staged), str(masks)]], "json": [str(_dead(out)), str(out)]}
+    journal_path(out).write_text(json.dumps(journal))
+    if left == "foreign":
+        before = _digest(tmp_path)
+        with pytest.raises(VisposeError, match="own temporaries"):
+            complete_interrupted_commit(out)
+        assert _digest(tmp_path) == before
+        return
+    assert complete_interrupted_commit(out)
+    assert not old.exists() and (masks / "new.txt").is_file() and not journal_path(out).exists()
+
+
 def test_sweeps_never_follow_a_symlink_named_like_a_temporary(tmp_path):
     data, home = tmp_path / "d", tmp_path / "home"
     data.mkdir()
