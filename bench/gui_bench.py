@@ -154,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
 
                 for i in range(1, min(args.frames, 7)):
                     session.prefetcher.wait_for(i)  # what the paused viewport prefetches:
-                    session.prefetcher.wait_for(i, scale)  # the frame and its display copy
+                    session.prefetcher.wait_for(i, scale, exact=True)  # the frame and its display copy
                     t0 = time.perf_counter()
                     app.goto(i)
                     app.render_frame()

@@ -126,3 +126,15 @@ vec2 cam_pixel_to_ndc(vec2 uv, vec2 size_px, float flip_y) {
     vec2 ndc = (uv + 0.5) / size_px * 2.0 - 1.0;
     return vec2(ndc.x, ndc.y * flip_y);
 }
+
+// Undistorted pinhole (CAM_MODEL 1 with zero distortion, drawn without subdivision by
+// mesh_linear.vert.glsl): the clip-space position of camera-frame point p. Its perspective
+// division gives cam_pixel_to_ndc(uv, size_px, 1.0) of its pixel uv = fc.xy * p.xy / p.z +
+// fc.zw, its w is the depth p.z, so the rasterizer interpolates attributes perspective-
+// correctly and clips at z = near and z = far (the depth test uses the fragment's own depth).
+vec4 cam_linear_clip(vec3 p, vec2 size_px, float near, float far) {
+    vec2 s = 2.0 / size_px;
+    vec2 xy = s * (u_cam_fc.xy * p.xy + (u_cam_fc.zw + 0.5) * p.z) - p.z;
+    float z = ((far + near) * p.z - 2.0 * far * near) / (far - near);
+    return vec4(xy, z, p.z);
+}

@@ -29,14 +29,12 @@ void main() {
     vec4 c = texelFetch(u_color, px, 0);
     float a = c.a;
     if (id < 0) {
-        bool edge = false;
-        for (int dy = -OUTLINE_PX; dy <= OUTLINE_PX; ++dy) {
+        // an edge pixel: a neighbour within OUTLINE_PX has another id, or lies outside the
+        // image (the pixel is that close to the border; then no neighbour need be read)
+        bool edge = any(lessThan(px, ivec2(OUTLINE_PX))) || any(greaterThanEqual(px, u_size - OUTLINE_PX));
+        for (int dy = -OUTLINE_PX; dy <= OUTLINE_PX && !edge; ++dy) {
             for (int dx = -OUTLINE_PX; dx <= OUTLINE_PX; ++dx) {
-                ivec2 q = px + ivec2(dx, dy);
-                bool inside = all(greaterThanEqual(q, ivec2(0))) && all(lessThan(q, u_size));
-                if (!inside || texelFetch(u_ids, q, 0).r != id) {
-                    edge = true;
-                }
+                edge = edge || texelFetch(u_ids, px + ivec2(dx, dy), 0).r != id;
             }
         }
         a = edge ? c.a : 0.0;

@@ -5,12 +5,20 @@
 // silhouette; the renderer returns absolute ids).
 #include "camera.glsl"
 
-noperspective in vec3 t_pos_cam;
+// The subdivided path (mesh.tese.glsl) interpolates linearly in the image, between vertices
+// close enough for that; the linear path (mesh_linear.vert.glsl, LINEAR_CAMERA) perspective-
+// correctly, and takes the angle off axis from the exact camera-frame point.
+#ifdef LINEAR_CAMERA
+#define VARYING smooth
+#else
+#define VARYING noperspective
 noperspective in float t_angle;
-noperspective in vec3 t_normal;
-noperspective in vec2 t_uv;
-noperspective in vec4 t_color;
-noperspective in vec3 t_bary;
+#endif
+VARYING in vec3 t_pos_cam;
+VARYING in vec3 t_normal;
+VARYING in vec2 t_uv;
+VARYING in vec4 t_color;
+VARYING in vec3 t_bary;
 flat in uint t_edges;
 
 uniform int u_object_id;
@@ -34,6 +42,9 @@ uniform float u_wire_width;   // pixels
 
 void main() {
     float d = length(t_pos_cam);
+#ifdef LINEAR_CAMERA
+    float t_angle = cam_angle(t_pos_cam);
+#endif
     if (!cam_fragment_in_view(gl_FragCoord.xy - 0.5, t_angle) || d < u_near) {
         discard;
     }

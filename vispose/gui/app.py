@@ -26,6 +26,8 @@ from vispose.gui.timeline import pacing_wait
 
 #: The renderer tessellates on the GPU: the window needs an OpenGL 4.1 core context.
 GL_VERSION = (4, 1)
+#: What shows where no window is (under the panels' own background colour).
+CLEAR_COLOR = (0.08, 0.08, 0.09)
 
 
 def _imgui_key(name: str) -> Any:
@@ -82,6 +84,7 @@ class AnnotatorApp(Actions):
         import moderngl
         from imgui_bundle import imgui
 
+        from vispose.gui.backend import AnnotatorRenderer
         from vispose.gui.scene import Scene
 
         if not glfw.init():
@@ -108,9 +111,9 @@ class AnnotatorApp(Actions):
         io = imgui.get_io()
         io.config_flags |= imgui.ConfigFlags_.docking_enable
         io.set_ini_filename(self.ini_path)
-        self.impl = _backend(self.window)
-        glfw.set_window_close_callback(self.window, lambda _w: self._on_close_button())
         self.scene = Scene(self.ctx, self.session)
+        self.impl = AnnotatorRenderer(self.window, self.scene.opaque_textures)
+        glfw.set_window_close_callback(self.window, lambda _w: self._on_close_button())
 
     def _on_close_button(self) -> None:
         import glfw
@@ -214,7 +217,7 @@ class AnnotatorApp(Actions):
         )
         self.ctx.screen.use()
         self.ctx.viewport = (0, 0, *fb)
-        self.ctx.clear(0.08, 0.08, 0.09)
+        self.ctx.clear(*panels.screen_color(CLEAR_COLOR))
         self.impl.render(imgui.get_draw_data())
         if self._capture:
             self._capture = False
@@ -364,18 +367,6 @@ class AnnotatorApp(Actions):
         if self.view is None:
             raise VisposeError("the viewport has not been drawn yet")
         return self.view.image_to_screen(uv) + np.asarray(self.viewport_origin)
-
-
-def _backend(window: Any) -> Any:
-    """imgui's glfw backend, taking mouse positions even when the window has no focus (a window
-    under Xvfb without a window manager never gets it)."""
-    from imgui_bundle.python_backends.glfw_backend import GlfwRenderer
-
-    class FocusFreeGlfwRenderer(GlfwRenderer):  # type: ignore[misc]
-        def mouse_callback(self, window: Any, x: float, y: float) -> None:
-            self.io.add_mouse_pos_event(x, y)
-
-    return FocusFreeGlfwRenderer(window)
 
 
 __all__ = ["GL_VERSION", "AnnotatorApp"]

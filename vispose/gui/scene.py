@@ -18,6 +18,7 @@ The renderer only reads state; nothing here edits the project.
 from __future__ import annotations
 
 import time
+import weakref
 from collections import OrderedDict
 from dataclasses import dataclass, replace
 from typing import Any
@@ -123,6 +124,13 @@ class Scene:
         #: focus view and the thumbnails then wait a frame, so a new frame shows at once.
         self.busy = False
         self._crop_cameras: dict[CropPlan, CameraModel] = {}
+        #: Layers whose every pixel is opaque (the frame, and what draw_small and the
+        #: composite render: alpha 1), which the window draws without blending
+        self._opaque: weakref.WeakSet[Layer] = weakref.WeakSet((self.underlay, self.composite, self.focus))
+
+    def opaque_textures(self) -> set[int]:
+        """GL names of the live textures that are opaque (see ``vispose/gui/backend.py``)."""
+        return {layer.glo for layer in self._opaque if layer.texture is not None}
 
     def _use_screen(self) -> None:
         """Back to the window's framebuffer (imgui draws there); headless contexts have none."""
@@ -383,6 +391,7 @@ class Scene:
         size = (camera.width, camera.height)
         bg = self._small_bg(size, image)
         layer.ensure(size, 4)
+        self._opaque.add(layer)
         assert layer.fbo is not None
         self.renderer.set_camera(camera)
         if layer is self.focus and moving is not None:

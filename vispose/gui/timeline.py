@@ -173,18 +173,20 @@ class FramePrefetcher:
         request is served first), or with ``low`` after the other requests (thumbnails)."""
         img = self.get(index, scale)
         if img is None:
-            with self._cond:
-                key = (index, scale)
-                if low:
-                    if key not in self._urgent:
-                        self._urgent.append(key)
-                else:
-                    if key in self._urgent:
-                        self._urgent.remove(key)
-                    self._urgent.insert(0, key)
-                del self._urgent[32:]
-                self._cond.notify()
+            self._enqueue((index, scale), low)
         return img
+
+    def _enqueue(self, key: tuple[int, float], low: bool) -> None:
+        with self._cond:
+            if low:
+                if key not in self._urgent:
+                    self._urgent.append(key)
+            else:
+                if key in self._urgent:
+                    self._urgent.remove(key)
+                self._urgent.insert(0, key)
+            del self._urgent[32:]
+            self._cond.notify()
 
     def scaled(self, index: int, scale: float) -> U8 | None:
         """The frame at exactly ``scale`` now: cached, or reduced here from the cached full
@@ -219,20 +221,25 @@ class FramePrefetcher:
             self._queue = [k for k in wanted if k not in self._cache and k not in self._urgent]
             self._cond.notify()
 
-    def wait_for(self, index: int, scale: float = 1.0, timeout: float = 5.0) -> U8 | None:
-        """Block until the frame is decoded (or failed, or ``timeout``)."""
+    def wait_for(self, index: int, scale: float = 1.0, timeout: float = 5.0, *, exact: bool = False) -> U8 | None:
+        """Block until the frame is decoded (or failed, or ``timeout``). A reduced request is
+        served by the full resolution once that is cached; with ``exact``, only by the copy at
+        exactly ``scale`` (what a view showing it uses: a prefetch at that scale is complete)."""
         img = self.request(index, scale)
+        if exact and img is not None and self.get_unlocked(index, scale, exact) is None:
+            self._enqueue((index, scale), False)  # served by the full resolution: reduce it
+            img = None
         if img is not None:
             return img
         with self._cond:
             self._cond.wait_for(
-                lambda: self.get_unlocked(index, scale) is not None or index in self._errors, timeout=timeout
+                lambda: self.get_unlocked(index, scale, exact) is not None or index in self._errors, timeout=timeout
             )
-            return self.get_unlocked(index, scale)
+            return self.get_unlocked(index, scale, exact)
 
-    def get_unlocked(self, index: int, scale: float) -> U8 | None:
+    def get_unlocked(self, index: int, scale: float, exact: bool = False) -> U8 | None:
         img = self._cache.get((index, scale))
-        if img is None and scale < 1.0:
+        if img is None and scale < 1.0 and not exact:
             img = self._cache.get((index, 1.0))
         return img
 

@@ -69,6 +69,12 @@ def camera_define(camera: CameraModel) -> str:
     return f"CAM_MODEL {_model_code(camera)[0]}"
 
 
+def is_linear(camera: CameraModel) -> bool:
+    """Whether ``camera`` images straight lines as straight lines (a pinhole without
+    distortion): its meshes are drawn without subdivision (``shaders/mesh_linear.vert.glsl``)."""
+    return isinstance(camera, Pinhole) and not any(float(c) != 0.0 for c in camera.d)
+
+
 def camera_uniforms(camera: CameraModel) -> dict[str, Any]:
     """``u_cam_*`` uniforms of ``camera`` (for programs compiled with :func:`camera_define`)."""
     return dict(_camera_uniforms(camera))

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from vispose.camera import CameraModel
 from vispose.render.bounds import Rect, sphere_rect, union
 from vispose.render.context import program, set_uniforms
-from vispose.render.gl_camera import camera_define, camera_uniforms, pixels_per_radian, tess_step
+from vispose.render.gl_camera import camera_define, camera_uniforms, is_linear, pixels_per_radian, tess_step
 from vispose.render.mesh import COLOR_FLAT, COLOR_TEXTURE
 from vispose.render.objects import MODE_CODES, RenderObject
 from vispose.render.split import draw_ranges, levels_bound, needs_split
@@ -138,7 +138,15 @@ class SceneSettings:
 
 
 def mesh_program(ctx: moderngl.Context, camera: CameraModel, color_pass: bool) -> moderngl.Program:
-    """The scene program for ``camera``'s model (ids + distance, or with COLOR_PASS colour too)."""
+    """The scene program for ``camera``'s model (ids + distance, or with COLOR_PASS colour too):
+    subdivided in tessellation shaders, or for a linear camera (:func:`is_linear`) not."""
+    if is_linear(camera):
+        return program(
+            ctx,
+            "mesh_linear.vert.glsl",
+            "mesh.frag.glsl",
+            defines=(camera_define(camera), "LINEAR_CAMERA", *(("COLOR_PASS",) if color_pass else ())),
+        )
     return program(
         ctx,
         "mesh.vert.glsl",
@@ -176,7 +184,8 @@ def draw_scene(
     uniforms = _scene_uniforms(camera, targets, settings, lighting)
     set_uniforms(prog, uniforms)
     cam_T_world = np.linalg.inv(np.asarray(world_T_cam, dtype=np.float64))
-    split = needs_split(ctx.info)
+    linear = is_linear(camera)
+    split = needs_split(ctx.info) and not linear
     f_eff = pixels_per_radian(camera)
     drawn: Rect | None = None
     rects: list[Rect] = []
@@ -201,18 +210,34 @@ def draw_scene(
             if color_pass:
                 _use_part_colour(prog, part, obj)
             vao = part.vao(ctx, prog)
-            if split:
+            if linear:
+                _draw_linear(ctx, vao, mirror if part.closed else 0.0)
+            elif split:
                 for first, count in _part_ranges(part, cam_T_obj, camera, f_eff, uniforms["u_tess_step"], settings):
                     vao.render(moderngl.PATCHES, vertices=3 * count, first=3 * first)
             else:
                 vao.render(moderngl.PATCHES)
-    ctx.disable(moderngl.DEPTH_TEST)
+    ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
     targets.dirty = drawn
     targets.rects = tuple(rects)
     targets.rect_ids = tuple(rect_ids)
     if color_pass:
         targets.dirty_color = drawn
     return drawn
+
+
+def _draw_linear(ctx: moderngl.Context, vao: moderngl.VertexArray, cull_back: float) -> None:
+    """Draw a part's triangles without subdivision, back faces of a closed mesh culled as the
+    subdivided path culls them (``cull_back``: +1, or -1 for a mirroring pose; 0 keeps all). A
+    face the camera sees from its front winds clockwise in the window: pixels run right and
+    down while normalized device coordinates run right and up."""
+    if cull_back == 0.0:
+        ctx.disable(moderngl.CULL_FACE)
+    else:
+        ctx.enable(moderngl.CULL_FACE)
+        ctx.front_face = "cw" if cull_back > 0 else "ccw"
+        ctx.cull_face = "back"
+    vao.render(moderngl.TRIANGLES)
 
 
 def _scene_uniforms(camera: Any, targets: SceneTargets, settings: SceneSettings, lighting: bool) -> dict[str, Any]:
@@ -226,6 +251,7 @@ def _scene_uniforms(camera: Any, targets: SceneTargets, settings: SceneSettings,
         u_tess_inner_ratio=settings.inner_ratio,
         u_tess_grazing=settings.grazing_cos,
         u_near=settings.near,
+        u_far=settings.far,
         u_log_depth_scale=1.0 / math.log(settings.far / settings.near),
         u_lighting=bool(lighting),
         u_wire_width=settings.wire_width_px,

@@ -430,3 +430,63 @@ def _viewport_centre(app) -> tuple[float, float]:
     vx0, vy0 = app.viewport_origin
     vw, vh = app.view.view_size
     return vx0 + vw / 2, vy0 + vh / 2
+
+
+def test_docked_panels_take_their_background_from_the_clear(display, seq):
+    """Docked panels draw no background of their own (the window is cleared to their colour,
+    one blended full-window fill less), so they look as they did; a floating panel keeps its
+    own, over whatever lies under it."""
+    from imgui_bundle import imgui
+
+    from vispose.gui.app import CLEAR_COLOR
+    from vispose.gui.panels import screen_color
+
+    app, drv = _open(seq)
+    try:
+        if app.state.prompt is not None:  # an earlier case's autosave: its modal dims the window
+            app.answer_recovery("discard")
+            drv.pump(2)
+        expect = np.round(255 * np.array(screen_color(CLEAR_COLOR))).astype(int)
+        rect = app.window_rect("Objects")
+        assert rect is not None
+        img = app.screenshot().astype(int)
+        x0, y0, x1, y1 = (int(v) for v in rect)
+        # the panel's most common colour is its background, between and under its widgets
+        colours, counts = np.unique(img[y0 + 30 : y1 - 4, x0 + 4 : x1 - 4].reshape(-1, 3), axis=0, return_counts=True)
+        assert np.abs(colours[np.argmax(counts)] - expect).max() <= 1
+        assert counts.max() > 0.3 * counts.sum()
+        # the Help panel undocked, floating over the viewport: its own background hides the frame
+        app.show_panel("help")
+        drv.pump(3)
+        imgui.internal.dock_builder_dock_window("Help", 0)
+        drv.pump(2)
+        vx, vy = app.viewport_origin
+        imgui.set_window_pos("Help", (vx + 20, vy + 20))
+        imgui.set_window_size("Help", (300, 260))
+        drv.pump(3)
+        help_rect = app.window_rect("Help")
+        assert help_rect is not None
+        img = app.screenshot().astype(int)
+        hx0, hy0, hx1, hy1 = (int(v) for v in help_rect)
+        bg = imgui.get_style().color_(imgui.Col_.window_bg)
+        own = np.round(255 * np.array([bg.x, bg.y, bg.z]) * bg.w + 255 * np.array(CLEAR_COLOR) * (1 - bg.w))
+        # mostly its background colour between the lines of text, not the (noisy) frame under it
+        inside = np.all(np.abs(img[hy0 + 30 : hy1 - 4, hx0 + 4 : hx1 - 16] - own) <= 1, axis=2)
+        under = np.all(np.abs(img[hy1 + 20 : hy1 + 120, hx0 + 60 : hx1 - 16] - own) <= 1, axis=2)
+        assert inside.mean() > 0.5 and under.mean() < 0.05, (inside.mean(), under.mean())
+        # the plain frame (underlay) is uploaded only when shown: not while the composite covers
+        # the view, but on a frame without a camera pose, where it is all there is
+        assert app.scene.underlay.texture is None
+        app.state.panels["help"] = False
+        app.session.inputs.world_T_cam[2] = None
+        app.goto(2)
+        app.session.prefetcher.wait_for(2)
+        drv.pump(4)
+        key = app.scene.underlay.key
+        assert app.scene.underlay.texture is not None and key is not None and key[0][0] == 2
+        vx0, vy0 = (int(v) for v in app.viewport_origin)
+        vw, vh = (int(v) for v in app.view.view_size)
+        shown = app.screenshot()[vy0 + vh // 3 : vy0 + 2 * vh // 3, vx0 + vw // 3 : vx0 + 2 * vw // 3]
+        assert shown.std() > 8  # the (noisy) frame, not an empty panel (0)
+    finally:
+        app.close()

@@ -248,6 +248,10 @@ def test_prefetcher_decodes_ahead_in_a_thread_and_reduces():
         assert pf.scaled(0, 0.5) is half and pf.get(0, 0.5) is half and pf.scaled(99, 0.5) is None
         assert pf.request(11, 1.0, low=True) is None and pf.request(12, 1.0) is None
         assert pf.wait_for(11) is not None and pf.wait_for(12) is not None
+        # a reduced wait is served by the full frame, unless the exact copy is asked for
+        assert pf.wait_for(11, 0.5).shape == (40, 60, 3)
+        exact = pf.wait_for(11, 0.5, exact=True)
+        assert exact is not None and exact.shape == (20, 30, 3) and pf.get(11, 0.5) is exact
         assert pf.wait_for(7, timeout=2) is None and "corrupt" in (pf.error(7) or "")
         assert main not in threads
         for i in range(20):

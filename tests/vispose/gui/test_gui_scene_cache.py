@@ -203,3 +203,40 @@ def test_small_views_between_edits_leave_the_composite_right(ctx: Any) -> None:
             fresh.release()
     finally:
         scene.release()
+
+
+def test_opaque_textures_are_the_live_views(ctx: Any) -> None:
+    """The window draws these textures without blending (vispose/gui/backend.py): each is a
+    view the scene draws, every pixel of it opaque, and released layers leave the set."""
+    from vispose.gui.scene import Layer
+
+    session = _Session(CAM_612)
+    image = _frame()
+    size = (CAM_612.width, CAM_612.height)
+    view = ViewTransform(size, (500.0, 420.0), *fit_zoom(size, (500.0, 420.0)))
+    poses = {1: pose((-0.2, 0.0, 0.5), (0.3, 0.5, 0.0)), 2: pose((0.2, 0.0, 0.5))}
+    scene = Scene(ctx, session)
+    try:
+        assert scene.opaque_textures() == set()  # nothing allocated yet
+        for mode, alpha in MODES:
+            objs = _objects(scene, poses, mode, alpha)
+            _composite(scene, view, objs, image, hash((mode, alpha)), moving=None)
+            scene.draw_small(scene.focus, CAM_612, np.eye(4), objs, image, ("focus", mode, alpha), 1)
+            strip = Layer(ctx)  # a layer of the panels' own (the depth strip's)
+            small = CAM_612.resized(160, 128)
+            thumb = np.ascontiguousarray(image[:128, :160])
+            scene.draw_small(strip, small, np.eye(4), objs, thumb, ("strip", mode))
+            scene.update_underlay(("frame", 0), image)
+            opaque = scene.opaque_textures()
+            for layer in (scene.composite, scene.focus, strip, scene.underlay):
+                assert layer.texture is not None and layer.glo in opaque
+            for layer in (scene.composite, scene.focus, strip):
+                assert layer.texture is not None
+                rgba = np.frombuffer(layer.texture.read(), np.uint8).reshape(-1, 4)
+                assert np.all(rgba[:, 3] == 255), (mode, alpha)
+            assert scene.underlay.texture is not None and scene.underlay.texture.swizzle == "BGR1"
+            glo = strip.glo
+            strip.release()
+            assert glo not in scene.opaque_textures()
+    finally:
+        scene.release()

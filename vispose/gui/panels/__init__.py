@@ -25,16 +25,36 @@ from vispose.gui.panels.viewport_panel import draw_viewport
 STATUS_HEIGHT = 26.0
 DOCK_NAME = "MainDock"
 
+#: (state name, window title, draw function) of every panel but the viewport
 PANELS = (
-    ("focus", draw_focus_panel),
-    ("objects", draw_objects),
-    ("pose", draw_pose),
-    ("contact", draw_contact_sheet),
-    ("depth", draw_depth_strip),
-    ("timeline", draw_timeline),
-    ("review", draw_review),
-    ("help", draw_help),
+    ("focus", "Focus view", draw_focus_panel),
+    ("objects", "Objects", draw_objects),
+    ("pose", "Pose", draw_pose),
+    ("contact", "Contact sheet", draw_contact_sheet),
+    ("depth", "Depth check", draw_depth_strip),
+    ("timeline", "Timeline", draw_timeline),
+    ("review", "Review", draw_review),
+    ("help", "Help", draw_help),
 )
+
+
+def _background_from_screen(title: str) -> None:
+    """A panel docked in the main dock space draws no background of its own: the window is
+    cleared to the panels' background colour (:func:`screen_color`) before imgui draws, and
+    the dock space tiles it, so the picture is the same with one full-window fill less (a
+    blended fill per pixel, the largest part of a frame on a software rasterizer). Floating
+    panels keep theirs. Decided from the last frame's docking, before the panel begins."""
+    win = imgui.internal.find_window_by_name(title)
+    node = None if win is None else win.dock_node
+    if node is not None and imgui.internal.dock_node_get_root_node(node).is_dock_space():
+        imgui.set_next_window_bg_alpha(0.0)
+
+
+def screen_color(base: tuple[float, float, float]) -> tuple[float, float, float]:
+    """The colour of a docked panel's background over ``base``: what the window is cleared to."""
+    c = imgui.get_style().color_(imgui.Col_.window_bg)
+    a = float(c.w)
+    return (c.x * a + base[0] * (1 - a), c.y * a + base[1] * (1 - a), c.z * a + base[2] * (1 - a))
 
 
 def _split(node: Any, direction: Any, ratio: float) -> tuple[Any, Any]:
@@ -95,6 +115,7 @@ def draw_all(app: Any) -> None:
     imgui.dock_space(dock_id, (0.0, 0.0))
     imgui.end()
     app.widgets.clear()
+    _background_from_screen("Viewport")
     draw_viewport(app)
     # one panel brought to the front per frame, once the default layout has docked every window
     pending = app.state.raise_panels
@@ -102,10 +123,11 @@ def draw_all(app: Any) -> None:
     # Tab never walks the keyboard focus into a widget (it is the edit-frame key, and a field it
     # focused would swallow the nudge keys); text fields are still edited by clicking them
     imgui.push_item_flag(imgui.ItemFlags_.no_tab_stop, True)
-    for name, fn in PANELS:
+    for name, title, fn in PANELS:
         if app.state.panels.get(name, False):
             if name == raising:
                 imgui.set_next_window_focus()
+            _background_from_screen(title)
             fn(app)
     imgui.pop_item_flag()
     if raising is not None:
@@ -114,4 +136,4 @@ def draw_all(app: Any) -> None:
     draw_prompts(app)
 
 
-__all__ = ["PANELS", "draw_all"]
+__all__ = ["PANELS", "draw_all", "screen_color"]

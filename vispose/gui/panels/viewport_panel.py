@@ -65,10 +65,10 @@ def draw_viewport(app: Any) -> None:
     _prefetch(app, scale)
     T_cam = sess.world_T_cam(st.frame)
     enh_key = st.view.enhancement.key()
+    disp = None
     if image is not None:
         frame_key = (st.frame, image.shape, enh_key)
         disp = scene.enhanced(frame_key, image, st)
-        scene.update_underlay(frame_key, disp, max_width=int(max(64, round(cam.width * display_scale(st.view.zoom)))))
         if T_cam is not None:
             objs = scene.render_objects(st, sess.frame_name(st.frame))
             state_key = (id(sess.project), sess.stack.state, st.display_key())
@@ -84,6 +84,9 @@ def draw_viewport(app: Any) -> None:
         and scene.composite.texture is not None
     )
     covered = comp_ok and comp_key[0] == plan_crop(view, cam)  # the composite shows all of it
+    if not covered and disp is not None:  # uploaded only when shown (a frame without a pose, a pan)
+        width = int(max(64, round(cam.width * display_scale(st.view.zoom))))
+        scene.update_underlay((st.frame, disp.shape, enh_key), disp, max_width=width)
     if (
         not covered
         and scene.underlay.texture is not None
