@@ -21,6 +21,8 @@ Rect = tuple[int, int, int, int]  # x0, y0, x1, y1: pixel columns x0..x1-1, rows
 
 _SAMPLES = 48
 _MARGIN_PX = 3
+_PHI = np.linspace(0.0, 2.0 * math.pi, _SAMPLES, endpoint=False)
+_COS, _SIN = np.cos(_PHI), np.sin(_PHI)
 
 
 def sphere_rect(camera: CameraModel, centre_cam: NDArray[np.float64], radius: float) -> Rect | None:
@@ -41,13 +43,16 @@ def sphere_rect(camera: CameraModel, centre_cam: NDArray[np.float64], radius: fl
     alpha = min(alpha * 1.05 + 1e-3, math.pi / 2)
     if theta_c + alpha >= camera.max_angle or alpha >= math.pi / 2 - 1e-3:
         return full
-    # orthonormal frame around the cone axis
-    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(axis, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(axis, e1)
-    phi = np.linspace(0.0, 2.0 * math.pi, _SAMPLES, endpoint=False)
-    ring = math.cos(alpha) * axis + math.sin(alpha) * (np.outer(np.cos(phi), e1) + np.outer(np.sin(phi), e2))
+    # orthonormal frame around the cone axis (cross products written out: np.cross costs more
+    # than the rest of this function on 3-vectors)
+    ax, ay, az = (float(a) for a in axis)
+    if abs(ax) < 0.9:  # axis x (1, 0, 0)
+        e1 = np.array([0.0, az, -ay])
+    else:  # axis x (0, 1, 0)
+        e1 = np.array([-az, 0.0, ax])
+    e1 /= math.sqrt(float(e1 @ e1))
+    e2 = np.array([ay * e1[2] - az * e1[1], az * e1[0] - ax * e1[2], ax * e1[1] - ay * e1[0]])
+    ring = math.cos(alpha) * axis + math.sin(alpha) * (_COS[:, None] * e1 + _SIN[:, None] * e2)
     uv = camera.project(ring)
     if theta_c < alpha:  # the cone holds the optical axis: its image holds the principal point
         uv = np.vstack([uv, [[camera.cx, camera.cy]]])
