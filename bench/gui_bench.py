@@ -9,7 +9,8 @@ A real annotator window (Xvfb when no DISPLAY is set) of 1280x1071 over a synthe
   over the cached frame and other models); ``edit_vs_idle`` = edit_fps / idle_fps, the same-run
   ratio that load on the machine does not move (1 = editing costs nothing over idle);
 * ``switch_ms`` / ``switch_cold_ms``: time from stepping to the next frame until it is on screen
-  at full resolution with the models, when the frame was prefetched / not yet decoded;
+  at full resolution with the models, when the frame was prefetched / not yet decoded (the
+  interactive loop's own passes: idle, it sleeps until input or the decoded frame wakes it);
 * ``scrub_step_p95_ms`` (and ``_median_ms``, ``_max_ms``): the timeline dragged back and forth
   across the whole sequence twice, one frame per step as the slider reports it, each step taken
   as soon as the last frame is on screen (a drag as fast as the viewer follows): time from the
@@ -167,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                     t0 = time.perf_counter()
                     app.goto(i)
                     while not shown(i) and time.perf_counter() - t0 < 10.0:
-                        app.render_frame()
+                        app.loop_iteration()  # the interactive loop: idle, it waits for the decode
                     cold.append(time.perf_counter() - t0)
                 # scrubbing: the timeline dragged back and forth, one frame per step
                 app.goto(0)

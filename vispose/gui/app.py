@@ -114,6 +114,8 @@ class AnnotatorApp(Actions):
         self.scene = Scene(self.ctx, self.session)
         self.impl = AnnotatorRenderer(self.window, self.scene.opaque_textures)
         glfw.set_window_close_callback(self.window, lambda _w: self._on_close_button())
+        # a requested frame decoded: the idle loop (waiting for input) draws it at once
+        self.session.prefetcher.on_ready = glfw.post_empty_event
 
     def _on_close_button(self) -> None:
         import glfw
@@ -126,6 +128,7 @@ class AnnotatorApp(Actions):
         import glfw
         from imgui_bundle import imgui
 
+        self.session.prefetcher.on_ready = None
         if self.scene is not None:
             self.scene.release()
             self.scene = None

@@ -23,14 +23,13 @@ from collections import OrderedDict
 from dataclasses import dataclass, replace
 from typing import Any
 
-import cv2
 import moderngl
 import numpy as np
 
 from vispose.camera import CameraModel
 from vispose.gui.crop_plan import CropPlan, crop_camera, display_scale, plan_crop
 from vispose.gui.state import GuiState, object_color
-from vispose.gui.viewport import ViewTransform, enhance
+from vispose.gui.viewport import ViewTransform, enhance, shrink
 from vispose.render import Renderer, RenderObject
 from vispose.render.bounds import union
 from vispose.typing import F64, U8
@@ -179,7 +178,7 @@ class Scene:
         shown: np.ndarray = image
         if max_width is not None and image.shape[1] > max_width:
             s = max_width / image.shape[1]
-            shown = cv2.resize(image, (max_width, max(1, round(image.shape[0] * s))), interpolation=cv2.INTER_AREA)
+            shown = shrink(image, (max_width, max(1, round(image.shape[0] * s))))
         t0 = time.perf_counter()
         tex = self.underlay.ensure((shown.shape[1], shown.shape[0]), 3, fbo=False)
         tex.swizzle = "BGR1"  # BGR bytes shown as RGB without a CPU conversion
@@ -196,8 +195,7 @@ class Scene:
             if (image.shape[1], image.shape[0]) == want:
                 pass
             else:
-                interp = cv2.INTER_AREA if image.shape[1] > want[0] else cv2.INTER_LINEAR
-                img = cv2.resize(image, want, interpolation=interp)
+                img = shrink(image, want)
             self._scaled = (full_key, np.asarray(img, dtype=np.uint8))
         return self._scaled[1]
 

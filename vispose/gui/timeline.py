@@ -8,14 +8,16 @@ keeps a small LRU cache so stepping back and forth is instant.
 
 from __future__ import annotations
 
+import os
+import sys
 import threading
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
+from vispose.gui.viewport import shrink
 from vispose.typing import U8
 
 
@@ -123,12 +125,30 @@ def suggested_outliers(
 
 
 def reduce_image(image: U8, scale: float) -> U8:
-    """``image`` resized by ``scale`` (area averaging); ``scale >= 1`` returns it unchanged."""
+    """``image`` resized by ``scale`` for display (:func:`vispose.gui.viewport.shrink`);
+    ``scale >= 1`` returns it unchanged."""
     if scale >= 1.0:
         return image
     h, w = image.shape[:2]
-    size = (max(1, round(w * scale)), max(1, round(h * scale)))
-    return np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), dtype=np.uint8)
+    return shrink(image, (max(1, round(w * scale)), max(1, round(h * scale))))
+
+
+#: How much the decoding thread defers to the others (a nice increment, Linux only).
+DECODE_NICENESS = 10
+
+
+def _lower_priority() -> None:
+    """Let the calling (decoding) thread yield the CPU to the window's thread: on a machine
+    with few cores a decode running beside a frame being drawn otherwise delays that frame
+    (the frame it prepares is not due yet). Linux gives each thread its own nice value; other
+    systems keep the default (there ``setpriority`` would name a process, not the thread)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + DECODE_NICENESS)
+    except OSError:  # not permitted here: decoding still works, only without the preference
+        pass
 
 
 class FramePrefetcher:
@@ -151,6 +171,10 @@ class FramePrefetcher:
         self._queue: list[tuple[int, float]] = []
         self._cond = threading.Condition()
         self._stop = False
+        #: Called from the worker thread when a requested frame (not a prefetch ahead) is
+        #: cached or failed: the window's loop, which sleeps while idle, draws it at once.
+        self.on_ready: Callable[[], None] | None = None
+        self._working: tuple[int, float] | None = None  # the key the worker is producing
         self._thread = threading.Thread(target=self._work, name="vispose-prefetch", daemon=True)
         self._thread.start()
         self.decoded = 0  # frames decoded so far (for the bench and tests)
@@ -193,9 +217,15 @@ class FramePrefetcher:
         resolution (and cached, so the worker does not reduce it again); None when neither is
         cached. What a view showing a frame at ``scale`` wants the moment the full resolution
         arrives: one reduction instead of each consumer resizing the full frame."""
+        key = (index, scale)
         with self._cond:
-            img = self._cache.get((index, scale))
+            # the worker reducing it already: wait for that (a second reduction beside it
+            # would take the core it needs)
+            self._cond.wait_for(lambda: self._working != key, timeout=5.0)
+            img = self._cache.get(key)
             full = self._cache.get((index, 1.0)) if img is None and scale < 1.0 else None
+            if img is None and full is not None and key in self._urgent:
+                self._urgent.remove(key)  # done here instead
         if img is not None or full is None:
             return img
         img = reduce_image(full, scale)
@@ -259,31 +289,51 @@ class FramePrefetcher:
 
     # -- worker thread -------------------------------------------------------------------
     def _work(self) -> None:
+        _lower_priority()
         while True:
             with self._cond:
                 self._cond.wait_for(lambda: self._stop or bool(self._urgent) or bool(self._queue))
                 if self._stop:
                     return
-                key = self._urgent.pop(0) if self._urgent else self._queue.pop(0)
+                asked = bool(self._urgent)  # a view waits for it (not a prefetch ahead)
+                key = self._urgent.pop(0) if asked else self._queue.pop(0)
                 if key in self._cache:
                     continue
-            index, scale = key
-            with self._cond:
-                full = self._cache.get((index, 1.0))
+                self._working = key
             try:
-                img = reduce_image(full if full is not None else self._decode(index), scale)
-            except Exception as exc:  # kept for the GUI to show; the thread lives on
+                self._produce(key, asked)
+            finally:
                 with self._cond:
-                    self._errors[index] = str(exc)
+                    self._working = None
                     self._cond.notify_all()
-                continue
+
+    def _produce(self, key: tuple[int, float], asked: bool) -> None:
+        """Decode (or reduce the cached full resolution of) one frame into the cache; a
+        failure is kept for :meth:`error`."""
+        index, scale = key
+        with self._cond:
+            full = self._cache.get((index, 1.0))
+        try:
+            img = reduce_image(full if full is not None else self._decode(index), scale)
+        except Exception as exc:  # kept for the GUI to show; the thread lives on
             with self._cond:
-                self._cache[key] = img
-                self._cache.move_to_end(key)
-                while len(self._cache) > self._capacity:
-                    self._cache.popitem(last=False)
-                self.decoded += 1
+                self._errors[index] = str(exc)
                 self._cond.notify_all()
+            self._wake(asked)
+            return
+        with self._cond:
+            self._cache[key] = img
+            self._cache.move_to_end(key)
+            while len(self._cache) > self._capacity:
+                self._cache.popitem(last=False)
+            self.decoded += 1
+            self._cond.notify_all()
+        self._wake(asked)
+
+    def _wake(self, asked: bool) -> None:
+        callback = self.on_ready
+        if asked and callback is not None:
+            callback()
 
 
 __all__ = [

@@ -1,4 +1,5 @@
-"""The main viewport's zoom/pan transform and the display-only image enhancement (no GL).
+"""The main viewport's zoom/pan transform, display resampling and the display-only image
+enhancement (no GL).
 
 Screen coordinates are pixels of the viewport's content region, origin at its top-left corner;
 image coordinates are OpenCV pixels of the raw frame (pixel centres at integers, the image
@@ -94,6 +95,31 @@ def pan_by(view: ViewTransform, screen_delta: tuple[float, float]) -> tuple[floa
 # ---------------------------------------------------------------------------------------------
 # Display-only enhancement
 # ---------------------------------------------------------------------------------------------
+
+
+#: Outputs up to this many pixels finish with area averaging (cheap at their size); larger
+#: ones with bilinear (area averaging by a factor under 2 costs about 9 ms per megapixel here).
+AREA_FINISH_PX = 1 << 18
+
+
+def shrink(image: U8, size: tuple[int, int]) -> U8:
+    """``image`` resized to ``size`` (width, height) for display: area averaging by the largest
+    power of two that stays at or above ``size``, then a factor under 2: area averaging for
+    small outputs (thumbnails), bilinear for screen-sized ones, where bilinear still reads
+    every source pixel. A 5 MP frame to a screen's width: 2.5 ms against 23 ms for one area
+    resize by the odd factor, within half a grey level of it on average. Display only: what is
+    exported or measured never reads it. A larger ``size`` is a bilinear enlargement."""
+    w, h = image.shape[1], image.shape[0]
+    out: np.ndarray = image
+    k = 1
+    while w // (2 * k) >= size[0] and h // (2 * k) >= size[1]:
+        k *= 2
+    if k > 1:
+        out = cv2.resize(out, (w // k, h // k), interpolation=cv2.INTER_AREA)
+    if (out.shape[1], out.shape[0]) != tuple(size):
+        small = size[0] * size[1] <= AREA_FINISH_PX and out.shape[1] > size[0]
+        out = cv2.resize(out, (int(size[0]), int(size[1])), interpolation=cv2.INTER_AREA if small else cv2.INTER_LINEAR)
+    return np.asarray(out, dtype=np.uint8)
 
 
 def _gamma_lut(gamma: float) -> U8:

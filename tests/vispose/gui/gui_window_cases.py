@@ -443,6 +443,7 @@ def test_docked_panels_take_their_background_from_the_clear(display, seq):
 
     app, drv = _open(seq)
     try:
+        assert app.session.prefetcher.on_ready is not None  # a decoded frame wakes the idle loop
         if app.state.prompt is not None:  # an earlier case's autosave: its modal dims the window
             app.answer_recovery("discard")
             drv.pump(2)

@@ -264,6 +264,63 @@ def test_prefetcher_decodes_ahead_in_a_thread_and_reduces():
 # ------------------------------------------------------------------------------- picking / viewport
 
 
+def test_prefetcher_wakes_the_window_for_requests_only_and_defers_to_it():
+    import sys
+
+    woken: list[int] = []
+    release = threading.Event()
+
+    def decode(i):
+        if i == 5:
+            release.wait(5.0)
+        return np.full((64, 96, 3), i, np.uint8)
+
+    pf = timeline.FramePrefetcher(decode, capacity=16)
+    pf.on_ready = lambda: woken.append(1)
+    try:
+        if sys.platform.startswith("linux"):  # the decoding thread runs at a lower priority
+            worker = pf._thread.native_id
+            assert worker is not None
+            nice = os.getpriority(os.PRIO_PROCESS, worker)
+            assert nice >= os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) + timeline.DECODE_NICENESS
+        pf.prefetch([1, 2], scale=1.0)  # ahead of the playhead: nobody waits, nothing wakes
+        deadline = time.time() + 5
+        while (pf.get(1) is None or pf.get(2) is None) and time.time() < deadline:
+            time.sleep(0.01)
+        assert pf.get(2) is not None and woken == []
+        assert pf.wait_for(3) is not None and woken == [1]  # a request: the idle loop is woken
+        # a view needing the reduced copy the worker is making waits for it (no second reduction)
+        release.clear()
+        pf.request(5, 1.0)
+        time.sleep(0.05)
+        pf.request(5, 0.5)
+        threading.Timer(0.1, release.set).start()
+        assert pf.wait_for(5) is not None
+        half = pf.scaled(5, 0.5)
+        assert half is not None and half.shape == (32, 48, 3)
+        assert pf.get(5, 0.5) is half
+    finally:
+        release.set()
+        pf.close()
+
+
+def test_shrink_is_close_to_area_averaging():
+    import cv2
+
+    rng = np.random.default_rng(4)
+    # detail of about 20 px, and for the thumbnail sizes of about 80 px (a display copy cannot
+    # show detail finer than its pixels either way; two box filters differ there)
+    fine = cv2.resize((rng.random((128, 153, 3)) * 255).astype(np.uint8), (2448, 2048), interpolation=cv2.INTER_CUBIC)
+    coarse = cv2.resize((rng.random((26, 31, 3)) * 255).astype(np.uint8), (2448, 2048), interpolation=cv2.INTER_CUBIC)
+    for size in ((944, 790), (612, 512), (1224, 1024), (160, 134), (97, 81), (2448, 2048)):
+        img = fine if size[0] > 500 else coarse
+        out = viewport.shrink(img, size)
+        assert out.shape == (size[1], size[0], 3) and out.dtype == np.uint8
+        ref = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+        assert np.abs(out.astype(int) - ref.astype(int)).mean() < (1.0 if size[0] > 500 else 2.0), size
+    assert viewport.shrink(fine[:100, :100], (150, 150)).shape == (150, 150, 3)  # enlarging
+
+
 def test_pick_direct_near_and_scaled_buffers():
     ids = np.zeros((20, 30), np.int32)
     ids[5:8, 10:12] = 3

@@ -10,6 +10,7 @@ from imgui_bundle import imgui
 
 from vispose.gui.panels.menu import remember
 from vispose.gui.timeline import contact_sheet_frames
+from vispose.gui.viewport import shrink
 
 RENDERS_PER_FRAME = 2
 
@@ -51,9 +52,7 @@ def draw_contact_sheet(app: Any) -> None:
         T_cam = sess.world_T_cam(i)
         key = (i, state_key)
         if img is not None and T_cam is not None and layer.key != key and budget > 0:
-            import cv2
-
-            small = cv2.resize(img, (tw, th), interpolation=cv2.INTER_AREA) if img.shape[1] != tw else img
+            small = shrink(img, (tw, th)) if img.shape[1] != tw else img
             disp = scene.enhanced(("thumb", i, small.shape), small, st)
             objs = scene.render_objects(st, sess.frame_name(i))
             scene.draw_small(layer, tcam, T_cam, objs, disp, key)
