@@ -31,8 +31,15 @@ from vispose.gui.crop_plan import CropPlan, crop_camera, display_scale, plan_cro
 from vispose.gui.state import GuiState, object_color
 from vispose.gui.viewport import ViewTransform, enhance, shrink
 from vispose.render import Renderer, RenderObject
-from vispose.render.bounds import union
+from vispose.render.bounds import Rect, union
 from vispose.typing import F64, U8
+
+
+def _pad(rect: Rect | None, px: int, size: tuple[int, int]) -> Rect | None:
+    """``rect`` grown by ``px`` on each side, within an image of ``size``."""
+    if rect is None:
+        return None
+    return (max(0, rect[0] - px), max(0, rect[1] - px), min(size[0], rect[2] + px), min(size[1], rect[3] + px))
 
 
 def _objects_key(objects: list[RenderObject]) -> tuple[object, ...]:
@@ -125,7 +132,33 @@ class Scene:
         self._crop_cameras: dict[CropPlan, CameraModel] = {}
         #: Layers whose every pixel is opaque (the frame, and what draw_small and the
         #: composite render: alpha 1), which the window draws without blending
-        self._opaque: weakref.WeakSet[Layer] = weakref.WeakSet((self.underlay, self.composite, self.focus))
+        self._opaque: weakref.WeakSet[Layer] = weakref.WeakSet((self.underlay, self.composite, self.focus, self._bg))
+        #: The part of the composite texture that is shown (window pixels ``(x0, y0, x1, y1)``,
+        #: image row 0 at the top; None: none); the frame (:attr:`frame_layer`) shows elsewhere.
+        self.composite_region: Rect | None = None
+
+    @property
+    def frame_layer(self) -> Layer:
+        """The composite's frame: the visible part of the frame at the composite's size and
+        rectangle (``rect``), shown under :attr:`composite_region` of the composite. Drawing
+        the objects only over their own region of the composite leaves the rest of it, most
+        of the view, unpainted: one full-size pass less per new frame on a software
+        rasterizer (7-10 ms at 944x790 on llvmpipe here, against 3-4 ms)."""
+        return self._bg
+
+    def displayed(self) -> U8:
+        """What the viewport shows of the composite: an RGB ``(H, W, 3)`` image at the
+        composite's size, row 0 at the top (the frame with the composite's region over it)."""
+        bg, comp = self._bg.texture, self.composite.texture
+        if bg is None or comp is None:
+            raise RuntimeError("the composite has not been drawn")
+        w, h = bg.size
+        out = np.frombuffer(bg.read(alignment=1), np.uint8).reshape(h, w, 3)[:, :, ::-1].copy()
+        if self.composite_region is not None:
+            x0, y0, x1, y1 = self.composite_region
+            rgba = np.frombuffer(comp.read(), np.uint8).reshape(h, w, 4)[::-1]
+            out[y0:y1, x0:x1] = rgba[y0:y1, x0:x1, :3]
+        return out
 
     def opaque_textures(self) -> set[int]:
         """GL names of the live textures that are opaque (see ``vispose/gui/backend.py``)."""
@@ -234,15 +267,23 @@ class Scene:
         self.composite.ensure(size, 4)
         assert self.composite.fbo is not None
         self.renderer.set_camera(self._crop_camera(plan))
-        cached = self._draw_layer(self.composite.fbo, self._static, world_T_cam, objects, bg, bg_key, moving, size)
+        region = None
+        for r in self._object_rects(world_T_cam, objects, size):
+            region = union(region, r)
+        bg.swizzle = "RGBA"  # the passes read the frame as uploaded (BGR); the window, as RGB
+        cached = self._draw_layer(
+            self.composite.fbo, self._static, world_T_cam, objects, bg, bg_key, moving, size, _pad(region, 3, size)
+        )
+        bg.swizzle = "BGR1"
         self._use_screen()
         nearest = view.zoom > 1.5
         assert self.composite.texture is not None
-        self.composite.texture.filter = (
-            (moderngl.NEAREST, moderngl.NEAREST) if nearest else (moderngl.LINEAR, moderngl.LINEAR)
-        )
+        for tex in (self.composite.texture, bg):
+            tex.filter = (moderngl.NEAREST, moderngl.NEAREST) if nearest else (moderngl.LINEAR, moderngl.LINEAR)
         self.composite.key = key
-        self.composite.rect = plan.image_rect()
+        self.composite.rect = self._bg.rect = plan.image_rect()
+        # shown: inside 1 px of what was painted (a linear sample there reads only painted pixels)
+        self.composite_region = _pad(region, 2, size)
         self.renders += 1
         self.busy = True
         self.timings["composite_ms"] = (time.perf_counter() - t0) * 1000
@@ -302,10 +343,13 @@ class Scene:
         bg_key: object,
         moving: int | None,
         size: tuple[int, int],
+        paint: Rect | None = None,
     ) -> bool:
         """Draw ``objects`` over ``bg`` into ``fbo``; with a moving object apart from the rest,
         only it over ``cache``'s layer of the rest (rendered when the rest changes, and not on
-        the first edit, which draws everything as usual). True when the cached layer was used."""
+        the first edit, which draws everything as usual). True when the cached layer was used.
+        ``paint``: when everything is drawn, the background only inside this rectangle (what
+        is shown of ``fbo``; None: everywhere); the cached path keeps ``fbo`` whole."""
         split = self._split_moving(world_T_cam, objects, moving, size) if self.cache_static else None
         drawn, under = objects, bg
         if split is not None:
@@ -328,7 +372,7 @@ class Scene:
             cache.pending = None
         if drawn is objects:
             cache.on = None
-            self.renderer.draw_to_framebuffer(fbo, world_T_cam, drawn, under, (0, 0, *size))
+            self.renderer.draw_to_framebuffer(fbo, world_T_cam, drawn, under, (0, 0, *size), background_rect=paint)
             return False
         # the framebuffer already shows the cached layer outside the last movers' rectangle:
         # only that is restored before the movers are drawn

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 import trimesh
-from render_fixtures import CAM_612, pose
+from render_fixtures import CAM_612, off_axis, pose
 from skips import headless_gl_or_skip
 
 from vispose.gui.scene import Scene
@@ -65,8 +65,7 @@ def _composite(
     scene: Scene, view: ViewTransform, objects: list[RenderObject], image: np.ndarray, step: int, moving: int | None
 ) -> bytes:
     scene.update_composite(view, np.eye(4), objects, ("frame", 0), image, ("state", step), moving=moving)
-    assert scene.composite.texture is not None
-    return bytes(scene.composite.texture.read())
+    return scene.displayed().tobytes()  # the frame, and the composite over the objects' region
 
 
 @pytest.mark.parametrize("mode,alpha", MODES)
@@ -228,15 +227,71 @@ def test_opaque_textures_are_the_live_views(ctx: Any) -> None:
             scene.draw_small(strip, small, np.eye(4), objs, thumb, ("strip", mode))
             scene.update_underlay(("frame", 0), image)
             opaque = scene.opaque_textures()
-            for layer in (scene.composite, scene.focus, strip, scene.underlay):
+            for layer in (scene.composite, scene.frame_layer, scene.focus, strip, scene.underlay):
                 assert layer.texture is not None and layer.glo in opaque
             for layer in (scene.composite, scene.focus, strip):
                 assert layer.texture is not None
-                rgba = np.frombuffer(layer.texture.read(), np.uint8).reshape(-1, 4)
-                assert np.all(rgba[:, 3] == 255), (mode, alpha)
-            assert scene.underlay.texture is not None and scene.underlay.texture.swizzle == "BGR1"
+                w, h = layer.texture.size
+                rgba = np.frombuffer(layer.texture.read(), np.uint8).reshape(h, w, 4)[::-1]
+                if layer is scene.composite:  # only its region is shown, over the frame
+                    assert scene.composite_region is not None
+                    x0, y0, x1, y1 = scene.composite_region
+                    rgba = rgba[y0:y1, x0:x1]
+                assert np.all(rgba[:, :, 3] == 255), (mode, alpha)
+            for layer in (scene.underlay, scene.frame_layer):  # frames: BGR bytes shown as RGB
+                assert layer.texture is not None and layer.texture.swizzle == "BGR1"
             glo = strip.glo
             strip.release()
             assert glo not in scene.opaque_textures()
+    finally:
+        scene.release()
+
+
+@pytest.mark.parametrize("mode,alpha", MODES)
+def test_frame_under_the_objects_region_is_the_full_render(ctx: Any, mode: str, alpha: float) -> None:
+    """The viewport shows the frame with the composite over the objects' region only: that
+    picture is, byte for byte, the renderer's full render of the same view (no object pixel,
+    outline or translucent one, falls outside the region), and most of the view is the frame."""
+    from vispose.gui.crop_plan import plan_crop
+    from vispose.render import Renderer
+
+    session = _Session(CAM_612)
+    image = _frame()
+    size = (CAM_612.width, CAM_612.height)
+    view = ViewTransform(size, (500.0, 420.0), *fit_zoom(size, (500.0, 420.0)))
+    poses = {
+        1: pose((-0.2, 0.0, 0.5), (0.3, 0.5, 0.0)),
+        2: pose((0.05, 0.02, 0.6), (0.0, 0.4, 0.2)),
+        3: pose(off_axis(0.4, 85, 200), (0.2, 0.1, 0.3)),  # at the rim
+    }
+    scene = Scene(ctx, session)
+    try:
+        objs = _objects(scene, poses, mode, alpha)
+        got = np.frombuffer(_composite(scene, view, objs, image, 0, moving=None), np.uint8)
+        plan = plan_crop(view, CAM_612)
+        assert plan is not None and scene.composite_region is not None
+        x0, y0, x1, y1 = scene.composite_region
+        assert (x1 - x0) * (y1 - y0) < 0.5 * plan.width * plan.height
+        crop_cam = scene._crop_camera(plan)
+        # offscreen at the window's tolerance: the same pieces as on screen
+        ref = Renderer(crop_cam, ctx=ctx, tolerance_px=scene.renderer.screen_settings.tolerance_px)
+        try:
+            refs = [
+                RenderObject(
+                    ref.upload(session.mesh("box" if o.object_id != 2 else "cyl")),
+                    o.world_T_obj,
+                    o.object_id,
+                    o.color,
+                    o.alpha,
+                    o.mode,
+                )
+                for o in objs
+            ]
+            scaled = scene._scaled_frame(("frame", 0), image, plan)
+            bg = np.ascontiguousarray(scaled[plan.y0 : plan.y0 + plan.height, plan.x0 : plan.x0 + plan.width])
+            full = ref.render(np.eye(4), refs, bg).color[:, :, ::-1]  # BGR -> RGB
+        finally:
+            ref.release()
+        assert np.array_equal(got.reshape(full.shape), full)
     finally:
         scene.release()

@@ -81,7 +81,7 @@ def draw_viewport(app: Any) -> None:
         T_cam is not None
         and comp_key is not None
         and comp_key[1][0] == st.frame
-        and scene.composite.texture is not None
+        and scene.frame_layer.texture is not None
     )
     covered = comp_ok and comp_key[0] == plan_crop(view, cam)  # the composite shows all of it
     if not covered and disp is not None:  # uploaded only when shown (a frame without a pose, a pan)
@@ -96,15 +96,7 @@ def draw_viewport(app: Any) -> None:
         x0, y0, x1, y1 = view.image_rect_on_screen()
         dl.add_image(imgui.ImTextureRef(scene.underlay.glo), (ox + x0, oy + y0), (ox + x1, oy + y1))
     if comp_ok:
-        u0, v0, u1, v1 = scene.composite.rect
-        a = view.image_to_screen([[u0, v0], [u1, v1]])
-        dl.add_image(
-            imgui.ImTextureRef(scene.composite.glo),
-            (ox + a[0, 0], oy + a[0, 1]),
-            (ox + a[1, 0], oy + a[1, 1]),
-            (0, 1),
-            (1, 0),
-        )
+        _draw_composite(scene, dl, view, ox, oy)
     if image is None:
         err = sess.prefetcher.error(st.frame)
         dl.add_text((ox + 10, oy + 30), _col((0.3, 0.3, 1.0)), err or f"decoding frame {st.frame} ...")
@@ -122,6 +114,29 @@ def draw_viewport(app: Any) -> None:
     dl.pop_clip_rect()
     _interact(app, view, pos, w, h)
     imgui.end()
+
+
+def _draw_composite(scene: Any, dl: Any, view: ViewTransform, ox: float, oy: float) -> None:
+    """The composite's frame over its image rectangle, then the composite texture over the
+    objects' region of it (rendered with image row 0 at the framebuffer's top: v flipped)."""
+    frame, comp = scene.frame_layer, scene.composite
+    u0, v0, u1, v1 = comp.rect
+    a = view.image_to_screen([[u0, v0], [u1, v1]])
+    dl.add_image(imgui.ImTextureRef(frame.glo), (ox + a[0, 0], oy + a[0, 1]), (ox + a[1, 0], oy + a[1, 1]))
+    region = scene.composite_region
+    if region is None or comp.texture is None:
+        return
+    w, h = comp.texture.size
+    x0, y0, x1, y1 = region
+    sx, sy = (u1 - u0) / w, (v1 - v0) / h  # image pixels per composite pixel
+    b = view.image_to_screen([[u0 + x0 * sx, v0 + y0 * sy], [u0 + x1 * sx, v0 + y1 * sy]])
+    dl.add_image(
+        imgui.ImTextureRef(comp.glo),
+        (ox + b[0, 0], oy + b[0, 1]),
+        (ox + b[1, 0], oy + b[1, 1]),
+        (x0 / w, 1.0 - y0 / h),
+        (x1 / w, 1.0 - y1 / h),
+    )
 
 
 def _draw_boxes(app: Any, dl: Any, view: ViewTransform, T_cam: np.ndarray, ox: float, oy: float) -> None:
