@@ -7,7 +7,7 @@ import contextlib
 import os
 from pathlib import Path
 
-from vispose.cli.framework import add_allow_outside, add_camera, add_models, add_output
+from vispose.cli.framework import add_allow_outside, add_camera, add_models, add_output, image_size
 from vispose.cli.paths import FOLDER, PROJECT, add_input
 
 NAME = "annotate"
@@ -16,16 +16,6 @@ EXAMPLE = (
     "vispose annotate seq.vispose.json   |   vispose annotate --images seq/images --camera camchain.yaml "
     "--poses tagslam/camera_poses.csv --quality tagslam/quality.csv -o seq.vispose.json"
 )
-
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"window size must be WIDTHxHEIGHT, got {text!r}") from None
-    if w < 320 or h < 240:
-        raise argparse.ArgumentTypeError(f"window size must be at least 320x240, got {text!r}")
-    return w, h
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,7 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         kind=PROJECT,
     )
     parser.add_argument(
-        "--size", type=_size, default=(1600, 1000), metavar="WxH", help="window size (default 1600x1000)"
+        "--size",
+        type=image_size("window size", min_size=(320, 240)),
+        default=(1600, 1000),
+        metavar="WxH",
+        help="window size (default 1600x1000)",
     )
     parser.add_argument("--frame", type=int, metavar="N", help="start on frame N (0-based)")
     parser.add_argument(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from vispose.cli.framework import add_camera, add_output, number, parse_floats
+from vispose.cli.framework import add_camera, add_output, image_size, number, parse_floats
 from vispose.cli.paths import IMAGE, add_input
 
 NAME = "perspective"
@@ -12,23 +12,6 @@ HELP = "render the virtual perspective (gnomonic) view of a fisheye image, centr
 EXAMPLE = (
     "vispose perspective 000123.png --camera fisheye_calib.yaml --camera-name fisheye --pixel 1800,900 -o view.png"
 )
-
-
-def _size(text: str) -> tuple[int, int]:
-    parts = text.lower().replace(",", "x").split("x")
-    try:
-        vals = [int(p) for p in parts]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"size must be N or WxH, got {text!r}") from None
-    if len(vals) not in (1, 2) or min(vals) <= 0:
-        raise argparse.ArgumentTypeError(f"size must be N or WxH with positive integers, got {text!r}")
-    from vispose.sequence import MAX_IMAGE_PIXELS
-
-    if vals[0] * vals[-1] > MAX_IMAGE_PIXELS:
-        raise argparse.ArgumentTypeError(
-            f"--size {vals[0]}x{vals[-1]} is more than {MAX_IMAGE_PIXELS / 1e6:.0f} megapixels"
-        )
-    return (vals[0], vals[-1])
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,7 +28,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="centre on this ray (camera frame)",
     )
     parser.add_argument(
-        "--size", type=_size, default=(400, 400), metavar="N|WxH", help="virtual image size (default 400)"
+        "--size",
+        type=image_size("--size", square=True, image_limit=True),
+        default=(400, 400),
+        metavar="N|WxH",
+        help="virtual image size (default 400)",
     )
     parser.add_argument(
         "--focal",

@@ -238,6 +238,37 @@ def number(
     return convert
 
 
+def image_size(
+    what: str, *, square: bool = False, min_size: tuple[int, int] = (1, 1), image_limit: bool = False
+) -> Callable[[str], tuple[int, int]]:
+    """An argparse ``type=`` for a size ``WxH`` (``square``: also ``N`` for ``NxN``; ``W,H``
+    is read as ``WxH``) of whole numbers of at least ``min_size`` (``image_limit``: and at
+    most :data:`vispose.sequence.MAX_IMAGE_PIXELS`, looked up when parsing, so that starting
+    the CLI does not import OpenCV), refused with a message naming ``what``."""
+    form = "N or WxH" if square else "WxH"
+
+    def convert(text: str) -> tuple[int, int]:
+        parts = text.lower().replace(",", "x").split("x")
+        try:
+            vals = [int(p) for p in parts]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{what} must be {form}, got {text!r}") from None
+        if len(vals) not in ((1, 2) if square else (2,)):
+            raise argparse.ArgumentTypeError(f"{what} must be {form}, got {text!r}")
+        w, h = vals[0], vals[-1]
+        if w < min_size[0] or h < min_size[1]:
+            raise argparse.ArgumentTypeError(f"{what} must be at least {min_size[0]}x{min_size[1]}, got {text!r}")
+        if image_limit:
+            from vispose.sequence import MAX_IMAGE_PIXELS
+
+            if w * h > MAX_IMAGE_PIXELS:
+                raise argparse.ArgumentTypeError(f"{what} {w}x{h} is more than {MAX_IMAGE_PIXELS / 1e6:.0f} megapixels")
+        return (w, h)
+
+    convert.__name__ = "size"  # argparse's "invalid size value"
+    return convert
+
+
 # ---------------------------------------------------------------------------------------------
 # the shared flag groups
 

@@ -89,7 +89,7 @@ TAG_SIZE_LIMITS_M = (0.001, 5.0)
 FAMILY_IDS = {"tag36h11": 587, "tag25h9": 35, "tag16h5": 30, "tagStandard41h12": 2115, "tagCircle21h7": 38}
 
 
-def _size(node: Keyed) -> float:
+def read_tag_size(node: Keyed) -> float:
     """A tag edge length in metres, within :data:`TAG_SIZE_LIMITS_M`."""
     x = node.float(positive=True)
     lo, hi = TAG_SIZE_LIMITS_M
@@ -107,7 +107,7 @@ def _tag_id(node: Keyed, family: str) -> int:
     return i
 
 
-def _noise3(node: Keyed, default: float) -> F64:
+def read_sigmas(node: Keyed, default: float) -> F64:
     """Prior sigmas per axis: one number, 3 numbers or ``{x, y, z}`` (absent: ``default``)."""
     if node.optional() is None:
         return np.full(3, default)
@@ -121,7 +121,8 @@ def _noise3(node: Keyed, default: float) -> F64:
     return np.full(3, node.float(positive=True))
 
 
-def _xyz(node: Keyed) -> F64:
+def read_xyz(node: Keyed) -> F64:
+    """A vector written as ``{x, y, z}`` (absent components 0)."""
     node.expect_map()
     return np.array([node[a].float(0.0) for a in "xyz"])
 
@@ -131,12 +132,12 @@ def _tagslam_pose(node: Keyed) -> tuple[F64, F64, F64]:
     node.expect_map()
     if "position" not in node or "rotation" not in node:
         raise node.fail("a pose needs position and rotation", "see TagSLAM's tagslam.yaml")
-    t = _xyz(node["position"])
-    rv = _xyz(node["rotation"])
+    t = read_xyz(node["position"])
+    rv = read_xyz(node["rotation"])
     if float(np.max(np.abs(rv))) > 1e3:  # an angle of more than 1000 rad is not a rotation vector
         raise node["rotation"].fail("rotation must be a rotation vector (axis times angle in radians)")
-    pn = _noise3(node["position_noise"], 1e-4)
-    rn = _noise3(node["rotation_noise"], 1e-4)
+    pn = read_sigmas(node["position_noise"], 1e-4)
+    rn = read_sigmas(node["rotation_noise"], 1e-4)
     return make_T(rotvec_to_matrix(rv), t), pn, rn
 
 
@@ -189,8 +190,8 @@ def _family(doc: Keyed) -> str:
 def _from_ours(doc: Keyed, family: str) -> TagConfig:
     doc.only({"default_tag_size", "tag_family", "tag_sizes", "anchor", "known_tags", "unknown_tags", "tag_map"})
     default = doc["default_tag_size"]
-    default_size = None if default.optional() is None else _size(default)
-    sizes = {_tag_id(k.name_view(), family): _size(k) for k in doc["tag_sizes"].map({}).values()}
+    default_size = None if default.optional() is None else read_tag_size(default)
+    sizes = {_tag_id(k.name_view(), family): read_tag_size(k) for k in doc["tag_sizes"].map({}).values()}
     unknown = doc["unknown_tags"].str("default_size", choices=("default_size", "ignore"))
     known: dict[int, KnownTag] = {}
     anchor_id = None
@@ -212,8 +213,8 @@ def _from_ours(doc: Keyed, family: str) -> TagConfig:
         known[tid] = KnownTag(
             tid,
             entry["pose"].pose7(),
-            _noise3(entry["position_noise"], 1e-3),
-            _noise3(entry["rotation_noise"], 1e-2),
+            read_sigmas(entry["position_noise"], 1e-3),
+            read_sigmas(entry["rotation_noise"], 1e-2),
         )
     return TagConfig(family, default_size, sizes, known, anchor_id, unknown, str(doc.path))
 
@@ -239,10 +240,10 @@ def _from_tagslam(doc: Keyed, family: str) -> TagConfig:
             raise body["type"].fail(f"body type {kind!r} is not supported", "list the board's tags as simple tags")
         body_size = body["default_tag_size"]
         if body_size.optional() is not None:
-            default_size = _size(body_size)
+            default_size = read_tag_size(body_size)
         world_T_body = np.eye(4)
-        body_pn = _noise3(defaults["position_noise"], 1e-4)
-        body_rn = _noise3(defaults["rotation_noise"], 1e-4)
+        body_pn = read_sigmas(defaults["position_noise"], 1e-4)
+        body_rn = read_sigmas(defaults["rotation_noise"], 1e-4)
         has_body_pose = "pose" in body
         if has_body_pose:
             world_T_body, body_pn, body_rn = _tagslam_pose(body["pose"])
@@ -254,7 +255,7 @@ def _from_tagslam(doc: Keyed, family: str) -> TagConfig:
             size = tag["size"] if "size" in tag else body_size
             if size.optional() is None:
                 raise tag["size"].fail("tag has no size and its body no default_tag_size")
-            sizes[tid] = _size(size)
+            sizes[tid] = read_tag_size(size)
             if "pose" in tag:
                 if not has_body_pose:
                     raise body["pose"].fail("a tag pose in a body without pose", "give the body a pose")
@@ -267,4 +268,13 @@ def _from_tagslam(doc: Keyed, family: str) -> TagConfig:
     return TagConfig(family, default_size, sizes, known, None, unknown, str(doc.path))
 
 
-__all__ = ["ANCHOR_POSITION_NOISE", "ANCHOR_ROTATION_NOISE", "KnownTag", "TagConfig", "load_tags_config"]
+__all__ = [
+    "ANCHOR_POSITION_NOISE",
+    "ANCHOR_ROTATION_NOISE",
+    "KnownTag",
+    "TagConfig",
+    "load_tags_config",
+    "read_sigmas",
+    "read_tag_size",
+    "read_xyz",
+]

@@ -56,7 +56,8 @@ def write_quality_csv(path: Path, quality: list[FrameQuality]) -> None:
             )
 
 
-def _xyz(v: F64) -> dict[str, float]:
+def xyz_dict(v: F64) -> dict[str, float]:
+    """``{x, y, z}`` of a 3-vector as TagSLAM's files write it (9 significant digits)."""
     return {a: 0.0 if abs(float(x)) < 1e-15 else float(f"{float(x):.9g}") for a, x in zip("xyz", v)}
 
 
@@ -78,10 +79,10 @@ def tag_map_document(
                 "id": int(t),
                 "size": float(sizes[t]),
                 "pose": {
-                    "position": _xyz(T[:3, 3]),
-                    "rotation": _xyz(matrix_to_rotvec(T[:3, :3])),
-                    "position_noise": _xyz(pn),
-                    "rotation_noise": _xyz(rn),
+                    "position": xyz_dict(T[:3, 3]),
+                    "rotation": xyz_dict(matrix_to_rotvec(T[:3, :3])),
+                    "position_noise": xyz_dict(pn),
+                    "rotation_noise": xyz_dict(rn),
                 },
             }
         )
@@ -90,10 +91,10 @@ def tag_map_document(
         "is_static": True,
         "type": "simple",
         "pose": {
-            "position": _xyz(zero),
-            "rotation": _xyz(zero),
-            "position_noise": _xyz(tiny),
-            "rotation_noise": _xyz(tiny),
+            "position": xyz_dict(zero),
+            "rotation": xyz_dict(zero),
+            "position_noise": xyz_dict(tiny),
+            "rotation_noise": xyz_dict(tiny),
         },
         "tags": tags,
     }
@@ -129,4 +130,4 @@ def write_outputs(out: Path, result: Any, camera: CameraModel) -> None:
             f.write(f"{err:.3f} {fr} proj:cam0-tag:{t},t:{fr}\n")
 
 
-__all__ = ["tag_map_document", "write_outputs", "write_quality_csv"]
+__all__ = ["tag_map_document", "write_outputs", "write_quality_csv", "xyz_dict"]

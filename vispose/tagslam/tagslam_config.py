@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from vispose.keyed import Keyed, load_yaml
-from vispose.tagslam.config import _noise3, _size, _xyz
+from vispose.tagslam.config import read_sigmas, read_tag_size, read_xyz
 from vispose.tagslam.tag_model import TAGSLAM_R_APRILTAG
 from vispose.transforms import make_T, rotvec_to_matrix
 from vispose.typing import F64
@@ -174,11 +174,11 @@ def _pose_prior(node: Keyed, defaults: tuple[float, float]) -> PosePrior:
     node.map()
     if "position" not in node or "rotation" not in node:
         raise node.fail("a pose needs position and rotation", "see TagSLAM's tagslam.yaml")
-    t, rv = _xyz(node["position"]), _xyz(node["rotation"])
+    t, rv = read_xyz(node["position"]), read_xyz(node["rotation"])
     if float(np.max(np.abs(rv))) > 1e3:  # an angle of more than 1000 rad is not a rotation vector
         raise node["rotation"].fail("rotation must be a rotation vector (axis times angle in radians)")
-    pn = _noise3(node["position_noise"], defaults[0])
-    rn = _noise3(node["rotation_noise"], defaults[1])
+    pn = read_sigmas(node["position_noise"], defaults[0])
+    rn = read_sigmas(node["rotation_noise"], defaults[1])
     return PosePrior(make_T(rotvec_to_matrix(rv), t), pn, rn)
 
 
@@ -198,7 +198,7 @@ def _board_tags(node: Keyed, kind: str, override: tuple[float | None, float | No
     b = node[kind]
     b.map()
     start = b["tag_start_id"].int(min=0)
-    size = _size(b["tag_size"])
+    size = read_tag_size(b["tag_size"])
     spacing = b["tag_spacing"].float(min=0.0)
     rows, cols = b["tag_rows"].int(min=1), b["tag_columns"].int(min=1)
     pn = override[0] if override[0] is not None else b["tag_position_noise"].float(0.0, min=0.0)
@@ -226,7 +226,7 @@ def _simple_tags(
     for e in node["tags"].list(default=[]) or []:
         e.map()
         tid = e["id"].int(min=0)
-        size = _size(e["size"]) if "size" in e else default_size
+        size = read_tag_size(e["size"]) if "size" in e else default_size
         if size is None:
             raise e["size"].fail("tag has no size and the body no default_tag_size")
         prior = _tag_prior(_override(_pose_prior(e["pose"], defaults), override)) if "pose" in e else None
@@ -240,7 +240,7 @@ def _body(name: str, node: Keyed, defaults: tuple[float, float], ignored: list[s
     kind = node["type"].str("simple")
     if kind not in ("simple", "board", "staggered_board"):
         raise node["type"].fail(f"body type {kind!r} is not supported", "use simple, board or staggered_board")
-    dsize = _size(node["default_tag_size"]) if "default_tag_size" in node else None
+    dsize = read_tag_size(node["default_tag_size"]) if "default_tag_size" in node else None
     pose = _pose_prior(node["pose"], defaults) if "pose" in node else None
     if pose is not None and not is_static:
         raise node["pose"].fail("a moving body cannot have a pose prior", "remove the pose or set is_static: true")

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from vispose.io_utils import atomic_write, save_yaml
-from vispose.tagslam.outputs import _xyz
+from vispose.tagslam.outputs import xyz_dict
 from vispose.tagslam.rig_files import Extrinsic, save_camera_poses, sqrt_info_from_cov
 from vispose.tagslam.tag_model import TAGSLAM_R_APRILTAG
 from vispose.tagslam.tum import format_stamp, save_tum
@@ -41,10 +41,10 @@ def _pose_block(T: F64, cov: F64 | None, default_sigma: float) -> dict[str, Any]
     else:
         rn = pn = np.full(3, default_sigma)
     return {
-        "position": _xyz(T[:3, 3]),
-        "rotation": _xyz(matrix_to_rotvec(T[:3, :3])),
-        "position_noise": _xyz(pn),
-        "rotation_noise": _xyz(rn),
+        "position": xyz_dict(T[:3, 3]),
+        "rotation": xyz_dict(matrix_to_rotvec(T[:3, :3])),
+        "position_noise": xyz_dict(pn),
+        "rotation_noise": xyz_dict(rn),
     }
 
 
