@@ -76,20 +76,12 @@ class AnnotatorRenderer(GlfwRenderer):  # type: ignore[misc]
         opaque = set(self.opaque_textures())
         blending = True
         for cmd_list in draw_data.cmd_lists:
-            gl.glBindBuffer(gl.GL_ARRAY_BUFFER, self._vbo_handle)
-            gl.glBufferData(
-                gl.GL_ARRAY_BUFFER,
-                cmd_list.vtx_buffer.size() * imgui.VERTEX_SIZE,
-                ctypes.c_void_p(cmd_list.vtx_buffer.data_address()),
-                gl.GL_STREAM_DRAW,
-            )
-            gl.glBindBuffer(gl.GL_ELEMENT_ARRAY_BUFFER, self._elements_handle)
-            gl.glBufferData(
-                gl.GL_ELEMENT_ARRAY_BUFFER,
-                cmd_list.idx_buffer.size() * imgui.INDEX_SIZE,
-                ctypes.c_void_p(cmd_list.idx_buffer.data_address()),
-                gl.GL_STREAM_DRAW,
-            )
+            for target, handle, data, item in (
+                (gl.GL_ARRAY_BUFFER, self._vbo_handle, cmd_list.vtx_buffer, imgui.VERTEX_SIZE),
+                (gl.GL_ELEMENT_ARRAY_BUFFER, self._elements_handle, cmd_list.idx_buffer, imgui.INDEX_SIZE),
+            ):
+                gl.glBindBuffer(target, handle)
+                gl.glBufferData(target, data.size() * item, ctypes.c_void_p(data.data_address()), gl.GL_STREAM_DRAW)
             for cmd in cmd_list.cmd_buffer:
                 texture = cmd.tex_ref.get_tex_id()
                 blend = texture not in opaque
