@@ -74,6 +74,7 @@ class AnnotatorApp(Actions):
         #: Screen rectangles (x0, y0, x1, y1) of named widgets of the last frame (tests click them).
         self.widgets: dict[str, tuple[float, float, float, float]] = {}
         self._export_thread: threading.Thread | None = None
+        self._wake_lock = threading.Lock()  # the window is not torn down during a wake-up
         self._capture = False
         self._captured: NDArray[np.uint8] | None = None
 
@@ -115,7 +116,15 @@ class AnnotatorApp(Actions):
         self.impl = AnnotatorRenderer(self.window, self.scene.opaque_textures)
         glfw.set_window_close_callback(self.window, lambda _w: self._on_close_button())
         # a requested frame decoded: the idle loop (waiting for input) draws it at once
-        self.session.prefetcher.on_ready = glfw.post_empty_event
+        self.session.prefetcher.on_ready = self._wake_loop
+
+    def _wake_loop(self) -> None:
+        """Wake the loop waiting for input (called from the decoding thread)."""
+        import glfw
+
+        with self._wake_lock:
+            if self.window is not None:
+                glfw.post_empty_event()
 
     def _on_close_button(self) -> None:
         import glfw
@@ -128,7 +137,6 @@ class AnnotatorApp(Actions):
         import glfw
         from imgui_bundle import imgui
 
-        self.session.prefetcher.on_ready = None
         if self.scene is not None:
             self.scene.release()
             self.scene = None
@@ -145,9 +153,11 @@ class AnnotatorApp(Actions):
             imgui.destroy_context()
             self.impl = None
         if self.window is not None:
-            glfw.destroy_window(self.window)
-            glfw.terminate()
-            self.window = None
+            with self._wake_lock:  # no wake-up from the decoding thread during the teardown
+                self.session.prefetcher.on_ready = None
+                glfw.destroy_window(self.window)
+                glfw.terminate()
+                self.window = None
         self.session.close()
 
     # ------------------------------------------------------------------ loop

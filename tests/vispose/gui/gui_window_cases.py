@@ -491,3 +491,4 @@ def test_docked_panels_take_their_background_from_the_clear(display, seq):
         assert shown.std() > 8  # the (noisy) frame, not an empty panel (0)
     finally:
         app.close()
+    assert app.session.prefetcher.on_ready is None  # no wake-up of a window that is gone
