@@ -1,16 +1,16 @@
 """GL resources of the annotator window: frame textures, the model overlay, picking.
 
-The viewport is drawn in two layers:
+The viewport shows, at the zoom/pan transform:
 
-* the *underlay*: the current frame (display-enhanced, at reduced resolution while playing or
-  zoomed out) as a texture that imgui draws at the zoom/pan transform, so panning and zooming
-  are instant;
-* the *composite*: the models drawn through the fisheye model by
-  :meth:`vispose.render.Renderer.draw_to_framebuffer` over the frame, for exactly the part of
-  the image on screen and at screen resolution (a cropped, scaled copy of the calibrated
-  camera), so its cost follows the window size, not the 5 MP frame. It is re-rendered only
-  when its inputs change (frame, poses, display settings, visible region), and drawn at its own
-  image rectangle, so a stale composite stays in place while a pan is in progress.
+* the *composite*, for exactly the part of the image on screen and at screen resolution (a
+  cropped, scaled copy of the calibrated camera, so its cost follows the window size, not the
+  5 MP frame): that part of the frame (:attr:`Scene.frame_layer`) and over it, in the objects'
+  region only, the models drawn through the fisheye model by
+  :meth:`vispose.render.Renderer.draw_to_framebuffer`. It is re-rendered only when its inputs
+  change (frame, poses, display settings, visible region), and drawn at its own image
+  rectangle, so a stale composite stays in place while a pan is in progress;
+* the *underlay*: the current frame (display-enhanced, reduced when zoomed out), uploaded only
+  when the composite cannot show it (a frame without a camera pose).
 
 The renderer only reads state; nothing here edits the project.
 """
@@ -270,10 +270,10 @@ class Scene:
         region = None
         for r in self._object_rects(world_T_cam, objects, size):
             region = union(region, r)
+        paint = _pad(region, 3, size) or (0, 0, 0, 0)  # nothing in view: the frame alone shows
         bg.swizzle = "RGBA"  # the passes read the frame as uploaded (BGR); the window, as RGB
-        cached = self._draw_layer(
-            self.composite.fbo, self._static, world_T_cam, objects, bg, bg_key, moving, size, _pad(region, 3, size)
-        )
+        fbo, cache = self.composite.fbo, self._static
+        cached = self._draw_layer(fbo, cache, world_T_cam, objects, bg, bg_key, moving, size, paint)
         bg.swizzle = "BGR1"
         self._use_screen()
         nearest = view.zoom > 1.5

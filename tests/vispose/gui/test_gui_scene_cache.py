@@ -295,3 +295,25 @@ def test_frame_under_the_objects_region_is_the_full_render(ctx: Any, mode: str, 
         assert np.array_equal(got.reshape(full.shape), full)
     finally:
         scene.release()
+
+
+def test_nothing_in_view_shows_the_frame_alone(ctx: Any) -> None:
+    from vispose.gui.crop_plan import plan_crop
+    from vispose.gui.viewport import shrink
+
+    session = _Session(CAM_612)
+    image = _frame()
+    size = (CAM_612.width, CAM_612.height)
+    view = ViewTransform(size, (500.0, 420.0), *fit_zoom(size, (500.0, 420.0)))
+    scene = Scene(ctx, session)
+    try:
+        behind = {1: pose((0.0, 0.0, -0.5)), 2: pose((0.1, 0.0, -0.6))}
+        objs = _objects(scene, behind, "outline", 0.8)
+        shown = np.frombuffer(_composite(scene, view, objs, image, 0, None), np.uint8)
+        assert scene.composite_region is None
+        plan = plan_crop(view, CAM_612)
+        assert plan is not None
+        frame = shrink(image, plan.scaled_size)[plan.y0 : plan.y0 + plan.height, plan.x0 : plan.x0 + plan.width]
+        assert np.array_equal(shown.reshape(frame.shape), frame[:, :, ::-1])  # the frame, as RGB
+    finally:
+        scene.release()
