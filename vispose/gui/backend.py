@@ -5,8 +5,8 @@ Two changes to imgui-bundle's :class:`GlfwRenderer`:
 * mouse positions are taken even when the window has no keyboard focus (a window under Xvfb
   without a window manager never gets it);
 * draw commands that show one of the scene's opaque textures (the viewport's frame and
-  composite, the focus view, the thumbnails: every pixel has alpha 1) are drawn without
-  blending. Blending reads the framebuffer back for every pixel, which on a software
+  composite, the focus view, the thumbnails: every pixel has alpha 1, and the panels draw
+  them untinted) are drawn without blending. Blending reads the framebuffer back for every pixel, which on a software
   rasterizer (Mesa llvmpipe) doubles the cost of the largest quads of a frame; the pixels are
   the same either way (``src * 1 + dst * 0``).
 """
