@@ -140,7 +140,7 @@ class Scene:
     @property
     def frame_layer(self) -> Layer:
         """The composite's frame: the visible part of the frame at the composite's size and
-        rectangle (``rect``), shown under :attr:`composite_region` of the composite. Drawing
+        image rectangle (the composite's ``rect``), shown under :attr:`composite_region` of the composite. Drawing
         the objects only over their own region of the composite leaves the rest of it, most
         of the view, unpainted: one full-size pass less per new frame on a software
         rasterizer (7-10 ms at 944x790 on llvmpipe here, against 3-4 ms)."""
@@ -224,12 +224,7 @@ class Scene:
         want = plan.scaled_size
         full_key = (key, image.shape, want)
         if self._scaled is None or self._scaled[0] != full_key:
-            img: np.ndarray = image
-            if (image.shape[1], image.shape[0]) == want:
-                pass
-            else:
-                img = shrink(image, want)
-            self._scaled = (full_key, np.asarray(img, dtype=np.uint8))
+            self._scaled = (full_key, shrink(image, want))  # the image itself at its own size
         return self._scaled[1]
 
     def update_composite(
@@ -267,9 +262,7 @@ class Scene:
         self.composite.ensure(size, 4)
         assert self.composite.fbo is not None
         self.renderer.set_camera(self._crop_camera(plan))
-        region = None
-        for r in self._object_rects(world_T_cam, objects, size):
-            region = union(region, r)
+        region = union(*self._object_rects(world_T_cam, objects, size))
         paint = _pad(region, 3, size) or (0, 0, 0, 0)  # nothing in view: the frame alone shows
         bg.swizzle = "RGBA"  # the passes read the frame as uploaded (BGR); the window, as RGB
         fbo, cache = self.composite.fbo, self._static
@@ -281,7 +274,7 @@ class Scene:
         for tex in (self.composite.texture, bg):
             tex.filter = (moderngl.NEAREST, moderngl.NEAREST) if nearest else (moderngl.LINEAR, moderngl.LINEAR)
         self.composite.key = key
-        self.composite.rect = self._bg.rect = plan.image_rect()
+        self.composite.rect = plan.image_rect()  # the frame's too
         # shown: inside 1 px of what was painted (a linear sample there reads only painted pixels)
         self.composite_region = _pad(region, 2, size)
         self.renders += 1
@@ -376,9 +369,7 @@ class Scene:
             return False
         # the framebuffer already shows the cached layer outside the last movers' rectangle:
         # only that is restored before the movers are drawn
-        rect: tuple[int, int, int, int] | None = None
-        for r in self._object_rects(world_T_cam, drawn, size):
-            rect = union(rect, r)
+        rect = union(*self._object_rects(world_T_cam, drawn, size))
         on = (cache.layer.key, fbo)
         region = cache.drawn if cache.on == on else (0, 0, *size)
         self.renderer.draw_to_framebuffer(

@@ -68,10 +68,10 @@ def sphere_rect(camera: CameraModel, centre_cam: NDArray[np.float64], radius: fl
     return (x0, y0, x1, y1)
 
 
-def union(a: Rect | None, b: Rect | None) -> Rect | None:
-    """Smallest rectangle holding both (None is empty)."""
-    if a is None:
-        return b
-    if b is None:
-        return a
-    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+def union(*rects: Rect | None) -> Rect | None:
+    """Smallest rectangle holding all of ``rects`` (None is empty; no rectangle: None)."""
+    out: Rect | None = None
+    for r in rects:
+        if r is not None:
+            out = r if out is None else (min(out[0], r[0]), min(out[1], r[1]), max(out[2], r[2]), max(out[3], r[3]))
+    return out

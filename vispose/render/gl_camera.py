@@ -72,7 +72,7 @@ def camera_define(camera: CameraModel) -> str:
 def is_linear(camera: CameraModel) -> bool:
     """Whether ``camera`` images straight lines as straight lines (a pinhole without
     distortion): its meshes are drawn without subdivision (``shaders/mesh_linear.vert.glsl``)."""
-    return isinstance(camera, Pinhole) and not any(float(c) != 0.0 for c in camera.d)
+    return isinstance(camera, Pinhole) and all(float(c) == 0.0 for c in camera.d)
 
 
 def camera_uniforms(camera: CameraModel) -> dict[str, Any]:

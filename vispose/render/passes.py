@@ -377,9 +377,7 @@ def _composite_rects(rects: Sequence[Rect]) -> Sequence[Rect]:
     if len(rects) < 2:
         return rects
     area = sum((r[2] - r[0]) * (r[3] - r[1]) for r in rects)
-    whole: Rect | None = None
-    for r in rects:
-        whole = union(whole, r)
+    whole = union(*rects)
     assert whole is not None
     return [whole] if area >= (whole[2] - whole[0]) * (whole[3] - whole[1]) else rects
 

@@ -84,7 +84,7 @@ def draw_viewport(app: Any) -> None:
         and scene.frame_layer.texture is not None
     )
     covered = comp_ok and comp_key[0] == plan_crop(view, cam)  # the composite shows all of it
-    if not covered and disp is not None:  # uploaded only when shown (a frame without a pose, a pan)
+    if not covered and disp is not None:  # uploaded only when shown (no pose, or no composite yet)
         width = int(max(64, round(cam.width * display_scale(st.view.zoom))))
         scene.update_underlay((st.frame, disp.shape, enh_key), disp, max_width=width)
     if (
