@@ -35,11 +35,14 @@ Observation = tuple[Frame, F64, F64, Any, float, F64]
 
 
 def apply_step(x: F64, T0: F64, centre_world: F64) -> F64:
-    """``world_T_obj`` after turning by ``x[:3]`` about ``centre_world`` and moving by ``x[3:]``."""
-    R = rotvec_to_matrix(x[:3])
-    T = np.asarray(T0, dtype=np.float64).copy()
-    T[:3, :3] = R @ T0[:3, :3]
-    T[:3, 3] = R @ (T0[:3, 3] - centre_world) + centre_world + x[3:]
+    """``world_T_obj`` after turning by ``x[:3]`` about ``centre_world`` and moving by ``x[3:]``:
+    one step ``(6,)`` gives ``(4, 4)``, a batch ``(G, 6)`` gives ``(G, 4, 4)``."""
+    x = np.asarray(x, dtype=np.float64)
+    T0 = np.asarray(T0, dtype=np.float64)
+    R = rotvec_to_matrix(x[..., :3])
+    T = np.broadcast_to(T0, (*x.shape[:-1], 4, 4)).copy()
+    T[..., :3, :3] = R @ T0[:3, :3]
+    T[..., :3, 3] = R @ (T0[:3, 3] - centre_world) + centre_world + x[..., 3:]
     return T
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from vispose.project.refine.options import CHAMFER_TRUNCATE_PX, N_BINS, SEARCH_GAIN
 from vispose.project.refine.problem import Frame, Observation, Problem, apply_step
-from vispose.transforms import invert_T, rotvec_to_matrix
+from vispose.transforms import invert_T
 from vispose.typing import F32, F64
 
 
@@ -31,14 +31,10 @@ def search(problem: Problem, T: F64, scale: float, span_m: float, span_rad: floa
 
 def _grid_best(problem: Problem, T: F64, obs: list[Observation], kind: str, grid: F64) -> F64:
     centre = T[:3, :3] @ problem.centre_obj + T[:3, 3]
-    # the grid's poses at once (as apply_step, each a turn about the centre or a move)
-    if kind == "turn":
-        dR = rotvec_to_matrix(grid)
-        Rs = dR @ T[:3, :3]
-        ts = (dR @ (T[:3, 3] - centre)) + centre
-    else:
-        Rs = np.broadcast_to(T[:3, :3], (len(grid), 3, 3))
-        ts = T[:3, 3] + grid
+    steps = np.zeros((len(grid), 6))
+    steps[:, slice(0, 3) if kind == "turn" else slice(3, 6)] = grid
+    poses = apply_step(steps, T, centre)  # the grid's poses at once: turns about the centre, or moves
+    Rs, ts = poses[:, :3, :3], poses[:, :3, 3]
     cost = np.zeros(len(grid))
     for f, pts_obj, normals, cam, s, _runs in obs:
         dt = chamfer_map(problem, f, s, cam)
@@ -59,8 +55,7 @@ def _grid_best(problem: Problem, T: F64, obs: list[Observation], kind: str, grid
     i_zero = int(np.argmin(np.linalg.norm(grid, axis=1)))
     if cost[i_best] > SEARCH_GAIN * cost[i_zero]:  # not clearly better: keep the start
         return T
-    x = grid[i_best]
-    return apply_step(np.r_[x, 0, 0, 0] if kind == "turn" else np.r_[0, 0, 0, x], T, centre)
+    return poses[i_best]
 
 
 def chamfer_map(problem: Problem, f: Frame, s: float, cam: Any) -> F32:
