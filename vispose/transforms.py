@@ -304,6 +304,20 @@ def matrix_to_euler_xyz(R: ArrayLike) -> tuple[float, float, float]:
     return roll, pitch, yaw
 
 
+def orthonormalize(R: ArrayLike) -> F64:
+    """The rotation nearest to ``R`` (3, 3) in the Frobenius norm (polar factor by SVD, det +1):
+    a rotation drifted by rounding (chained edits), a sum of rotations (their chordal mean), a
+    matrix with scale in it.
+
+    Rounding in chained edits drifts a rotation away from orthonormal a little at every step;
+    projecting back wherever a pose is stored keeps it exact to ~1e-15 however many edits
+    follow."""
+    U, _, Vt = np.linalg.svd(np.asarray(R, dtype=np.float64))
+    if np.linalg.det(U @ Vt) < 0:
+        U[:, -1] = -U[:, -1]
+    return np.asarray(U @ Vt, dtype=np.float64)
+
+
 def rigid_fit(points_src: F64, points_dst: F64) -> F64:
     """``T_dst_src`` minimising the squared distances ``|T p_src - p_dst|`` (Kabsch, (N, 3) each, N >= 3)."""
     src = np.asarray(points_src, dtype=np.float64)
@@ -328,6 +342,7 @@ __all__ = [
     "matrix_to_quat",
     "matrix_to_rotvec",
     "normalize_quat",
+    "orthonormalize",
     "unit_quat",
     "pose7_to_T",
     "quat_multiply",

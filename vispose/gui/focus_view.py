@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from vispose.camera import CameraModel
 from vispose.gui.viewport import enhance
 from vispose.spherical import VirtualCamera, make_virtual_camera, perspective_maps, viewpoint
-from vispose.transforms import invert_T
+from vispose.transforms import invert_T, make_T, orthonormalize
 from vispose.typing import F64
 
 #: OpenCV camera axes (x right, y down, z forward) to OpenGL's (x right, y up, z backward).
@@ -61,14 +61,7 @@ def to_gizmo(m: ArrayLike) -> Any:
 def from_gizmo(m16: Any) -> F64:
     """The rigid 4x4 of an ImGuizmo matrix (rotation re-orthonormalized, scale dropped)."""
     M = np.asarray(m16.values, dtype=np.float64).reshape(4, 4).T
-    U, _, Vt = np.linalg.svd(M[:3, :3])
-    R = U @ Vt
-    if np.linalg.det(R) < 0:
-        U[:, -1] *= -1
-        R = U @ Vt
-    out = np.eye(4)
-    out[:3, :3], out[:3, 3] = R, M[:3, 3]
-    return out
+    return make_T(orthonormalize(M[:3, :3]), M[:3, 3])
 
 
 def auto_focal(range_m: float, diameter_m: float, size_px: int, fill: float = 0.6) -> float:

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike
 
 from vispose import __version__
 from vispose.errors import VisposeError
+from vispose.transforms import orthonormalize
 from vispose.typing import F64
 
 
@@ -44,18 +45,6 @@ def utc_now() -> str:
 
 #: Rotations further than this from orthonormal are projected back when a pose is stored.
 ORTHONORMAL_EPS = 1e-14
-
-
-def orthonormalize(R: ArrayLike) -> F64:
-    """The rotation nearest to ``R`` (3, 3) in the Frobenius norm (polar factor by SVD, det +1).
-
-    Rounding in chained edits drifts a rotation away from orthonormal a little at every step;
-    projecting back wherever a pose is stored keeps it exact to ~1e-15 however many edits
-    follow."""
-    U, _, Vt = np.linalg.svd(np.asarray(R, dtype=np.float64))
-    if np.linalg.det(U @ Vt) < 0:
-        U[:, -1] = -U[:, -1]
-    return np.asarray(U @ Vt, dtype=np.float64)
 
 
 def check_rigid(T: ArrayLike, what: str = "world_T_obj", tol: float = 1e-5) -> F64:

@@ -18,15 +18,14 @@ import numpy as np
 
 from vispose.tagslam.init import InitOptions, initialize
 from vispose.tagslam.rig_graph import RigProblem, RigState, initial_bodies
-from vispose.transforms import invert_T, make_T, rotation_angle
+from vispose.transforms import invert_T, make_T, orthonormalize, rotation_angle
 from vispose.typing import F64
 
 
 def _mean_T(Ts: list[F64]) -> F64:
+    """Chordal mean of the rotations, median of the translations."""
     R = np.sum([T[:3, :3] for T in Ts], axis=0)
-    u, _, vt = np.linalg.svd(R)
-    Rm = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
-    return make_T(Rm, np.median([T[:3, 3] for T in Ts], axis=0))
+    return make_T(orthonormalize(R), np.median([T[:3, 3] for T in Ts], axis=0))
 
 
 def _with_boards(prob: RigProblem, map_T_tag: dict[int, F64]) -> dict[int, F64]:
@@ -96,7 +95,7 @@ def _robust_mean_T(Ts: F64, iterations: int = 20) -> F64:
     for _ in range(iterations):
         m_R = _weiszfeld_step(R, m_R)
         m_t = _weiszfeld_step(t, m_t)
-    center = make_T(_project_so3(m_R.reshape(3, 3)), m_t)
+    center = make_T(orthonormalize(m_R.reshape(3, 3)), m_t)
     ang = rotation_angle(Ts[:, :3, :3], center[None, :3, :3])
     dist = np.linalg.norm(t - m_t, axis=1)
     keep = (ang <= max(3.0 * 1.4826 * float(np.median(ang)), 1e-3)) & (
@@ -104,17 +103,12 @@ def _robust_mean_T(Ts: F64, iterations: int = 20) -> F64:
     )
     if not np.any(keep):
         return center
-    return make_T(_project_so3(R[keep].mean(axis=0).reshape(3, 3)), t[keep].mean(axis=0))
+    return make_T(orthonormalize(R[keep].mean(axis=0).reshape(3, 3)), t[keep].mean(axis=0))
 
 
 def _weiszfeld_step(x: F64, m: F64) -> F64:
     w = 1.0 / np.maximum(np.linalg.norm(x - m, axis=1), 1e-9)
     return np.asarray((w[:, None] * x).sum(axis=0) / w.sum())
-
-
-def _project_so3(M: F64) -> F64:
-    u, _, vt = np.linalg.svd(M)
-    return np.asarray(u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt)
 
 
 def _local_rig(
