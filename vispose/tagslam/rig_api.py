@@ -32,6 +32,10 @@ class BagOptions:
     init: InitOptions = field(default_factory=InitOptions)
 
 
+def _rms(r: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(r**2))) if r.size else math.nan
+
+
 @dataclass
 class BagRunResult:
     config: TagslamConfig
@@ -51,16 +55,11 @@ class BagRunResult:
         return self.result.state.map_T_rig
 
     def corner_rms(self) -> float:
-        r = np.concatenate([res[u].ravel() for res, u in zip(self.result.residuals_px, self.result.used)])
-        return float(np.sqrt(np.mean(r**2))) if r.size else math.nan
+        return _rms(np.concatenate([res[u].ravel() for res, u in zip(self.result.residuals_px, self.result.used)]))
 
     def camera_rms(self) -> dict[str, float]:
         """Corner RMS (px) of the used observations per camera."""
-        out = {}
-        for cam, res, u in zip(self.cameras, self.result.residuals_px, self.result.used):
-            r = res[u]
-            out[cam.name] = float(np.sqrt(np.mean(r**2))) if r.size else math.nan
-        return out
+        return {cam.name: _rms(res[u]) for cam, res, u in zip(self.cameras, self.result.residuals_px, self.result.used)}
 
     def summary(self) -> str:
         res, st = self.result, self.result.state
