@@ -88,23 +88,7 @@ class AnnotatorApp(Actions):
         from vispose.gui.backend import AnnotatorRenderer
         from vispose.gui.scene import Scene
 
-        if not glfw.init():
-            raise VisposeError("could not initialise GLFW (no display?)", hint="set DISPLAY, or run under Xvfb")
-        glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, GL_VERSION[0])
-        glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, GL_VERSION[1])
-        glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
-        glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, True)
-        # imgui draws the window without depth or stencil (the renderer uses its own targets):
-        # none is allocated, cleared or presented with it
-        glfw.window_hint(glfw.DEPTH_BITS, 0)
-        glfw.window_hint(glfw.STENCIL_BITS, 0)
-        self.window = glfw.create_window(int(self.size[0]), int(self.size[1]), self.title, None, None)
-        if not self.window:
-            glfw.terminate()
-            raise VisposeError(
-                f"could not open an OpenGL {GL_VERSION[0]}.{GL_VERSION[1]} window",
-                hint="install Mesa (libgl1-mesa-dri) or a GPU driver offering OpenGL 4.1",
-            )
+        self.window = _create_window(int(self.size[0]), int(self.size[1]), self.title)
         glfw.make_context_current(self.window)
         glfw.swap_interval(1 if self.vsync else 0)
         self.ctx = moderngl.create_context()
@@ -380,6 +364,46 @@ class AnnotatorApp(Actions):
         if self.view is None:
             raise VisposeError("the viewport has not been drawn yet")
         return self.view.image_to_screen(uv) + np.asarray(self.viewport_origin)
+
+
+def _create_window(width: int, height: int, title: str) -> Any:
+    """A window with an OpenGL 4.1 core context (no depth or stencil buffer: imgui draws without
+    them and the renderer uses its own targets). GLFW's own complaints are not printed as
+    warnings: a failure is one :class:`VisposeError` carrying GLFW's description."""
+    import glfw
+
+    reporting, glfw.ERROR_REPORTING = glfw.ERROR_REPORTING, "ignore"
+    try:
+        if not glfw.init():
+            raise VisposeError(
+                f"could not initialise GLFW (no display?): {_glfw_error()}", hint="set DISPLAY, or run under Xvfb"
+            )
+        glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, GL_VERSION[0])
+        glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, GL_VERSION[1])
+        glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
+        glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, True)
+        glfw.window_hint(glfw.DEPTH_BITS, 0)
+        glfw.window_hint(glfw.STENCIL_BITS, 0)
+        window = glfw.create_window(width, height, title, None, None)
+        if not window:
+            reason = _glfw_error()
+            glfw.terminate()
+            raise VisposeError(
+                f"could not open an OpenGL {GL_VERSION[0]}.{GL_VERSION[1]} window ({reason})",
+                hint="install Mesa (libgl1-mesa-dri) or a GPU driver offering OpenGL 4.1",
+            )
+        return window
+    finally:
+        glfw.ERROR_REPORTING = reporting
+
+
+def _glfw_error() -> str:
+    import glfw
+
+    _, description = glfw.get_error()
+    if isinstance(description, bytes):
+        description = description.decode(errors="replace")
+    return str(description or "no reason given")
 
 
 __all__ = ["GL_VERSION", "AnnotatorApp"]

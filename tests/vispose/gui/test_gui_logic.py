@@ -431,3 +431,24 @@ def test_tag_overlay_reprojects_the_mapped_corners(seq, tmp_path):
 
     with pytest.raises(VisposeError, match=r"bad\.txt:1"):
         parse_tag_corners(tmp_path / "bad.txt")
+
+
+def test_annotate_without_a_display_is_one_line(tmp_path):
+    """No display: exit status 2 and one line naming GLFW's reason and the fix, not GLFW's
+    own warnings or a traceback."""
+    import subprocess
+    import sys
+
+    project = make_sequence(tmp_path, n_frames=2, size=(96, 80)).project
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.run(
+        [sys.executable, "-m", "vispose", "annotate", str(project)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    lines = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1 and "could not initialise GLFW" in lines[0] and "Xvfb" in lines[0], proc.stderr
+    assert "DISPLAY" in lines[0]  # GLFW's own reason
