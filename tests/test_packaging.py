@@ -11,6 +11,30 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _venv_seeing_this_interpreter(venv: Path) -> Path:
+    """A fresh virtual environment whose only third-party packages are the running interpreter's.
+
+    ``venv --system-site-packages`` is not that: run from inside a virtualenv it exposes the *base*
+    Python's packages, not the virtualenv's (where the README's install put them). So the new
+    environment gets a ``.pth`` file naming the running interpreter's site folders instead (plain
+    path lines: their own ``.pth`` files, such as the editable install of this project, are not
+    processed, so ``vispose`` comes from the wheel alone)."""
+    import site
+
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    py = venv / "bin" / "python"
+    purelib = subprocess.run(
+        [str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=60,
+    ).stdout.strip()
+    ours = [p for p in site.getsitepackages() + [site.getusersitepackages()] if Path(p).is_dir()]
+    (Path(purelib) / "_outer_site.pth").write_text("".join(p + "\n" for p in ours))
+    return py
+
+
 @pytest.mark.slow
 def test_wheel_in_fresh_venv_finds_shaders_and_models(tmp_path):
     wheels = tmp_path / "wheels"
@@ -25,9 +49,10 @@ def test_wheel_in_fresh_venv_finds_shaders_and_models(tmp_path):
     with zipfile.ZipFile(wheel) as zf:  # PEP 561: both packages are typed
         assert {"vispose/py.typed", "uwhandles/py.typed"} <= set(zf.namelist())
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True, timeout=300)
-    py = venv / "bin" / "python"
-    subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(wheel)], check=True, timeout=300)
+    py = _venv_seeing_this_interpreter(venv)
+    subprocess.run(
+        [str(py), "-m", "pip", "install", "-q", "--no-deps", "--ignore-installed", str(wheel)], check=True, timeout=300
+    )
     probe = textwrap.dedent(
         """
         import vispose, pathlib
@@ -40,12 +65,19 @@ def test_wheel_in_fresh_venv_finds_shaders_and_models(tmp_path):
         reg = default_registry()
         for name in reg.names():
             assert len(reg.get(name).load_mesh().faces) > 0
+        import numpy, trimesh
+        print("DEPS", numpy.__file__, trimesh.__file__)
         print("OK", pkg)
         """
     )
     out = subprocess.run([str(py), "-c", probe], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "site-packages" in out.stdout
+    import numpy
+    import trimesh
+
+    # the dependencies are the running interpreter's (a virtualenv's own, when the suite runs in one)
+    assert out.stdout.split("DEPS ", 1)[1].split()[:2] == [numpy.__file__, trimesh.__file__], out.stdout
     cli = subprocess.run([str(venv / "bin" / "vispose"), "--help"], capture_output=True, text=True, cwd=tmp_path)
     assert cli.returncode == 0, cli.stderr
 
