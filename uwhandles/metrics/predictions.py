@@ -3,11 +3,13 @@
 A prediction is ``{"image_id", "category_id", "pose": [x, y, z, qw, qx, qy, qz]}`` (object in
 the camera frame, metres), with optional ``"score"`` and ``"annotation_id"`` (docs/format.md).
 
-Matching (:func:`match_predictions`): a prediction naming an ``annotation_id`` is that
-annotation's (the highest score wins when several name it); the others are assigned one-to-one
-to the remaining ground truth of the same ``(image_id, category_id)`` by the Hungarian method on
-translation distance. Unassigned predictions are false positives; unmatched ground truth counts
-as missed (error ``inf``).
+Matching (:func:`match_predictions`) goes by score, as BOP and COCO evaluate detections: a
+prediction naming an ``annotation_id`` is that annotation's (the highest score wins when several
+name it; the rest are duplicates). The others, per ``(image_id, category_id)``, are taken in order
+of decreasing score (ties in file order), each by the nearest (translation) ground truth still
+free; once every instance is taken, the rest are false positives. So a confident wrong prediction
+is scored even when a less confident right one sits beside it: the evaluation never picks the
+prediction that happens to be closest. Unmatched ground truth counts as missed (error ``inf``).
 """
 
 from __future__ import annotations
@@ -18,10 +20,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from vispose.errors import VisposeError
-from vispose.export.coco_read import CocoDataset
+from vispose.export.coco_read import CocoDataset, read_id
 from vispose.io_utils import load_json
 from vispose.keyed import Keyed
 from vispose.typing import F64, I64
@@ -64,10 +65,10 @@ def predictions_from_list(data: Any, gt: CocoDataset, source: str | Path = "<pre
     ann_lookup = {int(a["id"]): a for a in gt.annotations}
     for i, p in enumerate(doc.list()):
         p.expect_map(what="a prediction object")
-        image_id[i] = p["image_id"].int()
+        image_id[i] = read_id(p["image_id"])
         if image_id[i] not in gt.images:
             raise p["image_id"].fail(f"unknown image_id {p['image_id'].value!r}", hint=f"not in {gt.where}")
-        category_id[i] = p["category_id"].int()
+        category_id[i] = read_id(p["category_id"])
         if category_id[i] not in gt.categories:
             known = ", ".join(f"{c.id}={c.name}" for c in gt.categories.values())
             raise p["category_id"].fail(f"unknown category_id {p['category_id'].value!r}", hint=f"known: {known}")
@@ -76,7 +77,7 @@ def predictions_from_list(data: Any, gt: CocoDataset, source: str | Path = "<pre
         T = p["pose"].pose7()
         R[i], t[i] = T[:3, :3], T[:3, 3]
         score[i] = p["score"].float(1.0)
-        annotation = p["annotation_id"].int(None)
+        annotation = read_id(p["annotation_id"], None)
         if annotation is not None:
             a = ann_lookup.get(annotation)
             if a is None:
@@ -127,17 +128,13 @@ def match_predictions(gt: CocoDataset, pred: Predictions) -> Matching:
     for j in np.nonzero(pred.annotation_id < 0)[0]:
         free_pred[(int(pred.image_id[j]), int(pred.category_id[j]))].append(int(j))
     for key, pj in free_pred.items():
-        rows = free_gt.get(key)
-        if not rows:
-            continue
-        if len(rows) == 1 and len(pj) == 1:
-            r_idx, c_idx = np.array([0]), np.array([0])
-        else:
-            cost = np.linalg.norm(gt.t[rows][:, None, :] - pred.t[pj][None, :, :], axis=-1)
-            r_idx, c_idx = linear_sum_assignment(cost)
-        for r, c in zip(r_idx, c_idx):
-            pred_of_gt[rows[r]] = pj[c]
-            used[pj[c]] = True
+        rows = list(free_gt.get(key, ()))
+        for j in sorted(pj, key=lambda k: -pred.score[k]):  # stable: ties keep file order
+            if not rows:
+                break
+            nearest = int(np.argmin(np.linalg.norm(gt.t[rows] - pred.t[j], axis=-1)))
+            pred_of_gt[rows.pop(nearest)] = j
+            used[j] = True
     return Matching(pred_of_gt, int(np.count_nonzero(~used)) - duplicates, duplicates)
 
 

@@ -214,3 +214,19 @@ def test_points_given_directly_and_missing_models() -> None:
     assert s["categories"]["umichhandle"]["adds_auc"] == pytest.approx(100.0)
     assert s["categories"][ALL]["adds_auc"] is None  # pooled over a category without points: not defined
     assert "| custom | n/a |" in to_markdown({"m": s})
+
+
+def test_matching_goes_by_score_not_by_closeness(coco, points) -> None:
+    """An exact prediction at score 0.1 beside a 15 cm-off one at 0.9, for every object: the
+    confident one is scored (every translation error 15 cm, no table at 100 %), the exact one is a
+    false positive."""
+    gt = dataset_from_dict(coco)
+    exact = perfect_predictions(coco)
+    off = [dict(p, pose=perturbed(p["pose"], np.array([0.15, 0, 0]), np.zeros(3)), score=0.9) for p in exact]
+    low = [dict(p, score=0.1) for p in exact]
+    for preds in ([*low, *off], [*off, *low]):  # file order does not matter
+        err = evaluate(gt, predictions_from_list(preds, gt), points)
+        np.testing.assert_allclose(err.translation, 0.15, atol=1e-9)
+        s = summarize(err, gt)
+        assert s["false_positives"] == len(exact)
+        assert s["categories"][ALL]["translation_pct"]["5cm"] == 0.0
