@@ -26,11 +26,22 @@ from vispose.errors import VisposeError
 from vispose.export.coco import annotation_ignored
 from vispose.export.coco_fields import check_annotation_fields, check_category_fields, check_image_fields
 from vispose.io_utils import load_json
-from vispose.keyed import Keyed
+from vispose.keyed import REQUIRED, Keyed
 from vispose.models import Symmetry, parse_symmetry
 from vispose.typing import F64
 
 _REEXPORT = "re-export the annotations"
+
+#: Ids (of images, cameras, categories, annotations) and frame indices are integers of
+#: magnitude below this: every JSON reader (JavaScript's included) holds them exactly, and they
+#: fit the int64 arrays the toolkit builds from them.
+MAX_ID = 2**53
+
+
+def read_id(node: Keyed, default: Any = REQUIRED, *, what: str = "id") -> Any:
+    """An id (or index) of magnitude below :data:`MAX_ID`; ``default`` where the key is absent."""
+    return node.int(default, min=-(MAX_ID - 1), max=MAX_ID - 1, what=f"an integer {what} within +-2**53")
+
 
 #: The top-level keys this reader interprets (any other is kept as it is in ``CocoDataset.extra``).
 _SECTIONS = ("info", "images", "cameras", "annotations", "categories")
@@ -124,7 +135,7 @@ def parse_category(entry: Keyed) -> Category:
     diameter = entry["diameter"].float(None, positive=True, what="a positive number (metres)")
     check_category_fields(entry)
     return Category(
-        entry["id"].int(),
+        read_id(entry["id"]),
         entry["name"].str(nonempty=True, what="a non-empty category name"),
         parse_symmetry(entry["symmetry"]),
         diameter,
@@ -137,10 +148,11 @@ def _images(raw_images: list[Keyed]) -> dict[int, Keyed]:
     for img in raw_images:
         if not img.is_map or "id" not in img or not isinstance(img.value.get("file_name"), str):
             raise img.fail("image entry lacks id or file_name")
-        iid = img["id"].int()
+        img["file_name"].str(nonempty=True, what="a file name")  # no NUL: it becomes a path
+        iid = read_id(img["id"])
         if iid in images:
             raise img.fail(f"duplicate image id {iid}")
-        img["frame_index"].int(None)
+        read_id(img["frame_index"], None, what="frame index")
         img["world_T_cam"].pose7(None)  # the camera pose of a posed frame (crops carry it on)
         for dim in ("width", "height"):
             img[dim].int(min=1, what="a positive integer")
@@ -153,9 +165,9 @@ def _cameras(raw_cameras: list[Keyed], images: dict[int, Keyed]) -> dict[int, Ca
     cameras: dict[int, CameraModel] = {}
     for cam in raw_cameras:
         cam.expect_map(what="a camera object")
-        cameras[cam["id"].int()] = cam.check(camera_from_dict, what="camera")
+        cameras[read_id(cam["id"])] = cam.check(camera_from_dict, what="camera")
     for iid, img in images.items():
-        cam_id = img["camera_id"].int(None)
+        cam_id = read_id(img["camera_id"], None)
         if cam_id is not None and cam_id not in cameras:
             raise img["camera_id"].fail(f"image {iid} names unknown camera_id {cam_id}")
         # an image without camera_id belongs to the file's only camera (as every consumer reads it)
@@ -192,14 +204,14 @@ def _annotation_poses(
     seen: set[int] = set()
     for i, ann in enumerate(anns):
         ann.expect_map(what="an annotation object")
-        aid = ann["id"].int()
+        aid = read_id(ann["id"])
         if aid in seen:
             raise ann.fail(f"duplicate annotation id {aid}")
         seen.add(aid)
-        image_id = ann["image_id"].int()
+        image_id = read_id(ann["image_id"])
         if image_id not in images:
             raise ann["image_id"].fail(f"unknown image_id {ann['image_id'].value!r}")
-        if ann["category_id"].int() not in categories:
+        if read_id(ann["category_id"]) not in categories:
             raise ann["category_id"].fail(f"unknown category_id {ann['category_id'].value!r}")
         check_annotation_fields(ann, images[image_id].value)
         pose = parse_pose(ann)
@@ -279,6 +291,7 @@ __all__ = [
     "CocoDataset",
     "dataset_from_dict",
     "dataset_to_dict",
+    "MAX_ID",
     "load_coco",
     "parse_category",
     "parse_pose",
