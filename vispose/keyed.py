@@ -49,6 +49,11 @@ _FLOAT_TEXT = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?\Z
 POSE7_HINT = "write x, y, z, qw, qx, qy, qz: 7 finite numbers, the quaternion of unit length"
 
 
+def bound_text(x: float) -> str:
+    """A bound as a range error states it: an integer in full (``2147483647``), else ``%g``."""
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
 def describe(value: Any) -> str:
     """A value as an error message shows it: ``'big'``, ``true (a boolean)``, ``a mapping``."""
     if isinstance(value, bool):
@@ -329,8 +334,8 @@ class Keyed:
     ) -> builtins.str:
         if positive and hi is None:
             return f"a positive {noun}"
-        parts = (["> 0"] if positive else []) + ([f">= {lo:g}"] if lo is not None else [])
-        parts += [f"<= {hi:g}"] if hi is not None else []
+        parts = (["> 0"] if positive else []) + ([f">= {bound_text(lo)}"] if lo is not None else [])
+        parts += [f"<= {bound_text(hi)}"] if hi is not None else []
         article = "an" if noun[0] in "aeiou" else "a"
         return f"{article} {noun} " + " and ".join(parts)
 
@@ -460,4 +465,4 @@ def load_json(path: str | os.PathLike[str], what: str = "JSON file", *, missing_
     return Keyed(io_utils.load_json(path, what), path, missing_hint=missing_hint)
 
 
-__all__ = ["POSE7_HINT", "REQUIRED", "Keyed", "describe", "load_json", "load_yaml", "parse_yaml"]
+__all__ = ["POSE7_HINT", "REQUIRED", "Keyed", "bound_text", "describe", "load_json", "load_yaml", "parse_yaml"]

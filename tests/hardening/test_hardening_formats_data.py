@@ -416,7 +416,7 @@ CASES: list[Case] = [
         "train.yaml",
         b"variant: magic\n",
         loader_of("train_config"),
-        r"unknown variant 'magic'",
+        r"variant: expected one of baseline, .*, got 'magic'",
     ),
     ("checkpoint", "empty", "best.pt", b"", _load_checkpoint, r"corrupt or not a torch file"),
     ("checkpoint", "binary garbage", "best.pt", GARBAGE, _load_checkpoint, r"corrupt or not a torch file"),

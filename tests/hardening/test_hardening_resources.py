@@ -288,6 +288,9 @@ def test_training_sizes_are_bounded_by_key(tmp_path, section, key, value):
 
     p = tmp_path / "train.yaml"
     p.write_text(f"{section}:\n  {key}: {value}\n")
-    with pytest.raises(VisposeError, match=rf"{section}\.{key}: must be <= .*would not fit in memory") as info:
+    with pytest.raises(
+        VisposeError,
+        match=rf"{section}\.{key}: expected an integer .*<= \d+, got {value} \(larger would not fit in memory\)",
+    ) as info:
         load_config(p)
     assert str(p) in str(info.value)

@@ -80,6 +80,16 @@ def run(args: argparse.Namespace) -> int:
     missing = [flag for flag, v in (("--train", args.train), ("-o", args.output)) if v is None]
     if missing:
         raise VisposeError(f"missing {', '.join(missing)}", hint=f"example: {EXAMPLE}")
+    from uwhandles.train.presets import load_configs  # torch-free: a bad config fails before torch loads
+
+    overrides: dict[str, object] = {}
+    if args.variant:
+        overrides["variant"] = args.variant
+    if args.iterations is not None:
+        overrides["iterations"] = args.iterations
+    if args.device:
+        overrides["device"] = args.device
+    cfg = load_configs(args.config, overrides)
     from vispose.export.coco import images_dir_for, recorded_image_root
 
     images = images_dir_for(args.images, args.train)
@@ -91,16 +101,7 @@ def run(args: argparse.Namespace) -> int:
             val_images = images
     require_torch()
     from uwhandles.train.loop import train
-    from uwhandles.train.presets import load_configs
 
-    overrides: dict[str, object] = {}
-    if args.variant:
-        overrides["variant"] = args.variant
-    if args.iterations is not None:
-        overrides["iterations"] = args.iterations
-    if args.device:
-        overrides["device"] = args.device
-    cfg = load_configs(args.config, overrides)
     res = train(
         cfg,
         args.train,

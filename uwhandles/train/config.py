@@ -16,26 +16,38 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from vispose.errors import VisposeError
-from vispose.io_utils import load_yaml
+from vispose.keyed import REQUIRED, Keyed, bound_text, load_yaml
 
 VARIANTS = ("baseline", "projective", "perspective", "baseline_direct", "projective_direct", "perspective_direct")
 
 
+#: Why a size or count is bounded above (the hint of its error; the limits sit well above any
+#: run on one machine, 4x to 16x the paper's values, and below what would exhaust its memory).
+MEMORY = "larger would not fit in memory"
+
+
 def _option(
-    default: Any, doc: str, *, ge: float | None = None, gt: float | None = None, le: float | None = None
+    default: Any,
+    doc: str,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    why: str = MEMORY,
+    choices: tuple[str, ...] | None = None,
 ) -> Any:
-    """A config field: its default, the comment :data:`DEFAULTS_YAML` prints beside it, and its
-    bounds (``ge``: at least, ``gt``: above, ``le``: at most: sizes whose buffers would not fit
-    in memory), all declared once here."""
-    return field(default=default, metadata={"doc": doc, "ge": ge, "gt": gt, "le": le})
+    """A config field: its default, the comment :data:`DEFAULTS_YAML` prints beside it, its
+    bounds (``ge``: at least, ``gt``: above, ``le``: at most, for the reason ``why``) or its
+    ``choices``, all declared once here."""
+    meta = {"doc": doc, "ge": ge, "gt": gt, "le": le, "why": why if le is not None else None, "choices": choices}
+    return field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True)
@@ -43,15 +55,17 @@ class ModelConfig:
     width: int = _option(
         64, "channels of the first VGG16 block (VGG16: 64; blocks use 1,2,4,8,8 x width)", ge=1, le=1024
     )
-    fuse_channels: int = _option(256, "channels of the fused multi-scale feature map (stride 4)", ge=1)
-    roi_size: int = _option(32, "ROI feature grid (h = w)", ge=4)
-    silhouette_size: int = _option(128, "predicted silhouette (the paper: 128x128)", ge=8)
-    head_channels: int = _option(128, "conv channels of the ROI heads", ge=1)
-    fc_width: int = _option(1024, "fully connected width of the translation / direct-rotation branches", ge=1)
-    dropout: float = _option(0.5, "", ge=0.0)
+    fuse_channels: int = _option(256, "channels of the fused multi-scale feature map (stride 4)", ge=1, le=2048)
+    roi_size: int = _option(32, "ROI feature grid (h = w; the paper: 64)", ge=4, le=128)
+    silhouette_size: int = _option(128, "predicted silhouette (the paper: 128x128)", ge=8, le=512)
+    head_channels: int = _option(128, "conv channels of the ROI heads", ge=1, le=1024)
+    fc_width: int = _option(1024, "fully connected width of the translation / direct-rotation branches", ge=1, le=8192)
+    dropout: float = _option(0.5, "", ge=0.0, le=1.0, why="a probability")
     roi_geometry: bool = _option(True, "give the translation branch the ROI's size and position (scale cue)")
-    stage2_width: int = _option(32, "channels of the first block of the silhouette -> quaternion network", ge=1)
-    norm: str = _option("group", "group (GroupNorm after every convolution) | none (plain VGG16, SilhoNet)")
+    stage2_width: int = _option(32, "channels of the first block of the silhouette -> quaternion network", ge=1, le=512)
+    norm: str = _option(
+        "group", "group (GroupNorm after every convolution) | none (plain VGG16, SilhoNet)", choices=("group", "none")
+    )
 
 
 @dataclass(frozen=True)
@@ -64,8 +78,12 @@ class PerspectiveConfig:
 class ReferencesConfig:
     views: int = _option(12, "rendered reference views per category (icosahedron vertices)", ge=1, le=500)
     size: int = _option(64, "their size in pixels", ge=16, le=1024)
-    channels: int = _option(32, "reference-view feature channels concatenated to the ROI features", ge=1)
-    encoder: str = _option("small", "small (a CNN over the views stacked) | shared (through the backbone, SilhoNet)")
+    channels: int = _option(32, "reference-view feature channels concatenated to the ROI features", ge=1, le=1024)
+    encoder: str = _option(
+        "small",
+        "small (a CNN over the views stacked) | shared (through the backbone, SilhoNet)",
+        choices=("small", "shared"),
+    )
 
 
 @dataclass(frozen=True)
@@ -76,9 +94,11 @@ class SilhouettesConfig:
 
 @dataclass(frozen=True)
 class Stage2Config:
-    batch_size: int = _option(32, "perfect silhouettes per stage-2 step (one per training step)", ge=1)
+    batch_size: int = _option(32, "perfect silhouettes per stage-2 step (one per training step)", ge=1, le=4096)
     lr: float = _option(1.0e-4, "", gt=0.0)
-    arch: str = _option("small", "small (a small CNN) | resnet18 (SilhoNet's second stage)")
+    arch: str = _option(
+        "small", "small (a small CNN) | resnet18 (SilhoNet's second stage)", choices=("small", "resnet18")
+    )
     threshold: float | None = _option(
         0.3, "binarise its input at this probability (SilhoNet: 0.3); null = as is", ge=0.0
     )
@@ -102,9 +122,17 @@ class LossConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    variant: str = _option("baseline", "baseline | projective | perspective, each optionally with _direct")
-    downsample: float | None = _option(None, "image downsampling factor; null = paper (3; perspective 2)", ge=1.0)
-    batch_size: int | None = _option(None, "(image, ROI) pairs per step; null = paper (2; perspective 3)", ge=1)
+    variant: str = _option(
+        "baseline", "baseline | projective | perspective, each optionally with _direct", choices=VARIANTS
+    )
+    downsample: float | None = _option(
+        None,
+        "image downsampling factor; null = paper (3; perspective 2)",
+        ge=1.0,
+        le=32.0,
+        why="beyond that an image is a few pixels wide",
+    )
+    batch_size: int | None = _option(None, "(image, ROI) pairs per step; null = paper (2; perspective 3)", ge=1, le=256)
     iterations: int = _option(400000, "training steps (the paper: 400,000)", ge=1)
     lr: float = _option(1.0e-4, "Adam learning rate", gt=0.0)
     weight_decay: float = _option(0.0, "Adam weight decay", ge=0.0)
@@ -113,16 +141,24 @@ class TrainConfig:
     )
     lr_decay: float = _option(0.5, "", gt=0.0)
     grad_clip: float = _option(10.0, "gradient norm clip (0 = off)", ge=0.0)
-    seed: int = _option(0, "")
-    num_workers: int = _option(2, "DataLoader worker processes (0 = load in the main process)", ge=0)
+    seed: int = _option(0, "", ge=0, le=2**31 - 1, why="the range numpy's and torch's generators take")
+    num_workers: int = _option(
+        2, "DataLoader worker processes (0 = load in the main process)", ge=0, le=64, why="each worker is a process; more than the cores only take memory"
+    )
     cache_images: bool = _option(False, "keep decoded, downsampled images in memory (small data sets only)")
     log_every: int = _option(50, "steps between lines of metrics.jsonl", ge=1)
     val_every: int = _option(5000, "steps between validation passes (and best.pt updates)", ge=1)
     checkpoint_every: int = _option(5000, "steps between last.pt checkpoints", ge=1)
-    best_metric: str = _option("adds_auc", "best.pt by validation adds_auc (ADD-S AUC, higher) | loss (lower)")
+    best_metric: str = _option(
+        "adds_auc", "best.pt by validation adds_auc (ADD-S AUC, higher) | loss (lower)", choices=("adds_auc", "loss")
+    )
     max_val_samples: int = _option(500, "ROIs used per validation pass (0 = all)", ge=0)
-    roi_box: str = _option("bbox", "ROI input: bbox (visible pixels, as the paper) | bbox_amodal")
-    min_visib_fract: float = _option(0.1, "training ROIs need at least this visible fraction", ge=0.0)
+    roi_box: str = _option(
+        "bbox", "ROI input: bbox (visible pixels, as the paper) | bbox_amodal", choices=("bbox", "bbox_amodal")
+    )
+    min_visib_fract: float = _option(
+        0.1, "training ROIs need at least this visible fraction", ge=0.0, le=1.0, why="a fraction"
+    )
     cache_dir: str | None = _option(None, "rendered references / silhouettes cache; null = RUNDIR/cache")
     models: str | None = _option(None, "models.yaml for the categories' meshes; null = shipped models, then model_file")
     device: str = _option("auto", "auto | cpu | cuda | cuda:N")
@@ -177,6 +213,14 @@ def _yaml_scalar(value: Any) -> str:
     return yaml.safe_dump(value, default_flow_style=True).removesuffix("\n...\n").strip()
 
 
+def _limits(meta: Mapping[str, Any]) -> str:
+    """A field's bounds as :data:`DEFAULTS_YAML` states them (``1..1024``, ``> 0``, ``>= 0``)."""
+    ge, gt, le = meta.get("ge"), meta.get("gt"), meta.get("le")
+    if le is not None:
+        return f"{bound_text(ge)}..{bound_text(le)}" if ge is not None else f"<= {bound_text(le)}"
+    return f"> {bound_text(gt)}" if gt is not None else (f">= {bound_text(ge)}" if ge is not None else "")
+
+
 def _defaults_yaml() -> str:
     """Every key with its default and its comment, from the dataclasses' fields."""
     lines = ["# uwhandles train: configuration (every key optional; these are the defaults)"]
@@ -188,7 +232,7 @@ def _defaults_yaml() -> str:
                 emit(_SECTIONS[f.name], indent + "  ")
                 continue
             text = f"{indent}{f.name}: {_yaml_scalar(f.default)}"
-            doc = f.metadata.get("doc")
+            doc = "; ".join(filter(None, (f.metadata.get("doc"), _limits(f.metadata))))
             lines.append(f"{text:<24}  # {doc}" if doc else text)
 
     emit(TrainConfig, "")
@@ -200,124 +244,87 @@ def _defaults_yaml() -> str:
 DEFAULTS_YAML = _defaults_yaml()
 
 
-def _coerce(value: Any, f: dataclasses.Field[Any], key: str, where: str | None) -> Any:
-    """Check ``value`` against the field's type (from its annotation string) and bounds, and
-    coerce ints to floats."""
-    default = f.default if f.default is not dataclasses.MISSING else None
+def _field_value(view: Keyed, f: dataclasses.Field[Any]) -> Any:
+    """The value of one key, checked against its field's type (from the annotation string),
+    choices and bounds (``null`` only where the type allows ``None``); ints become floats."""
     annotation = str(f.type)
-    bounds = f.metadata
-    optional = "None" in annotation
-    if value is None:
-        if optional:
-            return None
-        raise VisposeError("must not be null", path=where, key=key, hint=f"default: {default!r}")
+    default = None if "None" in annotation else REQUIRED
     base = annotation.replace(" | None", "").strip()
+    meta = f.metadata
     if base == "bool":
-        if not isinstance(value, bool):
-            raise VisposeError(f"must be true or false, got {value!r}", path=where, key=key)
-        return value
+        return view.bool(default)
+    if base == "str":
+        return view.str(default, choices=meta.get("choices"))
+    ge, gt, le = meta.get("ge"), meta.get("gt"), meta.get("le")
+    getter = view.int if base == "int" else view.float
+    if getter(default) is None:  # the type first: the bounds' reason belongs to range errors only
+        return None
     if base == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise VisposeError(f"must be an integer, got {value!r}", path=where, key=key)
-        out: Any = int(value)
-    elif base == "float":
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise VisposeError(f"must be a number, got {value!r}", path=where, key=key)
-        out = float(value)
-    elif base == "str":
-        if not isinstance(value, str):
-            raise VisposeError(f"must be a string, got {value!r}", path=where, key=key)
-        out = value
-    elif base.startswith("tuple[float, float]"):
-        ok = isinstance(value, list | tuple) and len(value) == 2
-        ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-        if not ok or not (0 < value[0] <= value[1]):
-            raise VisposeError(
-                f"must be two numbers [low, high] with 0 < low <= high, got {value!r}", path=where, key=key
-            )
-        return (float(value[0]), float(value[1]))
-    else:  # pragma: no cover - every field type is handled above
-        raise AssertionError(annotation)
-    ge, gt, le = bounds.get("ge"), bounds.get("gt"), bounds.get("le")
-    if le is not None and out > le:
-        raise VisposeError(f"must be <= {le}, got {out!r}", path=where, key=key, hint="it would not fit in memory")
-    if ge is not None and out < ge:
-        raise VisposeError(f"must be >= {ge}, got {out!r}", path=where, key=key)
-    if gt is not None and out <= gt:
-        raise VisposeError(f"must be > {gt}, got {out!r}", path=where, key=key)
-    return out
+        return view.int(min=ge, max=le, hint=meta.get("why"))
+    x = view.float(min=ge, max=le, positive=gt == 0, hint=meta.get("why"))
+    if gt and x <= gt:  # gt 0 is ``positive`` above
+        raise view.fail(f"expected a number > {bound_text(gt)}, got {view.value!r}")
+    return x
 
 
-def _build(cls: type, data: dict[str, Any], prefix: str, where: str | None) -> Any:
+def _build(cls: type, doc: Keyed, top: bool) -> Any:
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(str(k) for k in set(data) - set(fields))
-    if unknown:
-        raise VisposeError(
-            f"unknown key {unknown[0]!r}",
-            path=where,
-            key=prefix + unknown[0],
-            hint=f"known keys: {', '.join(fields)}",
-        )
+    doc.only(fields)
     kwargs: dict[str, Any] = {}
-    for name, value in data.items():
-        f = fields[name]
-        key = prefix + name
-        if name in _SECTIONS and prefix == "":
-            if not isinstance(value, dict):
-                raise VisposeError("must be a mapping", path=where, key=key)
-            kwargs[name] = _build(_SECTIONS[name], value, key + ".", where)
+    for name in doc.value:
+        view = doc[name]
+        if top and name in _SECTIONS:
+            kwargs[name] = _build(_SECTIONS[name], view.expect_map(), False)
         else:
-            kwargs[name] = _coerce(value, f, key, where)
+            kwargs[name] = _field_value(view, fields[name])
     return cls(**kwargs)
 
 
-def config_from_dict(data: dict[str, Any] | None, where: str | None = None) -> TrainConfig:
-    """Validate a parsed config mapping (missing keys take their defaults)."""
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise VisposeError("a training config must be a YAML mapping", path=where)
-    cfg: TrainConfig = _build(TrainConfig, data, "", where)
-    if cfg.variant not in VARIANTS:
-        raise VisposeError(
-            f"unknown variant {cfg.variant!r}", path=where, key="variant", hint=f"use one of {', '.join(VARIANTS)}"
-        )
-    if cfg.roi_box not in ("bbox", "bbox_amodal"):
-        raise VisposeError(
-            f"unknown roi_box {cfg.roi_box!r}", path=where, key="roi_box", hint="use bbox or bbox_amodal"
-        )
-    for key, value, allowed in (
-        ("model.norm", cfg.model.norm, ("group", "none")),
-        ("references.encoder", cfg.references.encoder, ("small", "shared")),
-        ("stage2.arch", cfg.stage2.arch, ("small", "resnet18")),
-        ("best_metric", cfg.best_metric, ("adds_auc", "loss")),
-    ):
-        if value not in allowed:
-            raise VisposeError(f"unknown value {value!r}", path=where, key=key, hint=f"use {' or '.join(allowed)}")
+def _check_combinations(cfg: TrainConfig, doc: Keyed) -> None:
+    """The checks across keys (each names the key it blames)."""
+    model = doc["model"]
     if cfg.stage2.threshold is not None and cfg.stage2.threshold >= 1.0:
-        raise VisposeError("must be below 1", path=where, key="stage2.threshold")
+        raise doc["stage2"]["threshold"].fail(f"expected a number >= 0 and < 1, got {cfg.stage2.threshold!r}")
     if cfg.model.silhouette_size % 4 or cfg.model.roi_size % 4:
-        raise VisposeError("roi_size and silhouette_size must be multiples of 4", path=where, key="model")
+        raise model.fail("roi_size and silhouette_size must be multiples of 4")
     if cfg.model.silhouette_size < cfg.model.roi_size:
-        raise VisposeError("silhouette_size must be at least roi_size", path=where, key="model.silhouette_size")
+        raise model["silhouette_size"].fail(
+            f"silhouette_size ({cfg.model.silhouette_size}) must be at least roi_size ({cfg.model.roi_size})"
+        )
     if not (cfg.device in ("auto", "cpu", "cuda") or cfg.device.startswith("cuda:")):
-        raise VisposeError(f"unknown device {cfg.device!r}", path=where, key="device", hint="auto, cpu, cuda or cuda:N")
+        raise doc["device"].fail(f"unknown device {cfg.device!r}", "auto, cpu, cuda or cuda:N")
+
+
+def config_from_keyed(doc: Keyed) -> TrainConfig:
+    """Validate a config document (missing keys take their defaults); errors read
+    ``FILE:LINE: KEY: problem (fix)`` (:mod:`vispose.keyed`)."""
+    if doc.value is None:
+        doc = Keyed({}, doc.path)
+    if not isinstance(doc.value, dict):
+        raise doc.fail("a training config must be a YAML mapping")
+    cfg: TrainConfig = _build(TrainConfig, doc, True)
+    _check_combinations(cfg, doc)
     return cfg
+
+
+def config_from_dict(data: dict[str, Any] | None, where: str | None = None) -> TrainConfig:
+    """Validate a parsed config mapping (``where`` names it in errors)."""
+    return config_from_keyed(Keyed(data, where))
+
+
+def read_config(path: str | Path) -> dict[str, Any]:
+    """The mapping of one config file, checked on its own (so that its errors name its lines)."""
+    doc = load_yaml(path, "training config")
+    config_from_keyed(doc)
+    return copy.deepcopy(doc.value or {})
 
 
 def load_config(path: str | Path | None, overrides: dict[str, Any] | None = None) -> TrainConfig:
     """Defaults, then the YAML file at ``path`` (if any), then ``overrides`` (e.g. ``variant`` from the CLI)."""
-    data: dict[str, Any] = {}
-    where = None
-    if path is not None:
-        where = str(path)
-        loaded = load_yaml(path, "training config")
-        if loaded is not None and not isinstance(loaded, dict):
-            raise VisposeError("a training config must be a YAML mapping", path=path)
-        data = copy.deepcopy(loaded or {})
+    data = read_config(path) if path is not None else {}
     for k, v in (overrides or {}).items():
         data[k] = v
-    return config_from_dict(data, where)
+    return config_from_dict(data, None if path is None else str(path))
 
 
 def config_to_yaml(cfg: TrainConfig) -> str:
@@ -341,7 +348,9 @@ __all__ = [
     "Stage2Config",
     "TrainConfig",
     "config_from_dict",
+    "config_from_keyed",
     "config_to_yaml",
     "default_config_dict",
     "load_config",
+    "read_config",
 ]

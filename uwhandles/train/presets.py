@@ -21,9 +21,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from uwhandles.train.config import TrainConfig, config_from_dict
+from uwhandles.train.config import TrainConfig, config_from_dict, read_config
 from vispose.errors import VisposeError
-from vispose.io_utils import load_yaml
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 #: The shipped presets, by name.
@@ -73,13 +72,7 @@ def merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
 def read_source(source: str | Path) -> tuple[dict[str, Any], str]:
     """The mapping of one ``--config`` source (checked on its own) and where it came from."""
     path = resolve_source(source)
-    loaded = load_yaml(path, "training config")
-    if loaded is None:
-        loaded = {}
-    if not isinstance(loaded, dict):
-        raise VisposeError("a training config must be a YAML mapping", path=path)
-    config_from_dict(loaded, str(path))  # unknown keys / bad values name this file
-    return loaded, str(path)
+    return read_config(path), str(path)  # unknown keys / bad values name this file and line
 
 
 def merged_dict(
