@@ -310,13 +310,6 @@ def yaml_from_text(text: str, path: str | os.PathLike[str] | None, *, lines: dic
         raise VisposeError(f"malformed YAML: {exc}", path=path) from None
 
 
-def load_yaml(path: str | os.PathLike[str], what: str = "YAML file", *, lines: dict[str, int] | None = None) -> Any:
-    """Parse a YAML file with the safe loader; malformed YAML (or a key given twice in one
-    mapping) names the line. ``lines``: see :func:`parse_yaml` (:func:`vispose.keyed.load_yaml`
-    gives a keyed view that uses them)."""
-    return yaml_from_text(read_text(path, what), path, lines=lines)
-
-
 def _plain(data: Any) -> Any:
     """``data`` with numpy scalars and arrays, tuples and paths as plain YAML types."""
     if isinstance(data, dict):
@@ -339,7 +332,7 @@ def dump_yaml(data: Any, *, header: str = "", flow: bool | None = False) -> str:
 
 
 def save_yaml(path: str | os.PathLike[str], data: Any, *, header: str = "", flow: bool | None = False) -> None:
-    """Atomically write ``data`` as YAML (:func:`dump_yaml`); the pair of :func:`load_yaml`."""
+    """Atomically write ``data`` as YAML (:func:`dump_yaml`); the pair of :func:`vispose.keyed.load_yaml`."""
     text = dump_yaml(data, header=header, flow=flow)
     with atomic_write(path) as f:
         f.write(text)

@@ -446,10 +446,9 @@ class Keyed:
 
 
 def load_yaml(path: str | os.PathLike[str], what: str = "YAML file", *, missing_hint: str | None = None) -> Keyed:
-    """A YAML file as a :class:`Keyed` view that knows every key's line."""
-    lines: dict[str, int] = {}
-    data = io_utils.load_yaml(path, what, lines=lines)
-    return Keyed(data, path, lines=lines, missing_hint=missing_hint)
+    """A YAML file (read safely, :func:`vispose.io_utils.read_text`) as a :class:`Keyed` view
+    that knows every key's line; the one YAML file loader."""
+    return parse_yaml(io_utils.read_text(path, what), path, missing_hint=missing_hint)
 
 
 def parse_yaml(text: str, path: str | os.PathLike[str] | None = None, *, missing_hint: str | None = None) -> Keyed:

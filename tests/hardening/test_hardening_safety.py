@@ -107,7 +107,7 @@ def test_the_scan_finds_what_it_must():
 def test_yaml_loaders_refuse_python_tags(tmp_path):
     """A YAML file asking for a Python object is an error, not an object (safe loading)."""
     from vispose.camera.files import load_camera
-    from vispose.io_utils import load_yaml
+    from vispose.keyed import load_yaml
 
     p = tmp_path / "camchain.yaml"
     p.write_text("cam0: !!python/object/apply:os.system ['touch " + str(tmp_path / "PWNED") + "']\n")

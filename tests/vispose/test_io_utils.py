@@ -7,7 +7,8 @@ import textwrap
 import pytest
 
 from vispose.errors import VisposeError
-from vispose.io_utils import atomic_write, load_json, load_yaml, resolve_inside, save_json
+from vispose.io_utils import atomic_write, load_json, resolve_inside, save_json
+from vispose.keyed import load_yaml
 
 
 def test_resolve_inside(tmp_path):

@@ -11,7 +11,6 @@ import pytest
 import yaml
 
 from vispose.errors import VisposeError
-from vispose.io_utils import load_yaml as load_plain_yaml
 from vispose.io_utils import save_yaml
 from vispose.keyed import Keyed, load_json, load_yaml, parse_yaml
 
@@ -146,7 +145,7 @@ def test_save_yaml_pairs_with_load_yaml(tmp_path):
     save_yaml(p, data, header="# made by a test\n")
     text = p.read_text()
     assert text.startswith("# made by a test\nb: 0.5\na:\n") and "ü" in text
-    assert load_plain_yaml(p) == {"b": 0.5, "a": [0, 1, 2], "t": [1, 2], "n": None, "s": "ü"}
+    assert load_yaml(p).value == {"b": 0.5, "a": [0, 1, 2], "t": [1, 2], "n": None, "s": "ü"}
     save_yaml(p, {"x": [1, 2]}, flow=None)
     assert p.read_text() == "x: [1, 2]\n"
     with pytest.raises(
