@@ -204,7 +204,7 @@ class Actions(PlaceActions, ViewActions):
 
     # ------------------------------------------------------------------ pose editing
     def set_pose(self, instance_id: int, world_T_obj: ArrayLike, gesture: object = None) -> None:
-        if instance_id in self.state.locked:
+        if self.project.instance(instance_id).locked:
             self.say(f"{self.project.instance(instance_id).name} is locked (Ctrl+L unlocks it)")
             return
         before = np.array(self.project.instance(instance_id).world_T_obj)

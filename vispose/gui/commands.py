@@ -122,6 +122,21 @@ class Rename(Command):
 
 
 @dataclass
+class SetLocked(Command):
+    """Lock or unlock an object (saved with the project, so a reopen or a crash restore keeps it)."""
+
+    instance_id: int
+    locked: bool
+    label: str = "lock object"
+
+    def apply(self, project: AnnotationProject) -> None:
+        project.set_locked(self.instance_id, self.locked)
+
+    def revert(self, project: AnnotationProject) -> None:
+        project.set_locked(self.instance_id, not self.locked)
+
+
+@dataclass
 class SetCategory(Command):
     instance_id: int
     before: str
@@ -283,6 +298,7 @@ __all__ = [
     "Rename",
     "SetCategory",
     "SetFrameExcluded",
+    "SetLocked",
     "SetObjectExcluded",
     "SetPose",
 ]

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from vispose.errors import VisposeError
-from vispose.gui.commands import SetPose
+from vispose.gui.commands import SetLocked, SetPose
 from vispose.gui.state import ClickPlacement, GuiState
 from vispose.project.placing import (
     Click,
@@ -61,7 +61,7 @@ class PlaceActions:
         return self.__dict__["_tag_map"]
 
     def _locked(self, instance_id: int) -> bool:
-        if instance_id in self.state.locked:
+        if self.project.instance(instance_id).locked:
             self.say(f"{self.project.instance(instance_id).name} is locked (Ctrl+L unlocks it)")
             return True
         return False
@@ -233,12 +233,9 @@ class PlaceActions:
         sel = self._need_selection()
         if sel is None:
             return
-        if sel in self.state.locked:
-            self.state.locked.discard(sel)
-            self.say(f"unlocked {self.project.instance(sel).name}")
-        else:
-            self.state.locked.add(sel)
-            self.say(f"locked {self.project.instance(sel).name}")
+        lock = not self.project.instance(sel).locked
+        self.session.apply(SetLocked(sel, lock))
+        self.say(f"{'locked' if lock else 'unlocked'} {self.project.instance(sel).name}")
 
 
 __all__ = ["PlaceActions"]

@@ -177,7 +177,6 @@ class GuiState:
     should_close: bool = False
     place: ClickPlacement | None = None  # placing from point pairs in progress
     add_model: str | None = None  # "Add at click": the next viewport click adds this model
-    locked: set[int] = field(default_factory=set)  # objects that refuse edits
     refine_frames: int = 8  # K frames of Refine
     depth_frames: int = 6  # N views of the depth check
     consistency: dict[int, float] = field(default_factory=dict)  # object -> outline-to-edge px

@@ -218,7 +218,7 @@ class ViewActions:
         step_t = e.fine_translation if e.fine else e.coarse_translation
         step_r = e.fine_rotation if e.fine else e.coarse_rotation
         saved = "unsaved" if self.session.dirty else "saved"
-        locked = " (locked)" if sel in st.locked else ""
+        locked = " (locked)" if self.project.instance(sel).locked else ""
         return (
             f"frame {st.frame} / {self.session.n_frames - 1} {self.frame_name()}{pose} | object {obj}{locked} | "
             f"step {step_t * 1000:.1f} mm / {math.degrees(step_r):.2f} deg ({'fine' if e.fine else 'coarse'}) | "

@@ -77,13 +77,16 @@ class ObjectInstance:
 
     ``id`` (> 0) is the instance id, also the value of the object in rendered id buffers;
     ``model`` is the model name in the registry (or a model file path), which is also the
-    category: several instances of one model share one category.
+    category: several instances of one model share one category. ``locked``: the annotator
+    marked the pose final; the GUI refuses to move it and ``project place``/``refine`` skip it
+    unless told to (``--force``).
     """
 
     id: int
     model: str
     name: str
     world_T_obj: F64
+    locked: bool = False
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ObjectInstance):
@@ -92,6 +95,7 @@ class ObjectInstance:
             self.id == other.id
             and self.model == other.model
             and self.name == other.name
+            and self.locked == other.locked
             and bool(np.array_equal(self.world_T_obj, other.world_T_obj))
         )
 
@@ -221,6 +225,7 @@ class AnnotationProject:
         *,
         name: str | None = None,
         instance_id: int | None = None,
+        locked: bool = False,
     ) -> ObjectInstance:
         """Place a new instance of ``model``; returns it. ``instance_id`` defaults to the next free
         id; ``name`` to ``<model>_<id>``; ``world_T_obj`` to the identity."""
@@ -231,14 +236,16 @@ class AnnotationProject:
             raise VisposeError(f"instance id {iid} is already used", key="objects.id")
         T = check_rigid(np.eye(4) if world_T_obj is None else world_T_obj)
         self._category(model)
-        inst = ObjectInstance(iid, str(model).strip(), name if name is not None else f"{model}_{iid}", T)
+        inst = ObjectInstance(iid, str(model).strip(), name if name is not None else f"{model}_{iid}", T, bool(locked))
         self.instances[iid] = inst
         self._changed()
         return inst
 
     def insert_instance(self, instance: ObjectInstance) -> ObjectInstance:
         """Put back an instance exactly as given (undo of :meth:`delete_instance`)."""
-        return self.add_instance(instance.model, instance.world_T_obj, name=instance.name, instance_id=instance.id)
+        return self.add_instance(
+            instance.model, instance.world_T_obj, name=instance.name, instance_id=instance.id, locked=instance.locked
+        )
 
     def duplicate_instance(self, instance_id: int, offset_world: ArrayLike | None = None) -> ObjectInstance:
         """A copy of an instance (same model and pose, shifted by ``offset_world`` metres in the
@@ -267,6 +274,13 @@ class AnnotationProject:
     def set_world_T_obj(self, instance_id: int, world_T_obj: ArrayLike) -> ObjectInstance:
         """Move an instance: ``world_T_obj`` (4, 4) maps model-frame points to the world."""
         inst = replace(self.instance(instance_id), world_T_obj=check_rigid(world_T_obj))
+        self.instances[inst.id] = inst
+        self._changed()
+        return inst
+
+    def set_locked(self, instance_id: int, locked: bool) -> ObjectInstance:
+        """Lock (the pose is final) or unlock an instance."""
+        inst = replace(self.instance(instance_id), locked=bool(locked))
         self.instances[inst.id] = inst
         self._changed()
         return inst

@@ -83,6 +83,7 @@ def project_to_dict(project: AnnotationProject, base_dir: str | Path | None = No
                 "model": model_path_text(inst.model, base_dir, to_file=True),
                 "name": inst.name,
                 "world_T_obj": [[float(v) for v in row] for row in inst.world_T_obj],
+                "locked": inst.locked,
             }
             for inst in project.sorted_instances()
         ],
@@ -174,7 +175,8 @@ def _objects(doc: Keyed, base_dir: str | Path | None) -> tuple[dict[str, int], d
         if model not in category_ids:
             raise o["model"].fail(f"model {model!r} has no entry in categories")
         name = o["name"].str()
-        instances[oid] = ObjectInstance(oid, model, name, _world_T_obj(o["world_T_obj"]))
+        locked = o["locked"].bool(False)  # absent in files of 0.1.0: unlocked
+        instances[oid] = ObjectInstance(oid, model, name, _world_T_obj(o["world_T_obj"]), locked)
     return category_ids, instances
 
 

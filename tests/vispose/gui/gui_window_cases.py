@@ -348,7 +348,7 @@ def test_lock_add_at_click_point_pairs_and_refine_key(display, seq):
         # object (no field takes the keyboard focus)
         drv.click_widget("objects:lock")
         drv.click_widget("objects:lock")
-        assert iid not in app.state.locked
+        assert not app.project.instance(iid).locked
         frame_before = app.state.edit.frame
         drv.key("Tab")
         assert app.state.edit.frame != frame_before
@@ -358,11 +358,11 @@ def test_lock_add_at_click_point_pairs_and_refine_key(display, seq):
         assert not imgui_wants_text()
         app.undo()
         drv.key("ctrl+l")
-        assert iid in app.state.locked
+        assert app.project.instance(iid).locked
         drv.key("d")
         assert np.array_equal(app.project.instance(iid).world_T_obj, T0) and "locked" in app.state.status
         drv.key("ctrl+l")
-        assert iid not in app.state.locked
+        assert not app.project.instance(iid).locked
 
         # Add at click: on the plane of tag 5, its base on the plane under the clicked pixel
         tags = app.tag_map()

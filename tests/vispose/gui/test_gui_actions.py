@@ -254,3 +254,40 @@ def test_add_object_from_a_mesh_file(actions, tmp_path):
     assert len(actions.session.mesh(inst.model).vertices) == 8
     with pytest.raises(VisposeError):
         actions.add_object(str(tmp_path / "missing.ply"))
+
+
+def test_locks_are_saved_restored_after_a_crash_and_undoable(actions, seq):
+    """A lock is part of the project: undoable, and it survives a crash (the autosave's recovery
+    file) and a save and reopen."""
+    t = actions._time
+    iid = actions.state.selected
+    T0 = np.array(actions.selected_pose())
+    actions.toggle_lock()
+    assert actions.project.instance(iid).locked and actions.session.dirty
+    actions.undo()
+    assert not actions.project.instance(iid).locked
+    actions.redo()
+    assert actions.project.instance(iid).locked
+    actions.nudge_translate(1, 1)
+    assert np.array_equal(actions.selected_pose(), T0) and "locked" in actions.state.status
+    t[0] = 10.0
+    assert actions.session.tick()  # autosaved, then the "crash"
+    actions.session.close()
+    again = Actions(open_session(seq.project))
+    try:
+        assert again.state.prompt is not None and again.state.prompt.kind == "recover"
+        again.answer_recovery("recover")
+        assert again.project.instance(iid).locked
+        again.request_quit()
+        again.answer_quit("save")
+    finally:
+        again.session.close()
+    assert load_project(seq.project).instance(iid).locked
+    reopened = Actions(open_session(seq.project))
+    try:
+        assert reopened.project.instance(iid).locked
+        reopened.state.selected = iid
+        reopened.toggle_lock()
+        assert not reopened.project.instance(iid).locked
+    finally:
+        reopened.session.close()

@@ -92,6 +92,15 @@ def test_save_load_round_trip_relative_paths_and_backup(scene, tmp_path):
     save_project(loaded, path)
     assert json.loads(backup_path(path).read_text())["objects"][0]["name"] != "renamed"
     assert json.loads(path.read_text())["objects"][0]["name"] == "renamed"
+    # a lock is saved; a file without the key (0.1.0) reads as unlocked
+    loaded.set_locked(1, True)
+    save_project(loaded, path)
+    assert json.loads(path.read_text())["objects"][0]["locked"] is True
+    assert load_project(path).instance(1).locked and not load_project(path).instance(2).locked
+    data = json.loads(path.read_text())
+    del data["objects"][0]["locked"]
+    path.write_text(json.dumps(data))
+    assert not load_project(path).instance(1).locked
     # moving the whole folder keeps the project valid (paths are relative)
     moved = tmp_path / "moved"
     scene.root.rename(moved)

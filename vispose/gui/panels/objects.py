@@ -38,7 +38,7 @@ def draw_objects(app: Any) -> None:
         score = st.consistency.get(inst.id)
         if score is not None and score == score:
             label += f"  {score:.2f} px"
-        if inst.id in st.locked:
+        if inst.locked:
             label += "  (locked)"
         if sess.project.is_object_excluded(sess.frame_name(st.frame), inst.id):
             label += "  (excluded here)"

@@ -27,7 +27,7 @@ def draw_place_section(app: Any, sel: int) -> None:
     st = app.state
     ui = app.__dict__.setdefault("_place_ui", {"tag": 0})
     imgui.separator()
-    locked = sel in st.locked
+    locked = app.project.instance(sel).locked
     changed, _ = imgui.checkbox("locked", locked)
     if changed:
         app.call("toggle_lock")

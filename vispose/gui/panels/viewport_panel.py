@@ -258,7 +258,9 @@ def _mark_selection(app: Any, dl: Any, view: ViewTransform, T_cam: Any, ox: floa
     col = _col((1.0, 1.0, 1.0))  # white on any object colour
     for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
         dl.add_line((x + 5 * dx, y + 5 * dy), (x + 14 * dx, y + 14 * dy), col, 2.0)
-    dl.add_text((x + 8, y + 8), col, app.project.instance(sel).name + (" (locked)" if sel in app.state.locked else ""))
+    dl.add_text(
+        (x + 8, y + 8), col, app.project.instance(sel).name + (" (locked)" if app.project.instance(sel).locked else "")
+    )
 
 
 def _place_click(app: Any, view: ViewTransform, mouse: tuple[float, float]) -> bool:
