@@ -41,6 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="tags file (tags.yaml, tagslam.yaml): its family, and the ids it ignores",
     )
+    add_input(
+        parser,
+        ["--aprilgrid"],
+        metavar="FILE",
+        help="Kalibr's aprilgrid.yaml (in place of --tags): the aprilgrid detector, and the board's ids",
+    )
     parser.add_argument("--family", help="tag family (default: the tags file's, else tag36h11)")
     add_output(parser, required=False, metavar="JSON", help="write every detection to this JSON file", kind=JSON_OBJECT)
     overlay = parser.add_argument(
@@ -68,21 +74,27 @@ def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from vispose.camera.files import load_camera
+    from vispose.errors import VisposeError
+    from vispose.tagslam.aprilgrid import load_aprilgrid
     from vispose.tagslam.config import load_tags_config
     from vispose.tagslam.detect import detect_images
     from vispose.tagslam.detect_report import detection_records, save_detections_json, summary_lines
     from vispose.tagslam.filters import FilterSettings
 
+    if args.tags and args.aprilgrid:
+        raise VisposeError("--aprilgrid and --tags exclude each other", hint="give one of them")
     detector, filter_kwargs = tag_detection(args)
     filters = FilterSettings(**filter_kwargs)
     camera = load_camera(args.camera, args.camera_name) if args.camera else None
     keep_id = lambda t: True  # noqa: E731
     family = args.family or "tag36h11"
-    if args.tags:
-        cfg = load_tags_config(args.tags)
+    grid = False
+    if args.tags or args.aprilgrid:
+        cfg = load_aprilgrid(args.aprilgrid).tag_config() if args.aprilgrid else load_tags_config(args.tags)
         family = args.family or cfg.family
         keep_id = lambda t: cfg.size_of(t) is not None  # noqa: E731
-    detector = replace(detector, family=family)
+        grid = cfg.aprilgrid
+    detector = replace(detector, family=family, aprilgrid=grid)
     paths = _paths(args.images)
     frames = detect_images(paths, detector, workers=workers(args), camera=camera)
     records = detection_records(frames, filters, keep_id, camera)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from vispose.cli.framework import (
     add_camera,
@@ -14,6 +15,9 @@ from vispose.cli.framework import (
     workers,
 )
 from vispose.cli.paths import FOLDER, add_input, folder_kind
+
+if TYPE_CHECKING:
+    from vispose.tagslam.config import TagConfig
 
 #: a tag SLAM output folder: what an earlier run wrote into it
 RUN_FOLDER = folder_kind(
@@ -28,6 +32,7 @@ HELP = (
 )
 EXAMPLE = (
     "vispose tagslam --images seq/images --camera seq/camchain.yaml --tags seq/tags.yaml -o seq/tagslam --workers 2\n"
+    "  vispose tagslam --images seq/images --camera seq/camchain.yaml --aprilgrid aprilgrid.yaml -o seq/tagslam\n"
     "  vispose tagslam --tagslam-config tagslam.yaml --cameras cameras.yaml --camera-poses camera_poses.yaml "
     "--bag tag_detections.bag -o out"
 )
@@ -47,6 +52,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         dest="tags",
         metavar="FILE",
         help="tags.yaml, a TagSLAM tagslam.yaml (bodies:) or a saved poses.yaml",
+    )
+    add_input(
+        parser,
+        ["--aprilgrid"],
+        metavar="FILE",
+        help="Kalibr's aprilgrid.yaml, in place of --tags: the board is the tag map, read by the aprilgrid detector",
     )
     add_input(
         parser,
@@ -105,6 +116,24 @@ def _run_bag(args: argparse.Namespace) -> int:
     return 0
 
 
+def _tags(args: argparse.Namespace) -> TagConfig | str:
+    """The tag map: ``--tags`` (a path, read by run_tagslam) or the ``--aprilgrid`` board."""
+    from vispose.errors import VisposeError
+
+    if args.aprilgrid is None:
+        if args.tags is None:
+            raise VisposeError("--tags/--tagslam-config is required", hint="or --aprilgrid aprilgrid.yaml")
+        return args.tags
+    for flag, given in (("--tags", args.tags), ("--bag", args.bag), ("--tag-map", args.tag_map)):
+        if given is not None:
+            raise VisposeError(
+                f"--aprilgrid and {flag} exclude each other", hint="the board's tags all have known poses"
+            )
+    from vispose.tagslam.aprilgrid import load_aprilgrid
+
+    return load_aprilgrid(args.aprilgrid).tag_config()
+
+
 def run(args: argparse.Namespace) -> int:
     import math
     from pathlib import Path
@@ -113,8 +142,7 @@ def run(args: argparse.Namespace) -> int:
     from vispose.errors import VisposeError
     from vispose.tagslam.api import TagSlamOptions, run_tagslam
 
-    if args.tags is None:
-        raise VisposeError("--tags/--tagslam-config is required")
+    tags = _tags(args)
     if args.bag is not None:
         return _run_bag(args)
     calib = args.camera or args.cameras
@@ -136,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
         tag_map=Path(args.tag_map) if args.tag_map else None,
         use_cache=not args.no_cache,
     )
-    result = run_tagslam(args.images, camera, args.tags, args.output, options)
+    result = run_tagslam(args.images, camera, tags, args.output, options)
     print(result.summary())
     print(f"wrote {Path(args.output) / 'camera_poses.csv'} and quality.csv, poses.yaml, tag_corners.txt, error_map.txt")
     return 0

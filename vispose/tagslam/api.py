@@ -13,7 +13,7 @@ from vispose.camera import CameraModel
 from vispose.errors import VisposeError
 from vispose.sequence import ImageSequence
 from vispose.tagslam.config import TagConfig, load_tags_config
-from vispose.tagslam.detect import CACHE_NAME, FrameDetections, detect_images
+from vispose.tagslam.detect import CACHE_NAME, FrameDetections, aprilgrid_hint, detect_images
 from vispose.tagslam.detector import DetectorSettings
 from vispose.tagslam.filters import FilterReport, FilterSettings, drop_reasons, filter_detections
 from vispose.tagslam.graph import GraphOptions, GraphResult, solve_graph
@@ -61,6 +61,7 @@ class TagSlamResult:
     observations: Observations
     graph: GraphResult
     timings: dict[str, float]
+    hint: str | None = None  # frames that look like a Kalibr aprilgrid read by the plain detector
 
     def summary(self) -> str:
         n = len(self.images)
@@ -96,6 +97,8 @@ class TagSlamResult:
         rest = [u for u in self.unconstrained if _removed_tag(u) not in never]
         if rest:
             lines.append("unconstrained (removed): " + ", ".join(rest[:10]))
+        if self.hint:
+            lines.append(self.hint)
         return "\n".join(lines)
 
 
@@ -140,7 +143,8 @@ def _no_usable_detection(
         return VisposeError(
             f"no {family} tag was detected in any image",
             path=folder,
-            hint="check the tag family in the tags file; try `vispose detect` on a frame, or --decimate 1",
+            hint=aprilgrid_hint(frames)
+            or "check the tag family in the tags file; try `vispose detect` on a frame, or --decimate 1",
         )
     return VisposeError(
         f"no usable tag detection in any image: all {n} detections were dropped: " + report.dropped_text(with_fix=True),
@@ -223,7 +227,12 @@ def run_tagslam(
     timings: dict[str, float] = {}
 
     t0 = time.perf_counter()
-    settings = replace(opt.detector, family=cfg.family, max_hamming=max(opt.detector.max_hamming, opt.max_hamming))
+    settings = replace(
+        opt.detector,
+        family=cfg.family,
+        max_hamming=max(opt.detector.max_hamming, opt.max_hamming),
+        aprilgrid=cfg.aprilgrid or opt.detector.aprilgrid,
+    )
     cache = out / CACHE_NAME if (out is not None and opt.use_cache) else None
     frames = detect_images(
         [seq.path(i) for i in range(len(seq))], settings, workers=opt.workers, cache_path=cache, camera=camera
@@ -270,6 +279,7 @@ def run_tagslam(
         obs,
         graph,
         timings,
+        aprilgrid_hint(frames),
     )
     if out is not None:
         from vispose.tagslam.outputs import write_outputs

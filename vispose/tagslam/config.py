@@ -25,7 +25,7 @@ Poses in TagSLAM files use TagSLAM's tag frame; they are converted to ours
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +65,7 @@ class TagConfig:
     anchor_id: int | None = None
     unknown_tags: str = "default_size"
     source: str = "<tags>"
+    aprilgrid: bool = False  # a Kalibr aprilgrid (vispose.tagslam.aprilgrid): detected with its own detector
 
     def size_of(self, tag_id: int) -> float | None:
         """The edge length of ``tag_id`` (m), or ``None`` when the tag is to be ignored."""
@@ -80,7 +81,7 @@ class TagConfig:
         known.update(self.known)
         merged = dict(sizes or {})
         merged.update(self.sizes)
-        return TagConfig(self.family, self.default_size, merged, known, self.anchor_id, self.unknown_tags, self.source)
+        return replace(self, sizes=merged, known=known)
 
 
 #: Plausible tag edge lengths (metres): a 1 mm sticker to a 5 m board.
@@ -155,6 +156,11 @@ def load_tags_config(
     doc = load_yaml(p, "tags file")
     if not doc.is_map:
         raise doc.fail("tags file must be a mapping", hint="see docs/tagslam.md for the format")
+    if "target_type" in doc.value:  # Kalibr's target file: aprilgrid.yaml, checkerboard.yaml
+        raise doc["target_type"].fail(
+            "this is a Kalibr calibration target file, not a tags file",
+            "give an aprilgrid.yaml with --aprilgrid in place of --tags",
+        )
     family = _family(doc)
     cfg = _from_tagslam(doc, family) if "bodies" in doc.value else _from_ours(doc, family)
     maps = []

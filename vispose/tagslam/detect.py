@@ -30,13 +30,14 @@ from vispose.errors import VisposeError
 from vispose.io_utils import load_json, save_json
 from vispose.progress import progress
 from vispose.sequence import load_image
+from vispose.tagslam.aprilgrid import MIN_GRID_TAGS
 from vispose.tagslam.detector import DetectorSettings, TagDetector
 from vispose.tagslam.refine import refine_corners
 from vispose.tagslam.tag_model import black_cells
 from vispose.typing import F64
 
 CACHE_NAME = "detections.json"
-_CACHE_VERSION = 3  # bump when detection or refinement changes
+_CACHE_VERSION = 4  # bump when detection or refinement changes
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,7 @@ class FrameDetections:
     error: str | None = None  # set when the image could not be read
     size: tuple[int, int] | None = None  # (width, height) of the image read
     unsearched: int = 0  # small-tag candidates the second pass's budget left out
+    grid_tags: int = 0  # aprilgrid tags seen where the plain detector found few (TagDetector.last_grid_tags)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -89,7 +91,7 @@ def detect_gray(
     cells = black_cells(detector.settings.family)
     for d in detector.detect(gray):
         corners = d.corners_uv
-        if camera is not None:
+        if camera is not None and not detector.settings.aprilgrid:  # aprilgrid corners are saddle points
             corners, _ = refine_corners(gray, camera, corners, cells)
         out.append(RawDetection(d.tag_id, d.hamming, d.margin, corners))
     return tuple(out)
@@ -113,7 +115,7 @@ def _detect_file(path: str) -> FrameDetections:
     except VisposeError as exc:  # a setting this frame cannot take: name the frame
         raise VisposeError(exc.message, path=path, key=exc.key, hint=exc.hint) from None
     regions = _DETECTOR.last_regions
-    return FrameDetections(name, dets, None, size, regions.skipped if regions else 0)
+    return FrameDetections(name, dets, None, size, regions.skipped if regions else 0, _DETECTOR.last_grid_tags)
 
 
 def _detect_many(paths: Sequence[str]) -> list[FrameDetections]:
@@ -183,6 +185,7 @@ def _encode(fd: FrameDetections, stat: list[int]) -> dict[str, Any]:
         "error": fd.error,
         "size": list(fd.size) if fd.size else None,
         "unsearched": fd.unsearched,
+        "grid_tags": fd.grid_tags,
         "tags": [
             [d.tag_id, d.hamming, round(d.margin, 4), [round(float(v), 5) for v in d.corners_uv.ravel()]]
             for d in fd.detections
@@ -197,7 +200,8 @@ def _decode(name: str, entry: dict[str, Any]) -> FrameDetections:
     )
     size = entry.get("size")
     wh = (int(size[0]), int(size[1])) if size else None
-    return FrameDetections(name, dets, entry.get("error"), wh, int(entry.get("unsearched", 0)))
+    unsearched, grid = int(entry.get("unsearched", 0)), int(entry.get("grid_tags", 0))
+    return FrameDetections(name, dets, entry.get("error"), wh, unsearched, grid)
 
 
 def _cache_key(settings: DetectorSettings, camera: CameraModel | None) -> dict[str, Any]:
@@ -261,10 +265,33 @@ def detect_images(
     return [results[p.name] for p in paths]
 
 
+def looks_like_aprilgrid(fd: FrameDetections) -> bool:
+    """The aprilgrid detector found at least :data:`~vispose.tagslam.aprilgrid.MIN_GRID_TAGS`
+    tags in this frame, more than the plain detector."""
+    return fd.grid_tags >= MIN_GRID_TAGS and fd.grid_tags > len(fd.detections)
+
+
+def aprilgrid_hint(frames: Sequence[FrameDetections]) -> str | None:
+    """One line when frames detected with the plain detector look like a Kalibr aprilgrid
+    (its detector finds at least :data:`~vispose.tagslam.aprilgrid.MIN_GRID_TAGS` tags there,
+    more than the plain one), else ``None``."""
+    looks = [fd for fd in frames if looks_like_aprilgrid(fd)]
+    if not looks:
+        return None
+    best = max(looks, key=lambda fd: fd.grid_tags)
+    return (
+        f"{len(looks)} of {len(frames)} images look like a Kalibr aprilgrid (in {best.name} the aprilgrid "
+        f"detector finds {best.grid_tags} tags, pupil-apriltags {len(best.detections)}): "
+        "give the board's aprilgrid.yaml with --aprilgrid"
+    )
+
+
 __all__ = [
     "CACHE_NAME",
     "FrameDetections",
     "RawDetection",
+    "aprilgrid_hint",
     "detect_gray",
     "detect_images",
+    "looks_like_aprilgrid",
 ]

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from vispose.camera import CameraModel
 from vispose.io_utils import save_json
-from vispose.tagslam.detect import FrameDetections
+from vispose.tagslam.detect import FrameDetections, aprilgrid_hint, looks_like_aprilgrid
 from vispose.tagslam.detector import DetectorSettings
 from vispose.tagslam.filters import DROP_REASONS, FilterReport, FilterSettings, drop_reasons
 
@@ -151,14 +151,17 @@ def summary_lines(records: Sequence[DetectionRecord], frames: Sequence[FrameDete
         dropped = _grouped(f"{r.tag_id} ({r.dropped_by})" for r in recs if r.dropped_by is not None)
         text = f"{fd.name}: {len(recs)} tags" + (f"; used: {', '.join(used)}" if used else "")
         text += f"; dropped: {', '.join(dropped)}" if dropped else ""
-        if fd.unsearched:
+        if looks_like_aprilgrid(fd):  # its black squares are the small-tag candidates: no budget hint
+            text += f"; looks like a Kalibr aprilgrid ({fd.grid_tags} tags with --aprilgrid)"
+        elif fd.unsearched:
             text += f"; {fd.unsearched} small-tag candidates beyond --small-tag-budget"
         lines.append(text)
     total = len(records)
     lines.append(f"detections: {total} in {len(frames)} images, {report.kept} usable for tag SLAM")
     if report.kept < total:
         lines.append("dropped: " + report.dropped_text(with_fix=True))
-    return lines
+    hint = aprilgrid_hint(frames)
+    return [*lines, hint] if hint else lines
 
 
 __all__ = ["DetectionRecord", "detection_records", "draw_detections", "save_detections_json", "summary_lines"]

@@ -9,6 +9,11 @@
    small for that decimation may be (:mod:`vispose.tagslam.small_tags`), within a budget of
    ``small_tag_budget`` of the image's pixels.
 
+With ``aprilgrid`` a Kalibr aprilgrid's own detector (:mod:`vispose.tagslam.aprilgrid`) runs
+instead. Where the passes above find fewer than :data:`~vispose.tagslam.aprilgrid.MIN_GRID_TAGS`
+tags, that detector also looks at the image (``last_grid_tags``): a frame of an aprilgrid, which
+pupil-apriltags cannot read, is then told apart from a frame without tags.
+
 Edge refinement (``refine_edges``) is the detector's fit of the quad's edges to the image
 gradient; by default it is on for decimated passes (their quads are coarse) and off at full
 resolution, where on AprilTag's own test photos it loses tags (44 of 47 found with it, 46
@@ -28,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vispose.errors import VisposeError
+from vispose.tagslam.aprilgrid import MIN_GRID_TAGS, detect_grid_tags, grid_tag_count
 from vispose.tagslam.small_tags import SmallTagRegions, detect_regions, small_tag_regions
 
 F64 = NDArray[np.float64]
@@ -53,6 +59,7 @@ class DetectorSettings:
     refine_corners: bool = True  # fisheye-aware straight-edge refinement (vispose.tagslam.refine)
     small_tags: bool = True  # the full-resolution second pass (vispose.tagslam.small_tags)
     small_tag_budget: float = 0.05  # ... over at most this fraction of the image's pixels
+    aprilgrid: bool = False  # a Kalibr aprilgrid: its own detector (vispose.tagslam.aprilgrid) in place of these passes
 
     def __post_init__(self) -> None:
         """Each setting within what pupil-apriltags handles (outside it, it crashes the process)."""
@@ -136,6 +143,7 @@ class TagDetector:
         self.nthreads = nthreads
         self._pupil: dict[float, Any] = {}
         self.last_regions: SmallTagRegions | None = None  # where the last second pass looked
+        self.last_grid_tags = 0  # aprilgrid tags in the last image, where this detector found few (the hint)
 
     def _pupil_for(self, decimate: float) -> Any:
         if decimate not in self._pupil:
@@ -154,6 +162,9 @@ class TagDetector:
         """Every tag decoded with at most ``max_hamming`` bit errors in one grayscale image."""
         s = self.settings
         gray = np.ascontiguousarray(gray)
+        self.last_regions, self.last_grid_tags = None, 0
+        if s.aprilgrid:
+            return [Decoded(t.tag_id, t.hamming, t.margin, t.corners_uv, True) for t in detect_grid_tags(gray)]
         decimate = float(s.decimate)
         if s.small_tags and gray.size <= FULL_RES_MAX_PX:
             decimate = 1.0
@@ -165,13 +176,15 @@ class TagDetector:
                 hint=f"use --decimate {max(1, min(gray.shape[:2]) // MIN_DECIMATED_PX)} or less",
             )
         first = [_decoded(d, np.asarray(d.corners), full) for d in self._pupil_for(decimate).detect(gray)]
-        self.last_regions = None
         if s.small_tags and not full:
             regions = small_tag_regions(gray, decimate, [d.corners_uv for d in first], s.small_tag_budget * gray.size)
             self.last_regions = regions
             second = detect_regions(self._pupil_for(1.0), gray, regions.boxes)
             first += _new_ones(first, [_decoded(d, c, True) for d, c in second])
-        return [d for d in first if d.hamming <= s.max_hamming]
+        found = [d for d in first if d.hamming <= s.max_hamming]
+        if len(found) < MIN_GRID_TAGS:  # few tags: is it a Kalibr aprilgrid this detector cannot read?
+            self.last_grid_tags = grid_tag_count(gray, s.max_hamming)
+        return found
 
     def close(self) -> None:
         """Free the C detectors now (not at interpreter shutdown)."""
