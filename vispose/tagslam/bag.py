@@ -1,37 +1,44 @@
-"""ROS1 bags (``rosbags``, pure Python): AprilTag detections in, TagSLAM's odometry and /tf out.
+"""Bags (``rosbags``, pure Python): AprilTag detections in, TagSLAM's odometry and /tf out.
 
-* :func:`load_bag_detections`: ``apriltag_msgs/ApriltagArrayStamped`` (or ``AprilTagDetectionArray``)
-  on each camera's ``tagtopic`` -> one :class:`BagDetections` (stamps in integer nanoseconds of
-  the header stamp, corners as the detector wrote them);
+* :func:`load_bag_detections`: the detection messages on each camera's ``tagtopic`` (the types
+  of :mod:`vispose.tagslam.bag_msgs`, checked per connection up front) -> one
+  :class:`BagDetections` (stamps in integer nanoseconds of the header stamp, corners as the
+  detector wrote them, or projected from apriltag_ros poses), with what was dropped counted;
 * :func:`load_bag_odometry`: ``nav_msgs/Odometry`` per topic -> stamps and ``world_T_body``;
 * :func:`load_bag_tf`: the last ``/tf`` transform of every (parent, child) pair.
 
-``.bz2`` bags (as TagSLAM's test suite ships them) are decompressed to a temporary file that is
-removed afterwards. Message definitions come from the bag itself.
+Opening (ROS1 ``.bag``/``.bag.bz2`` with the decompression capped, ROS2 folders) and the one error
+for a damaged bag are :mod:`vispose.tagslam.bag_open`'s.
 """
 
 from __future__ import annotations
 
-import bz2
-import contextlib
-import os
-import tempfile
-from collections.abc import Iterator, Sequence
+from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from vispose.camera import CameraModel
 from vispose.errors import VisposeError
+from vispose.tagslam.bag_msgs import POSE_CORNERS_NOTE, SUPPORTED, BadMessage, detections_of, supported_text
+from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES, decode, iter_messages, message_error, open_bag, raw_messages
 from vispose.transforms import make_T, quat_to_matrix
 from vispose.typing import F64, I64
+
+#: the reason repeated copies of a detection are dropped, as the summary words it
+REPEATED = "repeated (same stamp, camera, tag and corners: kept the first)"
 
 
 @dataclass(frozen=True)
 class BagDetections:
     """N tag detections: ``stamp_ns`` (N,), ``camera`` (N,) index into ``cameras``, ``tag`` (N,),
-    ``hamming`` (N,), ``corners_uv`` (N, 4, 2); ``frames_ns`` every stamp with a message (sorted)."""
+    ``hamming`` (N,), ``corners_uv`` (N, 4, 2); ``frames_ns`` every stamp with a message (sorted).
+    ``read``: the detections the messages held; ``dropped``: ``(reason, count)`` of those not
+    passed on (``read == len + sum of dropped``); ``notes``: how corners were obtained, where
+    not read as such."""
 
     cameras: tuple[str, ...]
     stamp_ns: I64
@@ -40,114 +47,144 @@ class BagDetections:
     hamming: I64
     corners_uv: F64
     frames_ns: I64
+    read: int = -1
+    dropped: tuple[tuple[str, int], ...] = ()
+    notes: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return int(self.stamp_ns.shape[0])
 
-
-@contextlib.contextmanager
-def open_bag(path: str | Path) -> Iterator[Any]:
-    """A ``rosbags`` ROS1 reader with its type store (``.bz2`` decompressed to a temporary file)."""
-    from rosbags.rosbag1 import Reader, ReaderError
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
-    p = Path(path)
-    if not p.is_file():
-        raise VisposeError("bag not found", path=p, hint="give the ROS1 .bag (or .bag.bz2) file")
-    tmp: str | None = None
-    try:
-        if p.suffix == ".bz2":
-            fd, tmp = tempfile.mkstemp(suffix=".bag", prefix=".vispose-bag-")
-            try:
-                with os.fdopen(fd, "wb") as out, bz2.open(p, "rb") as src:
-                    while chunk := src.read(1 << 22):
-                        out.write(chunk)
-            except (OSError, EOFError) as exc:
-                raise VisposeError(f"cannot decompress: {exc}", path=p, hint="is it a .bz2 file?") from None
-        try:
-            reader = Reader(Path(tmp or p))
-            reader.open()
-        except (ReaderError, OSError) as exc:
-            raise VisposeError(f"not a readable ROS1 bag: {exc}", path=p, hint="give a ROS1 .bag file") from None
-        store = get_typestore(Stores.ROS1_NOETIC)
-        for c in reader.connections:
-            if c.msgtype not in store.types:
-                with contextlib.suppress(Exception):
-                    store.register(get_types_from_msg(c.msgdef.data, c.msgtype))
-        try:
-            yield reader, store
-        finally:
-            reader.close()
-    finally:
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
+    def line(self) -> str:
+        """One summary line: read, each reason dropped, passed on."""
+        drops = "".join(f", {n} {why}" for why, n in self.dropped if n)
+        text = f"bag: {self.read} tag detections read{drops}; {len(self)} passed on"
+        return text + "".join(f"; {n}" for n in self.notes)
 
 
 def _stamp_ns(header: Any) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-def _tags_of(msg: Any) -> list[Any]:
-    for name in ("apriltags", "detections"):
-        if hasattr(msg, name):
-            return list(getattr(msg, name))
-    return []
-
-
-def load_bag_detections(path: str | Path, topics: Sequence[str], cameras: Sequence[str]) -> BagDetections:
-    """Detections on ``topics[i]`` (camera ``cameras[i]``); a topic missing from the bag is an error."""
-    rows_s, rows_c, rows_t, rows_h, corners = [], [], [], [], []
-    frames: set[int] = set()
-    with open_bag(path) as (reader, store):
-        have = {c.topic for c in reader.connections}
-        missing = [t for t in topics if t not in have]
-        if missing:
+def _tag_connections(reader: Any, topics: Sequence[str], path: str | Path) -> list[Any]:
+    """The connections on ``topics``, each of a supported type (else one error naming it)."""
+    have = {c.topic for c in reader.connections}
+    missing = [t for t in topics if t not in have]
+    if missing:
+        raise VisposeError(
+            f"no messages on {', '.join(missing)}",
+            path=path,
+            hint="topics in the bag: " + ", ".join(sorted(have)[:12]) + " (check each camera's tagtopic)",
+        )
+    conns = [c for c in reader.connections if c.topic in topics]
+    for c in conns:
+        if c.msgtype not in SUPPORTED:
             raise VisposeError(
-                f"no messages on {', '.join(missing)}",
+                f"topic {c.topic} carries {c.msgtype.replace('/msg/', '/')}, not tag detections",
                 path=path,
-                hint="topics in the bag: " + ", ".join(sorted(have)[:12]) + " (check each camera's tagtopic)",
+                hint="supported: " + supported_text(),
             )
+    return conns
+
+
+def _distinct_topics(topics: Sequence[str], cameras: Sequence[str]) -> None:
+    seen: dict[str, str] = {}
+    for t, c in zip(topics, cameras):
+        if t in seen:
+            raise VisposeError(
+                f"cameras {seen[t]} and {c} share tagtopic {t}: whose detections they are is unknown",
+                key=f"{c}.tagtopic",
+                hint="give each camera the topic of its own detections",
+            )
+        seen[t] = c
+
+
+def _first_copies(stamp: I64, camera: I64, tag: I64, corners: F64) -> I64:
+    """Indices (sorted) of the first copy of each detection repeated exactly (merged bags)."""
+    if stamp.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    bits = np.ascontiguousarray(corners.reshape(len(stamp), 8)).view(np.int64)
+    rows = np.column_stack([stamp, camera, tag, bits])
+    _, first = np.unique(rows, axis=0, return_index=True)
+    return np.sort(first).astype(np.int64)
+
+
+def load_bag_detections(
+    path: str | Path,
+    topics: Sequence[str],
+    cameras: Sequence[str],
+    models: Sequence[CameraModel] | None = None,
+    max_bytes: int = DEFAULT_MAX_BYTES,
+) -> BagDetections:
+    """Detections on ``topics[i]`` (camera ``cameras[i]``, calibration ``models[i]``: needed for
+    apriltag_ros poses); a topic missing from the bag, of an unsupported type, or shared by two
+    cameras is an error; a message that cannot be read is one error naming it."""
+    _distinct_topics(topics, cameras)
+    rows: list[tuple[int, int, int, int]] = []
+    corners: list[F64] = []
+    frames: set[int] = set()
+    drops: Counter[str] = Counter()
+    posed = set()
+    with open_bag(path, max_bytes) as reader:
         index = {t: i for i, t in enumerate(topics)}
-        conns = [c for c in reader.connections if c.topic in index]
-        for conn, _, raw in reader.messages(connections=conns):
-            msg = store.deserialize_ros1(raw, conn.msgtype)
-            ns = _stamp_ns(msg.header)
+        for k, conn, msg in iter_messages(reader, _tag_connections(reader, topics, path), path):
+            i = index[conn.topic]
+            try:
+                ns = _stamp_ns(msg.header)
+                found = detections_of(msg, conn.msgtype, drops, None if models is None else models[i])
+            except (BadMessage, AttributeError, TypeError, ValueError) as exc:
+                raise message_error(path, k, conn, str(exc) if isinstance(exc, BadMessage) else exc) from None
+            if SUPPORTED[conn.msgtype][1] == "poses":
+                posed.add(cameras[i])
             frames.add(ns)
-            for tag in _tags_of(msg):
-                pts = tag.corners
-                rows_s.append(ns)
-                rows_c.append(index[conn.topic])
-                rows_t.append(int(tag.id))
-                rows_h.append(int(getattr(tag, "hamming", 0)))
-                corners.append([[float(q.x), float(q.y)] for q in pts[:4]])
-    n = len(rows_s)
+            for tag, hamming, uv in found:
+                rows.append((ns, i, tag, hamming))
+                corners.append(uv)
+    n = len(rows)
+    table = np.asarray(rows, dtype=np.int64).reshape(n, 4)
+    uv = np.asarray(corners, dtype=np.float64).reshape(n, 4, 2)
+    keep = _first_copies(table[:, 0], table[:, 1], table[:, 2], uv)
+    drops[REPEATED] += n - len(keep)
+    table, uv = table[keep], uv[keep]
+    notes = (f"{', '.join(sorted(posed))}: {POSE_CORNERS_NOTE}",) if posed else ()
     return BagDetections(
         tuple(cameras),
-        np.asarray(rows_s, dtype=np.int64).reshape(n),
-        np.asarray(rows_c, dtype=np.int64).reshape(n),
-        np.asarray(rows_t, dtype=np.int64).reshape(n),
-        np.asarray(rows_h, dtype=np.int64).reshape(n),
-        np.asarray(corners, dtype=np.float64).reshape(n, 4, 2),
+        table[:, 0].copy(),
+        table[:, 1].copy(),
+        table[:, 2].copy(),
+        table[:, 3].copy(),
+        uv,
         np.asarray(sorted(frames), dtype=np.int64),
+        read=len(keep) + sum(drops.values()),
+        dropped=tuple((why, c) for why, c in drops.items() if c),
+        notes=notes,
     )
 
 
 def _T(translation: Any, rotation: Any) -> F64:
     q = np.array([rotation.w, rotation.x, rotation.y, rotation.z], dtype=np.float64)
+    t = np.array([translation.x, translation.y, translation.z], dtype=np.float64)
+    norm = float(np.linalg.norm(q))
+    if not (np.all(np.isfinite(t)) and np.isfinite(norm) and norm > 0.0):
+        raise ValueError(f"not a pose: position {t.tolist()}, quaternion {q.tolist()}")
     return make_T(quat_to_matrix(q / np.linalg.norm(q)), [translation.x, translation.y, translation.z])
+
+
+def _pose_of(path: str | Path, k: int, conn: Any, get: Any) -> F64:
+    try:
+        return get()  # type: ignore[no-any-return]
+    except (AttributeError, TypeError, ValueError, ZeroDivisionError) as exc:
+        raise message_error(path, k, conn, exc) from None
 
 
 def load_bag_odometry(path: str | Path, topic_prefix: str = "/tagslam/odom/body_") -> dict[str, tuple[I64, F64]]:
     """``{body: (stamps_ns (N,), world_T_body (N, 4, 4))}`` from every odometry topic with the prefix."""
     out: dict[str, tuple[list[int], list[F64]]] = {}
-    with open_bag(path) as (reader, store):
+    with open_bag(path) as reader:
         conns = [c for c in reader.connections if c.topic.startswith(topic_prefix)]
-        for conn, _, raw in reader.messages(connections=conns):
-            msg = store.deserialize_ros1(raw, conn.msgtype)
+        for k, conn, msg in iter_messages(reader, conns, path):
             stamps, poses = out.setdefault(conn.topic[len(topic_prefix) :], ([], []))
+            poses.append(_pose_of(path, k, conn, lambda m=msg: _T(m.pose.pose.position, m.pose.pose.orientation)))
             stamps.append(_stamp_ns(msg.header))
-            poses.append(_T(msg.pose.pose.position, msg.pose.pose.orientation))
     return {k: (np.asarray(s, dtype=np.int64), np.asarray(p)) for k, (s, p) in out.items()}
 
 
@@ -158,21 +195,21 @@ def load_bag_tf(path: str | Path, topic: str = "/tf", quiet_stop: int | None = 5
     many messages in a row added no new pair (TagSLAM republishes every frame at every stamp, so
     the tail has them all but one-off frames such as its ``o_tag_*``); ``None`` reads them all."""
     out: dict[tuple[str, str], F64] = {}
-    with open_bag(path) as (reader, store):
+    with open_bag(path) as reader:
         conns = [c for c in reader.connections if c.topic == topic]
-        raws = [(conn.msgtype, raw) for conn, _, raw in reader.messages(connections=conns)]
+        raws = list(raw_messages(reader, conns, path))
         quiet = 0
-        for msgtype, raw in reversed(raws):
-            msg = store.deserialize_ros1(raw, msgtype)
+        for k, conn, raw in reversed(raws):
+            msg = decode(reader, k, conn, raw, path)
             before = len(out)
             for tr in msg.transforms:
                 key = (tr.header.frame_id.lstrip("/"), tr.child_frame_id.lstrip("/"))
                 if key not in out:
-                    out[key] = _T(tr.transform.translation, tr.transform.rotation)
+                    out[key] = _pose_of(path, k, conn, lambda t=tr: _T(t.transform.translation, t.transform.rotation))
             quiet = quiet + 1 if len(out) == before else 0
             if quiet_stop is not None and quiet >= quiet_stop:
                 break
     return out
 
 
-__all__ = ["BagDetections", "load_bag_detections", "load_bag_odometry", "load_bag_tf", "open_bag"]
+__all__ = ["REPEATED", "BagDetections", "load_bag_detections", "load_bag_odometry", "load_bag_tf", "open_bag"]

@@ -36,7 +36,7 @@ class DropReport:
             (self.squashed, "squashed by the config"),
             (self.no_body, "ids no body owns (no default_body)"),
             (self.hamming, "above the body's max_hamming_distance"),
-            (self.duplicate, "ids seen twice in one image"),
+            (self.duplicate, "ids seen twice in one image (different corners)"),
             (self.bad_geometry, "corners that cannot be undistorted"),
         ]
         return ", ".join(f"{n} {why}" for n, why in parts if n)
@@ -92,9 +92,9 @@ def _keep_mask(
         elif det.hamming[i] > body.max_hamming:
             rep.hamming += 1
             keep[i] = False
-    key = det.stamp_ns * 4096 + det.camera * 1024 + tags
-    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    dup = counts[inv] > 1
+    key = np.column_stack([det.stamp_ns, det.camera, tags]).reshape(len(det), 3)  # no arithmetic: no overflow
+    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    dup = counts[inv.reshape(-1)] > 1
     rep.duplicate += int(np.sum(dup & keep))
     return keep & ~dup, tags
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from vispose.errors import VisposeError
 from vispose.tagslam.bag import load_bag_detections
+from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
 from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_tags, rig_body_of
 from vispose.tagslam.init import InitOptions
 from vispose.tagslam.rig_files import Extrinsic, RigCamera, load_camera_poses, load_rig_cameras
@@ -29,6 +30,7 @@ class BagOptions:
     drop_rms_px: float = 3.0
     covariances: bool = True
     cameras: tuple[str, ...] = ()  # solve with these cameras only (default: all)
+    max_bag_bytes: int = DEFAULT_MAX_BYTES  # cap on a .bag.bz2's decompressed size
     init: InitOptions = field(default_factory=InitOptions)
 
 
@@ -49,6 +51,7 @@ class BagRunResult:
     drops: DropReport
     timings: dict[str, float]
     anchor: int | None = None  # the tag that fixes a map frame the config leaves free
+    bag_line: str = ""  # what the bag held and what its reader dropped (BagDetections.line)
 
     @property
     def map_T_rig(self) -> dict[int, F64]:
@@ -80,6 +83,8 @@ class BagRunResult:
             + f"; extrinsics estimated: {', '.join(est) or '-'}",
             "time: " + ", ".join(f"{k} {v:.1f} s" for k, v in self.timings.items()),
         ]
+        if self.bag_line:
+            lines.insert(1, self.bag_line)
         if self.anchor is not None:
             lines.append(
                 f"map frame: free in the config (no seen tag has a known pose): tag {self.anchor} at the origin"
@@ -141,10 +146,14 @@ def run_tagslam_bag(
         cams = [c for c in cams if c.name in opt.cameras]
     extrinsics = load_camera_poses(camera_poses) if camera_poses is not None else {}
     rig = rig_body_of(cfg, cams)
-    det = load_bag_detections(bag, [c.tagtopic for c in cams], [c.name for c in cams])
+    det = load_bag_detections(
+        bag, [c.tagtopic for c in cams], [c.name for c in cams], [c.camera for c in cams], opt.max_bag_bytes
+    )
     if len(det) == 0:
         raise VisposeError(
-            "no tag detection on the cameras' tagtopics", path=bag, hint="check tagtopic in cameras.yaml"
+            "no tag detection on the cameras' tagtopics (" + det.line() + ")",
+            path=bag,
+            hint="check tagtopic in cameras.yaml",
         )
     prob, stamps, drops, statics = build_rig_problem(det, cfg, cams, extrinsics)
     timings["read"] = time.perf_counter() - t0
@@ -174,7 +183,7 @@ def run_tagslam_bag(
     )
     result = solve_rig(prob, init, ropt)
     timings["solve"] = time.perf_counter() - t2
-    run = BagRunResult(cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor)
+    run = BagRunResult(cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line())
     if out_dir is not None:
         from vispose.tagslam.tagslam_outputs import write_bag_outputs
 

@@ -45,6 +45,21 @@ from vispose.typing import F64
 #: Cells across the black square of every supported family: data bits plus a 1-cell black border.
 _FAMILY_DATA_BITS = {"tag16h5": 4, "tag25h9": 5, "tag36h10": 6, "tag36h11": 6}
 
+#: Ids in each family of the AprilTag 3 library (ids run 0..n-1); the largest bounds any tag id.
+FAMILY_SIZES = {
+    "tag16h5": 30,
+    "tag25h9": 35,
+    "tag36h10": 2320,
+    "tag36h11": 587,
+    "tagCircle21h7": 38,
+    "tagCircle49h12": 65535,
+    "tagCustom48h12": 42211,
+    "tagStandard41h12": 2115,
+    "tagStandard52h13": 48714,
+}
+#: No AprilTag family has an id above this.
+MAX_TAG_ID = max(FAMILY_SIZES.values()) - 1
+
 #: The rotation from this module's tag frame to TagSLAM's tag frame (180° about x).
 TAGSLAM_R_APRILTAG: F64 = np.diag([1.0, -1.0, -1.0])
 
@@ -136,6 +151,8 @@ def tag_to_texture(points_tag: ArrayLike, size: float, family: str = "tag36h11",
 
 
 __all__ = [
+    "FAMILY_SIZES",
+    "MAX_TAG_ID",
     "TAGSLAM_R_APRILTAG",
     "black_cells",
     "supported_families",

@@ -33,7 +33,7 @@ import numpy as np
 
 from vispose.keyed import Keyed, load_yaml
 from vispose.tagslam.config import read_sigmas, read_tag_size, read_xyz
-from vispose.tagslam.tag_model import TAGSLAM_R_APRILTAG
+from vispose.tagslam.tag_model import MAX_TAG_ID, TAGSLAM_R_APRILTAG
 from vispose.transforms import make_T, rotvec_to_matrix
 from vispose.typing import F64
 
@@ -188,6 +188,11 @@ def _tag_prior(prior: PosePrior) -> PosePrior:
     return PosePrior(prior.T @ _FLIP, prior.position_noise, prior.rotation_noise)
 
 
+def _id(node: Keyed) -> int:
+    """A tag id: a whole number within every AprilTag family's ids (0..:data:`MAX_TAG_ID`)."""
+    return node.int(min=0, max=MAX_TAG_ID, hint=f"AprilTag ids run 0..{MAX_TAG_ID} in the largest family")
+
+
 def _override(p: PosePrior, override: tuple[float | None, float | None]) -> PosePrior:
     pn = p.position_noise if override[0] is None else np.full(3, override[0])
     rn = p.rotation_noise if override[1] is None else np.full(3, override[1])
@@ -197,10 +202,15 @@ def _override(p: PosePrior, override: tuple[float | None, float | None]) -> Pose
 def _board_tags(node: Keyed, kind: str, override: tuple[float | None, float | None]) -> dict[int, TagSpec]:
     b = node[kind]
     b.map()
-    start = b["tag_start_id"].int(min=0)
+    start = _id(b["tag_start_id"])
     size = read_tag_size(b["tag_size"])
     spacing = b["tag_spacing"].float(min=0.0)
     rows, cols = b["tag_rows"].int(min=1), b["tag_columns"].int(min=1)
+    if start + rows * cols - 1 > MAX_TAG_ID:
+        raise b["tag_rows"].fail(
+            f"a board of {rows} x {cols} tags from id {start} runs past id {MAX_TAG_ID}",
+            f"AprilTag ids run 0..{MAX_TAG_ID} in the largest family",
+        )
     pn = override[0] if override[0] is not None else b["tag_position_noise"].float(0.0, min=0.0)
     rn = override[1] if override[1] is not None else b["tag_rotation_noise"].float(0.0, min=0.0)
     board_T_body = _pose_prior(b["pose"], (1e-3, 1e-3)).T if "pose" in b else np.eye(4)
@@ -225,7 +235,7 @@ def _simple_tags(
     tags: dict[int, TagSpec] = {}
     for e in node["tags"].list(default=[]) or []:
         e.map()
-        tid = e["id"].int(min=0)
+        tid = _id(e["id"])
         size = read_tag_size(e["size"]) if "size" in e else default_size
         if size is None:
             raise e["size"].fail("tag has no size and the body no default_tag_size")
@@ -250,7 +260,7 @@ def _body(name: str, node: Keyed, defaults: tuple[float, float], ignored: list[s
     )
     ov = (override[0], override[1])
     tags = _simple_tags(node, dsize, defaults, ov) if kind == "simple" else _board_tags(node, kind, ov)
-    ignore = frozenset(t.int(min=0) for t in node["ignore_tags"].list(default=[]) or [])
+    ignore = frozenset(_id(t) for t in node["ignore_tags"].list(default=[]) or [])
     ignored += [f"{node.key}.{k}" for k in node.value if k not in _BODY_KEYS_USED]
     return BodySpec(name, is_static, kind, dsize, pose, tags, ignore, node["max_hamming_distance"].int(2, min=0))
 
@@ -267,17 +277,17 @@ def _stamp(node: Keyed, default: int | None = None) -> int:
 def _squash(node: Keyed) -> dict[int, frozenset[int]]:
     out: dict[int, set[int]] = {}
     for e in node.list(default=[]) or []:
-        out.setdefault(_stamp(e["time"]), set()).update(t.int(min=0) for t in e["tags"].list(default=[]) or [])
+        out.setdefault(_stamp(e["time"]), set()).update(_id(t) for t in e["tags"].list(default=[]) or [])
     return {k: frozenset(v) for k, v in out.items()}
 
 
 def _remaps(node: Keyed) -> list[Remap]:
     out = []
     for e in node.list(default=[]) or []:
-        tag = e["id"].int(min=0)
+        tag = _id(e["id"])
         for m in e["remaps"].list(default=[]) or []:
             start, end = _stamp(m["start_time"], 0), _stamp(m["end_time"], 2**62)
-            out.append(Remap(tag, m["remap_id"].int(min=0), m["camera"].str(""), start, end))
+            out.append(Remap(tag, _id(m["remap_id"]), m["camera"].str(""), start, end))
     return out
 
 
@@ -295,7 +305,7 @@ def _direction(node: Keyed) -> tuple[float, float, float]:
 def _measurements(doc: Keyed) -> list[Measurement]:
     out = []
     for name, m in _named(doc["distance_measurements"]):
-        tags = (m["tag1"].int(min=0), m["tag2"].int(min=0))
+        tags = (_id(m["tag1"]), _id(m["tag2"]))
         corners = (m["corner1"].int(0, min=-1, max=3), m["corner2"].int(0, min=-1, max=3))
         out.append(Measurement(name, "distance", tags, corners, m["distance"].float(), m["noise"].float(positive=True)))
     for name, m in _named(doc["coordinate_measurements"]):
@@ -303,7 +313,7 @@ def _measurements(doc: Keyed) -> list[Measurement]:
             Measurement(
                 name,
                 "coordinate",
-                (m["tag"].int(min=0),),
+                (_id(m["tag"]),),
                 (m["corner"].int(0, min=-1, max=3),),
                 m["length"].float(),
                 m["noise"].float(positive=True),
@@ -313,7 +323,7 @@ def _measurements(doc: Keyed) -> list[Measurement]:
     for name, m in _named(doc["plane_measurements"]):
         dist, noise, d = m["distance"].float(), m["noise"].float(positive=True), _direction(m["direction"])
         for t in m["tags"].list():
-            tag = t.int(min=0)
+            tag = _id(t)
             out.append(Measurement(f"{name}_tag_{tag}", "coordinate", (tag,), (-1,), dist, noise, d))
     return out
 
