@@ -290,7 +290,10 @@ def _place(args: argparse.Namespace) -> int:
             raise VisposeError("--offset goes with --on-tag, not --points", key="--offset")
         clicks = load_clicks_csv(args.points)
         poses = inputs.poses_by_name()
-        fit = solve_from_clicks(inputs.camera, clicks, poses, initial_world_T_obj=inst.world_T_obj)
+        try:
+            fit = solve_from_clicks(inputs.camera, clicks, poses, initial_world_T_obj=inst.world_T_obj)
+        except VisposeError as e:  # what is wrong with the clicks: name their file
+            raise VisposeError(e.message, path=e.path or args.points, key=e.key, hint=e.hint) from None
         world_T_obj = fit.world_T_obj
         for c, r in zip(fit.clicks, fit.residuals_px, strict=True):
             u, v = c.pixel_uv

@@ -285,7 +285,7 @@ def coco_image_folders(coco_path: str | os.PathLike[str] | None, images: str | o
     else:
         info = data.get("info")
         rec = info.get("image_root") if isinstance(info, dict) else None
-        if not isinstance(rec, str) or not rec:
+        if not isinstance(rec, str) or not rec or "\x00" in rec:  # the loader names a NUL
             return []
         root = Path(rec) if Path(rec).is_absolute() else c.absolute().parent / rec
     found = [Input(f"the image root of {c.name}", root, ROOT)]

@@ -93,6 +93,12 @@ def recorded_image_root(coco_path: str | Path, info: Any = None) -> Path:
             path=coco_path,
             hint="pass --images DIR (the folder its file_name entries are relative to)",
         )
+    if "\x00" in root:
+        raise VisposeError(
+            "info.image_root contains a NUL character, which no folder name holds",
+            path=coco_path,
+            hint="write the image folder there, or pass --images DIR",
+        )
     p = Path(root)
     return p if p.is_absolute() else Path(coco_path).absolute().parent / p
 

@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike
 from vispose.errors import VisposeError
 from vispose.io_utils import read_csv_table
 from vispose.transforms import (
+    MAX_TRANSLATION_M,
     invert_T,
     make_T,
     matrix_to_rotvec,
@@ -40,6 +41,21 @@ from vispose.typing import F64, Mask
 #: Pixel residual scale of the robust (Cauchy) loss of the click solve: a mis-click far beyond
 #: this hardly pulls the pose, and shows as a large residual of its own.
 CLICK_LOSS_SCALE_PX = 2.0
+
+#: The most clicks one solve takes (a person clicks tens; each click costs a projection per
+#: solver step, and 10,000 take seconds).
+MAX_CLICKS = 10_000
+
+#: Model points whose spread across (or off) a line is below this fraction of their extent
+#: are collinear: the rotation about that line is not determined.
+COLLINEAR_RATIO = 1e-3
+
+#: The smallest spread (metres) of clicked model points that can determine a pose.
+MIN_POINT_SPREAD_M = 1e-6
+
+#: SQPnP refuses (asserts on) image points whose variance in normalised coordinates is below
+#: 1e-5; frames with less spread than this margin give no starting pose.
+MIN_RAY_VARIANCE = 1e-4
 
 
 # ------------------------------------------------------------------------------ correspondences
@@ -81,12 +97,64 @@ def load_clicks_csv(path: str | Path) -> list[Click]:
             raise VisposeError("u, v, x_obj, y_obj, z_obj must be numbers", path=path, line=lineno) from None
         if not all(math.isfinite(v) for v in vals):
             raise VisposeError("values must be finite", path=path, line=lineno)
+        if max(abs(v) for v in vals[2:]) > MAX_TRANSLATION_M:
+            raise VisposeError(
+                f"model point ({', '.join(f'{v:g}' for v in vals[2:])}) is beyond {MAX_TRANSLATION_M:g} m",
+                path=path,
+                line=lineno,
+                hint="x_obj, y_obj, z_obj are metres in the model's frame",
+            )
         if not row["image"]:
             raise VisposeError("row has no image name", path=path, line=lineno)
         out.append(Click(row["image"], np.array(vals[:2]), np.array(vals[2:])))
     if not out:
         raise VisposeError("clicks file has no rows", path=path, hint="write rows image,u,v,x_obj,y_obj,z_obj")
+    if len(out) > MAX_CLICKS:
+        raise VisposeError(f"{len(out)} clicks, more than {MAX_CLICKS}", path=path, hint=_TOO_MANY_HINT)
     return out
+
+
+_TOO_MANY_HINT = "a pose needs a few clicks in a few frames; keep the best ones"
+
+
+def _spread(points: F64) -> F64:
+    """Singular values (descending) of ``points`` (N, D) about their mean, over sqrt(N): the
+    RMS spread along each principal axis."""
+    centred = points - points.mean(axis=0)
+    return np.asarray(np.linalg.svd(centred, compute_uv=False), dtype=np.float64) / math.sqrt(len(points))
+
+
+def _check_clicks(camera: Any, clicks: Sequence[Click]) -> None:
+    """Refuse what no solve can use: too many clicks, pixels outside the image, model points
+    beyond :data:`MAX_TRANSLATION_M`, or model points that are one point or on one line (the
+    pose is then not determined)."""
+    if len(clicks) > MAX_CLICKS:
+        raise VisposeError(f"{len(clicks)} clicks, more than {MAX_CLICKS}", hint=_TOO_MANY_HINT)
+    uv = np.array([c.pixel_uv for c in clicks], dtype=np.float64)
+    pts = np.array([c.point_obj for c in clicks], dtype=np.float64)
+    outside = ~(np.all(np.isfinite(uv), axis=1) & camera.in_image(np.nan_to_num(uv, posinf=-1e9, neginf=-1e9)))
+    if outside.any():
+        k = int(np.argmax(outside))
+        raise VisposeError(
+            f"click {k + 1} ({clicks[k].image}) at pixel ({uv[k, 0]:g}, {uv[k, 1]:g}) is outside the "
+            f"{camera.width}x{camera.height} image",
+            hint="click inside the image; u, v are pixels (centres at integers)",
+        )
+    far = ~np.all(np.isfinite(pts) & (np.abs(pts) <= MAX_TRANSLATION_M), axis=1)
+    if far.any():
+        k = int(np.argmax(far))
+        raise VisposeError(f"click {k + 1} ({clicks[k].image}): model point beyond {MAX_TRANSLATION_M:g} m")
+    s = _spread(pts)
+    if s[0] < MIN_POINT_SPREAD_M:
+        raise VisposeError(
+            f"the {len(clicks)} clicked model points are one point: the pose is not determined",
+            hint="click at least 3 different points of the model, not on one line",
+        )
+    if s[1] < COLLINEAR_RATIO * s[0]:
+        raise VisposeError(
+            f"the {len(clicks)} clicked model points lie on one line: the turn about it is not determined",
+            hint="click at least one more point of the model off that line",
+        )
 
 
 def _project_world(camera: Any, cam_T_world: F64, points_world: F64) -> tuple[F64, Mask]:
@@ -112,9 +180,16 @@ def _pnp_candidates(camera: Any, clicks: Sequence[Click], world_T_cam: Mapping[s
             continue
         img_pts = (rays[keep, :2] / rays[keep, 2:3]).astype(np.float64)
         obj_pts = np.array([c.point_obj for c in cs])[keep]
-        found, rvec, tvec = cv2.solvePnP(obj_pts, img_pts, np.eye(3), None, flags=cv2.SOLVEPNP_SQPNP)
+        spread = _spread(obj_pts)
+        if float(np.sum(_spread(img_pts) ** 2)) < MIN_RAY_VARIANCE or spread[1] < COLLINEAR_RATIO * spread[0]:
+            continue  # the clicks of this frame cannot fix a pose on their own
+        # PnP on the model points centred and scaled to unit spread (SQPnP's thresholds are
+        # absolute), then back: cam = R (p - mean) / s + t'  <=>  cam * s = R p + (s t' - R mean)
+        mean, scale = obj_pts.mean(axis=0), float(np.sqrt(np.sum(spread**2)))
+        found, rvec, tvec = cv2.solvePnP((obj_pts - mean) / scale, img_pts, np.eye(3), None, flags=cv2.SOLVEPNP_SQPNP)
         if found:
-            cam_T_obj = make_T(cv2.Rodrigues(rvec)[0], tvec.reshape(3))
+            R = cv2.Rodrigues(rvec)[0]
+            cam_T_obj = make_T(R, scale * tvec.reshape(3) - R @ mean)
             out.append(np.asarray(world_T_cam[image], dtype=np.float64) @ cam_T_obj)
     return out
 
@@ -139,12 +214,14 @@ def solve_from_clicks(
         )
     if len(clicks) < 4:
         raise VisposeError(f"need at least 4 clicks to place an object, got {len(clicks)}")
+    _check_clicks(camera, clicks)
     starts = _pnp_candidates(camera, clicks, world_T_cam)
     if initial_world_T_obj is not None:
         starts.append(np.asarray(initial_world_T_obj, dtype=np.float64))
     if not starts:
         raise VisposeError(
-            "cannot start the solve: no frame has 4 clicks in front of the camera",
+            "cannot start the solve: no frame has 4 clicks in front of the camera, apart in the image, "
+            "on model points off one line",
             hint="click at least 4 points in one frame, or start from the object's current pose",
         )
     cam_T_world = [invert_T(world_T_cam[c.image]) for c in clicks]
@@ -346,6 +423,7 @@ def pose_change(T_before: ArrayLike, T_after: ArrayLike) -> tuple[float, float]:
 
 __all__ = [
     "CLICK_LOSS_SCALE_PX",
+    "MAX_CLICKS",
     "Click",
     "ClickFit",
     "TagMap",
