@@ -98,6 +98,21 @@ def spread_frames(candidates: Sequence[int], count: int) -> list[int]:
     return [cand[p] for p in dict.fromkeys(pos.tolist())]
 
 
+def thumbnail_layout(
+    avail: float, n: int, max_width: int, *, spacing: float, padding: float, min_width: int = 96
+) -> tuple[int, int]:
+    """Columns and thumbnail width (pixels) for ``n`` thumbnails in a row ``avail`` pixels wide.
+
+    Each thumbnail is a button: ``width + 2 * padding`` wide, ``spacing`` apart. The row fits in
+    ``avail`` (the last thumbnail is not clipped) whenever one thumbnail of ``min_width`` does:
+    ``cols * (width + 2 * padding) + (cols - 1) * spacing <= avail``.
+    """
+    slot = min_width + 2 * padding
+    cols = max(1, min(max(n, 1), int((avail + spacing) // (slot + spacing))))
+    width = int((avail - (cols - 1) * spacing) / cols - 2 * padding)
+    return cols, max(min_width, min(int(max_width), width))
+
+
 def contact_sheet_frames(posed: Sequence[int], count: int, pinned: Sequence[int], auto: bool = True) -> list[int]:
     """Frames of the contact sheet: pinned frames first, then (``auto``) frames spread over the
     posed ones until ``count`` are shown; sorted by index."""

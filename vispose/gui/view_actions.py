@@ -213,12 +213,13 @@ class ViewActions:
     def status_line(self) -> str:
         st, e = self.state, self.state.edit
         sel = st.selected
-        obj = self.project.instance(sel).name if sel is not None and sel in self.project.instances else "none"
+        inst = self.project.instances.get(sel) if sel is not None else None
+        obj = inst.name if inst is not None else "none"
         pose = "" if self.world_T_cam() is not None else " (no pose)"
         step_t = e.fine_translation if e.fine else e.coarse_translation
         step_r = e.fine_rotation if e.fine else e.coarse_rotation
         saved = "unsaved" if self.session.dirty else "saved"
-        locked = " (locked)" if self.project.instance(sel).locked else ""
+        locked = " (locked)" if inst is not None and inst.locked else ""
         return (
             f"frame {st.frame} / {self.session.n_frames - 1} {self.frame_name()}{pose} | object {obj}{locked} | "
             f"step {step_t * 1000:.1f} mm / {math.degrees(step_r):.2f} deg ({'fine' if e.fine else 'coarse'}) | "

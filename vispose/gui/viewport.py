@@ -102,6 +102,34 @@ def pan_by(view: ViewTransform, screen_delta: tuple[float, float]) -> tuple[floa
 AREA_FINISH_PX = 1 << 18
 
 
+def place_labels(anchors_xy: ArrayLike, sizes_wh: ArrayLike, gap: float = 1.0) -> F64:
+    """Top-left corners ``(N, 2)`` for text labels that do not overlap one another.
+
+    Label ``i`` (``sizes_wh[i]`` pixels) goes at ``anchors_xy[i]`` when that spot is free; else it
+    moves down, then up, one label height at a time, to the nearest spot clear of every label
+    placed before it (labels are placed in the order given). Screen pixels, y down.
+    """
+    anchors = np.asarray(anchors_xy, dtype=np.float64).reshape(-1, 2)
+    sizes = np.asarray(sizes_wh, dtype=np.float64).reshape(-1, 2)
+    placed: list[tuple[float, float, float, float]] = []
+    out = np.empty_like(anchors)
+
+    def free(x: float, y: float, w: float, h: float) -> bool:
+        return all(
+            x + w + gap <= a or a + c + gap <= x or y + h + gap <= b or b + d + gap <= y for a, b, c, d in placed
+        )
+
+    for i, ((x, y), (w, h)) in enumerate(zip(anchors, sizes)):
+        step = h + gap
+        for k in range(2 * len(placed) + 2):  # at most one shift per earlier label each way
+            dy = step * ((k + 1) // 2) * (1 if k % 2 else -1) if k else 0.0
+            if free(x, y + dy, w, h):
+                break
+        out[i] = (x, y + dy)
+        placed.append((x, y + dy, w, h))
+    return out
+
+
 def shrink(image: U8, size: tuple[int, int]) -> U8:
     """``image`` resized to ``size`` (width, height) for display: area averaging by the largest
     power of two that stays at or above ``size``, then a factor under 2: area averaging for

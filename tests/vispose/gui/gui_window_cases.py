@@ -303,6 +303,12 @@ def test_timeline_keys_play_and_review_flags(display, seq):
         while time.monotonic() < t_end and not all(f"contact:{i}" in app.widgets for i in (0, 2, 4)):
             drv.pump(1)
         assert {k for k in app.widgets if k.startswith("contact:")} == {"contact:0", "contact:2", "contact:4"}
+        sheet = app.window_rect("Contact sheet")
+        assert sheet is not None
+        from imgui_bundle import imgui
+
+        right = sheet[2] - imgui.get_style().scrollbar_size  # clear of a scrollbar, were there one
+        assert all(app.widgets[f"contact:{i}"][2] <= right for i in (0, 2, 4)), (sheet, app.widgets)
         drv.click_widget("contact:4")
         assert app.state.frame == 4
         drv.key("p")

@@ -452,3 +452,36 @@ def test_annotate_without_a_display_is_one_line(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1 and "could not initialise GLFW" in lines[0] and "Xvfb" in lines[0], proc.stderr
     assert "DISPLAY" in lines[0]  # GLFW's own reason
+
+
+@pytest.mark.parametrize("avail", [96 + 8, 150, 500, 879, 880, 1500, 3000])
+@pytest.mark.parametrize("n", [1, 3, 6, 16])
+def test_thumbnail_row_fits_its_panel(avail, n):
+    """The contact sheet's row, buttons' padding and spacing included, fits the panel (the last
+    thumbnail was clipped: the layout left out the buttons' frame padding)."""
+    cols, width = timeline.thumbnail_layout(avail, n, 320, spacing=8.0, padding=4.0)
+    assert 1 <= cols <= n and 96 <= width <= 320
+    assert cols * (width + 8) + (cols - 1) * 8 <= avail
+    if cols < n:  # as many columns as fit
+        assert (cols + 1) * (96 + 8) + cols * 8 > avail
+
+
+def test_tag_labels_never_overlap():
+    """Tags close together: each label at its anchor when free, else stacked clear of the others."""
+    from vispose.gui.viewport import place_labels
+
+    rng = np.random.default_rng(5)
+    anchors = np.vstack([[[100.0, 100.0], [103.0, 101.0], [99.0, 98.0]], rng.uniform(0, 200, (40, 2))])
+    sizes = np.column_stack([rng.uniform(40, 90, len(anchors)), np.full(len(anchors), 13.0)])
+    at = place_labels(anchors, sizes)
+    assert np.array_equal(at[0], anchors[0]) and np.all(at[:, 0] == anchors[:, 0])
+    for i in range(len(at)):
+        for j in range(i):
+            apart = (
+                at[i, 0] + sizes[i, 0] <= at[j, 0]
+                or at[j, 0] + sizes[j, 0] <= at[i, 0]
+                or at[i, 1] + sizes[i, 1] <= at[j, 1]
+                or at[j, 1] + sizes[j, 1] <= at[i, 1]
+            )
+            assert apart, (i, j)
+    assert np.abs(at[1, 1] - anchors[1, 1]) <= 2 * 14.0  # the second of the close three: next to it

@@ -9,7 +9,7 @@ from typing import Any
 from imgui_bundle import imgui
 
 from vispose.gui.panels.menu import remember
-from vispose.gui.timeline import contact_sheet_frames
+from vispose.gui.timeline import contact_sheet_frames, thumbnail_layout
 from vispose.gui.viewport import shrink
 
 RENDERS_PER_FRAME = 2
@@ -18,6 +18,16 @@ RENDERS_PER_FRAME = 2
 def sheet_frames(app: Any) -> list[int]:
     c = app.state.contact
     return contact_sheet_frames(app.session.posed_frames(), c.count, c.pinned, c.auto)
+
+
+def _fit(text: str, width: float) -> str:
+    """``text``, shortened with an ellipsis to at most ``width`` pixels (a caption never widens
+    its thumbnail's column)."""
+    if imgui.calc_text_size(text).x <= width:
+        return text
+    while len(text) > 1 and imgui.calc_text_size(text + "...").x > width:
+        text = text[:-1]
+    return text + "..."
 
 
 def draw_contact_sheet(app: Any) -> None:
@@ -38,9 +48,11 @@ def draw_contact_sheet(app: Any) -> None:
     frames = sheet_frames(app)
     scene.drop_thumbs(set(frames))
     cam = sess.camera
+    style = imgui.get_style()
     avail = imgui.get_content_region_avail().x
-    cols = max(1, min(len(frames), int(avail // 170)))
-    tw = int(max(96, min(c.thumb_width, avail / cols - 10)))
+    cols, tw = thumbnail_layout(
+        avail, len(frames), c.thumb_width, spacing=style.item_spacing.x, padding=style.frame_padding.x
+    )
     th = int(round(tw * cam.height / cam.width))
     tcam = cam.resized(tw, th)
     scale = tw / cam.width
@@ -70,6 +82,6 @@ def draw_contact_sheet(app: Any) -> None:
             imgui.button(f"loading##thumb{i}", (tw, th))
         pin = " (pinned)" if i in c.pinned else ""
         cur = "> " if i == st.frame else ""
-        imgui.text(f"{cur}{i}: {sess.frame_name(i)}{pin}")
+        imgui.text(_fit(f"{cur}{i}: {sess.frame_name(i)}{pin}", tw + 2 * style.frame_padding.x))
         imgui.end_group()
     imgui.end()

@@ -9,6 +9,24 @@ from imgui_bundle import imgui
 from vispose.gui.shortcuts import MOUSE_HELP, SHORTCUTS
 
 
+def _begin_table(name: str) -> bool:
+    """A two-column table: the key as wide as its text, the description taking the rest of the
+    panel and wrapping there (a narrow panel cut the descriptions off)."""
+    if not imgui.begin_table(name, 2, imgui.TableFlags_.row_bg | imgui.TableFlags_.sizing_fixed_fit):
+        return False
+    imgui.table_setup_column("key", imgui.TableColumnFlags_.width_fixed)
+    imgui.table_setup_column("does", imgui.TableColumnFlags_.width_stretch)
+    return True
+
+
+def _row(key: str, does: str) -> None:
+    imgui.table_next_row()
+    imgui.table_next_column()
+    imgui.text(key)
+    imgui.table_next_column()
+    imgui.text_wrapped(does)
+
+
 def draw_help(app: Any) -> None:
     opened, keep = imgui.begin("Help", True)
     if keep is False:
@@ -25,21 +43,13 @@ def draw_help(app: Any) -> None:
         groups.setdefault(sc.group, []).append(sc)
     for group, items in groups.items():
         if imgui.collapsing_header(group, imgui.TreeNodeFlags_.default_open):
-            if imgui.begin_table(f"##keys_{group}", 2, imgui.TableFlags_.row_bg):
+            if _begin_table(f"##keys_{group}"):
                 for sc in items:
-                    imgui.table_next_row()
-                    imgui.table_next_column()
-                    imgui.text(sc.label())
-                    imgui.table_next_column()
-                    imgui.text(sc.help)
+                    _row(sc.label(), sc.help)
                 imgui.end_table()
     if imgui.collapsing_header("mouse", imgui.TreeNodeFlags_.default_open):
-        if imgui.begin_table("##mouse", 2, imgui.TableFlags_.row_bg):
+        if _begin_table("##mouse"):
             for what, does in MOUSE_HELP:
-                imgui.table_next_row()
-                imgui.table_next_column()
-                imgui.text(what)
-                imgui.table_next_column()
-                imgui.text(does)
+                _row(what, does)
             imgui.end_table()
     imgui.end()

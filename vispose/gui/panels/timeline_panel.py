@@ -39,6 +39,18 @@ def frame_colors(app: Any) -> list[tuple[float, float, float]]:
     return out
 
 
+def _widest_name(app: Any) -> float:
+    """Pixel width of the longest frame name (measured once per session)."""
+    sess = app.session
+    cache = app.__dict__.setdefault("_timeline_name_w", {})
+    if id(sess) not in cache:
+        names = [sess.frame_name(i) for i in range(sess.n_frames)]
+        longest = max(names, key=len, default="")
+        cache.clear()
+        cache[id(sess)] = float(imgui.calc_text_size(longest + "  ").x)
+    return float(cache[id(sess)])
+
+
 def draw_timeline(app: Any) -> None:
     st, sess = app.state, app.session
     if not imgui.begin("Timeline")[0]:
@@ -72,12 +84,16 @@ def draw_timeline(app: Any) -> None:
     imgui.same_line()
     if imgui.button("next flagged"):
         app.call("jump_flagged", 1)
-    imgui.set_next_item_width(-1)
-    changed, idx = imgui.slider_int(
-        "##frame", st.frame, 0, max(n - 1, 0), f"frame %d / {n - 1}  {sess.frame_name(st.frame)}"
-    )
+    # the slider's own label is the live value; the file name beside it is the name of that same
+    # value (a name baked into the format was the previous frame's while dragging)
+    name_w = _widest_name(app) + imgui.get_style().item_spacing.x
+    imgui.set_next_item_width(max(80.0, imgui.get_content_region_avail().x - name_w))
+    changed, idx = imgui.slider_int("##frame", st.frame, 0, max(n - 1, 0), f"frame %d / {n - 1}")
     if changed:
         app.call("goto", idx)
+    imgui.same_line()
+    imgui.text(sess.frame_name(idx))
+    remember(app, "timeline:name")
     _draw_strip(app)
     imgui.end()
 

@@ -11,7 +11,7 @@ from vispose.gui.crop_plan import display_scale, plan_crop
 from vispose.gui.editing import DRAG_RADIANS_PER_PX, swept_angle
 from vispose.gui.panels.place_panel import draw_pairs_in_viewport
 from vispose.gui.state import DragState, object_color
-from vispose.gui.viewport import ViewTransform, fit_zoom, pan_by, zoom_about
+from vispose.gui.viewport import ViewTransform, fit_zoom, pan_by, place_labels, zoom_about
 
 WHEEL_ZOOM = 1.15
 
@@ -166,6 +166,7 @@ def _draw_tags(app: Any, dl: Any, view: ViewTransform, T_cam: Any, ox: float, oy
     """Detected corners (yellow rings), their reprojection (cyan dots) and the error between (red)."""
     sess = app.session
     yellow, cyan, red = _col((0.1, 0.9, 1.0)), _col((1.0, 0.9, 0.2)), _col((0.2, 0.2, 1.0))
+    labels: list[tuple[float, float, str]] = []
     for obs in sess.tags.observations(app.state.frame, T_cam, sess.camera):
         det = view.image_to_screen(obs.detected_uv) + (ox, oy)
         for k in range(4):
@@ -180,7 +181,12 @@ def _draw_tags(app: Any, dl: Any, view: ViewTransform, T_cam: Any, ox: float, oy
         rms = obs.rms_px()
         label = f"tag {obs.tag_id}" + ("" if rms is None else f"  {rms:.1f} px")
         if np.all(np.isfinite(det[0])):
-            dl.add_text((det[0, 0] + 6, det[0, 1] + 2), yellow, label)
+            labels.append((float(det[0, 0] + 6), float(det[0, 1] + 2), label))
+    if labels:  # tags close together: their labels stacked, not over each other
+        sizes = [(imgui.calc_text_size(t).x, imgui.calc_text_size(t).y) for _, _, t in labels]
+        at = place_labels([(x, y) for x, y, _ in labels], sizes)
+        for (x, y), (_, _, text) in zip(at, labels):
+            dl.add_text((float(x), float(y)), yellow, text)
 
 
 def _interact(app: Any, view: ViewTransform, pos: Any, w: float, h: float) -> None:
