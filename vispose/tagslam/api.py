@@ -13,7 +13,7 @@ from vispose.camera import CameraModel
 from vispose.errors import VisposeError
 from vispose.sequence import ImageSequence
 from vispose.tagslam.config import TagConfig, load_tags_config
-from vispose.tagslam.detect import CACHE_NAME, FrameDetections, aprilgrid_hint, detect_images
+from vispose.tagslam.detect import CACHE_NAME, FrameDetections, aprilgrid_hint, check_frames, detect_images
 from vispose.tagslam.detector import DetectorSettings
 from vispose.tagslam.filters import FilterReport, FilterSettings, drop_reasons, filter_detections
 from vispose.tagslam.graph import GraphOptions, GraphResult, solve_graph
@@ -118,21 +118,6 @@ def _never_placed(obs: Observations, init: InitResult, graph: GraphResult) -> li
     return out
 
 
-def _check_sizes(frames: list[FrameDetections], camera: CameraModel, folder: Path) -> list[tuple[str, str]]:
-    """Images of another size than the calibration are skipped; all of them is an error."""
-    want = (camera.width, camera.height)
-    bad = [(fd.name, f"image is {fd.size[0]}x{fd.size[1]}") for fd in frames if fd.size and fd.size != want]
-    readable = [fd for fd in frames if fd.size]
-    if readable and len(bad) == len(readable):
-        w, h = readable[0].size  # type: ignore[misc]
-        raise VisposeError(
-            f"images are {w}x{h} but the calibration is {want[0]}x{want[1]}",
-            path=folder,
-            hint="use this camera's calibration (or scale it to the image size)",
-        )
-    return bad
-
-
 def _no_usable_detection(
     folder: Path, frames: list[FrameDetections], report: FilterReport, family: str
 ) -> VisposeError:
@@ -185,10 +170,8 @@ def _observations(
 ) -> tuple[Observations, dict[int, float], list[tuple[str, str]], FilterReport]:
     """The filtered tag observations of the detected ``frames``, the sizes of the tags seen,
     the unreadable (or wrongly sized) images with the reason, and what the filters dropped."""
+    wrong_size = check_frames(frames, camera, folder)
     unreadable = [(fd.name, fd.error) for fd in frames if fd.error]
-    if len(unreadable) == len(frames):
-        raise VisposeError("no image in the folder could be read", path=folder, hint=unreadable[0][1])
-    wrong_size = _check_sizes(frames, camera, folder)
     unreadable += wrong_size
     skip = {n for n, _ in wrong_size}
     report = FilterReport()
@@ -201,6 +184,17 @@ def _observations(
     if len(obs) == 0:
         raise _no_usable_detection(folder, frames, report, cfg.family)
     return obs, sizes, unreadable, report
+
+
+def _detector_settings(opt: TagSlamOptions, cfg: TagConfig) -> DetectorSettings:
+    """The run's detector: the tags file's family (an aprilgrid's own detector), decoding as many
+    bit errors as the filter keeps."""
+    return replace(
+        opt.detector,
+        family=cfg.family,
+        max_hamming=max(opt.detector.max_hamming, opt.max_hamming),
+        aprilgrid=cfg.aprilgrid or opt.detector.aprilgrid,
+    )
 
 
 def run_tagslam(
@@ -227,12 +221,7 @@ def run_tagslam(
     timings: dict[str, float] = {}
 
     t0 = time.perf_counter()
-    settings = replace(
-        opt.detector,
-        family=cfg.family,
-        max_hamming=max(opt.detector.max_hamming, opt.max_hamming),
-        aprilgrid=cfg.aprilgrid or opt.detector.aprilgrid,
-    )
+    settings = _detector_settings(opt, cfg)
     cache = out / CACHE_NAME if (out is not None and opt.use_cache) else None
     frames = detect_images(
         [seq.path(i) for i in range(len(seq))], settings, workers=opt.workers, cache_path=cache, camera=camera

@@ -70,6 +70,9 @@ GRID_FAMILY = "tag36h11"
 GRID_BORDER_CELLS = 2
 #: Tags a frame needs to count as showing an aprilgrid (Kalibr's ``minTagsForValidObs``).
 MIN_GRID_TAGS = 4
+#: Half-width of the saddle-point window per pixel of tag edge (:func:`saddle_corners`): half the
+#: corner square's side at Kalibr's usual spacing of 0.3.
+SADDLE_WINDOW_PER_EDGE = 0.15
 #: The keys of Kalibr's aprilgrid.yaml.
 _KEYS = ("target_type", "tagCols", "tagRows", "tagSize", "tagSpacing", "codeOffset")
 
@@ -192,11 +195,26 @@ def detect_grid_tags(gray: NDArray[np.uint8]) -> list[GridTag]:
     gray = np.ascontiguousarray(gray)
     out = []
     for d in _package_detector().detect(gray):
-        corners = np.asarray(d.corners, dtype=np.float64).reshape(4, 2)  # already our order (module docstring)
+        corners = saddle_corners(gray, np.asarray(d.corners, dtype=np.float64).reshape(4, 2))  # our order already
         tag_id = int(d.tag_id)
         hamming, margin = code_check(gray, corners, tag_id)
         out.append(GridTag(tag_id, hamming, margin, corners))
     return out
+
+
+def saddle_corners(gray: NDArray[np.uint8], corners_uv: F64) -> F64:
+    """The package's corners refined again as saddle points (:func:`cv2.cornerSubPix`) in a window
+    scaled to the tag: half-width :data:`SADDLE_WINDOW_PER_EDGE` of its mean edge, 2 to 5 px.
+
+    The package refines in a fixed 11 x 11 px window; for tags under ~30 px that window reaches
+    past the corner's black square to the square's other corners, which pull the saddle off
+    (synthetic 22 px tags: up to 1.8-2.3 px off, 0.3 px with the scaled window).
+    """
+    edge = float(np.mean(np.linalg.norm(corners_uv - np.roll(corners_uv, 1, axis=0), axis=1)))
+    w = int(np.clip(SADDLE_WINDOW_PER_EDGE * edge, 2, 5))
+    pts = np.asarray(corners_uv, dtype=np.float32).reshape(-1, 1, 2).copy()
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 40, 0.001)
+    return cv2.cornerSubPix(gray, pts, (w, w), (-1, -1), criteria).reshape(4, 2).astype(np.float64)
 
 
 def grid_tag_count(gray: NDArray[np.uint8], max_hamming: int = 2) -> int:
