@@ -6,11 +6,19 @@ import argparse
 from pathlib import Path
 
 from vispose.cli.framework import add_allow_outside, add_output, add_workers, number, workers
-from vispose.cli.paths import ROOT, Input, add_input, coco_image_folders, folder_kind
+from vispose.cli.paths import ROOT, Input, add_input, coco_image_folders, folder_kind, json_key
 
 NAME = "crops"
 HELP = "virtual perspective crops centred on each annotated object (the paper's 'perspective' input) + their COCO file"
 EXAMPLE = "uwhandles crops annotations.json --images dataset/ -o crops/ --size 400 --focal 350 --workers 2"
+
+
+def _holds_crop_set(folder: Path) -> bool:
+    """A crop set of an earlier release (before the marker): its ``crops.json`` in our format."""
+    from uwhandles.dataset.crop_set import DESCRIPTION
+
+    info = json_key(folder / "crops.json", "info")
+    return isinstance(info, dict) and info.get("description") == DESCRIPTION
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="output folder (images/ and crops.json)",
         legacy=["--out"],
-        kind=folder_kind("crop set", ("crops.json",)),
+        kind=folder_kind("crop set", ("crops.json",), _holds_crop_set),
     )
     parser.add_argument(
         "--size",

@@ -17,7 +17,8 @@ from vispose.cli.framework import add_output, add_workers, workers
 if TYPE_CHECKING:
     from vispose.camera import CameraModel
 
-from vispose.cli.paths import folder_kind
+from uwhandles.cli.cmd_synth import holds_synthetic_sequence
+from vispose.cli.paths import PROJECT, folder_kind
 
 NAME = "demo"
 HELP = "generate a synthetic sequence, run tag SLAM, build a project, export COCO + BOP and report accuracy"
@@ -28,6 +29,12 @@ EXAMPLE = "uwhandles demo -o vispose-demo --preset demo --workers 2"
 DEMO_MAX_RMS_PX = 2.0
 
 
+def _holds_demo_input(folder: Path) -> bool:
+    """A demo folder of an earlier release, or one prepared with its synthetic sequence (which
+    the demo reuses): ``sequence/`` is a synthetic sequence, or ``demo.vispose.json`` a project."""
+    return holds_synthetic_sequence(folder / "sequence") or PROJECT.recognize(folder / "demo.vispose.json")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_output(
         parser,
@@ -36,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="output folder (default ./vispose-demo)",
         legacy=["--out"],
-        kind=folder_kind("demo folder", ("demo.vispose.json", "sequence/synth.json")),
+        kind=folder_kind("demo folder", ("demo.vispose.json",), _holds_demo_input),
     )
     parser.add_argument("--preset", default="demo", choices=("demo", "tiny"), help="synthetic preset (tiny: quick)")
     parser.add_argument("--frames", type=int, metavar="N", help="number of frames (default: the preset's)")

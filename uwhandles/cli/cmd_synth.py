@@ -3,15 +3,23 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from vispose.cli.framework import add_camera, add_output
-from vispose.cli.paths import folder_kind
+from vispose.cli.paths import folder_kind, json_key
 
 NAME = "synth"
 HELP = "generate a synthetic underwater fisheye sequence (handles, tags, seafloor) with exact ground truth"
 EXAMPLE = (
     "uwhandles synth out/tiny --preset tiny --seed 3   |   uwhandles synth out/full --preset uwhandles --frames 200"
 )
+
+
+def holds_synthetic_sequence(folder: Path) -> bool:
+    """A synthetic sequence: its manifest (``uwhandles.synth.writer.MANIFEST``) names the
+    generator (the writer then checks it is this very sequence)."""
+    generator = json_key(folder / "synth.json", "generator")
+    return isinstance(generator, str) and generator.startswith("uwhandles")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         parser,
         positional=True,
         help="output folder (new or empty, or holding this very sequence)",
-        kind=folder_kind("synthetic sequence", ("synth.json",)),  # uwhandles.synth.writer.MANIFEST
+        kind=folder_kind("synthetic sequence", (), holds_synthetic_sequence, marked=False),
     )
     parser.add_argument(
         "--preset",

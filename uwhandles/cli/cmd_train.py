@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from uwhandles.train import RUN_FOLDER_KIND
 from uwhandles.train.presets import config_source
 from vispose.cli.framework import add_output
 from vispose.cli.paths import ROOT, Input, add_input, coco_image_folders, folder_kind
@@ -41,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="DIR",
         help="run folder (config.yaml, metrics.jsonl, last.pt, best.pt)",
         legacy=["--out"],
-        kind=folder_kind("training run folder", ("metrics.jsonl", "last.pt", "best.pt", "config.yaml")),
+        kind=folder_kind(RUN_FOLDER_KIND, ("metrics.jsonl", "last.pt", "best.pt", "config.yaml")),
     )
     add_input(
         parser,

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from vispose import __version__
 from vispose.errors import VisposeError
 from vispose.export.coco import rebase_image_root, recorded_image_root, relpath_posix
 from vispose.export.coco_read import CocoDataset
@@ -192,7 +193,11 @@ def merge_coco(
             new["image_id"] = img_map[ann["image_id"]]
             new["category_id"] = cat_map[ann["category_id"]]
             annotations.append(new)
-    info: dict[str, Any] = {"description": "merged by uwhandles merge", "sources": [d.where for d in datasets]}
+    info: dict[str, Any] = {
+        "description": "merged by uwhandles merge",
+        "tool": f"uwhandles merge {__version__}",
+        "sources": [d.where for d in datasets],
+    }
     if common is not None:
         out_dir = Path(out_path).absolute().parent if out_path is not None else Path.cwd()
         info["image_root"] = relpath_posix(common, out_dir)

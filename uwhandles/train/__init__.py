@@ -22,6 +22,11 @@ from __future__ import annotations
 
 from vispose.errors import VisposeError
 
+#: the kind of output a training run folder is (named in its marker,
+#: :data:`vispose.output_marker.OUTPUT_MARKER`, written as soon as the folder is made, so that a
+#: run killed early is still resumed)
+RUN_FOLDER_KIND = "training run folder"
+
 
 def require_torch() -> None:
     """Raise a :class:`VisposeError` with the install hint when torch is missing."""
@@ -33,4 +38,4 @@ def require_torch() -> None:
         ) from None
 
 
-__all__ = ["require_torch"]
+__all__ = ["RUN_FOLDER_KIND", "require_torch"]

@@ -35,6 +35,7 @@ from torch import Tensor
 from uwhandles.metrics.auc import AUC_MAX_THRESHOLD, vocap_auc
 from uwhandles.metrics.pose_errors import AddsIndex, sample_model_points
 from uwhandles.metrics.symmetry import symmetric_rotation_error
+from uwhandles.train import RUN_FOLDER_KIND
 from uwhandles.train.batches import Collate, RoiDataset, group_items, to_device
 from uwhandles.train.checkpoint import load_checkpoint, save_checkpoint
 from uwhandles.train.config import TrainConfig, config_to_yaml
@@ -48,6 +49,7 @@ from uwhandles.train.step import Stage2Batches, lr_at, make_networks, train_step
 from vispose import spherical
 from vispose.errors import VisposeError
 from vispose.io_utils import atomic_write
+from vispose.output_marker import mark_output
 from vispose.progress import progress, say
 from vispose.transforms import quat_to_matrix
 
@@ -266,6 +268,7 @@ def _render(
     rendered = RenderedData(cfg, train_set.categories, Path(train_file), cache_dir)
     if info.main:
         run.mkdir(parents=True, exist_ok=True)
+        mark_output(run, RUN_FOLDER_KIND)
         with atomic_write(run / "config.yaml") as f:
             f.write(config_to_yaml(cfg))
     out: _Rendered | None = None

@@ -8,14 +8,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from vispose.cli.framework import add_camera, add_output, add_tag_detection, add_workers, tag_detection, workers
-from vispose.cli.paths import FOLDER, JSON_OBJECT, add_input, declare, folder_kind
+from vispose.cli.paths import FOLDER, add_input, declare, folder_kind, json_format_kind
 
-#: an overlay folder holds only the images detect draws
-OVERLAYS = folder_kind(
-    "folder of detection overlays",
-    (),
-    lambda p: all(f.is_file() and f.suffix.lower() in (".png", ".jpg", ".jpeg") for f in p.iterdir()),
-)
+#: an overlay folder: one an earlier run marked (a folder of images is not one, it may be a
+#: sequence's frames)
+OVERLAYS = folder_kind("folder of detection overlays")
+#: ``-o``: a detections file (its ``format``), never another JSON object (a project, a COCO file)
+DETECTIONS = json_format_kind(
+    "detections file written by vispose detect", "format", "vispose detections"
+)  # vispose.tagslam.detect_report.DETECTIONS_FORMAT (not imported here: cv2)
 
 if TYPE_CHECKING:
     from vispose.tagslam.detect_report import DetectionRecord
@@ -48,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="Kalibr's aprilgrid.yaml (in place of --tags): the aprilgrid detector, and the board's ids",
     )
     parser.add_argument("--family", help="tag family (default: the tags file's, else tag36h11)")
-    add_output(parser, required=False, metavar="JSON", help="write every detection to this JSON file", kind=JSON_OBJECT)
+    add_output(parser, required=False, metavar="JSON", help="write every detection to this JSON file", kind=DETECTIONS)
     overlay = parser.add_argument(
         "--overlay", metavar="DIR", help="write each image with its detections drawn into DIR"
     )

@@ -10,11 +10,13 @@ from vispose.cli.framework import (
     add_output,
     add_tag_detection,
     add_workers,
+    number,
     positive_float,
     tag_detection,
     workers,
 )
 from vispose.cli.paths import FOLDER, add_input, folder_kind
+from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
 
 if TYPE_CHECKING:
     from vispose.tagslam.config import TagConfig
@@ -41,7 +43,12 @@ EXAMPLE = (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
     add_input(src, ["--images"], kind=FOLDER, metavar="DIR", help="folder of the raw (distorted) frames (one camera)")
-    add_input(src, ["--bag"], metavar="FILE", help="ROS1 bag (.bag or .bag.bz2) of apriltag_msgs detections")
+    add_input(
+        src,
+        ["--bag"],
+        metavar="BAG",
+        help="ROS1 bag (.bag or .bag.bz2) or ROS2 bag folder of AprilTag detections (apriltag_msgs, apriltag_ros)",
+    )
     add_camera(parser, required=False, help="camera calibration (Kalibr, TagSLAM, ROS, OpenCV ...) for --images")
     add_input(
         parser, ["--cameras"], metavar="FILE", help="TagSLAM cameras.yaml (rig_body, tagtopic per camera); with --bag"
@@ -71,6 +78,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --bag: Huber loss and rejection above --drop-rms (default: plain least squares, as TagSLAM)",
     )
     parser.add_argument("--no-covariances", action="store_true", help="with --bag: skip the marginal covariances")
+    parser.add_argument(
+        "--max-bag-mb",
+        type=number("--max-bag-mb", positive=True, max=1e7),
+        default=DEFAULT_MAX_BYTES / (1 << 20),
+        metavar="MB",
+        help="with a .bag.bz2: refuse one that decompresses to more (default %(default).0f MB)",
+    )
     add_output(parser, metavar="OUTDIR", help="folder for the results and the cache", kind=RUN_FOLDER)
     add_input(parser, ["--tag-map"], metavar="FILE", help="a poses.yaml from an earlier run: its tags become known")
     add_workers(parser, "tag detection processes")
@@ -103,6 +117,7 @@ def _run_bag(args: argparse.Namespace) -> int:
         drop_rms_px=args.drop_rms,
         covariances=not args.no_covariances,
         cameras=(args.camera_name,) if args.camera_name else (),
+        max_bag_bytes=int(args.max_bag_mb * (1 << 20)),
     )
     cameras = args.cameras or args.camera
     if cameras is None:

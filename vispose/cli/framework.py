@@ -28,6 +28,7 @@ the command writes.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import errno
 import importlib
@@ -45,7 +46,7 @@ from types import ModuleType
 from typing import Any
 
 from vispose import __version__
-from vispose.cli.paths import ANY_FILE, FILE, OutputKind, add_flag, check_paths, declare
+from vispose.cli.paths import ANY_FILE, FILE, OutputKind, add_flag, check_paths, declare, mark_folder_outputs
 from vispose.errors import VisposeError
 from vispose.progress import set_progress, set_quiet
 
@@ -116,8 +117,11 @@ def run_cli(prog: str, package: str, description: str, argv: Sequence[str] | Non
     set_quiet(getattr(args, "quiet", False))
     set_progress(getattr(args, "progress", False))
     previous = _stop_on_sigterm()
+    checked = False
     try:
         check_paths(args)  # no output over an input, nor over something that is not ours
+        checked = True
+        mark_folder_outputs(args)  # a folder reused is ours from the start (a kill keeps it so)
         return int(args._run(args) or 0)
     except VisposeError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
@@ -141,6 +145,9 @@ def run_cli(prog: str, package: str, description: str, argv: Sequence[str] | Non
     except Exception as exc:  # an internal error: short message, full log on disk
         return _internal_error(prog, exc)
     finally:
+        if checked:
+            with contextlib.suppress(OSError):
+                mark_folder_outputs(args)  # what the run created, however it ended
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 

@@ -6,7 +6,8 @@ destroys an input"):
 1. No output may be, lie inside, or contain a path the command reads (after resolving symlinks
    and ``..``). ``--force`` never overrides this.
 2. An output that exists already must be of the kind the command writes (a vispose project, a
-   COCO export, an image, a run folder, a crop set, ... or an empty folder); anything else is
+   COCO export, an image, a run folder, a crop set, ... or an empty folder), told by the
+   command's own marker or file format (:mod:`vispose.cli.output_kinds`); anything else is
    refused (``--force``, where a command has it, accepts another kind of file).
 
 Either refusal is one line naming both paths, exit status 2, and nothing is touched.
@@ -24,13 +25,27 @@ read them for the usual cases.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from vispose.cli.output_kinds import (
+    ANY_FILE,
+    COCO,
+    EXPORT_FOLDER,
+    IMAGE,
+    JSON_LIST,
+    PROJECT,
+    OutputKind,
+    check_existing,
+    file_kind,
+    folder_kind,
+    json_format_kind,
+    json_key,
+    parsed_json,
+)
 from vispose.errors import VisposeError
 
 #: how an input is read: a ``file``; a ``folder`` read as a whole (a folder of frames: nothing
@@ -41,16 +56,6 @@ InputKind = str
 FILE, FOLDER, ROOT = "file", "folder", "root"
 
 _DECL = "_io_declared"
-
-
-@dataclass(frozen=True)
-class OutputKind:
-    """What a command writes: ``name`` for messages, ``folder`` or a file, and ``recognize``:
-    whether an existing path is one of these (an empty folder always is)."""
-
-    name: str
-    folder: bool
-    recognize: Callable[[Path], bool] = field(compare=False)
 
 
 @dataclass(frozen=True)
@@ -68,97 +73,6 @@ class _Declared:
     label: str
     role: str  # "in" | "out"
     kind: Any  # InputKind for inputs, OutputKind for outputs
-
-
-# ---------------------------------------------------------------------------------------------
-# the kinds of outputs
-
-
-def _head(path: Path, limit: int = 1 << 20) -> bytes:
-    try:
-        with open(path, "rb") as f:
-            return f.read(limit)
-    except OSError:
-        return b""
-
-
-def _json(path: Path, limit: int = 64 << 20) -> Any:
-    """The parsed JSON file (``None``: not JSON, unreadable or larger than ``limit``)."""
-    try:
-        if not path.is_file() or path.stat().st_size > limit:
-            return None
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError, RecursionError):
-        return None
-
-
-def _is_project(p: Path) -> bool:
-    from vispose.project.schema import FORMAT_NAME
-
-    data = _json(p)
-    if data is None:  # too large to parse: the writer puts "format" first
-        return f'"format": "{FORMAT_NAME}"'.encode() in _head(p, 4096)
-    return isinstance(data, dict) and data.get("format") == FORMAT_NAME
-
-
-def _is_coco(p: Path) -> bool:
-    data = _json(p)
-    if data is None:  # too large to parse: our writers put "info" (with the tool) first
-        head = _head(p, 65536)
-        return head.lstrip().startswith(b"{") and head.lstrip()[1:].lstrip().startswith(b'"info"')
-    return (
-        isinstance(data, dict)
-        and isinstance(data.get("images"), list)
-        and isinstance(data.get("annotations"), list)
-        and isinstance(data.get("info"), dict)
-    )
-
-
-_IMAGE_MAGIC = (b"\x89PNG\r\n\x1a\n", b"\xff\xd8\xff", b"BM", b"II*\x00", b"MM\x00*", b"RIFF")
-
-
-def _is_image(p: Path) -> bool:
-    head = _head(p, 16)
-    return any(head.startswith(m) for m in _IMAGE_MAGIC)
-
-
-def file_kind(name: str, recognize: Callable[[Path], bool]) -> OutputKind:
-    """An output file; an existing file must satisfy ``recognize``."""
-    return OutputKind(name, False, lambda p: p.is_file() and recognize(p))
-
-
-def folder_kind(name: str, markers: Sequence[str], recognize: Callable[[Path], bool] | None = None) -> OutputKind:
-    """An output folder; an existing one must be empty, hold one of ``markers`` (paths
-    inside it that only this command writes), or satisfy ``recognize``."""
-
-    def ours(p: Path) -> bool:
-        return any((p / m).exists() for m in markers) or (recognize is not None and recognize(p))
-
-    return OutputKind(name, True, ours)
-
-
-PROJECT = file_kind("vispose project", _is_project)
-COCO = file_kind("COCO file written by vispose", _is_coco)
-IMAGE = file_kind("image", _is_image)
-
-
-def _is_json_list(p: Path) -> bool:
-    data = _json(p)
-    return isinstance(data, list) if data is not None else _head(p, 64).lstrip().startswith(b"[")
-
-
-JSON_LIST = file_kind("JSON list", _is_json_list)
-JSON_OBJECT = file_kind("JSON object", lambda p: isinstance(_json(p), dict))
-ANY_FILE = file_kind("file", lambda p: True)
-
-
-def _export_marker() -> str:
-    from vispose.temp_files import TEMP_MARKER
-
-    return TEMP_MARKER
-
-
-EXPORT_FOLDER = folder_kind("folder written by vispose export", (), lambda p: (p / _export_marker()).is_file())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -231,7 +145,7 @@ def project_inputs(project_path: str | os.PathLike[str]) -> list[Input]:
     from vispose.project.schema import project_from_dict
 
     p = Path(project_path)
-    data = _json(p)
+    data = parsed_json(p)
     if not isinstance(data, dict):
         return []
     try:
@@ -277,7 +191,7 @@ def coco_image_folders(coco_path: str | os.PathLike[str] | None, images: str | o
     if coco_path is None:
         return []
     c = Path(coco_path)
-    data = _json(c, limit=512 << 20)
+    data = parsed_json(c, limit=512 << 20)
     if not isinstance(data, dict):
         return []
     if images is not None:
@@ -374,18 +288,21 @@ def check_paths(args: argparse.Namespace) -> None:
             )
         if force or not (o.exists() or o.is_symlink()):
             continue
-        if kind.folder:
-            ok = o.is_dir() and (not any(o.iterdir()) or kind.recognize(o))
-            what = "a folder of other files" if o.is_dir() else "a file"
-            hint = "name a new or empty folder, or one this command wrote"
-        else:
-            ok = not o.is_dir() and kind.recognize(o)
-            what = "a folder" if o.is_dir() else "another kind of file"
-            hint = "name a new file, or one this command wrote"
-        if not ok:
-            raise VisposeError(
-                f"{label} {out} exists and is {what}, not a {kind.name}; refusing to replace it", hint=hint
-            )
+        check_existing(label, out, o, kind, hasattr(args, "force"))
+
+
+def mark_folder_outputs(args: argparse.Namespace) -> None:
+    """Write the command's marker into each of its folder outputs (of a ``marked`` kind) that
+    exists and holds something, so that a later run recognises the folder as its own. The CLI
+    framework calls it after :func:`check_paths` and again when the command ends, however it
+    ends; a folder left empty stays empty."""
+    from vispose.output_marker import mark_output
+
+    for d in getattr(args, _DECL, ()):
+        kind = d.kind
+        for o in [_real(p) for p in _values(getattr(args, d.dest, None))] if d.role == "out" else []:
+            if kind.folder and kind.marked and o.is_dir() and any(o.iterdir()):
+                mark_output(o, kind.name)
 
 
 __all__ = [
@@ -396,7 +313,6 @@ __all__ = [
     "FOLDER",
     "IMAGE",
     "JSON_LIST",
-    "JSON_OBJECT",
     "PROJECT",
     "ROOT",
     "Input",
@@ -409,6 +325,9 @@ __all__ = [
     "declared",
     "file_kind",
     "folder_kind",
+    "json_format_kind",
+    "json_key",
+    "mark_folder_outputs",
     "project_inputs",
     "registry_meshes",
 ]

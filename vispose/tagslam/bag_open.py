@@ -62,7 +62,7 @@ def decompress_bz2(path: Path, max_bytes: int = DEFAULT_MAX_BYTES) -> IO[bytes]:
                     raise VisposeError(
                         f"not a ROS1 bag: it decompresses to {head[:16]!r}..., not {ROS1_MAGIC!r}",
                         path=path,
-                        hint="give a ROS1 .bag (or .bag.bz2) or a ROS2 bag folder",
+                        hint="give a ROS1 .bag or .bag.bz2, or a ROS2 bag folder",
                     )
                 spool.write(head)
                 total = len(head)
@@ -172,7 +172,7 @@ def _source(p: Path, stack: contextlib.ExitStack, max_bytes: int) -> Any:
             raise VisposeError("a folder without metadata.yaml", path=p, hint="give a ROS2 bag folder or a ROS1 .bag")
         return p
     if not p.is_file():
-        raise VisposeError("bag not found", path=p, hint="give the ROS1 .bag (or .bag.bz2) file or a ROS2 bag folder")
+        raise VisposeError("bag not found", path=p, hint="give the ROS1 .bag or .bag.bz2 file, or a ROS2 bag folder")
     if p.suffix == ".bz2":
         return _MemoryBag(str(p), stack.enter_context(decompress_bz2(p, max_bytes)))
     if p.suffix in (".db3", ".mcap"):
@@ -183,7 +183,7 @@ def _source(p: Path, stack: contextlib.ExitStack, max_bytes: int) -> Any:
         raise VisposeError(
             f"not a readable ROS1 bag: it starts with {head[:16]!r}, not {ROS1_MAGIC!r}",
             path=p,
-            hint="give a ROS1 .bag (or .bag.bz2) or a ROS2 bag folder",
+            hint="give a ROS1 .bag or .bag.bz2, or a ROS2 bag folder",
         )
     return p if p.suffix == ".bag" else _MemoryBag(str(p), stack.enter_context(p.open("rb")))
 
@@ -203,7 +203,7 @@ def open_bag(path: str | Path, max_bytes: int = DEFAULT_MAX_BYTES) -> Iterator[A
             reader.open()
         except Exception as exc:  # rosbags: ReaderError, struct errors, KeyError ... of a damaged file
             raise VisposeError(
-                f"not a readable {kind}: {_cause(exc)}", path=p, hint=f"give a {kind} (rosbag reindex a damaged one)"
+                f"not a readable {kind}: {_cause(exc)}", path=p, hint=f"give a {kind}; rosbag reindex a damaged one"
             ) from None
         stack.callback(reader.close)
         _cap_chunks(reader, max_bytes, p)

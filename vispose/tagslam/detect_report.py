@@ -79,6 +79,11 @@ def detection_records(
     return out
 
 
+#: ``format`` of the file :func:`save_detections_json` writes (how ``vispose detect -o`` tells
+#: its own file from any other JSON object)
+DETECTIONS_FORMAT = "vispose detections"
+
+
 def save_detections_json(
     path: str | Path,
     records: Sequence[DetectionRecord],
@@ -86,7 +91,7 @@ def save_detections_json(
     detector: DetectorSettings,
     filters: FilterSettings,
 ) -> None:
-    """``{"settings", "images", "detections"}``: the settings used (``null`` pixel thresholds scale
+    """``{"format", "settings", "images", "detections"}``: the settings used (``null`` pixel thresholds scale
     with the image), each image (size, read error, the thresholds applied to it, small-tag
     candidates the budget left unsearched) and one record per detection."""
     images = []
@@ -98,6 +103,7 @@ def save_detections_json(
         entry["unsearched_small_tag_candidates"] = fd.unsearched
         images.append(entry)
     data = {
+        "format": DETECTIONS_FORMAT,
         "settings": {"detector": asdict(detector), "filters": asdict(filters)},
         "images": images,
         "detections": [r.to_dict() for r in records],

@@ -75,7 +75,7 @@ def rig_covariances(out: Any, graph: Any, result: Any, prob: Any, step: Any = No
             covs = {k: np.asarray(marg.marginalCovariance(k)) for k in keys}
         else:
             covs = step.marginal_covariances(graph, result, keys)
-    except RuntimeError as exc:
+    except (RuntimeError, IndexError) as exc:  # IndexError: a key GTSAM's Bayes tree does not hold
         out.unconstrained.append(f"covariances skipped: {str(exc).splitlines()[0][:80]}")
         return
     for t in tags:

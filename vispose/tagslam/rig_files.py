@@ -21,6 +21,9 @@ from vispose.keyed import _FLOAT_TEXT, Keyed, load_yaml
 from vispose.transforms import make_T, matrix_to_rotvec, rotvec_to_matrix
 from vispose.typing import F64
 
+#: The most cameras one rig (one cameras.yaml) may have.
+MAX_RIG_CAMERAS = 64
+
 
 @dataclass(frozen=True)
 class RigCamera:
@@ -52,6 +55,11 @@ def load_rig_cameras(path: str | Path) -> list[RigCamera]:
     p = Path(path)
     doc = load_yaml(p, "cameras file")
     first = load_camera_file(p)
+    if len(first.entries) > MAX_RIG_CAMERAS:
+        raise doc.fail(
+            f"{len(first.entries)} cameras: a rig of more than {MAX_RIG_CAMERAS} is not supported",
+            "list the cameras of one rig, each with its own tagtopic",
+        )
     out = []
     for name in first.entries:
         entry = doc[name]
@@ -121,6 +129,7 @@ def sqrt_info_from_cov(cov: F64) -> F64:
 
 
 __all__ = [
+    "MAX_RIG_CAMERAS",
     "Extrinsic",
     "RigCamera",
     "camera_poses_text",

@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vispose.camera import CameraModel
+from vispose.errors import VisposeError
 from vispose.tagslam.graph import _pose3, _prior_noise, _projection_factory, optimize
 from vispose.tagslam.graph_cov import indeterminate
 from vispose.tagslam.newton import NewtonStep
@@ -350,6 +351,20 @@ def _solve_once(prob: RigProblem, st: RigState, use: list[NDArray[np.bool_]], op
     raise RuntimeError("too many indeterminate variables")  # pragma: no cover
 
 
+def _check_rejection(
+    use: list[NDArray[np.bool_]], bad: list[NDArray[np.bool_]], res: list[F64], drop_rms_px: float
+) -> None:
+    """Rejection is for outliers: a threshold that would drop half the used observations or more
+    (one below the corners' own scatter) is refused in one line, before the graph loses them."""
+    n_use, n_bad = sum(int(u.sum()) for u in use), sum(int(b.sum()) for b in bad)
+    if n_use and 2 * n_bad >= n_use:
+        rms = float(np.sqrt(np.nanmean(np.concatenate([r[u].ravel() for r, u in zip(res, use)]) ** 2)))
+        raise VisposeError(
+            f"--drop-rms {drop_rms_px:g} px would reject {n_bad} of {n_use} observations (corner RMS {rms:.3f} px)",
+            hint="it rejects outliers: give it above the corners' scatter, 3 px by default",
+        )
+
+
 def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = None) -> RigResult:
     """Optimize the rig, tags, bodies and extrinsics; see the module docstring."""
     opt = options or RigOptions()
@@ -375,6 +390,7 @@ def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = Non
             bad = [u & ~(np.sqrt(np.mean(r**2, axis=1)) <= opt.drop_rms_px) for u, r in zip(use, res)]
         if not any(np.any(b) for b in bad):
             break
+        _check_rejection(use, bad, res, opt.drop_rms_px)
         use = [u & ~b for u, b in zip(use, bad)]
     out = RigResult(st, [u & np.all(np.isfinite(r), axis=1) for u, r in zip(use, res)], res)
     out.unconstrained, out.iterations, out.final_error = removed, iters_total, float(graph.error(result))

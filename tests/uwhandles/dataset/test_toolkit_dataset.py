@@ -149,7 +149,7 @@ def test_commands_stats_merge_split(tmp_path: Path, capsys) -> None:
     out = capsys.readouterr().out
     assert "**Per category**" in out and "| s3 |" in out
     st = json.loads((tmp_path / "st.json").read_text())
-    assert st == dataset_stats(load_many([a, b], require_poses=False))
+    assert st == {"format": "uwhandles stats", **dataset_stats(load_many([a, b], require_poses=False))}
     for name in ("histograms.png", "fov_polar.png", "viewpoints.png"):
         assert (tmp_path / "plots" / name).read_bytes()[:4] == b"\x89PNG"
     assert main(["stats", str(allp), "--json", "-q"]) == 0
