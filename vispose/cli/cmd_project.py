@@ -1,4 +1,4 @@
-"""``vispose project new|info|rehash``: create and inspect annotation projects."""
+"""``vispose project new|info|rehash|place|refine|lock|unlock``: create, inspect and edit annotation projects."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from vispose.cli.paths import FOLDER, PROJECT, Input, add_flag, add_input, decla
 
 NAME = "project"
 HELP = (
-    "create (new), inspect (info), accept changed inputs (rehash), place (place) or refine (refine) "
-    "objects of an annotation project"
+    "create (new), inspect (info), accept changed inputs (rehash), place (place), refine (refine) "
+    "or lock/unlock (lock, unlock) objects of an annotation project"
 )
 EXAMPLE = (
     "vispose project new --images seq/images --camera seq/camchain.yaml --poses slam/camera_poses.csv "
@@ -42,7 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     rehash.add_argument("project", metavar="P.vispose.json")
     add_allow_outside(rehash)
     place, refine = _add_place(sub), _add_refine(sub)
-    for p in (new, info, rehash, place, refine):  # also accept --quiet after the action
+    lock, unlock = _add_lock(sub, "lock"), _add_lock(sub, "unlock")
+    for p in (new, info, rehash, place, refine, lock, unlock):  # also accept --quiet after the action
         p.add_argument(
             "--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help="no progress or status lines"
         )
@@ -110,6 +111,7 @@ def _add_place(sub: Any) -> argparse.ArgumentParser:
     how = place.add_mutually_exclusive_group(required=True)
     add_input(how, ["--points"], metavar="CSV", help="clicked correspondences: image,u,v,x_obj,y_obj,z_obj")
     how.add_argument("--on-tag", type=int, metavar="N", help="place at the mount offset from tag N of the tag map")
+    _add_force_locked(place)
     place.add_argument(
         "--offset",
         metavar="x,y,z,qw,qx,qy,qz",
@@ -135,6 +137,7 @@ def _add_refine(sub: Any) -> argparse.ArgumentParser:
     refine.add_argument("project", metavar="P.vispose.json")
     refine.add_argument("--object", type=int, metavar="ID", help="instance id to refine (default: every object)")
     refine.add_argument("--frames", type=int, default=8, metavar="K", help="frames used per object (default 8)")
+    _add_force_locked(refine)
     declare(
         refine,
         refine.add_argument("-o", "--output", metavar="P.vispose.json", help="write here instead of over the project"),
@@ -142,6 +145,28 @@ def _add_refine(sub: Any) -> argparse.ArgumentParser:
     )
     add_allow_outside(refine)
     return refine
+
+
+def _add_force_locked(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="also change a locked object named with --object (locked objects are otherwise left as they are)",
+    )
+
+
+def _add_lock(sub: Any, action: str) -> argparse.ArgumentParser:
+    """``project lock`` / ``unlock``: mark objects' poses final (or not), as the annotator's lock."""
+    what = "final: the annotator refuses to move them, place and refine skip them" if action == "lock" else "editable"
+    p = sub.add_parser(
+        action,
+        help=f"mark objects {'locked' if action == 'lock' else 'unlocked'} ({what})",
+        epilog=f"example:\n  vispose project {action} seq.vispose.json --object 2 --object 3",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("project", metavar="P.vispose.json")
+    p.add_argument("--object", type=int, action="append", required=True, metavar="ID", help="instance id (repeatable)")
+    return p
 
 
 def named_inputs(args: argparse.Namespace) -> list[Input]:
@@ -158,6 +183,8 @@ def run(args: argparse.Namespace) -> int:
     if args.action in ("place", "refine"):  # read, change, write: under the lock from the start
         with project_lock(args.project):
             return _place(args) if args.action == "place" else _refine(args)
+    if args.action in ("lock", "unlock"):
+        return _lock(args)
     if args.action == "rehash":
         with project_lock(args.project):  # never under a running annotator (it would save over this)
             project = load_project(args.project, verify="skip", allow_outside=args.allow_outside)
@@ -261,6 +288,37 @@ def _consistency(project, problems: dict[str, str]) -> dict[int, float]:  # type
         return {}
 
 
+def _lock(args: argparse.Namespace) -> int:
+    from vispose.project import load_project, save_project
+    from vispose.project.lock import project_lock
+
+    locked = args.action == "lock"
+    with project_lock(args.project):
+        project = load_project(args.project, verify="skip", allow_outside=True)  # inputs are not read
+        insts = [project.instance(i) for i in dict.fromkeys(args.object)]
+        changed = [inst for inst in insts if inst.locked != locked]
+        for inst in changed:
+            project.set_locked(inst.id, locked)
+        if changed:
+            save_project(project, args.project)
+    state = "locked" if locked else "unlocked"
+    for inst in insts:
+        print(f"#{inst.id} {inst.name}: {state}" + ("" if inst in changed else " (already)"))
+    return 0
+
+
+def _refuse_locked(project: Any, instance_id: int, force: bool, action: str) -> None:
+    """A locked object named on the command line is changed only with ``--force``."""
+    from vispose.errors import VisposeError
+
+    inst = project.instance(instance_id)
+    if inst.locked and not force:
+        raise VisposeError(
+            f"object #{inst.id} {inst.name} is locked",
+            hint=f"pass --force to {action} it anyway, or 'vispose project unlock' it first",
+        )
+
+
 def _open(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     from vispose.project import load_project, open_inputs
 
@@ -284,6 +342,7 @@ def _place(args: argparse.Namespace) -> int:
     )
 
     project, inputs = _open(args)
+    _refuse_locked(project, args.object, args.force, "place")
     inst = project.instance(args.object)
     if args.points:
         if args.offset:
@@ -341,9 +400,14 @@ def _refine(args: argparse.Namespace) -> int:
     from vispose.project.refine import RefineOptions, refine_objects
 
     project, inputs = _open(args)
-    ids = [args.object] if args.object is not None else sorted(project.instances)
-    for iid in ids:
-        project.instance(iid)
+    if args.object is not None:
+        _refuse_locked(project, args.object, args.force, "refine")
+        ids = [args.object]
+    else:  # every object but the locked ones
+        ids = [i for i in sorted(project.instances) if not project.instance(i).locked]
+        skipped = [project.instance(i) for i in sorted(project.instances) if project.instance(i).locked]
+        if skipped:
+            print(f"skipped {len(skipped)} locked: " + ", ".join(f"#{i.id} {i.name}" for i in skipped))
     results = refine_objects(
         project, inputs, progress(ids, desc="refine", unit="object"), RefineOptions(frames=args.frames)
     )

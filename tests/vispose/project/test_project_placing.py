@@ -137,3 +137,32 @@ def test_cli_place_from_points_and_on_a_tag(seq, tmp_path):
     r = _cli("project", "place", str(seq.project), "--object", "1", "--on-tag", "77", "--offset", "0,0,0,1,0,0,0")
     assert r.returncode == 2 and "not in the tag map" in r.stderr
     assert open_inputs(project, verify=False).poses_by_name().keys() >= {"000000.png"}
+
+
+def test_cli_lock_unlock_and_locked_objects_left_alone(seq):
+    """``project lock`` saves the lock; ``place`` refuses a locked object unless ``--force``;
+    ``refine`` of every object skips (and names) the locked ones; ``unlock`` undoes it."""
+    before = load_project(seq.project, verify="skip").instance(1).world_T_obj
+    r = _cli("project", "lock", str(seq.project), "--object", "1")
+    assert r.returncode == 0 and "#1" in r.stdout and "locked" in r.stdout, r.stderr
+    assert load_project(seq.project, verify="skip").instance(1).locked
+    assert "(already)" in _cli("project", "lock", str(seq.project), "--object", "1").stdout
+    place = ("project", "place", str(seq.project), "--object", "1", "--on-tag", "5", "--offset", "0,0,-0.01,1,0,0,0")
+    r = _cli(*place)
+    assert r.returncode == 2 and "is locked" in r.stderr and "--force" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert np.array_equal(load_project(seq.project, verify="skip").instance(1).world_T_obj, before)
+    r = _cli("project", "refine", str(seq.project), "--frames", "2")  # every object: the locked one skipped
+    assert r.returncode == 0, r.stderr
+    assert "skipped 1 locked: #1" in r.stdout
+    assert np.array_equal(load_project(seq.project, verify="skip").instance(1).world_T_obj, before)
+    r = _cli("project", "refine", str(seq.project), "--object", "1", "--frames", "2")
+    assert r.returncode == 2 and "is locked" in r.stderr
+    r = _cli(*place, "--force")
+    assert r.returncode == 0, r.stderr
+    project = load_project(seq.project, verify="skip")
+    assert project.instance(1).locked and not np.array_equal(project.instance(1).world_T_obj, before)
+    assert _cli("project", "unlock", str(seq.project), "--object", "1").returncode == 0
+    assert not load_project(seq.project, verify="skip").instance(1).locked
+    r = _cli("project", "lock", str(seq.project), "--object", "99")
+    assert r.returncode == 2 and "99" in r.stderr
