@@ -15,7 +15,7 @@ import numpy as np
 import yaml
 
 from vispose.errors import VisposeError
-from vispose.temp_files import fsync_dir, make_temp_file
+from vispose.temp_files import check_name_length, fsync_dir, hidden_stem, make_temp_file
 
 
 @contextlib.contextmanager
@@ -54,13 +54,14 @@ class OutputLock:
 
     def __init__(self, target: str | os.PathLike[str], what: str = "output") -> None:
         self.target = Path(target)
-        self.path = self.target.with_name(f".{self.target.name}.lock")
+        self.path = self.target.with_name(f".{hidden_stem(self.target.name)}.lock")
         self.what = what
         self._fd: int | None = None
 
     def acquire(self) -> OutputLock:
         import fcntl
 
+        check_name_length(self.target, self.what)  # before any work, not when writing it
         while True:
             try:
                 self.target.parent.mkdir(parents=True, exist_ok=True)

@@ -38,10 +38,15 @@ def load_image(
         raise VisposeError("image not found", path=p, hint="check the image folder")
     data = np.frombuffer(read_bytes(p, "image", limit=MAX_IMAGE_BYTES), dtype=np.uint8)
     _check_image_header(p, data, expect_size)
+    log = cv2.utils.logging
+    level = log.getLogLevel()
+    log.setLogLevel(log.LOG_LEVEL_SILENT)  # a broken file is our one line below, not OpenCV's too
     try:
         img = cv2.imdecode(data, cv2.IMREAD_COLOR if color else cv2.IMREAD_GRAYSCALE) if data.size else None
     except cv2.error:  # OpenCV's own size limit (a format PIL does not read)
         img = None
+    finally:
+        log.setLogLevel(level)
     if img is None:
         raise VisposeError("image is corrupt or not an image", path=p, hint="re-export or remove the frame")
     if expect_size is not None and (img.shape[1], img.shape[0]) != tuple(expect_size):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import glob
+import hashlib
 import os
 import re
 import shutil
@@ -17,6 +18,54 @@ from pathlib import Path
 #: A folder holding this file is a temporary of ours that a sweep may remove whole.
 TEMP_MARKER = ".vispose-export"
 
+#: The longest file name (bytes) of the file systems we write to (ext4, XFS, Btrfs, tmpfs, APFS);
+#: where the file system says (``pathconf``), its own figure counts for an output's name.
+NAME_MAX = 255
+
+#: The most bytes the hidden names derived from an output's name add to it: the journal
+#: ``.NAME.commit`` (8) and a temporary of that, ``..NAME.commit.HOST.PID.XXXXXXXX.tmp`` (up to
+#: 32 + 10 + 8 and 5 dots and ``.tmp``), with room to spare.
+_DERIVED_ROOM = 80
+
+
+def hidden_stem(name: str) -> str:
+    """What the hidden names beside an output named ``name`` (temporaries, lock, journal) start
+    from: ``name`` itself while they fit :data:`NAME_MAX`, else its first bytes (cut between
+    characters) and a hash of the whole name: as unique, and any valid output name works."""
+    raw = os.fsencode(name)
+    if len(raw) + _DERIVED_ROOM <= NAME_MAX:
+        return name
+    digest = hashlib.sha256(raw).hexdigest()[:16]
+    cut = NAME_MAX - _DERIVED_ROOM - len(digest) - 1
+    while cut > 0 and raw[cut] & 0xC0 == 0x80:  # not inside a UTF-8 character
+        cut -= 1
+    return f"{os.fsdecode(raw[:cut])}~{digest}"
+
+
+def _name_max(folder: Path) -> int:
+    """The longest file name the file system of ``folder`` (or its nearest existing parent) takes."""
+    for f in (folder, *folder.parents):
+        if f.is_dir():
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                return min(int(os.pathconf(f, "PC_NAME_MAX")), NAME_MAX) or NAME_MAX
+            break
+    return NAME_MAX
+
+
+def check_name_length(path: str | os.PathLike[str], what: str = "output") -> None:
+    """Refuse, in one line, an output whose file name is longer than its file system allows
+    (:data:`NAME_MAX` bytes, or less where the file system says so): it could not be written."""
+    from vispose.errors import VisposeError
+
+    p = Path(path)
+    n, limit = len(os.fsencode(p.name)), _name_max(p.absolute().parent)
+    if n > limit:
+        raise VisposeError(
+            f"{what} file name is {n} bytes, longer than the {limit} bytes its file system allows",
+            path=p,
+            hint="choose a shorter name",
+        )
+
 
 def _host_tag() -> str:
     return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:32] or "host"
@@ -25,7 +74,7 @@ def _host_tag() -> str:
 def temp_prefix(target: str | os.PathLike[str]) -> str:
     """Prefix of the temporaries written beside ``target``: ``.NAME.HOST.PID.`` (hidden, and
     naming the process, so that :func:`sweep_stale_temporaries` can tell a dead one's)."""
-    return f".{Path(target).name}.{_host_tag()}.{os.getpid()}."
+    return f".{hidden_stem(Path(target).name)}.{_host_tag()}.{os.getpid()}."
 
 
 def pid_alive(pid: int) -> bool:
@@ -47,7 +96,7 @@ def temporary_name(entry: str | os.PathLike[str], target: str | os.PathLike[str]
     e, t = Path(entry), Path(target)
     if t.name in ("", ".", "..") or os.path.normpath(e.parent) != os.path.normpath(t.parent):
         return None
-    pattern = re.compile(re.escape(f".{t.name}.") + r"[A-Za-z0-9-]{1,32}\.(\d+)\.[^/]*\.(tmp|old)")
+    pattern = re.compile(re.escape(f".{hidden_stem(t.name)}.") + r"[A-Za-z0-9-]{1,32}\.(\d+)\.[^/]*\.(tmp|old)")
     m = pattern.fullmatch(e.name)
     return None if m is None else (int(m.group(1)), m.group(2))
 
@@ -75,9 +124,10 @@ def sweep_stale_temporaries(target: str | os.PathLike[str]) -> list[Path]:
     t = Path(target)
     if not t.parent.is_dir():
         return []
-    host = f".{t.name}.{_host_tag()}."
+    stem = hidden_stem(t.name)
+    host = f".{stem}.{_host_tag()}."
     removed = []
-    for entry in t.parent.glob(f".{glob.escape(t.name)}.*"):
+    for entry in t.parent.glob(f".{glob.escape(stem)}.*"):
         own = own_temporary(entry, t) if entry.name.startswith(host) else None
         if own is None or pid_alive(own[0]):
             continue
@@ -104,6 +154,7 @@ def make_temp_file(target: str | os.PathLike[str]) -> tuple[int, str]:
     of the file it will replace. (``mkstemp`` alone makes it 0600, so a dataset shared with a
     colleague or a web server could not be read.)"""
     t = Path(target)
+    check_name_length(t)
     fd, tmp = tempfile.mkstemp(prefix=temp_prefix(t), suffix=".tmp", dir=t.parent)
     try:
         mode = (t.stat().st_mode & 0o7777) if t.is_file() else (0o666 & ~current_umask())
@@ -120,6 +171,7 @@ def make_temp_dir(target: str | os.PathLike[str]) -> Path:
     """A new temporary folder beside ``target`` with the mode ``mkdir`` would give it:
     ``0777 & ~umask`` (0755 under umask 022; ``mkdtemp`` alone makes it 0700)."""
     t = Path(target)
+    check_name_length(t)
     tmp = Path(tempfile.mkdtemp(prefix=temp_prefix(t), suffix=".tmp", dir=t.parent))
     os.chmod(tmp, 0o777 & ~current_umask())
     return tmp

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -234,3 +235,141 @@ def test_a_nul_in_file_name_is_one_line(coco, tmp_path):
     path = _write(tmp_path / "annotations.json", data)
     r = _run("uwhandles", "merge", str(path), "-o", str(tmp_path / "merged.json"), "--quiet")
     _one_line_exit_2(r, "images[0].file_name", "NUL", str(path))
+
+
+# ------------------------------------------------------------------------------ long output names
+
+
+def test_hidden_names_of_a_long_output_stay_within_255_bytes(tmp_path):
+    """Every atomic writer's temporary is ``.NAME.HOST.PID.XXXXXXXX.tmp``: past ~200 bytes of
+    NAME it passed 255 (ENAMETOOLONG). Now any name the file system takes can be written, and
+    its temporaries, lock and journal are still ours (named, swept) and distinct per name."""
+    from vispose.export.staging import journal_path
+    from vispose.io_utils import OutputLock, save_json
+    from vispose.temp_files import make_temp_file, temporary_name
+
+    names = ["é" * 127 + ".json", "x" * 250 + ".json", "x" * 249 + "y.json"]  # 259 bytes is refused below
+    assert len(names[0].encode()) == 259
+    for name in names[1:]:
+        target = tmp_path / name
+        fd, tmp = make_temp_file(target)
+        os.close(fd)
+        assert len(Path(tmp).name.encode()) <= 255 and temporary_name(tmp, target) is not None
+        assert temporary_name(tmp, tmp_path / names[2 if name == names[1] else 1]) is None
+        Path(tmp).unlink()
+        lock = OutputLock(target).acquire()
+        assert len(lock.path.name.encode()) <= 255
+        lock.release()
+        assert len(journal_path(target).name.encode()) <= 255
+        save_json(target, {"ok": 1})
+        assert json.loads(target.read_text()) == {"ok": 1}
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names[1:])
+    with pytest.raises(VisposeError, match="259 bytes, longer than the 255"):
+        save_json(tmp_path / names[0], {})
+
+
+def test_export_to_a_230_character_name_and_refusal_past_255(coco, tmp_path):
+    name = "a" * 225 + ".json"
+    r = _run("vispose", "export", str(coco["project"]), "-o", str(tmp_path / name), "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / name).read_text())["images"]
+    too_long = "b" * 300 + ".json"
+    r = _run("vispose", "export", str(coco["project"]), "-o", str(tmp_path / too_long), "--quiet")
+    _one_line_exit_2(r, "305 bytes, longer than the 255 bytes its file system allows", "shorter name")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]
+
+
+# ------------------------------------------------------------------------------ vispose detect
+
+
+def _frames(folder: Path, names: list[str], image: Path) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    import cv2
+
+    pixels = cv2.imread(str(image))
+    for n in names:
+        assert cv2.imwrite(str(folder / n), pixels)
+    return folder
+
+
+def test_detect_draws_one_overlay_per_image(tiny, tmp_path):
+    """``x.png`` and ``x.jpg`` were both drawn to ``x.png`` (one lost, exit 0); a 240-byte image
+    name could not be drawn at all. Now each has its overlay and the count says so."""
+    long = "L" * 240 + ".png"
+    images = _frames(tmp_path / "imgs", ["x.png", "x.jpg", "y.png", long], tiny.root / "images" / "000000.png")
+    (images / "z.png").write_bytes(b"not an image")
+    ov = tmp_path / "ov"
+    r = _run("vispose", "detect", str(images), "--overlay", str(ov))
+    assert r.returncode == 0, r.stderr
+    drawn = sorted(p.name for p in ov.iterdir() if not p.name.startswith("."))
+    assert drawn == sorted(["x.png.png", "x.jpg.png", "y.png", long])
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("wrote") and "overlays" in ln)
+    n, missing = (int(w) for w in line.replace("(", " ").split() if w.isdigit())
+    assert (n, missing) == (len(drawn), 1) and n + missing == 5
+
+
+def test_detect_of_one_unreadable_image_is_one_line(tmp_path):
+    broken = tmp_path / "broken.png"
+    broken.write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    _one_line_exit_2(_run("vispose", "detect", str(broken)), str(broken), "could not be read")
+    folder = tmp_path / "all_broken"
+    folder.mkdir()
+    for n in ("a.png", "b.png"):
+        (folder / n).write_bytes(b"garbage")
+    _one_line_exit_2(_run("vispose", "detect", str(folder)), "none of the 2 images could be read")
+
+
+def test_detect_refuses_a_calibration_of_another_size_as_tagslam_does(tiny, tmp_path):
+    from vispose.camera.files import save_camera_kalibr
+
+    other = tmp_path / "camchain_128x96.yaml"
+    save_camera_kalibr(other, CAMERA.scaled(2.0))
+    r = _run("vispose", "detect", str(tiny.root / "images"), "--camera", str(other))
+    _one_line_exit_2(r, "images are 64x48 but the calibration is 128x96", str(tiny.root / "images"))
+    r = _run("vispose", "detect", str(tiny.root / "images"), "--camera", str(tiny.root / "camchain.yaml"))
+    assert r.returncode == 0, r.stderr
+
+
+def test_detections_in_a_frame_of_another_size_are_counted_as_tagslam_skips_them():
+    """A folder of mixed sizes: tag SLAM skips the frames of another size than the calibration;
+    ``vispose detect`` said their tags were usable."""
+    from vispose.tagslam.detect import FrameDetections, RawDetection, check_frames
+    from vispose.tagslam.detect_report import detection_records, summary_lines
+    from vispose.tagslam.filters import FilterSettings
+
+    quad = np.array([[20.0, 30.0], [40.0, 30.0], [40.0, 10.0], [20.0, 10.0]])
+    tag = RawDetection(3, 0, 80.0, quad)
+    frames = [FrameDetections("a.png", (tag,), size=(64, 48)), FrameDetections("b.png", (tag,), size=(128, 96))]
+    assert check_frames(frames, CAMERA, Path("f")) == [("b.png", "image is 128x96")]
+    records = detection_records(
+        frames, FilterSettings(min_tag_area_px=1.0, image_border_px=1.0), lambda t: True, CAMERA
+    )
+    assert [r.dropped_by for r in records] == [None, "image_size"]
+    lines = summary_lines(records, frames)
+    assert "detections: 2 in 2 images, 1 usable for tag SLAM" in lines
+    assert "dropped: 1 in images of another size than the calibration (use this camera's calibration)" in lines
+
+
+# ------------------------------------------------------------------------------ empty results
+
+
+def test_stats_of_an_empty_file_is_one_line(coco, tmp_path):
+    for what, edit, says in (
+        ("no images", lambda d: d.update(images=[], annotations=[]), "holds no images"),
+        ("no annotations", lambda d: d.update(annotations=[]), "holds 4 images but no annotation"),
+    ):
+        data = copy.deepcopy(coco["data"])
+        edit(data)
+        path = _write(tmp_path / f"{what}.json", data)
+        _one_line_exit_2(_run("uwhandles", "stats", str(path)), str(path), says)
+
+
+def test_a_cull_that_removes_every_frame_is_one_line(coco, tmp_path):
+    path = _write(tmp_path / "annotations.json", coco["data"])
+    out = tmp_path / "culled.json"
+    r = _run("vispose", "cull", str(path), "--frames", "0-3", "-o", str(out))
+    _one_line_exit_2(r, str(path), "would remove all 4 images")
+    assert not out.exists()
+    r = _run("vispose", "cull", str(path), "--frames", "0-2", "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    assert len(json.loads(out.read_text())["images"]) == 1

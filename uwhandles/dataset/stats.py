@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vispose.errors import VisposeError
 from vispose.export.coco import annotation_ignored
 from vispose.export.coco_read import CocoDataset
 from vispose.typing import F64
@@ -52,6 +53,19 @@ class AnnotationTable:
     @property
     def box_size(self) -> F64:
         return np.sqrt(np.maximum(self.box_w, 0) * np.maximum(self.box_h, 0))
+
+
+def check_countable(ds: CocoDataset) -> None:
+    """Refuse (one line) a dataset with no image or no annotation: its statistics would be a
+    table of zeros and dashes, and an exit status that says all went well."""
+    if not ds.images:
+        raise VisposeError("the COCO file holds no images: there is nothing to count", path=ds.where)
+    if not ds.annotations:
+        raise VisposeError(
+            f"the COCO file holds {len(ds.images)} images but no annotation: there is nothing to count",
+            path=ds.where,
+            hint="export a project with its objects placed",
+        )
 
 
 def annotation_table(ds: CocoDataset) -> AnnotationTable:
@@ -190,6 +204,7 @@ __all__ = [
     "VIEW_BINS",
     "AnnotationTable",
     "annotation_table",
+    "check_countable",
     "dataset_stats",
     "iter_groups",
     "stats_markdown",

@@ -40,7 +40,10 @@ def run(args: argparse.Namespace) -> int:
         raise VisposeError("nothing to cull", hint="give --frames and/or --from-quality")
     coco = dataset_to_dict(load_coco(args.annotations, require_poses=False))
     quality = load_quality_csv(args.from_quality) if args.from_quality else None
-    culled, removed = cull_coco(coco, frames, quality, args.max_rms)
+    try:
+        culled, removed = cull_coco(coco, frames, quality, args.max_rms)
+    except VisposeError as e:  # the frames asked for against those of this file: name it
+        raise VisposeError(e.message, path=args.annotations, key=e.key, hint=e.hint) from None
     from pathlib import Path
 
     from vispose.export.coco import rebase_image_root

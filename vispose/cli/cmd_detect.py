@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -78,8 +78,8 @@ def run(args: argparse.Namespace) -> int:
     from vispose.errors import VisposeError
     from vispose.tagslam.aprilgrid import load_aprilgrid
     from vispose.tagslam.config import load_tags_config
-    from vispose.tagslam.detect import detect_images
-    from vispose.tagslam.detect_report import detection_records, save_detections_json, summary_lines
+    from vispose.tagslam.detect import check_frames, detect_images
+    from vispose.tagslam.detect_report import detection_records, overlay_names, save_detections_json, summary_lines
     from vispose.tagslam.filters import FilterSettings
 
     if args.tags and args.aprilgrid:
@@ -97,21 +97,27 @@ def run(args: argparse.Namespace) -> int:
         grid = cfg.aprilgrid
     detector = replace(detector, family=family, aprilgrid=grid)
     paths = _paths(args.images)
+    overlays = overlay_names(paths, Path(args.overlay)) if args.overlay else {}
     frames = detect_images(paths, detector, workers=workers(args), camera=camera)
+    check_frames(frames, camera, Path(args.images))  # none readable, or none of the calibration's size
     records = detection_records(frames, filters, keep_id, camera)
     if args.output:
         save_detections_json(args.output, records, frames, detector, filters)
-    if args.overlay:
-        _write_overlays(Path(args.overlay), paths, records)
+    drawn = _write_overlays(Path(args.overlay), overlays, records) if args.overlay else 0
     if not args.quiet:
         lines = summary_lines(records, frames)
         print("\n".join(lines if len(lines) <= 60 else [*lines[:20], "...", *lines[-21:]]))
         if args.output:
             print(f"wrote {args.output}")
+        if args.overlay:
+            missing = len(paths) - drawn
+            none = f" ({missing} unreadable image{'s have' if missing > 1 else ' has'} none)" if missing else ""
+            print(f"wrote {drawn} overlays to {args.overlay}{none}")
     return 0
 
 
-def _write_overlays(folder: Path, paths: Sequence[Path], records: Sequence[DetectionRecord]) -> None:
+def _write_overlays(folder: Path, overlays: Mapping[Path, Path], records: Sequence[DetectionRecord]) -> int:
+    """Draw each readable image's detections to its overlay (:func:`overlay_names`); how many were drawn."""
     import cv2
 
     from vispose.errors import VisposeError
@@ -124,11 +130,15 @@ def _write_overlays(folder: Path, paths: Sequence[Path], records: Sequence[Detec
     by_image: dict[str, list[DetectionRecord]] = {}
     for r in records:
         by_image.setdefault(r.image, []).append(r)
-    for p in progress(paths, desc="overlays", unit="img"):
+    drawn = 0
+    for p in progress(list(overlays), desc="overlays", unit="img"):
         try:
             image = load_image(p)
         except VisposeError:
-            continue  # reported in the summary
+            continue  # reported in the summary, and counted
         ok, buf = cv2.imencode(".png", draw_detections(image, by_image.get(p.name, [])))
-        if ok:
-            save_bytes(folder / (p.stem + ".png"), buf.tobytes())
+        if not ok:
+            raise RuntimeError(f"cv2 could not encode the overlay of {p.name}")
+        save_bytes(overlays[p], buf.tobytes())
+        drawn += 1
+    return drawn

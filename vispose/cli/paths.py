@@ -47,6 +47,7 @@ from vispose.cli.output_kinds import (
     parsed_json,
 )
 from vispose.errors import VisposeError
+from vispose.temp_files import check_name_length
 
 #: how an input is read: a ``file``; a ``folder`` read as a whole (a folder of frames: nothing
 #: may be written into it either); a ``root`` in which named files are looked up (only the
@@ -265,6 +266,8 @@ def check_paths(args: argparse.Namespace) -> None:
     """Refuse (:class:`VisposeError`, nothing touched) an output that is, lies inside or holds
     an input, and an existing output that is not of the kind the command writes."""
     inputs, outputs = declared(args)
+    for label, out, _ in outputs:
+        check_name_length(out, label)
     force = bool(getattr(args, "force", False))
     real_inputs = [(i, _real(i.path)) for i in inputs]
     for k, (la, a, _) in enumerate(outputs):

@@ -106,6 +106,12 @@ def cull_coco(
             removed.append(im)
         else:
             kept.append(im)
+    if removed and not kept:
+        raise VisposeError(
+            f"this would remove all {len(removed)} images, leaving an empty file",
+            key="--frames" if drop else "--from-quality",
+            hint="name only the frames to remove; to drop the whole file, delete it",
+        )
     kept_ids = {im["id"] for im in kept}
     out = dict(coco)
     out["images"] = kept

@@ -28,6 +28,7 @@ from vispose.io_utils import OutputLock, save_json
 from vispose.temp_files import (
     TEMP_MARKER,
     fsync_dir,
+    hidden_stem,
     make_temp_dir,
     make_temp_file,
     own_temporary,
@@ -41,7 +42,7 @@ MARKER = TEMP_MARKER
 def journal_path(out_path: str | Path) -> Path:
     """Where a commit in progress writes down its renames: ``.NAME.commit`` beside the file."""
     p = Path(out_path)
-    return p.with_name(f".{p.name}.commit")
+    return p.with_name(f".{hidden_stem(p.name)}.commit")
 
 
 def _old_name(tmp: Path) -> Path:

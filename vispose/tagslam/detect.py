@@ -265,6 +265,32 @@ def detect_images(
     return [results[p.name] for p in paths]
 
 
+def check_frames(frames: Sequence[FrameDetections], camera: CameraModel | None, where: Path) -> list[tuple[str, str]]:
+    """The images tag SLAM skips for their size, with the reason: those of another size than
+    the calibration ``camera`` (none without one). No image read, or none of the calibration's
+    size, is a :class:`VisposeError` naming ``where`` (the folder or the image)."""
+    unreadable = [fd for fd in frames if fd.error]
+    if len(unreadable) == len(frames):
+        n = len(frames)
+        what = {0: "there is no image to read", 1: "the image could not be read"}.get(
+            n, f"none of the {n} images could be read"
+        )
+        raise VisposeError(what, path=where, hint=unreadable[0].error if unreadable else None)
+    if camera is None:
+        return []
+    want = (camera.width, camera.height)
+    bad = [(fd.name, f"image is {fd.size[0]}x{fd.size[1]}") for fd in frames if fd.size and fd.size != want]
+    readable = [fd for fd in frames if fd.size]
+    if readable and len(bad) == len(readable):
+        w, h = readable[0].size  # type: ignore[misc]
+        raise VisposeError(
+            f"images are {w}x{h} but the calibration is {want[0]}x{want[1]}",
+            path=where,
+            hint="use this camera's calibration, or scale it to the image size",
+        )
+    return bad
+
+
 def looks_like_aprilgrid(fd: FrameDetections) -> bool:
     """The aprilgrid detector found at least :data:`~vispose.tagslam.aprilgrid.MIN_GRID_TAGS`
     tags in this frame, more than the plain detector."""
@@ -291,6 +317,7 @@ __all__ = [
     "FrameDetections",
     "RawDetection",
     "aprilgrid_hint",
+    "check_frames",
     "detect_gray",
     "detect_images",
     "looks_like_aprilgrid",

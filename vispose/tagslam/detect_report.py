@@ -64,14 +64,17 @@ def detection_records(
     camera: CameraModel | None,
     report: FilterReport | None = None,
 ) -> list[DetectionRecord]:
-    """One record per detection of ``frames``. The camera's off-axis test applies to images of
-    the camera's size; others are judged on their own size."""
+    """One record per detection of ``frames``. Without ``camera`` images are judged on their own
+    size; with it, tag SLAM skips images of another size (``image_size``)."""
     out = []
     for fd in frames:
         if not fd.detections or fd.size is None:
             continue
-        cam = camera if camera is not None and (camera.width, camera.height) == fd.size else None
-        reasons = drop_reasons(fd.detections, settings, keep_id, camera=cam, size=fd.size)
+        reasons: list[str | None]
+        if camera is not None and (camera.width, camera.height) != fd.size:
+            reasons = ["image_size"] * len(fd.detections)
+        else:
+            reasons = drop_reasons(fd.detections, settings, keep_id, camera=camera, size=fd.size)
         for d, why in zip(fd.detections, reasons):
             if report is not None:
                 report.add(why)
@@ -112,6 +115,32 @@ def save_detections_json(
 
 
 _GREEN, _RED = (60, 200, 60), (40, 40, 230)
+
+
+def overlay_names(images: Sequence[Path], folder: Path) -> dict[Path, Path]:
+    """Where ``vispose detect --overlay`` draws each image: ``folder/STEM.png``, or
+    ``folder/NAME.png`` for images that share a stem (``x.png`` and ``x.jpg`` give ``x.png.png``
+    and ``x.jpg.png``, not one overlay for both). Two images still meeting on one name, or a
+    name longer than the file system takes, is a :class:`VisposeError` before anything is drawn."""
+    from vispose.errors import VisposeError
+    from vispose.temp_files import check_name_length
+
+    stems: dict[str, int] = {}
+    for p in images:
+        stems[p.stem] = stems.get(p.stem, 0) + 1
+    out: dict[Path, Path] = {}
+    taken: dict[Path, Path] = {}
+    for p in images:
+        target = folder / ((p.stem if stems[p.stem] == 1 else p.name) + ".png")
+        if target in taken:
+            raise VisposeError(
+                f"{taken[target].name} and {p.name} would both be drawn to {target.name}",
+                path=p.parent,
+                hint="rename one of them, or run vispose detect on each",
+            )
+        check_name_length(target, "overlay")
+        out[p] = taken[target] = target
+    return out
 
 
 def draw_detections(image_bgr: NDArray[np.uint8], records: Sequence[DetectionRecord]) -> NDArray[np.uint8]:

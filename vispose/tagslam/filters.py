@@ -39,6 +39,8 @@ DROP_REASONS: dict[str, tuple[str, str]] = {
     "area": ("smaller than --min-tag-area", "--min-tag-area"),
     "border": ("cut by the image border", "--image-border"),
     "off_axis": ("beyond --max-off-axis", "--max-off-axis"),
+    # not a filter of detections: tag SLAM skips a whole frame of another size (vispose detect reports it)
+    "image_size": ("in images of another size than the calibration", "use this camera's calibration"),
 }
 
 
@@ -76,6 +78,7 @@ class FilterReport:
     margin: int = 0
     duplicate: int = 0
     ignored_id: int = 0
+    image_size: int = 0
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)

@@ -85,6 +85,7 @@ def test_filters():
         "margin": 0,
         "duplicate": 2,
         "ignored_id": 1,
+        "image_size": 0,
     }
 
 
