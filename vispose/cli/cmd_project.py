@@ -131,12 +131,21 @@ def _add_refine(sub: Any) -> argparse.ArgumentParser:
     refine = sub.add_parser(
         "refine",
         help="align objects' outlines with the image edges over several frames (camera poses fixed)",
-        epilog="example:\n  vispose project refine seq.vispose.json --object 2 --frames 8",
+        epilog="example:\n  vispose project refine seq.vispose.json --object 2 --n-frames 8",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     refine.add_argument("project", metavar="P.vispose.json")
     refine.add_argument("--object", type=int, metavar="ID", help="instance id to refine (default: every object)")
-    refine.add_argument("--frames", type=int, default=8, metavar="K", help="frames used per object (default 8)")
+    add_flag(  # a count: --frames is a list of indices in cull; the old spelling still parses
+        refine,
+        ["--n-frames"],
+        ["--frames"],
+        dest="frames",
+        type=int,
+        default=8,
+        metavar="K",
+        help="how many frames each object is fitted over (default 8)",
+    )
     _add_force_locked(refine)
     declare(
         refine,

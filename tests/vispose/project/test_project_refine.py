@@ -77,7 +77,7 @@ def test_cli_refine_prints_changes_and_scores(sequence):
     path = sequence / "p.vispose.json"
     save_project(project, path)
     r = subprocess.run(
-        [sys.executable, "-m", "vispose", "project", "refine", str(path), "--object", "1", "--frames", "4"],
+        [sys.executable, "-m", "vispose", "project", "refine", str(path), "--object", "1", "--n-frames", "4"],
         capture_output=True,
         text=True,
     )
@@ -88,11 +88,11 @@ def test_cli_refine_prints_changes_and_scores(sequence):
         project.instance(1).world_T_obj[:3, 3] - truth[1][:3, 3]
     )
     r = subprocess.run(
-        [sys.executable, "-m", "vispose", "project", "refine", str(path), "--frames", "0"],
+        [sys.executable, "-m", "vispose", "project", "refine", str(path), "--n-frames", "0"],
         capture_output=True,
         text=True,
     )
-    assert r.returncode == 2 and "--frames" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "--n-frames" in r.stderr and "Traceback" not in r.stderr
     r = subprocess.run([sys.executable, "-m", "vispose", "project", "info", str(path)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     lines = [ln for ln in r.stdout.splitlines() if ln.strip().startswith("#")]

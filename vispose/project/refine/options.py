@@ -49,7 +49,7 @@ class RefineOptions:
 
     def __post_init__(self) -> None:
         if self.frames < 1:
-            raise VisposeError(f"--frames must be at least 1, got {self.frames}", key="--frames")
+            raise VisposeError(f"--n-frames must be at least 1, got {self.frames}", key="--n-frames")
         if not (len(self.scales) == len(self.iterations) == len(self.radius_px)):
             raise VisposeError("scales, iterations and radius_px need one entry per level")
 
