@@ -373,3 +373,51 @@ def test_a_cull_that_removes_every_frame_is_one_line(coco, tmp_path):
     r = _run("vispose", "cull", str(path), "--frames", "0-2", "-o", str(out))
     assert r.returncode == 0, r.stderr
     assert len(json.loads(out.read_text())["images"]) == 1
+
+
+# ------------------------------------------------------------------------------ counts that add up
+
+
+def _numbers(line: str) -> list[float]:
+    import re
+
+    return [float(x) for x in re.findall(r"\d+(?:\.\d+)?", line)]
+
+
+def test_export_counts_each_left_out_frame_once(tmp_path, headless_gl):
+    """Frames 0-2 excluded, frames 2 and 4 without a camera pose (2 is both): 4 left out of 6,
+    where "3 excluded, 2 without a camera pose" read as 5."""
+    from vispose.poses import load_pose_csv, save_pose_csv
+    from vispose.project import load_project, save_project
+
+    scene = write_tiny_scene(tmp_path / "scene", frames=6, objects=1)
+    poses = load_pose_csv(scene.root / "camera_poses.csv")
+    save_pose_csv(
+        scene.root / "camera_poses.csv", {n: T for n, T in poses.items() if n not in ("000002.png", "000004.png")}
+    )
+    assert _run("vispose", "project", "rehash", str(scene.project_path)).returncode == 0
+    project = load_project(scene.project_path, verify="skip")
+    project.exclude_frames(["000000.png", "000001.png", "000002.png"])
+    save_project(project, scene.project_path)
+    r = _run("vispose", "export", str(scene.project_path), "-o", str(tmp_path / "out" / "a.json"), "--progress")
+    assert r.returncode == 0, r.stderr
+    exported = _numbers(next(ln for ln in r.stderr.splitlines() if ln.startswith("frames exported:")))
+    left, excluded, poseless = _numbers(next(ln for ln in r.stderr.splitlines() if ln.startswith("frames left out:")))
+    assert exported == [2] and (left, excluded, poseless) == (4, 3, 1)
+    assert exported[0] + left == 6 and excluded + poseless == left
+    assert len(json.loads((tmp_path / "out" / "a.json").read_text())["images"]) == exported[0]
+
+
+def test_synth_rate_follows_from_the_time_beside_it(tiny, tmp_path, headless_gl):
+    """ "30 frames in 2.1 s (21.1 frames/s)": the rate was over the frame loop, the time the
+    whole run's. Now the line gives both times, and the rate is frames over the loop's."""
+    out = tmp_path / "synth"
+    r = _run(
+        "uwhandles", "synth", str(out), "--preset", "tiny", "--frames", "2", "--seed", "1", "--scale", "1",
+        "--camera", str(tiny.root / "camchain.yaml"), "--progress",
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    line = next(ln for ln in r.stderr.splitlines() if "frames/s" in ln)
+    n, total, n2, loop, rate = _numbers(line.split(": ", 1)[1])
+    assert n == n2 == 2 and loop <= total + 0.05
+    assert n / (loop + 0.005) - 0.05 <= rate <= n / max(loop - 0.005, 1e-3) + 0.05, line

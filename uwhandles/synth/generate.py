@@ -269,7 +269,10 @@ def generate(
     writer.write_manifest(out, manifest, complete=True)
     total = time.perf_counter() - start
     if not quiet:
-        say(f"{out}: {settings.frames} frames in {total:.1f} s ({settings.frames / loop_seconds:.1f} frames/s)")
+        n = settings.frames  # the rate is over the frame loop (render and write), stated beside it
+        say(
+            f"{out}: {n} frames in {total:.1f} s; {n} frames rendered and written in {loop_seconds:.2f} s, {n / loop_seconds:.1f} frames/s"
+        )
     return SynthResult(out, settings, settings.frames, False, total, loop_seconds)
 
 

@@ -55,8 +55,10 @@ class ExportSummary:
     dropped: int = 0
     fully_occluded: int = 0
     outside_view: int = 0
+    left_out_frames: int = 0  # the sequence's frames not exported: the three below add up to it
     excluded_frames: int = 0
-    poseless_frames: int = 0
+    poseless_frames: int = 0  # not excluded, and without a camera pose
+    unasked_frames: int = 0  # neither, and not named by --frames
     warnings: list[str] = field(default_factory=list)
     unrendered: list[str] = field(default_factory=list)  # in view, inside the image, no pixel: not annotated
 
@@ -67,7 +69,9 @@ class ExportSummary:
             + (f", {self.dropped} below --min-visibility left out)" if self.dropped else ")"),
             f"object-frame pairs without an annotation: {self.outside_view} outside the view, "
             f"{self.fully_occluded} fully occluded",
-            f"frames left out: {self.excluded_frames} excluded, {self.poseless_frames} without a camera pose",
+            f"frames left out: {self.left_out_frames} ({self.excluded_frames} excluded, "
+            f"{self.poseless_frames} without a camera pose"
+            + (f", {self.unasked_frames} not in --frames)" if self.unasked_frames else ")"),
         ]
         if self.unrendered:
             out.append(
@@ -347,8 +351,6 @@ def _frames_to_export(opened: OpenedInputs, frames: Sequence[int] | None, summar
     warnings in ``summary``."""
     project = opened.project
     poseless = opened.poseless_frames()
-    summary.poseless_frames = len(poseless)
-    summary.excluded_frames = sum(1 for f in opened.sequence.frames if project.is_frame_excluded(f))
     if poseless:
         names = ", ".join(opened.sequence.frames[i] for i in poseless[:3])
         more = f" and {len(poseless) - 3} more" if len(poseless) > 3 else ""
@@ -358,6 +360,17 @@ def _frames_to_export(opened: OpenedInputs, frames: Sequence[int] | None, summar
             f"{len(opened.unmatched_poses)} pose rows name images not in the folder (e.g. {opened.unmatched_poses[0]})"
         )
     todo = check_exportable(opened, frames)
+    exported = set(todo)
+    for i, name in enumerate(opened.sequence.frames):  # each frame left out counted once, by its first reason
+        if i in exported:
+            continue
+        summary.left_out_frames += 1
+        if project.is_frame_excluded(name):
+            summary.excluded_frames += 1
+        elif opened.world_T_cam[i] is None:
+            summary.poseless_frames += 1
+        else:
+            summary.unasked_frames += 1
     if not project.instances:
         summary.warnings.append("the project has no objects: images only, no annotations")
     return todo
