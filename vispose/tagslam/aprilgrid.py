@@ -42,6 +42,7 @@ grey levels), and it catches a wrong id, rotation or corner order.
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -70,9 +71,14 @@ GRID_FAMILY = "tag36h11"
 GRID_BORDER_CELLS = 2
 #: Tags a frame needs to count as showing an aprilgrid (Kalibr's ``minTagsForValidObs``).
 MIN_GRID_TAGS = 4
-#: Half-width of the saddle-point window per pixel of tag edge (:func:`saddle_corners`): half the
-#: corner square's side at Kalibr's usual spacing of 0.3.
-SADDLE_WINDOW_PER_EDGE = 0.15
+#: Half-width of the saddle-point window per pixel of tag edge (:func:`saddle_corners`): a third
+#: of the corner square's side at Kalibr's usual spacing of 0.3, half of it at 0.2.
+SADDLE_WINDOW_PER_EDGE = 0.1
+#: The ``aprilgrid`` package finds quads in the image shrunk to this long side (its ``large_image_threshold``).
+PACKAGE_QUAD_SIDE_PX = 1000.0
+#: Tags of a smaller median edge (px, at the scale the package looked for quads) call for a
+#: second pass at twice the scale (:func:`detect_grid_tags`).
+SMALL_GRID_TAG_PX = 32.0
 #: The keys of Kalibr's aprilgrid.yaml.
 _KEYS = ("target_type", "tagCols", "tagRows", "tagSize", "tagSpacing", "codeOffset")
 
@@ -178,25 +184,54 @@ class GridTag:
     corners_uv: F64
 
 
-@functools.lru_cache(maxsize=1)
-def _package_detector() -> Any:
+@functools.lru_cache(maxsize=2)
+def _package_detector(whole: bool) -> Any:
+    """The package's detector: as it comes (``whole=False``: it finds quads in the image shrunk to
+    :data:`PACKAGE_QUAD_SIDE_PX`), or on the image it is given, whatever its size."""
     try:
         from aprilgrid import Detector
     except ImportError:
         raise VisposeError(
             "the aprilgrid detector needs the 'aprilgrid' package", hint="python3 -m pip install aprilgrid"
         ) from None
-    return Detector("t36h11")
+    return Detector("t36h11", large_image_threshold=math.inf) if whole else Detector("t36h11")
+
+
+def _package_pass(gray: NDArray[np.uint8], scale: float | None) -> dict[int, F64]:
+    """``{id: corners}`` the package finds: as it comes (``scale=None``), or in the image resized
+    by ``scale`` (corners mapped back, pixel centres at integers)."""
+    if scale is None:
+        found = _package_detector(False).detect(gray)
+        return {int(d.tag_id): np.asarray(d.corners, dtype=np.float64).reshape(4, 2) for d in found}
+    interp = cv2.INTER_LINEAR if scale > 1 else cv2.INTER_AREA
+    img = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=interp)
+    found = _package_detector(True).detect(img)
+    return {int(d.tag_id): (np.asarray(d.corners, dtype=np.float64).reshape(4, 2) + 0.5) / scale - 0.5 for d in found}
+
+
+def _needs_finer_pass(first: dict[int, F64], quad_scale: float) -> bool:
+    """Few tags, or small ones where the package looked for quads: it may have missed others."""
+    if len(first) < MIN_GRID_TAGS:
+        return True
+    edges = [np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1).mean() for c in first.values()]
+    return float(np.median(edges)) * quad_scale < SMALL_GRID_TAG_PX
 
 
 def detect_grid_tags(gray: NDArray[np.uint8]) -> list[GridTag]:
-    """Every aprilgrid tag the ``aprilgrid`` package finds in a grayscale image, re-decoded here
-    (:func:`code_check`: Hamming distance and margin by our tag model)."""
+    """Every aprilgrid tag in a grayscale image: the ``aprilgrid`` package as it comes, then,
+    where it found few or small tags, again at twice its scale (its thresholding merges the white
+    gaps of tags under ~25 px: synthetic 16-20 px tags, none found, all of them at 2x), the second
+    pass adding the ids the first did not find. Corners refined as saddle points
+    (:func:`saddle_corners`) and each tag re-decoded (:func:`code_check`)."""
     gray = np.ascontiguousarray(gray)
+    quad_scale = min(1.0, PACKAGE_QUAD_SIDE_PX / max(gray.shape[:2]))
+    found = _package_pass(gray, None)
+    if _needs_finer_pass(found, quad_scale):
+        for tag_id, corners in _package_pass(gray, 2.0 * quad_scale).items():
+            found.setdefault(tag_id, corners)
     out = []
-    for d in _package_detector().detect(gray):
-        corners = saddle_corners(gray, np.asarray(d.corners, dtype=np.float64).reshape(4, 2))  # our order already
-        tag_id = int(d.tag_id)
+    for tag_id, raw in found.items():
+        corners = saddle_corners(gray, raw)  # the package's corner order is ours (module docstring)
         hamming, margin = code_check(gray, corners, tag_id)
         out.append(GridTag(tag_id, hamming, margin, corners))
     return out
@@ -208,7 +243,8 @@ def saddle_corners(gray: NDArray[np.uint8], corners_uv: F64) -> F64:
 
     The package refines in a fixed 11 x 11 px window; for tags under ~30 px that window reaches
     past the corner's black square to the square's other corners, which pull the saddle off
-    (synthetic 22 px tags: up to 1.8-2.3 px off, 0.3 px with the scaled window).
+    (synthetic 20-26 px tags: 95 % of the corners within 1.2-1.5 px of the truth, 0.3 px with the
+    scaled window; on the real TUM VI frames, 35-50 px tags, they move by at most 0.18 px).
     """
     edge = float(np.mean(np.linalg.norm(corners_uv - np.roll(corners_uv, 1, axis=0), axis=1)))
     w = int(np.clip(SADDLE_WINDOW_PER_EDGE * edge, 2, 5))
