@@ -79,6 +79,8 @@ PACKAGE_QUAD_SIDE_PX = 1000.0
 #: Tags of a smaller median edge (px, at the scale the package looked for quads) call for a
 #: second pass at twice the scale (:func:`detect_grid_tags`).
 SMALL_GRID_TAG_PX = 32.0
+#: Images of at most this many pixels get the finer pass in :func:`grid_tag_count` too.
+HINT_FINER_MAX_PX = 500_000
 #: The keys of Kalibr's aprilgrid.yaml.
 _KEYS = ("target_type", "tagCols", "tagRows", "tagSize", "tagSpacing", "codeOffset")
 
@@ -217,16 +219,16 @@ def _needs_finer_pass(first: dict[int, F64], quad_scale: float) -> bool:
     return float(np.median(edges)) * quad_scale < SMALL_GRID_TAG_PX
 
 
-def detect_grid_tags(gray: NDArray[np.uint8]) -> list[GridTag]:
+def detect_grid_tags(gray: NDArray[np.uint8], *, finer: bool = True) -> list[GridTag]:
     """Every aprilgrid tag in a grayscale image: the ``aprilgrid`` package as it comes, then,
     where it found few or small tags, again at twice its scale (its thresholding merges the white
     gaps of tags under ~25 px: synthetic 16-20 px tags, none found, all of them at 2x), the second
-    pass adding the ids the first did not find. Corners refined as saddle points
+    pass adding the ids the first did not find (``finer=False``: the first pass only). Corners refined as saddle points
     (:func:`saddle_corners`) and each tag re-decoded (:func:`code_check`)."""
     gray = np.ascontiguousarray(gray)
     quad_scale = min(1.0, PACKAGE_QUAD_SIDE_PX / max(gray.shape[:2]))
     found = _package_pass(gray, None)
-    if _needs_finer_pass(found, quad_scale):
+    if finer and _needs_finer_pass(found, quad_scale):
         for tag_id, corners in _package_pass(gray, 2.0 * quad_scale).items():
             found.setdefault(tag_id, corners)
     out = []
@@ -255,8 +257,10 @@ def saddle_corners(gray: NDArray[np.uint8], corners_uv: F64) -> F64:
 
 def grid_tag_count(gray: NDArray[np.uint8], max_hamming: int = 2) -> int:
     """How many aprilgrid tags a frame shows (decoded by both the package and us): the hint that
-    a plain-detector run is looking at an aprilgrid."""
-    return sum(1 for t in detect_grid_tags(gray) if t.hamming <= max_hamming)
+    a plain-detector run is looking at an aprilgrid. The second, finer pass only on images of at
+    most :data:`HINT_FINER_MAX_PX` (on a 5 MP frame without tags it would double the detection time)."""
+    tags = detect_grid_tags(gray, finer=gray.size <= HINT_FINER_MAX_PX)
+    return sum(1 for t in tags if t.hamming <= max_hamming)
 
 
 @functools.lru_cache(maxsize=1)
