@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vispose.camera import EUCM, CameraModel, DoubleSphere, KannalaBrandt, Pinhole
+from vispose.robust import huber_loss
 from vispose.tagslam.graph_cov import add_covariances, indeterminate
 from vispose.tagslam.newton import NewtonStep
 from vispose.tagslam.observations import Observations
@@ -306,12 +307,6 @@ def _residuals(o: Observations, camera: CameraModel, cams: dict[int, F64], tags:
     return out
 
 
-def _huber_error(residual_px: F64, sigma: float, k: float) -> F64:
-    """GTSAM's robust error of each corner factor: rho(|e| / sigma), Huber rho."""
-    r = residual_px / sigma
-    return np.where(r <= k, 0.5 * r * r, k * r - 0.5 * k * k)
-
-
 def solve_graph(
     obs: Observations,
     camera: CameraModel,
@@ -360,7 +355,7 @@ def solve_graph(
             tags.pop(t)
             removed.append(f"tag {t} (all observations rejected)")
     residuals = _residuals(obs, camera, cams, tags)
-    obs_error = np.nansum(np.where(corner_use, _huber_error(residuals, opt.pixel_noise, opt.huber_k), 0.0), axis=1)
+    obs_error = np.nansum(np.where(corner_use, huber_loss(residuals / opt.pixel_noise, opt.huber_k), 0.0), axis=1)
     prior_error = {-2 - int(i): float(graph.at(j).error(result)) for j, i in enumerate(factor_obs) if i <= -2}
     out = GraphResult(
         cams,

@@ -7,8 +7,9 @@ import numpy as np
 
 from vispose.project.placing import pose_change
 from vispose.project.refine.options import RERENDER_M, RERENDER_RAD, mean_finite
-from vispose.project.refine.problem import Problem, apply_step, huber
+from vispose.project.refine.problem import Problem, apply_step
 from vispose.project.refine.search import search
+from vispose.robust import huber_loss, huber_weight
 from vispose.typing import F64
 
 #: Residuals (pixels of each level) up to this count quadratically, beyond it linearly.
@@ -41,9 +42,8 @@ def robust_cost(r: F64, w: F64, radius: float) -> float:
     """The mean Huber cost of the matched residuals, an unmatched point (or one past ``radius``)
     costing as much as one at ``radius``: losing a match is not free, so a step cannot win by
     moving the outline off the edges it cannot fit."""
-    a = np.abs(r)
     k = HUBER_PX
-    c = np.where(a <= k, 0.5 * a * a / k, a - 0.5 * k)
+    c = huber_loss(r, k) / k
     cap = radius - 0.5 * k
     return float(np.where(w > 0, np.minimum(c, cap), cap).mean()) if len(r) else 0.0
 
@@ -70,7 +70,7 @@ def descend(problem: Problem, T0: F64) -> F64:
             cost = robust_cost(r, w, radius)
             damping = 1e-3
             for _inner in range(4):  # Levenberg-Marquardt on this outline, re-matched each step
-                wh = w * huber(r, HUBER_PX)
+                wh = w * huber_weight(r, HUBER_PX)
                 if wh.sum() < 12:
                     break
                 Jf = J[:, free]

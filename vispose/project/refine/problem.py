@@ -46,11 +46,6 @@ def apply_step(x: F64, T0: F64, centre_world: F64) -> F64:
     return T
 
 
-def huber(r: F64, k: float) -> F64:
-    a = np.abs(r)
-    return np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
-
-
 class Problem:
     """The outline-to-edge alignment of one object over its frames."""
 
