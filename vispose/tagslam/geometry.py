@@ -13,7 +13,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vispose.camera import EUCM, CameraModel, DoubleSphere, KannalaBrandt, Pinhole
+from vispose.robust import huber_weight
 from vispose.tagslam.tag_model import tag_corners_tag
+from vispose.transforms import make_T, rotvec_to_matrix
 from vispose.typing import F64, assert_never
 
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
@@ -97,22 +99,15 @@ def corner_rms(camera: CameraModel, cam_T_tag: F64, size: Any, corners_uv: F64, 
     return np.where(ok & np.isfinite(err), err, invalid)
 
 
-def _exp_se3_small(delta: F64) -> F64:
-    """``(K, 4, 4)`` transforms for twists ``(K, 6)`` (rotation vector first): Rodrigues rotation,
-    translation added directly (enough for Gauss-Newton steps)."""
-    w = delta[:, :3]
-    theta = np.linalg.norm(w, axis=1)
-    small = theta < 1e-12
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0, np.sin(theta) / safe)
-    b = np.where(small, 0.5, (1.0 - np.cos(theta)) / (safe * safe))
-    K = np.zeros((len(delta), 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
-    T = np.zeros((len(delta), 4, 4))
-    T[:, :3, :3] = np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
-    T[:, :3, 3] = delta[:, 3:]
-    T[:, 3, 3] = 1.0
+def _step_T(delta: F64) -> F64:
+    """``(K, 4, 4)`` Gauss-Newton steps for twists ``(K, 6)`` (rotation vector first): the rotation
+    of :func:`vispose.transforms.rotvec_to_matrix`, the translation added directly. A twist that
+    is not finite gives a NaN step, as a diverged solve should (the callers reject that pose)."""
+    ok = np.isfinite(delta).all(axis=1)
+    if ok.all():
+        return make_T(rotvec_to_matrix(delta[:, :3]), delta[:, 3:])
+    T = make_T(rotvec_to_matrix(np.where(ok[:, None], delta[:, :3], 0.0)), delta[:, 3:])
+    T[~ok, :3] = np.nan
     return T
 
 
@@ -131,23 +126,22 @@ def refine_pose(
     iteration is one vectorized call). Returns the refined ``(4, 4)``.
     """
     T = np.asarray(T0, dtype=np.float64).copy()
-    eye6 = np.eye(6) * step
+    perturb = _step_T(np.eye(6) * step)
     for _ in range(iterations):
-        batch = np.concatenate([T[None], _exp_se3_small(eye6) @ T[None]], axis=0)
+        batch = np.concatenate([T[None], perturb @ T[None]], axis=0)
         r_all = residual(batch)
         r0 = r_all[0]
         if not np.all(np.isfinite(r_all)):
             break
         J = (r_all[1:] - r0).T / step  # (R, 6)
-        a = np.abs(r0)
-        w = np.where(a <= huber_px, 1.0, huber_px / np.maximum(a, 1e-12))
+        w = huber_weight(r0, huber_px)
         H = J.T @ (J * w[:, None]) + 1e-9 * np.eye(6)
         g = J.T @ (w * r0)
         try:
             delta = -np.linalg.solve(H, g)
         except np.linalg.LinAlgError:
             break
-        T = _exp_se3_small(delta[None])[0] @ T
+        T = _step_T(delta[None])[0] @ T
         if np.linalg.norm(delta) < 1e-10:
             break
     return T
@@ -175,7 +169,7 @@ def refine_camera_poses(
     F, N = points_world.shape[:2]
     if F == 0:
         return T
-    perturb = _exp_se3_small(np.concatenate([np.zeros((1, 6)), np.eye(6) * step]))  # (7, 4, 4)
+    perturb = _step_T(np.concatenate([np.zeros((1, 6)), np.eye(6) * step]))  # (7, 4, 4)
     w_xy = np.repeat(np.asarray(weight, dtype=np.float64), 2, axis=1)  # (F, 2N)
     for _ in range(iterations):
         batch = perturb[None] @ T[:, None]  # (F, 7, 4, 4)
@@ -186,16 +180,15 @@ def refine_camera_poses(
         r = (proj - pixels_uv[:, None]).reshape(F, 7, 2 * N)
         r0 = r[:, 0]
         J = np.swapaxes(r[:, 1:] - r0[:, None], 1, 2) / step  # (F, 2N, 6)
-        a = np.abs(r0)
-        w = w_xy * np.where(a <= huber_px, 1.0, huber_px / np.maximum(a, 1e-12))
-        w = np.where(np.isfinite(r0), w, 0.0)
-        r0 = np.where(np.isfinite(r0), r0, 0.0)
+        finite = np.isfinite(r0)
+        w = np.where(finite, w_xy * huber_weight(r0, huber_px), 0.0)
+        r0 = np.where(finite, r0, 0.0)
         J = np.where(np.isfinite(J), J, 0.0)
         Jw = J * w[..., None]
         H = np.swapaxes(Jw, 1, 2) @ J + 1e-9 * np.eye(6)
         g = (np.swapaxes(Jw, 1, 2) @ r0[..., None])[..., 0]
         delta = -np.linalg.solve(H, g[..., None])[..., 0]
-        T = _exp_se3_small(np.asarray(delta, dtype=np.float64)) @ T
+        T = _step_T(delta) @ T
         if np.max(np.abs(delta)) < 1e-10:
             break
     return T

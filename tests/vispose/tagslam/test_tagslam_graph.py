@@ -79,6 +79,29 @@ def test_refine_camera_poses_batch():
     np.testing.assert_allclose(out, truth, atol=1e-6)
 
 
+def test_gauss_newton_steps_are_the_se3_of_vispose_transforms():
+    """The steps of refine_pose / refine_camera_poses: Rodrigues' rotation (the closed form of
+    vispose.transforms.rotvec_to_matrix), the translation added; a non-finite twist gives a NaN
+    step (the caller rejects the pose) rather than an error."""
+    from vispose.tagslam.geometry import _step_T
+
+    twists = np.random.default_rng(4).normal(0, 0.3, (50, 6))
+    twists[0] = 0.0
+    twists[1, :3] = [1e-9, 0, 0]
+    out = _step_T(twists)
+    for xi, T in zip(twists, out, strict=True):
+        w, theta = xi[:3], np.linalg.norm(xi[:3])
+        K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+        a, b = (np.sin(theta) / theta, (1 - np.cos(theta)) / theta**2) if theta > 1e-6 else (1.0, 0.5)
+        np.testing.assert_allclose(T[:3, :3], np.eye(3) + a * K + b * (K @ K), atol=1e-15)
+        np.testing.assert_array_equal(T[:3, 3], xi[3:])
+        np.testing.assert_array_equal(T[3], [0, 0, 0, 1])
+    bad = twists[:3].copy()
+    bad[1, 2] = np.nan
+    steps = _step_T(bad)
+    assert np.isnan(steps[1, :3]).all() and np.array_equal(steps[[0, 2]], out[[0, 2]])
+
+
 def test_init_and_graph_accuracy_and_covariances():
     cam = F.small_camera(0.3)
     tags, cams, obs = _scene(cam)
