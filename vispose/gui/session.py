@@ -204,8 +204,8 @@ def start_session(
         objects=objects,
         name=project_stem(target),
     )
+    inputs = open_inputs(project, verify=False)  # a camera that does not load: no file written
     save_project(project, target)
-    inputs = open_inputs(project, verify=False)
     return Session(project, target, inputs, autosave_delay=autosave_delay)
 
 

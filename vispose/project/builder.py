@@ -73,11 +73,10 @@ def new_project(
     ``objects`` is an object-map YAML (see :func:`load_objects_yaml`) or its loaded list.
     With ``quality``, frames tag SLAM flagged (when ``exclude_bad_quality``) and frames whose
     RMS exceeds ``max_rms`` px are excluded with reason ``tagslam_quality``; with ``blur_threshold``,
-    blurry frames with reason ``blur``. The camera file is checked to load.
+    blurry frames with reason ``blur``. The camera, the poses and the models registry are
+    read when the project is opened (:func:`vispose.project.inputs.open_inputs`, once): ``project
+    new`` and the annotator open a new project before they write it.
     """
-    from vispose.camera.files import load_camera
-
-    load_camera(camera, camera_name)  # fail now, not at export
     sequence = ImageSequence.from_folder(images)
     inputs = ProjectInputs(
         images=make_ref(images, folder=True, what="image"),

@@ -201,6 +201,15 @@ def test_start_session_saves_a_new_project(seq, tmp_path):
         start_session(seq.images, seq.camchain, seq.poses, project_path=target)
 
 
+def test_start_session_with_a_camera_that_does_not_load_writes_nothing(seq, tmp_path):
+    bad = tmp_path / "broken_camchain.yaml"
+    bad.write_text("cam0: {camera_model: pinhole}\n")
+    target = tmp_path / "new.vispose.json"
+    with pytest.raises(VisposeError, match="broken_camchain"):
+        start_session(seq.images, bad, seq.poses, project_path=target)
+    assert not target.exists()
+
+
 def test_cli_help_and_bad_arguments(seq):
     run = [sys.executable, "-m", "vispose", "annotate"]
     out = subprocess.run([*run, "--help"], capture_output=True, text=True, timeout=60)

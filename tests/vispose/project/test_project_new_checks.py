@@ -85,3 +85,23 @@ def test_refuses_what_export_would_refuse_with_the_same_message(tmp_path, capsys
         project = new_project(scene.images, scene.camera, scene.poses, models=scene.models, objects=scene.objects)
         export_coco(project, tmp_path / "a.json")
     assert err == f"vispose: error: {exc.value}"
+
+
+def test_project_new_reads_the_camera_once(tmp_path, monkeypatch, capsys):
+    """``project new`` loads the calibration once (opening the new project, as export would), not
+    once more only to check that it loads; a calibration that does not load still writes nothing."""
+    import vispose.camera.files as camera_files
+
+    scene = write_scene(tmp_path / "s", frames=2)
+    loads = []
+    real = camera_files.load_camera_file
+    monkeypatch.setattr(camera_files, "load_camera_file", lambda *a, **k: loads.append(a) or real(*a, **k))
+    out = scene.root / "p.vispose.json"
+    assert main([*_new_args(scene, out), "-q"]) == 0
+    assert len(loads) == 1
+    scene.camera.write_text("cam0: {camera_model: pinhole}\n")
+    out.unlink()
+    capsys.readouterr()
+    assert main([*_new_args(scene, out), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(scene.camera) in err and not out.exists()
