@@ -22,7 +22,6 @@ from vispose.camera import CameraModel
 from vispose.errors import VisposeError
 from vispose.render.bounds import Rect
 from vispose.render.context import check_context, create_headless_context
-from vispose.render.gl_camera import camera_uniforms
 from vispose.render.mesh import MeshHandle, upload_mesh
 from vispose.render.objects import RenderObject, RenderResult
 from vispose.render.passes import SceneSettings, SceneTargets, composite, draw_scene, object_rect
@@ -80,7 +79,6 @@ class Renderer:
 
     def set_camera(self, camera: CameraModel) -> None:
         """Render with ``camera`` from now on (any size; buffers follow)."""
-        camera_uniforms(camera)  # raises for unsupported models
         self._camera = camera
         self._scaled.clear()
 
