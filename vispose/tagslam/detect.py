@@ -8,7 +8,10 @@ options does not detect again. Filters (:func:`vispose.tagslam.filters.filter_de
 on the cached detections.
 
 Corners are stored in the OpenCV pixel convention (pixel centres at integers): pupil-apriltags'
-corners minus 0.5 px (see :mod:`vispose.tagslam.tag_model`), in its corner order.
+corners minus 0.5 px (see :mod:`vispose.tagslam.tag_model`), in its corner order. A Kalibr
+aprilgrid's corners (``DetectorSettings.aprilgrid``) are saddle points already and skip the
+fisheye refinement; with the plain detector, each frame records how many aprilgrid tags it shows
+where that detector found few (``grid_tags``, for :func:`aprilgrid_hint`).
 """
 
 from __future__ import annotations
