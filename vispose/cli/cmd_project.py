@@ -266,11 +266,14 @@ def _info(project: Any, args: argparse.Namespace) -> None:
     for inst in project.sorted_instances():
         cat = project.category_ids[inst.model]
         x, y, z = inst.world_T_obj[:3, 3]
-        score = consistency.get(inst.id)
-        fig = "" if score is None else (", consistency -" if score != score else f", consistency {score:.2f} px")
-        print(f"  #{inst.id} {inst.name}: model {inst.model} (category {cat}) at ({x:.3f}, {y:.3f}, {z:.3f}) m{fig}")
+        fig = consistency.get(inst.id)
+        text = "" if fig is None else f"; consistency {fig.text()}"
+        print(f"  #{inst.id} {inst.name}: model {inst.model} (category {cat}) at ({x:.3f}, {y:.3f}, {z:.3f}) m{text}")
     if consistency:
-        print("  (consistency: mean outline-to-edge distance over 6 frames spread over the sequence)")
+        print(
+            "  (consistency: offset = the image shift (px) that best lays the outline on the image's edges, "
+            "mean over 6 frames spread over the sequence; it keeps growing with the error)"
+        )
     reasons: dict[str, int] = {}
     for r in project.excluded_frames.values():
         reasons[r] = reasons.get(r, 0) + 1
@@ -280,18 +283,18 @@ def _info(project: Any, args: argparse.Namespace) -> None:
     )
 
 
-def _consistency(project, problems: dict[str, str]) -> dict[int, float]:  # type: ignore[no-untyped-def]
+def _consistency(project, problems: dict[str, str]) -> dict[int, Any]:  # type: ignore[no-untyped-def]
     """Each object's consistency figure, or nothing when the inputs or OpenGL are unavailable."""
     from vispose.errors import VisposeError
     from vispose.progress import say
     from vispose.project import open_inputs
-    from vispose.project.refine import consistency_scores
+    from vispose.project.refine.consistency import consistency_figures
 
     if any(k in problems for k in ("images", "camera", "poses")):
         return {}
     try:
         inputs = open_inputs(project, verify=False)
-        return consistency_scores(project, inputs, sorted(project.instances), frames=6)
+        return consistency_figures(project, inputs, sorted(project.instances), frames=6)
     except (VisposeError, RuntimeError, ImportError) as exc:
         say(f"consistency figures not computed: {exc}")
         return {}

@@ -1,0 +1,244 @@
+"""The consistency figure of an object's pose over frames spread over the sequence, one that
+keeps growing with the error (the outline-to-edge distance of :meth:`Problem.scores` stops at
+its 10 px cap: 5 cm and 20 cm off read alike).
+
+Per frame, at the pose being judged:
+
+* ``matched``: the fraction of the rendered outline's points that have an image edge (or the
+  colour contour) within :data:`MATCH_PX` pixels along their normal, the residuals refine
+  fits: near 1 in place, falling as the outline leaves the object's edges;
+* ``offset_px``: how far the outline sits from where the image shows it, the length of the
+  image shift (pixels) that best lays the whole outline onto edges of its own orientation
+  (oriented chamfer cost truncated at :data:`CHAMFER_PX`, every shift within a window of twice
+  the object's projected size, at least :data:`MIN_WINDOW_PX`), found by template matching. It
+  grows with the error as the projection does (about 4 px per cm at a metre, for the tiny
+  preset's camera) instead of saturating; where no shift lays at least :data:`FOUND_FRACTION`
+  of the outline on edges the object is farther off than the window, and the figure is the
+  window's radius, a lower bound (``lower_bound``).
+
+What counts as good (:data:`GOOD_OFFSET_PX`, :data:`GOOD_MATCHED`) comes from measurements on
+synthetic sequences (``tests/vispose/project/test_project_consistency.py``; the tiny preset at
+scale 0.5, handles 0.5-1.5 m from the camera): in place the offset reads 0.1-0.3 px with 98 %
+matched; 1 cm off 2.5-3.3 px (62-73 %) for a near handle, 0.3-1.0 px (91-97 %) for a far one,
+whose image moves less per centimetre; 5 / 10 / 20 cm off 12-18 / 25-35 / 54-69 px.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from vispose.project.model import AnnotationProject
+from vispose.project.refine.problem import Observation, Problem
+from vispose.transforms import invert_T
+from vispose.typing import F32, F64
+
+#: An outline point counts as matched with an edge within this many pixels along its normal.
+MATCH_PX = 2.0
+#: Oriented chamfer distances of the shift search stop here (pixels): an outline point far from
+#: every edge costs the same wherever it is.
+CHAMFER_PX = 4.0
+#: Image edges are Canny edges of the colour image, thresholds from this percentile of the
+#: colour gradient over the search window.
+EDGE_PERCENTILE = 90.0
+#: Edge orientation bins of the shift search (an outline point counts edges within ~30 deg).
+N_BINS = 6
+#: The shift window's radius is twice the object's projected size, at least this (pixels) ...
+MIN_WINDOW_PX = 48.0
+#: ... and at most this (pixels).
+MAX_WINDOW_PX = 320.0
+#: The best shift counts as found where this fraction of the outline lies within
+#: :data:`MATCH_PX` of an edge of its orientation.
+FOUND_FRACTION = 0.5
+#: A pose is good when its mean offset is at most this (pixels) ...
+GOOD_OFFSET_PX = 1.0
+#: ... and at least this fraction of its outline is matched.
+GOOD_MATCHED = 0.8
+
+
+@dataclass(frozen=True)
+class Consistency:
+    """The consistency figure of one object at one pose, over ``frames`` (image names), with
+    the per-frame values (NaN where the object is not in view)."""
+
+    frames: tuple[str, ...]
+    offset_px: tuple[float, ...]
+    matched: tuple[float, ...]
+    lower_bound: tuple[bool, ...]
+
+    @property
+    def mean_offset_px(self) -> float:
+        v = np.asarray(self.offset_px, dtype=np.float64)
+        v = v[np.isfinite(v)]
+        return float(v.mean()) if len(v) else math.nan
+
+    @property
+    def mean_matched(self) -> float:
+        v = np.asarray(self.matched, dtype=np.float64)
+        v = v[np.isfinite(v)]
+        return float(v.mean()) if len(v) else math.nan
+
+    @property
+    def in_view(self) -> bool:
+        return math.isfinite(self.mean_offset_px)
+
+    @property
+    def good(self) -> bool:
+        return self.in_view and self.mean_offset_px <= GOOD_OFFSET_PX and self.mean_matched >= GOOD_MATCHED
+
+    def text(self) -> str:
+        """One line: the offset, the matched fraction and the verdict with what counts as good."""
+        if not self.in_view:
+            return "not in view in any chosen frame"
+        more = ">" if any(self.lower_bound) else ""
+        verdict = "good" if self.good else "off"
+        return (
+            f"offset {more}{self.mean_offset_px:.1f} px, {100 * self.mean_matched:.0f} % of outline within "
+            f"{MATCH_PX:g} px over {len(self.frames)} frames: {verdict} "
+            f"(good: <= {GOOD_OFFSET_PX:g} px, >= {100 * GOOD_MATCHED:.0f} %)"
+        )
+
+
+def object_consistency(refiner: Any, object_id: int, frames: int = 6, world_T_obj: F64 | None = None) -> Consistency:
+    """The consistency figure of an object of ``refiner``'s project (a
+    :class:`~vispose.project.refine.api.ProjectRefiner`) over ``frames`` frames spread over the
+    sequence, at ``world_T_obj`` (default: its pose)."""
+    inst = refiner.project.instance(object_id)
+    T = np.asarray(inst.world_T_obj if world_T_obj is None else world_T_obj, dtype=np.float64)
+    chosen = refiner.frames_for(object_id, frames, T)
+    if not chosen:
+        return Consistency((), (), (), ())
+    names = tuple(refiner.inputs.sequence.frames[i] for i in chosen)
+    return measure(refiner._problem(object_id, chosen), T, names)
+
+
+def consistency_figures(
+    project: AnnotationProject, inputs: Any, object_ids: Sequence[int], frames: int = 6
+) -> dict[int, Consistency]:
+    """:func:`object_consistency` of each object (a headless renderer of its own)."""
+    from vispose.project.refine.api import ProjectRefiner
+
+    refiner = ProjectRefiner(project, inputs)
+    try:
+        return {oid: object_consistency(refiner, oid, frames) for oid in object_ids}
+    finally:
+        refiner.close()
+
+
+def measure(problem: Problem, T: F64, names: tuple[str, ...]) -> Consistency:
+    """The consistency figure of ``problem``'s object at ``world_T_obj`` ``T`` over its frames."""
+    by_frame = {id(item[0]): item for item in problem.observations(T, 1.0)}
+    offsets, matched, lower = [], [], []
+    for f in problem.frames:
+        item = by_frame.get(id(f))
+        if item is None:
+            offsets.append(math.nan)
+            matched.append(math.nan)
+            lower.append(False)
+            continue
+        s = item[4]
+        r, w = problem.residuals(T, [item], MATCH_PX * s, problem.options.regions)
+        matched.append(float(np.mean((w > 0) & (np.abs(r) <= MATCH_PX * s))) if len(r) else math.nan)
+        off, bound = best_shift(problem, T, item)
+        offsets.append(off / s)
+        lower.append(bound)
+    return Consistency(names, tuple(offsets), tuple(matched), tuple(lower))
+
+
+def best_shift(problem: Problem, T: F64, item: Observation) -> tuple[float, bool]:
+    """``(pixels, lower_bound)``: the length of the image shift that best lays the outline of
+    one frame on edges of its own orientation (see the module docstring)."""
+    f, pts_obj, normals, cam, s, _runs = item
+    cam_T_obj = invert_T(f.world_T_cam) @ T
+    uv, ok = cam.project_valid(pts_obj @ cam_T_obj[:3, :3].T + cam_T_obj[:3, 3])
+    uv, normals = np.asarray(uv, dtype=np.float64)[ok], normals[ok]
+    if len(uv) == 0:
+        return math.nan, False
+    lo, hi = np.floor(uv.min(axis=0)).astype(int), np.ceil(uv.max(axis=0)).astype(int)
+    size = float(max(hi - lo))
+    R = int(round(min(max(2.0 * size, MIN_WINDOW_PX * s), MAX_WINDOW_PX * s)))
+    image = f.image if s >= 0.999 else cv2.resize(f.image, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
+    dt = oriented_distances(image, (lo[0] - R, lo[1] - R, hi[0] + R + 1, hi[1] + R + 1))
+    bins = np.rint(np.mod(np.arctan2(normals[:, 1], normals[:, 0]), np.pi) / np.pi * N_BINS).astype(int) % N_BINS
+    pix = np.rint(uv - lo).astype(int)
+    th, tw = hi[1] - lo[1] + 1, hi[0] - lo[0] + 1
+    cost = np.zeros((2 * R + 1, 2 * R + 1), np.float32)
+    for k in range(N_BINS):
+        sel = bins == k
+        if not sel.any():
+            continue
+        tmpl = np.zeros((th, tw), np.float32)
+        np.add.at(tmpl, (pix[sel, 1], pix[sel, 0]), 1.0)
+        cost += cv2.matchTemplate(dt[k], tmpl, cv2.TM_CCORR)
+    yy, xx = np.mgrid[-R : R + 1, -R : R + 1]
+    dist = np.hypot(xx, yy)
+    cost = cost / len(uv) + 1e-3 * dist.astype(np.float32)  # ties go to the smaller shift
+    j = int(np.argmin(cost))
+    dy, dx = divmod(j, 2 * R + 1)
+    shifted = pix + np.array([dx, dy])  # within the window's dt maps: pixel of the crop's origin
+    hits = dt[bins, shifted[:, 1], shifted[:, 0]] <= MATCH_PX
+    if float(hits.mean()) < FOUND_FRACTION:
+        return float(R), True
+    return _subpixel(cost, dx, dy, R), False
+
+
+def _subpixel(cost: F32, dx: int, dy: int, R: int) -> float:
+    """The shift's length with each axis refined by a parabola through the minimum."""
+
+    def vertex(a: float, b: float, c: float) -> float:
+        den = a - 2 * b + c
+        return float(np.clip(0.5 * (a - c) / den, -0.5, 0.5)) if den > 1e-9 else 0.0
+
+    fx = vertex(cost[dy, dx - 1], cost[dy, dx], cost[dy, dx + 1]) if 0 < dx < 2 * R else 0.0
+    fy = vertex(cost[dy - 1, dx], cost[dy, dx], cost[dy + 1, dx]) if 0 < dy < 2 * R else 0.0
+    return float(math.hypot(dx - R + fx, dy - R + fy))
+
+
+def oriented_distances(image: np.ndarray, box: tuple[int, int, int, int]) -> F32:
+    """Distance (pixels, truncated at :data:`CHAMFER_PX`) to the nearest image edge of each
+    orientation bin, (N_BINS, H, W) over ``box`` (u0, v0, u1, v1) of the image; pixels of the
+    box outside the image are far from every edge."""
+    u0, v0, u1, v1 = box
+    h, w = image.shape[:2]
+    out = np.full((N_BINS, v1 - v0, u1 - u0), CHAMFER_PX, np.float32)
+    a0, b0, a1, b1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
+    if a1 - a0 < 3 or b1 - b0 < 3:
+        return out
+    crop = cv2.GaussianBlur(np.ascontiguousarray(image[b0:b1, a0:a1]), (0, 0), 1.0)
+    if crop.ndim == 2:
+        crop = crop[:, :, None]
+    # the colour gradient (the channel that changes most): a red handle on a grey-green floor
+    # differs in hue more than in brightness
+    gx = cv2.Sobel(crop, cv2.CV_32F, 1, 0, ksize=3).reshape(*crop.shape[:2], -1)
+    gy = cv2.Sobel(crop, cv2.CV_32F, 0, 1, ksize=3).reshape(*crop.shape[:2], -1)
+    k = np.argmax(gx * gx + gy * gy, axis=2)[..., None]
+    gx, gy = np.take_along_axis(gx, k, 2)[..., 0], np.take_along_axis(gy, k, 2)[..., 0]
+    hi = max(float(np.percentile(np.hypot(gx, gy), EDGE_PERCENTILE)), 8.0)
+    edges = cv2.Canny(np.ascontiguousarray(crop.squeeze()), 0.4 * hi, hi, L2gradient=True) > 0
+    b = np.mod(np.arctan2(gy, gx), np.pi) / np.pi * N_BINS
+    for k in range(N_BINS):
+        d = np.abs(np.mod(b - k + N_BINS / 2, N_BINS) - N_BINS / 2)
+        src = np.where(edges & (d <= 1.0), 0, 255).astype(np.uint8)
+        dist = cv2.distanceTransform(src, cv2.DIST_L2, 3)
+        out[k, b0 - v0 : b1 - v0, a0 - u0 : a1 - u0] = np.minimum(dist, CHAMFER_PX)
+    return out
+
+
+__all__ = [
+    "CHAMFER_PX",
+    "FOUND_FRACTION",
+    "GOOD_MATCHED",
+    "GOOD_OFFSET_PX",
+    "MATCH_PX",
+    "Consistency",
+    "best_shift",
+    "consistency_figures",
+    "object_consistency",
+    "measure",
+    "oriented_distances",
+]
