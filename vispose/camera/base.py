@@ -124,6 +124,8 @@ class CameraBase(ABC):
     kind: ClassVar[CameraKind]
     #: names of the values of :attr:`distortion`, in order (e.g. ``k1..k4``)
     distortion_names: ClassVar[tuple[str, ...]]
+    #: where ``max_angle`` comes from when no file gives it, in words (``vispose camera-info``)
+    max_angle_rule: ClassVar[str]
 
     # -- what each model provides ---------------------------------------------------------
 
@@ -265,26 +267,6 @@ class CameraBase(ABC):
         """All pixel centres ``(H*W, 2)`` in row-major order."""
         u, v = np.meshgrid(np.arange(self.width, dtype=np.float64), np.arange(self.height))
         return np.stack([u.ravel(), v.ravel()], axis=1)
-
-    def fov_deg(self) -> dict[str, float]:
-        """Field of view in degrees: horizontal, vertical, diagonal (through the principal point)
-        and the full cone ``2 * max_angle``; each limited by the image edges and max_angle."""
-        w, h = self.width - 1.0, self.height - 1.0
-        edges = {
-            "horizontal": [(0.0, self.cy), (w, self.cy)],
-            "vertical": [(self.cx, 0.0), (self.cx, h)],
-            "diagonal": [(0.0, 0.0), (w, h)],
-        }
-        out: dict[str, float] = {}
-        for name, (a, b) in edges.items():
-            total = 0.0
-            for uv in (a, b):
-                ray, ok = self.unproject_valid(np.array([uv]))
-                ang = float(np.arccos(np.clip(ray[0, 2], -1, 1))) if ok[0] else self.max_angle
-                total += min(ang, self.max_angle)
-            out[name] = math.degrees(total)
-        out["max"] = math.degrees(2 * self.max_angle)
-        return out
 
     def scaled(self: _Cam, s: float) -> _Cam:
         """The same lens for an image resized by ``s`` (cx' = s (cx + 0.5) - 0.5)."""

@@ -78,6 +78,7 @@ class DoubleSphere(CameraBase):
     alpha: float = 0.5
     kind: ClassVar[CameraKind] = CameraKind.DOUBLE_SPHERE
     distortion_names: ClassVar[tuple[str, ...]] = ("xi", "alpha")
+    max_angle_rule: ClassVar[str] = "the model's own limit, where its projection stops being one-to-one"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "xi", float(self.xi))

@@ -75,6 +75,7 @@ class EUCM(CameraBase):
     beta: float = 1.0
     kind: ClassVar[CameraKind] = CameraKind.EUCM
     distortion_names: ClassVar[tuple[str, ...]] = ("alpha", "beta")
+    max_angle_rule: ClassVar[str] = "the model's own limit, where its projection stops being one-to-one"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "alpha", float(self.alpha))

@@ -146,6 +146,7 @@ class KannalaBrandt(CameraBase):
     k: KB4 = (0.0, 0.0, 0.0, 0.0)
     kind: ClassVar[CameraKind] = CameraKind.KANNALA_BRANDT
     distortion_names: ClassVar[tuple[str, ...]] = ("k1", "k2", "k3", "k4")
+    max_angle_rule: ClassVar[str] = "5 % beyond the frame's farthest corner, within the model's monotonic range"
 
     def __post_init__(self) -> None:
         k = tuple(float(v) for v in self.k)

@@ -104,6 +104,7 @@ class Pinhole(CameraBase):
     d: Radtan = (0.0, 0.0, 0.0, 0.0, 0.0)
     kind: ClassVar[CameraKind] = CameraKind.PINHOLE
     distortion_names: ClassVar[tuple[str, ...]] = ("k1", "k2", "p1", "p2", "k3")
+    max_angle_rule: ClassVar[str] = "1.2 x the angle of the image's farthest corner, below 89 deg"
 
     def __post_init__(self) -> None:
         d = [float(v) for v in self.d]

@@ -25,10 +25,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def describe(cf: object) -> dict[str, object]:
     """The JSON-able summary printed by ``--json`` (``cf``: a :class:`vispose.camera.files.CameraFile`)."""
     from vispose.camera.files import CameraFile
+    from vispose.camera.fov import field_of_view
 
     assert isinstance(cf, CameraFile)
     cam = cf.camera
     names = cam.distortion_names
+    fov = field_of_view(cam)
     return {
         "file": str(cf.path),
         "format": cf.format,
@@ -40,8 +42,10 @@ def describe(cf: object) -> dict[str, object]:
         "distortion": dict(zip(names, cam.distortion)),
         "max_angle_deg": math.degrees(cam.max_angle),
         "max_angle_source": "automatic" if cam.max_angle == cam.with_default_max_angle().max_angle else "file",
-        "fov_deg": cam.fov_deg(),
-        "image_off_axis_deg": {k: math.degrees(v) for k, v in cam.image_angles().items()},
+        "max_angle_rule": cam.max_angle_rule,
+        "fov_deg": fov.fov_deg(cam),
+        "image_off_axis_deg": fov.off_axis,
+        "field_of_view": fov.as_dict(),
         "camera": cam.to_dict(),
     }
 
@@ -56,8 +60,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(info, indent=1))
         return 0
-    fov, off = info["fov_deg"], info["image_off_axis_deg"]
-    assert isinstance(fov, dict) and isinstance(off, dict)
+    fov, off, full = info["fov_deg"], info["image_off_axis_deg"], info["field_of_view"]
+    assert isinstance(fov, dict) and isinstance(off, dict) and isinstance(full, dict)
     others = [e for e in cf.entries if e != cf.name]
     lines = [
         f"file:         {cf.path}",
@@ -73,12 +77,10 @@ def run(args: argparse.Namespace) -> int:
         "image shows:  up to "
         + ", ".join(f"{k} {v:.1f}" for k, v in off.items() if k != "corners")
         + f" deg off axis at its edges, {off['corners']:.1f} deg at its farthest corner",
+        *(f"note:         {n}" for n in full["notes"]),
+        *(f"warning:      {w}" for w in full["warnings"]),
         f"max angle:    {info['max_angle_deg']:.2f} deg off the optical axis (rays beyond it are invalid; "
-        + (
-            "automatic: what the image shows, within the model's range)"
-            if info["max_angle_source"] == "automatic"
-            else "from the file)"
-        ),
+        + (f"automatic: {cf.camera.max_angle_rule})" if info["max_angle_source"] == "automatic" else "from the file)"),
     ]
     print("\n".join(lines))
     return 0
