@@ -103,7 +103,7 @@ def _step_T(delta: F64) -> F64:
     """``(K, 4, 4)`` Gauss-Newton steps for twists ``(K, 6)`` (rotation vector first): the rotation
     of :func:`vispose.transforms.rotvec_to_matrix`, the translation added directly. A twist that
     is not finite gives a NaN step, as a diverged solve should (the callers reject that pose)."""
-    ok = np.isfinite(delta).all(axis=1)
+    ok = np.logical_and.reduce(np.isfinite(delta), axis=1)
     if ok.all():
         return make_T(rotvec_to_matrix(delta[:, :3]), delta[:, 3:])
     T = make_T(rotvec_to_matrix(np.where(ok[:, None], delta[:, :3], 0.0)), delta[:, 3:])
@@ -188,7 +188,7 @@ def refine_camera_poses(
         H = np.swapaxes(Jw, 1, 2) @ J + 1e-9 * np.eye(6)
         g = (np.swapaxes(Jw, 1, 2) @ r0[..., None])[..., 0]
         delta = -np.linalg.solve(H, g[..., None])[..., 0]
-        T = _step_T(delta) @ T
+        T = _step_T(np.asarray(delta, dtype=np.float64)) @ T
         if np.max(np.abs(delta)) < 1e-10:
             break
     return T
