@@ -197,6 +197,27 @@ def _file_kind(mode: int) -> str:
     return "special file"
 
 
+def not_a_file_error(
+    path: str | os.PathLike[str], what: str, hint: str = "check the path", *, folder: bool = False
+) -> VisposeError:
+    """The error for ``what``, expected at ``path`` as a regular file (``folder``: a folder),
+    that is missing or something else: "WHAT not found", "WHAT is a folder, not a file",
+    "WHAT is a FIFO (named pipe), not a regular file" (a FIFO or a device is never "missing")."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        return VisposeError(f"{what} not found", path=p, hint=hint)
+    except OSError as exc:
+        return VisposeError(f"cannot read {what}: {exc.strerror}", path=p, hint=hint)
+    if stat.S_ISDIR(st.st_mode):
+        return VisposeError(f"{what} is a folder, not a file", path=p, hint=hint)
+    if stat.S_ISREG(st.st_mode):
+        return VisposeError(f"{what} is a file, not a folder", path=p, hint=hint)
+    expected = "a folder" if folder else "a regular file"
+    return VisposeError(f"{what} is a {_file_kind(st.st_mode)}, not {expected}", path=p, hint=hint)
+
+
 def read_text(path: str | os.PathLike[str], what: str = "file", *, limit: int | None = None) -> str:
     """Read a UTF-8 text file (:func:`read_bytes`: a regular file under its kind's size limit),
     with a clear error when missing or not text."""

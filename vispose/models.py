@@ -31,7 +31,7 @@ import numpy as np
 import trimesh
 
 from vispose.errors import VisposeError
-from vispose.io_utils import MESH_SUFFIXES, read_text, save_yaml
+from vispose.io_utils import MESH_SUFFIXES, not_a_file_error, read_text, resolve_inside, save_yaml
 from vispose.keyed import Keyed
 from vispose.keyed import load_yaml as load_keyed_yaml
 from vispose.resources import default_models_registry
@@ -85,10 +85,13 @@ class ModelInfo:
     diameter: float | None = None
     up: tuple[float, float, float] = (0.0, 1.0, 0.0)
     tag_T_obj: F64 | None = None
+    #: the registry was read with ``--allow-outside``: an OBJ's material files and textures
+    #: may lie outside its folder too
+    allow_outside: bool = field(default=False, compare=False)
 
     def load_mesh(self) -> trimesh.Trimesh:
         """The mesh in metres (a fresh copy; textures and vertex colours kept)."""
-        return load_mesh(self.path, units=self.units)
+        return load_mesh(self.path, units=self.units, allow_outside=self.allow_outside)
 
     def model_diameter(self) -> float:
         """``diameter`` from the registry, or computed from the mesh."""
@@ -98,16 +101,20 @@ class ModelInfo:
 _MESH_CACHE: dict[tuple[str, float, float], trimesh.Trimesh] = {}
 
 
-def load_mesh(path: str | Path, units: float = 1.0, *, max_faces: int = MAX_FACES) -> trimesh.Trimesh:
+def load_mesh(
+    path: str | Path, units: float = 1.0, *, max_faces: int = MAX_FACES, allow_outside: bool = False
+) -> trimesh.Trimesh:
     """Load OBJ (with MTL and textures), PLY, STL or GLB as one ``Trimesh`` scaled to metres.
 
     Several geometries (e.g. OBJ materials) are merged with their textures. A missing file,
     an unreadable one, a mesh without faces, non-finite vertices or more than ``max_faces``
-    faces raise :class:`VisposeError`. Returns a copy; loads are cached by path and mtime.
+    faces raise :class:`VisposeError`, as do an OBJ's material files and textures outside its
+    folder unless ``allow_outside`` (:func:`obj_references`). Returns a copy; loads are cached
+    by path and mtime.
     """
     p = Path(path)
     if not p.is_file():
-        raise VisposeError("model file not found", path=p, hint="check the path in the models registry")
+        raise not_a_file_error(p, "model file", "check the path in the models registry")
     if p.suffix.lower() not in MESH_SUFFIXES:
         raise VisposeError(
             f"unsupported model format {p.suffix!r}", path=p, hint=f"use one of {', '.join(MESH_SUFFIXES)}"
@@ -116,7 +123,7 @@ def load_mesh(path: str | Path, units: float = 1.0, *, max_faces: int = MAX_FACE
     cached = _MESH_CACHE.get(key)
     if cached is None:
         if p.suffix.lower() == ".obj":
-            _check_obj_textures(p)
+            _check_obj_textures(p, allow_outside)
         try:
             loaded = trimesh.load(str(p), process=False)
         except Exception as exc:  # trimesh raises many types for corrupt files
@@ -179,28 +186,49 @@ def _texture_size_ok(path: Path, width: int, height: int) -> None:
         )
 
 
-def _check_obj_textures(obj: Path) -> None:
-    """The size of every texture an OBJ's materials name, read from the image headers before
-    trimesh decodes them (trimesh drops a texture it cannot decode without a word)."""
-    from PIL import Image
+def obj_references(obj: Path, *, allow_outside: bool = False) -> list[tuple[str, Path]]:
+    """The files an OBJ names: its ``mtllib`` material files and the textures (``map_*``)
+    they name, as ``(what, path)``. Each must lie below the OBJ's folder (the root rule of
+    :func:`vispose.io_utils.resolve_inside`: no ``..``, absolute path or symlink out of it)
+    unless ``allow_outside``; a material file that is not there names nothing."""
+    root = obj.parent
+    found: list[tuple[str, Path]] = []
+
+    def inside(raw: str, base: Path, what: str) -> Path:
+        try:  # base / raw is raw itself when raw is absolute
+            return resolve_inside(root, str(base / raw), allow_outside=allow_outside, what=what)
+        except VisposeError as exc:
+            raise VisposeError(exc.message, path=obj, hint=exc.hint) from None
 
     for line in obj.read_text(encoding="utf-8", errors="replace").splitlines():
         if not line.startswith("mtllib "):
             continue
-        mtl = obj.parent / line[7:].strip()
+        mtl = inside(line[7:].strip(), root, "its mtllib")
+        found.append(("material file", mtl))
         if not mtl.is_file():
             continue
         for entry in mtl.read_text(encoding="utf-8", errors="replace").splitlines():
             parts = entry.split()
-            if len(parts) < 2 or not parts[0].startswith("map_"):
-                continue
-            texture = mtl.parent / parts[-1]
-            try:
-                with Image.open(texture) as im:  # the header only
-                    width, height = im.size
-            except (OSError, Image.DecompressionBombError, ValueError):
-                continue  # unreadable: trimesh loads the mesh without it, as before
-            _texture_size_ok(texture, width, height)
+            if len(parts) >= 2 and parts[0].startswith("map_"):
+                found.append(("texture", inside(parts[-1], mtl.parent, f"the texture of {mtl.name}")))
+    return found
+
+
+def _check_obj_textures(obj: Path, allow_outside: bool = False) -> None:
+    """The files every OBJ's material names stay in its folder (:func:`obj_references`), and
+    the size of every texture, read from the image header before trimesh decodes it (trimesh
+    drops a texture it cannot decode without a word)."""
+    from PIL import Image
+
+    for what, texture in obj_references(obj, allow_outside=allow_outside):
+        if what != "texture":
+            continue
+        try:
+            with Image.open(texture) as im:  # the header only
+                width, height = im.size
+        except (OSError, Image.DecompressionBombError, ValueError):
+            continue  # unreadable: trimesh loads the mesh without it, as before
+        _texture_size_ok(texture, width, height)
 
 
 def _too_many_faces(path: Path, faces: int, max_faces: int) -> VisposeError:
@@ -290,23 +318,36 @@ class ModelRegistry:
         return len(self.models)
 
 
-def _resolve_model_path(raw: str, base: Path) -> Path:
-    if "\x00" in raw:
-        raise VisposeError("model path contains a NUL character", path=base, hint="fix the models file")
-    p = Path(raw).expanduser()
-    if not p.is_absolute():
-        return (base / p).resolve()
-    if p.exists():
-        return p
-    parts = p.parts[1:]
-    for i in range(len(parts)):  # longest tail of a foreign absolute path that exists here
-        candidate = base.joinpath(*parts[i:])
-        if candidate.exists():
-            return candidate
-    return p
+#: the hint of a model file outside its registry's folder
+_OUTSIDE_HINT = "keep model files below the registry's folder, or pass --allow-outside if you trust this file"
 
 
-def _load_models_txt(path: Path) -> ModelRegistry:
+def _resolve_model_path(raw: str, base: Path, allow_outside: bool = False) -> tuple[Path, str | None]:
+    """The file a registry entry names, relative to the registry's folder ``base``, and what
+    is wrong with it (``None``: nothing). The root rule: no ``..``, absolute path, ``~`` or
+    symlink out of ``base`` unless ``allow_outside``; an absolute path from another machine
+    (the original tool's ``models.txt``) is found by its longest tail below ``base``."""
+    p = Path(raw)
+    if raw.startswith("~"):
+        if not allow_outside:
+            return p, f"{raw!r} starts with ~ (a home folder, outside the registry's folder {base})"
+        p = p.expanduser()
+    if p.is_absolute():
+        if allow_outside and p.exists():
+            return p, None
+        parts = p.parts[1:]
+        tails = (base.joinpath(*parts[i:]) for i in range(len(parts)))
+        found = next((c for c in tails if c.exists()), None)  # longest tail of a foreign path here
+        if found is None:
+            return p, None if not p.exists() else f"{raw!r} is an absolute path outside the registry's folder {base}"
+        p = found
+    try:
+        return resolve_inside(base, str(p), allow_outside=allow_outside, what="model file"), None
+    except VisposeError as exc:
+        return p, exc.message
+
+
+def _load_models_txt(path: Path, allow_outside: bool = False) -> ModelRegistry:
     text = read_text(path, "models file")
     shipped = _shipped_registry_or_none()
     models: dict[str, ModelInfo] = {}
@@ -318,12 +359,13 @@ def _load_models_txt(path: Path) -> ModelRegistry:
         if len(parts) != 2:
             raise VisposeError("expected 'name path' on each line", path=path, line=lineno)
         name, raw = parts
-        if "\x00" in raw:
-            raise VisposeError("model path contains a NUL character", path=path, line=lineno)
         if name in models:
             raise VisposeError(f"model {name!r} listed twice", path=path, line=lineno)
+        file, problem = _resolve_model_path(raw, path.parent, allow_outside)
+        if problem is not None:
+            raise VisposeError(f"model {name!r}: {problem}", path=path, line=lineno, hint=_OUTSIDE_HINT)
         sym = shipped.models[name].symmetry if shipped and name in shipped.models else Symmetry()
-        models[name] = ModelInfo(name, _resolve_model_path(raw, path.parent), 1.0, sym, None)
+        models[name] = ModelInfo(name, file, 1.0, sym, None, allow_outside=allow_outside)
     if not models:
         raise VisposeError("models file lists no models", path=path, hint="write 'name path' lines")
     return ModelRegistry(models, path)
@@ -344,7 +386,7 @@ def _parse_mount(node: Keyed) -> F64 | None:
     return node.pose7(hint="write the model's pose in its tag's frame: [x, y, z, qw, qx, qy, qz]")
 
 
-def _load_models_yaml(path: Path) -> ModelRegistry:
+def _load_models_yaml(path: Path, allow_outside: bool = False) -> ModelRegistry:
     doc = load_keyed_yaml(path, "models registry")
     entries = doc["models"] if doc.is_map else doc
     if not entries.is_map or not entries.value:
@@ -354,26 +396,32 @@ def _load_models_yaml(path: Path) -> ModelRegistry:
         if not entry.is_map or not isinstance(entry.value.get("file"), str):
             raise entry.fail("each model needs a 'file' string")
         diameter = entry["diameter"].float(None, positive=True, max=1e3, what="a positive number of metres")
+        file, problem = _resolve_model_path(entry["file"].str(), path.parent, allow_outside)
+        if problem is not None:
+            raise entry["file"].fail(problem, _OUTSIDE_HINT)
         models[str(name)] = ModelInfo(
             str(name),
-            _resolve_model_path(entry["file"].str(), path.parent),
+            file,
             _parse_units(entry["units"]),
             parse_symmetry(entry["symmetry"]),
             diameter,
             up=_parse_up(entry["up"]),
             tag_T_obj=_parse_mount(entry["mount"]),
+            allow_outside=allow_outside,
         )
     return ModelRegistry(models, path)
 
 
-def load_registry(path: str | Path) -> ModelRegistry:
-    """Read ``models.yaml`` (or ``.yml``) or the original tool's ``models.txt``."""
+def load_registry(path: str | Path, *, allow_outside: bool = False) -> ModelRegistry:
+    """Read ``models.yaml`` (or ``.yml``) or the original tool's ``models.txt``. Every model
+    file (and an OBJ's materials and textures, when loaded) must lie below the registry's
+    folder unless ``allow_outside`` (the CLIs' ``--allow-outside``)."""
     p = Path(path)
     if not p.is_file():
-        raise VisposeError("models registry not found", path=p, hint="give a models.yaml or models.txt")
+        raise not_a_file_error(p, "models registry", "give a models.yaml or models.txt")
     if p.suffix.lower() in (".yaml", ".yml"):
-        return _load_models_yaml(p)
-    return _load_models_txt(p)
+        return _load_models_yaml(p, allow_outside)
+    return _load_models_txt(p, allow_outside)
 
 
 def save_registry(path: str | Path, registry: ModelRegistry) -> None:
@@ -424,7 +472,7 @@ def resolve_model(name_or_file: str, registry: ModelRegistry | None = None) -> M
     p = Path(name_or_file)
     if p.suffix.lower() in MESH_SUFFIXES:
         if not p.is_file():
-            raise VisposeError("model file not found", path=p)
+            raise not_a_file_error(p, "model file")
         return ModelInfo(p.stem, p.resolve())
     raise VisposeError(
         f"{name_or_file!r} is neither a known model nor a mesh file", hint=f"known models: {', '.join(reg.names())}"

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vispose.errors import VisposeError
-from vispose.io_utils import read_bytes
+from vispose.io_utils import not_a_file_error, read_bytes
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 #: Largest frame read (pixels; 12000 x 12000 decodes to 432 MB as BGR) and its largest file.
@@ -127,7 +127,7 @@ class ImageSequence:
     def from_folder(cls, folder: str | Path) -> ImageSequence:
         root = Path(folder)
         if not root.is_dir():
-            raise VisposeError("image folder not found", path=root, hint="give the folder holding the frames")
+            raise not_a_file_error(root, "image folder", "give the folder holding the frames", folder=True)
         names = [p.name for p in root.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES]
         if not names:
             raise VisposeError(

@@ -17,19 +17,21 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import cv2
+import numpy as np
 import pytest
 from hardening_fixtures import write_tiny_scene
+from toolkit_fixtures import make_coco
 
 from vispose.output_marker import OUTPUT_MARKER
 
 TIMEOUT_S = 300
 
 
-def _run(*argv: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    """``python -m vispose ...`` or ``python -m uwhandles ...`` (argv[0] names the package)."""
-    return subprocess.run(
-        [sys.executable, "-m", *argv, "-q"], capture_output=True, text=True, timeout=TIMEOUT_S, cwd=cwd, check=False
-    )
+def _run(*argv: str, quiet: bool = True) -> subprocess.CompletedProcess[str]:
+    """``python -m vispose ... -q`` or ``python -m uwhandles ... -q`` (argv[0] names the package)."""
+    cmd = [sys.executable, "-m", *argv, *(["-q"] if quiet else [])]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=TIMEOUT_S, check=False)
 
 
 def _one_line_exit_2(r: subprocess.CompletedProcess[str], *patterns: str) -> str:
@@ -148,7 +150,9 @@ def test_run_folders_and_files_of_our_own_are_recognised_again(tiny: Any, tmp_pa
     """What a command wrote, it replaces on the next run: split's folder (marked), detect's
     file (its format) and overlays (marked), stats' file (its format), merge's file (its tool)."""
     coco = tmp_path / "annotations.json"
-    coco.write_text(json.dumps(_coco(tiny.root)))
+    data = make_coco(n_images=2, sequences=("seq",))  # with annotations: stats has something to count
+    data["info"] = {"description": "an export", "tool": "vispose 0.1", "image_root": "images"}
+    coco.write_text(json.dumps(data))
     runs = [
         ("uwhandles", "split", str(coco), "--train", "seq", "-o", str(tmp_path / "split")),
         (
@@ -197,3 +201,152 @@ def test_the_detect_format_is_the_writers(tmp_path: Path) -> None:
     assert DETECTIONS.recognize(probe)
     probe.write_text(json.dumps({"format": "something else", "settings": {}, "images": [], "detections": []}))
     assert not DETECTIONS.recognize(probe)
+
+
+# ------------------------------------------------------------------- the root rule for named paths
+
+
+def _scene(tmp_path: Path) -> Any:
+    """A fresh tiny scene in ``tmp_path/seq``, and ``tmp_path/outside/evil.ply`` beside it."""
+    scene = write_tiny_scene(tmp_path / "seq", frames=2, objects=1)
+    (tmp_path / "outside").mkdir()
+    (tmp_path / "outside" / "evil.ply").write_bytes((scene.root / "box.ply").read_bytes())
+    return scene
+
+
+@pytest.mark.parametrize("how", ["dotdot", "absolute", "home"])
+def test_a_registry_file_outside_its_folder_is_refused(tmp_path: Path, how: str) -> None:
+    """``models.yaml`` ``file: ../outside/evil.ply`` (or an absolute path, or ``~``) is refused
+    where the project is opened, naming the registry, its line and key; ``--allow-outside``
+    accepts it."""
+    scene = _scene(tmp_path)
+    raw = {"dotdot": "../outside/evil.ply", "absolute": str(tmp_path / "outside" / "evil.ply"), "home": "~/evil.ply"}
+    (scene.root / "models.yaml").write_text(f"models:\n  box:\n    file: {raw[how]}\n    units: 1.0\n")
+    r = _run("vispose", "project", "info", str(scene.project_path))
+    _one_line_exit_2(r, "models.yaml:3", "models.box.file", "--allow-outside")
+    if how != "home":
+        r = _run("vispose", "project", "info", str(scene.project_path), "--allow-outside")
+        assert r.returncode == 0, r.stderr
+
+
+def test_models_txt_keeps_foreign_paths_but_refuses_local_ones_outside(tmp_path: Path) -> None:
+    """The original tool's ``models.txt`` lists absolute paths of another machine: found by
+    their tail below the registry's folder as before; an absolute path that exists here outside
+    the folder is refused unless ``allow_outside``."""
+    from vispose.errors import VisposeError
+    from vispose.models import load_registry
+
+    scene = _scene(tmp_path)
+    (scene.root / "box" / "mesh").mkdir(parents=True)
+    (scene.root / "box" / "mesh" / "box.ply").write_bytes((scene.root / "box.ply").read_bytes())
+    reg = scene.root / "models.txt"
+    reg.write_text("box /home/someone/models/box/mesh/box.ply\n")
+    assert load_registry(reg).get("box").path == (scene.root / "box" / "mesh" / "box.ply").resolve()
+    reg.write_text(f"evil {tmp_path / 'outside' / 'evil.ply'}\n")
+    with pytest.raises(VisposeError, match=r"models\.txt:1: model 'evil': .*outside the registry's folder"):
+        load_registry(reg)
+    assert load_registry(reg, allow_outside=True).get("evil").path == tmp_path / "outside" / "evil.ply"
+
+
+def _textured_obj(folder: Path, mtllib: str = "box.mtl", texture: str = "tex.png") -> Path:
+    """A one-triangle OBJ with a material file naming a texture."""
+    folder.mkdir(parents=True, exist_ok=True)
+    obj = folder / "box.obj"
+    obj.write_text(
+        f"mtllib {mtllib}\nv 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nvt 0 0\nvt 1 0\nvt 0 1\nusemtl skin\nf 1/1 2/2 3/3\n"
+    )
+    (folder / "box.mtl").write_text(f"newmtl skin\nmap_Kd {texture}\n")
+    cv2.imwrite(str(folder / "tex.png"), np.full((8, 8, 3), 90, np.uint8))
+    return obj
+
+
+@pytest.mark.parametrize("where", ["mtllib", "texture"])
+def test_an_obj_naming_files_outside_its_folder_is_refused(tmp_path: Path, where: str) -> None:
+    from vispose.errors import VisposeError
+    from vispose.models import load_mesh, obj_references
+
+    outside = tmp_path / "outside"
+    _textured_obj(outside)
+    mesh = tmp_path / "mesh"
+    if where == "mtllib":
+        obj = _textured_obj(mesh, mtllib="../outside/box.mtl")
+    else:
+        obj = _textured_obj(mesh, texture=str(outside / "tex.png"))
+    with pytest.raises(VisposeError, match=r"box\.obj: .*points outside its dataset root") as err:
+        load_mesh(obj)
+    assert "\n" not in str(err.value) and "--allow-outside" in str(err.value)
+    assert len(obj_references(obj, allow_outside=True)) == 2
+    assert len(load_mesh(obj, allow_outside=True).faces) == 1
+
+
+def test_a_registry_obj_with_an_outside_texture_is_refused_when_the_project_opens(tmp_path: Path) -> None:
+    scene = _scene(tmp_path)
+    _textured_obj(tmp_path / "outside")
+    _textured_obj(scene.root / "mesh", texture="../../outside/tex.png")
+    (scene.root / "models.yaml").write_text("models:\n  box:\n    file: mesh/box.obj\n    units: 1.0\n")
+    _one_line_exit_2(_run("vispose", "project", "info", str(scene.project_path)), "box.obj", "texture of box.mtl")
+
+
+@pytest.mark.parametrize("root", ["../x", "/abs"])
+def test_a_coco_image_root_outside_its_folder_is_refused(tmp_path: Path, root: str) -> None:
+    """``info.image_root`` of ``../x`` or an absolute path: crops, contact-sheet and merge refuse
+    it in one line (naming the key and --allow-outside) and read nothing; merge with
+    ``--allow-outside`` carries it on and says that its readers will need the flag too."""
+    scene = _scene(tmp_path)
+    frames = tmp_path / "x"
+    frames.mkdir()
+    for n in ("000000.png", "000001.png"):
+        (frames / n).write_bytes((scene.root / "images" / n).read_bytes())
+    value = "../x" if root == "../x" else str(frames)
+    coco = scene.root / "annotations.json"
+    coco.write_text(json.dumps(_coco(scene.root, root=value)))
+    for argv in (
+        ("uwhandles", "crops", str(coco), "-o", str(tmp_path / "crops")),
+        ("vispose", "contact-sheet", str(coco), "-o", str(tmp_path / "sheet.png")),
+        ("uwhandles", "merge", str(coco), "-o", str(scene.root / "merged.json")),
+    ):
+        _one_line_exit_2(_run(*argv), "info.image_root", "--allow-outside")
+    assert not (tmp_path / "crops").exists() and not (tmp_path / "sheet.png").exists()
+    assert not (scene.root / "merged.json").exists()
+    r = _run("uwhandles", "merge", str(coco), "-o", str(scene.root / "merged.json"), "--allow-outside", quiet=False)
+    assert r.returncode == 0, r.stderr
+    assert "outside its folder" in r.stderr and "--allow-outside" in r.stderr
+
+
+def test_a_texture_is_an_input(tmp_path: Path) -> None:
+    """``render -o mesh/tex.png`` over the OBJ's own ``map_Kd`` (or ``contact-sheet -o`` over
+    the texture of a category's ``model_file``) is refused in one line; the texture is unchanged."""
+    scene = _scene(tmp_path)
+    obj = _textured_obj(scene.root / "mesh")
+    tex = scene.root / "mesh" / "tex.png"
+    before = tex.read_bytes()
+    r = _run(
+        "vispose", "render", "--camera", str(scene.root / "camchain.yaml"), "--model", str(obj),
+        "--T-cam-obj", "0,0,1,1,0,0,0", "-o", str(tex),
+    )  # fmt: skip
+    _one_line_exit_2(r, "texture", "which this command reads")
+    data = _coco(scene.root)
+    data["categories"][0]["model_file"] = "mesh/box.obj"
+    coco = scene.root / "annotations.json"
+    coco.write_text(json.dumps(data))
+    _one_line_exit_2(_run("vispose", "contact-sheet", str(coco), "-o", str(tex)), "texture", "which this command reads")
+    assert tex.read_bytes() == before
+
+
+@pytest.mark.parametrize("what", ["folder", "fifo"])
+def test_a_folder_or_fifo_where_a_file_is_expected_says_what_it_is(tmp_path: Path, what: str) -> None:
+    import os
+
+    scene = _scene(tmp_path)
+    target = tmp_path / "reg.yaml"
+    if what == "folder":
+        target.mkdir()
+    else:
+        os.mkfifo(target)
+    r = _run(
+        "vispose", "render", "--camera", str(scene.root / "camchain.yaml"), "--model", "box",
+        "--models", str(target), "--T-cam-obj", "0,0,1,1,0,0,0", "-o", str(tmp_path / "out.png"),
+    )  # fmt: skip
+    said = "is a folder, not a file" if what == "folder" else "is a FIFO (named pipe), not a regular file"
+    err = _one_line_exit_2(r, f"models registry {said}")
+    assert "not found" not in err

@@ -53,7 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ext", default=".png", choices=[".png", ".jpg"], help="crop image type (default .png)")
     parser.add_argument("--skip-ignored", action="store_true", help="no crops for annotations marked ignore")
     add_workers(parser, "processes cropping images in parallel")
-    add_allow_outside(parser, "file_name entries outside --images", "annotation files")
+    add_allow_outside(
+        parser, "file_name entries outside --images, an info.image_root outside the file's folder", "annotation files"
+    )
 
 
 def named_inputs(args: argparse.Namespace) -> list[Input]:
@@ -72,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     from vispose.export.coco import images_dir_for
 
     ds = load_coco(args.coco)
-    images = images_dir_for(args.images, args.coco, ds.info)
+    images = images_dir_for(args.images, args.coco, ds.info, allow_outside=args.allow_outside)
     if not images.is_dir():
         raise VisposeError(
             "image folder not found", path=images, hint="pass --images DIR" if args.images is None else None

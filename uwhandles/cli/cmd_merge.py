@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from vispose.cli.framework import add_output
+from vispose.cli.framework import add_allow_outside, add_output
 from vispose.cli.paths import COCO, add_input
 
 NAME = "merge"
@@ -21,19 +21,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="a sequence whose name an earlier file already uses becomes NAME_2 (NAME_3, ...) instead of an error",
     )
+    add_allow_outside(parser, "an info.image_root outside its COCO file's folder", "COCO files")
 
 
 def run(args: argparse.Namespace) -> int:
     from uwhandles.dataset.merge import merge_coco
+    from vispose.export.coco import image_root_note
     from vispose.export.coco_read import load_coco
     from vispose.io_utils import save_json
     from vispose.progress import say
 
-    result = merge_coco([load_coco(p, require_poses=False) for p in args.coco], args.output, rename=args.rename)
+    datasets = [load_coco(p, require_poses=False) for p in args.coco]
+    result = merge_coco(datasets, args.output, rename=args.rename, allow_outside=args.allow_outside)
     merged = result.data
     save_json(args.output, merged)
-    for note in result.notes:
-        say(note)
+    for note in [*result.notes, image_root_note(args.output, merged["info"])]:
+        if note:
+            say(note)
     seqs = sorted({img["sequence"] for img in merged["images"]})
     say(
         f"wrote {args.output}: {len(merged['images'])} images, {len(merged['annotations'])} annotations, "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from vispose.cli.framework import add_output
+from vispose.cli.framework import add_allow_outside, add_output
 from vispose.cli.paths import JSON_LIST, ROOT, Input, add_input, coco_image_folders
 
 NAME = "predict"
@@ -41,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--batch-size", type=int, help="images (perspective: ROIs) per batch (default: the training batch size)"
     )
+    add_allow_outside(parser, "an info.image_root outside its COCO file's folder", "COCO files")
 
 
 def named_inputs(args: argparse.Namespace) -> list[Input]:
@@ -57,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         raise VisposeError("--batch-size must be at least 1")
     from vispose.export.coco import images_dir_for
 
-    images = images_dir_for(args.images, args.annotations)
+    images = images_dir_for(args.images, args.annotations, allow_outside=args.allow_outside)
     require_torch()
     from uwhandles.train.predict import predict_file
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from vispose.cli.framework import add_output
+from vispose.cli.framework import add_allow_outside, add_output
 from vispose.cli.paths import add_input, folder_kind
 
 NAME = "split"
@@ -32,11 +32,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         legacy=["--out"],
         kind=folder_kind("split folder", ("train.json", "val.json", "test.json")),
     )
+    add_allow_outside(parser, "an info.image_root outside its COCO file's folder", "COCO files")
 
 
 def run(args: argparse.Namespace) -> int:
     from uwhandles.dataset.merge import sequences_of, split_by_sequence
     from vispose.errors import VisposeError
+    from vispose.export.coco import image_root_note
     from vispose.export.coco_read import load_coco
     from vispose.io_utils import save_json
     from vispose.progress import say
@@ -45,9 +47,12 @@ def run(args: argparse.Namespace) -> int:
     if not splits:
         raise VisposeError("no split given", hint="name sequences with --train/--val/--test")
     ds = load_coco(args.coco, require_poses=False)
-    parts = split_by_sequence(ds, splits, args.output)
+    parts = split_by_sequence(ds, splits, args.output, allow_outside=args.allow_outside)
     for name, data in parts.items():
         save_json(args.output / f"{name}.json", data)
+        note = image_root_note(args.output / f"{name}.json", data["info"])
+        if note:
+            say(note)
         say(
             f"{name}: {len(data['images'])} images, {len(data['annotations'])} annotations -> {args.output / f'{name}.json'}"
         )

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from uwhandles.train.presets import config_source
-from vispose.cli.framework import add_models, add_output
+from vispose.cli.framework import add_allow_outside, add_models, add_output
 from vispose.cli.paths import ROOT, Input, add_input, coco_image_folders, folder_kind
 
 NAME = "study"
@@ -60,6 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", help="auto | cpu | cuda | cuda:N")
     add_models(parser, type=Path, help="models.yaml for ADD-S points (default: the shipped models)")
     add_input(parser, ["--init"], type=Path, help="local backbone checkpoint for every variant")
+    add_allow_outside(parser, "an info.image_root outside its COCO file's folder", "COCO files")
 
 
 def named_inputs(args: argparse.Namespace) -> list[Input]:
@@ -77,11 +78,11 @@ def run(args: argparse.Namespace) -> int:
     from vispose.export.coco import images_dir_for, recorded_image_root
 
     variants = parse_variants(args.variants)
-    images = images_dir_for(args.images, args.train)
+    images = images_dir_for(args.images, args.train, allow_outside=args.allow_outside)
     test_images = args.test_images
     if test_images is None:
         try:
-            test_images = recorded_image_root(args.test)
+            test_images = recorded_image_root(args.test, allow_outside=args.allow_outside)
         except VisposeError:
             test_images = images
 

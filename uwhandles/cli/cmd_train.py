@@ -7,7 +7,7 @@ from pathlib import Path
 
 from uwhandles.train import RUN_FOLDER_KIND
 from uwhandles.train.presets import config_source
-from vispose.cli.framework import add_output
+from vispose.cli.framework import add_allow_outside, add_output
 from vispose.cli.paths import ROOT, Input, add_input, coco_image_folders, folder_kind
 
 NAME = "train"
@@ -62,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--restart", action="store_true", help="start from scratch even if the run folder holds last.pt"
     )
     parser.add_argument("--print-config", action="store_true", help="print the documented default config and exit")
+    add_allow_outside(parser, "an info.image_root outside its COCO file's folder", "COCO files")
 
 
 def named_inputs(args: argparse.Namespace) -> list[Input]:
@@ -93,11 +94,11 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_configs(args.config, overrides)
     from vispose.export.coco import images_dir_for, recorded_image_root
 
-    images = images_dir_for(args.images, args.train)
+    images = images_dir_for(args.images, args.train, allow_outside=args.allow_outside)
     val_images = args.val_images
     if val_images is None and args.val is not None:
         try:
-            val_images = recorded_image_root(args.val)
+            val_images = recorded_image_root(args.val, allow_outside=args.allow_outside)
         except VisposeError:
             val_images = images
     require_torch()

@@ -45,11 +45,12 @@ class MergeResult:
     notes: list[str] = field(default_factory=list)
 
 
-def _source_image_dir(ds: CocoDataset) -> Path | None:
-    """The absolute image folder ``ds`` records, or None (no file path or no ``image_root``)."""
+def _source_image_dir(ds: CocoDataset, allow_outside: bool = False) -> Path | None:
+    """The absolute image folder ``ds`` records, or None (no file path or no ``image_root``);
+    below the file's folder unless ``allow_outside``."""
     if ds.path is None or not isinstance(ds.info.get("image_root"), str) or not ds.info["image_root"]:
         return None
-    return recorded_image_root(ds.path, ds.info).resolve()
+    return recorded_image_root(ds.path, ds.info, allow_outside=allow_outside).resolve()
 
 
 def _common_image_dir(
@@ -139,10 +140,15 @@ def _sequence_names(ds: CocoDataset, seq_owner: dict[str, str], rename: bool, no
 
 
 def merge_coco(
-    datasets: Sequence[CocoDataset], out_path: str | Path | None = None, *, rename: bool = False
+    datasets: Sequence[CocoDataset],
+    out_path: str | Path | None = None,
+    *,
+    rename: bool = False,
+    allow_outside: bool = False,
 ) -> MergeResult:
     """One COCO dict from several validated exports, to be written at ``out_path`` (module
-    docstring); ``rename``: give a sequence whose name an earlier source already used a new one.
+    docstring); ``rename``: give a sequence whose name an earlier source already used a new one;
+    ``allow_outside``: accept a source whose ``image_root`` leaves its folder (else refused).
 
     Without ``out_path`` (an in-memory merge, e.g. for statistics over several files) a source
     that records no ``image_root`` is accepted: its names become ``<sequence>/<file_name>`` and
@@ -150,7 +156,7 @@ def merge_coco(
     """
     if not datasets:
         raise VisposeError("nothing to merge", hint="give at least one COCO file")
-    image_dirs = [_source_image_dir(ds) for ds in datasets]
+    image_dirs = [_source_image_dir(ds, allow_outside) for ds in datasets]
     common = _common_image_dir(datasets, image_dirs, out_path)
     categories: list[dict[str, Any]] = []
     cat_by_name: dict[str, tuple[int, Any, str]] = {}
@@ -217,7 +223,11 @@ def sequences_of(ds: CocoDataset) -> dict[str, int]:
 
 
 def split_by_sequence(
-    ds: CocoDataset, splits: Mapping[str, Sequence[str]], out_dir: str | Path | None = None
+    ds: CocoDataset,
+    splits: Mapping[str, Sequence[str]],
+    out_dir: str | Path | None = None,
+    *,
+    allow_outside: bool = False,
 ) -> dict[str, dict[str, Any]]:
     """``{split name: COCO dict}`` with the images of the listed sequences (ids kept), their
     ``info.image_root`` relative to ``out_dir`` (where they will be written; default: beside
@@ -240,7 +250,8 @@ def split_by_sequence(
             owner[name] = split
     info = dict(ds.info)
     if ds.path is not None:
-        info = rebase_image_root(info, ds.path, Path(out_dir) if out_dir is not None else ds.path.parent)
+        dst = Path(out_dir) if out_dir is not None else ds.path.parent
+        info = rebase_image_root(info, ds.path, dst, allow_outside=allow_outside)
     out: dict[str, dict[str, Any]] = {}
     for split, names in splits.items():
         wanted = set(names)

@@ -13,7 +13,7 @@ from typing import Any
 import torch
 
 from vispose.errors import VisposeError
-from vispose.io_utils import save_bytes
+from vispose.io_utils import not_a_file_error, save_bytes
 
 FORMAT = "uwhandles-silhonet-fisheye/1"
 
@@ -29,7 +29,7 @@ def read_torch_file(path: str | Path, what: str) -> Any:
     """``torch.load(path, weights_only=True)`` on the CPU, every failure a :class:`VisposeError`."""
     p = Path(path)
     if not p.is_file():
-        raise VisposeError(f"{what} not found", path=p, hint="check the path")
+        raise not_a_file_error(p, what)
     _check_inflated_size(p, what)
     try:
         return torch.load(p, map_location="cpu", weights_only=True)

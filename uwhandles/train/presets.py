@@ -23,6 +23,7 @@ from typing import Any
 
 from uwhandles.train.config import TrainConfig, config_from_dict, read_config
 from vispose.errors import VisposeError
+from vispose.io_utils import not_a_file_error
 
 PRESET_DIR = Path(__file__).resolve().parent / "presets"
 #: The shipped presets, by name.
@@ -46,7 +47,7 @@ def resolve_source(source: str | Path) -> Path:
     if str(source) in PRESETS:
         return preset_path(str(source))
     if p.suffix in (".yaml", ".yml", ".json") or len(p.parts) > 1:
-        raise VisposeError("config file not found", path=p, hint=f"or name a shipped preset: {', '.join(PRESETS)}")
+        raise not_a_file_error(p, "config file", f"or name a shipped preset: {', '.join(PRESETS)}")
     raise VisposeError(
         f"{source!r} is neither a config file nor a shipped preset", hint=f"presets: {', '.join(PRESETS)}"
     )

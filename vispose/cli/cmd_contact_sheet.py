@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from vispose.cli.framework import add_models, add_output, number
-from vispose.cli.paths import IMAGE, ROOT, Input, add_input, coco_image_folders
+from vispose.cli.framework import add_allow_outside, add_models, add_output, number
+from vispose.cli.paths import IMAGE, ROOT, Input, add_input, coco_image_folders, parsed_json, registry_meshes
 
 NAME = "contact-sheet"
 HELP = "draw every N-th exported frame with its model outlines (through the fisheye model) and boxes into one PNG"
@@ -44,11 +44,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--allow-missing", action="store_true", help="draw missing images as grey tiles instead of stopping"
     )
     add_models(parser, help="models registry to find the models by name (default: each category's model_file)")
+    add_allow_outside(
+        parser, "an info.image_root, model_file or registry model file outside its file's folder", "files"
+    )
 
 
 def named_inputs(args: argparse.Namespace) -> list[Input]:
-    """The image folders the COCO file's ``file_name`` entries lie in."""
-    return coco_image_folders(args.annotations, args.images)
+    """The image folders the COCO file's ``file_name`` entries lie in, and the meshes it draws:
+    the categories' ``model_file`` (relative to the COCO file) or the ``--models`` entries (an
+    OBJ's materials and textures follow from them, :func:`vispose.cli.paths.obj_inputs`)."""
+    from pathlib import Path
+
+    found = coco_image_folders(args.annotations, args.images) + registry_meshes(args.models)
+    data = parsed_json(Path(args.annotations), limit=512 << 20)
+    cats = data.get("categories") if isinstance(data, dict) else None
+    for c in cats if isinstance(cats, list) else []:
+        mf = c.get("model_file") if isinstance(c, dict) else None
+        if isinstance(mf, str) and mf and "\x00" not in mf:
+            found.append(Input(f"the model_file of category {c.get('name')!r}", Path(args.annotations).parent / mf))
+    return found
 
 
 def run(args: argparse.Namespace) -> int:
@@ -64,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
         **({"columns": args.columns} if args.columns is not None else {}),
         models=args.models,
         allow_missing=args.allow_missing,
+        allow_outside=args.allow_outside,
     )
     say(f"wrote {args.output} ({n} frames)")
     return 0

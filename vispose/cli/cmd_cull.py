@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from vispose.cli.framework import add_output, number
+from vispose.cli.framework import add_allow_outside, add_output, number
 from vispose.cli.paths import COCO, add_input
 
 NAME = "cull"
@@ -23,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --from-quality: also remove frames with RMS > PX",
     )
     add_output(parser, metavar="culled.json", help="COCO file to write", kind=COCO)
+    add_allow_outside(parser, "an info.image_root outside its COCO file's folder", "COCO files")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -46,10 +47,14 @@ def run(args: argparse.Namespace) -> int:
         raise VisposeError(e.message, path=args.annotations, key=e.key, hint=e.hint) from None
     from pathlib import Path
 
-    from vispose.export.coco import rebase_image_root
+    from vispose.export.coco import image_root_note, rebase_image_root
 
-    culled["info"] = rebase_image_root(culled.get("info"), args.annotations, Path(args.output).absolute().parent)
+    dst = Path(args.output).absolute().parent
+    culled["info"] = rebase_image_root(culled.get("info"), args.annotations, dst, allow_outside=args.allow_outside)
     save_json(args.output, culled)
+    note = image_root_note(args.output, culled["info"])
+    if note:
+        say(note)
     say(
         f"removed {len(removed)} of {len(coco['images'])} images and "
         f"{len(coco['annotations']) - len(culled['annotations'])} annotations; wrote {args.output}"

@@ -178,7 +178,7 @@ def registry_meshes(registry: str | os.PathLike[str] | None, used: Iterable[str]
     from vispose.models import load_registry
 
     try:
-        reg = load_registry(Path(registry))
+        reg = load_registry(Path(registry), allow_outside=True)  # every file it names, inside or not
     except (VisposeError, OSError, ValueError):
         return []
     names = reg.names() if used is None else [n for n in used if n in reg]
@@ -259,7 +259,23 @@ def declared(args: argparse.Namespace) -> tuple[list[Input], list[tuple[str, Pat
             inputs += named(args)
         except VisposeError:
             pass  # the command says what is wrong with the file when it reads it
-    return inputs, outputs
+    return inputs + obj_inputs(inputs), outputs
+
+
+def obj_inputs(inputs: Iterable[Input]) -> list[Input]:
+    """What the OBJ meshes among ``inputs`` read besides themselves: their material files and
+    textures (:func:`vispose.models.obj_references`), which the command reads as well."""
+    found = []
+    for i in inputs:
+        if i.kind == FILE and i.path.suffix.lower() == ".obj" and i.path.is_file():
+            from vispose.models import obj_references  # trimesh: only when there is an OBJ
+
+            try:
+                refs = obj_references(i.path, allow_outside=True)
+            except (VisposeError, OSError):
+                continue  # the command says what is wrong with the mesh when it loads it
+            found += [Input(f"the {what} of {i.label} {i.path.name}", p) for what, p in refs]
+    return found
 
 
 def check_paths(args: argparse.Namespace) -> None:
@@ -331,6 +347,8 @@ __all__ = [
     "json_format_kind",
     "json_key",
     "mark_folder_outputs",
+    "obj_inputs",
+    "parsed_json",
     "project_inputs",
     "registry_meshes",
 ]

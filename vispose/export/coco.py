@@ -81,11 +81,13 @@ class ExportSummary:
         return out + [f"warning: {w}" for w in self.warnings]
 
 
-def recorded_image_root(coco_path: str | Path, info: Any = None) -> Path:
+def recorded_image_root(coco_path: str | Path, info: Any = None, *, allow_outside: bool = False) -> Path:
     """The image folder a COCO file records: ``info.image_root``, relative to the file's folder
     (as :func:`export_coco`, ``uwhandles merge``, ``split`` and ``crops`` write it). ``info``:
-    the file's parsed ``info`` (read from ``coco_path`` when not given)."""
-    from vispose.io_utils import load_json
+    the file's parsed ``info`` (read from ``coco_path`` when not given). The root rule: no
+    ``..``, absolute path or symlink out of the file's folder unless ``allow_outside`` (the
+    CLIs' ``--allow-outside``)."""
+    from vispose.io_utils import load_json, resolve_inside
 
     if info is None:
         data = load_json(coco_path, "COCO file")
@@ -104,22 +106,52 @@ def recorded_image_root(coco_path: str | Path, info: Any = None) -> Path:
             hint="write the image folder there, or pass --images DIR",
         )
     p = Path(root)
-    return p if p.is_absolute() else Path(coco_path).absolute().parent / p
+    folder = Path(coco_path).absolute().parent
+    if not allow_outside:
+        try:
+            resolve_inside(folder, root, what="info.image_root")
+        except VisposeError as exc:
+            raise VisposeError(
+                exc.message,
+                path=coco_path,
+                hint="pass --images DIR, or --allow-outside if you trust this file",
+            ) from None
+    return p if p.is_absolute() else folder / p
 
 
-def rebase_image_root(info: Any, src_path: str | Path, dst_dir: str | Path) -> Any:
+def rebase_image_root(info: Any, src_path: str | Path, dst_dir: str | Path, *, allow_outside: bool = False) -> Any:
     """``info`` of a COCO file read from ``src_path`` and about to be written into folder
     ``dst_dir``: a copy whose ``image_root`` names the same folder from there (unchanged when
     it records none)."""
     if not isinstance(info, dict) or not isinstance(info.get("image_root"), str) or not info["image_root"]:
         return info
-    root = recorded_image_root(src_path, info)
+    root = recorded_image_root(src_path, info, allow_outside=allow_outside)
     return {**info, "image_root": relpath_posix(root, Path(dst_dir).absolute())}
 
 
-def images_dir_for(images: str | Path | None, coco_path: str | Path, info: Any = None) -> Path:
-    """``--images`` if given, else the folder the COCO file records (:func:`recorded_image_root`)."""
-    return Path(images) if images is not None else recorded_image_root(coco_path, info)
+def image_root_note(out_path: str | Path, info: Any) -> str | None:
+    """The line to print when the ``info.image_root`` about to be written at ``out_path`` leaves
+    its folder (``None``: it does not): the commands that read the file will need ``--images``
+    or ``--allow-outside`` (:func:`recorded_image_root`)."""
+    root = info.get("image_root") if isinstance(info, dict) else None
+    if not isinstance(root, str) or not root:
+        return None
+    try:
+        recorded_image_root(out_path, info)
+    except VisposeError:
+        return (
+            f"note: {out_path} records image_root {root!r}, outside its folder: the commands that read it "
+            "need --images DIR or --allow-outside (write it at or above the images' folder to avoid that)"
+        )
+    return None
+
+
+def images_dir_for(
+    images: str | Path | None, coco_path: str | Path, info: Any = None, *, allow_outside: bool = False
+) -> Path:
+    """``--images`` if given, else the folder the COCO file records (:func:`recorded_image_root`,
+    held to the file's folder unless ``allow_outside``)."""
+    return Path(images) if images is not None else recorded_image_root(coco_path, info, allow_outside=allow_outside)
 
 
 def relpath_posix(path: Path, start: Path) -> str:

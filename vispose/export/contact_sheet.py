@@ -88,9 +88,11 @@ def _legend(entries: list[tuple[int, str, tuple[int, int, int]]], width: int, sc
     return strip
 
 
-def _category_models(coco: CocoDataset, coco_dir: Path, registry: Any) -> dict[int, Any]:
+def _category_models(coco: CocoDataset, coco_dir: Path, registry: Any, allow_outside: bool = False) -> dict[int, Any]:
     """``{category_id: ModelInfo}``: by name from ``registry`` if given, else the exported
-    ``model_file`` (relative to the COCO file) with its ``model_units``."""
+    ``model_file`` (relative to the COCO file, and below its folder unless ``allow_outside``)
+    with its ``model_units``."""
+    from vispose.io_utils import resolve_inside
     from vispose.models import ModelInfo
 
     out: dict[int, Any] = {}
@@ -102,8 +104,17 @@ def _category_models(coco: CocoDataset, coco_dir: Path, registry: Any) -> dict[i
         mf = c.get("model_file")
         if not mf:
             raise VisposeError(f"category {c.get('name')!r} has no model_file", key="categories", hint="pass --models")
-        path = Path(mf) if Path(mf).is_absolute() else coco_dir / mf
-        out[cid] = ModelInfo(str(c.get("name", cid)), path, float(c.get("model_units", 1.0)))
+        try:
+            path = resolve_inside(
+                coco_dir, mf, allow_outside=allow_outside, what=f"category {c.get('name')!r}'s model_file"
+            )
+        except VisposeError as exc:
+            raise VisposeError(
+                exc.message, path=coco.path, key="categories", hint=f"{exc.hint}; or pass --models"
+            ) from None
+        out[cid] = ModelInfo(
+            str(c.get("name", cid)), path, float(c.get("model_units", 1.0)), allow_outside=allow_outside
+        )
     return out
 
 
@@ -230,6 +241,7 @@ def contact_sheet(
     columns: int = COLUMNS,
     models: str | Path | None = None,
     allow_missing: bool = False,
+    allow_outside: bool = False,
 ) -> int:
     """Write a PNG grid of every ``every``-th exported image (default: about
     :data:`SHEET_FRAMES` frames spread over the export); returns the number of tiles.
@@ -249,11 +261,11 @@ def contact_sheet(
     coco = load_coco(coco_path, require_poses=False)
     from vispose.export.coco import images_dir_for
 
-    images_dir = images_dir_for(images_dir, coco_path, coco.info)
+    images_dir = images_dir_for(images_dir, coco_path, coco.info, allow_outside=allow_outside)
     images = _images_to_draw(coco, coco_path, Path(images_dir), every, allow_missing)
     _check_sheet_size(coco, len(images), tile_width, columns)
-    registry = load_registry(models) if models is not None else None
-    infos = _category_models(coco, coco_path.absolute().parent, registry)
+    registry = load_registry(models, allow_outside=allow_outside) if models is not None else None
+    infos = _category_models(coco, coco_path.absolute().parent, registry, allow_outside)
     by_image: dict[int, list[tuple[int, dict[str, Any]]]] = {}
     for row, a in enumerate(coco.annotations):
         by_image.setdefault(int(a["image_id"]), []).append((row, a))

@@ -83,5 +83,7 @@ def open_inputs(project: AnnotationProject, *, verify: bool = True) -> OpenedInp
     poses = load_pose_csv(inp.poses.path)
     matched = match_poses(sequence, poses)
     quality = load_quality_csv(inp.quality.path) if inp.quality is not None else None
-    registry = load_registry(inp.models.path) if inp.models is not None else default_registry()
+    # the registry's files were held to its folder when the project was loaded or made, with the
+    # user's --allow-outside (vispose.project.store.check_inputs_inside)
+    registry = load_registry(inp.models.path, allow_outside=True) if inp.models is not None else default_registry()
     return OpenedInputs(project, camera, sequence, matched.world_T_cam, matched.unmatched, quality, registry)

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Literal
 
 from vispose.errors import VisposeError
-from vispose.io_utils import is_mesh_path, load_json, resolve_inside, save_bytes, save_json
+from vispose.io_utils import is_mesh_path, load_json, not_a_file_error, resolve_inside, save_bytes, save_json
 from vispose.project.lock import writing
 from vispose.project.model import AnnotationProject, InputRef, ProjectInputs
 from vispose.project.schema import PROJECT_SUFFIX, project_from_dict, project_to_dict
@@ -60,9 +60,9 @@ def make_ref(path: str | Path, *, folder: bool = False, what: str = "input") -> 
     p = Path(os.path.normpath(Path(path).absolute()))
     if folder:
         if not p.is_dir():
-            raise VisposeError(f"{what} folder not found", path=p, hint="check the path")
+            raise not_a_file_error(p, f"{what} folder", folder=True)
     elif not p.is_file():
-        raise VisposeError(f"{what} not found", path=p, hint="check the path")
+        raise not_a_file_error(p, what)
     return InputRef(p, hash_input(p, folder=folder))
 
 
@@ -148,7 +148,9 @@ def load_project(path: str | Path, *, verify: Verify = "error", allow_outside: b
 
 def check_inputs_inside(project: AnnotationProject, project_path: str | Path, *, allow_outside: bool = False) -> None:
     """Refuse inputs outside the project file's folder (see :func:`vispose.io_utils.resolve_inside`): the
-    ``inputs.*`` paths and the objects' model files (a model given as a mesh path, not a registry name)."""
+    ``inputs.*`` paths and the objects' model files (a model given as a mesh path, not a registry name);
+    and the paths those files name outside their own folders: the models registry's ``file:``
+    entries, and an OBJ's material files and textures (:func:`_check_named_files`)."""
     root = Path(project_path).absolute().parent
     for key, ref in project.inputs.named():
         try:
@@ -165,6 +167,24 @@ def check_inputs_inside(project: AnnotationProject, project_path: str | Path, *,
                 resolve_inside(root, model, allow_outside=allow_outside, what=f"object {inst.id}'s model file")
             except VisposeError as exc:
                 raise VisposeError(exc.message, path=project_path, key=f"objects[{i}].model", hint=exc.hint) from None
+    _check_named_files(project, allow_outside)
+
+
+def _check_named_files(project: AnnotationProject, allow_outside: bool) -> None:
+    """The root rule for what the project's files name: the registry's model files below the
+    registry's folder, an OBJ's ``mtllib`` and textures below the OBJ's (each error names the
+    file that names the path). A registry or mesh that is not there is left to the input check."""
+    from vispose.models import load_registry, obj_references
+
+    used = {inst.model for inst in project.instances.values()}
+    meshes = [Path(m) for m in used if is_mesh_path(m)]
+    models = project.inputs.models
+    if models is not None and Path(models.path).is_file():
+        registry = load_registry(models.path, allow_outside=allow_outside)
+        meshes += [registry.get(n).path for n in sorted(used) if n in registry]
+    for mesh in meshes:
+        if mesh.suffix.lower() == ".obj" and mesh.is_file():
+            obj_references(mesh, allow_outside=allow_outside)
 
 
 def backup_path(path: str | Path) -> Path:

@@ -33,7 +33,7 @@ def _export(root: Path, sequence: str, n: int, value: int, seed: int) -> Path:
 
 def _resolve(coco_path: Path) -> list[Path]:
     data = json.loads(coco_path.read_text())
-    root = recorded_image_root(coco_path, data["info"])
+    root = recorded_image_root(coco_path, data["info"], allow_outside=True)  # merged/all.json: '..'
     return [root / img["file_name"] for img in data["images"]]
 
 

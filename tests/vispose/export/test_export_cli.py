@@ -25,7 +25,7 @@ def test_cli_export_cull_contact_sheet(tmp_path, capsys):
     project = make_project(scene)
     pfile = scene.root / "p.vispose.json"
     save_project(project, pfile)
-    ann = tmp_path / "out" / "annotations.json"
+    ann = tmp_path / "annotations.json"  # above the frames: its image_root and model files stay below it
     assert main(["export", str(pfile), "-o", str(ann), "--bop", str(tmp_path / "out" / "bop"), "--workers", "1"]) == 0
     err = capsys.readouterr().err
     assert "frames exported: 6" in err and "annotations: 18" in err

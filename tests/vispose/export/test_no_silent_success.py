@@ -18,7 +18,7 @@ pytestmark = [pytest.mark.gl]
 def exported(tmp_path_factory):
     root = tmp_path_factory.mktemp("quiet")
     scene = write_scene(root / "s", frames=4)
-    ann = root / "out" / "annotations.json"
+    ann = root / "annotations.json"  # above the frames: its image_root and model files stay below it
     export_coco(make_project(scene), ann)
     return scene, ann
 
@@ -70,6 +70,6 @@ def test_cull_into_another_folder_keeps_the_images_resolvable(exported, tmp_path
     out = tmp_path / "elsewhere" / "deeper" / "culled.json"
     assert main(["cull", str(ann), "--frames", "0", "-o", str(out), "-q"]) == 0
     data = json.loads(out.read_text())
-    root = recorded_image_root(out, data["info"])
+    root = recorded_image_root(out, data["info"], allow_outside=True)  # another folder: '../..'
     assert root.resolve() == scene.images.resolve()
     assert all((root / im["file_name"]).is_file() for im in data["images"])

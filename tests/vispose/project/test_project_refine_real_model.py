@@ -5,6 +5,7 @@ Skips when the shared real data is absent."""
 from __future__ import annotations
 
 import math
+import shutil
 
 import cv2
 import numpy as np
@@ -38,7 +39,8 @@ def real_sequence(tmp_path_factory, headless_gl):
         w, h, 260.0, 260.0, (w - 1) / 2, (h - 1) / 2, (0.0, 0.0, 0.0, 0.0), max_angle=math.radians(100)
     )
     save_camera_kalibr(root / "camchain.yaml", cam)
-    (root / "models.yaml").write_text(f"models:\n  umich_real:\n    file: {MODEL}\n    units: m\n")
+    shutil.copytree(MODEL.parent, root / "model")  # model files lie below the registry's folder
+    (root / "models.yaml").write_text(f"models:\n  umich_real:\n    file: model/{MODEL.name}\n    units: m\n")
     rng = np.random.default_rng(41)
     noise = rng.random((h // 8, w // 8, 3)).astype(np.float32)
     bg = cv2.resize(noise, (w, h), interpolation=cv2.INTER_CUBIC)
