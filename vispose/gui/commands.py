@@ -17,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from vispose.project import AnnotationProject, ObjectInstance
 from vispose.typing import F64
 
@@ -49,12 +51,18 @@ class SetPose(Command):
     after: F64
     gesture: object = None
     label: str = "move object"
+    #: the new pose's uncertainty (a PoseUncertainty, from the fit that gave it), None: unknown
+    after_uncertainty: object = None
+    before_uncertainty: object = None
 
     def apply(self, project: AnnotationProject) -> None:
-        project.set_world_T_obj(self.instance_id, self.after)
+        inst = project.instance(self.instance_id)
+        if self.before_uncertainty is None and np.array_equal(inst.world_T_obj, self.before):
+            self.before_uncertainty = inst.uncertainty
+        project.set_world_T_obj(self.instance_id, self.after, self.after_uncertainty)
 
     def revert(self, project: AnnotationProject) -> None:
-        project.set_world_T_obj(self.instance_id, self.before)
+        project.set_world_T_obj(self.instance_id, self.before, self.before_uncertainty)
 
     def merge(self, other: Command) -> bool:
         if (
@@ -63,7 +71,7 @@ class SetPose(Command):
             and other.gesture == self.gesture
             and other.instance_id == self.instance_id
         ):
-            self.after = other.after
+            self.after, self.after_uncertainty = other.after, other.after_uncertainty
             return True
         return False
 

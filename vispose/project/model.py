@@ -79,7 +79,9 @@ class ObjectInstance:
     ``model`` is the model name in the registry (or a model file path), which is also the
     category: several instances of one model share one category. ``locked``: the annotator
     marked the pose final; the GUI refuses to move it and ``project place``/``refine`` skip it
-    unless told to (``--force``).
+    unless told to (``--force``). ``uncertainty``: the 1-sigma of this pose from the fit that
+    gave it (a :class:`vispose.project.uncertainty.PoseUncertainty`), None when unknown; any
+    other change of the pose drops it.
     """
 
     id: int
@@ -87,6 +89,7 @@ class ObjectInstance:
     name: str
     world_T_obj: F64
     locked: bool = False
+    uncertainty: Any = None
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ObjectInstance):
@@ -96,10 +99,15 @@ class ObjectInstance:
             and self.model == other.model
             and self.name == other.name
             and self.locked == other.locked
+            and _uncertainty_key(self.uncertainty) == _uncertainty_key(other.uncertainty)
             and bool(np.array_equal(self.world_T_obj, other.world_T_obj))
         )
 
     __hash__ = None  # type: ignore[assignment]
+
+
+def _uncertainty_key(u: Any) -> Any:
+    return None if u is None else u.key()
 
 
 @dataclass(frozen=True)
@@ -226,6 +234,7 @@ class AnnotationProject:
         name: str | None = None,
         instance_id: int | None = None,
         locked: bool = False,
+        uncertainty: Any = None,
     ) -> ObjectInstance:
         """Place a new instance of ``model``; returns it. ``instance_id`` defaults to the next free
         id; ``name`` to ``<model>_<id>``; ``world_T_obj`` to the identity."""
@@ -236,7 +245,8 @@ class AnnotationProject:
             raise VisposeError(f"instance id {iid} is already used", key="objects.id")
         T = check_rigid(np.eye(4) if world_T_obj is None else world_T_obj)
         self._category(model)
-        inst = ObjectInstance(iid, str(model).strip(), name if name is not None else f"{model}_{iid}", T, bool(locked))
+        name = name if name is not None else f"{model}_{iid}"
+        inst = ObjectInstance(iid, str(model).strip(), name, T, bool(locked), uncertainty)
         self.instances[iid] = inst
         self._changed()
         return inst
@@ -244,7 +254,12 @@ class AnnotationProject:
     def insert_instance(self, instance: ObjectInstance) -> ObjectInstance:
         """Put back an instance exactly as given (undo of :meth:`delete_instance`)."""
         return self.add_instance(
-            instance.model, instance.world_T_obj, name=instance.name, instance_id=instance.id, locked=instance.locked
+            instance.model,
+            instance.world_T_obj,
+            name=instance.name,
+            instance_id=instance.id,
+            locked=instance.locked,
+            uncertainty=instance.uncertainty,
         )
 
     def duplicate_instance(self, instance_id: int, offset_world: ArrayLike | None = None) -> ObjectInstance:
@@ -271,9 +286,15 @@ class AnnotationProject:
         self._changed()
         return inst
 
-    def set_world_T_obj(self, instance_id: int, world_T_obj: ArrayLike) -> ObjectInstance:
-        """Move an instance: ``world_T_obj`` (4, 4) maps model-frame points to the world."""
-        inst = replace(self.instance(instance_id), world_T_obj=check_rigid(world_T_obj))
+    def set_world_T_obj(self, instance_id: int, world_T_obj: ArrayLike, uncertainty: Any = None) -> ObjectInstance:
+        """Move an instance: ``world_T_obj`` (4, 4) maps model-frame points to the world.
+        ``uncertainty``: the new pose's (a ``PoseUncertainty``); without it an earlier one is
+        kept only when the pose is unchanged."""
+        old = self.instance(instance_id)
+        T = check_rigid(world_T_obj)
+        if uncertainty is None and np.array_equal(T, old.world_T_obj):
+            uncertainty = old.uncertainty
+        inst = replace(old, world_T_obj=T, uncertainty=uncertainty)
         self.instances[inst.id] = inst
         self._changed()
         return inst

@@ -2,7 +2,9 @@
 
 Columns (written by ``vispose tagslam``): ``image,n_tags,rms_px,max_px,single_tag,ambiguous,
 interpolated,position_sigma_m,rotation_sigma_deg,flag``. Only ``image`` is required here;
-``rms_px`` and ``flag`` are used when present (``flag`` empty or ``ok`` means a good frame).
+``rms_px`` and ``flag`` are used when present (``flag`` empty or ``ok`` means a good frame);
+``position_sigma_m`` and ``rotation_sigma_deg`` (the camera pose's marginal sigmas) feed the
+label uncertainty (:mod:`vispose.project.uncertainty`), NaN when absent or empty.
 """
 
 from __future__ import annotations
@@ -19,11 +21,13 @@ GOOD_FLAGS = ("", "ok", "good")
 
 @dataclass(frozen=True)
 class FrameQuality:
-    """One row of ``quality.csv`` (``rms_px`` NaN when not given)."""
+    """One row of ``quality.csv`` (``rms_px`` and the sigmas NaN when not given)."""
 
     image: str
     rms_px: float
     flag: str
+    position_sigma_m: float = math.nan
+    rotation_sigma_deg: float = math.nan
 
     @property
     def flagged(self) -> bool:
@@ -45,13 +49,20 @@ def load_quality_csv(path: str | Path) -> dict[str, FrameQuality]:
         image = row.get("image", "")
         if not image:
             raise VisposeError("row has no image name", path=path, line=lineno)
-        rms_text = row.get("rms_px", "")
-        try:
-            rms = float(rms_text) if rms_text not in ("", "nan", "NaN") else math.nan
-        except ValueError:
-            raise VisposeError(f"rms_px must be a number, got {rms_text!r}", path=path, line=lineno) from None
-        out[image] = FrameQuality(image, rms, row.get("flag", ""))
+        rms, pos, rot = (
+            _number(row, key, path, lineno) for key in ("rms_px", "position_sigma_m", "rotation_sigma_deg")
+        )
+        out[image] = FrameQuality(image, rms, row.get("flag", ""), pos, rot)
     return out
+
+
+def _number(row: dict[str, str], key: str, path: str | Path, lineno: int) -> float:
+    """The number in column ``key`` of a row (NaN when the column is absent or empty)."""
+    text = (row.get(key) or "").strip()
+    try:
+        return float(text) if text not in ("", "nan", "NaN") else math.nan
+    except ValueError:
+        raise VisposeError(f"{key} must be a number, got {text!r}", path=path, line=lineno) from None
 
 
 def bad_frames(quality: dict[str, FrameQuality], max_rms: float | None = None, *, use_flags: bool = True) -> list[str]:

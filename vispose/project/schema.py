@@ -21,6 +21,7 @@ from vispose.project.model import (
     Provenance,
     check_rigid,
 )
+from vispose.project.uncertainty import PoseUncertainty
 from vispose.sequence import natural_key
 from vispose.typing import F64
 
@@ -84,6 +85,7 @@ def project_to_dict(project: AnnotationProject, base_dir: str | Path | None = No
                 "name": inst.name,
                 "world_T_obj": [[float(v) for v in row] for row in inst.world_T_obj],
                 "locked": inst.locked,
+                **({} if inst.uncertainty is None else {"uncertainty": inst.uncertainty.to_dict()}),
             }
             for inst in project.sorted_instances()
         ],
@@ -176,7 +178,9 @@ def _objects(doc: Keyed, base_dir: str | Path | None) -> tuple[dict[str, int], d
             raise o["model"].fail(f"model {model!r} has no entry in categories")
         name = o["name"].str()
         locked = o["locked"].bool(False)  # absent in files of 0.1.0: unlocked
-        instances[oid] = ObjectInstance(oid, model, name, _world_T_obj(o["world_T_obj"]), locked)
+        unc = o["uncertainty"].optional()  # absent: unknown
+        uncertainty = None if unc is None else PoseUncertainty.from_keyed(unc.expect_map())
+        instances[oid] = ObjectInstance(oid, model, name, _world_T_obj(o["world_T_obj"]), locked, uncertainty)
     return category_ids, instances
 
 
