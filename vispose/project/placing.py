@@ -42,9 +42,10 @@ from vispose.typing import F64, Mask
 #: this hardly pulls the pose, and shows as a large residual of its own.
 CLICK_LOSS_SCALE_PX = 2.0
 
-#: The most clicks one solve takes (a person clicks tens; each click costs a projection per
-#: solver step, and 10,000 take seconds).
-MAX_CLICKS = 10_000
+#: The most clicks one solve takes: a person clicks tens, and each click costs a projection per
+#: solver step (2,000 consistent clicks solve in 1.7 s on one core, 10,000 in 7.7 s; 2,000
+#: random ones in 10 s).
+MAX_CLICKS = 2_000
 
 #: Model points whose spread across (or off) a line is below this fraction of their extent
 #: are collinear: the rotation about that line is not determined.
@@ -89,6 +90,8 @@ def load_clicks_csv(path: str | Path) -> list[Click]:
     """Rows ``image,u,v,x_obj,y_obj,z_obj`` (the image's file name, the pixel, the model point in metres)."""
     cols = ("image", "u", "v", "x_obj", "y_obj", "z_obj")
     _, rows = read_csv_table(path, "clicks file", required=cols)
+    if len(rows) > MAX_CLICKS:
+        raise VisposeError(f"{len(rows)} clicks, more than {MAX_CLICKS}", path=path, hint=_TOO_MANY_HINT)
     out = []
     for lineno, row in rows:
         try:
@@ -109,8 +112,6 @@ def load_clicks_csv(path: str | Path) -> list[Click]:
         out.append(Click(row["image"], np.array(vals[:2]), np.array(vals[2:])))
     if not out:
         raise VisposeError("clicks file has no rows", path=path, hint="write rows image,u,v,x_obj,y_obj,z_obj")
-    if len(out) > MAX_CLICKS:
-        raise VisposeError(f"{len(out)} clicks, more than {MAX_CLICKS}", path=path, hint=_TOO_MANY_HINT)
     return out
 
 
