@@ -65,7 +65,8 @@ def _coco(seq: Path, tool: str | None = "vispose 0.1", root: str = "images") -> 
     return {
         "info": info,
         "images": [
-            {"id": i + 1, "file_name": n, "width": 64, "height": 48, "sequence": "seq"} for i, n in enumerate(names)
+            {"id": i + 1, "file_name": n, "width": 64, "height": 48, "sequence": "seq", "frame_index": i}
+            for i, n in enumerate(names)
         ],
         "annotations": [],
         "categories": [{"id": 1, "name": "box"}],
@@ -350,3 +351,56 @@ def test_a_folder_or_fifo_where_a_file_is_expected_says_what_it_is(tmp_path: Pat
     said = "is a folder, not a file" if what == "folder" else "is a FIFO (named pipe), not a regular file"
     err = _one_line_exit_2(r, f"models registry {said}")
     assert "not found" not in err
+
+
+# ------------------------------------------------------------------- projects written elsewhere
+
+
+def test_place_into_another_folder_is_refused_before_any_work(tmp_path: Path) -> None:
+    """``project place -o OTHER/x.vispose.json``: the inputs would lie outside the new file's
+    folder, so every later open would need ``--allow-outside``: refused, nothing written."""
+    scene = _scene(tmp_path)
+    other = tmp_path / "other"
+    other.mkdir()
+    argv = ("vispose", "project", "place", str(scene.project_path), "--object", "1", "--on-tag", "0")
+    err = _one_line_exit_2(
+        _run(*argv, "-o", str(other / "x.vispose.json")), "every later open would need --allow-outside"
+    )
+    assert "points outside" in err and list(other.iterdir()) == []
+    r = _run(*argv, "-o", str(scene.root / "x.vispose.json"))  # in its own folder: on to the tag map
+    assert "every later open" not in r.stderr
+
+
+def test_a_project_with_a_second_hard_link_is_refused(tmp_path: Path) -> None:
+    """A hard link is a second name, which would have a second lock: every writer refuses it."""
+    import os
+
+    scene = _scene(tmp_path)
+    os.link(scene.project_path, tmp_path / "twin.vispose.json")
+    before = scene.project_path.read_bytes()
+    for name in (scene.project_path, tmp_path / "twin.vispose.json"):
+        _one_line_exit_2(_run("vispose", "project", "rehash", str(name)), "2 names (hard links)")
+    assert scene.project_path.read_bytes() == before
+    assert not any(p.name.endswith(".lock") for p in (*tmp_path.iterdir(), *scene.root.iterdir()))
+
+
+def test_merge_split_and_cull_keep_model_files_resolvable(tmp_path: Path) -> None:
+    """A category's ``model_file`` is relative to its COCO file's folder: merge, split and cull
+    rewrite it for the folder they write to, so contact-sheet finds the mesh without --models."""
+    scene = _scene(tmp_path)
+    data = _coco(scene.root)
+    data["categories"][0]["model_file"] = "box.ply"
+    coco = scene.root / "annotations.json"
+    coco.write_text(json.dumps(data))
+    outs = {
+        "merge": (("uwhandles", "merge", str(coco), "-o", str(tmp_path / "m" / "merged.json")), tmp_path / "m" / "merged.json"),
+        "split": (("uwhandles", "split", str(coco), "--train", "seq", "-o", str(tmp_path / "sp")), tmp_path / "sp" / "train.json"),
+        "cull": (("vispose", "cull", str(coco), "--frames", "0", "-o", str(tmp_path / "c" / "culled.json")), tmp_path / "c" / "culled.json"),
+    }  # fmt: skip
+    (tmp_path / "m").mkdir()
+    (tmp_path / "c").mkdir()
+    for name, (argv, out) in outs.items():
+        r = _run(*argv)
+        assert r.returncode == 0, (name, r.stderr)
+        mf = json.loads(out.read_text())["categories"][0]["model_file"]
+        assert (out.parent / mf).resolve() == (scene.root / "box.ply").resolve(), (name, mf)

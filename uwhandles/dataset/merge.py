@@ -7,9 +7,11 @@ holding all the sources' image folders (their ``info.image_root``), which the me
 records as its own ``image_root``: with ``seq01/images`` and ``seq02/images`` the names become
 ``seq01/images/000000.png`` and so on, unique and resolvable. Two sources with a sequence of the
 same name are an error unless ``rename``: then the later one becomes ``NAME_2`` (``_3``, ...).
+Each category's ``model_file`` is rewritten relative to the merged file's folder.
 
 Split keeps the ids of its input, so predictions made on a split can be evaluated against it
-or against the merged file; it rewrites ``image_root`` for the folder it writes to.
+or against the merged file; it rewrites ``image_root`` and the ``model_file`` entries for the
+folder it writes to.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import numpy as np
 
 from vispose import __version__
 from vispose.errors import VisposeError
-from vispose.export.coco import rebase_image_root, recorded_image_root, relpath_posix
+from vispose.export.coco import rebase_image_root, rebase_model_files, recorded_image_root, relpath_posix
 from vispose.export.coco_read import CocoDataset
 
 
@@ -76,11 +78,13 @@ def _common_image_dir(
 
 
 def _merge_categories(
-    ds: CocoDataset, categories: list[dict[str, Any]], cat_by_name: dict[str, tuple[int, Any, str]]
+    ds: CocoDataset, categories: list[dict[str, Any]], cat_by_name: dict[str, tuple[int, Any, str]], out_dir: Path
 ) -> dict[int, int]:
-    """Add ``ds``'s categories to the merged ones (shared by name, same symmetries); old id -> new id."""
+    """Add ``ds``'s categories to the merged ones (shared by name, same symmetries; each
+    ``model_file`` relative to ``out_dir``, where the merged file goes); old id -> new id."""
     cat_map: dict[int, int] = {}
-    for raw, cat in zip(ds.raw_categories, ds.categories.values()):
+    raws = rebase_model_files(list(ds.raw_categories), ds.path, out_dir) if ds.path is not None else ds.raw_categories
+    for raw, cat in zip(raws, ds.categories.values()):
         if cat.name in cat_by_name:
             new_id, sym, first = cat_by_name[cat.name]
             if not _same_symmetry(sym, cat.symmetry):
@@ -168,7 +172,8 @@ def merge_coco(
     notes: list[str] = []
     for ds, image_dir in zip(datasets, image_dirs):
         src = ds.where
-        cat_map = _merge_categories(ds, categories, cat_by_name)
+        out_dir = Path(out_path).absolute().parent if out_path is not None else Path.cwd()
+        cat_map = _merge_categories(ds, categories, cat_by_name, out_dir)
         cam_map = _merge_cameras(ds, cameras)
         stem = Path(src).stem
         renamed = _sequence_names(ds, seq_owner, rename, notes)
@@ -249,9 +254,11 @@ def split_by_sequence(
                 raise VisposeError(f"sequence {name!r} is in both {owner[name]} and {split}", path=ds.where)
             owner[name] = split
     info = dict(ds.info)
+    categories = list(ds.raw_categories)
     if ds.path is not None:
         dst = Path(out_dir) if out_dir is not None else ds.path.parent
         info = rebase_image_root(info, ds.path, dst, allow_outside=allow_outside)
+        categories = rebase_model_files(categories, ds.path, dst)
     out: dict[str, dict[str, Any]] = {}
     for split, names in splits.items():
         wanted = set(names)
@@ -263,7 +270,7 @@ def split_by_sequence(
             "images": copy.deepcopy(imgs),
             "cameras": [copy.deepcopy(c) for c in ds.raw_cameras if c.get("id") in cam_ids],
             "annotations": [copy.deepcopy(a) for a in ds.annotations if a["image_id"] in ids],
-            "categories": copy.deepcopy(list(ds.raw_categories)),
+            "categories": copy.deepcopy(categories),
         }
     return out
 

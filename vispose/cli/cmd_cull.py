@@ -47,10 +47,11 @@ def run(args: argparse.Namespace) -> int:
         raise VisposeError(e.message, path=args.annotations, key=e.key, hint=e.hint) from None
     from pathlib import Path
 
-    from vispose.export.coco import image_root_note, rebase_image_root
+    from vispose.export.coco import image_root_note, rebase_image_root, rebase_model_files
 
     dst = Path(args.output).absolute().parent
     culled["info"] = rebase_image_root(culled.get("info"), args.annotations, dst, allow_outside=args.allow_outside)
+    culled["categories"] = rebase_model_files(culled.get("categories"), args.annotations, dst)
     save_json(args.output, culled)
     note = image_root_note(args.output, culled["info"])
     if note:

@@ -190,6 +190,7 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "new":
         return _new(args)
     if args.action in ("place", "refine"):  # read, change, write: under the lock from the start
+        _check_output_root(args)
         with project_lock(args.project):
             return _place(args) if args.action == "place" else _refine(args)
     if args.action in ("lock", "unlock"):
@@ -317,6 +318,30 @@ def _lock(args: argparse.Namespace) -> int:
     for inst in insts:
         print(f"#{inst.id} {inst.name}: {state}" + ("" if inst in changed else " (already)"))
     return 0
+
+
+def _check_output_root(args: argparse.Namespace) -> None:
+    """``place``/``refine -o`` into another folder: the project written there keeps its inputs
+    only if they lie below that folder (every later open holds them to it), so it is refused
+    before any work, or with ``--allow-outside`` written and said."""
+    from vispose.errors import VisposeError
+    from vispose.progress import say
+    from vispose.project import load_project
+    from vispose.project.store import check_inputs_inside
+
+    if not args.output:
+        return
+    project = load_project(args.project, verify="skip", allow_outside=args.allow_outside)
+    try:
+        check_inputs_inside(project, args.output)
+    except VisposeError as exc:
+        if not args.allow_outside:
+            raise VisposeError(
+                f"{exc.message} of the project to write there: every later open would need --allow-outside",
+                path=args.output,
+                hint="write it in a folder holding its inputs, or pass --allow-outside",
+            ) from None
+        say(f"note: {args.output}: {exc.message}; opening it needs --allow-outside")
 
 
 def _refuse_locked(project: Any, instance_id: int, force: bool, action: str) -> None:

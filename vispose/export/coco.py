@@ -129,6 +129,22 @@ def rebase_image_root(info: Any, src_path: str | Path, dst_dir: str | Path, *, a
     return {**info, "image_root": relpath_posix(root, Path(dst_dir).absolute())}
 
 
+def rebase_model_files(categories: Any, src_path: str | Path, dst_dir: str | Path) -> Any:
+    """``categories`` of a COCO file read from ``src_path`` and about to be written into folder
+    ``dst_dir``: a copy whose relative ``model_file`` entries (relative to the file's folder, as
+    :func:`export_coco` writes them) name the same files from there; absolute ones unchanged."""
+    if not isinstance(categories, list):
+        return categories
+    src = Path(src_path).absolute().parent
+    out = []
+    for c in categories:
+        mf = c.get("model_file") if isinstance(c, dict) else None
+        if isinstance(mf, str) and mf and "\x00" not in mf and not Path(mf).is_absolute():
+            c = {**c, "model_file": relpath_posix(src / mf, Path(dst_dir).absolute())}
+        out.append(c)
+    return out
+
+
 def image_root_note(out_path: str | Path, info: Any) -> str | None:
     """The line to print when the ``info.image_root`` about to be written at ``out_path`` leaves
     its folder (``None``: it does not): the commands that read the file will need ``--images``

@@ -4,7 +4,8 @@ moment of every other write of the project.
 Two annotator windows on one project would autosave over each other's work, and ``project
 rehash`` or ``project new --force`` would replace the project under a running annotator. The
 lock is an OS lock (``flock``) on ``<project>.lock``, beside the project file with its symlinks
-resolved (so a project opened through a link has the same lock). Taking it is atomic: whoever
+resolved (so a project opened through a link has the same lock; a project file with a second
+name, a hard link, is refused: that name would have a second lock). Taking it is atomic: whoever
 holds the ``flock`` holds the lock, and the OS drops it when the holder's process ends, however
 it ends. The holder writes its process id, host and start time into the file for the message a
 second one gets, and removes the file when it is done. A lock file left by a process of this
@@ -93,12 +94,28 @@ def _refusal(project_path: str | Path, path: Path, info: dict[str, Any] | None) 
     )
 
 
+def _refuse_hard_links(project_path: str | Path) -> None:
+    """A project file with a second name (a hard link) would have a second lock beside that
+    name: refused, so that one file has one lock (a symlink resolves to the same lock)."""
+    try:
+        links = os.stat(project_path).st_nlink
+    except OSError:
+        return  # a project still to be written
+    if links > 1:
+        raise VisposeError(
+            f"the project file has {links} names (hard links), and each name would have a lock of its own",
+            path=project_path,
+            hint="remove the other names, or copy the file (cp) to keep a separate project",
+        )
+
+
 def acquire(project_path: str | Path) -> Path:
     """Take the project's lock; returns the lock file's path. Raises :class:`VisposeError`
     when another annotator or writer (this process included) holds it."""
     path = lock_path(project_path)
     if path in _HELD:
         raise _refusal(project_path, path, _read(path))
+    _refuse_hard_links(project_path)
     mine = {"pid": os.getpid(), "host": socket.gethostname(), "since": time.strftime("%Y-%m-%d %H:%M:%S")}
     for _ in range(20):
         try:
