@@ -370,7 +370,7 @@ def test_a_cull_that_removes_every_frame_is_one_line(coco, tmp_path):
     r = _run("vispose", "cull", str(path), "--frames", "0-3", "-o", str(out))
     _one_line_exit_2(r, str(path), "would remove all 4 images")
     assert not out.exists()
-    r = _run("vispose", "cull", str(path), "--frames", "0-2", "-o", str(out))
+    r = _run("vispose", "cull", str(path), "--frames", "0-2", "-o", str(out), "--allow-outside")  # frames elsewhere
     assert r.returncode == 0, r.stderr
     assert len(json.loads(out.read_text())["images"]) == 1
 
