@@ -22,6 +22,7 @@ from vispose.gui.commands import (
     SetCategory,
     SetPose,
 )
+from vispose.gui.consistency_actions import ConsistencyActions
 from vispose.gui.place_actions import PlaceActions
 from vispose.gui.session import Session
 from vispose.gui.state import GuiState, Prompt
@@ -33,7 +34,7 @@ from vispose.typing import F64
 _AXES = np.eye(3)
 
 
-class Actions(PlaceActions, ViewActions):
+class Actions(PlaceActions, ConsistencyActions, ViewActions):
     """The annotator's actions over a :class:`Session` and a :class:`GuiState`."""
 
     def __init__(self, session: Session, state: GuiState | None = None) -> None:

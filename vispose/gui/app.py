@@ -117,10 +117,11 @@ class AnnotatorApp(Actions):
         self.request_quit()
 
     def close(self) -> None:
-        """Release GL resources, destroy the window, stop the prefetch thread."""
+        """Release GL resources, destroy the window, stop the prefetch and measuring threads."""
         import glfw
         from imgui_bundle import imgui
 
+        self.close_consistency_worker()
         if self.scene is not None:
             self.scene.release()
             self.scene = None
@@ -196,6 +197,7 @@ class AnnotatorApp(Actions):
         now = self.session.clock()
         self.advance_playback(now)
         self.session.tick()
+        self.consistency_tick()  # stale figures measured again in the background
         if self._export_thread is not None and not self._export_thread.is_alive():
             self._export_done()
         self.impl.process_inputs()

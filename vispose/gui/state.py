@@ -135,6 +135,25 @@ class ClickPlacement:
     clicks: list = field(default_factory=list)  # vispose.project.placing.Click
     pending_obj: object = None  # (3,) model point waiting for its image point
     residuals_px: object = None  # (N,) after a solve
+    depth_warning: str = ""  # after a solve that leaves the depth weakly held
+
+
+@dataclass
+class MeasuredConsistency:
+    """An object's consistency figure (a :class:`vispose.project.refine.consistency.Consistency`,
+    or the error measuring it) and its outline fit's label uncertainty (a
+    :class:`vispose.project.uncertainty.PoseUncertainty` or None), as measured at ``world_T_obj``
+    over ``frames`` views: stale once the object's pose differs (:meth:`stale`)."""
+
+    figure: object
+    uncertainty: object
+    world_T_obj: object  # (4, 4) ndarray
+    frames: int
+
+    def stale(self, world_T_obj: object) -> bool:
+        import numpy as np
+
+        return not np.array_equal(np.asarray(self.world_T_obj), np.asarray(world_T_obj))
 
 
 @dataclass
@@ -179,7 +198,8 @@ class GuiState:
     add_model: str | None = None  # "Add at click": the next viewport click adds this model
     refine_frames: int = 8  # K frames of Refine
     depth_frames: int = 6  # N views of the depth check
-    consistency: dict[int, float] = field(default_factory=dict)  # object -> outline-to-edge px
+    consistency: dict[int, MeasuredConsistency] = field(default_factory=dict)  # object -> its last figure
+    auto_measure: bool = True  # measure the selection's figure again in the background after an edit
 
     def display_of(self, object_id: int) -> ObjectDisplay:
         """The display settings of an object (created with defaults on first use)."""
@@ -205,6 +225,7 @@ __all__ = [
     "Enhancement",
     "EnhanceMode",
     "GuiState",
+    "MeasuredConsistency",
     "ObjectDisplay",
     "PlaybackState",
     "Prompt",

@@ -17,7 +17,7 @@ by ``-(t_c + w_c x (p - c))``, so ``Jc_f = -[(p - c) x g, g]`` where ``g = dr/dp
   :data:`CLICK_SIGMA_PX` (what a careful click is worth: four clicks leave two degrees of
   freedom, too few to trust a smaller RMS);
 * :func:`fit_uncertainty`: any Jacobian and residual scale, e.g. the outline fit of refine
-  (:func:`vispose.project.refine.uncertainty.edge_uncertainty`).
+  (:func:`edge_uncertainty`).
 
 Camera sigmas come from tag SLAM's ``quality.csv`` (``position_sigma_m``, ``rotation_sigma_deg``:
 the square roots of the traces of each frame's marginal position and rotation covariances). The
@@ -43,6 +43,15 @@ from vispose.typing import F64
 
 #: The pixel accuracy of a click (1 sigma): a smaller residual RMS is not trusted.
 CLICK_SIGMA_PX = 1.0
+#: Outline points closer than this (pixels) share their edge errors (the blur, the rendered
+#: boundary's pixel grid, shading along a limb): each counts as spacing / this of an independent
+#: point. Calibrated on refines of synthetic sequences (docs/annotating.md): with 3 px the true
+#: errors were 1.1-2x the sigma.
+EDGE_CORRELATION_PX = 10.0
+#: The outline fit's residual sigma is never taken below this (pixels).
+EDGE_SIGMA_PX = 0.3
+#: The outline fit's uncertainty matches outline points within this many pixels.
+EDGE_RADIUS_PX = 3.0
 #: Depth is weakly held when the 1-sigma error along the viewing ray exceeds this (metres).
 DEPTH_WARN_M = 0.005
 #: The translation (metres, 1 sigma, 3-D) and rotation (radians) of a well-held label.
@@ -258,6 +267,65 @@ def click_uncertainty(
     return PoseUncertainty(cov, centre, ray / np.linalg.norm(ray), frame, float(pixel_sigma), "clicks", bool(cams))
 
 
+def edge_uncertainty(
+    problem: Any, world_T_obj: F64, camera_cov: Mapping[str, F64] | None = None, radius_px: float = EDGE_RADIUS_PX
+) -> PoseUncertainty | None:
+    """The uncertainty of an outline fit at ``world_T_obj`` over ``problem``'s frames (a
+    :class:`vispose.project.refine.problem.Problem`): its residuals' Jacobian at full
+    resolution, ``s`` the matched residuals' robust spread (1.4826 MAD, at least
+    :data:`EDGE_SIGMA_PX`), each outline point counted as 1 / f of an independent one, f the
+    correlation length :data:`EDGE_CORRELATION_PX` over the points' spacing. None when the
+    object matches no edge. Systematic errors (a wrong model, the camera calibration, edges
+    that are not the object's) are not in it."""
+    T = np.asarray(world_T_obj, dtype=np.float64)
+    obs = problem.observations(T, 1.0)
+    if not obs:
+        return None
+    r, w = problem.residuals(T, obs, radius_px, problem.options.regions)
+    J = problem.jacobian(T, obs)
+    centre = T[:3, :3] @ problem.centre_obj + T[:3, 3]
+    Js, cams, r_all, counts = [], [], [], []
+    row = start = 0
+    for f, pts_obj, _normals, cam, _s, _runs in obs:
+        n = len(pts_obj)
+        ok = w[start : start + n] > 0
+        J_f = J[start : start + n][ok]
+        pw = (pts_obj @ T[:3, :3].T + T[:3, 3])[ok]
+        start += n
+        counts.append((f.name, int(ok.sum()), f.world_T_cam))
+        if len(J_f) == 0:
+            continue
+        cam_T_world = invert_T(f.world_T_cam)
+        uv = np.asarray(cam.project(pw @ cam_T_world[:3, :3].T + cam_T_world[:3, 3]), dtype=np.float64)
+        factor = max(1.0, EDGE_CORRELATION_PX / max(_spacing(uv), 1e-6))
+        J_f = J_f / math.sqrt(factor)
+        r_all.append(r[start - n : start][ok])
+        Js.append(J_f)
+        C = (camera_cov or {}).get(f.name)
+        if C is not None:
+            g = J_f[:, 3:]
+            J_cam = -np.concatenate([np.cross(pw - f.world_T_cam[:3, 3], g), g], axis=1)
+            cams.append((np.arange(row, row + len(J_f)), J_cam @ _sqrt_psd(C)))
+        row += len(J_f)
+    if not Js:
+        return None
+    res = np.concatenate(r_all)
+    sigma = max(1.4826 * float(np.median(np.abs(res - np.median(res)))), EDGE_SIGMA_PX)
+    cov = fit_uncertainty(np.concatenate(Js), sigma, cams)
+    name, _, W = max(counts, key=lambda c: c[1])
+    ray = centre - np.asarray(W, dtype=np.float64)[:3, 3]
+    return PoseUncertainty(cov, centre, ray / np.linalg.norm(ray), name, sigma, "edges", bool(cams))
+
+
+def _spacing(uv: F64) -> float:
+    """The median distance (pixels) from each point to its nearest neighbour."""
+    if len(uv) < 2:
+        return 1.0
+    d = np.linalg.norm(uv[:, None, :] - uv[None, :, :], axis=2)
+    np.fill_diagonal(d, np.inf)
+    return float(np.median(d.min(axis=1)))
+
+
 def _sqrt_psd(C: F64) -> F64:
     """``L`` with ``L @ L.T == C`` for a symmetric positive semi-definite ``C``."""
     w, V = np.linalg.eigh(np.asarray(C, dtype=np.float64))
@@ -335,6 +403,7 @@ __all__ = [
     "camera_covariances",
     "click_uncertainty",
     "depth_warning",
+    "edge_uncertainty",
     "fit_uncertainty",
     "pinning_frame",
     "point_jacobians",

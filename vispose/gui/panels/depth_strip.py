@@ -9,7 +9,6 @@ outline-to-edge distance over those frames (``Measure``, or after Refine).
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -17,6 +16,7 @@ from imgui_bundle import imgui
 
 from vispose.gui.focus_view import focus_camera, virtual_image
 from vispose.gui.panels.menu import remember
+from vispose.gui.panels.place_panel import draw_consistency
 from vispose.gui.viewport import enhance
 
 RENDERS_PER_FRAME = 2
@@ -66,9 +66,9 @@ def draw_depth_strip(app: Any) -> None:
     if imgui.button("Measure"):
         app.call("measure_consistency")
     remember(app, "depth:measure")
-    score = st.consistency.get(sel)
     imgui.same_line()
-    imgui.text("outline-to-edge: " + ("-" if score is None or not math.isfinite(score) else f"{score:.2f} px"))
+    _, st.auto_measure = imgui.checkbox("after each edit", st.auto_measure)
+    draw_consistency(app, sel)
     frames = strip_frames(app, sel, st.depth_frames)
     if not frames:
         imgui.text_wrapped("The object is not fully in view in any posed frame.")

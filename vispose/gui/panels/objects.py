@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from imgui_bundle import imgui
@@ -35,9 +36,10 @@ def draw_objects(app: Any) -> None:
     imgui.separator()
     for inst in sess.project.sorted_instances():
         label = f"{inst.id}: {inst.name}  [{inst.model}]"
-        score = st.consistency.get(inst.id)
-        if score is not None and score == score:
-            label += f"  {score:.2f} px"
+        m = app.measured(inst.id)
+        offset = getattr(m.figure, "mean_offset_px", math.nan) if m is not None else math.nan
+        if math.isfinite(offset):
+            label += f"  {offset:.1f} px" + ("?" if m is not None and m.stale(inst.world_T_obj) else "")
         if inst.locked:
             label += "  (locked)"
         if sess.project.is_object_excluded(sess.frame_name(st.frame), inst.id):

@@ -3,7 +3,6 @@ refine over many frames, lock, and the selected object's consistency figure."""
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -40,10 +39,7 @@ def draw_place_section(app: Any, sel: int) -> None:
     imgui.set_next_item_width(70)
     _, k = imgui.input_int("frames##refine_k", st.refine_frames, 1)
     st.refine_frames = int(min(max(k, 1), 32))
-    score = st.consistency.get(sel)
-    imgui.text(
-        "consistency: " + ("-" if score is None or not math.isfinite(score) else f"{score:.2f} px outline-to-edge")
-    )
+    draw_consistency(app, sel)
     tags = app.tag_map()
     if tags is not None and tags.world_T_tag:
         ids = sorted(tags.world_T_tag)
@@ -71,10 +67,27 @@ def draw_place_section(app: Any, sel: int) -> None:
     if imgui.button("Done"):
         app.call("cancel_click_placement")
     remember(app, "objects:place_done")
+    if place.depth_warning:
+        imgui.text_colored((1.0, 0.6, 0.2, 1.0), "warning:")
+        imgui.same_line()
+        imgui.text_wrapped(place.depth_warning)
     res = place.residuals_px
     for n, c in enumerate(place.clicks):
         r = "" if res is None or n >= len(res) else ("  outside" if not np.isfinite(res[n]) else f"  {res[n]:.2f} px")
         imgui.text(f"{n + 1}: {c.image} ({c.pixel_uv[0]:.1f}, {c.pixel_uv[1]:.1f}){r}")
+
+
+def draw_consistency(app: Any, sel: int) -> None:
+    """The selection's consistency figure and label uncertainty, each with what counts as good,
+    greyed and marked while stale (the object moved; measured again once it stays put)."""
+    fig, unc, stale = app.consistency_lines(sel)
+    if stale:
+        fig += "  [stale: measuring after the edit]" if app.state.auto_measure else "  [stale: press Measure]"
+    colour = (0.6, 0.6, 0.6, 1.0) if stale else (1.0, 1.0, 1.0, 1.0)
+    imgui.push_style_color(imgui.Col_.text, colour)
+    imgui.text_wrapped(fig)
+    imgui.text_wrapped(unc)
+    imgui.pop_style_color()
 
 
 def draw_pairs_in_viewport(app: Any, dl: Any, view: Any, ox: float, oy: float) -> None:
@@ -95,4 +108,4 @@ def draw_pairs_in_viewport(app: Any, dl: Any, view: Any, ox: float, oy: float) -
         dl.add_text((float(xy[0]) + 7, float(xy[1]) - 7), col, label)
 
 
-__all__ = ["draw_add_at_click", "draw_pairs_in_viewport", "draw_place_section"]
+__all__ = ["draw_add_at_click", "draw_consistency", "draw_pairs_in_viewport", "draw_place_section"]
