@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from vispose.cli.framework import add_models, add_output
+from vispose.cli.framework import add_allow_outside, add_models, add_output
 from vispose.cli.paths import add_input, folder_kind
 
 NAME = "eval"
@@ -32,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="predictions JSON list (repeat for several methods; NAME defaults to the file stem)",
     )
     add_models(parser, type=Path, help="models.yaml / models.txt for ADD-S points (default: shipped models)")
+    add_allow_outside(
+        parser, "model files outside the --models registry's folder (and OBJ textures outside the OBJ's)", "registries"
+    )
     parser.add_argument("--points", type=int, default=1000, help="model surface points for ADD/ADD-S (default 1000)")
     parser.add_argument("--per-category", action="store_true", help="add per-category rows to Tables I and II")
     parser.add_argument(
@@ -69,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         raise VisposeError(f"two --pred share a method name ({', '.join(names)})", hint="write NAME=FILE")
     gt = load_coco(args.gt)
     methods = [(name, load_predictions(path, gt)) for name, path in args.pred]
-    registry = load_registry(args.models) if args.models else None
+    registry = load_registry(args.models, allow_outside=args.allow_outside) if args.models else None
     points = model_points(gt, registry=registry, n_points=args.points)
     missing = [c.name for cid, c in gt.categories.items() if cid not in points]
     if missing:

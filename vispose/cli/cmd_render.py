@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from vispose.cli.framework import add_camera, add_models, add_output, parse_floats
+from vispose.cli.framework import add_allow_outside, add_camera, add_models, add_output, parse_floats
 from vispose.cli.paths import IMAGE, Input, add_input, registry_meshes
 
 NAME = "render"
@@ -47,6 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_models(
         parser, help="models registry to find --model names in (default: the shipped one)", legacy=["--registry"]
+    )
+    add_allow_outside(
+        parser, "model files outside the --models registry's folder (and OBJ textures outside the OBJ's)", "registries"
     )
     parser.add_argument(
         "--mode",
@@ -100,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         background = load_image(args.image)
         h, w = background.shape[:2]
         cam = fit_camera_to_image(cam, w, h, scale_camera=args.scale_camera, image=args.image)
-    registry = load_registry(args.models) if args.models else None
+    registry = load_registry(args.models, allow_outside=args.allow_outside) if args.models else None
     renderer = Renderer(cam, outline_px=args.outline_px)
     objects = []
     vertices = []
