@@ -198,6 +198,7 @@ def _gt_entry(rec: ObjectRecord) -> dict[str, Any]:
         "instance_id": rec.instance_id,
         "cam_R_m2c": _f(rec.cam_T_obj[:3, :3]),
         "cam_t_m2c": _f(rec.cam_T_obj[:3, 3] * MM),
+        **({} if rec.pose_sigma is None else {"pose_sigma": rec.pose_sigma}),  # an extra field, as instance_id
     }
 
 

@@ -266,6 +266,7 @@ def annotation_entries(
             "center_uv": list(rec.center_uv),
             "viewpoint": {"theta0": rec.viewpoint[0], "phi0": rec.viewpoint[1]},
             "apparent_q": list(rec.apparent_q),
+            "pose_sigma": rec.pose_sigma,
         }
         if ignored != "crowd":
             ann["ignore"] = low

@@ -4,7 +4,7 @@ ids, cameras, poses and model files, read once at the boundary through :class:`v
 An image's size, an annotation's ``instance_id`` (an integer), ``bbox``/``bbox_amodal`` (``x, y, w, h``,
 ``w, h >= 0``), ``visib_fract`` (0..1), ``area``/``px_count_all`` (>= 0), ``center_uv`` and
 ``segmentation`` (a COCO RLE of exactly the image's size, checked before anything is decoded;
-polygons as lists of numbers), and a category's ``model_units``. Commands that
+polygons as lists of numbers), ``pose_sigma`` (null or its numbers), and a category's ``model_units``. Commands that
 consume these (``uwhandles stats``/``crops``/``split``, ``vispose cull``/``contact-sheet``)
 can then use them without checks of their own, and write nothing that this reader refuses.
 """
@@ -38,6 +38,12 @@ def check_annotation_fields(ann: Keyed, image: dict[str, Any]) -> None:
     for name in ("area", "px_count_all"):
         ann[name].float(None, min=0.0, hint=_FIX)
     ann["center_uv"].floats(2, None, hint=_FIX)
+    sigma = ann["pose_sigma"].optional()  # null: the label's uncertainty is unknown
+    if sigma is not None:
+        sigma.expect_map("a mapping of 1-sigma figures (docs/format.md)")
+        sigma["t_cam_mm"].floats(3, hint=_FIX)
+        for name in ("along_ray_mm", "t_mm", "rot_deg"):
+            sigma[name].float(min=0.0, hint=_FIX)
     seg = ann["segmentation"]
     if seg.is_map:
         check_rle(seg, int(image["height"]), int(image["width"]))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +29,7 @@ class FrameObject:
     category_id: int
     world_T_obj: F64
     excluded: bool = False
+    uncertainty: Any = None  # the pose's PoseUncertainty (vispose.project.uncertainty), None: unknown
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,7 @@ class ObjectRecord:
     center_uv: tuple[float, float]
     viewpoint: tuple[float, float]
     apparent_q: tuple[float, float, float, float]
+    pose_sigma: dict[str, Any] | None = None  # PoseUncertainty.annotation_fields, None: unknown
 
     @property
     def pose7(self) -> list[float]:
@@ -157,6 +160,7 @@ def annotate_frame(
     *,
     boxes: Mapping[int, tuple[int, int, int, int]] | None = None,
     keep_masks: bool = False,
+    camera_cov: F64 | None = None,
 ) -> tuple[list[ObjectRecord], list[ObjectMasks]]:
     """Records of every non-excluded object with at least one pixel in the image.
 
@@ -167,7 +171,8 @@ def annotate_frame(
     ``(x0, y0, x1, y1)``, locates it without scanning the frame). The visible mask is
     ``ids == instance_id`` (inside the amodal mask). Objects absent from ``amodal`` or with an
     empty amodal mask (outside the field of view, behind the camera) get no record. Returns the
-    records in ``objects`` order and, with ``keep_masks``, their crops.
+    records in ``objects`` order and, with ``keep_masks``, their crops. ``camera_cov``: this
+    frame's camera-pose covariance (tag SLAM's), added to each known pose uncertainty.
     """
     from vispose.spherical import apparent_rotation, viewpoint
 
@@ -209,6 +214,9 @@ def annotate_frame(
                 center_uv=(float(uv[0]), float(uv[1])),
                 viewpoint=(float(theta0), float(phi0)),
                 apparent_q=(float(q_p[0]), float(q_p[1]), float(q_p[2]), float(q_p[3])),
+                pose_sigma=None
+                if obj.uncertainty is None
+                else obj.uncertainty.annotation_fields(cam_T_world, camera_cov),
             )
         )
         if keep_masks:

@@ -23,6 +23,7 @@ from vispose.export.frame import FrameObject, MaskCrop, ObjectMasks, ObjectRecor
 from vispose.export.occlusion import ModelBox, boxes_overlap, object_image_region, unoccluded
 from vispose.pools import exit_if_orphaned, guard_worker, pool_context
 from vispose.project.schema import project_from_dict
+from vispose.project.uncertainty import camera_covariances
 from vispose.transforms import invert_T
 from vispose.typing import F64
 
@@ -115,6 +116,7 @@ class FrameWorker:
         handles: dict[str, Any] = {}
         model_boxes: dict[str, ModelBox] = {}
         self.objects: list[tuple[FrameObject, Any]] = []
+        self.camera_cov = camera_covariances(self.inputs.quality)  # tag SLAM's, per frame
         self.model_boxes: list[ModelBox] = []
         for inst in self.project.sorted_instances():
             if inst.model not in handles:
@@ -122,7 +124,12 @@ class FrameWorker:
                 handles[inst.model] = self.renderer.upload(mesh)
                 model_boxes[inst.model] = ModelBox.of_vertices(np.asarray(mesh.vertices))
             self.model_boxes.append(model_boxes[inst.model])
-            fo = FrameObject(inst.id, self.project.category_ids[inst.model], np.asarray(inst.world_T_obj))
+            fo = FrameObject(
+                inst.id,
+                self.project.category_ids[inst.model],
+                np.asarray(inst.world_T_obj),
+                uncertainty=inst.uncertainty,
+            )
             self.objects.append((fo, RenderObject(handles[inst.model], np.asarray(inst.world_T_obj), inst.id)))
 
     def run(self, frame_index: int) -> FrameResult:
@@ -140,6 +147,7 @@ class FrameWorker:
                 fo.category_id,
                 fo.world_T_obj,
                 self.project.is_object_excluded(file_name, fo.instance_id),
+                fo.uncertainty,
             )
             for fo, _ in self.objects
         ]
@@ -164,7 +172,14 @@ class FrameWorker:
             ids = np.zeros((height, width), np.int32)
         keep = self.masks_dir is not None or self.bop_scene_dir is not None
         records, masks = annotate_frame(
-            np.asarray(ids), amodal, self.camera, cam_T_world, frame_objects, boxes=boxes, keep_masks=keep
+            np.asarray(ids),
+            amodal,
+            self.camera,
+            cam_T_world,
+            frame_objects,
+            boxes=boxes,
+            keep_masks=keep,
+            camera_cov=self.camera_cov.get(file_name),
         )
         if keep:
             self._write_masks(frame_index, file_name, records, masks, height, width)

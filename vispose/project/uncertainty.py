@@ -145,6 +145,31 @@ class PoseUncertainty:
         """What two equal uncertainties share (for comparing objects)."""
         return (self.source, self.frame, self.camera_sigmas, tuple(self.cov.ravel()), tuple(self.centre_world))
 
+    def annotation_fields(self, cam_T_world: F64, camera_cov: F64 | None = None) -> dict[str, Any]:
+        """The export's ``pose_sigma`` of one annotation (docs/format.md): the centre's 1-sigma
+        along this camera's axes and viewing ray and in 3-D (mm), the rotation's (degrees), with
+        this frame's own camera-pose covariance (6, 6) added as an independent error when given."""
+        cTw = np.asarray(cam_T_world, dtype=np.float64)
+        R = cTw[:3, :3]
+        C_t = self.cov[3:, 3:].copy()
+        C_r = self.cov[:3, :3].copy()
+        if camera_cov is not None:  # the camera's own error moves what it sees: -(t_c + w_c x (p - c))
+            d = self.centre_world - invert_T(cTw)[:3, 3]
+            X = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
+            C_t = C_t + X @ camera_cov[:3, :3] @ X.T + camera_cov[3:, 3:]
+            C_r = C_r + camera_cov[:3, :3]
+        C = R @ C_t @ R.T
+        centre_cam = R @ self.centre_world + cTw[:3, 3]
+        ray = centre_cam / max(float(np.linalg.norm(centre_cam)), 1e-12)
+        return {
+            "source": self.source,
+            "t_cam_mm": [round(1000 * float(math.sqrt(max(v, 0.0))), 3) for v in np.diag(C)],
+            "along_ray_mm": round(1000 * math.sqrt(max(float(ray @ C @ ray), 0.0)), 3),
+            "t_mm": round(1000 * math.sqrt(max(float(np.trace(C)), 0.0)), 3),
+            "rot_deg": round(math.degrees(math.sqrt(max(float(np.trace(C_r)), 0.0))), 4),
+            "camera_sigmas": bool(self.camera_sigmas or camera_cov is not None),
+        }
+
     def text(self) -> str:
         """One line: the sigmas in mm and degrees, and what counts as good."""
         verdict = "depth weakly held" if self.depth_weak else ("good" if self.good else "loose")
