@@ -1,7 +1,8 @@
-"""Training throughput, FLOPs and peak memory of the six SilhoNet-Fisheye variants at the paper's image scales.
+"""Training throughput, FLOPs and peak memory of the seven SilhoNet-Fisheye variants at the paper's image scales.
 
 Each variant runs real training steps (stage 1 forward/backward/Adam, plus the stage-2 step for
-the silhouette variants) of the configured preset (``--config``, default ``paper``) on synthetic
+the silhouette variants; with ``stage2.schedule: separate``, the paper preset's, its steps are
+counted at their own number and batch size) of the configured preset (``--config``, default ``paper``) on synthetic
 batches shaped like the paper's: 2448x2048 fisheye images downsampled by 3 (baseline,
 projective) or by 2 (perspective), 2 or 3 (image, ROI) pairs per batch, each pair from its own
 image (what random sampling gives). Data loading and rendering are not timed. ``--flops`` counts
@@ -48,7 +49,7 @@ from uwhandles.train.sampling import camera_params
 from uwhandles.train.step import stage1_losses
 from vispose.models import Symmetry
 
-PAPER_STEPS = {v: 400_000 for v in VARIANTS} | {"perspective_direct": 356_000}
+PAPER_STEPS = {v: 400_000 for v in VARIANTS} | {"perspective_direct": 356_000}  # perspective_hybrid: not in the paper
 
 
 def _rss_peak_mb() -> float:
@@ -105,6 +106,16 @@ def synthetic_batch(
     return out
 
 
+def reference_planes(cfg: Any) -> int:
+    """Channels of a category's reference views: one per view, three with ``references.color``."""
+    return cfg.references.views * (3 if cfg.references.color else 1)
+
+
+def stage2_steps(cfg: Any, variant: str) -> int:
+    """Stage-2 steps of a paper-length run: one per stage-1 step, or its own count when separate."""
+    return cfg.effective_stage2_iterations if cfg.stage2.schedule == "separate" else PAPER_STEPS[variant]
+
+
 def bench_config(variant: str, args: argparse.Namespace) -> Any:
     overrides: dict[str, Any] = {"variant": variant}
     if args.width:
@@ -119,7 +130,7 @@ def flops_variant(variant: str, args: argparse.Namespace) -> dict[str, Any]:
     cfg = bench_config(variant, args)
     meta = torch.device("meta")
     rng = np.random.default_rng(0)
-    refs = torch.zeros(3, cfg.references.views, cfg.references.size, cfg.references.size, dtype=torch.uint8)
+    refs = torch.zeros(3, reference_planes(cfg), cfg.references.size, cfg.references.size, dtype=torch.uint8)
     model, stage2 = build_networks(cfg, 3, refs, 1.0)
     model.to(meta).train()
     batch = {k: v.to(meta) for k, v in synthetic_batch(cfg, args.rois_per_image, rng, torch.device("cpu")).items()}
@@ -138,7 +149,8 @@ def flops_variant(variant: str, args: argparse.Namespace) -> dict[str, Any]:
             stage2(sil, c).sum().backward()
         stage2_flops = fc2.get_total_flops()
     total = stage1 + stage2_flops
-    hours = PAPER_STEPS[variant] * total / (args.gpu_tflops * 1e12) / 3600.0
+    run_flops = PAPER_STEPS[variant] * stage1 + stage2_steps(cfg, variant) * stage2_flops
+    hours = run_flops / (args.gpu_tflops * 1e12) / 3600.0
     return {
         "tflop_per_step": round(total / 1e12, 3),
         "stage2_tflop": round(stage2_flops / 1e12, 3),
@@ -151,7 +163,7 @@ def bench_variant(variant: str, args: argparse.Namespace, device: torch.device) 
     cfg = bench_config(variant, args)
     rng = np.random.default_rng(0)
     refs = torch.from_numpy(
-        rng.integers(0, 255, (3, cfg.references.views, cfg.references.size, cfg.references.size), dtype=np.uint8)
+        rng.integers(0, 255, (3, reference_planes(cfg), cfg.references.size, cfg.references.size), dtype=np.uint8)
     )
     model, stage2 = build_networks(cfg, 3, refs, 1.0)
     model.to(device).train()

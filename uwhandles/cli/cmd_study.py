@@ -1,4 +1,4 @@
-"""``uwhandles study``: train, predict and evaluate all six SilhoNet-Fisheye variants; one combined report."""
+"""``uwhandles study``: train, predict and evaluate the seven SilhoNet-Fisheye variants (the paper's six and perspective_hybrid); one combined report."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from vispose.cli.framework import add_allow_outside, add_models, add_output
 from vispose.cli.paths import ROOT, Input, add_input, coco_image_folders, folder_kind
 
 NAME = "study"
-HELP = "the paper's six-variant study: train each variant with one config, predict the test set, write the three tables"
+HELP = "the paper's study (six variants, and perspective_hybrid): train each variant with one config, predict the test set, write the three tables"
 EXAMPLE = "uwhandles study --train train.json --val val.json --test test.json --images data/ -o study/ --config paper"
 
 
@@ -55,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="apparent",
         help="frame of Table II (as uwhandles eval): apparent R_p (default) or the recovered R",
     )
-    parser.add_argument("--variants", help="comma-separated subset (default: all six)")
+    parser.add_argument("--variants", help="comma-separated subset (default: all seven)")
     parser.add_argument("--iterations", type=int, help="override the config's iterations")
     parser.add_argument("--device", help="auto | cpu | cuda | cuda:N")
     add_models(parser, type=Path, help="models.yaml for ADD-S points (default: the shipped models)")

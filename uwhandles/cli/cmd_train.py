@@ -11,7 +11,7 @@ from vispose.cli.framework import add_allow_outside, add_output
 from vispose.cli.paths import ROOT, Input, add_input, coco_image_folders, folder_kind
 
 NAME = "train"
-HELP = "train a SilhoNet-Fisheye variant (baseline, projective, perspective, each also _direct) on a COCO export"
+HELP = "train a SilhoNet-Fisheye variant (baseline, projective, perspective, each also _direct; perspective_hybrid) on a COCO export"
 EXAMPLE = "uwhandles train --variant perspective --train train.json --val val.json --images data/ -o runs/perspective --config paper --config my_small.yaml"
 
 
@@ -61,7 +61,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--restart", action="store_true", help="start from scratch even if the run folder holds last.pt"
     )
-    parser.add_argument("--print-config", action="store_true", help="print the documented default config and exit")
+    parser.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the config --config (and --variant, --iterations, --device) resolve to, every key commented, and exit",
+    )
     add_allow_outside(parser, "an info.image_root outside its COCO file's folder", "COCO files")
 
 
@@ -72,17 +76,10 @@ def named_inputs(args: argparse.Namespace) -> list[Input]:
 
 def run(args: argparse.Namespace) -> int:
     from uwhandles.train import require_torch
-    from uwhandles.train.config import DEFAULTS_YAML
+    from uwhandles.train.config import commented_yaml
+    from uwhandles.train.presets import load_configs  # torch-free: a bad config fails before torch loads
     from vispose.errors import VisposeError
     from vispose.progress import say
-
-    if args.print_config:
-        print(DEFAULTS_YAML, end="")
-        return 0
-    missing = [flag for flag, v in (("--train", args.train), ("-o", args.output)) if v is None]
-    if missing:
-        raise VisposeError(f"missing {', '.join(missing)}", hint=f"example: {EXAMPLE}")
-    from uwhandles.train.presets import load_configs  # torch-free: a bad config fails before torch loads
 
     overrides: dict[str, object] = {}
     if args.variant:
@@ -91,6 +88,14 @@ def run(args: argparse.Namespace) -> int:
         overrides["iterations"] = args.iterations
     if args.device:
         overrides["device"] = args.device
+    if args.print_config:
+        sources = [str(c) for c in args.config or []]
+        title = "# uwhandles train: configuration resolved from " + (" + ".join(sources) or "the defaults")
+        print(commented_yaml(load_configs(args.config, overrides), title), end="")
+        return 0
+    missing = [flag for flag, v in (("--train", args.train), ("-o", args.output)) if v is None]
+    if missing:
+        raise VisposeError(f"missing {', '.join(missing)}", hint=f"example: {EXAMPLE}")
     cfg = load_configs(args.config, overrides)
     from vispose.export.coco import images_dir_for, recorded_image_root
 
@@ -114,7 +119,9 @@ def run(args: argparse.Namespace) -> int:
         init=args.init,
         resume=not args.restart,
     )
-    say(
-        f"{cfg.variant}: {res.steps} steps, loss {res.first_loss:.4f} -> {res.last_loss:.4f}; best checkpoint {res.best}"
-    )
+    if res.main:  # under torchrun: once, the losses averaged over the processes
+        say(
+            f"{cfg.variant}: {res.steps} steps, loss {res.first_loss:.4f} -> {res.last_loss:.4f};"
+            f" best checkpoint {res.best}"
+        )
     return 0

@@ -25,8 +25,22 @@ import yaml
 
 from vispose.keyed import REQUIRED, Keyed, bound_text, load_yaml
 
-VARIANTS = ("baseline", "projective", "perspective", "baseline_direct", "projective_direct", "perspective_direct")
+VARIANTS = (
+    "baseline",
+    "projective",
+    "perspective",
+    "baseline_direct",
+    "projective_direct",
+    "perspective_direct",
+    "perspective_hybrid",
+)
+#: Variants with a direct quaternion head (``_direct``, and ``_hybrid``: the paper's proposed method,
+#: Sec. VI, whose silhouette branch only supervises stage 1 during training; no stage 2).
+DIRECT_SUFFIXES = ("_direct", "_hybrid")
 
+
+#: ``best_metric`` values: the validation figure ``best.pt`` is chosen by.
+BEST_METRICS = ("adds_auc", "translation_5cm", "rotation_10deg", "loss")
 
 #: Why a size or count is bounded above (the hint of its error; the limits sit well above any
 #: run on one machine, 4x to 16x the paper's values, and below what would exhaust its memory).
@@ -55,16 +69,43 @@ class ModelConfig:
     width: int = _option(
         64, "channels of the first VGG16 block (VGG16: 64; blocks use 1,2,4,8,8 x width)", ge=1, le=1024
     )
-    fuse_channels: int = _option(256, "channels of the fused multi-scale feature map (stride 4)", ge=1, le=2048)
+    fuse_channels: int = _option(256, "channels of the fused multi-scale feature map", ge=1, le=2048)
+    fusion: str = _option(
+        "blocks345",
+        "blocks345 (blocks 3-5 fused at stride 4) | silhonet (conv4_3 + conv5_3, 1x1 each, at the input resolution)",
+        choices=("blocks345", "silhonet"),
+    )
+    feature_dropout: float = _option(
+        0.0, "dropout on the fused features (SilhoNet: 0.5)", ge=0.0, le=1.0, why="a probability"
+    )
     roi_size: int = _option(32, "ROI feature grid (h = w; the paper: 64)", ge=4, le=128)
     silhouette_size: int = _option(128, "predicted silhouette (the paper: 128x128)", ge=8, le=512)
     head_channels: int = _option(128, "conv channels of the ROI heads", ge=1, le=1024)
     fc_width: int = _option(1024, "fully connected width of the translation / direct-rotation branches", ge=1, le=8192)
-    dropout: float = _option(0.5, "", ge=0.0, le=1.0, why="a probability")
+    dropout: float = _option(
+        0.5, "dropout of the translation / direct-rotation FC layer", ge=0.0, le=1.0, why="a probability"
+    )
+    decoder: str = _option(
+        "upsample",
+        "upsample (transposed convolutions from the ROI grid to silhouette_size) | silhonet (SilhoNet's"
+        " decoder: output at the ROI grid, silhouette_size = roi_size)",
+        choices=("upsample", "silhonet"),
+    )
+    decoder_dropout: float = _option(
+        0.0, "dropout inside the silhouette decoder (SilhoNet: 0.5)", ge=0.0, le=1.0, why="a probability"
+    )
     roi_geometry: bool = _option(True, "give the translation branch the ROI's size and position (scale cue)")
     stage2_width: int = _option(32, "channels of the first block of the silhouette -> quaternion network", ge=1, le=512)
     norm: str = _option(
-        "group", "group (GroupNorm after every convolution) | none (plain VGG16, SilhoNet)", choices=("group", "none")
+        "group",
+        "backbone: group (GroupNorm after every convolution) | none (plain VGG16, SilhoNet)",
+        choices=("group", "none"),
+    )
+    head_norm: str = _option(
+        "group",
+        "every convolution after the backbone (fusion, heads, decoder, reference encoder, small stage 2):"
+        " group | instance (SilhoNet) | none",
+        choices=("group", "instance", "none"),
     )
 
 
@@ -78,11 +119,23 @@ class PerspectiveConfig:
 class ReferencesConfig:
     views: int = _option(12, "rendered reference views per category (icosahedron vertices)", ge=1, le=500)
     size: int = _option(64, "their size in pixels", ge=16, le=1024)
-    channels: int = _option(32, "reference-view feature channels concatenated to the ROI features", ge=1, le=1024)
+    channels: int = _option(
+        32,
+        "reference-view feature channels (resize silhonet: per view) concatenated to the ROI features",
+        ge=1,
+        le=1024,
+    )
+    color: bool = _option(False, "render the views in colour (SilhoNet) instead of grey")
     encoder: str = _option(
         "small",
         "small (a CNN over the views stacked) | shared (through the backbone, SilhoNet)",
         choices=("small", "shared"),
+    )
+    resize: str = _option(
+        "interpolate",
+        "shared encoder: interpolate (features resized to the ROI grid, the views merged by a 1x1 convolution)"
+        " | silhonet (per view: max-pooled, two 5x5 transposed convolutions to the ROI grid; views concatenated)",
+        choices=("interpolate", "silhonet"),
     )
 
 
@@ -94,10 +147,22 @@ class SilhouettesConfig:
 
 @dataclass(frozen=True)
 class Stage2Config:
-    batch_size: int = _option(32, "perfect silhouettes per stage-2 step (one per training step)", ge=1, le=4096)
+    batch_size: int = _option(32, "perfect silhouettes per stage-2 step", ge=1, le=4096)
     lr: float = _option(1.0e-4, "", gt=0.0)
+    schedule: str = _option(
+        "interleaved",
+        "interleaved (one stage-2 step per stage-1 step) | separate (stage 2 trained on its own first, SilhoNet)",
+        choices=("interleaved", "separate"),
+    )
+    iterations: int | None = _option(None, "stage-2 steps with schedule separate; null = iterations", ge=1)
     arch: str = _option(
         "small", "small (a small CNN) | resnet18 (SilhoNet's second stage)", choices=("small", "resnet18")
+    )
+    norm: str = _option("batch", "resnet18's normalisation: batch | instance (SilhoNet)", choices=("batch", "instance"))
+    global_pool: bool = _option(True, "resnet18: global average pooling (false: the last map flattened, SilhoNet)")
+    fc_width: int = _option(256, "hidden FC layer before the quaternions (0 = none)", ge=0, le=8192)
+    dropout: float = _option(
+        0.5, "dropout before the FC layers (SilhoNet: 0.2, keep 0.8)", ge=0.0, le=1.0, why="a probability"
     )
     threshold: float | None = _option(
         0.3, "binarise its input at this probability (SilhoNet: 0.3); null = as is", ge=0.0
@@ -123,7 +188,9 @@ class LossConfig:
 @dataclass(frozen=True)
 class TrainConfig:
     variant: str = _option(
-        "baseline", "baseline | projective | perspective, each optionally with _direct", choices=VARIANTS
+        "baseline",
+        "baseline | projective | perspective, each optionally with _direct; perspective_hybrid",
+        choices=VARIANTS,
     )
     downsample: float | None = _option(
         None,
@@ -143,21 +210,34 @@ class TrainConfig:
     grad_clip: float = _option(10.0, "gradient norm clip (0 = off)", ge=0.0)
     seed: int = _option(0, "", ge=0, le=2**31 - 1, why="the range numpy's and torch's generators take")
     num_workers: int = _option(
-        2, "DataLoader worker processes (0 = load in the main process)", ge=0, le=64, why="each worker is a process; more than the cores only take memory"
+        2,
+        "DataLoader worker processes (0 = load in the main process)",
+        ge=0,
+        le=64,
+        why="each worker is a process; more than the cores only take memory",
     )
     cache_images: bool = _option(False, "keep decoded, downsampled images in memory (small data sets only)")
     log_every: int = _option(50, "steps between lines of metrics.jsonl", ge=1)
     val_every: int = _option(5000, "steps between validation passes (and best.pt updates)", ge=1)
     checkpoint_every: int = _option(5000, "steps between last.pt checkpoints", ge=1)
     best_metric: str = _option(
-        "adds_auc", "best.pt by validation adds_auc (ADD-S AUC, higher) | loss (lower)", choices=("adds_auc", "loss")
+        "adds_auc",
+        "best.pt by validation adds_auc (ADD-S AUC, higher) | translation_5cm (% under 5 cm, Table I)"
+        " | rotation_10deg (% of R_p under 10 deg, Table II) | loss (lower)",
+        choices=BEST_METRICS,
     )
     max_val_samples: int = _option(500, "ROIs used per validation pass (0 = all)", ge=0)
     roi_box: str = _option(
-        "bbox", "ROI input: bbox (visible pixels, as the paper) | bbox_amodal", choices=("bbox", "bbox_amodal")
+        "bbox",
+        "ROI input: bbox (the visible pixels' box) | bbox_amodal (all projected mesh vertices, VisPose's and the paper's)",
+        choices=("bbox", "bbox_amodal"),
     )
     min_visib_fract: float = _option(
         0.1, "training ROIs need at least this visible fraction", ge=0.0, le=1.0, why="a fraction"
+    )
+    min_roi_area: float = _option(0.0, "training ROIs' boxes need this area in px^2 (SilhoNet: 10)", ge=0.0)
+    min_roi_fill: float = _option(
+        0.0, "training ROIs' visible pixels (area) over the box area (SilhoNet: 0.01)", ge=0.0, le=1.0, why="a fraction"
     )
     cache_dir: str | None = _option(None, "rendered references / silhouettes cache; null = RUNDIR/cache")
     models: str | None = _option(None, "models.yaml for the categories' meshes; null = shipped models, then model_file")
@@ -174,12 +254,26 @@ class TrainConfig:
     @property
     def base_variant(self) -> str:
         """``baseline`` / ``projective`` / ``perspective``."""
-        return self.variant.removesuffix("_direct")
+        return self.variant.removesuffix("_direct").removesuffix("_hybrid")
 
     @property
     def direct(self) -> bool:
-        """True for the ``_direct`` variants (quaternion head instead of silhouette + stage 2)."""
-        return self.variant.endswith("_direct")
+        """True where stage 1 regresses the quaternion (``_direct``, ``_hybrid``): no stage 2."""
+        return self.variant.endswith(DIRECT_SUFFIXES)
+
+    @property
+    def hybrid(self) -> bool:
+        """``_hybrid``: the direct quaternion head plus the silhouette branch as an auxiliary loss."""
+        return self.variant.endswith("_hybrid")
+
+    @property
+    def predicts_silhouettes(self) -> bool:
+        """Whether stage 1 predicts silhouettes (every variant but ``_direct``)."""
+        return not self.direct or self.hybrid
+
+    @property
+    def effective_stage2_iterations(self) -> int:
+        return self.iterations if self.stage2.iterations is None else int(self.stage2.iterations)
 
     @property
     def effective_downsample(self) -> float:
@@ -221,27 +315,30 @@ def _limits(meta: Mapping[str, Any]) -> str:
     return f"> {bound_text(gt)}" if gt is not None else (f">= {bound_text(ge)}" if ge is not None else "")
 
 
-def _defaults_yaml() -> str:
-    """Every key with its default and its comment, from the dataclasses' fields."""
-    lines = ["# uwhandles train: configuration (every key optional; these are the defaults)"]
+def commented_yaml(cfg: TrainConfig | None = None, title: str | None = None) -> str:
+    """Every key with its value in ``cfg`` (None: the defaults) and its comment, from the
+    dataclasses' fields (``uwhandles train --print-config [--config ...]``)."""
+    head = title or "# uwhandles train: configuration (every key optional; these are the defaults)"
+    lines = [head]
 
-    def emit(cls: type, indent: str) -> None:
+    def emit(cls: type, indent: str, values: Any) -> None:
         for f in dataclasses.fields(cls):
             if f.name in _SECTIONS and cls is TrainConfig:
                 lines.append(f"{f.name}:")
-                emit(_SECTIONS[f.name], indent + "  ")
+                emit(_SECTIONS[f.name], indent + "  ", None if values is None else getattr(values, f.name))
                 continue
-            text = f"{indent}{f.name}: {_yaml_scalar(f.default)}"
+            value = f.default if values is None else getattr(values, f.name)
+            text = f"{indent}{f.name}: {_yaml_scalar(value)}"
             doc = "; ".join(filter(None, (f.metadata.get("doc"), _limits(f.metadata))))
             lines.append(f"{text:<24}  # {doc}" if doc else text)
 
-    emit(TrainConfig, "")
+    emit(TrainConfig, "", cfg)
     return "\n".join(lines) + "\n"
 
 
 #: The defaults as a commented YAML file (``uwhandles train --print-config``), made from the
 #: dataclasses, so that the two cannot differ.
-DEFAULTS_YAML = _defaults_yaml()
+DEFAULTS_YAML = commented_yaml()
 
 
 def _field_value(view: Keyed, f: dataclasses.Field[Any]) -> Any:
@@ -287,6 +384,20 @@ def _check_combinations(cfg: TrainConfig, doc: Keyed) -> None:
         raise doc["stage2"]["threshold"].fail(f"expected a number >= 0 and < 1, got {cfg.stage2.threshold!r}")
     if cfg.model.silhouette_size % 4 or cfg.model.roi_size % 4:
         raise model.fail("roi_size and silhouette_size must be multiples of 4")
+    if cfg.model.decoder == "silhonet" and cfg.model.silhouette_size != cfg.model.roi_size:
+        raise model["silhouette_size"].fail(
+            f"decoder silhonet outputs at the ROI grid: silhouette_size ({cfg.model.silhouette_size}) must equal"
+            f" roi_size ({cfg.model.roi_size})"
+        )
+    if cfg.stage2.arch == "resnet18" and cfg.stage2.norm == "instance" and cfg.model.silhouette_size < 64:
+        raise model["silhouette_size"].fail(
+            f"stage2 resnet18 with instance norm needs silhouette_size >= 64, got {cfg.model.silhouette_size}",
+            "its last block would be 1x1, where InstanceNorm is undefined; or stage2.norm: batch",
+        )
+    if cfg.references.encoder == "shared" and cfg.references.resize == "silhonet" and cfg.model.roi_size < 12:
+        raise model["roi_size"].fail(
+            f"references.resize silhonet needs roi_size >= 12 (two 5x5 transposed convolutions), got {cfg.model.roi_size}"
+        )
     if cfg.model.silhouette_size < cfg.model.roi_size:
         raise model["silhouette_size"].fail(
             f"silhouette_size ({cfg.model.silhouette_size}) must be at least roi_size ({cfg.model.roi_size})"
@@ -337,7 +448,9 @@ def default_config_dict() -> dict[str, Any]:
 
 
 __all__ = [
+    "BEST_METRICS",
     "DEFAULTS_YAML",
+    "DIRECT_SUFFIXES",
     "AugmentConfig",
     "VARIANTS",
     "LossConfig",
@@ -349,6 +462,7 @@ __all__ = [
     "TrainConfig",
     "config_from_dict",
     "config_from_keyed",
+    "commented_yaml",
     "config_to_yaml",
     "default_config_dict",
     "load_config",

@@ -239,6 +239,20 @@ def _too_small(edges: F64) -> bool:
     return bool(edges[2] - edges[0] < 1.0 or edges[3] - edges[1] < 1.0)
 
 
+def roi_passes(ann: dict[str, Any], edges: F64, min_area: float, min_fill: float) -> bool:
+    """SilhoNet's ROI filter (``roi_area_thresh``, ``roi_fill_thresh`` in its training arguments):
+    the box at network scale (``edges``) covers at least ``min_area`` px^2, and the visible pixels
+    (COCO ``area``) fill at least ``min_fill`` of the box drawn in the annotation's pixels
+    (``bbox``; a scale-free ratio). A missing ``area`` passes the fill test."""
+    if (edges[2] - edges[0]) * (edges[3] - edges[1]) < min_area:
+        return False
+    box = ann.get("bbox")
+    if min_fill <= 0 or "area" not in ann or not box:
+        return True
+    box_area = float(box[2]) * float(box[3])
+    return box_area > 0 and float(ann["area"]) / box_area >= min_fill
+
+
 def _annotation_entries(
     ds: CocoDataset,
     images: _ImageRows,
@@ -249,8 +263,11 @@ def _annotation_entries(
     roi_box: str,
     min_visib_fract: float,
     include_ignored: bool,
+    min_area: float = 0.0,
+    min_fill: float = 0.0,
 ) -> list[_Entry]:
-    """The usable annotated boxes (not ignored unless asked, visible enough, at least a pixel)."""
+    """The usable annotated boxes (not ignored unless asked, visible enough, at least a pixel,
+    passing :func:`roi_passes`)."""
     entries: list[_Entry] = []
     for i, ann in enumerate(ds.annotations):
         if annotation_ignored(ann) and not include_ignored:
@@ -269,7 +286,7 @@ def _annotation_entries(
                 hint="train a network on this category, or drop its annotations",
             )
         edges = coco_box_to_edges(box, downsample)
-        if _too_small(edges):
+        if _too_small(edges) or not roi_passes(ann, edges, min_area, min_fill):
             continue
         entries.append(_Entry(int(ann["id"]), images.row(int(ann["image_id"])), cls_of[cid], edges, i, 1.0))
     return entries
@@ -348,6 +365,8 @@ def load_roi_set(
     base_variant: str,
     roi_box: str = "bbox",
     min_visib_fract: float = 0.0,
+    min_roi_area: float = 0.0,
+    min_roi_fill: float = 0.0,
     categories: CategoryTable | None = None,
     require_poses: bool = True,
     include_ignored: bool = False,
@@ -358,6 +377,7 @@ def load_roi_set(
     ``categories``: the class order of a trained network (default: this file's categories); an
     annotation of a category it lacks is an error naming the category. ``rois``: detections
     (``image_id, category_id, bbox, score``) to use instead of the annotated boxes.
+    ``min_visib_fract``, ``min_roi_area``, ``min_roi_fill``: the training ROI filters (:func:`roi_passes`).
     """
     coco_path = Path(coco_path)
     images_dir = Path(images_dir)
@@ -382,6 +402,8 @@ def load_roi_set(
             roi_box=roi_box,
             min_visib_fract=min_visib_fract,
             include_ignored=include_ignored,
+            min_area=min_roi_area,
+            min_fill=min_roi_fill,
         )
     else:
         entries = _detection_entries(rois, ds, images, cls_of, downsample)
@@ -413,4 +435,5 @@ __all__ = [
     "load_network_image",
     "load_roi_set",
     "net_camera",
+    "roi_passes",
 ]

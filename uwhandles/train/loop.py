@@ -40,12 +40,13 @@ from uwhandles.train.batches import Collate, RoiDataset, group_items, to_device
 from uwhandles.train.checkpoint import load_checkpoint, save_checkpoint
 from uwhandles.train.config import TrainConfig, config_to_yaml
 from uwhandles.train.data import RoiSet, load_roi_set
-from uwhandles.train.losses import SymmetryTables, rotation_loss, symmetry_tables
-from uwhandles.train.model import SilhoNetFisheye, SilhouetteToQuaternion
+from uwhandles.train.losses import SymmetryTables, rotation_loss, symmetry_tables, translation_losses
+from uwhandles.train.model import SilhoNetFisheye
 from uwhandles.train.predict import infer, poses_from_outputs, resolve_device
 from uwhandles.train.references import RenderedData
 from uwhandles.train.runlog import TrainLog, append_metric, read_metrics, write_metrics, write_summary
-from uwhandles.train.step import Stage2Batches, lr_at, make_networks, train_step
+from uwhandles.train.stage2net import SilhouetteToQuaternion
+from uwhandles.train.step import Networks, Stage2Batches, lr_at, make_networks, stage2_step, train_step
 from vispose import spherical
 from vispose.errors import VisposeError
 from vispose.io_utils import atomic_write
@@ -74,6 +75,17 @@ class TrainResult:
     first_loss: float
     last_loss: float
     val: dict[str, float] | None
+    #: Whether this process is rank 0 (the one that reports; the losses are the ranks' mean).
+    main: bool = True
+
+
+def mean_over_ranks(values: list[float], info: DistInfo, device: torch.device) -> list[float]:
+    """``values`` averaged over the ``torchrun`` processes (every rank must call it); as is alone."""
+    if info.world <= 1:
+        return list(values)
+    t = torch.tensor(values, dtype=torch.float64, device=device)
+    dist.all_reduce(t, op=dist.ReduceOp.SUM)
+    return [float(v) / info.world for v in t.cpu()]
 
 
 def _init_distributed(device_spec: str) -> tuple[DistInfo, torch.device]:
@@ -133,7 +145,9 @@ VAL_POINTS = 500
 def _pose_errors(
     roiset: RoiSet, R: NDArray[np.float64], t: NDArray[np.float64], points: list[NDArray[np.float64]] | None
 ) -> dict[str, float]:
-    """Translation (m), orientation on ``R`` and on ``R_p`` (deg) and ADD-S AUC (percent) of poses ``R, t``."""
+    """Translation (m), orientation on ``R`` and on ``R_p`` (deg), the fractions (percent) under the
+    tables' thresholds that ``best_metric`` may pick (translation < 5 cm, Table I; ``R_p`` < 10 deg,
+    Table II) and ADD-S AUC (percent) of poses ``R, t``."""
     terr = np.linalg.norm(t - roiset.t, axis=1)
     rerr = np.zeros(len(roiset))
     aerr = np.zeros(len(roiset))
@@ -151,6 +165,8 @@ def _pose_errors(
         "translation_median_m": float(np.median(terr)),
         "rotation_median_deg": float(np.degrees(np.median(rerr))),
         "rotation_apparent_median_deg": float(np.degrees(np.median(aerr))),
+        "translation_5cm": 100.0 * float(np.mean(terr < 0.05)),
+        "rotation_10deg": 100.0 * float(np.mean(aerr < np.radians(10.0))),
     }
     if points is not None:
         out["adds_auc"] = 100.0 * float(vocap_auc(adds, AUC_MAX_THRESHOLD))
@@ -167,14 +183,19 @@ def validate(
     device: torch.device,
     points: list[NDArray[np.float64]] | None = None,
 ) -> dict[str, float]:
-    """Validation loss (same weights as training; rotation through stage 2 for silhouette variants),
-    pose errors (translation, orientation on ``R`` and ``R_p``) and, with model ``points`` per
-    class, the ADD-S AUC; ``score`` is what ``best.pt`` minimises (``best_metric``: minus the
-    ADD-S AUC, or the loss)."""
+    """Validation loss (the training losses and weights, :func:`translation_losses` included;
+    rotation through stage 2 for silhouette variants), pose errors (translation, orientation on
+    ``R`` and ``R_p``, the tables' threshold fractions) and, with model ``points`` per class, the
+    ADD-S AUC; ``score`` is what ``best.pt`` minimises (minus the ``best_metric`` percentage, or the
+    loss)."""
     outs = infer(model, stage2, roiset, cfg, device, silhouettes=silhouettes, desc="validating")
     lc = cfg.loss
-    off = np.abs(outs["offset"] - np.clip(roiset.offset, -1, 1)).sum(1).mean()
-    dist_ = np.mean(np.abs(outs["distance"] - roiset.distance) / roiset.distance)
+    off_t, dist_t = translation_losses(
+        {"offset_raw": torch.from_numpy(outs["offset_raw"]), "distance": torch.from_numpy(outs["distance"])},
+        torch.from_numpy(roiset.offset),
+        torch.from_numpy(roiset.distance),
+    )
+    off, dist_ = float(off_t.mean()), float(dist_t.mean())
     q = torch.from_numpy(outs["q_apparent"]).float()
     rot = float(
         rotation_loss(
@@ -193,7 +214,7 @@ def validate(
     R, t = poses_from_outputs(roiset, outs["offset"], outs["distance"], outs["q_apparent"])
     res.update(loss=float(loss), offset=float(off), distance=float(dist_), rotation=rot)
     res.update(_pose_errors(roiset, R, t, points))
-    res["score"] = -res["adds_auc"] if cfg.best_metric == "adds_auc" and "adds_auc" in res else res["loss"]
+    res["score"] = -res[cfg.best_metric] if cfg.best_metric in res and cfg.best_metric != "loss" else res["loss"]
     return res
 
 
@@ -232,7 +253,12 @@ def _load_sets(
         "base_variant": cfg.base_variant,
         "roi_box": cfg.roi_box,
     }
-    train_set = load_roi_set(train_file, images_dir, min_visib_fract=cfg.min_visib_fract, **ds_kw)
+    filters: dict[str, Any] = {
+        "min_visib_fract": cfg.min_visib_fract,
+        "min_roi_area": cfg.min_roi_area,
+        "min_roi_fill": cfg.min_roi_fill,
+    }
+    train_set = load_roi_set(train_file, images_dir, **filters, **ds_kw)
     if len(train_set) == 0:
         raise VisposeError("no usable training ROIs", path=train_file, hint="check min_visib_fract and the bbox fields")
     if val_file is None:
@@ -241,7 +267,7 @@ def _load_sets(
         val_file,
         val_images or images_dir,
         categories=train_set.categories,
-        min_visib_fract=cfg.min_visib_fract,
+        **filters,
         **ds_kw,
     )
     val_set = val_set.select(_subset(val_set, cfg.max_val_samples, cfg.seed))
@@ -276,8 +302,8 @@ def _render(
         if (phase == 0) == info.main:
             out = _Rendered(
                 rendered.references(),
-                None if cfg.direct else rendered.silhouette_targets(train_set),
-                None if (cfg.direct or val_set is None) else rendered.silhouette_targets(val_set),
+                rendered.silhouette_targets(train_set) if cfg.predicts_silhouettes else None,
+                None if (not cfg.predicts_silhouettes or val_set is None) else rendered.silhouette_targets(val_set),
                 None if cfg.direct else rendered.silhouette_bank(train_set),
                 [sample_model_points(m, VAL_POINTS) for m in rendered.meshes],
             )
@@ -289,6 +315,42 @@ def _render(
 
 def _due(step: int, every: int, last: int) -> bool:
     return step % every == 0 or step == last
+
+
+@dataclass
+class _Run:
+    """What the phases of :func:`train` share: the run's paths, networks and the state a
+    checkpoint records (``stage2_step``: steps of the separate stage-2 phase done)."""
+
+    cfg: TrainConfig
+    info: DistInfo
+    run: Path
+    nets: Networks
+    payload: Any
+    best_val: float = math.inf
+    stage2_step: int = 0
+
+    def checkpoint(self, step: int, path: Path) -> None:
+        payload = self.payload()
+        save_checkpoint(path, {**payload, "step": step, "best_val": self.best_val, "stage2_step": self.stage2_step})
+
+
+def _train_stage2_first(r: _Run, start: int, tables_dev: SymmetryTables, batches: Stage2Batches) -> None:
+    """``stage2.schedule: separate`` (SilhoNet): stage 2 trained on its own for its iterations at its
+    batch size before stage 1 (it needs no stage-1 output); logged as ``kind: stage2``, resumable."""
+    cfg, total = r.cfg, r.cfg.effective_stage2_iterations
+    metrics = r.run / "metrics.jsonl"
+    running: list[float] = []
+    r.nets.stage2.train()  # type: ignore[union-attr]
+    for k in progress(range(r.stage2_step + 1, total + 1), desc="training stage 2", total=total - r.stage2_step):
+        running.append(stage2_step(cfg, r.nets, k, tables_dev, batches))
+        r.stage2_step = k
+        if r.info.main and _due(k, cfg.log_every, total):
+            row = {"kind": "stage2", "step": start, "stage2_step": k, "stage2_rotation": float(np.mean(running))}
+            append_metric(metrics, row)
+            running = []
+        if r.info.main and _due(k, cfg.checkpoint_every, total):
+            r.checkpoint(start, r.run / "last.pt")
 
 
 def train(
@@ -316,28 +378,30 @@ def train(
     nets = make_networks(
         cfg, info.world, device, len(cats), rendered.references, distance_scale, init if resumed is None else None
     )
-    start, best_val = (0, math.inf) if resumed is None else nets.restore(resumed, last_path)
+    r = _Run(cfg, info, run, nets, lambda: nets.payload(cfg, cats, rendered.references, distance_scale))
+    start = 0
     if resumed is not None:
+        start, r.best_val = nets.restore(resumed, last_path)
+        r.stage2_step = int(resumed.get("stage2_step", 0))
         say(f"resuming {run} at step {start}")
     tables = symmetry_tables(cats.symmetries)
     tables_dev = tables.to(device)
     items = group_items(train_set, per_roi=True)  # a batch counts (image, ROI) pairs in every variant
     ds = RoiDataset(train_set, items, rendered.train_silhouettes, cache_images=cfg.cache_images)
-    collate = Collate(train_set, cfg.augment)
-    batches = _batches(ds, cfg.effective_batch_size, collate, cfg.seed, start, cfg.num_workers, info)
-    seed2 = cfg.seed * 7919 + start + info.rank
+    batches = _batches(
+        ds, cfg.effective_batch_size, Collate(train_set, cfg.augment), cfg.seed, start, cfg.num_workers, info
+    )
+    seed2 = cfg.seed * 7919 + start + r.stage2_step + info.rank
     stage2_batches = (
         Stage2Batches(rendered.bank, device, seed2, cfg.stage2.batch_size) if rendered.bank is not None else None
     )
     if info.main:
         write_metrics(metrics_path, read_metrics(metrics_path, start) if resumed is not None else [])
+    if stage2_batches is not None and cfg.stage2.schedule == "separate":
+        _train_stage2_first(r, start, tables_dev, stage2_batches)
+        stage2_batches = None  # trained: stage 1 alone from here
     log = TrainLog(metrics_path, time.perf_counter())
     val_res: dict[str, float] | None = None
-
-    def checkpoint(step: int, path: Path) -> None:
-        payload = nets.payload(cfg, cats, rendered.references, distance_scale)
-        save_checkpoint(path, {**payload, "step": step, "best_val": best_val})
-
     nets.model.train()
     if nets.stage2 is not None:
         nets.stage2.train()
@@ -353,19 +417,20 @@ def train(
                 cfg, nets.model, nets.stage2, val_set, rendered.val_silhouettes, tables, device, rendered.points
             )
             append_metric(metrics_path, {"kind": "val", "step": step, **val_res})
-            if val_res["score"] < best_val:
-                best_val = val_res["score"]
-                checkpoint(step, best_path)
+            if val_res["score"] < r.best_val:
+                r.best_val = val_res["score"]
+                r.checkpoint(step, best_path)
         if info.main and _due(step, cfg.checkpoint_every, cfg.iterations):
-            checkpoint(step, last_path)
+            r.checkpoint(step, last_path)
+    log.first_loss, log.last_loss = mean_over_ranks([log.first_loss, log.last_loss], info, device)
     if info.main:
         if step == start:  # nothing left to train: refresh the final checkpoint
-            checkpoint(step, last_path)
+            r.checkpoint(step, last_path)
         if val_set is None or not best_path.is_file():
-            checkpoint(step, best_path)
-        write_summary(run, cfg, step, log, best_val, val_res, train_set, val_set)
+            r.checkpoint(step, best_path)
+        write_summary(run, cfg, step, log, r.best_val, val_res, train_set, val_set)
     _barrier(info)
-    return TrainResult(run, best_path, last_path, step, log.first_loss, log.last_loss, val_res)
+    return TrainResult(run, best_path, last_path, step, log.first_loss, log.last_loss, val_res, info.main)
 
 
-__all__ = ["DistInfo", "TrainResult", "train", "validate"]
+__all__ = ["DistInfo", "TrainResult", "mean_over_ranks", "train", "validate"]

@@ -23,8 +23,9 @@ from uwhandles.train.checkpoint import load_checkpoint
 from uwhandles.train.config import TrainConfig, config_from_dict
 from uwhandles.train.data import CategoryTable, RoiSet, load_roi_set
 from uwhandles.train.losses import silhouette_loss
-from uwhandles.train.model import SilhoNetFisheye, SilhouetteToQuaternion
+from uwhandles.train.model import SilhoNetFisheye
 from uwhandles.train.roi import rays_from_offsets
+from uwhandles.train.stage2net import SilhouetteToQuaternion
 from vispose import spherical
 from vispose.errors import VisposeError
 from vispose.io_utils import load_json, save_json
@@ -36,17 +37,21 @@ from vispose.typing import F64
 def build_networks(
     cfg: TrainConfig, n_classes: int, references_u8: torch.Tensor, distance_scale: float
 ) -> tuple[SilhoNetFisheye, SilhouetteToQuaternion | None]:
-    """Stage 1 for ``cfg.variant`` and, unless ``_direct``, the stage-2 network."""
+    """Stage 1 for ``cfg.variant`` and, unless ``_direct`` or ``_hybrid``, the stage-2 network."""
     model = SilhoNetFisheye(cfg, n_classes, references_u8.float() / 255.0, distance_scale)
     stage2 = None
+    s2 = cfg.stage2
     if not cfg.direct:
         stage2 = SilhouetteToQuaternion(
             cfg.model.stage2_width,
             n_classes,
-            cfg.model.dropout,
-            arch=cfg.stage2.arch,
-            threshold=cfg.stage2.threshold,
-            norm=cfg.model.norm,
+            s2.dropout,
+            arch=s2.arch,
+            threshold=s2.threshold,
+            norm=s2.norm if s2.arch == "resnet18" else cfg.model.head_norm,
+            fc_width=s2.fc_width,
+            global_pool=s2.global_pool,
+            size=cfg.model.silhouette_size,
         )
     return model, stage2
 
@@ -107,14 +112,20 @@ def infer(
     desc: str = "predicting",
 ) -> dict[str, F64]:
     """Network outputs over ``roiset`` in its order: ``offset (N, 2)``, ``distance (N,)``,
-    ``q_apparent (N, 4)``, and with ``silhouettes`` targets ``silhouette_bce (N,)``."""
+    ``q_apparent (N, 4)``, ``offset_raw (N, 2)`` (before clipping, what the offset loss reads), and
+    with ``silhouettes`` targets ``silhouette_bce (N,)``."""
     was = model.training, stage2.training if stage2 is not None else False
     model.eval()
     if stage2 is not None:
         stage2.eval()
     n = len(roiset)
-    out = {"offset": np.zeros((n, 2)), "distance": np.zeros(n), "q_apparent": np.zeros((n, 4))}
-    if silhouettes is not None:
+    out = {
+        "offset": np.zeros((n, 2)),
+        "offset_raw": np.zeros((n, 2)),
+        "distance": np.zeros(n),
+        "q_apparent": np.zeros((n, 4)),
+    }
+    if silhouettes is not None and model.with_silhouette:
         out["silhouette_bce"] = np.zeros(n)
     bs = batch_size or cfg.effective_batch_size
     loader = _loader(roiset, cfg, bs, silhouettes, workers)
@@ -126,12 +137,11 @@ def infer(
         else:
             assert stage2 is not None
             q = stage2(torch.sigmoid(res["silhouette_logits"]), batch["class_index"])
-            if silhouettes is not None:
-                out["silhouette_bce"][cpu_batch["roi_index"].numpy()] = (
-                    silhouette_loss(res["silhouette_logits"], batch["silhouette"]).cpu().numpy()
-                )
         idx = cpu_batch["roi_index"].numpy()
+        if "silhouette_bce" in out:
+            out["silhouette_bce"][idx] = silhouette_loss(res["silhouette_logits"], batch["silhouette"]).cpu().numpy()
         out["offset"][idx] = res["offset"].double().cpu().numpy()
+        out["offset_raw"][idx] = res["offset_raw"].double().cpu().numpy()
         out["distance"][idx] = res["distance"].double().cpu().numpy()
         out["q_apparent"][idx] = q.double().cpu().numpy()
     model.train(was[0])

@@ -180,8 +180,11 @@ def view_directions(n: int) -> NDArray[np.float64]:
     return np.stack([r * np.cos(a), r * np.sin(a), z], axis=1)
 
 
-def render_reference_views(renderer: Any, mesh: trimesh.Trimesh, views: int, size: int) -> NDArray[np.uint8]:
-    """``(views, size, size)`` grayscale renders of ``mesh`` around its bounding-box centre."""
+def render_reference_views(
+    renderer: Any, mesh: trimesh.Trimesh, views: int, size: int, color: bool = False
+) -> NDArray[np.uint8]:
+    """``(views, size, size)`` grayscale renders of ``mesh`` around its bounding-box centre, or with
+    ``color`` (SilhoNet's reference images) ``(3 views, size, size)``: each view's B, G, R planes."""
     from vispose.render import RenderObject
 
     diameter = max(mesh_diameter(mesh), 1e-6)
@@ -191,11 +194,13 @@ def render_reference_views(renderer: Any, mesh: trimesh.Trimesh, views: int, siz
     renderer.set_camera(Pinhole.create(size, size, f, f, (size - 1) / 2.0, (size - 1) / 2.0))
     handle = renderer.upload(mesh)
     obj = RenderObject(handle, make_T(np.eye(3), -centre), object_id=1)
-    out = np.zeros((views, size, size), dtype=np.uint8)
+    c = 3 if color else 1
+    out = np.zeros((views * c, size, size), dtype=np.uint8)
     for k, d in enumerate(view_directions(views)):
         res = renderer.render(look_at(d * dist, np.zeros(3)), [obj], lighting=True)
-        gray = res.color.astype(np.float32).mean(axis=2)
-        out[k] = np.where(res.ids > 0, np.clip(gray, 1, 255), 0).astype(np.uint8)
+        pixels = res.color.astype(np.float32) if color else res.color.astype(np.float32).mean(axis=2, keepdims=True)
+        shown = np.where((res.ids > 0)[..., None], np.clip(pixels, 1, 255), 0).astype(np.uint8)
+        out[k * c : (k + 1) * c] = shown.transpose(2, 0, 1)
     handle.release()
     return out
 
@@ -291,14 +296,16 @@ class RenderedData:
         return self._renderer
 
     def references(self) -> NDArray[np.uint8]:
-        """``(K, V, s, s)`` uint8 reference views."""
+        """``(K, V, s, s)`` uint8 reference views (``references.color``: ``(K, 3 V, s, s)``, BGR per view)."""
         rc = self.cfg.references
         views = []
         for name, mesh in zip(self.categories.names, self.meshes):
             key = {"kind": "references", "mesh": mesh_key(mesh), "views": rc.views, "size": rc.size}
+            if rc.color:  # (grey keys unchanged: their caches stay valid)
+                key["color"] = True
 
             def compute_views(m: trimesh.Trimesh = mesh) -> dict[str, NDArray[Any]]:
-                return {"views": render_reference_views(self.renderer(), m, rc.views, rc.size)}
+                return {"views": render_reference_views(self.renderer(), m, rc.views, rc.size, rc.color)}
 
             arr = cached_arrays(self.cache_dir, f"references-{name}", key, compute_views)
             views.append(arr["views"])

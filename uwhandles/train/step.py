@@ -12,11 +12,13 @@ import torch
 from numpy.typing import NDArray
 from torch import Tensor, nn
 
+from uwhandles.train.backbone import load_backbone_init
 from uwhandles.train.checkpoint import read_torch_file
 from uwhandles.train.config import TrainConfig
 from uwhandles.train.losses import SymmetryTables, rotation_loss, silhouette_loss, translation_losses
-from uwhandles.train.model import SilhoNetFisheye, SilhouetteToQuaternion, load_backbone_init
+from uwhandles.train.model import SilhoNetFisheye
 from uwhandles.train.predict import build_networks
+from uwhandles.train.stage2net import SilhouetteToQuaternion
 from vispose.errors import VisposeError
 from vispose.progress import say
 
@@ -24,7 +26,9 @@ from vispose.progress import say
 def stage1_losses(
     cfg: TrainConfig, out: dict[str, Tensor], batch: dict[str, Tensor], tables: SymmetryTables
 ) -> dict[str, Tensor]:
-    """Weighted per-batch losses of stage 1 (``total`` and its parts)."""
+    """Weighted per-batch losses of stage 1 (``total`` and its parts): translation, and the rotation
+    (``_direct``, ``_hybrid``) and / or silhouette (silhouette variants, ``_hybrid``: there the
+    silhouette is an auxiliary loss, its decoder unused at test time)."""
     lc = cfg.loss
     off, dist_ = translation_losses(out, batch["offset"], batch["distance"])
     parts = {"offset": off.mean(), "distance": dist_.mean()}
@@ -34,7 +38,7 @@ def stage1_losses(
             out["quat"], batch["q_apparent"], batch["class_index"], tables, lc.rotation_eps
         ).mean()
         total = total + lc.rotation * parts["rotation"]
-    else:
+    if "silhouette_logits" in out:
         parts["silhouette"] = silhouette_loss(out["silhouette_logits"], batch["silhouette"]).mean()
         total = total + lc.silhouette * parts["silhouette"]
     parts["total"] = total
@@ -159,6 +163,28 @@ class Stage2Batches:
         return self.masks.index_select(0, pick).float().div(255.0).unsqueeze(1), self.q[pick], self.cls[pick]
 
 
+def stage2_step(
+    cfg: TrainConfig, nets: Networks, step: int, tables_dev: SymmetryTables, stage2_batches: Stage2Batches
+) -> float:
+    """One optimisation step of stage 2 on a batch of ``stage2.batch_size`` bank silhouettes; its loss."""
+    if nets.net2 is None or nets.opt2 is None or nets.stage2 is None:
+        raise ValueError("this variant has no stage 2")
+    for g in nets.opt2.param_groups:
+        g["lr"] = lr_at(cfg, cfg.stage2.lr, step)
+    sil, q_target, cls = stage2_batches.next()
+    q = nets.net2(sil, cls)
+    l2 = rotation_loss(q, q_target, cls, tables_dev, cfg.loss.rotation_eps).mean()
+    nets.opt2.zero_grad(set_to_none=True)
+    l2.backward()
+    if cfg.grad_clip > 0:
+        nn.utils.clip_grad_norm_(nets.stage2.parameters(), cfg.grad_clip)
+    nets.opt2.step()
+    loss = float(l2.detach())
+    if not math.isfinite(loss):
+        raise VisposeError(f"stage 2 diverged at step {step} (loss {loss})", hint="lower stage2.lr in the config")
+    return loss
+
+
 def train_step(
     cfg: TrainConfig,
     nets: Networks,
@@ -167,7 +193,8 @@ def train_step(
     tables_dev: SymmetryTables,
     stage2_batches: Stage2Batches | None,
 ) -> dict[str, float]:
-    """One optimisation step of stage 1 on ``batch`` and of stage 2 on a bank batch; the losses."""
+    """One optimisation step of stage 1 on ``batch`` and (``stage2_batches`` given: the interleaved
+    schedule) of stage 2 on a bank batch; the losses."""
     for g in nets.opt.param_groups:
         g["lr"] = lr_at(cfg, cfg.lr, step)
     parts = stage1_losses(cfg, nets.net(batch), batch, tables_dev)
@@ -177,21 +204,20 @@ def train_step(
         nn.utils.clip_grad_norm_(nets.model.parameters(), cfg.grad_clip)
     nets.opt.step()
     logs = {k: float(v.detach()) for k, v in parts.items()}
-    if nets.net2 is not None and nets.opt2 is not None and stage2_batches is not None:
-        for g in nets.opt2.param_groups:
-            g["lr"] = lr_at(cfg, cfg.stage2.lr, step)
-        sil, q_target, cls = stage2_batches.next()
-        q = nets.net2(sil, cls)
-        l2 = rotation_loss(q, q_target, cls, tables_dev, cfg.loss.rotation_eps).mean()
-        nets.opt2.zero_grad(set_to_none=True)
-        l2.backward()
-        if cfg.grad_clip > 0:
-            nn.utils.clip_grad_norm_(nets.stage2.parameters(), cfg.grad_clip)  # type: ignore[union-attr]
-        nets.opt2.step()
-        logs["stage2_rotation"] = float(l2.detach())
+    if stage2_batches is not None:
+        logs["stage2_rotation"] = stage2_step(cfg, nets, step, tables_dev, stage2_batches)
     if not math.isfinite(logs["total"]):
         raise VisposeError(f"training diverged at step {step} (loss {logs['total']})", hint="lower lr in the config")
     return logs
 
 
-__all__ = ["Networks", "Stage2Batches", "init_backbone", "lr_at", "make_networks", "stage1_losses", "train_step"]
+__all__ = [
+    "Networks",
+    "Stage2Batches",
+    "init_backbone",
+    "lr_at",
+    "make_networks",
+    "stage1_losses",
+    "stage2_step",
+    "train_step",
+]

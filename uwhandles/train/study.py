@@ -43,12 +43,13 @@ DISPLAY_NAMES = {
     "baseline_direct": "Baseline-Direct",
     "projective_direct": "Projective-Direct",
     "perspective_direct": "Perspective-Direct",
+    "perspective_hybrid": "Perspective-Hybrid",
 }
 CONSTANT = "Constant"
 
 
 def parse_variants(text: str | None) -> tuple[str, ...]:
-    """``"baseline,perspective"`` -> the variants in the paper's order; None -> all six."""
+    """``"baseline,perspective"`` -> the variants in the paper's order; None -> all seven."""
     if not text:
         return VARIANTS
     names = [v.strip() for v in text.split(",") if v.strip()]
@@ -96,10 +97,12 @@ def _learning_rows(summaries: dict[str, Any]) -> list[str]:
 
 
 def groups_of(variants: Sequence[str]) -> list[list[str]]:
-    """The display names in the paper's two groups: silhouette variants, then ``_direct`` ones."""
-    sil = [DISPLAY_NAMES[v] for v in variants if not v.endswith("_direct")]
+    """The display names in the paper's two groups, silhouette variants then ``_direct`` ones, and
+    a third for ``_hybrid`` (the paper's proposed method, Sec. VI)."""
+    sil = [DISPLAY_NAMES[v] for v in variants if not v.endswith(("_direct", "_hybrid"))]
     direct = [DISPLAY_NAMES[v] for v in variants if v.endswith("_direct")]
-    return [g for g in (sil, direct) if g]
+    hybrid = [DISPLAY_NAMES[v] for v in variants if v.endswith("_hybrid")]
+    return [g for g in (sil, direct, hybrid) if g]
 
 
 def _report_lines(
@@ -117,13 +120,17 @@ def _report_lines(
         "",
         to_markdown(summaries),
         *_learning_rows(summaries),
-        "| Variant | Steps | Training time (s) | First loss | Last loss |",
-        "|:---|---:|---:|---:|---:|",
+        "`best.pt` (the checkpoint every table uses) is the validation pass with the best `best.pt by`"
+        " figure (the final model without a validation file).",
+        "",
+        "| Variant | Steps | `best.pt` step | `best.pt` by | Training time (s) | First loss | Last loss |",
+        "|:---|---:|---:|:---|---:|---:|---:|",
     ]
     for r in runs.values():
         fl = "n/a" if r["first_loss"] is None else f"{r['first_loss']:.3f}"
         ll = "n/a" if r["last_loss"] is None else f"{r['last_loss']:.3f}"
-        lines.append(f"| {r['name']} | {r['steps']} | {r['train_seconds']:.1f} | {fl} | {ll} |")
+        row = f"| {r['name']} | {r['steps']} | {r['best_step']} | {r['best_metric']} | {r['train_seconds']:.1f}"
+        lines.append(f"{row} | {fl} | {ll} |")
     return lines
 
 
@@ -183,6 +190,8 @@ def run_study(
             "train_seconds": round(train_s, 2),
             "predict_seconds": round(time.perf_counter() - t1, 2),
             "steps": summary.get("steps"),
+            "best_step": int(load_checkpoint(run / "best.pt")["step"]),
+            "best_metric": cfg.best_metric if val_file is not None else "final model (no --val)",
             "first_loss": summary.get("first_loss"),
             "last_loss": summary.get("last_loss"),
             "predictions": str(pred_path),

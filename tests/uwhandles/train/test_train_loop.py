@@ -71,6 +71,9 @@ def test_variant_learns_and_predicts(variant, tmp_path):
     assert rows[-1]["total"] < rows[0]["total"] - 0.1, [r["total"] for r in rows]
     if not variant.endswith("_direct"):
         assert rows[-1]["silhouette"] < rows[0]["silhouette"]
+    if variant.endswith("_hybrid"):  # direct quaternion, silhouette as an auxiliary loss, no stage 2
+        assert rows[-1]["rotation"] < rows[0]["rotation"] and "stage2_rotation" not in rows[-1]
+    elif not variant.endswith("_direct"):
         assert "stage2_rotation" in rows[-1]
     for name in ("config.yaml", "last.pt", "best.pt", "summary.json"):
         assert (run / name).is_file(), name
@@ -338,11 +341,16 @@ def test_study_writes_the_three_tables(tmp_path):
     ]
     assert uwh_main(argv) == 0
     report = (out / "report.md").read_text()
-    for name in ("Baseline", "Projective", "Perspective", "Baseline-Direct", "Projective-Direct", "Perspective-Direct"):
+    names = ("Baseline", "Projective", "Perspective", "Baseline-Direct", "Projective-Direct", "Perspective-Direct")
+    for name in (*names, "Perspective-Hybrid"):
         assert f"| {name} |" in report
     assert "< 5cm" in report and "< 5°" in report and "umichhandle" in report and "ALL" in report
     results = json.loads((out / "results.json").read_text())
-    assert len(json.loads((out / "study.json").read_text())["variants"]) == 6 and results
+    runs = json.loads((out / "study.json").read_text())["variants"]
+    assert len(runs) == 7 and results
+    # which step best.pt is, and by what (no --val: the final model)
+    assert all(r["best_step"] == 4 for r in runs.values())
+    assert "| Baseline | 4 | 4 | final model (no --val) |" in report
     for v in VARIANTS:
         assert (out / v / "best.pt").is_file() and (out / v / "predictions.json").is_file()
     assert list((out / "cache").glob("silhouettes-*.npz"))  # one render cache shared by the variants
@@ -409,7 +417,10 @@ def test_paper_preset_trains_and_predicts(tmp_path):
 
     d = merged_dict(["paper"], tf.TINY_CONFIG)
     d.update(variant="perspective", iterations=3, log_every=1, val_every=3, checkpoint_every=3, cache_dir=cache_dir())
-    d["model"].update(stage2_width=4)
+    # SilhoNet's decoder outputs at the ROI grid; its InstanceNorm stage 2 needs 64 px silhouettes
+    d["model"].update(stage2_width=4, roi_size=64, silhouette_size=64)
+    d["references"].update(size=32)
+    d["stage2"].update(iterations=4, batch_size=4)
     cfg = config_from_dict(d)
     assert (cfg.model.norm, cfg.references.encoder, cfg.stage2.arch, cfg.roi_box) == (
         "none",
@@ -417,12 +428,29 @@ def test_paper_preset_trains_and_predicts(tmp_path):
         "resnet18",
         "bbox_amodal",
     )
+    assert (cfg.model.fusion, cfg.model.decoder, cfg.references.color, cfg.stage2.schedule) == (
+        "silhonet",
+        "silhonet",
+        True,
+        "separate",
+    )
     ann = tf.tiny_dataset()
     run = tmp_path / "run"
     res = train(cfg, ann, tf.tiny_images(), run, val_file=ann)
     assert res.steps == 3 and np.isfinite(res.last_loss)
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    # stage 2 first, on its own (4 steps at batch 4), then stage 1 without stage-2 steps
+    assert [r["stage2_step"] for r in rows if r["kind"] == "stage2"] == [1, 2, 3, 4]
+    assert all("stage2_rotation" not in r for r in rows if r["kind"] == "train")
+    from uwhandles.train.checkpoint import load_checkpoint
+
+    assert load_checkpoint(run / "last.pt")["stage2_step"] == 4
     lm = load_trained(run / "best.pt")
     assert lm.stage2 is not None and lm.stage2.arch == "resnet18" and lm.stage2.threshold == 0.3
+    # resumed with more stage-1 steps: stage 2 is not trained again
+    res2 = train(config_from_dict({**d, "iterations": 4}), ann, tf.tiny_images(), run, val_file=ann)
+    rows2 = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert res2.steps == 4 and len([r for r in rows2 if r["kind"] == "stage2"]) == 4
     pred = tmp_path / "pred.json"
     _predict_cli(run, ann, pred)
     assert len(json.loads(pred.read_text())) > 0

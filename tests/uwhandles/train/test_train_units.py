@@ -77,7 +77,11 @@ def test_paper_defaults_per_variant():
         ({"silhouettes": {"distance": 1.0}}, "silhouettes.distance", "expected a number > 1, got 1.0"),
         ({"model": {"norm": "batch"}}, "model.norm", "expected one of group, none, got 'batch'"),
         ({"stage2": {"arch": "vgg"}}, "stage2.arch", "expected one of small, resnet18, got 'vgg'"),
-        ({"best_metric": "auc"}, "best_metric", "expected one of adds_auc, loss, got 'auc'"),
+        (
+            {"best_metric": "auc"},
+            "best_metric",
+            "expected one of adds_auc, translation_5cm, rotation_10deg, loss, got 'auc'",
+        ),
         ({"cache_images": "yes"}, "cache_images", "expected true or false"),
         ({"device": "tpu"}, "device", "unknown device"),
         ({"iterations": None}, "iterations", "expected an integer, got null"),

@@ -13,6 +13,7 @@ model:
   fuse_channels: 32
   roi_size: 16
   silhouette_size: 32
+  decoder: upsample       # 16 -> 32 by transposed convolutions on either preset (paper's decoder outputs at the grid)
   head_channels: 32
   fc_width: 256
   stage2_width: 8
