@@ -21,8 +21,10 @@ fall onto image edges in all of them at once, camera poses fixed:
   first only moves the object (``shift_first``), so that a start centimetres off is not absorbed
   by a wrong turn, a local minimum the later levels cannot leave.
 
-:func:`alignment_scores` gives the per-frame mean outline-to-edge distance (pixels at full
-resolution) that the annotator and ``vispose project info`` show as a consistency figure.
+``Problem.scores`` gives the per-frame mean outline-to-edge distance (pixels at full
+resolution, truncated at :data:`SCORE_TRUNCATE_PX`) that refine keeps or reverts by. The
+consistency figure the annotator and ``vispose project info`` show is
+:mod:`~vispose.project.refine.consistency`'s, which keeps growing with the error.
 
 The modules: :mod:`~vispose.project.refine.options` (settings, results, thresholds),
 :mod:`~vispose.project.refine.problem` (outline points, edge and colour matches, residuals, scores),
