@@ -396,7 +396,7 @@ def train(
         Stage2Batches(rendered.bank, device, seed2, cfg.stage2.batch_size) if rendered.bank is not None else None
     )
     if info.main:
-        write_metrics(metrics_path, read_metrics(metrics_path, start) if resumed is not None else [])
+        write_metrics(metrics_path, read_metrics(metrics_path, start, r.stage2_step) if resumed is not None else [])
     if stage2_batches is not None and cfg.stage2.schedule == "separate":
         _train_stage2_first(r, start, tables_dev, stage2_batches)
         stage2_batches = None  # trained: stage 1 alone from here

@@ -29,7 +29,9 @@ def append_metric(path: Path, row: dict[str, Any]) -> None:
         f.flush()
 
 
-def read_metrics(path: Path, upto: int) -> list[dict[str, Any]]:
+def read_metrics(path: Path, upto: int, stage2_upto: int | None = None) -> list[dict[str, Any]]:
+    """The rows of ``metrics.jsonl`` up to step ``upto`` (a resume drops what came after), and of
+    a separate stage 2's rows (``kind: stage2``) those up to its step ``stage2_upto``."""
     if not path.is_file():
         return []
     rows = []
@@ -38,8 +40,11 @@ def read_metrics(path: Path, upto: int) -> list[dict[str, Any]]:
             r = json.loads(line)
         except json.JSONDecodeError:
             continue
-        if isinstance(r, dict) and int(r.get("step", 0)) <= upto:
-            rows.append(r)
+        if not isinstance(r, dict) or int(r.get("step", 0)) > upto:
+            continue
+        if stage2_upto is not None and r.get("kind") == "stage2" and int(r.get("stage2_step", 0)) > stage2_upto:
+            continue
+        rows.append(r)
     return rows
 
 

@@ -362,7 +362,8 @@ def test_study_writes_the_three_tables(tmp_path):
 
 
 def test_torchrun_ddp_two_processes(tmp_path):
-    """`torchrun --nproc_per_node 2 -m uwhandles train` (gloo on the CPU): rank 0 writes the run."""
+    """`torchrun --nproc_per_node 2 -m uwhandles train` (gloo on the CPU): rank 0 writes the run and
+    prints the one summary line, with the losses averaged over the two processes."""
     import os
     import subprocess
     import sys
@@ -386,7 +387,6 @@ def test_torchrun_ddp_two_processes(tmp_path):
         "train",
     ]
     cmd += [
-        "-q",
         "--variant",
         "baseline_direct",
         "--train",
@@ -400,6 +400,10 @@ def test_torchrun_ddp_two_processes(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env, cwd=ROOT)
     assert res.returncode == 0, res.stderr[-2000:]
+    summaries = [line for line in (res.stdout + res.stderr).splitlines() if "4 steps, loss" in line]
+    assert len(summaries) == 1, summaries
+    summary = json.loads((run / "summary.json").read_text())
+    assert f"loss {summary['first_loss']:.4f} -> {summary['last_loss']:.4f}" in summaries[0]
     steps = [r["step"] for r in _train_rows(run)]
     assert steps == [2, 4]
     from uwhandles.train.checkpoint import load_checkpoint

@@ -175,6 +175,20 @@ def test_summary_line_only_from_rank_0(monkeypatch, tmp_path, capsys, main):
     assert ("loss 1.0000 -> 0.5000" in captured.out + captured.err) == main
 
 
+def test_resumed_metrics_drop_a_separate_stage_2_beyond_its_checkpoint(tmp_path):
+    import json
+
+    from uwhandles.train.runlog import read_metrics
+
+    path = tmp_path / "metrics.jsonl"
+    rows = [{"kind": "stage2", "step": 0, "stage2_step": k} for k in (1, 2, 3, 4)]
+    rows += [{"kind": "train", "step": s} for s in (2, 4)]
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    kept = read_metrics(path, 2, 3)
+    assert [r.get("stage2_step", r["step"]) for r in kept] == [1, 2, 3, 2]
+    assert len(read_metrics(path, 4)) == 6
+
+
 def test_roi_filter_is_silhonets_area_and_fill():
     from uwhandles.train.data import roi_passes
 
