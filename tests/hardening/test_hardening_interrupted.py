@@ -34,7 +34,7 @@ def _tree(root: Path) -> dict[str, str]:
 def scene(tmp_path_factory: pytest.TempPathFactory, headless_gl: None) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("scene")
     tiny = write_tiny_scene(root, frames=6)
-    out = root / "out" / "annotations.json"
+    out = root / "out" / "annotations.json"  # image_root "../images": crops below need --allow-outside
     assert vp_main(["export", str(tiny.project_path), "-o", str(out), "--quiet"]) == 0
     return {"root": root, "coco": out, "project": tiny.project_path}
 
@@ -44,7 +44,7 @@ def scene(tmp_path_factory: pytest.TempPathFactory, headless_gl: None) -> dict[s
 
 def test_a_failed_crop_run_leaves_the_earlier_set_whole(scene, tmp_path, monkeypatch):
     crops = tmp_path / "crops"
-    assert uwh_main(["crops", str(scene["coco"]), "-o", str(crops), "--size", "16", "--quiet"]) == 0
+    assert uwh_main(["crops", str(scene["coco"]), "--allow-outside", "-o", str(crops), "--size", "16", "--quiet"]) == 0
     before = _tree(crops)
     assert json.loads((crops / "crops.json").read_text())["info"]["size"] == 16
 
@@ -59,7 +59,7 @@ def test_a_failed_crop_run_leaves_the_earlier_set_whole(scene, tmp_path, monkeyp
         return real(job)
 
     monkeypatch.setattr(crops_mod, "run_job", failing)
-    assert uwh_main(["crops", str(scene["coco"]), "-o", str(crops), "--size", "24", "--quiet"]) == 1
+    assert uwh_main(["crops", str(scene["coco"]), "--allow-outside", "-o", str(crops), "--size", "24", "--quiet"]) == 1
     assert _tree(crops) == before, "the earlier crop set changed"
     assert not [p for p in crops.iterdir() if p.name.startswith(".") and p.name.endswith((".tmp", ".old"))]
 
@@ -69,7 +69,10 @@ def test_a_crop_run_replaces_the_set_as_a_whole(scene, tmp_path):
 
     crops = tmp_path / "crops"
     for size in (16, 24):
-        assert uwh_main(["crops", str(scene["coco"]), "-o", str(crops), "--size", str(size), "--quiet"]) == 0
+        assert (
+            uwh_main(["crops", str(scene["coco"]), "--allow-outside", "-o", str(crops), "--size", str(size), "--quiet"])
+            == 0
+        )
         data = json.loads((crops / "crops.json").read_text())
         files = sorted(p.name for p in (crops / "images").iterdir() if not p.name.startswith("."))
         assert files == sorted(Path(im["file_name"]).name for im in data["images"])
@@ -86,7 +89,7 @@ def test_crops_into_a_sequence_folder_never_touch_its_frames(scene, tmp_path, ca
     from vispose.export.coco_read import load_coco
 
     before = _tree(scene["root"] / "images")
-    rc = uwh_main(["crops", str(scene["coco"]), "-o", str(scene["root"]), "--size", "16", "--quiet"])
+    rc = uwh_main(["crops", str(scene["coco"]), "--allow-outside", "-o", str(scene["root"]), "--size", "16", "--quiet"])
     assert rc == 2 and "error" in capsys.readouterr().err
     ds = load_coco(scene["coco"])
     with pytest.raises(VisposeError, match="not replacing it"):
@@ -136,7 +139,7 @@ def test_an_unwritable_output_folder_is_refused_before_any_work(scene, tmp_path,
     rc = vp_main(["export", str(scene["project"]), "-o", str(target), "--quiet"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err, err
-    rc = uwh_main(["crops", str(scene["coco"]), "-o", str(target.parent / "crops"), "--quiet"])
+    rc = uwh_main(["crops", str(scene["coco"]), "--allow-outside", "-o", str(target.parent / "crops"), "--quiet"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err, err
 

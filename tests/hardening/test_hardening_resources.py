@@ -230,7 +230,6 @@ def test_contact_sheet_too_large_is_refused_before_drawing(scene, capsys, tmp_pa
     import json
 
     coco = json.loads(scene["coco"].read_text())
-    coco["info"]["image_root"] = str(scene["root"] / "images")
     for cam in coco["cameras"]:
         cam["height"] = 48000
         cam["cy"] = 24000.0
@@ -240,7 +239,8 @@ def test_contact_sheet_too_large_is_refused_before_drawing(scene, capsys, tmp_pa
         ann.pop("segmentation", None)
     p = tmp_path / "tall.json"
     p.write_text(json.dumps(coco))
-    rc = vp_main(["contact-sheet", str(p), "-o", str(tmp_path / "s.png"), "--tile-width", "4096", "--quiet"])
+    argv = ["contact-sheet", str(p), "--images", str(scene["root"] / "images"), "-o", str(tmp_path / "s.png")]
+    rc = vp_main([*argv, "--tile-width", "4096", "--quiet"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "--tile-width" in err and "megapixels" in err, err
 
