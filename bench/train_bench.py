@@ -123,8 +123,26 @@ def bench_config(variant: str, args: argparse.Namespace) -> Any:
     return config_from_dict(merged_dict(args.config or ["paper"], overrides))
 
 
+class SavedBytes:
+    """Bytes autograd saves for the backward pass while active (``saved_tensors_hooks``; works on
+    the meta device). Tensors saved twice, or views of one storage, count each time: an upper
+    bound of the activation memory of a step."""
+
+    def __init__(self) -> None:
+        self.total = 0
+
+    def hooks(self) -> Any:
+        def pack(t: torch.Tensor) -> torch.Tensor:
+            self.total += t.numel() * t.element_size()
+            return t
+
+        return torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t)
+
+
 def flops_variant(variant: str, args: argparse.Namespace) -> dict[str, Any]:
-    """FLOPs of one training step (both stages, forward and backward) on the meta device."""
+    """FLOPs of one training step (both stages, forward and backward) on the meta device, the
+    bytes stage 1 saves for backward, and its parameters (Adam holds 4 copies: weights, gradients,
+    two moments)."""
     from torch.utils.flop_counter import FlopCounterMode
 
     cfg = bench_config(variant, args)
@@ -135,9 +153,13 @@ def flops_variant(variant: str, args: argparse.Namespace) -> dict[str, Any]:
     model.to(meta).train()
     batch = {k: v.to(meta) for k, v in synthetic_batch(cfg, args.rois_per_image, rng, torch.device("cpu")).items()}
     tables = symmetry_tables([Symmetry()] * 3).to(meta)
+    saved = SavedBytes()
     with FlopCounterMode(display=False) as fc:
-        stage1_losses(cfg, model(batch), batch, tables)["total"].backward()
+        with saved.hooks():
+            parts = stage1_losses(cfg, model(batch), batch, tables)
+        parts["total"].backward()
     stage1 = fc.get_total_flops()
+    params = sum(p.numel() for p in model.parameters())
     stage2_flops = 0
     if stage2 is not None:
         stage2.to(meta).train()
@@ -156,6 +178,9 @@ def flops_variant(variant: str, args: argparse.Namespace) -> dict[str, Any]:
         "stage2_tflop": round(stage2_flops / 1e12, 3),
         "batch": cfg.effective_batch_size,
         "gpu_hours_at_sustained": round(hours, 2),
+        "stage1_params_m": round(params / 1e6, 1),
+        "stage1_saved_gb": round(saved.total / 2**30, 2),
+        "stage1_memory_bound_gb": round((saved.total + 16 * params) / 2**30, 2),
     }
 
 

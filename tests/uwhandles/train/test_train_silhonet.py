@@ -122,3 +122,14 @@ def test_hybrid_regresses_the_quaternion_and_trains_the_silhouette():
 def test_paper_preset_combinations_are_checked(changes, match):
     with pytest.raises(VisposeError, match=match):
         load_configs(["paper"], changes)
+
+
+def test_bench_counts_the_seventh_variant_and_its_memory():
+    """``bench/train_bench.py --flops`` (meta device): the paper preset's perspective_hybrid has no
+    stage 2, and the step's saved bytes and memory bound are counted."""
+    import argparse
+
+    args = argparse.Namespace(config=["paper"], width=4, rois_per_image=1, gpu_tflops=100.0)
+    r = _bench().flops_variant("perspective_hybrid", args)
+    assert r["tflop_per_step"] > 0 and r["stage2_tflop"] == 0 and r["batch"] == 3
+    assert 0 < r["stage1_saved_gb"] < r["stage1_memory_bound_gb"]
