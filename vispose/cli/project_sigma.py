@@ -27,9 +27,11 @@ def click_sigma(inputs: Any, inst: Any, fit: Any, poses: dict[str, Any]) -> Any:
 
 
 def refined_sigmas(project: Any, inputs: Any, results: Any, frames: int) -> dict[int, Any]:
-    """The label uncertainty of each object refine moved, from its outline fit there."""
+    """The label uncertainty of each object refine moved, from its outline fit there (a
+    PoseUncertainty), or why there is none (a line)."""
     from vispose.project.refine import ProjectRefiner
-    from vispose.project.uncertainty import camera_covariances, edge_uncertainty
+    from vispose.project.refine.consistency import fitted_uncertainty
+    from vispose.project.uncertainty import camera_covariances
 
     moved = [r for r in results if r.moved_m or r.turned_rad]
     if not moved:
@@ -41,11 +43,9 @@ def refined_sigmas(project: Any, inputs: Any, results: Any, frames: int) -> dict
     out = {}
     try:
         cov = camera_covariances(inputs.quality)
-        for r in moved:
-            chosen = refiner.frames_for(r.object_id, frames)
-            unc = edge_uncertainty(refiner._problem(r.object_id, chosen), r.world_T_obj, cov) if chosen else None
-            if unc is not None:
-                out[r.object_id] = unc
+        for r in moved:  # given only where the consistency figure (not what refine fits) is good
+            fig, unc = fitted_uncertainty(refiner, r.object_id, frames, r.world_T_obj, cov)
+            out[r.object_id] = unc if unc is not None else f"not given: consistency {fig.text()}"
     finally:
         refiner.close()
     return out

@@ -82,6 +82,8 @@ class ConsistencyActions:
             u_line = f"uncertainty ({unc.source}): {unc.text()}"
         elif m.uncertainty is not None:
             u_line = f"uncertainty (edges): {m.uncertainty.text()}"  # type: ignore[attr-defined]
+        elif getattr(m.figure, "in_view", False):
+            u_line = "uncertainty: not given while the outline does not lie on the image's edges (consistency off)"
         else:
             u_line = "uncertainty: -"
         return f"consistency: {describe(m.figure)}", u_line, stale

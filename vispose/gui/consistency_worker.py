@@ -111,17 +111,11 @@ class ConsistencyWorker:
 
 def measure_object(refiner: Any, object_id: int, world_T_obj: F64, frames: int) -> tuple[Any, Any]:
     """``(Consistency, PoseUncertainty | None)`` of an object at ``world_T_obj`` over ``frames``
-    frames: the figure, and the label uncertainty of the outline fit there."""
-    from vispose.project.refine.consistency import object_consistency
-    from vispose.project.uncertainty import camera_covariances, edge_uncertainty
+    frames: the figure, and where it is good the label uncertainty of the outline fit there."""
+    from vispose.project.refine.consistency import fitted_uncertainty
+    from vispose.project.uncertainty import camera_covariances
 
-    fig = object_consistency(refiner, object_id, frames, world_T_obj)
-    if not fig.in_view:
-        return fig, None
-    chosen = refiner.frames_for(object_id, frames, world_T_obj)
-    problem = refiner._problem(object_id, chosen)
-    unc = edge_uncertainty(problem, world_T_obj, camera_covariances(refiner.inputs.quality))
-    return fig, unc
+    return fitted_uncertainty(refiner, object_id, frames, world_T_obj, camera_covariances(refiner.inputs.quality))
 
 
 def describe(fig: Any) -> str:

@@ -117,6 +117,22 @@ def object_consistency(refiner: Any, object_id: int, frames: int = 6, world_T_ob
     return measure(refiner._problem(object_id, chosen), T, names)
 
 
+def fitted_uncertainty(
+    refiner: Any, object_id: int, frames: int, world_T_obj: F64, camera_cov: Any = None
+) -> tuple[Consistency, Any]:
+    """The consistency figure at ``world_T_obj`` and, only where it is good, the outline fit's
+    label uncertainty there (:func:`vispose.project.uncertainty.edge_uncertainty`): a fit to
+    edges that are not the object's has a small, meaningless sigma. ``(figure, None)`` otherwise."""
+    from vispose.project.uncertainty import edge_uncertainty
+
+    T = np.asarray(world_T_obj, dtype=np.float64)
+    fig = object_consistency(refiner, object_id, frames, T)
+    if not fig.good:
+        return fig, None
+    chosen = refiner.frames_for(object_id, frames, T)
+    return fig, edge_uncertainty(refiner._problem(object_id, chosen), T, camera_cov)
+
+
 def consistency_figures(
     project: AnnotationProject, inputs: Any, object_ids: Sequence[int], frames: int = 6
 ) -> dict[int, Consistency]:
@@ -238,6 +254,7 @@ __all__ = [
     "Consistency",
     "best_shift",
     "consistency_figures",
+    "fitted_uncertainty",
     "object_consistency",
     "measure",
     "oriented_distances",
