@@ -9,8 +9,15 @@ medians, the worst object, the largest move from the truth and the seconds per o
 ``baseline_s``: the time to read and render the object's 8 frames once in the same run, and
 ``ratio``: seconds per object over that baseline.
 
+Then (``--yaw-deg``, default 30) every object is turned that far about its up axis through its
+footprint (a handle on its plate turned on the spot) and refined again: how many end within 1
+degree, how many the acceptance test reverted, and how many were kept though not within 1 degree
+or with a worse ADD-S.
+
 Targets (issue 19): median <= 2 mm and <= 0.5 deg, every object better than its start, started
-at the truth no move above 0.5 mm, <= 3 s per object.
+at the truth no move above 0.5 mm, <= 3 s per object. Issue 27: from 2 cm / 5 deg every object
+within 1 mm / 0.5 deg; from 30 deg every object within 1 deg or reverted, none kept with a worse
+ADD-S.
 
 Usage: ``python3 bench/refine_bench.py [--frames 40] [--seeds 17,23]``
 """
@@ -41,8 +48,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--seeds", default=",".join(str(s) for s in REFINE_SEEDS))
+    ap.add_argument(
+        "--yaw-deg",
+        type=float,
+        default=30.0,
+        help="also refine every handle turned this far about its up axis (0: skip)",
+    )
     args = ap.parse_args(argv)
     rows = []
+    yaw_rows: list[dict] = []
     times = []
     truth_moves = []
     baseline = []
@@ -84,9 +98,12 @@ def main(argv: list[str] | None = None) -> int:
                 res = refiner.refine(oid)
                 truth_moves.append(float(np.linalg.norm(res.world_T_obj[:3, 3] - T_true[:3, 3])))
             refiner.close()
+            if args.yaw_deg:
+                yaw_rows += _yaw_off(seq, seed, args.yaw_deg)
     end_t = [r[4][0] for r in rows]
     end_r = [r[4][1] for r in rows]
     better = sum(1 for r in rows if r[4][0] < r[3][0] and r[4][1] < r[3][1])
+    within = sum(1 for r in rows if r[4][0] <= 1e-3 and math.degrees(r[4][1]) <= 0.5)
     out = {
         "bench": "refine",
         "objects": len(rows),
@@ -95,13 +112,76 @@ def main(argv: list[str] | None = None) -> int:
         "worst_end_mm": round(1000 * max(end_t), 2),
         "worst_end_deg": round(math.degrees(max(end_r)), 2),
         "objects_better_than_start": better,
+        "objects_within_1mm_0.5deg": within,
         "max_move_from_truth_mm": round(1000 * max(truth_moves), 3),
         "seconds_per_object": round(float(np.mean(times)), 3),
         "baseline_s": round(float(np.mean(baseline)), 3),
         "ratio": round(float(np.mean(times)) / max(float(np.mean(baseline)), 1e-9), 2),
     }
+    if yaw_rows:
+        kept = [r for r in yaw_rows if r["kept"]]
+        out |= {
+            f"yaw{args.yaw_deg:g}_objects": len(yaw_rows),
+            f"yaw{args.yaw_deg:g}_within_1deg": sum(1 for r in yaw_rows if r["end_deg"] <= 1.0),
+            f"yaw{args.yaw_deg:g}_reverted": len(yaw_rows) - len(kept),
+            f"yaw{args.yaw_deg:g}_kept_not_within_1deg": sum(1 for r in kept if r["end_deg"] > 1.0),
+            f"yaw{args.yaw_deg:g}_kept_adds_worse": sum(
+                1 for r in kept if r["adds_after"] >= r["adds_before"] and r["moved"]
+            ),
+            f"yaw{args.yaw_deg:g}_worst_kept_deg": round(max((r["end_deg"] for r in kept), default=0.0), 2),
+        }
     print(json.dumps(out))
     return 0
+
+
+def _yaw_off(seq: Path, seed: int, deg: float) -> list[dict]:
+    """Each object of ``seq`` turned ``deg`` about its up axis (alternating sign) and refined,
+    with the tag map beside the camera poses as tag SLAM writes it; per object its end error,
+    whether the refine kept its result, and ADD-S before and after."""
+    from place_fixtures import tag_map_project, turned_about_up
+    from refine_fixtures import pose_error
+
+    from uwhandles.metrics.pose_errors import adds_error
+    from vispose.project.refine import ProjectRefiner, RefineOptions
+
+    project, inputs, objects, _ = tag_map_project(seq, with_objects=True)
+    truth = {oid: T for oid, (_, T) in objects.items()}
+    out = []
+    for k, (oid, T_true) in enumerate(truth.items()):
+        model = project.instance(oid).model
+        project.set_world_T_obj(oid, turned_about_up(inputs, model, T_true, deg if k % 2 == 0 else -deg))
+    refiner = ProjectRefiner(project, inputs, RefineOptions())
+    try:
+        for oid, T_true in truth.items():
+            model = project.instance(oid).model
+            start = np.array(project.instance(oid).world_T_obj)
+            res = refiner.refine(oid)
+            pts = np.asarray(inputs.model_info(model).load_mesh().vertices)
+            adds = [
+                float(adds_error(pts, T[:3, :3], T[:3, 3], T_true[:3, :3], T_true[:3, 3])[0])
+                for T in (start, res.world_T_obj)
+            ]
+            e0, e1 = pose_error(inputs, model, T_true, start), pose_error(inputs, model, T_true, res.world_T_obj)
+            kept = getattr(res, "kept", True)  # the code before the acceptance test kept everything
+            moved = bool(res.moved_m or res.turned_rad)
+            out.append(
+                {
+                    "end_deg": math.degrees(e1[1]),
+                    "kept": kept,
+                    "adds_before": adds[0],
+                    "adds_after": adds[1],
+                    "moved": moved,
+                }
+            )
+            print(
+                f"yaw seed {seed} #{oid} {model:12s} {math.degrees(e0[1]):5.1f} deg -> {1000 * e1[0]:6.2f} mm "
+                f"{math.degrees(e1[1]):6.2f} deg, ADD-S {1000 * adds[0]:.1f} -> {1000 * adds[1]:.1f} mm; "
+                f"{getattr(res, 'check', '') or ('moved' if moved else 'unchanged')}",
+                file=sys.stderr,
+            )
+    finally:
+        refiner.close()
+    return out
 
 
 if __name__ == "__main__":

@@ -12,12 +12,29 @@ import numpy as np
 from vispose.errors import VisposeError
 from vispose.project.model import AnnotationProject
 from vispose.project.outline import choose_frames, project_box, sample_points
-from vispose.project.placing import pose_change
+from vispose.project.placing import load_tag_map, pose_change
+from vispose.project.refine.accept import check_change, support_plane
+from vispose.project.refine.coarse import Support, coarse_search
 from vispose.project.refine.levels import solve
-from vispose.project.refine.options import MIN_GAIN_PX, RefineOptions, RefineResult, mean_finite
+from vispose.project.refine.options import (
+    MIN_GAIN_PX,
+    SCORE_TRUNCATE_PX,
+    RefineOptions,
+    RefineResult,
+    mean_finite,
+)
 from vispose.project.refine.problem import Frame, Problem
 from vispose.transforms import invert_T
 from vispose.typing import F64, U8
+
+#: Refine starts another round from where one ended while a round moves more than this ...
+ROUND_M, ROUND_RAD = 3e-3, math.radians(1.0)
+#: ... at most this many rounds; one still moving then is reverted.
+MAX_ROUNDS = 4
+#: Another yaw about the support's normal is tried when its outline's chamfer cost is below
+#: this fraction of the refined pose's.
+BASIN_GAIN = 0.98
+NOT_SETTLED_HINT = "moving it nearer by hand (within about 2 cm and 5 deg), or Place from points, then Refine"
 
 
 class ProjectRefiner:
@@ -97,7 +114,9 @@ class ProjectRefiner:
                 self._frames.pop(next(iter(self._frames)))
         return f
 
-    def _problem(self, object_id: int, frames: list[int]) -> Problem:
+    def _problem(self, object_id: int, frames: list[int], poses: Sequence[F64] = ()) -> Problem:
+        """The alignment problem over ``frames``; each frame's region covers the object at its
+        pose and at each of ``poses`` (e.g. the candidates of a coarse search)."""
         from vispose.render import RenderObject
 
         inst = self.project.instance(object_id)
@@ -112,7 +131,7 @@ class ProjectRefiner:
         fr = []
         for i in frames:
             f = self._frame(i)
-            box, _, _ = project_box(self.camera, invert_T(f.world_T_cam) @ inst.world_T_obj, pts)
+            box = _union_box(self.camera, invert_T(f.world_T_cam), [inst.world_T_obj, *poses], pts)
             if box is not None:
                 pad = max(0.35 * max(box[2] - box[0], box[3] - box[1]), 24.0)
                 roi = (box[0] - pad, box[1] - pad, box[2] + pad, box[3] + pad)
@@ -137,22 +156,85 @@ class ProjectRefiner:
                 f"object #{object_id} ({inst.name}) is not fully in view in any posed frame",
                 hint="move it onto its object in one frame first",
             )
-        problem = self._problem(object_id, chosen)
-        before = problem.scores(T0)
-        T, after = solve(problem, T0)
+        before = self._problem(object_id, chosen).scores(T0)
+        T, after, settled = self._rounds(object_id, chosen, T0, before)
+        if settled:  # a yaw tens of degrees off settles in a wrong basin: try the others
+            T, after, settled = self._yaw_basins(object_id, chosen, T, after)
         # never leave it worse, and leave it alone when the fit does not clearly improve (a pose
         # that is already right then stays exactly where the annotator put it)
         if not mean_finite(after) < mean_finite(before) - MIN_GAIN_PX:
+            T, after, kept, check = T0, before, True, "unchanged: the fit did not improve"
+        elif not settled:
+            kept, check = False, f"reverted: still moving after {MAX_ROUNDS} rounds; try {NOT_SETTLED_HINT}"
+        else:  # kept only where frames it did not fit agree (vispose.project.refine.accept)
+            verdict = check_change(self, object_id, T0, T, chosen, tags=self.tag_map())
+            kept, check = verdict.kept, verdict.text()
+        if not kept:
             T, after = T0, before
         moved, turned = pose_change(T0, T)
         names = tuple(self.inputs.sequence.frames[i] for i in chosen)
-        return RefineResult(object_id, T, T0, names, tuple(after), tuple(before), moved, turned)
+        return RefineResult(object_id, T, T0, names, tuple(after), tuple(before), moved, turned, kept, check)
+
+    def _rounds(self, object_id: int, frames: list[int], T0: F64, before: list[float]) -> tuple[F64, list[float], bool]:
+        """:func:`solve` again from where a round ended while it still moved far (a start tens of
+        degrees off takes two or three); the pose, its scores and whether the last round settled."""
+        T, scores = T0, before
+        for _ in range(MAX_ROUNDS):
+            T_new, new = solve(self._problem(object_id, frames, [T]), T)
+            if not mean_finite(new) < mean_finite(scores) - MIN_GAIN_PX:
+                return T, scores, True
+            moved, turned = pose_change(T, T_new)
+            T, scores = T_new, new
+            if moved < ROUND_M and turned < ROUND_RAD:
+                return T, scores, True
+        return T, scores, False
+
+    def _yaw_basins(
+        self, object_id: int, frames: list[int], T: F64, scores: list[float]
+    ) -> tuple[F64, list[float], bool]:
+        """Where the object stands on a mapped tag's plane, its turns about the plane's normal
+        (:func:`~vispose.project.refine.coarse.coarse_search`); when one lays the outline on the
+        edges clearly better (:data:`BASIN_GAIN`), the rounds again from there, whose result
+        wins if its fit is better. ``(pose, scores, settled)``."""
+        inst = self.project.instance(object_id)
+        verts = np.asarray(self.inputs.model_info(inst.model).load_mesh().vertices, dtype=np.float64)
+        plane = support_plane(self.tag_map(), verts, T)
+        if plane is None:
+            return T, scores, True
+        support = Support(plane.point, plane.normal, T[:3, :3] @ np.array([1.0, 0.0, 0.0]))
+        found = coarse_search(self, object_id, support, frames=frames, n_stable=0, start=T)
+        if found.best is found.start or found.best.cost_px > BASIN_GAIN * found.start.cost_px:
+            return T, scores, True
+        worst = [SCORE_TRUNCATE_PX] * len(frames)  # the rounds from the other basin always start
+        T2, scores2, settled = self._rounds(object_id, frames, found.best.world_T_obj, worst)
+        if settled and mean_finite(scores2) < mean_finite(scores) - MIN_GAIN_PX:
+            return T2, scores2, True
+        return T, scores, True
+
+    def tag_map(self) -> Any:
+        """The tag-SLAM map beside the camera poses (:func:`vispose.project.placing.load_tag_map`;
+        None without one, or when it cannot be read: the support-plane check is then skipped)."""
+        if "_tags" not in self.__dict__:
+            try:
+                self.__dict__["_tags"] = load_tag_map(self.project.inputs.poses.path)
+            except VisposeError:
+                self.__dict__["_tags"] = None
+        return self.__dict__["_tags"]
 
     def scores(self, object_id: int, frames: list[int], world_T_obj: F64 | None = None) -> list[float]:
         """Per-frame mean outline-to-edge distance (full-resolution px) of an object."""
         inst = self.project.instance(object_id)
         T = np.asarray(inst.world_T_obj if world_T_obj is None else world_T_obj, dtype=np.float64)
         return self._problem(object_id, frames).scores(T)
+
+
+def _union_box(camera: Any, cam_T_world: F64, poses: Sequence[F64], pts: F64) -> F64 | None:
+    """The image box (u0, v0, u1, v1) around the object's projections at every pose (None: in view at none)."""
+    boxes = [b for b in (project_box(camera, cam_T_world @ T, pts)[0] for T in poses) if b is not None]
+    if not boxes:
+        return None
+    b = np.asarray(boxes)
+    return np.array([b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()])
 
 
 def refine_objects(

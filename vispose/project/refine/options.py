@@ -67,6 +67,10 @@ class RefineResult:
     frame_scores_before_px: tuple[float, ...]
     moved_m: float = 0.0
     turned_rad: float = 0.0
+    #: the acceptance test (:mod:`vispose.project.refine.accept`): False when the fit's pose was
+    #: reverted (``world_T_obj`` is then the start), ``check`` its one-line verdict
+    kept: bool = True
+    check: str = ""
 
     @property
     def score_px(self) -> float:
