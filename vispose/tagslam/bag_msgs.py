@@ -59,8 +59,9 @@ SUPPORTED = {
 }
 #: what the summary says of corners made from apriltag_ros poses (measured in the test named above)
 POSE_CORNERS_NOTE = (
-    "corners projected from apriltag_ros poses through cameras.yaml (synthetic test: 0.2 px RMS"
-    " from the detected corners at 0.5 px noise, exact where the driver used the same calibration)"
+    "corners projected from apriltag_ros poses through cameras.yaml (synthetic case, 0.5 px corner noise:"
+    " 0.35 px RMS from the detected corners, a pose's 6 numbers fitting their 8; exact without noise,"
+    " if the driver used this calibration)"
 )
 #: a tag larger than this (m) is not a tag
 MAX_TAG_SIZE_M = 100.0
@@ -154,7 +155,9 @@ def _pose_tags(tags: Any, drops: Counter[str], camera: CameraModel | None) -> li
     return out
 
 
-def detections_of(msg: Any, msgtype: str, drops: Counter[str], camera: CameraModel | None) -> list[tuple[int, int, F64]]:
+def detections_of(
+    msg: Any, msgtype: str, drops: Counter[str], camera: CameraModel | None
+) -> list[tuple[int, int, F64]]:
     """``(tag id, hamming, corners (4, 2))`` of each usable detection in one message of a
     :data:`SUPPORTED` type; what is dropped is counted in ``drops`` by reason; a message that is
     not what its type says raises :class:`BadMessage`."""

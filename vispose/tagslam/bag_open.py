@@ -32,7 +32,7 @@ from vispose.errors import VisposeError
 #: The first bytes of every ROS1 bag this reader takes (rosbag format 2.0).
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
 #: Default cap on a bag's decompressed size (and on one compressed chunk inside it).
-DEFAULT_MAX_BYTES = 4 << 30
+DEFAULT_MAX_BYTES = 1 << 30
 #: A decompressed bag stays in memory up to this size, beyond it in an unnamed temporary file.
 SPOOL_BYTES = 64 << 20
 _BLOCK = 1 << 20
@@ -53,7 +53,7 @@ def _too_large(path: Path, limit: int, what: str) -> VisposeError:
 def decompress_bz2(path: Path, max_bytes: int = DEFAULT_MAX_BYTES) -> IO[bytes]:
     """The decompressed bytes of a ``.bag.bz2`` (a seekable file object at offset 0): the ROS1
     magic checked in the first bytes, at most ``max_bytes`` decompressed (see the module)."""
-    spool: IO[bytes] = tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES)  # noqa: SIM115
+    spool: IO[bytes] = tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES)
     try:
         try:
             with bz2.open(path, "rb") as src:
