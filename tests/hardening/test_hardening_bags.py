@@ -404,3 +404,20 @@ def test_the_bag_errors_through_a_real_subprocess(problem, tmp_path: Path) -> No
     proc = _subprocess(_args(folder, bomb, tmp_path / "out"), tmp_path)
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert proc.returncode == 2 and len(lines) == 1 and "not a ROS1 bag" in lines[0], proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("what", "damage"),
+    [
+        ("garbage metadata.yaml", lambda bag: (bag / "metadata.yaml").write_text("{[")),
+        ("database missing", lambda bag: [p.unlink() for p in bag.glob("*.db3")]),
+        ("database cut", lambda bag: [p.write_bytes(p.read_bytes()[:3000]) for p in bag.glob("*.db3")]),
+    ],
+)
+def test_a_damaged_ros2_bag_folder_is_one_error(tmp_path: Path, what, damage) -> None:
+    write_problem(tmp_path, n_stamps=2, kind="ros2")
+    bag = tmp_path / "tag_detections"
+    damage(bag)
+    with pytest.raises(VisposeError, match=r"tag_detections: not a readable ROS2 bag: ") as exc:
+        load_bag_detections(bag, TOPICS, NAMES)
+    assert "\n" not in str(exc.value)
