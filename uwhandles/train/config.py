@@ -101,12 +101,17 @@ class ModelConfig:
         "backbone: group (GroupNorm after every convolution) | none (plain VGG16, SilhoNet)",
         choices=("group", "none"),
     )
-    head_norm: str = _option(
-        "group",
+    head_norm: str | None = _option(
+        None,
         "every convolution after the backbone (fusion, heads, decoder, reference encoder, small stage 2):"
-        " group | instance (SilhoNet) | none",
+        " group | instance (SilhoNet) | none; null = as norm",
         choices=("group", "instance", "none"),
     )
+
+    @property
+    def effective_head_norm(self) -> str:
+        """``head_norm``, or (null) the backbone's ``norm`` as every run before the key had."""
+        return self.norm if self.head_norm is None else self.head_norm
 
 
 @dataclass(frozen=True)
@@ -160,9 +165,19 @@ class Stage2Config:
     )
     norm: str = _option("batch", "resnet18's normalisation: batch | instance (SilhoNet)", choices=("batch", "instance"))
     global_pool: bool = _option(True, "resnet18: global average pooling (false: the last map flattened, SilhoNet)")
-    fc_width: int = _option(256, "hidden FC layer before the quaternions (0 = none)", ge=0, le=8192)
-    dropout: float = _option(
-        0.5, "dropout before the FC layers (SilhoNet: 0.2, keep 0.8)", ge=0.0, le=1.0, why="a probability"
+    fc_width: int | None = _option(
+        None,
+        "hidden FC layer before the quaternions (0 = none; SilhoNet: 512); null = the arch's own"
+        " (small: 256, resnet18: none)",
+        ge=0,
+        le=8192,
+    )
+    dropout: float | None = _option(
+        None,
+        "dropout before the FC layers (SilhoNet: 0.2, keep 0.8); null = model.dropout",
+        ge=0.0,
+        le=1.0,
+        why="a probability",
     )
     threshold: float | None = _option(
         0.3, "binarise its input at this probability (SilhoNet: 0.3); null = as is", ge=0.0

@@ -213,7 +213,7 @@ class SilhoNetFisheye(nn.Module):
         self.perspective_size = cfg.perspective.size
         self.perspective_focal = cfg.perspective.focal
         self.roi_geometry = m.roi_geometry
-        norm = m.head_norm
+        norm = m.effective_head_norm
         self.backbone = VGGBackbone(
             m.width, m.fuse_channels, m.norm, fusion=m.fusion, head_norm=norm, dropout=m.feature_dropout
         )

@@ -45,10 +45,10 @@ def build_networks(
         stage2 = SilhouetteToQuaternion(
             cfg.model.stage2_width,
             n_classes,
-            s2.dropout,
+            cfg.model.dropout if s2.dropout is None else s2.dropout,
             arch=s2.arch,
             threshold=s2.threshold,
-            norm=s2.norm if s2.arch == "resnet18" else cfg.model.head_norm,
+            norm=s2.norm if s2.arch == "resnet18" else cfg.model.effective_head_norm,
             fc_width=s2.fc_width,
             global_pool=s2.global_pool,
             size=cfg.model.silhouette_size,

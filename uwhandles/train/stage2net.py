@@ -76,7 +76,7 @@ class SilhouetteToQuaternion(nn.Module):
         arch: str = "small",
         threshold: float | None = None,
         norm: str = "group",
-        fc_width: int = 256,
+        fc_width: int | None = None,
         global_pool: bool = True,
         size: int = 128,
     ) -> None:
@@ -84,6 +84,8 @@ class SilhouetteToQuaternion(nn.Module):
         self.threshold = threshold
         self.arch = arch
         out = 4 * n_classes
+        if fc_width is None:  # the arch's own: resnet18's one FC layer, small's FC 256
+            fc_width = 0 if arch == "resnet18" else 256
         if arch == "resnet18":
             self.features, cin = resnet18_features(width, norm)
             self.pool = 1 if global_pool else max(1, -(-size // 32))

@@ -133,3 +133,25 @@ def test_bench_counts_the_seventh_variant_and_its_memory():
     r = _bench().flops_variant("perspective_hybrid", args)
     assert r["tflop_per_step"] > 0 and r["stage2_tflop"] == 0 and r["batch"] == 3
     assert 0 < r["stage1_saved_gb"] < r["stage1_memory_bound_gb"]
+
+
+def test_configs_from_before_the_keys_build_the_same_networks():
+    """A run's config.yaml from before issue #28 (here the paper preset as it was: plain VGG16,
+    shared grey reference views, ResNet-18 stage 2, model.dropout 0.5) names none of the new keys;
+    it must rebuild the networks its checkpoint holds: no normalisation after the backbone either,
+    stage 2's one FC layer after dropout model.dropout."""
+    from uwhandles.train.config import config_from_dict
+
+    old = {
+        "model": {"norm": "none", "width": 4, "roi_size": 16, "head_channels": 8, "fc_width": 16},
+        "references": {"views": 12, "encoder": "shared", "size": 32},
+        "stage2": {"arch": "resnet18", "threshold": 0.3},
+    }
+    cfg = config_from_dict(old)
+    model, stage2 = _networks(cfg)
+    assert _norms(model) == set() and model.backbone.stride == 4
+    assert {k for k in stage2.state_dict() if k.startswith("fc.")} == {"fc.1.weight", "fc.1.bias"}
+    assert stage2.fc[0].p == 0.5 and _norms(stage2) == {nn.BatchNorm2d}
+    small = config_from_dict({"model": {"dropout": 0.0}, "stage2": {"arch": "small"}})
+    _, s2 = _networks(small)
+    assert [m.p for m in s2.modules() if isinstance(m, nn.Dropout)] == [0.0] and s2.fc[0].out_features == 256

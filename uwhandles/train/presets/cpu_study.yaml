@@ -37,7 +37,6 @@ stage2:
   arch: small
   batch_size: 16
   lr: 1.0e-3
-  dropout: 0.0            # as model.dropout (stage 2 read it before it had its own)
   threshold: 0.3
 silhouettes:
   random: 500             # uniform on SO(3): stage 2 must answer for viewpoints the training frames never show
