@@ -130,16 +130,17 @@ def test_a_bz2_bag_over_the_cap_is_refused_and_the_flag_raises_it(problem, tmp_p
         load_bag_detections(bomb, TOPICS, NAMES, max_bytes=32 << 20)
 
 
-def test_a_chunk_compressed_inside_the_bag_is_capped_too(tmp_path: Path) -> None:
+@pytest.mark.parametrize("fmt", ["BZ2", "LZ4"])
+def test_a_chunk_compressed_inside_the_bag_is_capped_too(tmp_path: Path, fmt: str) -> None:
     from rosbags.rosbag1 import Writer
 
     bag = tmp_path / "chunks.bag"
     store = typestore()
     writer = Writer(bag)
-    writer.set_compression(Writer.CompressionFormat.BZ2)
+    writer.set_compression(getattr(Writer.CompressionFormat, fmt))
     with writer as w:
         conn = w.add_connection("/cam0/tags", "apriltag_msgs/msg/ApriltagArrayStamped", typestore=store)
-        big = [(t, SQUARE) for t in range(500)]  # one message of ~ 60 kB in one bz2 chunk
+        big = [(t, SQUARE) for t in range(500)]  # one message of ~ 60 kB in one compressed chunk
         w.write(conn, 1_600_000_000_000_000_000, _corner_message(big, family=""))
     assert len(load_bag_detections(bag, TOPICS[:1], NAMES[:1])) == 500
     with pytest.raises(VisposeError, match="a chunk of the bag decompresses to more than"):
