@@ -89,6 +89,7 @@ def main() -> int:
 
     import torch
 
+    from uwhandles.train.config import PAPER_VARIANTS
     from uwhandles.train.presets import load_configs
     from uwhandles.train.study import parse_variants, run_study
     from vispose.export.coco import recorded_image_root
@@ -101,7 +102,7 @@ def main() -> int:
     overrides: dict[str, Any] = {"device": "cpu"}
     if args.iterations:
         overrides["iterations"] = args.iterations
-    variants = parse_variants(args.variants)
+    variants = parse_variants(args.variants or ",".join(PAPER_VARIANTS))  # perspective_hybrid only when named
     study_dir = args.output / "study"
     results = run_study(
         data["train"],

@@ -34,6 +34,8 @@ VARIANTS = (
     "perspective_direct",
     "perspective_hybrid",
 )
+#: The paper's six (Tables I-III), without the seventh it proposes.
+PAPER_VARIANTS = VARIANTS[:6]
 #: Variants with a direct quaternion head (``_direct``, and ``_hybrid``: the paper's proposed method,
 #: Sec. VI, whose silhouette branch only supervises stage 1 during training; no stage 2).
 DIRECT_SUFFIXES = ("_direct", "_hybrid")
@@ -466,6 +468,7 @@ __all__ = [
     "BEST_METRICS",
     "DEFAULTS_YAML",
     "DIRECT_SUFFIXES",
+    "PAPER_VARIANTS",
     "AugmentConfig",
     "VARIANTS",
     "LossConfig",

@@ -155,3 +155,15 @@ def test_configs_from_before_the_keys_build_the_same_networks():
     small = config_from_dict({"model": {"dropout": 0.0}, "stage2": {"arch": "small"}})
     _, s2 = _networks(small)
     assert [m.p for m in s2.modules() if isinstance(m, nn.Dropout)] == [0.0] and s2.fc[0].out_features == 256
+
+
+def test_the_study_lists_seven_variants_in_three_groups():
+    """``uwhandles study`` trains all seven by default, the hybrid in its own group of the tables;
+    the paper's six stay one name away (bench/cpu_study.py's default)."""
+    from uwhandles.train.config import PAPER_VARIANTS, VARIANTS
+    from uwhandles.train.study import groups_of, parse_variants
+
+    assert parse_variants(None) == VARIANTS and len(VARIANTS) == 7 and VARIANTS[-1] == "perspective_hybrid"
+    assert parse_variants(",".join(PAPER_VARIANTS)) == PAPER_VARIANTS and "perspective_hybrid" not in PAPER_VARIANTS
+    groups = groups_of(VARIANTS)
+    assert [len(g) for g in groups] == [3, 3, 1] and groups[-1] == ["Perspective-Hybrid"]
