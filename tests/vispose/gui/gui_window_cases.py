@@ -498,3 +498,33 @@ def test_docked_panels_take_their_background_from_the_clear(display, seq):
     finally:
         app.close()
     assert app.session.prefetcher.on_ready is None  # no wake-up of a window that is gone
+
+
+def test_consistency_measured_in_the_background_while_drawing(display, seq):
+    """In the real window (GLX) the consistency worker's headless (EGL) context in its own
+    thread measures the selection, and again after a move, while frames keep being drawn (#27
+    item 2); the figure is stale meanwhile and fresh after."""
+    app, drv = _open(seq)
+    try:
+        if app.state.prompt is not None:  # an earlier case's autosave
+            app.answer_recovery("discard")
+            drv.pump(2)
+        sel = app.state.selected
+        assert sel is not None
+
+        def until_fresh(limit_s: float = 30.0) -> int:
+            n0, t0 = app.frames_drawn, time.monotonic()
+            while app.consistency_lines(sel)[2] and time.monotonic() - t0 < limit_s:
+                app.render_frame()
+            return app.frames_drawn - n0
+
+        assert until_fresh() > 3 and not app.consistency_lines(sel)[2]  # drawn on while it measured
+        T = np.array(app.project.instance(sel).world_T_obj)
+        T[0, 3] += 0.01
+        app.set_pose(sel, T)
+        assert app.consistency_lines(sel)[2]  # stale the moment it moved
+        assert until_fresh() > 3
+        m = app.measured(sel)
+        assert m is not None and np.array_equal(m.world_T_obj, T) and "offset" in app.consistency_lines(sel)[0]
+    finally:
+        app.close()
