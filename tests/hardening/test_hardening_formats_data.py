@@ -73,6 +73,32 @@ def _truncated_checkpoint(folder: Path) -> Path:
 
 
 CASES: list[Case] = [
+    # -- Kalibr aprilgrid targets (--aprilgrid); tests/vispose/tagslam/test_aprilgrid.py has more
+    ("kalibr_aprilgrid_yaml", "empty", "aprilgrid.yaml", b"", loader_of("kalibr_aprilgrid_yaml"), r"mapping"),
+    (
+        "kalibr_aprilgrid_yaml",
+        "missing key",
+        "aprilgrid.yaml",
+        seed_of("kalibr_aprilgrid_yaml").replace("tagSize: 0.088\n", "").encode(),
+        loader_of("kalibr_aprilgrid_yaml"),
+        r"tagSize",
+    ),
+    (
+        "kalibr_aprilgrid_yaml",
+        "NaN size",
+        "aprilgrid.yaml",
+        seed_of("kalibr_aprilgrid_yaml").replace("0.088", ".nan").encode(),
+        loader_of("kalibr_aprilgrid_yaml"),
+        r"tagSize",
+    ),
+    (
+        "kalibr_aprilgrid_yaml",
+        "wrong type",
+        "aprilgrid.yaml",
+        seed_of("kalibr_aprilgrid_yaml").replace("tagCols: 6", "tagCols: six").encode(),
+        loader_of("kalibr_aprilgrid_yaml"),
+        r"tagCols",
+    ),
     # -- tags
     ("tags_yaml", "empty", "tags.yaml", b"", loader_of("tags_yaml"), r"must be a mapping"),
     (

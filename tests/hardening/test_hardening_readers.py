@@ -113,14 +113,17 @@ def test_project_with_a_huge_integer_is_one_line(scene, tmp_path, capsys):
 
 
 def test_cull_writes_only_what_the_loader_reads(scene, tmp_path):
-    """Every cull of a valid export loads again (frames kept, none kept of a sequence)."""
+    """Every cull of a valid export loads again (frames kept, none kept of a sequence). The copy
+    lies away from the scene's frames, so its image_root climbs out: --allow-outside."""
     from vispose.export.coco_read import load_coco
 
     src = tmp_path / "annotations.json"
     src.write_text(json.dumps(scene["coco"]))
-    for frames in ("0", "0-3", "2-3", "1,3"):
+    n = len(scene["coco"]["images"])
+    for frames in ("0", "0-1", f"{n - 2}-{n - 1}", "1,3"):
         out = tmp_path / f"culled_{frames}.json"
-        assert vp_main(["cull", str(src), "--frames", frames, "-o", str(out), "--quiet"]) == 0
+        args = ["cull", str(src), "--frames", frames, "-o", str(out), "--quiet", "--allow-outside"]
+        assert vp_main(args) == 0
         load_coco(out)
 
 
