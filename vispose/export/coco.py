@@ -60,6 +60,7 @@ class ExportSummary:
     poseless_frames: int = 0  # not excluded, and without a camera pose
     unasked_frames: int = 0  # neither, and not named by --frames
     warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # printed after the counts, e.g. an outside image_root
     unrendered: list[str] = field(default_factory=list)  # in view, inside the image, no pixel: not annotated
 
     def lines(self) -> list[str]:
@@ -78,7 +79,7 @@ class ExportSummary:
                 f"warning: {len(self.unrendered)} object-frame pairs in view rendered nothing and are not "
                 f"annotated: {'; '.join(self.unrendered[:3])}" + (" ..." if len(self.unrendered) > 3 else "")
             )
-        return out + [f"warning: {w}" for w in self.warnings]
+        return out + self.notes + [f"warning: {w}" for w in self.warnings]
 
 
 def recorded_image_root(coco_path: str | Path, info: Any = None, *, allow_outside: bool = False) -> Path:
@@ -371,6 +372,9 @@ def export_coco(
             "annotations": annotations,
             "categories": categories,
         }
+        note = image_root_note(out, coco["info"])
+        if note:  # the file's readers will need --images or --allow-outside: say so now
+            summary.notes.append(note)
         if bop_scene is not None:
             assert bop_dir is not None
             write_bop(staging.path("bop"), bop_scene, Path(bop_dir), opened, results, infos, bop_link)  # type: ignore[arg-type]

@@ -29,8 +29,16 @@ def test_cli_export_cull_contact_sheet(tmp_path, capsys):
     assert main(["export", str(pfile), "-o", str(ann), "--bop", str(tmp_path / "out" / "bop"), "--workers", "1"]) == 0
     err = capsys.readouterr().err
     assert "frames exported: 6" in err and "annotations: 18" in err
+    assert "outside its folder" not in err
     assert main(["export", str(pfile), "-o", str(ann), "--workers", "0"]) == 2
     assert "--workers must be at least 1" in capsys.readouterr().err
+    # written beside the frames' folder, not above it: its readers will need --images or
+    # --allow-outside, and export says so (as merge, split and cull do)
+    beside = tmp_path / "exports" / "a.json"
+    beside.parent.mkdir()
+    assert main(["export", str(pfile), "-o", str(beside), "--workers", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "outside its folder" in err and "--allow-outside" in err
 
     quality = tmp_path / "quality.csv"
     quality.write_text("image,rms_px,flag\n000000.png,0.4,\n000002.png,3.0,\n000004.png,0.4,single_tag\n")
