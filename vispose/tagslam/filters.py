@@ -33,7 +33,10 @@ IMAGE_BORDER_PX = 2.0
 #: Why a detection is dropped: the report field, the words, and the flag that changes it.
 DROP_REASONS: dict[str, tuple[str, str]] = {
     "duplicate": ("its id is seen more than once in the frame", "remove the second copy of the tag"),
-    "ignored_id": ("its id is not in the tags file", "give its size in the tags file (tag_sizes)"),
+    "ignored_id": (
+        "its id is not in the tag map",
+        "give its size in the tags file (tag_sizes); with --aprilgrid, another board's: check codeOffset",
+    ),
     "hamming": ("above --max-hamming bit errors", "--max-hamming"),
     "margin": ("with a weak decision margin", "--min-margin"),
     "area": ("smaller than --min-tag-area", "--min-tag-area"),
