@@ -404,3 +404,15 @@ def test_merge_split_and_cull_keep_model_files_resolvable(tmp_path: Path) -> Non
         assert r.returncode == 0, (name, r.stderr)
         mf = json.loads(out.read_text())["categories"][0]["model_file"]
         assert (out.parent / mf).resolve() == (scene.root / "box.ply").resolve(), (name, mf)
+
+
+def test_an_output_inside_a_ros2_bag_folder_is_refused(tmp_path: Path) -> None:
+    """--bag names a file or a ROS2 bag folder: writing into the folder is writing into an input."""
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    for name in ("tagslam.yaml", "cameras.yaml"):
+        (tmp_path / name).write_text("a: 1\n")
+    argv = ["tagslam", "--tagslam-config", str(tmp_path / "tagslam.yaml"), "--cameras", str(tmp_path / "cameras.yaml")]
+    _one_line_exit_2(_run("vispose", *argv, "--bag", str(bag), "-o", str(bag / "out")), "lies inside --bag")
+    assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml"]

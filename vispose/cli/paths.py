@@ -297,7 +297,7 @@ def check_paths(args: argparse.Namespace) -> None:
                 how = "is"
             elif _inside(r, o):
                 how = "holds"
-            elif inp.kind == FOLDER and _inside(o, r):
+            elif (inp.kind == FOLDER or (inp.kind == FILE and r.is_dir())) and _inside(o, r):  # a ROS2 bag
                 how = "lies inside"
             else:
                 continue
