@@ -416,3 +416,37 @@ def test_an_output_inside_a_ros2_bag_folder_is_refused(tmp_path: Path) -> None:
     argv = ["tagslam", "--tagslam-config", str(tmp_path / "tagslam.yaml"), "--cameras", str(tmp_path / "cameras.yaml")]
     _one_line_exit_2(_run("vispose", *argv, "--bag", str(bag), "-o", str(bag / "out")), "lies inside --bag")
     assert sorted(p.name for p in bag.iterdir()) == ["metadata.yaml"]
+
+
+def test_a_tagslam_folder_is_ours_from_before_its_first_write(tmp_path: Path) -> None:
+    """tag SLAM marks its output folder before writing anything: a first run killed (SIGKILL: no
+    clean-up runs) while it detects leaves a folder the next run takes as its own."""
+    import signal
+    import time
+
+    import cv2
+    import numpy as np
+    from fuzz_loaders import TAGS_SEED
+    from paths import ROOT
+
+    images = tmp_path / "images"
+    images.mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(40):  # 752 x 480 noise: seconds of detection, time to kill it
+        cv2.imwrite(str(images / f"{i:06d}.png"), rng.integers(0, 255, (480, 752), dtype=np.uint8))
+    tags = tmp_path / "tags.yaml"
+    tags.write_text(TAGS_SEED)
+    camera = ROOT / "tests" / "data" / "calibrations" / "kalibr_camchain.yaml"
+    out = tmp_path / "slam"
+    argv = ["tagslam", "--images", str(images), "--camera", str(camera), "--tags", str(tags), "-o", str(out), "-q"]
+    proc = subprocess.Popen([sys.executable, "-m", "vispose", *argv], stderr=subprocess.DEVNULL)
+    t_end = time.monotonic() + 60
+    while not (out / OUTPUT_MARKER).is_file() and proc.poll() is None and time.monotonic() < t_end:
+        time.sleep(0.02)
+    time.sleep(0.3)  # detecting now
+    assert proc.poll() is None, "the run ended before its folder was marked"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert json.loads((out / OUTPUT_MARKER).read_text())["kind"] == "tag SLAM output folder"
+    second = _run("vispose", *argv[:-1])
+    assert "marker" not in second.stderr and "delete the folder" not in second.stderr, second.stderr

@@ -27,6 +27,20 @@ RUN_FOLDER = folder_kind(
     ("detections.json", "camera_poses.csv", "poses.yaml", "quality.csv", "camera_poses.yaml", "error_map.txt"),
 )
 
+
+def _claim(output: str) -> None:
+    """Create the output folder with its marker before the run writes anything, so that a run
+    killed on its first go (the detection cache half written, say) leaves a folder the next run
+    takes as its own."""
+    from pathlib import Path
+
+    from vispose.output_marker import mark_output
+
+    out = Path(output)
+    out.mkdir(parents=True, exist_ok=True)
+    mark_output(out, RUN_FOLDER.name)
+
+
 NAME = "tagslam"
 HELP = (
     "camera poses from AprilTags (tag SLAM, GTSAM): raw fisheye images, or TagSLAM's own inputs "
@@ -122,6 +136,7 @@ def _run_bag(args: argparse.Namespace) -> int:
     cameras = args.cameras or args.camera
     if cameras is None:
         raise VisposeError("--cameras cameras.yaml is required with --bag")
+    _claim(args.output)
     run = run_tagslam_bag(args.tags, cameras, args.camera_poses, args.bag, args.output, options)
     print(run.summary())
     out = Path(args.output)
@@ -179,6 +194,7 @@ def run(args: argparse.Namespace) -> int:
         tag_map=Path(args.tag_map) if args.tag_map else None,
         use_cache=not args.no_cache,
     )
+    _claim(args.output)
     result = run_tagslam(args.images, camera, tags, args.output, options)
     print(result.summary())
     print(f"wrote {Path(args.output) / 'camera_poses.csv'} and quality.csv, poses.yaml, tag_corners.txt, error_map.txt")
