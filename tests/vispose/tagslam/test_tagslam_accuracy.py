@@ -76,8 +76,12 @@ def _errors(gt, world_T_cam):
 
 def _rerun_with(root, name, edit):
     """Re-solve from a copy of the detection cache changed by ``edit`` (no new detection)."""
+    from vispose.cli.cmd_tagslam import RUN_FOLDER
+    from vispose.output_marker import mark_output
+
     out = root / name
     out.mkdir(exist_ok=True)
+    mark_output(out, RUN_FOLDER.name)  # a folder of an earlier run: ours, with its cache edited
     cache = json.loads((root / "out" / CACHE_NAME).read_text())
     edit(cache)
     (out / CACHE_NAME).write_text(json.dumps(cache))
