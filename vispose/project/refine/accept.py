@@ -34,6 +34,13 @@ from vispose.typing import F64
 #: Frames held out of a fit to check it on, and the Depth check's views.
 HELD_OUT = 4
 DEPTH_FRAMES = 6
+#: The held-out frames must show at least this fraction of the gain (px) the fitted frames show,
+#: or improve by this fraction of their own score: a pose that only hugs other edges in its own
+#: frames gains there, hardly elsewhere (a handle 30 deg off, its ADD-S 11 -> 15 mm: 0.22 px on
+#: its frames, 0.04 px = 1 % held out). Right fits measured 0.85-1.4 of the fit's gain, one
+#: 0.31 (then 22 % of its held-out score).
+CONFIRM_FRACTION = 0.5
+CONFIRM_RELATIVE = 0.1
 #: The depth-check views may get this much worse (px) and the change still count (noise).
 DEPTH_TOLERANCE_PX = 0.05
 #: An object whose lowest point is within this of a tag's plane stands on it ...
@@ -155,11 +162,13 @@ def check_change(
     *,
     tags: Any = None,
     require_gain: bool = True,
+    fit_gain_px: float | None = None,
 ) -> Verdict:
     """Keep ``after`` (a new ``world_T_obj`` of ``object_id``, fitted over ``fit_frames``) only
     when it scores better than ``before`` on held-out frames (``require_gain``; else: not worse),
     no worse on the depth-check views, and is plausible (``tags``: the tag map, for the support
-    plane). ``before`` and ``after`` are scored on the same frames."""
+    plane). ``fit_gain_px``: how much the fit's own score improved; the held-out frames must
+    then show :data:`CONFIRM_FRACTION` of it or improve by :data:`CONFIRM_RELATIVE`. ``before`` and ``after`` are scored on the same frames."""
     before, after = np.asarray(before, dtype=np.float64), np.asarray(after, dtype=np.float64)
     inst = refiner.project.instance(object_id)
     verts = np.asarray(refiner.inputs.model_info(inst.model).load_mesh().vertices, dtype=np.float64)
@@ -176,6 +185,12 @@ def check_change(
     if held and (ha >= hb if require_gain else ha > hb + DEPTH_TOLERANCE_PX):
         why = f"the outline fits the {len(held)} held-out frames worse ({hb:.2f} -> {ha:.2f} px)"
         return replace(ok, kept=False, reason=why, hint=_NEARER)
+    if held and fit_gain_px is not None and hb - ha < min(CONFIRM_FRACTION * fit_gain_px, CONFIRM_RELATIVE * hb):
+        why = (
+            f"the {len(held)} held-out frames confirm {hb - ha:.2f} px of the {fit_gain_px:.2f} px its own frames "
+            "gained: it fits other edges there"
+        )
+        return replace(ok, kept=False, reason=why, hint=_NEARER)
     if depth and da > db + DEPTH_TOLERANCE_PX:
         why = f"the depth-check views agree less ({db:.2f} -> {da:.2f} px over {len(depth)} frames)"
         return replace(ok, kept=False, reason=why, hint=_DEPTH)
@@ -188,6 +203,8 @@ _DEPTH = "checking the Depth check panel and moving it along the viewing ray, th
 
 
 __all__ = [
+    "CONFIRM_FRACTION",
+    "CONFIRM_RELATIVE",
     "DEPTH_FRAMES",
     "HELD_OUT",
     "Plane",

@@ -167,7 +167,8 @@ class ProjectRefiner:
         elif not settled:
             kept, check = False, f"reverted: still moving after {MAX_ROUNDS} rounds; try {NOT_SETTLED_HINT}"
         else:  # kept only where frames it did not fit agree (vispose.project.refine.accept)
-            verdict = check_change(self, object_id, T0, T, chosen, tags=self.tag_map())
+            gain = mean_finite(before) - mean_finite(after)
+            verdict = check_change(self, object_id, T0, T, chosen, tags=self.tag_map(), fit_gain_px=gain)
             kept, check = verdict.kept, verdict.text()
         if not kept:
             T, after = T0, before
