@@ -58,6 +58,7 @@ class Plane:
     point: F64
     normal: F64
     tag: int | None = None
+    floor: float = 0.0  # how far (m, <= 0) the object already reached below it where it was found
 
 
 @dataclass(frozen=True)
@@ -131,13 +132,13 @@ def support_plane(tags: Any, vertices: F64, world_T_obj: F64) -> Plane | None:
         foot = v[int(np.argmin(h))]
         reach = float(np.linalg.norm((foot - p) - n * float((foot - p) @ n)))
         if abs(low) <= ON_PLANE_M and reach <= SUPPORT_REACH_M and (best is None or reach < best[0]):
-            best = (reach, Plane(p, n, int(tag)))
+            best = (reach, Plane(p, n, int(tag), min(0.0, low)))
     return best[1] if best else None
 
 
 def implausible(refiner: Any, object_id: int, world_T_obj: F64, frames: Sequence[int], plane: Plane | None) -> str:
     """Why ``world_T_obj`` cannot be right ("" when it can): behind a camera of ``frames``, or
-    sunk below its support ``plane``."""
+    sunk below its support ``plane`` (more than :data:`SINK_M` past where it already reached)."""
     inst = refiner.project.instance(object_id)
     verts = np.asarray(refiner.inputs.model_info(inst.model).load_mesh().vertices, dtype=np.float64)
     centre = refiner._mesh_data(inst.model)[2]
@@ -148,7 +149,7 @@ def implausible(refiner: Any, object_id: int, world_T_obj: F64, frames: Sequence
             return f"it would be behind the camera of frame {refiner.inputs.sequence.frames[i]}"
     if plane is not None:
         low = float(((verts @ world_T_obj[:3, :3].T + world_T_obj[:3, 3] - plane.point) @ plane.normal).min())
-        if low < -SINK_M:
+        if low < plane.floor - SINK_M:
             return f"it would sink {1000 * -low:.0f} mm below the plane of tag {plane.tag} it stands on"
     return ""
 

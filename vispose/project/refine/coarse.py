@@ -172,7 +172,10 @@ def candidate_poses(
         foot = v[h <= h.min() + 1e-3].mean(axis=0)
         for yaw in yaw_turns(symmetry, start[:3, :3].T @ n, yaw_steps):
             R = rotvec_to_matrix(n * yaw)
-            out.append(("as placed", yaw, make_T(R @ start[:3, :3], R @ (start[:3, 3] - foot) + foot)))
+            T = make_T(R @ start[:3, :3], R @ (start[:3, 3] - foot) + foot)
+            lift = h.min() - float(((verts @ T[:3, :3].T + T[:3, 3]) @ n).min())  # its lowest point stays as high
+            T[:3, 3] += lift * n
+            out.append(("as placed", yaw, T))
         rests = rests[1:]  # the start's own orientation replaces upright
     for rest, R_rest in rests:
         for yaw in yaw_turns(symmetry, R_rest.T @ np.array([0.0, 0.0, 1.0]), yaw_steps):
