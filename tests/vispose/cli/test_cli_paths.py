@@ -261,16 +261,27 @@ def test_an_existing_output_of_another_kind_is_refused(data, tmp_path, prog, arg
 )
 def test_what_the_command_writes_itself_is_accepted(data, tmp_path, prog, argv):
     """Our own earlier outputs, empty folders and new paths pass the check (an export beside
-    the frames, a run folder beside the image root), and --force takes another kind of file."""
-    (tmp_path / "other.json").write_text((data / "scene.vispose.json").read_text())
-    (tmp_path / "coco.json").write_text((data / "annotations.json").read_text())
-    (tmp_path / "empty").mkdir()
-    (tmp_path / "crops").mkdir()
-    (tmp_path / "crops" / "crops.json").write_text("{}")
-    (tmp_path / "run").mkdir()
-    (tmp_path / "run" / "metrics.jsonl").write_text("")
-    (tmp_path / "old.png").write_bytes((data / "images" / "000000.png").read_bytes())
-    _check(prog, argv, data)
+    the frames, a run folder beside the image root), and --force takes another kind of file.
+    The earlier outputs are made where the cases name them, beside the sequence (``{seq}/..``)."""
+    from uwhandles.dataset.crop_set import DESCRIPTION
+    from uwhandles.train import RUN_FOLDER_KIND
+    from vispose.output_marker import mark_output
+
+    beside = data.parent
+    (beside / "other.json").write_text((data / "scene.vispose.json").read_text())
+    (beside / "coco.json").write_text((data / "annotations.json").read_text())
+    (beside / "empty").mkdir(exist_ok=True)
+    (beside / "crops").mkdir(exist_ok=True)
+    (beside / "crops" / "crops.json").write_text(json.dumps({"info": {"description": DESCRIPTION}}))
+    (beside / "run").mkdir(exist_ok=True)
+    (beside / "run" / "metrics.jsonl").write_text("")
+    mark_output(beside / "run", RUN_FOLDER_KIND)
+    (beside / "old.png").write_bytes((data / "images" / "000000.png").read_bytes())
+    try:
+        _check(prog, argv, data)
+    finally:  # the next case of the module's sequence starts without them
+        for name in ("other.json", "coco.json", "old.png"):
+            (beside / name).unlink()
 
 
 def test_declarations_are_easy_to_extend():
