@@ -120,7 +120,8 @@ def sweep_stale_temporaries(target: str | os.PathLike[str]) -> list[Path]:
     """Remove the temporaries beside ``target`` left by processes of this host that no longer
     run (a SIGKILL cannot clean up after itself): files ``.NAME.HOST.PID.*.tmp`` and folders
     ``.NAME.HOST.PID.*.tmp|.old`` holding :data:`TEMP_MARKER` (:func:`own_temporary`; a
-    symlink of that name is never followed). Returns what was removed."""
+    symlink of that name is never followed), and such a folder still empty (a kill between its
+    ``mkdir`` and its marker; ``rmdir`` removes nothing else). Returns what was removed."""
     t = Path(target)
     if not t.parent.is_dir():
         return []
@@ -129,6 +130,13 @@ def sweep_stale_temporaries(target: str | os.PathLike[str]) -> list[Path]:
     removed = []
     for entry in t.parent.glob(f".{glob.escape(stem)}.*"):
         own = own_temporary(entry, t) if entry.name.startswith(host) else None
+        if own is None and entry.name.startswith(host):  # killed between mkdir and its marker
+            named = temporary_name(entry, t)
+            if named is not None and not entry.is_symlink() and not pid_alive(named[0]):
+                with contextlib.suppress(OSError):  # rmdir: only ever an empty folder
+                    entry.rmdir()
+                    removed.append(entry)
+            continue
         if own is None or pid_alive(own[0]):
             continue
         with contextlib.suppress(OSError):

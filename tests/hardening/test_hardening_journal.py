@@ -204,3 +204,16 @@ def test_vispose_export_refuses_a_planted_journal_in_one_line(tmp_path, capsys, 
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "own temporaries" in err, err
     assert victim.read_text() == "my notes" and planted.exists() and not out.exists()
+
+
+def test_a_sweep_removes_an_empty_unmarked_folder_and_nothing_more(tmp_path):
+    """A kill between a staged folder's mkdir and its marker leaves it empty and unmarked: the
+    sweep removes that (rmdir), and leaves an unmarked folder holding anything (not ours to judge)."""
+    out = tmp_path / "annotations.json"
+    empty = _dead(out)
+    full = empty.with_name(empty.name.replace(".abc.", ".def."))
+    empty.mkdir()
+    full.mkdir()
+    (full / "someone.txt").write_text("x")
+    assert sweep_stale_temporaries(out) == [empty]
+    assert not empty.exists() and (full / "someone.txt").read_text() == "x"

@@ -181,7 +181,9 @@ def test_vispose_detect_json_and_overlay(two_tag_seq, tmp_path, capsys):
     assert len(recs) == 4 and {r["tag_id"] for r in recs} == {0, 1}
     assert all(r["dropped_by"] == "area" and "--min-tag-area" in r["why"] and not r["used"] for r in recs)
     assert np.asarray(recs[0]["corners_uv"]).shape == (4, 2)
-    assert sorted(p.name for p in overlay.iterdir()) == ["000000.png", "000001.png"]
+    from vispose.output_marker import OUTPUT_MARKER
+
+    assert sorted(p.name for p in overlay.iterdir()) == sorted([OUTPUT_MARKER, "000000.png", "000001.png"])
     assert "4 smaller than --min-tag-area" in capsys.readouterr().out
     assert main(args) == 0
     assert all(r["used"] for r in json.loads(out.read_text())["detections"])
