@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from hardening_fixtures import write_tiny_scene
+from hardening_fixtures import exported_scene
 
 from uwhandles.cli import main as uwh_main
 from vispose.cli import main as vp_main
@@ -26,15 +26,7 @@ from vispose.errors import VisposeError
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory: pytest.TempPathFactory, headless_gl: None) -> dict[str, Any]:
     """A tiny project and its COCO export (image_root absolute, so edited copies find the frames)."""
-    root = tmp_path_factory.mktemp("scene")
-    tiny = write_tiny_scene(root)
-    out = root / "out" / "annotations.json"
-    assert vp_main(["export", str(tiny.project_path), "-o", str(out), "--quiet"]) == 0
-    coco = json.loads(out.read_text())
-    coco["info"]["image_root"] = str(root / "images")
-    for cat in coco["categories"]:
-        cat["model_file"] = str(root / "box.ply")
-    return {"root": root, "coco": coco, "project": tiny.project_path}
+    return exported_scene(tmp_path_factory.mktemp("scene"))
 
 
 def _one_line_exit_2(capsys: pytest.CaptureFixture[str], rc: int, pattern: str) -> str:

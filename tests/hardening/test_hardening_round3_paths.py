@@ -20,7 +20,7 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
-from hardening_fixtures import write_tiny_scene
+from hardening_fixtures import one_line_exit_2, run_cli, write_tiny_scene
 from toolkit_fixtures import make_coco
 
 from vispose.output_marker import OUTPUT_MARKER
@@ -29,18 +29,10 @@ TIMEOUT_S = 300
 
 
 def _run(*argv: str, quiet: bool = True) -> subprocess.CompletedProcess[str]:
-    """``python -m vispose ... -q`` or ``python -m uwhandles ... -q`` (argv[0] names the package)."""
-    cmd = [sys.executable, "-m", *argv, *(["-q"] if quiet else [])]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=TIMEOUT_S, check=False)
+    return run_cli(*argv, quiet=quiet)
 
 
-def _one_line_exit_2(r: subprocess.CompletedProcess[str], *patterns: str) -> str:
-    err = r.stderr.strip()
-    assert r.returncode == 2, (r.returncode, r.stdout[-2000:], err)
-    assert len(err.splitlines()) == 1 and "Traceback" not in err and "internal error" not in err, err
-    for p in patterns:
-        assert p in err, err
-    return err
+_one_line_exit_2 = one_line_exit_2
 
 
 def _digest(root: Path) -> dict[str, str]:

@@ -10,14 +10,12 @@ from __future__ import annotations
 import copy
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from hardening_fixtures import CAMERA, write_tiny_scene
+from hardening_fixtures import CAMERA, exported_scene, one_line_exit_2, run_cli, write_tiny_scene
 
 from vispose.errors import VisposeError
 from vispose.project.placing import MAX_CLICKS, Click, solve_from_clicks
@@ -26,20 +24,8 @@ from vispose.transforms import invert_T, make_T, rotvec_to_matrix, transform_poi
 TIMEOUT_S = 300
 
 
-def _run(*argv: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    """``python -m vispose ...`` or ``python -m uwhandles ...`` (argv[0] names the package)."""
-    return subprocess.run(
-        [sys.executable, "-m", *argv], capture_output=True, text=True, timeout=TIMEOUT_S, cwd=cwd, check=False
-    )
-
-
-def _one_line_exit_2(r: subprocess.CompletedProcess[str], *patterns: str) -> str:
-    err = r.stderr.strip()
-    assert r.returncode == 2, (r.returncode, r.stdout[-2000:], err)
-    assert len(err.splitlines()) == 1 and "Traceback" not in err and "internal error" not in err, err
-    for p in patterns:
-        assert p in err, err
-    return err
+_run = run_cli
+_one_line_exit_2 = one_line_exit_2
 
 
 # ------------------------------------------------------------------------------ project place
@@ -155,17 +141,8 @@ def test_place_caps_the_number_of_clicks(tiny, tmp_path):
 @pytest.fixture(scope="module")
 def coco(tmp_path_factory: pytest.TempPathFactory, headless_gl: None) -> dict[str, Any]:
     """A tiny scene's COCO export (image_root absolute, so edited copies find the frames)."""
-    from vispose.cli import main as vp_main
-
-    root = tmp_path_factory.mktemp("coco")
-    scene = write_tiny_scene(root)
-    out = root / "out" / "annotations.json"
-    assert vp_main(["export", str(scene.project_path), "-o", str(out), "--quiet"]) == 0
-    data = json.loads(out.read_text())
-    data["info"]["image_root"] = str(root / "images")
-    for cat in data["categories"]:
-        cat["model_file"] = str(root / "box.ply")
-    return {"root": root, "data": data, "project": scene.project_path}
+    scene = exported_scene(tmp_path_factory.mktemp("coco"))
+    return {"root": scene["root"], "data": scene["coco"], "project": scene["project"]}
 
 
 def _write(path: Path, data: Any) -> Path:
