@@ -14,13 +14,14 @@ import pytest
 from paths import REALDATA
 
 from vispose.cli import main as cli_main
-from vispose.tagslam.bag import load_bag_detections, load_bag_odometry, load_bag_tf
+from vispose.tagslam.bag import load_bag_detections, load_bag_tf
 from vispose.tagslam.bodies import build_rig_problem
+from vispose.tagslam.compare import compare_trajectories, load_reference_trajectories, map_frame_free
 from vispose.tagslam.rig_files import load_camera_poses, load_rig_cameras
 from vispose.tagslam.tag_model import TAGSLAM_R_APRILTAG, tag_corners_tag
 from vispose.tagslam.tagslam_config import load_tagslam_config
 from vispose.tagslam.tum import load_tum
-from vispose.transforms import invert_T, make_T, rotation_angle
+from vispose.transforms import invert_T, make_T
 
 SUITE = REALDATA / "tagslam_test"
 FLIP = make_T(TAGSLAM_R_APRILTAG, np.zeros(3))
@@ -76,12 +77,10 @@ def test_regression_against_tagslam(name: str, tmp_path: Path, capsys) -> None:
     cams = load_rig_cameras(d / "cameras.yaml")
     rig = cams[0].rig_body
     ours = load_tum(out / f"trajectory_{rig}.tum")
-    ref_stamps, ref_T = load_bag_odometry(d / "reference.bag.bz2")[rig]
-    ref = {int(s): T for s, T in zip(ref_stamps, ref_T)}
+    ref = load_reference_trajectories(d / "reference.bag.bz2")[rig]
+    cmp = compare_trajectories(ours, ref, align=map_frame_free(cfg))
     common = [s for s in ref if s in ours]
-    posed = len(common) / len(ref)
-    pos = np.array([np.linalg.norm(ours[s][:3, 3] - ref[s][:3, 3]) for s in common])
-    ang = np.degrees([rotation_angle(ours[s][:3, :3], ref[s][:3, :3]) for s in common])
+    posed, pos, ang = cmp.posed, cmp.position_m, cmp.angle_deg
 
     # corner RMS at our poses and at TagSLAM's, same detections, same camera models
     det = load_bag_detections(d / "tag_detections.bag.bz2", [c.tagtopic for c in cams], [c.name for c in cams])
@@ -101,9 +100,7 @@ def test_regression_against_tagslam(name: str, tmp_path: Path, capsys) -> None:
             f"\n| {name} | {100 * posed:.1f} % | {1e3 * np.median(pos):.2f} / {1e3 * np.percentile(pos, 95):.2f} |"
             f" {np.median(ang):.3f} / {np.percentile(ang, 95):.3f} | {rms_ours:.4f} | {rms_ref:.4f} |"
         )
-    assert posed >= 0.98
-    assert np.median(pos) <= 0.010
-    assert np.median(ang) <= 0.5
+    assert cmp.passes()  # >= 98 % posed, medians <= 10 mm and <= 0.5 degrees (compare.DONE_WHEN)
     # at least as good a fit, to 1e-4 relative (test_13: 0.38701 vs 0.38698 px: equal to 4 digits)
     assert math.isfinite(rms_ours) and rms_ours <= rms_ref * (1 + 1e-4)
 
