@@ -119,6 +119,7 @@ def main() -> int:
     runs = json.loads((study_dir / "study.json").read_text())["variants"]
     methods = results["methods"]
     const = methods["Constant"]["categories"]["ALL"]
+    box = methods["Box-only"]["categories"]["ALL"]  # the image-free references (no pixel read)
     out: dict[str, Any] = {"bench": "cpu_study", "threads": args.threads, "config": sources, "variants": {}}
     total_s = 0.0
     for v, r in runs.items():
@@ -131,9 +132,13 @@ def main() -> int:
             "steps_per_s": round(steps / secs, 3) if secs else None,
             "translation_median_cm": round(100 * a["translation_median_m"], 2),
             "translation_vs_constant": round(a["translation_median_m"] / const["translation_median_m"], 3),
+            "translation_vs_box_only": round(a["translation_median_m"] / box["translation_median_m"], 3),
             "orientation_Rp_median_deg": round(a["rotation_apparent_median_deg"], 2),
             "orientation_vs_constant": round(
                 a["rotation_apparent_median_deg"] / const["rotation_apparent_median_deg"], 3
+            ),
+            "orientation_vs_box_only": round(
+                a["rotation_apparent_median_deg"] / box["rotation_apparent_median_deg"], 3
             ),
             "adds_auc": a["adds_auc"],
         }
@@ -142,6 +147,11 @@ def main() -> int:
         "translation_median_cm": round(100 * const["translation_median_m"], 2),
         "orientation_Rp_median_deg": round(const["rotation_apparent_median_deg"], 2),
         "adds_auc": const["adds_auc"],
+    }
+    out["box_only"] = {
+        "translation_median_cm": round(100 * box["translation_median_m"], 2),
+        "orientation_Rp_median_deg": round(box["rotation_apparent_median_deg"], 2),
+        "adds_auc": box["adds_auc"],
     }
     out["test_instances"] = const["n"]
     out["data_seconds"] = round(t_data, 1)

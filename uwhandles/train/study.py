@@ -10,10 +10,13 @@ thresholds, ADD-S AUC per handle type), six rows / columns as in Tables I-III:
   ``DIR/results.json`` (the tables' numbers), ``DIR/study.json`` (per variant: steps, training
   time, losses, checkpoint, predictions file).
 
-Every table also has a ``Constant`` row: the constant predictor of :mod:`uwhandles.metrics.constant`
-(the training set's mean translation and medoid apparent orientation per category), and the
-report's "learning check" gives each variant's median errors as a fraction of its: a variant that
-learnt from the images is well below 1.
+Every table also has the image-free references (:mod:`uwhandles.metrics.baselines`), which never
+look at a pixel: a ``Box-only`` row (the ray through the ROI box's centre at a distance fitted to
+the box's size per category on the training set, and the ``R_p`` of the nearest training boxes)
+and a ``Constant`` row (the constant predictor of :mod:`uwhandles.metrics.constant`: the training
+set's mean translation and medoid apparent orientation per category). The report's "learning
+check" gives each variant's median errors as a fraction of both: what a variant learnt from the
+images is what takes it below the box-only figure, not only below the constant's.
 
 A variant whose ``best.pt`` already exists after the configured iterations is not retrained
 (``train`` resumes an unfinished one), so an interrupted study continues where it stopped.
@@ -46,6 +49,7 @@ DISPLAY_NAMES = {
     "perspective_hybrid": "Perspective-Hybrid",
 }
 CONSTANT = "Constant"
+BOX_ONLY = "Box-only"
 
 
 def parse_variants(text: str | None) -> tuple[str, ...]:
@@ -71,8 +75,10 @@ def _finished(run: Path, iterations: int) -> bool:
 
 
 def _learning_rows(summaries: dict[str, Any]) -> list[str]:
-    """Markdown rows: each method's median errors and their ratio to the constant predictor's."""
+    """Markdown rows: each method's median errors and their ratios to the box-only and the
+    constant predictors'."""
     const = summaries.get(CONSTANT, {}).get("categories", {}).get("ALL", {})
+    box = summaries.get(BOX_ONLY, {}).get("categories", {}).get("ALL", {})
 
     def cell(v: float | None, ref: float | None, scale: float, fmt: str) -> tuple[str, str]:
         if v is None:
@@ -81,18 +87,22 @@ def _learning_rows(summaries: dict[str, Any]) -> list[str]:
         return format(v * scale, fmt), ratio
 
     lines = [
-        "**Learning check: median errors on the test frames, and as a fraction of the constant predictor's**",
+        "**Learning check: median errors on the test frames, and as a fraction of the image-free"
+        " box-only and constant predictors'**",
         "",
-        "| Method | translation (cm) | / constant | orientation R_p (°) | / constant | orientation R (°) | ADD-S AUC |",
-        "|:---|---:|---:|---:|---:|---:|---:|",
+        "| Method | translation (cm) | / box-only | / constant | orientation R_p (°) | / box-only | / constant"
+        " | orientation R (°) | ADD-S AUC |",
+        "|:---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, s in summaries.items():
         a = s["categories"]["ALL"]
         tr = cell(a["translation_median_m"], const.get("translation_median_m"), 100.0, ".2f")
+        trb = cell(a["translation_median_m"], box.get("translation_median_m"), 100.0, ".2f")[1]
         ro = cell(a["rotation_apparent_median_deg"], const.get("rotation_apparent_median_deg"), 1.0, ".1f")
+        rob = cell(a["rotation_apparent_median_deg"], box.get("rotation_apparent_median_deg"), 1.0, ".1f")[1]
         rc = "n/a" if a["rotation_camera_median_deg"] is None else f"{a['rotation_camera_median_deg']:.1f}"
         auc = "n/a" if a["adds_auc"] is None else f"{a['adds_auc']:.2f}"
-        lines.append(f"| {name} | {tr[0]} | {tr[1]} | {ro[0]} | {ro[1]} | {rc} | {auc} |")
+        lines.append(f"| {name} | {tr[0]} | {trb} | {tr[1]} | {ro[0]} | {rob} | {ro[1]} | {rc} | {auc} |")
     return [*lines, ""]
 
 
@@ -115,8 +125,10 @@ def _report_lines(
         "# SilhoNet-Fisheye study",
         "",
         f"Training file: `{train_file}`; test file: `{test_file}`; configuration: "
-        f"`{' + '.join(names) if names else 'defaults'}`. `{CONSTANT}`: the constant predictor (the training "
-        "set's mean translation and medoid apparent orientation per category).",
+        f"`{' + '.join(names) if names else 'defaults'}`. Image-free references (no pixel read): `{BOX_ONLY}` (the"
+        " ray through the ROI box's centre at a distance fitted to the box's angular size per category on the"
+        " training set, the R_p of the 5 nearest training boxes); "
+        f"`{CONSTANT}` (the training set's mean translation and medoid apparent orientation per category).",
         "",
         to_markdown(summaries),
         *_learning_rows(summaries),
@@ -132,6 +144,24 @@ def _report_lines(
         row = f"| {r['name']} | {r['steps']} | {r['best_step']} | {r['best_metric']} | {r['train_seconds']:.1f}"
         lines.append(f"{row} | {fl} | {ll} |")
     return lines
+
+
+def _references(train_file: str | Path, gt: Any, roi_box: str, out: Path) -> list[tuple[str, Any]]:
+    """The image-free references' predictions for ``gt`` (written to ``out``), as ``(name, Predictions)``."""
+    from uwhandles.metrics import predictions_from_list
+    from uwhandles.metrics.baselines import box_predictions
+    from uwhandles.metrics.constant import constant_predictions
+    from vispose.export.coco_read import load_coco
+
+    train_gt = load_coco(train_file)
+    methods = []
+    for name, preds, path in (
+        (BOX_ONLY, box_predictions(train_gt, gt, roi_box), out / "box_predictions.json"),
+        (CONSTANT, constant_predictions(train_gt, gt), out / "constant_predictions.json"),
+    ):
+        save_json(path, preds)
+        methods.append((name, predictions_from_list(preds, gt, path)))
+    return methods
 
 
 def run_study(
@@ -154,7 +184,6 @@ def run_study(
     ``config``: ``--config`` sources (preset names or files, later overriding earlier).
     """
     from uwhandles.metrics import evaluate_methods, model_points, predictions_from_list, to_json, to_latex
-    from uwhandles.metrics.constant import constant_predictions
     from vispose.export.coco_read import load_coco
     from vispose.models import load_registry
 
@@ -198,9 +227,8 @@ def run_study(
             "n_predictions": len(preds),
         }
         methods.append((DISPLAY_NAMES[v], predictions_from_list(preds, gt, pred_path)))
-    const = constant_predictions(load_coco(train_file), gt)
-    save_json(out / "constant_predictions.json", const)
-    methods.append((CONSTANT, predictions_from_list(const, gt, out / "constant_predictions.json")))
+    roi_box = load_configs(sources, overrides or {}).roi_box  # the box the networks are handed
+    methods.extend(_references(train_file, gt, roi_box, out))
     registry = load_registry(models) if models is not None else None
     points = model_points(gt, registry=registry)
     summaries, _ = evaluate_methods(gt, methods, points, orientation=orientation)
@@ -216,4 +244,4 @@ def run_study(
     return results
 
 
-__all__ = ["CONSTANT", "DISPLAY_NAMES", "groups_of", "parse_variants", "run_study"]
+__all__ = ["BOX_ONLY", "CONSTANT", "DISPLAY_NAMES", "groups_of", "parse_variants", "run_study"]

@@ -354,7 +354,8 @@ def test_study_writes_the_three_tables(tmp_path):
     for v in VARIANTS:
         assert (out / v / "best.pt").is_file() and (out / v / "predictions.json").is_file()
     assert list((out / "cache").glob("silhouettes-*.npz"))  # one render cache shared by the variants
-    assert (out / "tables.tex").is_file() and "| Constant |" in report
+    assert (out / "tables.tex").is_file() and "| Constant |" in report and "| Box-only |" in report
+    assert (out / "box_predictions.json").is_file() and "/ box-only" in report  # the image-free references
     # a second run reuses a trained variant
     assert uwh_main([*argv, "--variants", "baseline"]) == 0
     again = json.loads((out / "study.json").read_text())["variants"]
