@@ -63,10 +63,12 @@ def check_object_or_model(args: argparse.Namespace, project: Any, inputs: Any) -
 
 def add(args: argparse.Namespace, project: Any, inputs: Any) -> tuple[int, np.ndarray, str]:
     """Add ``--model`` by ``--click``, ``--on-tag`` or ``--points``; ``(id, world_T_obj, line)``."""
+    from vispose.cli.project_sigma import click_sigma
     from vispose.project.placing import load_clicks_csv, load_tag_map, solve_from_clicks
     from vispose.project.refine.placement import add_at_click
 
     tags = load_tag_map(project.inputs.poses.path)
+    uncertainty = None
     if args.click:
         frame, uv = parse_click(args.click, list(inputs.sequence.frames))
         pl = add_at_click(project, inputs, args.model, frame, uv, tags, search=not args.no_search)
@@ -79,7 +81,8 @@ def add(args: argparse.Namespace, project: Any, inputs: Any) -> tuple[int, np.nd
         except VisposeError as e:
             raise VisposeError(e.message, path=e.path or args.points, key=e.key, hint=e.hint) from None
         T, line = fit.world_T_obj, f"click residual RMS {fit.rms_px:.2f} px over {len(fit.clicks)} clicks"
-    inst = project.add_instance(args.model, T, name=args.name)
+        uncertainty = click_sigma(inputs, args.model, fit, inputs.poses_by_name())  # and the depth warning
+    inst = project.add_instance(args.model, T, name=args.name, uncertainty=uncertainty)
     return inst.id, np.asarray(T, dtype=np.float64), line
 
 

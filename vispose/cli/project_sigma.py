@@ -7,13 +7,13 @@ from __future__ import annotations
 from typing import Any
 
 
-def click_sigma(inputs: Any, inst: Any, fit: Any, poses: dict[str, Any]) -> Any:
+def click_sigma(inputs: Any, model: str, fit: Any, poses: dict[str, Any]) -> Any:
     """The click solve's label uncertainty, printed with a depth warning where it is loose."""
     import numpy as np
 
     from vispose.project.uncertainty import camera_covariances, click_uncertainty, depth_warning
 
-    lo, hi = np.asarray(inputs.model_info(inst.model).load_mesh().bounds, dtype=np.float64)
+    lo, hi = np.asarray(inputs.model_info(model).load_mesh().bounds, dtype=np.float64)
     unc = click_uncertainty(
         inputs.camera, fit, poses, centre_obj=(lo + hi) / 2, camera_cov=camera_covariances(inputs.quality)
     )
