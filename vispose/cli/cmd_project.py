@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from vispose.cli import project_add
 from vispose.cli.framework import add_allow_outside, add_camera, add_models, add_output
 from vispose.cli.paths import FOLDER, PROJECT, Input, add_flag, add_input, declare, project_inputs
 
@@ -98,17 +99,19 @@ def _add_place(sub: Any) -> argparse.ArgumentParser:
     """``project place``: clicked correspondences or a mount tag."""
     place = sub.add_parser(
         "place",
-        help="place an object from clicked correspondences (--points) or on a tag it is mounted on (--on-tag)",
+        help="add (--model) or move (--object) an object: at a click, on a tag or from clicked correspondences",
         epilog=(
-            "examples:\n  vispose project place seq.vispose.json --object 2 --points clicks.csv\n"
+            "examples:\n  vispose project place seq.vispose.json --model umichhandle --click 000012.png,812,604\n"
+            "  vispose project place seq.vispose.json --object 2 --points clicks.csv\n"
             "  vispose project place seq.vispose.json --object 2 --on-tag 12 --offset 0,0.01,0,1,0,0,0\n"
             "clicks.csv rows: image,u,v,x_obj,y_obj,z_obj (image file name, pixel, model point in metres)"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     place.add_argument("project", metavar="P.vispose.json")
-    place.add_argument("--object", required=True, type=int, metavar="ID", help="instance id to place")
+    place.add_argument("--object", type=int, metavar="ID", help="instance id to move (or --model to add one)")
     how = place.add_mutually_exclusive_group(required=True)
+    project_add.add_arguments(place, how)
     add_input(how, ["--points"], metavar="CSV", help="clicked correspondences: image,u,v,x_obj,y_obj,z_obj")
     how.add_argument("--on-tag", type=int, metavar="N", help="place at the mount offset from tag N of the tag map")
     _add_force_locked(place)
@@ -379,6 +382,8 @@ def _place(args: argparse.Namespace) -> int:
     )
 
     project, inputs = _open(args)
+    if args.model is not None or args.object is None or args.click:  # add a new object
+        return project_add.run_add(args, project, inputs, args.output or args.project)
     _refuse_locked(project, args.object, args.force, "place")
     inst = project.instance(args.object)
     if args.points:
@@ -456,6 +461,7 @@ def _refine(args: argparse.Namespace) -> int:
             f"#{inst.id} {inst.name}: moved {1000 * res.moved_m:.1f} mm, turned {math.degrees(res.turned_rad):.2f} deg; "
             f"outline-to-edge {res.score_before_px:.2f} -> {res.score_px:.2f} px"
         )
+        print(f"  {res.check}")  # kept (the held-out scores) or reverted: why; try what
         print(f"  per frame (px): {scores}")
     out = args.output or args.project
     save_project(project, out)

@@ -5,8 +5,9 @@ the same library code as ``vispose project place`` / ``refine`` (:mod:`vispose.p
 :mod:`vispose.project.refine`).
 
 * :meth:`place_on_tag`: at the model's mount offset (``mount:`` in models.yaml, or one given)
-  from a tag of the tag-SLAM map;
-* :meth:`add_at_pixel`: a new object on the ray under a pixel, standing on the nearest tag's plane;
+  from a tag of the tag-SLAM map, then the orientation search about the tag's normal;
+* :meth:`add_at_pixel`: a new object on the ray under a pixel, standing on the nearest tag's
+  plane, turned by the orientation search (:mod:`vispose.project.refine.placement`);
 * :meth:`place_from_clicks`: the least-squares pose from clicked model/image point pairs
   (collected with :meth:`pick_model_point` / :meth:`pick_image_point`), residual per click;
 * :meth:`refine_selected`: align the outline with the image edges over K frames.
@@ -27,7 +28,6 @@ from vispose.project.placing import (
     Click,
     TagMap,
     load_tag_map,
-    place_at_pixel,
     place_on_tags,
     solve_from_clicks,
 )
@@ -93,32 +93,30 @@ class PlaceActions:
                 hint="add 'mount: [x, y, z, qw, qx, qy, qz]' to models.yaml",
             )
         T, _ = place_on_tags({int(tag_id): np.asarray(offset, dtype=np.float64)}, tags.world_T_tag, tags.sizes)
-        self._move(sel, T, f"place on tag {tag_id}")
-        self.say(f"placed {inst.name} on tag {tag_id}")
+        from vispose.project.refine.placement import search_on_tag  # then the orientation search
+
+        placed = search_on_tag(
+            self.project, self.session.inputs, sel, T, int(tag_id), tags, renderer=self._refine_renderer()
+        )
+        self._move(sel, placed.world_T_obj, f"place on tag {tag_id}")
+        self.say(f"placed {inst.name} {placed.message}")
 
     # ------------------------------------------------------------------ at a pixel
     def add_at_pixel(self, model: str, pixel_uv: ArrayLike) -> int | None:
-        """Add ``model`` under ``pixel_uv`` of the current frame, standing on the nearest tag's plane."""
-        T_cam = self.world_T_cam()
-        if T_cam is None:
+        """Add ``model`` under ``pixel_uv`` of the current frame, standing on the nearest tag's
+        plane, turned by the orientation search (:mod:`vispose.project.refine.placement`; kept
+        only where frames it did not score agree); one undo step."""
+        from vispose.project.refine.placement import add_at_click
+
+        if self.world_T_cam() is None:
             self.say(f"frame {self.frame_name()} has no camera pose: step to a posed frame to add here")
             return None
-        info = self.session.inputs.model_info(model)
-        mesh = self.session.mesh(model)
-        up = np.asarray(info.up, dtype=np.float64)
-        base = float(np.min(np.asarray(mesh.vertices) @ (up / np.linalg.norm(up))))
-        T, tag = place_at_pixel(
-            self.session.camera,
-            T_cam,
-            pixel_uv,
-            self.tag_map(),
-            up_obj=up,
-            base_obj=base,
-            fallback_depth=max(0.3, 3.0 * info.model_diameter()),
+        inputs, tags = self.session.inputs, self.tag_map()
+        placed = add_at_click(
+            self.project, inputs, model, self.state.frame, pixel_uv, tags, renderer=self._refine_renderer()
         )
-        iid = self.add_object(model, T)
-        where = f"on the plane of tag {tag}" if tag is not None else "in front of the camera (no tag nearby)"
-        self.say(f"added {self.project.instance(iid).name} {where}")
+        iid = self.add_object(model, placed.world_T_obj)
+        self.say(f"added {self.project.instance(iid).name} {placed.message}")
         return iid
 
     # ------------------------------------------------------------------ from clicks
@@ -197,11 +195,15 @@ class PlaceActions:
             res = refiner.refine(sel)
         finally:
             refiner.close()
+        if not res.kept:  # the acceptance test failed: the pose stays (vispose.project.refine.accept)
+            self.say(f"refine {self.project.instance(sel).name}: {res.check}")
+            return res
         self._move(sel, res.world_T_obj, "refine")
         self.state.consistency[sel] = res.score_px
         self.say(
             f"refined {self.project.instance(sel).name} over {len(res.frames)} frames: moved {1000 * res.moved_m:.1f} mm, "
-            f"turned {math.degrees(res.turned_rad):.2f} deg; outline-to-edge {res.score_before_px:.2f} -> {res.score_px:.2f} px"
+            f"turned {math.degrees(res.turned_rad):.2f} deg; outline-to-edge {res.score_before_px:.2f} -> {res.score_px:.2f} px; "
+            + res.check
         )
         return res
 

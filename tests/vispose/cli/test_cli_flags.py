@@ -165,11 +165,19 @@ def test_shared_flags_exist_with_one_dest(command):
     assert _parse(command, BASE[command])  # the base list parses
 
 
+#: commands whose own ``--name`` names what they make (not the old spelling of --camera-name or
+#: --project-name): ``project place --model`` names the new instance
+OWN_NAME = {"project place"}
+
+
 @pytest.mark.parametrize("command", sorted(FLAGS))
 def test_no_visible_old_spelling_and_one_workers_default(command):
     parser = _parser(command)
     visible = {s: a for s, a in parser._option_string_actions.items() if a.help is not argparse.SUPPRESS}
-    assert not {"--out", "--registry", "--name"} & set(visible), f"{command} still shows an old spelling"
+    old_spellings = {"--out", "--registry"} | (set() if command in OWN_NAME else {"--name"})
+    assert not old_spellings & set(visible), f"{command} still shows an old spelling"
+    if command in OWN_NAME:  # and it is not an alias of a shared flag
+        assert visible["--name"].dest == "name" and visible["--name"].option_strings == ["--name"]
     text = parser.format_help()
     for action in set(visible.values()):
         if action.dest == "output":
@@ -181,7 +189,7 @@ def test_no_visible_old_spelling_and_one_workers_default(command):
         if action.dest == "workers":
             assert action.default == DEFAULT_WORKERS
             assert f"default {DEFAULT_WORKERS}" in " ".join(text.split())
-    for old in ("--out", "--registry", "--name"):
+    for old in sorted(old_spellings):
         assert not _shows(text, old), f"{command} --help shows {old}"
 
 
