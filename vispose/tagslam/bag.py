@@ -50,6 +50,7 @@ class BagDetections:
     read: int = -1
     dropped: tuple[tuple[str, int], ...] = ()
     notes: tuple[str, ...] = ()
+    camera_frames: tuple[I64, ...] = ()  # per camera: the stamps of its messages (empty ones too)
 
     def __len__(self) -> int:
         return int(self.stamp_ns.shape[0])
@@ -121,7 +122,7 @@ def load_bag_detections(
     _distinct_topics(topics, cameras)
     rows: list[tuple[int, int, int, int]] = []
     corners: list[F64] = []
-    frames: set[int] = set()
+    frames: list[set[int]] = [set() for _ in cameras]
     drops: Counter[str] = Counter()
     posed = set()
     with open_bag(path, max_bytes) as reader:
@@ -135,7 +136,7 @@ def load_bag_detections(
                 raise message_error(path, k, conn, str(exc) if isinstance(exc, BadMessage) else exc) from None
             if SUPPORTED[conn.msgtype][1] == "poses":
                 posed.add(cameras[i])
-            frames.add(ns)
+            frames[i].add(ns)
             for tag, hamming, uv in found:
                 rows.append((ns, i, tag, hamming))
                 corners.append(uv)
@@ -153,10 +154,11 @@ def load_bag_detections(
         table[:, 2].copy(),
         table[:, 3].copy(),
         uv,
-        np.asarray(sorted(frames), dtype=np.int64),
+        np.asarray(sorted(set().union(*frames)), dtype=np.int64),
         read=len(keep) + sum(drops.values()),
         dropped=tuple((why, c) for why, c in drops.items() if c),
         notes=notes,
+        camera_frames=tuple(np.asarray(sorted(f), dtype=np.int64) for f in frames),
     )
 
 

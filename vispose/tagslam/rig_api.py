@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +20,8 @@ from vispose.tagslam.init import InitOptions
 from vispose.tagslam.rig_files import Extrinsic, RigCamera, load_camera_poses, load_rig_cameras
 from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigResult, solve_rig
 from vispose.tagslam.rig_init import initial_state
+from vispose.tagslam.rig_unused import check_every_camera_used, unused_line, unused_reasons
+from vispose.tagslam.sync import approximate_sync
 from vispose.tagslam.tagslam_config import PosePrior, TagslamConfig, load_tagslam_config
 from vispose.typing import F64, I64
 
@@ -60,6 +63,10 @@ class BagRunResult:
     def corner_rms(self) -> float:
         return _rms(np.concatenate([res[u].ravel() for res, u in zip(self.result.residuals_px, self.result.used)]))
 
+    def unused(self) -> list[Counter[str]]:
+        """Per camera: why its unused observations were not used (:mod:`vispose.tagslam.rig_unused`)."""
+        return unused_reasons(self.problem, self.result)
+
     def camera_rms(self) -> dict[str, float]:
         """Corner RMS (px) of the used observations per camera."""
         return {cam.name: _rms(res[u]) for cam, res, u in zip(self.cameras, self.result.residuals_px, self.result.used)}
@@ -76,7 +83,9 @@ class BagRunResult:
             f" of {sum(len(o) for o in self.problem.obs)}",
             f"corner RMS: {self.corner_rms():.3f} px"
             + (
-                " (" + ", ".join(f"{n} {v:.3f}" for n, v in self.camera_rms().items()) + ")"
+                " ("
+                + ", ".join(f"{n} {v:.3f}" if math.isfinite(v) else f"{n} -" for n, v in self.camera_rms().items())
+                + ")"
                 if len(self.cameras) > 1
                 else ""
             )
@@ -92,6 +101,9 @@ class BagRunResult:
         dropped = self.drops.line()
         if dropped:
             lines.append("detections dropped: " + dropped)
+        not_used = unused_line([c.name for c in self.cameras], self.unused())
+        if not_used:
+            lines.append("observations not used: " + not_used)
         unposed = sorted(seen - set(st.map_T_rig))
         if unposed:
             lines.append(f"stamps with tags but no pose: {len(unposed)}")
@@ -149,6 +161,8 @@ def run_tagslam_bag(
     det = load_bag_detections(
         bag, [c.tagtopic for c in cams], [c.name for c in cams], [c.camera for c in cams], opt.max_bag_bytes
     )
+    if cfg.approximate_sync:
+        det = approximate_sync(det)
     if len(det) == 0:
         raise VisposeError(
             "no tag detection on the cameras' tagtopics (" + det.line() + ")",
@@ -184,6 +198,7 @@ def run_tagslam_bag(
     result = solve_rig(prob, init, ropt)
     timings["solve"] = time.perf_counter() - t2
     run = BagRunResult(cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line())
+    check_every_camera_used([c.name for c in cams], prob, run.unused())
     if out_dir is not None:
         from vispose.tagslam.tagslam_outputs import write_bag_outputs
 

@@ -2,7 +2,8 @@
 
 What is read (TagSLAM's meaning, see docs/tagslam.md "Coming from TagSLAM"):
 
-* ``tagslam_parameters``: ``pixel_noise`` (corner sigma, px); every other parameter (they steer
+* ``tagslam_parameters``: ``pixel_noise`` (corner sigma, px), ``use_approximate_sync``
+  (:mod:`vispose.tagslam.sync`); every other parameter (they steer
   TagSLAM's incremental optimizer; ``minimum_viewing_angle`` too, kept in
   :attr:`TagslamConfig.minimum_viewing_angle_deg` but not applied) is accepted and listed in
   :attr:`TagslamConfig.ignored`;
@@ -39,7 +40,7 @@ from vispose.typing import F64
 
 _FLIP = make_T(TAGSLAM_R_APRILTAG, np.zeros(3))
 #: tagslam_parameters that have a meaning for a batch solve.
-USED_PARAMETERS = ("pixel_noise",)
+USED_PARAMETERS = ("pixel_noise", "use_approximate_sync")
 _BODY_KEYS_USED = {
     "is_static",
     "type",
@@ -128,6 +129,7 @@ class TagslamConfig:
     default_body: str | None
     pixel_noise: float = 1.0
     minimum_viewing_angle_deg: float = 0.0
+    approximate_sync: bool = False  # use_approximate_sync: cameras' messages matched to the first camera's
     ignored: list[str] = field(default_factory=list)
     squash: dict[int, frozenset[int]] = field(default_factory=dict)  # stamp ns -> tag ids
     remaps: list[Remap] = field(default_factory=list)
@@ -357,6 +359,7 @@ def load_tagslam_config(path: str | Path) -> TagslamConfig:
         default,
         pixel_noise=params["pixel_noise"].float(1.0, positive=True),
         minimum_viewing_angle_deg=params["minimum_viewing_angle"].float(0.0),
+        approximate_sync=params["use_approximate_sync"].bool(False),
         ignored=ignored,
         squash=_squash(doc["squash"]),
         remaps=_remaps(doc["tag_id_remap"]),
