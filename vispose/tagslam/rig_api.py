@@ -23,6 +23,7 @@ from vispose.tagslam.rig_init import initial_state
 from vispose.tagslam.rig_unused import check_every_camera_used, unused_line, unused_reasons
 from vispose.tagslam.sync import approximate_sync
 from vispose.tagslam.tagslam_config import PosePrior, TagslamConfig, load_tagslam_config
+from vispose.tagslam.watched import Watched, watched_body
 from vispose.typing import F64, I64
 
 
@@ -55,6 +56,14 @@ class BagRunResult:
     timings: dict[str, float]
     anchor: int | None = None  # the tag that fixes a map frame the config leaves free
     bag_line: str = ""  # what the bag held and what its reader dropped (BagDetections.line)
+    watched: Watched | None = None  # static cameras watching a moving body: the roles swapped
+
+    def trajectories(self) -> dict[str, dict[int, F64]]:
+        """``{body: {stamp_ns: map_T_body}}`` of the moving body (the watched one, where swapped)."""
+        by_stamp = {int(self.stamps_ns[s]): T for s, T in self.map_T_rig.items()}
+        if self.watched is not None:
+            return {self.watched.body: self.watched.trajectory(by_stamp)}
+        return {self.rig_body: by_stamp}
 
     @property
     def map_T_rig(self) -> dict[int, F64]:
@@ -71,13 +80,22 @@ class BagRunResult:
         """Corner RMS (px) of the used observations per camera."""
         return {cam.name: _rms(res[u]) for cam, res, u in zip(self.cameras, self.result.residuals_px, self.result.used)}
 
+    def _bodies_line(self) -> str:
+        if self.watched is not None:
+            w = self.watched
+            static = [b for b in self.static_bodies if b != w.body] + [w.camera_body]
+            return f"bodies: {w.body} (moving, watched by {len(self.cameras)} camera(s)), static: {', '.join(static)}"
+        return (
+            f"bodies: {self.rig_body} (moving, {len(self.cameras)} camera(s)), static: {', '.join(self.static_bodies)}"
+        )
+
     def summary(self) -> str:
         res, st = self.result, self.result.state
         n_stamps = len(self.stamps_ns)
         seen = {int(f) for o in self.problem.obs for f in o.frame}
         est = [self.cameras[c].name for c in self.problem.free if c in st.rig_T_cam]
         lines = [
-            f"bodies: {self.rig_body} (moving, {len(self.cameras)} camera(s)), static: {', '.join(self.static_bodies)}",
+            self._bodies_line(),
             f"stamps: {n_stamps}, with tags {len(seen)}, posed {len(st.map_T_rig)}",
             f"tags mapped: {len(st.map_T_tag)}, observations used {sum(int(u.sum()) for u in res.used)}"
             f" of {sum(len(o) for o in self.problem.obs)}",
@@ -94,6 +112,8 @@ class BagRunResult:
         ]
         if self.bag_line:
             lines.insert(1, self.bag_line)
+        if self.watched is not None:
+            lines.insert(1, self.watched.line())
         if self.anchor is not None:
             lines.append(
                 f"map frame: free in the config (no seen tag has a known pose): tag {self.anchor} at the origin"
@@ -157,6 +177,9 @@ def run_tagslam_bag(
             )
         cams = [c for c in cams if c.name in opt.cameras]
     extrinsics = load_camera_poses(camera_poses) if camera_poses is not None else {}
+    watched = watched_body(cfg, cams)
+    if watched is not None:
+        cfg = watched.config
     rig = rig_body_of(cfg, cams)
     det = load_bag_detections(
         bag, [c.tagtopic for c in cams], [c.name for c in cams], [c.camera for c in cams], opt.max_bag_bytes
@@ -197,7 +220,9 @@ def run_tagslam_bag(
     )
     result = solve_rig(prob, init, ropt)
     timings["solve"] = time.perf_counter() - t2
-    run = BagRunResult(cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line())
+    run = BagRunResult(
+        cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line(), watched
+    )
     check_every_camera_used([c.name for c in cams], prob, run.unused())
     if out_dir is not None:
         from vispose.tagslam.tagslam_outputs import write_bag_outputs

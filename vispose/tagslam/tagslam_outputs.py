@@ -1,7 +1,9 @@
 """Files a bag solve writes (TagSLAM's, all atomically):
 
-* ``trajectory_<body>.tum``: ``world_T_body`` of the moving body per stamp, in the ``map`` frame;
-* ``poses.yaml``: every static body (its pose and its tags' poses on it, TagSLAM tag frame,
+* ``trajectory_<body>.tum``: ``world_T_body`` of the moving body per stamp, in the ``map`` frame
+  (the camera rig's, or the body static cameras watch: :mod:`vispose.tagslam.watched`);
+* ``poses.yaml``: every static body (its pose and its tags' poses on it, TagSLAM tag frame; a
+  watched moving body with its tags and no pose,
   marginal sigmas as noise; written as ``type: simple`` so it loads as a TagSLAM config again);
 * ``camera_poses.yaml``: every camera's ``rig_T_cam`` with ``R`` (the input prior for constant
   extrinsics, the marginal's square-root information for estimated ones);
@@ -68,10 +70,12 @@ def poses_document(run: Any) -> dict[str, Any]:
                     "pose": _pose_block(body_T_tag, res.tag_cov.get(t), 1e-2),
                 }
             )
-        body: dict[str, Any] = {"is_static": True, "type": "simple"}
+        watched = run.watched is not None and run.watched.body == name  # moving: its tags only
+        body: dict[str, Any] = {"is_static": not watched, "type": "simple"}
         if spec.default_tag_size is not None:
             body["default_tag_size"] = float(spec.default_tag_size)
-        body["pose"] = _pose_block(map_T_body, None, 1e-6)
+        if not watched:
+            body["pose"] = _pose_block(map_T_body, None, 1e-6)
         body["tags"] = tags
         bodies.append({name: body})
     return {"bodies": bodies}
@@ -97,7 +101,8 @@ def write_bag_outputs(out: Path, run: Any) -> None:
     """Every output file of a :class:`~vispose.tagslam.rig_api.BagRunResult` into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     stamps = run.stamps_ns
-    save_tum(out / f"trajectory_{run.rig_body}.tum", {int(stamps[s]): T for s, T in run.map_T_rig.items()})
+    for body, traj in run.trajectories().items():
+        save_tum(out / f"trajectory_{body}.tum", traj)
     save_yaml(out / "poses.yaml", poses_document(run))
     save_camera_poses(out / "camera_poses.yaml", _extrinsics_out(run))
     prob, res = run.problem, run.result
