@@ -8,8 +8,8 @@ that never see a tag with a known pose, nor one the others see) are mapped in a 
 own and that frame is placed through the rig: the robust mean, over the stamps posed in both, of
 ``map_T_rig @ local_T_rig^-1`` (:func:`_join_components`). Rig poses come from the cameras whose
 extrinsic is known (constant, or its prior from camera_poses.yaml), the camera with most tags at
-each stamp; ``rig_T_cam`` of a camera without a prior is the chordal mean of
-``map_T_rig^-1 map_T_cam`` over the stamps both are posed.
+each stamp; ``rig_T_cam`` of a camera without a prior is the robust mean (:func:`_robust_mean_T`:
+flipped IPPE frames do not drag it) of ``map_T_rig^-1 map_T_cam`` over the stamps both are posed.
 """
 
 from __future__ import annotations
@@ -20,12 +20,6 @@ from vispose.tagslam.init import InitOptions, initialize
 from vispose.tagslam.rig_graph import RigProblem, RigState, initial_bodies
 from vispose.transforms import invert_T, make_T, orthonormalize, rotation_angle
 from vispose.typing import F64
-
-
-def _mean_T(Ts: list[F64]) -> F64:
-    """Chordal mean of the rotations, median of the translations."""
-    R = np.sum([T[:3, :3] for T in Ts], axis=0)
-    return make_T(orthonormalize(R), np.median([T[:3, 3] for T in Ts], axis=0))
 
 
 def _with_boards(prob: RigProblem, map_T_tag: dict[int, F64]) -> dict[int, F64]:
@@ -78,7 +72,7 @@ def _rig_poses(
         poses = cam_poses.get(c, {})
         pairs = [invert_T(map_T_rig[s]) @ T for s, T in poses.items() if s in map_T_rig]
         if pairs:
-            rig_T_cam[c] = _mean_T(pairs)
+            rig_T_cam[c] = _robust_mean_T(np.stack(pairs))
     for c in sorted(rig_T_cam):
         for s, T in cam_poses.get(c, {}).items():
             if s not in map_T_rig:

@@ -142,3 +142,22 @@ def test_newton_step_woodbury_correction_is_exact() -> None:
             assert np.allclose(np.asarray(damped.at(X(a))), np.asarray(plain.at(X(a))), atol=1e-7)
         cov = step.marginal_covariances(graph, values, [X(2)])[X(2)]
         assert np.allclose(cov, cov_plain, rtol=1e-4, atol=1e-6)
+
+
+def test_estimated_extrinsic_starts_robust_to_flipped_frames() -> None:
+    """An extrinsic without a prior starts from the rig and camera poses at their shared stamps;
+    a third of them flipped (IPPE's other solution, 40 degrees off) must not drag it (test_8's
+    cameras started 7-18 degrees off with a plain chordal mean)."""
+    from types import SimpleNamespace
+
+    from vispose.tagslam.rig_init import _rig_poses
+
+    rng = np.random.default_rng(3)
+    rig_T_cam1 = make_T(rotvec_to_matrix([0.1, 0.6, 0.0]), [0.13, 0.0, -0.1])
+    rig = {s: make_T(rotvec_to_matrix(rng.normal(0, 0.5, 3)), rng.normal(0, 1, 3)) for s in range(30)}
+    flip = make_T(rotvec_to_matrix([np.radians(40), 0, 0]), [0.05, 0, 0])
+    cam1 = {s: T @ rig_T_cam1 @ (flip if s % 3 == 0 else np.eye(4)) for s, T in rig.items()}
+    prob = SimpleNamespace(fixed={0: np.eye(4)}, free={1: None})
+    _, rig_T_cam = _rig_poses(prob, {0: rig, 1: cam1}, {0: dict.fromkeys(rig, 4), 1: dict.fromkeys(rig, 4)})
+    assert np.degrees(rotation_angle(rig_T_cam[1][:3, :3], rig_T_cam1[:3, :3])) < 1e-6
+    assert np.linalg.norm(rig_T_cam[1][:3, 3] - rig_T_cam1[:3, 3]) < 1e-9
