@@ -132,6 +132,24 @@ def test_place_on_tag_searches_the_turns_about_the_tag(sequence):
     assert math.degrees(pose_error(inputs, model, T_true, placed.world_T_obj)[1]) < 6.0
     right = search_on_tag(project, inputs, 1, T_true, tag, tags)
     assert np.array_equal(right.world_T_obj, T_true) and "the start is the best" in right.message, right.message
+    # the annotator's Place on tag runs the same search (one undo step)
+    from vispose.gui.actions import Actions
+    from vispose.gui.session import open_session
+    from vispose.project import save_project
+    from vispose.transforms import invert_T
+
+    path = sequence / "on_tag.vispose.json"
+    save_project(project, path)
+    session = open_session(path)
+    try:
+        app = Actions(session)
+        app.state.selected = 1
+        app.place_on_tag(tag, invert_T(tags.world_T_tag[tag]) @ wrong)
+        assert "orientation search" in app.state.status, app.state.status
+        e = pose_error(inputs, model, T_true, session.project.instance(1).world_T_obj)
+        assert math.degrees(e[1]) < 6.0, e
+    finally:
+        session.close()
 
 
 @pytest.mark.slow
