@@ -35,6 +35,11 @@ from vispose.tagslam.tag_model import tag_corners_tag
 from vispose.transforms import invert_T, rotation_angle
 from vispose.typing import F64
 
+#: added to the score of a tag seen only from ambiguous frames: such tags join the map last (a
+#: camera posed from one tag seen nearly head-on may be the flipped solution, and a tag placed
+#: from it takes the whole map built on it with it: TagSLAM's test_8, 50 degrees)
+_AMBIGUOUS_ONLY = 1e3
+
 
 @dataclass(frozen=True)
 class InitOptions:
@@ -165,13 +170,16 @@ class _Initializer:
 
     # -- tags -------------------------------------------------------------------------------------
 
-    def _tag_candidates(self, t: int) -> tuple[F64, float, int, NDArray[np.int64]] | None:
+    def _tag_candidates(self, t: int) -> tuple[F64, float, int, NDArray[np.int64], bool] | None:
+        """The best pose of tag ``t`` from its posed frames: pose, score, support, inliers and
+        whether it comes from reliable (not ambiguous) frames."""
         o, opt = self.obs, self.opt
         idx = np.array([i for i in self.tag_obs[t] if int(o.frame[i]) in self.frames], dtype=np.int64)
         if idx.size == 0:
             return None
         reliable = np.array([not self.frames[int(o.frame[i])].ambiguous for i in idx])
-        if np.any(reliable):
+        from_reliable = bool(np.any(reliable))
+        if from_reliable:
             idx = idx[reliable]
         floor = opt.ambiguity_floor_px
         gap = (o.ippe_rms[idx, 1] + floor) / (o.ippe_rms[idx, 0] + floor)
@@ -188,7 +196,7 @@ class _Initializer:
         scores = np.minimum(rms, opt.cap_px).mean(axis=1)
         b = int(np.argmin(scores))
         inliers = score_idx[rms[b] < opt.inlier_px]
-        return cands[b], float(scores[b]), int(inliers.size), inliers
+        return cands[b], float(scores[b]), int(inliers.size), inliers, from_reliable
 
     def _refine_tag(self, T0: F64, idx: NDArray[np.int64]) -> F64:
         if idx.size == 0:
@@ -228,13 +236,14 @@ class _Initializer:
                 res = cache[t][1]
                 if res is None:
                     continue
-                _, score, support, _ = res
+                _, score, support, _, from_reliable = res
                 key = score + (self.opt.cap_px if support == 0 else 1.0 / support)
+                key += 0.0 if from_reliable else _AMBIGUOUS_ONLY
                 if best is None or key < best[0]:
                     best = (key, t, res)
             if best is None:
                 break
-            _, t, (T, _, _, inliers) = best
+            _, t, (T, _, _, inliers, _) = best
             self.world_T_tag[t] = self._refine_tag(T, inliers)
             self.order.append(t)
             redo = []

@@ -21,7 +21,7 @@ from vispose.tagslam.rig_files import load_camera_poses, load_rig_cameras
 from vispose.tagslam.tag_model import TAGSLAM_R_APRILTAG, tag_corners_tag
 from vispose.tagslam.tagslam_config import load_tagslam_config
 from vispose.tagslam.tum import load_tum
-from vispose.transforms import invert_T, make_T
+from vispose.transforms import invert_T, make_T, rotation_angle
 
 SUITE = REALDATA / "tagslam_test"
 FLIP = make_T(TAGSLAM_R_APRILTAG, np.zeros(3))
@@ -138,3 +138,23 @@ def test_test_20_four_cameras_as_one_rig(tmp_path: Path, capsys) -> None:
     assert seen <= set(our_map)
     assert all(v <= 3.0 for v in rms.values())
     assert np.linalg.norm(our_map[45][:3, 3]) < 0.005  # the tag with the configured pose stays there
+
+
+def test_test_8_map_grows_from_reliable_frames_first() -> None:
+    """test_8's cam0 alone, from tag 11 (the one tag with a pose): a tag seen so far only from
+    frames posed ambiguously (tag 11 nearly head-on) joins the map last; placed from such a frame
+    (the flipped solution) tag 18 took the whole map 50 degrees off with it. Every tag within 5
+    degrees of TagSLAM's map."""
+    from vispose.tagslam.bodies import known_world_tags
+    from vispose.tagslam.init import InitOptions, initialize
+
+    d = SUITE / "test_8"
+    cfg = load_tagslam_config(d / "tagslam.yaml")
+    cams = load_rig_cameras(d / "cameras.yaml")
+    det = load_bag_detections(d / "tag_detections.bag.bz2", [c.tagtopic for c in cams], [c.name for c in cams])
+    prob, _, _, statics = build_rig_problem(det, cfg, cams, load_camera_poses(d / "camera_poses.yaml"))
+    ref = _reference_map(load_bag_tf(d / "reference.bag.bz2"), statics)
+    res = initialize(prob.obs[0], known_world_tags(prob), prob.cameras[0], InitOptions())
+    assert len(res.world_T_tag) >= 25
+    off = {t: float(np.degrees(rotation_angle(T[:3, :3], ref[t][:3, :3]))) for t, T in res.world_T_tag.items()}
+    assert max(off.values()) < 5.0, off
