@@ -273,6 +273,8 @@ def _info(project: Any, args: argparse.Namespace) -> None:
         fig = consistency.get(inst.id)
         text = "" if fig is None else f"; consistency {fig.text()}"
         print(f"  #{inst.id} {inst.name}: model {inst.model} (category {cat}) at ({x:.3f}, {y:.3f}, {z:.3f}) m{text}")
+        if inst.uncertainty is not None:
+            print(f"    uncertainty ({inst.uncertainty.source}): {inst.uncertainty.text()}")
     if consistency:
         print(
             "  (consistency: offset = the image shift (px) that best lays the outline on the image's edges, "
@@ -369,6 +371,7 @@ def _open(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 def _place(args: argparse.Namespace) -> int:
     import math
 
+    from vispose.cli.project_sigma import click_sigma
     from vispose.errors import VisposeError
     from vispose.progress import say
     from vispose.project import save_project
@@ -400,6 +403,7 @@ def _place(args: argparse.Namespace) -> int:
             u, v = c.pixel_uv
             print(f"  {c.image} ({u:.1f}, {v:.1f}): residual {'outside the view' if math.isnan(r) else f'{r:.2f} px'}")
         print(f"click residual RMS {fit.rms_px:.2f} px over {len(fit.clicks)} clicks")
+        uncertainty = click_sigma(inputs, inst.model, fit, poses)
     else:
         tags = load_tag_map(project.inputs.poses.path)
         if tags is None:
@@ -422,8 +426,9 @@ def _place(args: argparse.Namespace) -> int:
                 f"tag {args.on_tag} is not in the tag map", hint=f"mapped tags: {sorted(tags.world_T_tag)}"
             )
         world_T_obj, _ = place_on_tags({args.on_tag: tag_T_obj}, tags.world_T_tag, tags.sizes)
+        uncertainty = None
     moved_m, turned = pose_change(inst.world_T_obj, world_T_obj)
-    project.set_world_T_obj(inst.id, world_T_obj)
+    project.set_world_T_obj(inst.id, world_T_obj, uncertainty)
     out = args.output or args.project
     save_project(project, out)
     x, y, z = world_T_obj[:3, 3]
@@ -437,6 +442,7 @@ def _place(args: argparse.Namespace) -> int:
 def _refine(args: argparse.Namespace) -> int:
     import math
 
+    from vispose.cli.project_sigma import refined_sigmas
     from vispose.progress import progress, say
     from vispose.project import save_project
     from vispose.project.refine import RefineOptions, refine_objects
@@ -453,9 +459,11 @@ def _refine(args: argparse.Namespace) -> int:
     results = refine_objects(
         project, inputs, progress(ids, desc="refine", unit="object"), RefineOptions(frames=args.frames)
     )
+    sigmas = refined_sigmas(project, inputs, results, args.frames)
     for res in results:
         inst = project.instance(res.object_id)
-        project.set_world_T_obj(res.object_id, res.world_T_obj)
+        sigma = sigmas.get(res.object_id)
+        project.set_world_T_obj(res.object_id, res.world_T_obj, None if isinstance(sigma, str) else sigma)
         scores = ", ".join(f"{name} {s:.2f}" for name, s in zip(res.frames, res.frame_scores_px, strict=True))
         print(
             f"#{inst.id} {inst.name}: moved {1000 * res.moved_m:.1f} mm, turned {math.degrees(res.turned_rad):.2f} deg; "
@@ -463,6 +471,8 @@ def _refine(args: argparse.Namespace) -> int:
         )
         print(f"  {res.check}")  # kept (the held-out scores) or reverted: why; try what
         print(f"  per frame (px): {scores}")
+        if sigma is not None:
+            print(f"  label uncertainty (edges): {sigma if isinstance(sigma, str) else sigma.text()}")
     out = args.output or args.project
     save_project(project, out)
     say(f"wrote {out}")

@@ -66,9 +66,10 @@ class PlaceActions:
             return True
         return False
 
-    def _move(self, instance_id: int, world_T_obj: F64, label: str) -> None:
+    def _move(self, instance_id: int, world_T_obj: F64, label: str, uncertainty: Any = None) -> None:
         before = np.array(self.project.instance(instance_id).world_T_obj)
-        self.session.apply(SetPose(instance_id, before, np.asarray(world_T_obj, dtype=np.float64), label=label))
+        after = np.asarray(world_T_obj, dtype=np.float64)
+        self.session.apply(SetPose(instance_id, before, after, label=label, after_uncertainty=uncertainty))
 
     # ------------------------------------------------------------------ on a tag
     def place_on_tag(self, tag_id: int, offset_tag_T_obj: ArrayLike | None = None) -> None:
@@ -164,13 +165,30 @@ class PlaceActions:
             self.session.inputs.poses_by_name(),
             initial_world_T_obj=self.project.instance(sel).world_T_obj,
         )
-        self._move(sel, fit.world_T_obj, "place from points")
+        unc, warning = self._click_uncertainty(sel, fit)
+        self._move(sel, fit.world_T_obj, "place from points", unc)
         if p is not None:
             p.residuals_px = fit.residuals_px
+            p.depth_warning = warning or ""
         self.say(
-            f"placed from {len(pairs)} points: residual RMS {fit.rms_px:.2f} px, worst {np.nanmax(fit.residuals_px):.2f} px"
+            f"placed from {len(pairs)} points: residual RMS {fit.rms_px:.2f} px, worst {np.nanmax(fit.residuals_px):.2f} px; "
+            + (warning or f"label {unc.text()}")
         )
         return fit.residuals_px
+
+    def _click_uncertainty(self, sel: int, fit: Any) -> tuple[Any, str | None]:
+        """The click solve's label uncertainty and its depth warning (None: depth is held)."""
+        from vispose.project.uncertainty import camera_covariances, click_uncertainty, depth_warning
+
+        inputs = self.session.inputs
+        lo, hi = np.asarray(self.session.mesh(self.project.instance(sel).model).bounds, dtype=np.float64)
+        poses = inputs.poses_by_name()
+        unc = click_uncertainty(
+            self.session.camera, fit, poses, centre_obj=(lo + hi) / 2, camera_cov=camera_covariances(inputs.quality)
+        )
+        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+        used = sorted({c.image for c in fit.clicks})
+        return unc, depth_warning(unc, self.session.camera, poses, fit.world_T_obj, corners, used)
 
     # ------------------------------------------------------------------ refine
     def _refine_renderer(self) -> Any:
@@ -193,13 +211,15 @@ class PlaceActions:
         )
         try:
             res = refiner.refine(sel)
+            moved = res.kept and (res.moved_m or res.turned_rad)
+            unc = _edge_uncertainty(refiner, sel, res.world_T_obj, k) if moved else None
         finally:
             refiner.close()
         if not res.kept:  # the acceptance test failed: the pose stays (vispose.project.refine.accept)
             self.say(f"refine {self.project.instance(sel).name}: {res.check}")
             return res
-        self._move(sel, res.world_T_obj, "refine")
-        self.state.consistency[sel] = res.score_px
+        self._move(sel, res.world_T_obj, "refine", unc)
+        self.state.consistency.pop(sel, None)  # measured again in the background
         self.say(
             f"refined {self.project.instance(sel).name} over {len(res.frames)} frames: moved {1000 * res.moved_m:.1f} mm, "
             f"turned {math.degrees(res.turned_rad):.2f} deg; outline-to-edge {res.score_before_px:.2f} -> {res.score_px:.2f} px; "
@@ -207,28 +227,27 @@ class PlaceActions:
         )
         return res
 
-    def measure_consistency(self, instance_id: int | None = None, frames: int | None = None) -> float | None:
-        """The consistency figure of an object (default: the selection): its mean outline-to-edge
-        distance (pixels) over the depth check's N frames; shown in the Objects panel."""
+    def measure_consistency(self, instance_id: int | None = None, frames: int | None = None) -> Any:
+        """The consistency figure of an object (default: the selection) over the depth check's N
+        frames, now (:mod:`vispose.project.refine.consistency`; the annotator also measures the
+        selection in the background after each edit); shown in the Objects and Depth panels."""
+        from vispose.gui.consistency_worker import measure_object
+        from vispose.gui.state import MeasuredConsistency
         from vispose.project.refine import ProjectRefiner
 
         sel = instance_id if instance_id is not None else self._need_selection()
         if sel is None:
             return None
+        k = int(frames if frames is not None else self.state.depth_frames)
+        T = np.array(self.project.instance(sel).world_T_obj)
         refiner = ProjectRefiner(self.project, self.session.inputs, renderer=self._refine_renderer())
         try:
-            chosen = refiner.frames_for(sel, int(frames if frames is not None else self.state.depth_frames))
-            scores = refiner.scores(sel, chosen) if chosen else []
+            fig, unc = measure_object(refiner, sel, T, k)
         finally:
             refiner.close()
-        finite = [s for s in scores if math.isfinite(s)]
-        value = float(np.mean(finite)) if finite else math.nan
-        self.state.consistency[sel] = value
-        name = self.project.instance(sel).name
-        self.say(
-            f"{name}: outline-to-edge {value:.2f} px over {len(chosen)} frames" if finite else f"{name}: not in view"
-        )
-        return value
+        self.state.consistency[sel] = MeasuredConsistency(fig, unc, T, k)
+        self.say(f"{self.project.instance(sel).name}: {fig.text()}")
+        return fig
 
     def toggle_lock(self) -> None:
         """Lock / unlock the selection against edits (keys, drags, placement, refine)."""
@@ -238,6 +257,15 @@ class PlaceActions:
         lock = not self.project.instance(sel).locked
         self.session.apply(SetLocked(sel, lock))
         self.say(f"{'locked' if lock else 'unlocked'} {self.project.instance(sel).name}")
+
+
+def _edge_uncertainty(refiner: Any, object_id: int, world_T_obj: F64, frames: int) -> Any:
+    """The refined pose's label uncertainty from its outline fit (None where its consistency
+    figure is not good or no edge matched)."""
+    from vispose.project.refine.consistency import fitted_uncertainty
+    from vispose.project.uncertainty import camera_covariances
+
+    return fitted_uncertainty(refiner, object_id, frames, world_T_obj, camera_covariances(refiner.inputs.quality))[1]
 
 
 __all__ = ["PlaceActions"]

@@ -82,7 +82,9 @@ def test_cli_refine_prints_changes_and_scores(sequence):
         text=True,
     )
     assert r.returncode == 0, r.stderr
-    assert "moved" in r.stdout and "per frame (px)" in r.stdout and r.stdout.count(".png") == 4
+    assert "moved" in r.stdout and "per frame (px)" in r.stdout
+    assert r.stdout.split("per frame (px):")[1].splitlines()[0].count(".png") == 4
+    assert "label uncertainty (edges): 1-sigma" in r.stdout  # the refined pose's, saved with it
     after = load_project(path, verify="skip").instance(1).world_T_obj
     assert np.linalg.norm(after[:3, 3] - truth[1][:3, 3]) < np.linalg.norm(
         project.instance(1).world_T_obj[:3, 3] - truth[1][:3, 3]
@@ -102,7 +104,7 @@ def test_cli_refine_prints_changes_and_scores(sequence):
 @pytest.mark.slow
 def test_consistency_figure_shows_a_depth_error(sequence):
     """An object moved 4 cm along one frame's viewing ray still fits that frame, but not the
-    others: its consistency figure (outline-to-edge over spread frames) grows."""
+    others: its consistency figure (the outline's offset from the edges over spread frames) grows."""
     from vispose.gui.actions import Actions
     from vispose.gui.session import open_session
 
@@ -120,7 +122,9 @@ def test_consistency_figure_shows_a_depth_error(sequence):
         T[:3, 3] += 0.04 * ray / np.linalg.norm(ray)
         app.set_pose(1, T)
         bad = app.measure_consistency(1)
-        assert good is not None and bad is not None and bad > good + 1.0, (good, bad)
-        assert app.state.consistency[1] == bad
+        assert good is not None and bad is not None, (good, bad)
+        assert bad.mean_offset_px > good.mean_offset_px + 1.0, (good.text(), bad.text())
+        assert good.good and not bad.good
+        assert app.state.consistency[1].figure is bad
     finally:
         session.close()
