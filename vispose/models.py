@@ -25,10 +25,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import trimesh
 
 from vispose.errors import VisposeError
 from vispose.io_utils import MESH_SUFFIXES, not_a_file_error, read_text, resolve_inside, save_yaml
@@ -37,6 +36,9 @@ from vispose.keyed import load_yaml as load_keyed_yaml
 from vispose.resources import default_models_registry
 from vispose.transforms import rotvec_to_matrix
 from vispose.typing import F64
+
+if TYPE_CHECKING:  # imported where meshes are loaded: reading a registry or a symmetry needs no trimesh
+    import trimesh
 
 UNIT_SCALES = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 #: Meshes with more faces than this are refused (a hint says how to decimate).
@@ -119,6 +121,8 @@ def load_mesh(
         raise VisposeError(
             f"unsupported model format {p.suffix!r}", path=p, hint=f"use one of {', '.join(MESH_SUFFIXES)}"
         )
+    import trimesh
+
     key = (str(p.resolve()), float(units), p.stat().st_mtime)
     cached = _MESH_CACHE.get(key)
     if cached is None:

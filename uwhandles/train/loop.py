@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from torch import Tensor
 
 from uwhandles.metrics.auc import AUC_MAX_THRESHOLD, vocap_auc
-from uwhandles.metrics.pose_errors import AddsIndex, sample_model_points
+from uwhandles.metrics.pose_errors import AddsIndex
 from uwhandles.metrics.symmetry import symmetric_rotation_error
 from uwhandles.train import RUN_FOLDER_KIND
 from uwhandles.train.batches import Collate, RoiDataset, group_items, to_device
@@ -305,12 +305,36 @@ def _render(
                 rendered.silhouette_targets(train_set) if cfg.predicts_silhouettes else None,
                 None if (not cfg.predicts_silhouettes or val_set is None) else rendered.silhouette_targets(val_set),
                 None if cfg.direct else rendered.silhouette_bank(train_set),
-                [sample_model_points(m, VAL_POINTS) for m in rendered.meshes],
+                rendered.surface_points(VAL_POINTS),
             )
         _barrier(info)
     rendered.release()
     assert out is not None
     return out
+
+
+def render_caches(
+    cfg: TrainConfig, train_file: str | Path, images_dir: str | Path, *, val_file: str | Path | None = None
+) -> Path:
+    """Render into ``cfg.cache_dir`` everything :func:`train` of ``cfg`` renders or samples (the meshes'
+    arrays, reference views, silhouette targets and bank, validation points), without training: a
+    machine that has these caches trains ``cfg`` without trimesh or GL (``bench/pilot_prepare.py``)."""
+    if not cfg.cache_dir:
+        raise VisposeError("render_caches needs cache_dir set", key="cache_dir")
+    train_set, val_set = _load_sets(cfg, train_file, images_dir, val_file, None)
+    rendered = RenderedData(cfg, train_set.categories, Path(train_file), Path(cfg.cache_dir))
+    try:
+        rendered.references()
+        rendered.surface_points(VAL_POINTS)
+        if cfg.predicts_silhouettes:
+            rendered.silhouette_targets(train_set)
+            if val_set is not None:
+                rendered.silhouette_targets(val_set)
+        if not cfg.direct:
+            rendered.silhouette_bank(train_set)
+    finally:
+        rendered.release()
+    return Path(cfg.cache_dir)
 
 
 def _due(step: int, every: int, last: int) -> bool:
@@ -433,4 +457,4 @@ def train(
     return TrainResult(run, best_path, last_path, step, log.first_loss, log.last_loss, val_res, info.main)
 
 
-__all__ = ["DistInfo", "TrainResult", "mean_over_ranks", "train", "validate"]
+__all__ = ["DistInfo", "TrainResult", "mean_over_ranks", "render_caches", "train", "validate"]

@@ -23,10 +23,9 @@ import zipfile
 import zlib
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
-import trimesh
 from numpy.typing import NDArray
 
 from uwhandles.train.config import TrainConfig
@@ -38,16 +37,35 @@ from vispose.models import ModelRegistry, default_registry, load_mesh, load_regi
 from vispose.progress import say
 from vispose.transforms import make_T, quat_to_matrix
 
+if TYPE_CHECKING:  # loaded only to render or sample: a cache written beforehand needs neither trimesh nor GL
+    import trimesh
+
 CACHE_VERSION = 2
 
 
 # --- meshes ---------------------------------------------------------------------------------
 
 
-def category_meshes(
-    categories: CategoryTable, models: str | Path | None, annotation_file: Path
-) -> list[trimesh.Trimesh]:
-    """Each category's mesh in metres: from ``models`` (a models.yaml) when given; else the category's
+class MeshSource(NamedTuple):
+    """Where a category's mesh comes from: the file, metres per unit (None: scale to ``diameter``)."""
+
+    path: Path
+    units: float | None
+    diameter: float | None
+
+    def key(self) -> dict[str, Any]:
+        """What identifies the mesh it loads, without loading it (the file's content hash)."""
+        return {"file": file_key(self.path), "units": self.units, "diameter": self.diameter}
+
+    def load(self) -> trimesh.Trimesh:
+        mesh = load_mesh(self.path, units=self.units if self.units else 1.0)
+        if not self.units and self.diameter:
+            mesh.apply_scale(float(self.diameter) / max(mesh_diameter(mesh), 1e-12))
+        return mesh
+
+
+def mesh_sources(categories: CategoryTable, models: str | Path | None, annotation_file: Path) -> list[MeshSource]:
+    """Each category's mesh source: from ``models`` (a models.yaml) when given; else the category's
     ``model_file`` (relative to the annotation file; ``model_units`` metres per unit, else scaled to
     the category's ``diameter``); else the shipped model of that name."""
     registry: ModelRegistry | None = load_registry(models) if models is not None else None
@@ -67,20 +85,17 @@ def category_meshes(
                     path=models,
                     hint=f"it has {', '.join(registry.names())}",
                 )
-            out.append(registry.get(name).load_mesh())
+            out.append(MeshSource(registry.get(name).path, registry.get(name).units, None))
             continue
         p = Path(model_file) if model_file else None
         if p is not None and not p.is_absolute():
             p = annotation_file.parent / p
         if p is not None and p.is_file():
             units = categories.model_units[k]
-            mesh = load_mesh(p, units=units if units else 1.0)
-            if not units and diameter:
-                mesh.apply_scale(float(diameter) / max(mesh_diameter(mesh), 1e-12))
-            out.append(mesh)
+            out.append(MeshSource(p, float(units) if units else None, float(diameter) if diameter else None))
             continue
         if shipped is not None and name in shipped:
-            out.append(shipped.get(name).load_mesh())
+            out.append(MeshSource(shipped.get(name).path, shipped.get(name).units, None))
             continue
         raise VisposeError(
             f"no mesh for category {name!r}",
@@ -90,7 +105,21 @@ def category_meshes(
     return out
 
 
-def mesh_key(mesh: trimesh.Trimesh) -> str:
+def category_meshes(
+    categories: CategoryTable, models: str | Path | None, annotation_file: Path
+) -> list[trimesh.Trimesh]:
+    """Each category's mesh in metres (:func:`mesh_sources`, loaded)."""
+    return [src.load() for src in mesh_sources(categories, models, annotation_file)]
+
+
+class MeshArrays(NamedTuple):
+    """A mesh's vertices ``(V, 3)`` and faces ``(F, 3)`` as cached (what :func:`mesh_key` reads)."""
+
+    vertices: NDArray[np.float64]
+    faces: NDArray[np.int64]
+
+
+def mesh_key(mesh: trimesh.Trimesh | MeshArrays) -> str:
     h = hashlib.sha1()
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
@@ -281,14 +310,49 @@ class RenderedData:
         self.categories = categories
         self.annotation_file = annotation_file
         self.cache_dir = cache_dir
-        self._meshes: list[trimesh.Trimesh] | None = None
+        self._sources: list[MeshSource] | None = None
+        self._loaded: dict[int, trimesh.Trimesh] = {}
+        self._meshes: list[MeshArrays] | None = None
         self._renderer: Any = None
 
+    def mesh(self, k: int) -> trimesh.Trimesh:
+        """Category ``k``'s mesh, loaded (needs trimesh: only to render or sample what is not cached)."""
+        if k not in self._loaded:
+            if self._sources is None:
+                self._sources = mesh_sources(self.categories, self.cfg.models, self.annotation_file)
+            self._loaded[k] = self._sources[k].load()
+        return self._loaded[k]
+
     @property
-    def meshes(self) -> list[trimesh.Trimesh]:
+    def meshes(self) -> list[MeshArrays]:
+        """Each category's vertices and faces, cached by the mesh file's content: a cache prepared
+        beforehand (``bench/pilot_prepare.py``) serves a machine without trimesh."""
         if self._meshes is None:
-            self._meshes = category_meshes(self.categories, self.cfg.models, self.annotation_file)
+            self._sources = mesh_sources(self.categories, self.cfg.models, self.annotation_file)
+            self._meshes = []
+            for k, (name, src) in enumerate(zip(self.categories.names, self._sources)):
+
+                def compute(k: int = k) -> dict[str, NDArray[Any]]:
+                    m = self.mesh(k)
+                    return {"vertices": np.asarray(m.vertices, np.float64), "faces": np.asarray(m.faces, np.int64)}
+
+                arr = cached_arrays(self.cache_dir, f"mesh-{name}", {"kind": "mesh", **src.key()}, compute)
+                self._meshes.append(MeshArrays(arr["vertices"], arr["faces"]))
         return self._meshes
+
+    def surface_points(self, n: int) -> list[NDArray[np.float64]]:
+        """``n`` surface points per category (:func:`uwhandles.metrics.sample_model_points`), cached."""
+        from uwhandles.metrics.pose_errors import sample_model_points
+
+        out = []
+        for k, (name, mesh) in enumerate(zip(self.categories.names, self.meshes)):
+
+            def compute(k: int = k) -> dict[str, NDArray[Any]]:
+                return {"points": sample_model_points(self.mesh(k), n)}
+
+            key = {"kind": "points", "mesh": mesh_key(mesh), "n": n}
+            out.append(cached_arrays(self.cache_dir, f"points-{name}", key, compute)["points"])
+        return out
 
     def renderer(self) -> Any:
         if self._renderer is None:
@@ -299,13 +363,13 @@ class RenderedData:
         """``(K, V, s, s)`` uint8 reference views (``references.color``: ``(K, 3 V, s, s)``, BGR per view)."""
         rc = self.cfg.references
         views = []
-        for name, mesh in zip(self.categories.names, self.meshes):
+        for k, (name, mesh) in enumerate(zip(self.categories.names, self.meshes)):
             key = {"kind": "references", "mesh": mesh_key(mesh), "views": rc.views, "size": rc.size}
             if rc.color:  # (grey keys unchanged: their caches stay valid)
                 key["color"] = True
 
-            def compute_views(m: trimesh.Trimesh = mesh) -> dict[str, NDArray[Any]]:
-                return {"views": render_reference_views(self.renderer(), m, rc.views, rc.size, rc.color)}
+            def compute_views(k: int = k) -> dict[str, NDArray[Any]]:
+                return {"views": render_reference_views(self.renderer(), self.mesh(k), rc.views, rc.size, rc.color)}
 
             arr = cached_arrays(self.cache_dir, f"references-{name}", key, compute_views)
             views.append(arr["views"])
@@ -329,7 +393,7 @@ class RenderedData:
         def compute() -> dict[str, NDArray[Any]]:
             if len(quats) > 200:
                 say(f"rendering {len(quats)} {'random ' if what == 'random' else ''}silhouettes of {label}")
-            return {"masks": canonical_silhouettes(self.renderer(), mesh, quats, size, sc.distance)}
+            return {"masks": canonical_silhouettes(self.renderer(), self.mesh(k), quats, size, sc.distance)}
 
         return cached_arrays(self.cache_dir, f"{what}-{label}", key, compute)["masks"]
 
@@ -372,6 +436,8 @@ class RenderedData:
 
 __all__ = [
     "FRAME_MARGIN",
+    "MeshArrays",
+    "MeshSource",
     "RenderedData",
     "cached_arrays",
     "canonical_camera",
@@ -379,6 +445,7 @@ __all__ = [
     "category_meshes",
     "icosahedron_vertices",
     "look_at",
+    "mesh_sources",
     "mesh_radius",
     "random_quaternions",
     "render_reference_views",

@@ -141,6 +141,11 @@ CASES = [
         "annotations.json",
     ),
     ("uwhandles", "predict {seq}/annotations.json --checkpoint {seq}/best.pt -o {seq}/best.pt", "best.pt"),
+    (
+        "uwhandles",
+        "baseline --train {seq}/annotations.json --gt {seq}/pred.json -o {seq}/annotations.json",
+        "annotations.json",
+    ),
     ("uwhandles", "eval --gt {seq}/annotations.json --pred m={seq}/pred.json -o {seq}", "annotations.json"),
     ("uwhandles", "eval --gt {seq}/annotations.json --pred {seq}/pred.json -o {seq}/pred.json", "pred.json"),
     ("uwhandles", "train --train {seq}/annotations.json -o {seq}", "annotations.json"),
