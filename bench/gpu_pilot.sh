@@ -19,7 +19,8 @@
 # Results go to $OUT (default a new temporary folder): train_bench.json, runs/<variant>-s<seed>/,
 # pilot.json, pilot.md, pilot_summary.json; one JSON line is printed at the end. Environment:
 # PILOT_STEPS (steps per run, default 1500; dry run 4), SEEDS (default "0 1"), BENCH_S / RUN_S
-# (time limits of step a and of each run, default 120 / 90 s: the whole stays under 9 minutes).
+# (time limits of step a and of each run, default 120 / 80 s; each prediction gets PREDICT_S, 20 s: the
+# whole stays under 9 minutes, 120 + 4 x (80 + 20) + scoring; the dry run allows more).
 set -euo pipefail
 DRY=0
 if [ "${1:-}" = "--dry-run" ]; then DRY=1; shift; fi
@@ -39,6 +40,7 @@ if [ $DRY -eq 1 ]; then
   BENCH=(--config paper --config cpu_small --device cpu --steps 1 --warmup 0 --threads 1)
   CONFIG=(--config paper --config cpu_small --config "$DATA/pilot.yaml")
   export OMP_NUM_THREADS=1
+  RUN_S=${RUN_S:-240} PREDICT_S=${PREDICT_S:-120} BENCH_S=${BENCH_S:-300}  # a loaded CI machine, not a lease
 else
   DATA=${1:-$ROOT/pilot_data}
   DEVICE=cuda
@@ -63,14 +65,14 @@ for seed in $SEEDS; do
   for v in perspective perspective_direct; do
     run="$OUT/runs/$v-s$seed"
     set +e
-    timeout --signal=TERM --kill-after=10 "${RUN_S:-90}" "${PY[@]}" -m uwhandles train -q --variant "$v" \
+    timeout --signal=TERM --kill-after=10 "${RUN_S:-80}" "${PY[@]}" -m uwhandles train -q --variant "$v" \
       "${CONFIG[@]}" --config "$OUT/seed$seed.yaml" --iterations "$STEPS" --device "$DEVICE" \
       --train "$DATA/train.json" --val "$DATA/val.json" -o "$run" > "$run.log" 2>&1
     echo "train $v seed $seed: rc $?" >&2
     set -e
     ckpt="$run/best.pt"; [ -f "$ckpt" ] || ckpt="$run/last.pt"
     if [ -f "$ckpt" ]; then
-      "${PY[@]}" -m uwhandles predict -q --checkpoint "$ckpt" "$DATA/test.json" --device "$DEVICE" \
+      timeout --signal=TERM --kill-after=5 "${PREDICT_S:-20}" "${PY[@]}" -m uwhandles predict -q --checkpoint "$ckpt" "$DATA/test.json" --device "$DEVICE" \
         -o "$run/predictions.json" >> "$run.log" 2>&1 || echo "predict $v seed $seed failed" >&2
     fi
   done
