@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vispose.tagslam.geometry import corner_rms
 from vispose.tagslam.init import InitOptions, initialize
 from vispose.tagslam.rig_graph import RigProblem, RigState, initial_bodies
 from vispose.transforms import invert_T, make_T, orthonormalize, rotation_angle
@@ -78,6 +79,44 @@ def _rig_poses(
             if s not in map_T_rig:
                 map_T_rig[s] = T @ invert_T(rig_T_cam[c])
     return map_T_rig, rig_T_cam
+
+
+def _rig_consistent(
+    prob: RigProblem,
+    map_T_rig: dict[int, F64],
+    rig_T_cam: dict[int, F64],
+    cam_poses: dict[int, dict[int, F64]],
+    map_T_tag: dict[int, F64],
+    cap_px: float,
+) -> dict[int, F64]:
+    """Per stamp seen by several cameras, the rig pose among theirs (``map_T_cam rig_T_cam^-1``)
+    that best fits every camera's observations of mapped tags at that stamp (mean capped corner
+    RMS): one camera's flipped or far single-tag pose is outvoted by the others (test_8: 14 stamps
+    0.3-4 m off from the first camera alone)."""
+    by: dict[tuple[int, int], list[int]] = {}
+    for c, o in enumerate(prob.obs):
+        if c in rig_T_cam:
+            for i in np.flatnonzero(np.isin(o.tag, np.fromiter(map_T_tag, dtype=np.int64))):
+                by.setdefault((c, int(o.frame[i])), []).append(int(i))
+    out = dict(map_T_rig)
+    for s in map_T_rig:
+        cands = [poses[s] @ invert_T(rig_T_cam[c]) for c, poses in cam_poses.items() if c in rig_T_cam and s in poses]
+        if len(cands) < 2:
+            continue
+        C = np.stack([map_T_rig[s], *cands])
+        cost, n = np.zeros(len(C)), 0
+        for c in rig_T_cam:
+            idx = np.asarray(by.get((c, s), []), dtype=np.int64)
+            if idx.size == 0:
+                continue
+            o = prob.obs[c]
+            W = np.stack([map_T_tag[int(t)] for t in o.tag[idx]])
+            cam_T_tag = invert_T(C @ rig_T_cam[c])[:, None] @ W[None]
+            rms = corner_rms(prob.cameras[c], cam_T_tag, o.size[idx][None], o.corners_uv[idx][None])
+            cost, n = cost + np.minimum(rms, cap_px).sum(axis=1), n + idx.size
+        if n:
+            out[s] = C[int(np.argmin(cost))]
+    return out
 
 
 def _robust_mean_T(Ts: F64, iterations: int = 20) -> F64:
@@ -180,6 +219,7 @@ def initial_state(prob: RigProblem, known: dict[int, F64], options: InitOptions 
     map_T_tag, cam_poses, n_tags, reliable = _init_cameras(prob, _with_boards(prob, dict(known)), opt)
     map_T_tag = _with_boards(prob, _join_components(prob, map_T_tag, cam_poses, n_tags, reliable, opt))
     map_T_rig, rig_T_cam = _rig_poses(prob, cam_poses, n_tags)
+    map_T_rig = _rig_consistent(prob, map_T_rig, rig_T_cam, cam_poses, map_T_tag, opt.cap_px)
     return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam)
 
 

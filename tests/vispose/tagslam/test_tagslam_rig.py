@@ -161,3 +161,31 @@ def test_estimated_extrinsic_starts_robust_to_flipped_frames() -> None:
     _, rig_T_cam = _rig_poses(prob, {0: rig, 1: cam1}, {0: dict.fromkeys(rig, 4), 1: dict.fromkeys(rig, 4)})
     assert np.degrees(rotation_angle(rig_T_cam[1][:3, :3], rig_T_cam1[:3, :3])) < 1e-6
     assert np.linalg.norm(rig_T_cam[1][:3, 3] - rig_T_cam1[:3, 3]) < 1e-9
+
+
+def test_rig_pose_of_a_stamp_is_the_one_every_camera_agrees_with(tmp_path) -> None:
+    """rig_init._rig_consistent: a stamp's rig pose from one camera's flipped pose is replaced by
+    another camera's, the one all the stamp's observations fit (test_8: 14 stamps 0.3-4 m off)."""
+    from tagslam_bag_fixtures import RIG_T_CAM1, write_problem
+
+    from vispose.tagslam.bag import load_bag_detections
+    from vispose.tagslam.bodies import build_rig_problem
+    from vispose.tagslam.rig_files import load_rig_cameras
+    from vispose.tagslam.rig_init import _rig_consistent
+    from vispose.tagslam.tagslam_config import load_tagslam_config
+
+    truth = write_problem(tmp_path / "p", n_stamps=6)
+    f = tmp_path / "p"
+    cams = load_rig_cameras(f / "cameras.yaml")
+    det = load_bag_detections(f / "tag_detections.bag", [c.tagtopic for c in cams], [c.name for c in cams])
+    prob, stamps, _, _ = build_rig_problem(det, load_tagslam_config(f / "tagslam.yaml"), cams, {})
+    rig = {k: truth["map_T_rig"][int(ns)] for k, ns in enumerate(stamps)}
+    rig_T_cam = {0: np.eye(4), 1: RIG_T_CAM1}
+    cam_poses = {c: {k: T @ X for k, T in rig.items()} for c, X in rig_T_cam.items()}
+    flip = make_T(rotvec_to_matrix([0.6, 0.0, 0.0]), [0.3, 0.0, 0.0])
+    cam_poses[0][2] = cam_poses[0][2] @ flip
+    start = {**rig, 2: cam_poses[0][2]}
+    out = _rig_consistent(prob, start, rig_T_cam, cam_poses, truth["map_T_tag"], 10.0)
+    assert np.allclose(out[2], rig[2], atol=1e-9)
+    assert all(np.allclose(out[k], rig[k], atol=1e-9) for k in rig)
+    assert not np.allclose(invert_T(start[2]) @ rig[2], np.eye(4), atol=1e-3)
