@@ -61,6 +61,15 @@ def _angle(a: F64, b: F64) -> F64:
     return np.arccos(np.clip(np.sum(a * b, axis=-1), -1.0, 1.0))
 
 
+def _span(rays: F64, valid: np.ndarray, a: int, b: int) -> float:
+    """The angle between edge rays ``a`` and ``b`` through the centre ray 0; an edge past the lens's
+    field of view (a box clipped by the image corner) counts as far from the centre as the other."""
+    half = [float(_angle(rays[0], rays[i])) if valid[i] else np.nan for i in (a, b)]
+    if all(np.isnan(half)):
+        return float("nan")
+    return float(np.nansum(half)) if not any(np.isnan(half)) else 2.0 * float(np.nanmax(half))
+
+
 def box_geometry(ds: CocoDataset, roi_box: str = "bbox_amodal") -> BoxGeometry:
     """The box of every annotation of ``ds`` measured through its image's camera model."""
     if roi_box not in ROI_BOXES:
@@ -80,10 +89,10 @@ def box_geometry(ds: CocoDataset, roi_box: str = "bbox_amodal") -> BoxGeometry:
         u0, v0, u1, v1 = x - 0.5, y - 0.5, x + w - 0.5, y + h - 0.5  # pixel centres at integers
         uc, vc = (u0 + u1) / 2, (v0 + v1) / 2
         rays, valid = cam.unproject_valid(np.array([[uc, vc], [u0, vc], [u1, vc], [uc, v0], [uc, v1]]))
-        if not np.all(valid):
+        if not valid[0]:
             continue
-        aw, ah = float(_angle(rays[1], rays[2])), float(_angle(rays[3], rays[4]))
-        if aw > 0 and ah > 0:
+        aw, ah = _span(rays, valid, 1, 2), _span(rays, valid, 3, 4)
+        if aw > 0 and ah > 0:  # (False for NaN)
             ray[i], size[i], aspect[i] = rays[0], np.sqrt(aw * ah), aw / ah
     ok = np.isfinite(size)
     return BoxGeometry(ray, size, aspect, ok)

@@ -98,3 +98,14 @@ def test_baseline_cli_predictions_load_in_eval(tmp_path: Path, capsys: Any) -> N
     assert (
         uw_main(["baseline", "--train", str(train), "--gt", str(test), "--k", "0", "-o", str(tmp_path / "x.json")]) == 2
     )
+
+
+def test_a_box_edge_past_the_field_of_view_takes_the_other_halfs_angle() -> None:
+    from uwhandles.metrics.baselines import _span
+
+    c = np.array([0.0, 0.0, 1.0])
+    left, right = np.array([-np.sin(0.1), 0, np.cos(0.1)]), np.array([np.sin(0.3), 0, np.cos(0.3)])
+    rays = np.stack([c, left, right])
+    assert abs(_span(rays, np.array([True, True, True]), 1, 2) - 0.4) < 1e-12
+    assert abs(_span(rays, np.array([True, False, True]), 1, 2) - 0.6) < 1e-12  # twice the valid half
+    assert np.isnan(_span(rays, np.array([True, False, False]), 1, 2))
