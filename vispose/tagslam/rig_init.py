@@ -10,6 +10,8 @@ own and that frame is placed through the rig: the robust mean, over the stamps p
 extrinsic is known (constant, or its prior from camera_poses.yaml), the camera with most tags at
 each stamp; ``rig_T_cam`` of a camera without a prior is the robust mean (:func:`_robust_mean_T`:
 flipped IPPE frames do not drag it) of ``map_T_rig^-1 map_T_cam`` over the stamps both are posed.
+Last, each stamp that several cameras pose takes the rig pose, among theirs, that all of that
+stamp's observations fit best (:func:`_rig_consistent`).
 """
 
 from __future__ import annotations

@@ -105,6 +105,22 @@ def test_regression_against_tagslam(name: str, tmp_path: Path, capsys) -> None:
     assert math.isfinite(rms_ours) and rms_ours <= rms_ref * (1 + 1e-4)
 
 
+@pytest.mark.parametrize("name", ["test_4", "test_8"])
+def test_done_when_holds(name: str, tmp_path: Path) -> None:
+    """issue #26's done-when (bench/tagslam_suite.py's command and comparison) for every reference
+    body: test_4's wand watched by 8 static cameras, test_8's 4-camera rig calibrating its
+    extrinsics. (test_8's corner RMS is 0.808 px against TagSLAM's 0.788 at its poses: not asserted.)"""
+    d = SUITE / name
+    out = tmp_path / "out"
+    args = ["tagslam", "--tagslam-config", str(d / "tagslam.yaml"), "--cameras", str(d / "cameras.yaml")]
+    args += ["--camera-poses", str(d / "camera_poses.yaml"), "--bag", str(d / "tag_detections.bag.bz2")]
+    assert cli_main([*args, "-o", str(out), "--no-covariances", "--quiet"]) == 0
+    align = map_frame_free(load_tagslam_config(d / "tagslam.yaml"))
+    for body, ref in load_reference_trajectories(d / "reference.bag.bz2").items():
+        cmp = compare_trajectories(load_tum(out / f"trajectory_{body}.tum"), ref, align)
+        assert cmp.passes(), (body, cmp.figures())
+
+
 def test_test_20_four_cameras_as_one_rig(tmp_path: Path, capsys) -> None:
     """test_20 (no reference: TagSLAM stops on it on purpose): cam0 and cam3 never see tag 45, the
     one tag with a pose, nor any tag cam1 or cam2 sees; tag 45's rotation is held at 1 rad only.
