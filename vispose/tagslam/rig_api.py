@@ -76,6 +76,14 @@ class BagRunResult:
         """Per camera: why its unused observations were not used (:mod:`vispose.tagslam.rig_unused`)."""
         return unused_reasons(self.problem, self.result)
 
+    def single_view_stamps(self) -> int:
+        """Posed stamps whose pose rests on one used tag observation (all cameras together)."""
+        frames = [o.frame[u] for o, u in zip(self.problem.obs, self.result.used)]
+        if not frames:
+            return 0
+        ids, counts = np.unique(np.concatenate(frames), return_counts=True)
+        return sum(1 for f, n in zip(ids.tolist(), counts.tolist()) if n == 1 and f in self.result.state.map_T_rig)
+
     def camera_rms(self) -> dict[str, float]:
         """Corner RMS (px) of the used observations per camera."""
         return {cam.name: _rms(res[u]) for cam, res, u in zip(self.cameras, self.result.residuals_px, self.result.used)}
@@ -124,6 +132,14 @@ class BagRunResult:
         not_used = unused_line([c.name for c in self.cameras], self.unused())
         if not_used:
             lines.append("observations not used: " + not_used)
+        single = self.single_view_stamps()
+        if single:
+            lines.append(
+                f"stamps posed from one tag observation: {single} (one view of one tag: nothing checks its pose"
+                " against IPPE's other solution)"
+            )
+        if n_stamps > len(seen):
+            lines.append(f"stamps not posed, no tag in any camera: {n_stamps - len(seen)}")
         unposed = sorted(seen - set(st.map_T_rig))
         if unposed:
             lines.append(f"stamps with tags but no pose: {len(unposed)}")

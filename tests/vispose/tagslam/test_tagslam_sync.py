@@ -79,3 +79,20 @@ def test_approximate_sync_uses_every_observation(tmp_path: Path) -> None:
     T = run.result.state.rig_T_cam[1]
     assert np.linalg.norm(T[:3, 3] - RIG_T_CAM1[:3, 3]) < 0.005
     assert np.degrees(rotation_angle(T[:3, :3], RIG_T_CAM1[:3, :3])) < 0.2
+
+
+def test_stamps_posed_from_one_observation_are_counted(tmp_path: Path) -> None:
+    from tagslam_bag_fixtures import write_bag
+
+    folder = tmp_path / "p"
+    truth = write_problem(folder, n_stamps=8)
+    messages = list(truth["messages"])
+    one, none = truth["stamps"][3], truth["stamps"][5]  # at one: cam0 sees only tag 0, cam1 nothing; at none: no tag
+    messages = [(ns, c, dets if ns != one else [d for d in dets if d[0] == 0][: 1 - c]) for ns, c, dets in messages]
+    messages = [(ns, c, dets if ns != none else []) for ns, c, dets in messages]
+    (folder / "tag_detections.bag").unlink()
+    write_bag(folder / "tag_detections.bag", "ros1", messages)
+    run = _run(folder)
+    assert run.single_view_stamps() == 1
+    assert "stamps posed from one tag observation: 1 " in run.summary()
+    assert "stamps not posed, no tag in any camera: 1" in run.summary()
