@@ -17,6 +17,7 @@ from vispose.tagslam.bag import load_bag_detections
 from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
 from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_tags, rig_body_of
 from vispose.tagslam.init import InitOptions
+from vispose.tagslam.odometry import odometry_links
 from vispose.tagslam.rig_files import Extrinsic, RigCamera, load_camera_poses, load_rig_cameras
 from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigResult, solve_rig
 from vispose.tagslam.rig_init import initial_state
@@ -57,6 +58,7 @@ class BagRunResult:
     anchor: int | None = None  # the tag that fixes a map frame the config leaves free
     bag_line: str = ""  # what the bag held and what its reader dropped (BagDetections.line)
     watched: Watched | None = None  # static cameras watching a moving body: the roles swapped
+    odometry_line: str = ""  # the moving body's odometry (OdometryLinks.line), where the config has one
 
     def trajectories(self) -> dict[str, dict[int, F64]]:
         """``{body: {stamp_ns: map_T_body}}`` of the moving body (the watched one, where swapped)."""
@@ -138,8 +140,14 @@ class BagRunResult:
                 f"stamps posed from one tag observation: {single} (one view of one tag: nothing checks its pose"
                 " against IPPE's other solution)"
             )
-        if n_stamps > len(seen):
-            lines.append(f"stamps not posed, no tag in any camera: {n_stamps - len(seen)}")
+        if self.odometry_line:
+            lines.append(self.odometry_line)
+            by_odom = len(set(st.map_T_rig) - seen)
+            if by_odom:
+                lines.append(f"stamps posed through odometry alone (no tag in any camera): {by_odom}")
+        no_tag = n_stamps - len(seen | set(st.map_T_rig))
+        if no_tag:
+            lines.append(f"stamps not posed, no tag in any camera: {no_tag}")
         unposed = sorted(seen - set(st.map_T_rig))
         if unposed:
             lines.append(f"stamps with tags but no pose: {len(unposed)}")
@@ -209,6 +217,10 @@ def run_tagslam_bag(
             hint="check tagtopic in cameras.yaml",
         )
     prob, stamps, drops, statics = build_rig_problem(det, cfg, cams, extrinsics)
+    odom = cfg.body(rig).odometry
+    links = None if odom is None or watched is not None else odometry_links(bag, odom, stamps, cfg.approximate_sync)
+    if links is not None:
+        prob.odometry = links.links
     timings["read"] = time.perf_counter() - t0
     known = known_world_tags(prob)
     anchor = _free_world_anchor(prob, known)
@@ -239,6 +251,7 @@ def run_tagslam_bag(
     run = BagRunResult(
         cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line(), watched
     )
+    run.odometry_line = "" if links is None else links.line()
     check_every_camera_used([c.name for c in cams], prob, run.unused())
     if out_dir is not None:
         from vispose.tagslam.tagslam_outputs import write_bag_outputs

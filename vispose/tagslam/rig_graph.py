@@ -70,6 +70,7 @@ class RigProblem:
     body_prior: dict[int, PosePrior]  # body -> map_T_body prior
     tag_prior: dict[int, PosePrior] = field(default_factory=dict)  # tag -> map_T_tag prior (loose tags)
     measurements: list[Measurement] = field(default_factory=list)
+    odometry: list[tuple[int, int, F64, F64]] = field(default_factory=list)  # stamp a, b, body_a_T_body_b, sigmas
 
 
 @dataclass
@@ -234,8 +235,12 @@ def build_rig_graph(
     n_setup = graph.size()
     meta: list[tuple[str, int, int, int]] = [("setup", -1, 0, -1)] * n_setup
     stamps = sorted({int(f) for o, u in zip(prob.obs, use) for f in o.frame[u]} & set(st.map_T_rig))
-    for s in stamps:
+    odom = [(a, b, d, sg) for a, b, d, sg in prob.odometry if a in st.map_T_rig and b in st.map_T_rig]
+    for s in sorted(set(stamps) | {s for a, b, _, _ in odom for s in (a, b)}):
         values.insert(X(s), _pose3(st.map_T_rig[s]))
+    for a, b, d, sg in odom:
+        graph.add(gtsam.BetweenFactorPose3(X(a), X(b), _pose3(d), gtsam.noiseModel.Diagonal.Sigmas(sg)))
+        meta.append(("odom", -1, a, -1))
     for c, rig_T_cam in st.rig_T_cam.items():
         if c in prob.free:
             values.insert(E(c), _pose3(rig_T_cam))

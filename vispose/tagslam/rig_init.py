@@ -20,6 +20,7 @@ import numpy as np
 
 from vispose.tagslam.geometry import corner_rms
 from vispose.tagslam.init import InitOptions, initialize
+from vispose.tagslam.odometry import chain_poses
 from vispose.tagslam.rig_graph import RigProblem, RigState, initial_bodies
 from vispose.transforms import invert_T, make_T, orthonormalize, rotation_angle
 from vispose.typing import F64
@@ -222,6 +223,7 @@ def initial_state(prob: RigProblem, known: dict[int, F64], options: InitOptions 
     map_T_tag = _with_boards(prob, _join_components(prob, map_T_tag, cam_poses, n_tags, reliable, opt))
     map_T_rig, rig_T_cam = _rig_poses(prob, cam_poses, n_tags)
     map_T_rig = _rig_consistent(prob, map_T_rig, rig_T_cam, cam_poses, map_T_tag, opt.cap_px)
+    map_T_rig = chain_poses(map_T_rig, prob.odometry)  # stamps without a tag, through odometry
     return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam)
 
 

@@ -20,7 +20,7 @@ from vispose.tagslam.bag import BagDetections
 from vispose.typing import I64
 
 
-def _match(lead: I64, msgs: I64, tol: float) -> dict[int, int]:
+def match_nearest(lead: I64, msgs: I64, tol: float) -> dict[int, int]:
     """``{message stamp: lead stamp}`` for the messages matched (nearest lead, one per lead)."""
     if lead.size == 0 or msgs.size == 0:
         return {}
@@ -49,7 +49,7 @@ def approximate_sync(det: BagDetections) -> BagDetections:
     keep = np.ones(len(det), dtype=bool)
     frames = [lead]
     for c in range(1, len(det.cameras)):
-        match = _match(lead, det.camera_frames[c], tol)
+        match = match_nearest(lead, det.camera_frames[c], tol)
         frames.append(np.asarray(sorted(set(match.values())), dtype=np.int64))
         for i in np.flatnonzero(det.camera == c):
             new = match.get(int(stamp[i]))
@@ -75,4 +75,4 @@ def approximate_sync(det: BagDetections) -> BagDetections:
     )
 
 
-__all__ = ["approximate_sync"]
+__all__ = ["approximate_sync", "match_nearest"]

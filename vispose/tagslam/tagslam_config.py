@@ -53,6 +53,9 @@ _BODY_KEYS_USED = {
     "max_hamming_distance",
     "override_tag_position_noise",
     "override_tag_rotation_noise",
+    *(f"odom_{k}" for k in ("topic", "translation_noise", "rotation_noise")),
+    *(f"odom_{a}acceleration{m}" for a in ("", "angular_") for m in ("", "_noise_min", "_noise_max")),
+    "T_body_odom",
 }
 _TOP_KEYS_USED = {
     "tagslam_parameters",
@@ -85,6 +88,21 @@ class TagSpec:
     body_T_tag: PosePrior | None  # None: the tag's place on its body is estimated
 
 
+@dataclass(frozen=True)
+class OdomSpec:
+    """A moving body's odometry (TagSLAM's body keys): ``odom_topic`` (nav_msgs/Odometry in the
+    bag), ``T_body_odom`` (maps the odometry's frame into the body's), and its noise: fixed
+    (``odom_translation_noise`` and ``odom_rotation_noise`` both > 0) or adaptive: the deviation
+    from constant velocity, clamped to ``[min, max] * dt^2`` (``odom_acceleration_noise_min``,
+    default ``odom_acceleration`` or 5; ``_max`` default 10 x min; the same for ``angular_``)."""
+
+    topic: str
+    body_T_odom: F64
+    acceleration: tuple[float, float]  # min, max (m/s^2)
+    angular_acceleration: tuple[float, float]  # min, max (rad/s^2)
+    fixed_noise: tuple[float, float] | None = None  # rotation (rad), translation (m)
+
+
 @dataclass
 class BodySpec:
     name: str
@@ -95,6 +113,7 @@ class BodySpec:
     tags: dict[int, TagSpec] = field(default_factory=dict)
     ignore_tags: frozenset[int] = frozenset()
     max_hamming: int = 2
+    odometry: OdomSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -264,7 +283,24 @@ def _body(name: str, node: Keyed, defaults: tuple[float, float], ignored: list[s
     tags = _simple_tags(node, dsize, defaults, ov) if kind == "simple" else _board_tags(node, kind, ov)
     ignore = frozenset(_id(t) for t in node["ignore_tags"].list(default=[]) or [])
     ignored += [f"{node.key}.{k}" for k in node.value if k not in _BODY_KEYS_USED]
-    return BodySpec(name, is_static, kind, dsize, pose, tags, ignore, node["max_hamming_distance"].int(2, min=0))
+    hamming = node["max_hamming_distance"].int(2, min=0)
+    return BodySpec(name, is_static, kind, dsize, pose, tags, ignore, hamming, _odometry(node))
+
+
+def _odometry(node: Keyed) -> OdomSpec | None:
+    if "odom_topic" not in node:
+        return None
+    T = np.eye(4)
+    if "T_body_odom" in node:
+        tf = node["T_body_odom"]
+        T = make_T(rotvec_to_matrix(read_xyz(tf["rotation"])), read_xyz(tf["position"]))
+    limits = []
+    for a in ("", "angular_"):
+        lo = node[f"odom_{a}acceleration_noise_min"].float(node[f"odom_{a}acceleration"].float(5.0, positive=True))
+        limits.append((lo, node[f"odom_{a}acceleration_noise_max"].float(10.0 * lo, positive=True)))
+    tn, rn = (node[f"odom_{k}_noise"].float(-1.0) for k in ("translation", "rotation"))
+    fixed = (rn, tn) if tn > 0 and rn > 0 else None
+    return OdomSpec(node["odom_topic"].str(), T, limits[0], limits[1], fixed)
 
 
 def _stamp(node: Keyed, default: int | None = None) -> int:
@@ -370,6 +406,7 @@ def load_tagslam_config(path: str | Path) -> TagslamConfig:
 __all__ = [
     "BodySpec",
     "Measurement",
+    "OdomSpec",
     "PosePrior",
     "Remap",
     "TagSpec",

@@ -1,0 +1,98 @@
+"""A moving body's odometry from the bag (TagSLAM's ``odom_topic``): relative pose factors between
+consecutive stamps, as TagSLAM's OdometryProcessor makes them.
+
+Each nav_msgs/Odometry message is matched to a stamp of the solve: the same header stamp (TagSLAM's
+exact sync), or with ``use_approximate_sync`` the nearest stamp within half the stamps' median
+interval (one message per stamp, the nearest; the others are not used, as TagSLAM drops them).
+Between consecutive matched messages the body's motion is ``T_body_odom odom_prev^-1 odom_curr
+T_body_odom^-1``; its noise is fixed where the config gives both ``odom_*_noise``, else adaptive:
+the deviation of the motion from the previous message's constant velocity (position) and angular
+velocity (rotation vector), clamped to ``[min, max] * dt^2`` of the configured accelerations.
+Stamps without a tag are posed through these factors from a neighbour that has one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import pairwise
+from pathlib import Path
+
+import numpy as np
+
+from vispose.errors import VisposeError
+from vispose.tagslam.bag import load_bag_odometry
+from vispose.tagslam.sync import match_nearest
+from vispose.tagslam.tagslam_config import OdomSpec
+from vispose.transforms import invert_T, matrix_to_rotvec
+from vispose.typing import F64, I64
+
+
+@dataclass(frozen=True)
+class OdometryLinks:
+    """``links``: ``(stamp index a, stamp index b, body_a_T_body_b, sigmas (6,) rotation first)``."""
+
+    topic: str
+    read: int
+    matched: int
+    links: list[tuple[int, int, F64, F64]]
+
+    def line(self) -> str:
+        return (
+            f"odometry: {self.read} messages on {self.topic}, {self.matched} at a stamp of the solve"
+            f" ({self.read - self.matched} at none: not used), {len(self.links)} relative pose factors"
+        )
+
+
+def _noise(spec: OdomSpec, delta: F64, dt: float, last: tuple[F64, F64]) -> tuple[F64, tuple[F64, F64]]:
+    dx, da = delta[:3, 3], matrix_to_rotvec(delta[:3, :3])
+    dpos = float(np.linalg.norm(dx - last[0] * dt))
+    dang = float(np.linalg.norm(da - last[1] * dt))
+    if spec.fixed_noise is not None:
+        rot, pos = spec.fixed_noise
+    else:
+        dt2 = dt * dt
+        pos = min(max(dpos, spec.acceleration[0] * dt2), spec.acceleration[1] * dt2)
+        rot = min(max(dang, spec.angular_acceleration[0] * dt2), spec.angular_acceleration[1] * dt2)
+    return np.array([rot] * 3 + [pos] * 3), (dx / dt, da / dt)
+
+
+def odometry_links(bag: str | Path, spec: OdomSpec, stamps_ns: I64, approximate: bool) -> OdometryLinks:
+    """The relative pose factors of ``spec``'s topic over the solve's stamps (module docstring)."""
+    found = load_bag_odometry(bag, spec.topic)
+    if "" not in found:
+        raise VisposeError(f"no nav_msgs/Odometry messages on {spec.topic}", path=bag, hint="check odom_topic")
+    ns, poses = found[""]
+    order = np.argsort(ns, kind="stable")
+    ns, poses = ns[order], poses[order]
+    if approximate:
+        tol = float(np.median(np.diff(stamps_ns))) / 2 if len(stamps_ns) >= 2 else 0.0
+        to_stamp = match_nearest(stamps_ns, ns, tol)
+    else:
+        have = set(stamps_ns.tolist())
+        to_stamp = {int(s): int(s) for s in ns if int(s) in have}
+    index = {int(s): k for k, s in enumerate(stamps_ns)}
+    kept = [(int(s), index[to_stamp[int(s)]], P) for s, P in zip(ns, poses) if int(s) in to_stamp]
+    T, Ti = spec.body_T_odom, invert_T(spec.body_T_odom)
+    links: list[tuple[int, int, F64, F64]] = []
+    last = (np.zeros(3), np.zeros(3))
+    for (s0, k0, P0), (s1, k1, P1) in pairwise(kept):
+        delta = T @ invert_T(P0) @ P1 @ Ti
+        sigmas, last = _noise(spec, delta, max((s1 - s0) * 1e-9, 1e-3), last)
+        if k1 != k0:
+            links.append((k0, k1, delta, sigmas))
+    return OdometryLinks(spec.topic, len(ns), len(kept), links)
+
+
+def chain_poses(map_T_rig: dict[int, F64], links: list[tuple[int, int, F64, F64]]) -> dict[int, F64]:
+    """``map_T_rig`` extended along the links to stamps without a pose (forward, then backward)."""
+    out = dict(map_T_rig)
+    for a, b, d, _ in sorted(links, key=lambda x: x[0]):
+        if a in out and b not in out:
+            out[b] = out[a] @ d
+    for a, b, d, _ in sorted(links, key=lambda x: -x[1]):
+        if b in out and a not in out:
+            out[a] = out[b] @ invert_T(d)
+    return out
+
+
+__all__ = ["OdometryLinks", "chain_poses", "odometry_links"]
