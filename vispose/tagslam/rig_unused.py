@@ -60,7 +60,9 @@ def check_every_camera_used(names: Sequence[str], prob: RigProblem, reasons: Seq
             raise VisposeError(
                 f"none of camera {name}'s {len(o)} tag observations is used: "
                 + ", ".join(f"{n} {w}" for w, n in why.most_common()),
-                hint="give it an extrinsic prior in camera_poses.yaml, or solve without it (--camera-name)",
+                hint="give it an extrinsic prior in camera_poses.yaml, or solve without it (--camera-name)"
+                if NO_EXTRINSIC in why
+                else "solve without it (--camera-name), or give its tags poses that connect them to the map",
             )
 
 
