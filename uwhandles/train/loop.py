@@ -60,6 +60,7 @@ class DistInfo:
     rank: int = 0
     world: int = 1
     local_rank: int = 0
+    owns_group: bool = False  # this run initialised the process group (and so destroys it)
 
     @property
     def main(self) -> bool:
@@ -95,14 +96,23 @@ def _init_distributed(device_spec: str) -> tuple[DistInfo, torch.device]:
     rank = int(os.environ["RANK"])
     local = int(os.environ.get("LOCAL_RANK", "0"))
     use_cuda = torch.cuda.is_available() and device_spec != "cpu"
-    if not dist.is_initialized():
+    owns = not dist.is_initialized()
+    if owns:
         dist.init_process_group(backend="nccl" if use_cuda else "gloo")
     if use_cuda:
         torch.cuda.set_device(local)
         device = torch.device("cuda", local)
     else:
         device = torch.device("cpu")
-    return DistInfo(rank, world, local), device
+    return DistInfo(rank, world, local, owns), device
+
+
+def _end_distributed(info: DistInfo) -> None:
+    """Destroy the process group this run made: left to the interpreter's exit, gloo's threads
+    were sometimes torn down unjoined ("terminate called without an active exception", SIGABRT
+    of a rank after a finished run, under load)."""
+    if info.owns_group and dist.is_initialized():
+        dist.destroy_process_group()
 
 
 def _barrier(info: DistInfo) -> None:
@@ -454,6 +464,7 @@ def train(
             r.checkpoint(step, best_path)
         write_summary(run, cfg, step, log, r.best_val, val_res, train_set, val_set)
     _barrier(info)
+    _end_distributed(info)
     return TrainResult(run, best_path, last_path, step, log.first_loss, log.last_loss, val_res, info.main)
 
 
