@@ -105,11 +105,11 @@ def test_regression_against_tagslam(name: str, tmp_path: Path, capsys) -> None:
     assert math.isfinite(rms_ours) and rms_ours <= rms_ref * (1 + 1e-4)
 
 
-@pytest.mark.parametrize("name", ["test_4", "test_8"])
+@pytest.mark.parametrize("name", ["test_4", "test_8", "test_11", "test_21"])
 def test_done_when_holds(name: str, tmp_path: Path) -> None:
     """issue #26's done-when (bench/tagslam_suite.py's command and comparison) for every reference
     body: test_4's wand watched by 8 static cameras, test_8's 4-camera rig calibrating its
-    extrinsics. (test_8's corner RMS is 0.808 px against TagSLAM's 0.788 at its poses: not asserted.)"""
+    extrinsics, test_11's and test_21's VIO odometry (test_21 approximately synced). (test_8's corner RMS is 0.808 px against TagSLAM's 0.788 at its poses: not asserted.)"""
     d = SUITE / name
     out = tmp_path / "out"
     args = ["tagslam", "--tagslam-config", str(d / "tagslam.yaml"), "--cameras", str(d / "cameras.yaml")]
