@@ -48,21 +48,12 @@ def make_data(root: Path, sequences: int, seed: int) -> dict[str, Path]:
     from vispose.export import export_coco
     from vispose.export.coco_read import load_coco
     from vispose.io_utils import save_json
-    from vispose.project import new_project
 
     parts: dict[str, list[Any]] = {"train": [], "val": [], "test": []}
     for k in range(sequences):
         seq = root / f"seq{k + 1:02d}"
-        generate(seq, preset="tiny", frames=TEST_FRAMES.stop, seed=seed + k, quiet=True)
-        gt = seq / "ground_truth"
-        project = new_project(
-            seq / "images",
-            seq / "camchain.yaml",
-            gt / "camera_poses.csv",
-            models=seq / "models.yaml",
-            objects=gt / "objects.yaml",
-            name=f"seq{k + 1:02d}",
-        )
+        synth = generate(seq, preset="tiny", frames=TEST_FRAMES.stop, seed=seed + k, quiet=True)
+        project = synth.ground_truth_project()
         for split, frames in (("train", TRAIN_FRAMES), ("val", VAL_FRAMES), ("test", TEST_FRAMES)):
             path = seq / f"{split}.json"
             if not path.is_file():

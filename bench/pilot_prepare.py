@@ -56,19 +56,9 @@ def _sequence(work: Path, k: int, frames: int, seed: int) -> Any:
     from uwhandles.synth import generate
     from vispose.export import export_coco
     from vispose.export.coco_read import load_coco
-    from vispose.project import new_project
 
     seq = work / f"seq{k + 1:02d}"
-    generate(seq, preset="tiny", frames=frames, seed=seed + k, quiet=True)
-    gt = seq / "ground_truth"
-    project = new_project(
-        seq / "images",
-        seq / "camchain.yaml",
-        gt / "camera_poses.csv",
-        models=seq / "models.yaml",
-        objects=gt / "objects.yaml",
-        name=seq.name,
-    )
+    project = generate(seq, preset="tiny", frames=frames, seed=seed + k, quiet=True).ground_truth_project()
     export_coco(project, seq / "all.json", frames=list(range(frames)))
     return load_coco(seq / "all.json")
 

@@ -102,6 +102,20 @@ class SynthResult:
     def visibility(self) -> Path:
         return self.ground_truth / "visibility.csv"
 
+    def ground_truth_project(self, name: str | None = None) -> Any:
+        """An annotation project (``vispose.project.AnnotationProject``) of this sequence with
+        its ground truth: the true camera poses and every object at its true pose."""
+        from vispose.project import new_project
+
+        return new_project(
+            self.images_dir,
+            self.camchain,
+            self.camera_poses,
+            models=self.models,
+            objects=self.objects,
+            name=name or self.out_dir.name,
+        )
+
     @property
     def frames_per_second(self) -> float:
         """Frames per second of the frame loop (render, water, PNG writing)."""
