@@ -442,3 +442,26 @@ def test_a_tagslam_folder_is_ours_from_before_its_first_write(tmp_path: Path) ->
     assert json.loads((out / OUTPUT_MARKER).read_text())["kind"] == "tag SLAM output folder"
     second = _run("vispose", *argv[:-1])
     assert "marker" not in second.stderr and "delete the folder" not in second.stderr, second.stderr
+
+
+def test_a_val_or_test_file_whose_image_root_escapes_is_refused_not_replaced(tmp_path: Path) -> None:
+    """train --val / study --test: a recorded image_root outside the file's folder is one line (it
+    fell back to the training images without a word); a file recording none still falls back."""
+    train, val = tmp_path / "train.json", tmp_path / "val.json"
+    data = make_coco(n_images=2, sequences=("seq",))
+    data["info"] = {"tool": "vispose 0.1", "image_root": "images"}
+    train.write_text(json.dumps(data))
+    data["info"] = {"tool": "vispose 0.1", "image_root": "../elsewhere"}
+    val.write_text(json.dumps(data))
+    for argv in (
+        ("uwhandles", "train", "--train", str(train), "--val", str(val), "-o", str(tmp_path / "run")),
+        ("uwhandles", "study", "--train", str(train), "--test", str(val), "-o", str(tmp_path / "study")),
+    ):
+        _one_line_exit_2(_run(*argv), "image_root")
+        assert not (tmp_path / "run").exists() and not (tmp_path / "study").exists()
+
+    from vispose.export.coco import recorded_image_root_or
+
+    data["info"] = {"tool": "vispose 0.1"}
+    val.write_text(json.dumps(data))
+    assert recorded_image_root_or(val, tmp_path / "images") == tmp_path / "images"

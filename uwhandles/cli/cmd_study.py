@@ -74,17 +74,13 @@ def run(args: argparse.Namespace) -> int:
 
     require_torch()
     from uwhandles.train.study import parse_variants, run_study
-    from vispose.errors import VisposeError
-    from vispose.export.coco import images_dir_for, recorded_image_root
+    from vispose.export.coco import images_dir_for, recorded_image_root_or
 
     variants = parse_variants(args.variants)
     images = images_dir_for(args.images, args.train, allow_outside=args.allow_outside)
     test_images = args.test_images
     if test_images is None:
-        try:
-            test_images = recorded_image_root(args.test, allow_outside=args.allow_outside)
-        except VisposeError:
-            test_images = images
+        test_images = recorded_image_root_or(args.test, images, allow_outside=args.allow_outside)
 
     overrides: dict[str, object] = {}
     if args.iterations is not None:

@@ -97,15 +97,12 @@ def run(args: argparse.Namespace) -> int:
     if missing:
         raise VisposeError(f"missing {', '.join(missing)}", hint=f"example: {EXAMPLE}")
     cfg = load_configs(args.config, overrides)
-    from vispose.export.coco import images_dir_for, recorded_image_root
+    from vispose.export.coco import images_dir_for, recorded_image_root_or
 
     images = images_dir_for(args.images, args.train, allow_outside=args.allow_outside)
     val_images = args.val_images
     if val_images is None and args.val is not None:
-        try:
-            val_images = recorded_image_root(args.val, allow_outside=args.allow_outside)
-        except VisposeError:
-            val_images = images
+        val_images = recorded_image_root_or(args.val, images, allow_outside=args.allow_outside)
     require_torch()
     from uwhandles.train.loop import train
 

@@ -82,6 +82,20 @@ class ExportSummary:
         return out + self.notes + [f"warning: {w}" for w in self.warnings]
 
 
+def recorded_image_root_or(coco_path: str | Path, default: Path, *, allow_outside: bool = False) -> Path:
+    """:func:`recorded_image_root`, or ``default`` when the file records no ``image_root`` at all.
+    A recorded root that breaks the root rule (or holds a NUL) is still an error: falling back
+    there would read another folder's frames without a word."""
+    from vispose.io_utils import load_json
+
+    data = load_json(coco_path, "COCO file")
+    info = data.get("info") if isinstance(data, dict) else None
+    root = info.get("image_root") if isinstance(info, dict) else None
+    if not isinstance(root, str) or not root:
+        return default
+    return recorded_image_root(coco_path, info, allow_outside=allow_outside)
+
+
 def recorded_image_root(coco_path: str | Path, info: Any = None, *, allow_outside: bool = False) -> Path:
     """The image folder a COCO file records: ``info.image_root``, relative to the file's folder
     (as :func:`export_coco`, ``uwhandles merge``, ``split`` and ``crops`` write it). ``info``:
