@@ -465,3 +465,36 @@ def test_a_val_or_test_file_whose_image_root_escapes_is_refused_not_replaced(tmp
     data["info"] = {"tool": "vispose 0.1"}
     val.write_text(json.dumps(data))
     assert recorded_image_root_or(val, tmp_path / "images") == tmp_path / "images"
+
+
+def test_a_category_model_file_outside_is_refused_by_eval_and_train(tmp_path: Path) -> None:
+    """A COCO category's ``model_file`` is a path a file names: ``eval`` (ADD-S points) and
+    ``train`` (reference views) refuse one outside the file's folder in one line (they read it),
+    and read it with ``--allow-outside``."""
+    pytest.importorskip("torch")
+    import shutil
+
+    import yaml
+    from train_fixtures import TINY_CONFIG, tiny_dataset, tiny_images
+
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    data = json.loads(tiny_dataset().read_text())
+    src = tiny_dataset().parent
+    for cat in data["categories"]:
+        shutil.copy(src / cat["model_file"], outside / Path(cat["model_file"]).name)
+        cat["model_file"] = f"../outside/{Path(cat['model_file']).name}"
+        cat["name"] = f"my_{cat['name']}"  # not a shipped model's name: the model_file is what is read
+    gt = tmp_path / "data" / "gt.json"
+    gt.parent.mkdir()
+    gt.write_text(json.dumps(data))
+    preds = tmp_path / "data" / "pred.json"
+    preds.write_text("[]")
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(yaml.safe_dump({**TINY_CONFIG, "iterations": 1, "val_every": 1, "checkpoint_every": 1}))
+    evaluate = ("uwhandles", "eval", "--gt", str(gt), "--pred", f"none={preds}", "-o", str(tmp_path / "eval"))
+    _one_line_exit_2(_run(*evaluate), "model_file", "outside")
+    assert _run(*evaluate, "--allow-outside").returncode == 0
+    train = ("uwhandles", "train", "--train", str(gt), "--images", str(tiny_images()), "--config", str(cfg))
+    _one_line_exit_2(_run(*train, "-o", str(tmp_path / "run")), "model_file", "outside")
+    assert _run(*train, "-o", str(tmp_path / "run2"), "--allow-outside").returncode == 0

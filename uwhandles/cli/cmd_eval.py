@@ -33,7 +33,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_models(parser, type=Path, help="models.yaml / models.txt for ADD-S points (default: shipped models)")
     add_allow_outside(
-        parser, "model files outside the --models registry's folder (and OBJ textures outside the OBJ's)", "registries"
+        parser,
+        "model files outside the --models registry's folder (and OBJ textures outside the OBJ's), "
+        "a category's model_file outside the ground truth's folder",
+        "registries and COCO files",
     )
     parser.add_argument("--points", type=int, default=1000, help="model surface points for ADD/ADD-S (default 1000)")
     parser.add_argument("--per-category", action="store_true", help="add per-category rows to Tables I and II")
@@ -73,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     gt = load_coco(args.gt)
     methods = [(name, load_predictions(path, gt)) for name, path in args.pred]
     registry = load_registry(args.models, allow_outside=args.allow_outside) if args.models else None
-    points = model_points(gt, registry=registry, n_points=args.points)
+    points = model_points(gt, registry=registry, n_points=args.points, allow_outside=args.allow_outside)
     missing = [c.name for cid, c in gt.categories.items() if cid not in points]
     if missing:
         say(f"no model for {', '.join(missing)}: ADD/ADD-S reported as n/a (give --models)")

@@ -60,7 +60,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", help="auto | cpu | cuda | cuda:N")
     add_models(parser, type=Path, help="models.yaml for ADD-S points (default: the shipped models)")
     add_input(parser, ["--init"], type=Path, help="local backbone checkpoint for every variant")
-    add_allow_outside(parser, "an info.image_root outside its COCO file's folder", "COCO files")
+    add_allow_outside(
+        parser, "an info.image_root or a category's model_file outside its COCO file's folder", "COCO files"
+    )
 
 
 def named_inputs(args: argparse.Namespace) -> list[Input]:
@@ -100,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
         models=args.models,
         init=args.init,
         orientation=args.orientation,
+        allow_outside=args.allow_outside,
     )
     print((args.output / "report.md").read_text(encoding="utf-8"))
     return 0

@@ -66,7 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="print the config --config (and --variant, --iterations, --device) resolve to, every key commented, and exit",
     )
-    add_allow_outside(parser, "an info.image_root outside its COCO file's folder", "COCO files")
+    add_allow_outside(
+        parser, "an info.image_root or a category's model_file outside its COCO file's folder", "COCO files"
+    )
 
 
 def named_inputs(args: argparse.Namespace) -> list[Input]:
@@ -115,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
         val_images=val_images,
         init=args.init,
         resume=not args.restart,
+        allow_outside=args.allow_outside,
     )
     if res.main:  # under torchrun: once, the losses averaged over the processes
         say(

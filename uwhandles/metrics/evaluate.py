@@ -79,14 +79,17 @@ def model_points(
     registry: Any = None,
     n_points: int = DEFAULT_POINTS,
     points: Mapping[str, ArrayLike] | None = None,
+    allow_outside: bool = False,
 ) -> dict[int, F64]:
     """Model points ``(M, 3)`` (metres, model frame) per category id, for ADD/ADD-S.
 
     Per category, by name: ``points`` given directly; else the model of that name in
     ``registry`` (a ``vispose.models.ModelRegistry``; default: the shipped models); else the
-    category's ``model_file`` (relative to the COCO file's folder). Surface points are sampled
+    category's ``model_file`` (relative to the COCO file's folder, and below it unless
+    ``allow_outside``: a file outside is an error, never read). Surface points are sampled
     deterministically (:func:`sample_model_points`). Categories with no model are left out.
     """
+    from vispose.io_utils import resolve_inside
     from vispose.models import default_registry, load_mesh
 
     reg = registry if registry is not None else default_registry()
@@ -103,8 +106,12 @@ def model_points(
         if cat.name in reg:
             mesh = reg.get(cat.name).load_mesh()
         elif cat.model_file:
-            path = Path(cat.model_file)
-            path = path if path.is_absolute() else base / path
+            try:  # the root rule: below the COCO file's folder unless allow_outside
+                path = resolve_inside(
+                    base, cat.model_file, allow_outside=allow_outside, what=f"{cat.name!r}'s model_file"
+                )
+            except VisposeError as exc:
+                raise VisposeError(exc.message, path=gt.path, key="categories", hint=exc.hint) from None
             if path.is_file():
                 mesh = load_mesh(path)
         if mesh is not None:

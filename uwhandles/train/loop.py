@@ -297,11 +297,17 @@ class _Rendered:
 
 
 def _render(
-    cfg: TrainConfig, info: DistInfo, run: Path, train_file: str | Path, train_set: RoiSet, val_set: RoiSet | None
+    cfg: TrainConfig,
+    info: DistInfo,
+    run: Path,
+    train_file: str | Path,
+    train_set: RoiSet,
+    val_set: RoiSet | None,
+    allow_outside: bool = False,
 ) -> _Rendered:
     """Write ``config.yaml``, then render into the cache: rank 0 first, the other ranks then read it."""
     cache_dir = Path(cfg.cache_dir) if cfg.cache_dir else run / "cache"
-    rendered = RenderedData(cfg, train_set.categories, Path(train_file), cache_dir)
+    rendered = RenderedData(cfg, train_set.categories, Path(train_file), cache_dir, allow_outside=allow_outside)
     if info.main:
         run.mkdir(parents=True, exist_ok=True)
         mark_output(run, RUN_FOLDER_KIND)
@@ -397,8 +403,9 @@ def train(
     val_images: str | Path | None = None,
     init: str | Path | None = None,
     resume: bool = True,
+    allow_outside: bool = False,
 ) -> TrainResult:
-    """Train ``cfg.variant`` on ``train_file`` (a ``vispose export`` COCO file) into ``run_dir``."""
+    """Train ``cfg.variant`` on the COCO export ``train_file`` into ``run_dir`` (``allow_outside``: model files outside it)."""
     run = Path(run_dir)
     info, device = _init_distributed(cfg.device)
     torch.manual_seed(cfg.seed + info.rank)
@@ -407,7 +414,7 @@ def train(
     resumed = _resumable(run, cfg, resume)
     train_set, val_set = _load_sets(cfg, train_file, images_dir, val_file, val_images)
     cats = train_set.categories
-    rendered = _render(cfg, info, run, train_file, train_set, val_set)
+    rendered = _render(cfg, info, run, train_file, train_set, val_set, allow_outside)
     distance_scale = float(np.median(train_set.distance))
     nets = make_networks(
         cfg, info.world, device, len(cats), rendered.references, distance_scale, init if resumed is None else None

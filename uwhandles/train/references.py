@@ -64,10 +64,13 @@ class MeshSource(NamedTuple):
         return mesh
 
 
-def mesh_sources(categories: CategoryTable, models: str | Path | None, annotation_file: Path) -> list[MeshSource]:
+def mesh_sources(
+    categories: CategoryTable, models: str | Path | None, annotation_file: Path, *, allow_outside: bool = False
+) -> list[MeshSource]:
     """Each category's mesh source: from ``models`` (a models.yaml) when given; else the category's
-    ``model_file`` (relative to the annotation file; ``model_units`` metres per unit, else scaled to
-    the category's ``diameter``); else the shipped model of that name."""
+    ``model_file`` (relative to the annotation file, and below its folder unless ``allow_outside``;
+    ``model_units`` metres per unit, else scaled to the category's ``diameter``); else the shipped
+    model of that name."""
     registry: ModelRegistry | None = load_registry(models) if models is not None else None
     shipped: ModelRegistry | None
     try:
@@ -87,9 +90,7 @@ def mesh_sources(categories: CategoryTable, models: str | Path | None, annotatio
                 )
             out.append(MeshSource(registry.get(name).path, registry.get(name).units, None))
             continue
-        p = Path(model_file) if model_file else None
-        if p is not None and not p.is_absolute():
-            p = annotation_file.parent / p
+        p = _model_file(annotation_file, name, model_file, allow_outside) if model_file else None
         if p is not None and p.is_file():
             units = categories.model_units[k]
             out.append(MeshSource(p, float(units) if units else None, float(diameter) if diameter else None))
@@ -103,6 +104,21 @@ def mesh_sources(categories: CategoryTable, models: str | Path | None, annotatio
             hint="give the models.yaml that defines it (config key 'models')",
         )
     return out
+
+
+def _model_file(annotation_file: Path, name: str, model_file: str, allow_outside: bool) -> Path:
+    """A category's ``model_file``, held to the root rule (:func:`vispose.io_utils.resolve_inside`)."""
+    from vispose.io_utils import resolve_inside
+
+    try:
+        return resolve_inside(
+            annotation_file.absolute().parent,
+            model_file,
+            allow_outside=allow_outside,
+            what=f"category {name!r}'s model_file",
+        )
+    except VisposeError as exc:
+        raise VisposeError(exc.message, path=annotation_file, key="categories", hint=exc.hint) from None
 
 
 def category_meshes(
@@ -304,9 +320,16 @@ class RenderedData:
     """Reference views, silhouette bank and silhouette targets for one training run (lazily rendered, cached)."""
 
     def __init__(
-        self, cfg: TrainConfig, categories: CategoryTable, annotation_file: Path, cache_dir: Path | None
+        self,
+        cfg: TrainConfig,
+        categories: CategoryTable,
+        annotation_file: Path,
+        cache_dir: Path | None,
+        *,
+        allow_outside: bool = False,
     ) -> None:
         self.cfg = cfg
+        self.allow_outside = allow_outside
         self.categories = categories
         self.annotation_file = annotation_file
         self.cache_dir = cache_dir
@@ -319,7 +342,9 @@ class RenderedData:
         """Category ``k``'s mesh, loaded (needs trimesh: only to render or sample what is not cached)."""
         if k not in self._loaded:
             if self._sources is None:
-                self._sources = mesh_sources(self.categories, self.cfg.models, self.annotation_file)
+                self._sources = mesh_sources(
+                    self.categories, self.cfg.models, self.annotation_file, allow_outside=self.allow_outside
+                )
             self._loaded[k] = self._sources[k].load()
         return self._loaded[k]
 
@@ -328,7 +353,9 @@ class RenderedData:
         """Each category's vertices and faces, cached by the mesh file's content: a cache prepared
         beforehand (``bench/pilot_prepare.py``) serves a machine without trimesh."""
         if self._meshes is None:
-            self._sources = mesh_sources(self.categories, self.cfg.models, self.annotation_file)
+            self._sources = mesh_sources(
+                self.categories, self.cfg.models, self.annotation_file, allow_outside=self.allow_outside
+            )
             self._meshes = []
             for k, (name, src) in enumerate(zip(self.categories.names, self._sources)):
 

@@ -178,6 +178,7 @@ def run_study(
     models: str | Path | None = None,
     init: str | Path | None = None,
     orientation: str = "apparent",
+    allow_outside: bool = False,
 ) -> dict[str, Any]:
     """Train, predict and evaluate ``variants``; returns the ``results.json`` content.
 
@@ -204,7 +205,7 @@ def run_study(
             trained = False
         else:
             say(f"{v}: training {cfg.iterations} steps into {run}")
-            train(cfg, train_file, images_dir, run, val_file=val_file, init=init)
+            train(cfg, train_file, images_dir, run, val_file=val_file, init=init, allow_outside=allow_outside)
             trained = True
         train_s = time.perf_counter() - t0
         pred_path = run / "predictions.json"
@@ -230,7 +231,7 @@ def run_study(
     roi_box = load_configs(sources, overrides or {}).roi_box  # the box the networks are handed
     methods.extend(_references(train_file, gt, roi_box, out))
     registry = load_registry(models) if models is not None else None
-    points = model_points(gt, registry=registry)
+    points = model_points(gt, registry=registry, allow_outside=allow_outside)
     summaries, _ = evaluate_methods(gt, methods, points, orientation=orientation)
     with atomic_write(out / "tables.tex") as f:
         f.write(to_latex(summaries, groups=groups_of(variants)))
