@@ -178,10 +178,13 @@ def _pose_of(path: str | Path, k: int, conn: Any, get: Any) -> F64:
         raise message_error(path, k, conn, exc) from None
 
 
-def load_bag_odometry(path: str | Path, topic_prefix: str = "/tagslam/odom/body_") -> dict[str, tuple[I64, F64]]:
-    """``{body: (stamps_ns (N,), world_T_body (N, 4, 4))}`` from every odometry topic with the prefix."""
+def load_bag_odometry(
+    path: str | Path, topic_prefix: str = "/tagslam/odom/body_", max_bytes: int = DEFAULT_MAX_BYTES
+) -> dict[str, tuple[I64, F64]]:
+    """``{body: (stamps_ns (N,), world_T_body (N, 4, 4))}`` from every odometry topic with the
+    prefix (``max_bytes``: the decompression cap, as for the detections)."""
     out: dict[str, tuple[list[int], list[F64]]] = {}
-    with open_bag(path) as reader:
+    with open_bag(path, max_bytes) as reader:
         conns = [c for c in reader.connections if c.topic.startswith(topic_prefix)]
         for k, conn, msg in iter_messages(reader, conns, path):
             stamps, poses = out.setdefault(conn.topic[len(topic_prefix) :], ([], []))

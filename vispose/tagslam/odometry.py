@@ -21,6 +21,7 @@ import numpy as np
 
 from vispose.errors import VisposeError
 from vispose.tagslam.bag import load_bag_odometry
+from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
 from vispose.tagslam.sync import match_nearest
 from vispose.tagslam.tagslam_config import OdomSpec
 from vispose.transforms import invert_T, matrix_to_rotvec
@@ -56,9 +57,12 @@ def _noise(spec: OdomSpec, delta: F64, dt: float, last: tuple[F64, F64]) -> tupl
     return np.array([rot] * 3 + [pos] * 3), (dx / dt, da / dt)
 
 
-def odometry_links(bag: str | Path, spec: OdomSpec, stamps_ns: I64, approximate: bool) -> OdometryLinks:
-    """The relative pose factors of ``spec``'s topic over the solve's stamps (module docstring)."""
-    found = load_bag_odometry(bag, spec.topic)
+def odometry_links(
+    bag: str | Path, spec: OdomSpec, stamps_ns: I64, approximate: bool, max_bytes: int = DEFAULT_MAX_BYTES
+) -> OdometryLinks:
+    """The relative pose factors of ``spec``'s topic over the solve's stamps (module docstring);
+    ``max_bytes``: the bag's decompression cap (``--max-bag-mb``), as for its detections."""
+    found = load_bag_odometry(bag, spec.topic, max_bytes)
     if "" not in found:
         raise VisposeError(f"no nav_msgs/Odometry messages on {spec.topic}", path=bag, hint="check odom_topic")
     ns, poses = found[""]

@@ -218,7 +218,11 @@ def run_tagslam_bag(
         )
     prob, stamps, drops, statics = build_rig_problem(det, cfg, cams, extrinsics)
     odom = cfg.body(rig).odometry
-    links = None if odom is None or watched is not None else odometry_links(bag, odom, stamps, cfg.approximate_sync)
+    links = (
+        None
+        if odom is None or watched is not None
+        else odometry_links(bag, odom, stamps, cfg.approximate_sync, opt.max_bag_bytes)
+    )
     if links is not None:
         prob.odometry = links.links
     timings["read"] = time.perf_counter() - t0
