@@ -217,12 +217,8 @@ def run_tagslam_bag(
             hint="check tagtopic in cameras.yaml",
         )
     prob, stamps, drops, statics = build_rig_problem(det, cfg, cams, extrinsics)
-    odom = cfg.body(rig).odometry
-    links = (
-        None
-        if odom is None or watched is not None
-        else odometry_links(bag, odom, stamps, cfg.approximate_sync, opt.max_bag_bytes)
-    )
+    odom = None if watched is not None else cfg.body(rig).odometry
+    links = None if odom is None else odometry_links(bag, odom, stamps, cfg.approximate_sync, opt.max_bag_bytes)
     if links is not None:
         prob.odometry = links.links
     timings["read"] = time.perf_counter() - t0
