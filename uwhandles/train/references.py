@@ -121,13 +121,6 @@ def _model_file(annotation_file: Path, name: str, model_file: str, allow_outside
         raise VisposeError(exc.message, path=annotation_file, key="categories", hint=exc.hint) from None
 
 
-def category_meshes(
-    categories: CategoryTable, models: str | Path | None, annotation_file: Path
-) -> list[trimesh.Trimesh]:
-    """Each category's mesh in metres (:func:`mesh_sources`, loaded)."""
-    return [src.load() for src in mesh_sources(categories, models, annotation_file)]
-
-
 class MeshArrays(NamedTuple):
     """A mesh's vertices ``(V, 3)`` and faces ``(F, 3)`` as cached (what :func:`mesh_key` reads)."""
 
@@ -469,7 +462,6 @@ __all__ = [
     "cached_arrays",
     "canonical_camera",
     "canonical_silhouettes",
-    "category_meshes",
     "icosahedron_vertices",
     "look_at",
     "mesh_sources",

@@ -35,7 +35,7 @@ The modules: :mod:`~vispose.project.refine.options` (settings, results, threshol
 from __future__ import annotations
 
 from vispose.project.outline import choose_frames
-from vispose.project.refine.api import ProjectRefiner, consistency_scores, refine_objects
+from vispose.project.refine.api import ProjectRefiner, refine_objects
 from vispose.project.refine.options import SCORE_TRUNCATE_PX, RefineOptions, RefineResult
 
 __all__ = [
@@ -44,6 +44,5 @@ __all__ = [
     "RefineOptions",
     "RefineResult",
     "choose_frames",
-    "consistency_scores",
     "refine_objects",
 ]

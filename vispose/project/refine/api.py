@@ -1,5 +1,5 @@
 """The public refinement API: :class:`ProjectRefiner` (frames, meshes and renderer of one
-project), :func:`refine_objects` and :func:`consistency_scores`."""
+project) and :func:`refine_objects`; the consistency figure is :mod:`vispose.project.refine.consistency`."""
 
 from __future__ import annotations
 
@@ -258,19 +258,3 @@ def refine_objects(
     finally:
         refiner.close()
     return out
-
-
-def consistency_scores(
-    project: AnnotationProject, inputs: Any, object_ids: Sequence[int], frames: int = 6
-) -> dict[int, float]:
-    """Per object the mean outline-to-edge distance (px) over ``frames`` frames spread over the
-    sequence (NaN when the object is in view in none)."""
-    refiner = ProjectRefiner(project, inputs)
-    try:
-        out = {}
-        for oid in object_ids:
-            chosen = refiner.frames_for(oid, frames)
-            out[oid] = mean_finite(refiner.scores(oid, chosen)) if chosen else math.nan
-        return out
-    finally:
-        refiner.close()
