@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 
 from vispose.project.model import AnnotationProject
+from vispose.project.refine.options import N_BINS
 from vispose.project.refine.problem import Observation, Problem
 from vispose.transforms import invert_T
 from vispose.typing import F32, F64
@@ -46,8 +47,6 @@ CHAMFER_PX = 4.0
 #: Image edges are Canny edges of the colour image, thresholds from this percentile of the
 #: colour gradient over the search window.
 EDGE_PERCENTILE = 90.0
-#: Edge orientation bins of the shift search (an outline point counts edges within ~30 deg).
-N_BINS = 6
 #: The shift window's radius is twice the object's projected size, at least this (pixels) ...
 MIN_WINDOW_PX = 48.0
 #: ... and at most this (pixels).
