@@ -4,6 +4,7 @@ editing stays responsive."""
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 from imgui_bundle import imgui
@@ -20,9 +21,10 @@ def sheet_frames(app: Any) -> list[int]:
     return contact_sheet_frames(app.session.posed_frames(), c.count, c.pinned, c.auto)
 
 
+@functools.lru_cache(maxsize=256)
 def _fit(text: str, width: float) -> str:
     """``text``, shortened with an ellipsis to at most ``width`` pixels (a caption never widens
-    its thumbnail's column)."""
+    its thumbnail's column); remembered, as the same captions are drawn every frame."""
     if imgui.calc_text_size(text).x <= width:
         return text
     while len(text) > 1 and imgui.calc_text_size(text + "...").x > width:

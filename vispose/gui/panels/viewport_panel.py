@@ -183,7 +183,7 @@ def _draw_tags(app: Any, dl: Any, view: ViewTransform, T_cam: Any, ox: float, oy
         if np.all(np.isfinite(det[0])):
             labels.append((float(det[0, 0] + 6), float(det[0, 1] + 2), label))
     if labels:  # tags close together: their labels stacked, not over each other
-        sizes = [(imgui.calc_text_size(t).x, imgui.calc_text_size(t).y) for _, _, t in labels]
+        sizes = [(v.x, v.y) for v in (imgui.calc_text_size(t) for _, _, t in labels)]
         at = place_labels([(x, y) for x, y, _ in labels], sizes)
         for (x, y), (_, _, text) in zip(at, labels):
             dl.add_text((float(x), float(y)), yellow, text)
