@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike
 
 from vispose.errors import VisposeError
 from vispose.gui.commands import SetLocked, SetPose
+from vispose.gui.consistency_worker import measure_object
 from vispose.gui.state import ClickPlacement, GuiState
 from vispose.project.placing import (
     Click,
@@ -212,7 +213,7 @@ class PlaceActions:
         try:
             res = refiner.refine(sel)
             moved = res.kept and (res.moved_m or res.turned_rad)
-            unc = _edge_uncertainty(refiner, sel, res.world_T_obj, k) if moved else None
+            unc = measure_object(refiner, sel, res.world_T_obj, k)[1] if moved else None
         finally:
             refiner.close()
         if not res.kept:  # the acceptance test failed: the pose stays (vispose.project.refine.accept)
@@ -257,15 +258,6 @@ class PlaceActions:
         lock = not self.project.instance(sel).locked
         self.session.apply(SetLocked(sel, lock))
         self.say(f"{'locked' if lock else 'unlocked'} {self.project.instance(sel).name}")
-
-
-def _edge_uncertainty(refiner: Any, object_id: int, world_T_obj: F64, frames: int) -> Any:
-    """The refined pose's label uncertainty from its outline fit (None where its consistency
-    figure is not good or no edge matched)."""
-    from vispose.project.refine.consistency import fitted_uncertainty
-    from vispose.project.uncertainty import camera_covariances
-
-    return fitted_uncertainty(refiner, object_id, frames, world_T_obj, camera_covariances(refiner.inputs.quality))[1]
 
 
 __all__ = ["PlaceActions"]
