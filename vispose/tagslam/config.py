@@ -32,7 +32,7 @@ import numpy as np
 
 from vispose.errors import VisposeError
 from vispose.keyed import Keyed, load_yaml
-from vispose.tagslam.tag_model import TAGSLAM_R_APRILTAG, supported_families
+from vispose.tagslam.tag_model import FAMILY_SIZES, TAGSLAM_R_APRILTAG, supported_families
 from vispose.transforms import make_T, rotvec_to_matrix
 from vispose.typing import F64
 
@@ -87,7 +87,8 @@ class TagConfig:
 #: Plausible tag edge lengths (metres): a 1 mm sticker to a 5 m board.
 TAG_SIZE_LIMITS_M = (0.001, 5.0)
 #: Number of ids of each AprilTag family.
-FAMILY_IDS = {"tag36h11": 587, "tag25h9": 35, "tag16h5": 30, "tagStandard41h12": 2115, "tagCircle21h7": 38}
+#: Ids per family (ids run 0..n-1): the tag model's one table.
+FAMILY_IDS = FAMILY_SIZES
 
 
 def read_tag_size(node: Keyed) -> float:
