@@ -109,27 +109,33 @@ def object_consistency(refiner: Any, object_id: int, frames: int = 6, world_T_ob
     sequence, at ``world_T_obj`` (default: its pose)."""
     inst = refiner.project.instance(object_id)
     T = np.asarray(inst.world_T_obj if world_T_obj is None else world_T_obj, dtype=np.float64)
+    return _measured(refiner, object_id, frames, T)[0]
+
+
+def _measured(refiner: Any, object_id: int, frames: int, T: F64) -> tuple[Consistency, Problem | None]:
+    """The figure at ``T`` and the problem it was measured on (``None``: in view in no frame)."""
     chosen = refiner.frames_for(object_id, frames, T)
     if not chosen:
-        return Consistency((), (), (), ())
+        return Consistency((), (), (), ()), None
     names = tuple(refiner.inputs.sequence.frames[i] for i in chosen)
-    return measure(refiner._problem(object_id, chosen), T, names)
+    problem = refiner._problem(object_id, chosen)
+    return measure(problem, T, names), problem
 
 
 def fitted_uncertainty(
     refiner: Any, object_id: int, frames: int, world_T_obj: F64, camera_cov: Any = None
 ) -> tuple[Consistency, Any]:
     """The consistency figure at ``world_T_obj`` and, only where it is good, the outline fit's
-    label uncertainty there (:func:`vispose.project.uncertainty.edge_uncertainty`): a fit to
-    edges that are not the object's has a small, meaningless sigma. ``(figure, None)`` otherwise."""
+    label uncertainty there (:func:`vispose.project.uncertainty.edge_uncertainty`, on the same
+    frames and problem): a fit to edges that are not the object's has a small, meaningless sigma.
+    ``(figure, None)`` otherwise."""
     from vispose.project.uncertainty import edge_uncertainty
 
     T = np.asarray(world_T_obj, dtype=np.float64)
-    fig = object_consistency(refiner, object_id, frames, T)
-    if not fig.good:
+    fig, problem = _measured(refiner, object_id, frames, T)
+    if not fig.good or problem is None:
         return fig, None
-    chosen = refiner.frames_for(object_id, frames, T)
-    return fig, edge_uncertainty(refiner._problem(object_id, chosen), T, camera_cov)
+    return fig, edge_uncertainty(problem, T, camera_cov)
 
 
 def consistency_figures(
