@@ -22,7 +22,7 @@ import numpy as np
 from vispose.errors import VisposeError
 from vispose.tagslam.bag import load_bag_odometry
 from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
-from vispose.tagslam.sync import match_nearest
+from vispose.tagslam.sync import half_median_interval, match_nearest
 from vispose.tagslam.tagslam_config import OdomSpec
 from vispose.transforms import invert_T, matrix_to_rotvec
 from vispose.typing import F64, I64
@@ -69,8 +69,7 @@ def odometry_links(
     order = np.argsort(ns, kind="stable")
     ns, poses = ns[order], poses[order]
     if approximate:
-        tol = float(np.median(np.diff(stamps_ns))) / 2 if len(stamps_ns) >= 2 else 0.0
-        to_stamp = match_nearest(stamps_ns, ns, tol)
+        to_stamp = match_nearest(stamps_ns, ns, half_median_interval(stamps_ns))
     else:
         have = set(stamps_ns.tolist())
         to_stamp = {int(s): int(s) for s in ns if int(s) in have}

@@ -20,6 +20,12 @@ from vispose.tagslam.bag import BagDetections
 from vispose.typing import I64
 
 
+def half_median_interval(stamps_ns: I64) -> float:
+    """The matching tolerance of approximate sync: half the median interval of ``stamps_ns``
+    (sorted; 0 with fewer than two)."""
+    return float(np.median(np.diff(stamps_ns))) / 2 if len(stamps_ns) >= 2 else 0.0
+
+
 def match_nearest(lead: I64, msgs: I64, tol: float) -> dict[int, int]:
     """``{message stamp: lead stamp}`` for the messages matched (nearest lead, one per lead)."""
     if lead.size == 0 or msgs.size == 0:
@@ -44,7 +50,7 @@ def approximate_sync(det: BagDetections) -> BagDetections:
     if len(det.cameras) < 2 or not det.camera_frames:
         return det
     lead = det.camera_frames[0]
-    tol = float(np.median(np.diff(lead))) / 2 if len(lead) >= 2 else 0.0
+    tol = half_median_interval(lead)
     stamp = det.stamp_ns.copy()
     keep = np.ones(len(det), dtype=bool)
     frames = [lead]
@@ -75,4 +81,4 @@ def approximate_sync(det: BagDetections) -> BagDetections:
     )
 
 
-__all__ = ["approximate_sync", "match_nearest"]
+__all__ = ["approximate_sync", "half_median_interval", "match_nearest"]
