@@ -23,9 +23,8 @@ import numpy as np
 
 from vispose.camera import CameraModel
 from vispose.errors import VisposeError
-from vispose.tagslam.bag_msgs import POSE_CORNERS_NOTE, SUPPORTED, BadMessage, detections_of, supported_text
+from vispose.tagslam.bag_msgs import POSE_CORNERS_NOTE, SUPPORTED, BadMessage, detections_of, pose_T, supported_text
 from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES, decode, iter_messages, message_error, open_bag, raw_messages
-from vispose.transforms import make_T, quat_to_matrix
 from vispose.typing import F64, I64
 
 #: the reason repeated copies of a detection are dropped, as the summary words it
@@ -162,15 +161,6 @@ def load_bag_detections(
     )
 
 
-def _T(translation: Any, rotation: Any) -> F64:
-    q = np.array([rotation.w, rotation.x, rotation.y, rotation.z], dtype=np.float64)
-    t = np.array([translation.x, translation.y, translation.z], dtype=np.float64)
-    norm = float(np.linalg.norm(q))
-    if not (np.all(np.isfinite(t)) and np.isfinite(norm) and norm > 0.0):
-        raise ValueError(f"not a pose: position {t.tolist()}, quaternion {q.tolist()}")
-    return make_T(quat_to_matrix(q / np.linalg.norm(q)), [translation.x, translation.y, translation.z])
-
-
 def _pose_of(path: str | Path, k: int, conn: Any, get: Any) -> F64:
     try:
         return get()  # type: ignore[no-any-return]
@@ -188,7 +178,7 @@ def load_bag_odometry(
         conns = [c for c in reader.connections if c.topic.startswith(topic_prefix)]
         for k, conn, msg in iter_messages(reader, conns, path):
             stamps, poses = out.setdefault(conn.topic[len(topic_prefix) :], ([], []))
-            poses.append(_pose_of(path, k, conn, lambda m=msg: _T(m.pose.pose.position, m.pose.pose.orientation)))
+            poses.append(_pose_of(path, k, conn, lambda m=msg: pose_T(m.pose.pose.position, m.pose.pose.orientation)))
             stamps.append(_stamp_ns(msg.header))
     return {k: (np.asarray(s, dtype=np.int64), np.asarray(p)) for k, (s, p) in out.items()}
 
@@ -210,7 +200,9 @@ def load_bag_tf(path: str | Path, topic: str = "/tf", quiet_stop: int | None = 5
             for tr in msg.transforms:
                 key = (tr.header.frame_id.lstrip("/"), tr.child_frame_id.lstrip("/"))
                 if key not in out:
-                    out[key] = _pose_of(path, k, conn, lambda t=tr: _T(t.transform.translation, t.transform.rotation))
+                    out[key] = _pose_of(
+                        path, k, conn, lambda t=tr: pose_T(t.transform.translation, t.transform.rotation)
+                    )
             quiet = quiet + 1 if len(out) == before else 0
             if quiet_stop is not None and quiet >= quiet_stop:
                 break

@@ -32,7 +32,7 @@ import numpy as np
 
 from vispose.camera import CameraModel
 from vispose.tagslam.tag_model import FAMILY_SIZES, MAX_TAG_ID, TAGSLAM_R_APRILTAG, tag_corners_tag
-from vispose.transforms import quat_to_matrix
+from vispose.transforms import make_T, quat_to_matrix
 from vispose.typing import F64
 
 _POINT = "geometry_msgs/Point"
@@ -75,6 +75,17 @@ NOT_PROJECTED = "apriltag_ros poses whose corners do not project (behind the cam
 
 class BadMessage(Exception):
     """A message that is not what its type says (the caller names the message and topic)."""
+
+
+def pose_T(translation: Any, rotation: Any) -> F64:
+    """The (4, 4) transform of a ROS ``geometry_msgs`` position and quaternion (normalised);
+    ``ValueError`` for a non-finite position or a zero or non-finite quaternion."""
+    q = np.array([rotation.w, rotation.x, rotation.y, rotation.z], dtype=np.float64)
+    t = np.array([translation.x, translation.y, translation.z], dtype=np.float64)
+    norm = float(np.linalg.norm(q))
+    if not (np.all(np.isfinite(t)) and math.isfinite(norm) and norm > 0.0):
+        raise ValueError(f"not a pose: position {t.tolist()}, quaternion {q.tolist()}")
+    return make_T(quat_to_matrix(q / norm), t)
 
 
 def extra_types() -> dict[str, Any]:
@@ -137,16 +148,14 @@ def _pose_tags(tags: Any, drops: Counter[str], camera: CameraModel | None) -> li
         tid, size = _tag_id(ids[0], ""), float(sizes[0])
         if not (math.isfinite(size) and 0.0 < size <= MAX_TAG_SIZE_M):
             raise BadMessage(f"tag {tid}: size {size} m is not within (0, {MAX_TAG_SIZE_M:g}]")
-        p, q = tag.pose.pose.pose.position, tag.pose.pose.pose.orientation
-        t = np.array([p.x, p.y, p.z], dtype=np.float64)
-        quat = np.array([q.w, q.x, q.y, q.z], dtype=np.float64)
-        norm = float(np.linalg.norm(quat))
-        if not (np.all(np.isfinite(t)) and math.isfinite(norm) and norm > 0.0):
+        try:
+            cam_T_tag = pose_T(tag.pose.pose.pose.position, tag.pose.pose.pose.orientation)
+        except ValueError:
             drops[NON_FINITE_POSE] += 1
             continue
         if camera is None:
             raise BadMessage("apriltag_ros poses need the camera's calibration to give corners")
-        pts = tag_corners_tagslam(size) @ quat_to_matrix(quat / norm).T + t
+        pts = tag_corners_tagslam(size) @ cam_T_tag[:3, :3].T + cam_T_tag[:3, 3]
         uv, ok = camera.project_valid(pts)
         if not (np.all(ok) and np.all(np.isfinite(uv))):
             drops[NOT_PROJECTED] += 1
@@ -182,6 +191,7 @@ __all__ = [
     "BadMessage",
     "detections_of",
     "extra_types",
+    "pose_T",
     "supported_text",
     "tag_corners_tagslam",
 ]
