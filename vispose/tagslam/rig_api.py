@@ -4,6 +4,7 @@ bag of detections) solved in one batch; the outputs TagSLAM writes plus a TUM tr
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections import Counter
@@ -74,8 +75,10 @@ class BagRunResult:
     def corner_rms(self) -> float:
         return _rms(np.concatenate([res[u].ravel() for res, u in zip(self.result.residuals_px, self.result.used)]))
 
+    @functools.cached_property
     def unused(self) -> list[Counter[str]]:
-        """Per camera: why its unused observations were not used (:mod:`vispose.tagslam.rig_unused`)."""
+        """Per camera: why its unused observations were not used (:mod:`vispose.tagslam.rig_unused`;
+        computed once, for the check and the summary)."""
         return unused_reasons(self.problem, self.result)
 
     def single_view_stamps(self) -> int:
@@ -131,7 +134,7 @@ class BagRunResult:
         dropped = self.drops.line()
         if dropped:
             lines.append("detections dropped: " + dropped)
-        not_used = unused_line([c.name for c in self.cameras], self.unused())
+        not_used = unused_line([c.name for c in self.cameras], self.unused)
         if not_used:
             lines.append("observations not used: " + not_used)
         single = self.single_view_stamps()
@@ -252,7 +255,7 @@ def run_tagslam_bag(
         cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line(), watched
     )
     run.odometry_line = "" if links is None else links.line()
-    check_every_camera_used([c.name for c in cams], prob, run.unused())
+    check_every_camera_used([c.name for c in cams], prob, run.unused)
     if out_dir is not None:
         from vispose.tagslam.tagslam_outputs import write_bag_outputs
 
