@@ -197,12 +197,13 @@ def coco_image_folders(coco_path: str | os.PathLike[str] | None, images: str | o
         return []
     if images is not None:
         root = Path(images)
-    else:
-        info = data.get("info")
-        rec = info.get("image_root") if isinstance(info, dict) else None
-        if not isinstance(rec, str) or not rec or "\x00" in rec:  # the loader names a NUL
+    else:  # what the file records, wherever it points: outside or not, it is protected
+        from vispose.export.coco import recorded_image_root
+
+        try:
+            root = recorded_image_root(c, data.get("info"), allow_outside=True)
+        except VisposeError:  # none recorded, or a NUL: the loader names it
             return []
-        root = Path(rec) if Path(rec).is_absolute() else c.absolute().parent / rec
     found = [Input(f"the image root of {c.name}", root, ROOT)]
     folders: dict[str, None] = {}
     entries = data.get("images")
