@@ -55,13 +55,17 @@ class ExportSummary:
     dropped: int = 0
     fully_occluded: int = 0
     outside_view: int = 0
-    left_out_frames: int = 0  # the sequence's frames not exported: the three below add up to it
     excluded_frames: int = 0
     poseless_frames: int = 0  # not excluded, and without a camera pose
     unasked_frames: int = 0  # neither, and not named by --frames
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # printed after the counts, e.g. an outside image_root
     unrendered: list[str] = field(default_factory=list)  # in view, inside the image, no pixel: not annotated
+
+    @property
+    def left_out_frames(self) -> int:
+        """The sequence's frames not exported, each counted once by its first reason."""
+        return self.excluded_frames + self.poseless_frames + self.unasked_frames
 
     def lines(self) -> list[str]:
         out = [
@@ -431,7 +435,6 @@ def _frames_to_export(opened: OpenedInputs, frames: Sequence[int] | None, summar
     for i, name in enumerate(opened.sequence.frames):  # each frame left out counted once, by its first reason
         if i in exported:
             continue
-        summary.left_out_frames += 1
         if project.is_frame_excluded(name):
             summary.excluded_frames += 1
         elif opened.world_T_cam[i] is None:
