@@ -18,8 +18,9 @@ from typing import Any
 import numpy as np
 
 
-def _stamp_blocks(graph: Any, result: Any, stamps: list[int]) -> dict[int, np.ndarray]:
-    """Per stamp, the 6x6 covariance of ``x(s)`` given every variable outside the stamp."""
+def _stamp_blocks(graph: Any, result: Any, stamps: list[int], skipped: list[str]) -> dict[int, np.ndarray]:
+    """Per stamp, the 6x6 covariance of ``x(s)`` given every variable outside the stamp; a stamp
+    that gets none is appended to ``skipped`` with its reason."""
     import gtsam
     from scipy import sparse
 
@@ -39,9 +40,11 @@ def _stamp_blocks(graph: Any, result: Any, stamps: list[int]) -> dict[int, np.nd
         elif chr(sym.chr()) == "y":
             per_stamp.setdefault(int(sym.index()) // 16, []).append(k)
     out = {}
+    missing: dict[str, list[int]] = {}
     for s in stamps:
         ks = per_stamp.get(s)
         if not ks:
+            missing.setdefault("not in the solved graph", []).append(s)
             continue
         idx = np.concatenate([start[k] + np.arange(6) for k in ks])
         Js = J[:, idx]
@@ -49,7 +52,10 @@ def _stamp_blocks(graph: Any, result: Any, stamps: list[int]) -> dict[int, np.nd
         try:
             out[s] = np.linalg.inv(H)[:6, :6]
         except np.linalg.LinAlgError:
-            continue
+            missing.setdefault("singular information block", []).append(s)
+    for why, ss in missing.items():
+        more = f", ... ({len(ss) - 5} more)" if len(ss) > 5 else ""
+        skipped.append(f"{len(ss)} stamp covariances skipped ({why}): " + ", ".join(map(str, ss[:5])) + more)
     return out
 
 
@@ -63,27 +69,59 @@ def rig_covariances(out: Any, graph: Any, result: Any, prob: Any, step: Any = No
     """Fill ``out.tag_cov``, ``out.extrinsic_cov`` and ``out.rig_cov`` (a RigResult). ``step``: the
     solver's :class:`~vispose.tagslam.newton.NewtonStep`, so that the marginals go the way the
     steps went (exact also where it damped loose directions)."""
-    import gtsam
     from gtsam.symbol_shorthand import E, P
 
     tags = [t for t in sorted(out.state.map_T_tag) if result.exists(P(t))]
     cams = [c for c in sorted(prob.free) if result.exists(E(c))]
     keys = [P(t) for t in tags] + [E(c) for c in cams]
-    try:
-        if step is None:
-            marg = gtsam.Marginals(graph, result)
-            covs = {k: np.asarray(marg.marginalCovariance(k)) for k in keys}
-        else:
-            covs = step.marginal_covariances(graph, result, keys)
-    except (RuntimeError, IndexError) as exc:  # IndexError: a key GTSAM's Bayes tree does not hold
-        out.unconstrained.append(f"covariances skipped: {str(exc).splitlines()[0][:80]}")
-        return
+    names = {**{P(t): f"tag {t}" for t in tags}, **{E(c): f"camera {c} extrinsics" for c in cams}}
+    covs = _marginals(graph, result, step, keys, names, out.unconstrained)
     for t in tags:
-        ad = result.atPose3(P(t)).AdjointMap()
-        out.tag_cov[t] = ad @ covs[P(t)] @ ad.T
+        if P(t) in covs:
+            ad = result.atPose3(P(t)).AdjointMap()
+            out.tag_cov[t] = ad @ covs[P(t)] @ ad.T
     for c in cams:
-        out.extrinsic_cov[c] = covs[E(c)]
-    out.rig_cov.update(_stamp_blocks(graph, result, sorted(out.state.map_T_rig)))
+        if E(c) in covs:
+            out.extrinsic_cov[c] = covs[E(c)]
+    out.rig_cov.update(_stamp_blocks(graph, result, sorted(out.state.map_T_rig), out.unconstrained))
+
+
+def _marginals(
+    graph: Any, result: Any, step: Any, keys: list[int], names: dict[int, str], skipped: list[str]
+) -> dict[int, np.ndarray]:
+    """The marginal covariances of ``keys``; where the joint query fails (a RuntimeError, or an
+    IndexError: a key GTSAM's Bayes tree does not hold) each key is asked alone, and each one that
+    still fails is appended to ``skipped`` with its reason: one bad variable costs its own
+    covariance, not every covariance."""
+    import gtsam
+
+    def first_line(exc: Exception) -> str:
+        return (str(exc).splitlines() or [type(exc).__name__])[0][:80]
+
+    if step is None:
+        try:
+            marg = gtsam.Marginals(graph, result)
+        except RuntimeError as exc:  # the factorization itself: no variable gets a marginal
+            skipped.append(f"{len(keys)} tag/extrinsic covariances skipped: {first_line(exc)}")
+            return {}
+        covs: dict[int, np.ndarray] = {}
+        for k in keys:
+            try:
+                covs[k] = np.asarray(marg.marginalCovariance(k))
+            except (RuntimeError, IndexError) as exc:
+                skipped.append(f"{names[k]} covariance skipped: {first_line(exc)}")
+        return covs
+    try:
+        return dict(step.marginal_covariances(graph, result, keys))
+    except (RuntimeError, IndexError):
+        pass
+    covs = {}
+    for k in keys:  # one elimination per key, only on this failure path
+        try:
+            covs.update(step.marginal_covariances(graph, result, [k]))
+        except (RuntimeError, IndexError) as exc:
+            skipped.append(f"{names[k]} covariance skipped: {first_line(exc)}")
+    return covs
 
 
 __all__ = ["rig_covariances"]
