@@ -19,7 +19,7 @@ Three inputs give a :class:`TagConfig`:
   known poses with the noise it stores.
 
 Poses in TagSLAM files use TagSLAM's tag frame; they are converted to ours
-(:data:`~vispose.tagslam.tag_model.TAGSLAM_R_APRILTAG`) here and nowhere else.
+(:data:`~vispose.tagslam.tag_model.TAGSLAM_T_APRILTAG`) here and nowhere else.
 """
 
 from __future__ import annotations
@@ -32,16 +32,13 @@ import numpy as np
 
 from vispose.errors import VisposeError
 from vispose.keyed import Keyed, load_yaml
-from vispose.tagslam.tag_model import FAMILY_SIZES, TAGSLAM_R_APRILTAG, supported_families
+from vispose.tagslam.tag_model import FAMILY_SIZES, TAGSLAM_T_APRILTAG, supported_families
 from vispose.transforms import make_T, rotvec_to_matrix
 from vispose.typing import F64
 
 #: Prior sigmas of the anchor tag (metres, radians): it defines the world frame.
 ANCHOR_POSITION_NOISE = 1e-6
 ANCHOR_ROTATION_NOISE = 1e-6
-
-#: 180° about x as a 4x4 transform: ``T_tagslam_ours`` (its own inverse).
-_FLIP = make_T(TAGSLAM_R_APRILTAG, np.zeros(3))
 
 
 @dataclass(frozen=True)
@@ -267,7 +264,7 @@ def _from_tagslam(doc: Keyed, family: str) -> TagConfig:
                 if not has_body_pose:
                     raise body["pose"].fail("a tag pose in a body without pose", "give the body a pose")
                 body_T_tag, pn, rn = _tagslam_pose(tag["pose"])
-                world_T_tag = world_T_body @ body_T_tag @ _FLIP  # TagSLAM tag frame -> ours
+                world_T_tag = world_T_body @ body_T_tag @ TAGSLAM_T_APRILTAG  # TagSLAM tag frame -> ours
                 known[tid] = KnownTag(tid, world_T_tag, np.hypot(pn, body_pn), np.hypot(rn, body_rn))
     if not sizes and default_size is None:
         raise doc["bodies"].fail("no static body with tags", "mark the tag body is_static: true")

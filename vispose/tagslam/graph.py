@@ -23,14 +23,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from vispose.camera import EUCM, CameraModel, DoubleSphere, KannalaBrandt, Pinhole
+from vispose.camera import CameraModel
 from vispose.robust import huber_loss
+from vispose.tagslam.factors import pose3, prior_noise, projection_factory
 from vispose.tagslam.graph_cov import add_covariances, indeterminate
-from vispose.tagslam.newton import NewtonStep
+from vispose.tagslam.newton import optimize
 from vispose.tagslam.observations import Observations
 from vispose.tagslam.tag_model import tag_corners_tag
 from vispose.transforms import invert_T
-from vispose.typing import F64, assert_never
+from vispose.typing import F64
 
 
 @dataclass(frozen=True)
@@ -65,74 +66,6 @@ class GraphResult:
     final_error: float = 0.0
 
 
-def _pose3(T: F64) -> Any:
-    import gtsam
-
-    return gtsam.Pose3(gtsam.Rot3(np.asarray(T[:3, :3])), np.asarray(T[:3, 3], dtype=np.float64))
-
-
-def _projection_factory(camera: CameraModel, noise: Any, body_P_sensor: Any = None) -> Any:
-    """A function ``(uv (2,), x_key, w_key) -> factor`` for this camera model; with
-    ``body_P_sensor`` (a ``gtsam.Pose3`` ``body_T_cam``) the pose key is the body's pose."""
-    import gtsam
-
-    bps = () if body_P_sensor is None else (body_P_sensor,)
-    match camera:
-        case KannalaBrandt():
-            k = camera.k
-            cal = gtsam.Cal3Fisheye(camera.fx, camera.fy, 0.0, camera.cx, camera.cy, k[0], k[1], k[2], k[3])
-            return lambda uv, xk, wk: gtsam.GenericProjectionFactorCal3Fisheye(
-                uv, noise, xk, wk, cal, False, False, *bps
-            )
-        case Pinhole() if abs(camera.d[4]) == 0.0:  # Cal3DS2 has no k3
-            d = camera.d
-            cal2 = gtsam.Cal3DS2(camera.fx, camera.fy, 0.0, camera.cx, camera.cy, d[0], d[1], d[2], d[3])
-            return lambda uv, xk, wk: gtsam.GenericProjectionFactorCal3DS2(uv, noise, xk, wk, cal2, False, False, *bps)
-        case Pinhole() | DoubleSphere() | EUCM():
-            return lambda uv, xk, wk: _custom_projection(camera, uv, noise, xk, wk, body_P_sensor)
-        case _:
-            assert_never(camera)
-
-
-def _custom_projection(camera: CameraModel, uv: F64, noise: Any, xk: int, wk: int, body_P_sensor: Any = None) -> Any:
-    """Projection through ``camera.project`` for models GTSAM lacks (numerical Jacobians)."""
-    import gtsam
-
-    h = 1e-7
-    eye = np.eye(6) * h
-
-    def error(this: Any, values: Any, H: Any) -> F64:
-        pose = values.atPose3(xk)
-        if body_P_sensor is not None:
-            pose = pose.compose(body_P_sensor)
-        pw = values.atPoint3(wk)
-        if H is not None and body_P_sensor is not None:
-            base = values.atPose3(xk)
-            poses = [pose] + [base.retract(e).compose(body_P_sensor) for e in eye]
-        else:
-            poses = [pose] + [pose.retract(e) for e in eye] if H is not None else [pose]
-        pts = [p.transformTo(pw) for p in poses]
-        if H is not None:
-            pts += [pose.transformTo(pw + e) for e in np.eye(3) * h]
-        proj = camera.project(np.asarray(pts))
-        r = proj[0] - uv
-        if H is not None:
-            H[0] = ((proj[1:7] - proj[0]) / h).T
-            H[1] = ((proj[7:10] - proj[0]) / h).T
-        return r
-
-    return gtsam.CustomFactor(noise, [xk, wk], error)
-
-
-def _prior_noise(world_T_tag: F64, position_noise: F64, rotation_noise: F64) -> Any:
-    """Noise of a prior on ``tag_T_world`` given sigmas of ``world_T_tag`` in its own tangent space."""
-    import gtsam
-
-    cov = np.diag(np.concatenate([rotation_noise, position_noise]) ** 2)
-    ad = _pose3(world_T_tag).AdjointMap()  # xi(tag_T_world) = -Ad(world_T_tag) eta(world_T_tag)
-    return gtsam.noiseModel.Gaussian.Covariance(ad @ cov @ ad.T)
-
-
 @dataclass(frozen=True)
 class _Problem:
     obs: Observations
@@ -152,7 +85,7 @@ def _build(
     values = gtsam.Values()
     pix = gtsam.noiseModel.Isotropic.Sigma(2, opt.pixel_noise)
     noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(opt.huber_k), pix)
-    make = _projection_factory(prob.camera, noise)
+    make = projection_factory(prob.camera, noise)
     factor_obs = []
     live_tags = sorted({int(t) for t in o.tag[use]} & set(tags))
     rigid = gtsam.noiseModel.Isotropic.Sigma(3, opt.corner_sigma_m)
@@ -160,7 +93,7 @@ def _build(
     tag_size = {int(t): float(s) for t, s in zip(o.tag, o.size)}
     for t in live_tags:
         P_t = invert_T(tags[t])
-        values.insert(P(t), _pose3(P_t))
+        values.insert(P(t), pose3(P_t))
         corners = tag_corners_tag(tag_size[t])
         world = corners @ tags[t][:3, :3].T + tags[t][:3, 3]
         for k in range(4):
@@ -172,11 +105,11 @@ def _build(
             factor_obs.append(-1)
         if t in prob.known:
             T_known, pn, rn = prob.known[t]
-            graph.add(gtsam.PriorFactorPose3(P(t), _pose3(invert_T(T_known)), _prior_noise(T_known, pn, rn)))
+            graph.add(gtsam.PriorFactorPose3(P(t), pose3(invert_T(T_known)), prior_noise(T_known, pn, rn)))
             factor_obs.append(-2 - t)  # a tag prior: decoded by solve_graph
     live_frames = sorted({int(f) for f in o.frame[use]} & set(cams))
     for f in live_frames:
-        values.insert(X(f), _pose3(cams[f]))
+        values.insert(X(f), pose3(cams[f]))
     for i in np.nonzero(use)[0]:
         f, t = int(o.frame[i]), int(o.tag[i])
         if f not in cams or t not in tags:
@@ -192,57 +125,6 @@ def _build(
             graph.add(gtsam.BetweenFactorPose3(X(a), X(b), gtsam.Pose3(), step))
             factor_obs.append(-1)
     return graph, values, np.asarray(factor_obs, dtype=np.int64)
-
-
-def optimize(
-    graph: Any,
-    values: Any,
-    max_iterations: int = 100,
-    relative_tol: float = 1e-7,
-    gn_iterations: int = 25,
-    step: NewtonStep | None = None,
-) -> tuple[Any, int]:
-    r"""Gauss-Newton from the (good) initial values, Levenberg-Marquardt where it fails.
-
-    The rigid corner ties make the problem stiff: LM's first trial steps raise the error, so it
-    keeps a large damping and crawls (100 iterations on 3,000 frames), while Gauss-Newton
-    converges in 3-5. A Gauss-Newton result worse than the start (or not finite) is discarded.
-    ``gn_iterations=0``: Levenberg-Marquardt only (the solver before this change). The
-    Gauss-Newton loop is ours (:class:`NewtonStep`, one COLAMD ordering for all iterations):
-    GTSAM's ``GaussNewtonOptimizer.iterate`` took 30 s a step on test_20's rig graph where
-    linearize + eliminate take 2 s (its Python ``CustomFactor``\ s are called from its threads).
-    """
-    import gtsam
-
-    start = graph.error(values)
-    if gn_iterations > 0 and step is None:
-        step = NewtonStep(graph)
-    best, best_err, prev = values, start, start
-    current = values
-    try:
-        for it in range(1, gn_iterations + 1):
-            assert step is not None
-            delta = step.solve(graph.linearize(current))
-            current = current.retract(delta)  # the first step may overshoot; keep going
-            err = graph.error(current)
-            if not np.isfinite(err):
-                break
-            if err < best_err:
-                best, best_err = current, err
-            if it >= 2 and abs(prev - err) <= relative_tol * max(prev, 1e-12):
-                return best, it
-            prev = err
-    except RuntimeError as exc:
-        if indeterminate(exc) is not None:
-            raise
-    values = best  # not converged: Levenberg-Marquardt from the best point so far
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(max_iterations)
-    params.setRelativeErrorTol(relative_tol)
-    params.setAbsoluteErrorTol(1e-9)
-    lm = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-    result = lm.optimize()
-    return result, int(lm.iterations())
 
 
 #: Successive softenings of the corner ties tried on a numerically indeterminate tag (x3, x10, x30).

@@ -166,4 +166,55 @@ class NewtonStep:
         return out
 
 
-__all__ = ["NewtonStep"]
+def optimize(
+    graph: Any,
+    values: Any,
+    max_iterations: int = 100,
+    relative_tol: float = 1e-7,
+    gn_iterations: int = 25,
+    step: NewtonStep | None = None,
+) -> tuple[Any, int]:
+    r"""Gauss-Newton from the (good) initial values, Levenberg-Marquardt where it fails.
+
+    The rigid corner ties make the problem stiff: LM's first trial steps raise the error, so it
+    keeps a large damping and crawls (100 iterations on 3,000 frames), while Gauss-Newton
+    converges in 3-5. A Gauss-Newton result worse than the start (or not finite) is discarded.
+    ``gn_iterations=0``: Levenberg-Marquardt only (the solver before this change). The
+    Gauss-Newton loop is ours (:class:`NewtonStep`, one COLAMD ordering for all iterations):
+    GTSAM's ``GaussNewtonOptimizer.iterate`` took 30 s a step on test_20's rig graph where
+    linearize + eliminate take 2 s (its Python ``CustomFactor``\ s are called from its threads).
+    """
+    import gtsam
+
+    start = graph.error(values)
+    if gn_iterations > 0 and step is None:
+        step = NewtonStep(graph)
+    best, best_err, prev = values, start, start
+    current = values
+    try:
+        for it in range(1, gn_iterations + 1):
+            assert step is not None
+            delta = step.solve(graph.linearize(current))
+            current = current.retract(delta)  # the first step may overshoot; keep going
+            err = graph.error(current)
+            if not np.isfinite(err):
+                break
+            if err < best_err:
+                best, best_err = current, err
+            if it >= 2 and abs(prev - err) <= relative_tol * max(prev, 1e-12):
+                return best, it
+            prev = err
+    except RuntimeError as exc:
+        if indeterminate(exc) is not None:
+            raise
+    values = best  # not converged: Levenberg-Marquardt from the best point so far
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(max_iterations)
+    params.setRelativeErrorTol(relative_tol)
+    params.setAbsoluteErrorTol(1e-9)
+    lm = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    result = lm.optimize()
+    return result, int(lm.iterations())
+
+
+__all__ = ["NewtonStep", "optimize"]

@@ -24,11 +24,9 @@ from vispose.camera import CameraModel
 from vispose.io_utils import atomic_write, save_yaml
 from vispose.poses import save_pose_csv
 from vispose.tagslam.quality import QUALITY_HEADER, FrameQuality
-from vispose.tagslam.tag_model import TAGSLAM_R_APRILTAG
-from vispose.transforms import make_T, matrix_to_rotvec
+from vispose.tagslam.tag_model import TAGSLAM_T_APRILTAG
+from vispose.transforms import matrix_to_rotvec
 from vispose.typing import F64
-
-_FLIP = make_T(TAGSLAM_R_APRILTAG, np.zeros(3))
 
 
 def _fmt(x: float, digits: int = 6) -> str:
@@ -67,7 +65,7 @@ def tag_map_document(
     """The ``poses.yaml`` mapping (TagSLAM ``bodies:`` layout, TagSLAM tag frame)."""
     tags = []
     for t in sorted(world_T_tag):
-        T = world_T_tag[t] @ _FLIP  # our tag frame -> TagSLAM's
+        T = world_T_tag[t] @ TAGSLAM_T_APRILTAG  # our tag frame -> TagSLAM's
         cov = tag_cov.get(t)
         if cov is not None and np.all(np.isfinite(np.diag(cov))):
             sd = np.sqrt(np.maximum(np.diag(cov), 1e-18))

@@ -5,12 +5,12 @@ Variables (GTSAM symbols):
 * ``x(s)``: ``map_T_rig`` of the moving body at stamp ``s``;
 * ``e(c)``: ``rig_T_cam`` of a camera whose extrinsic is estimated (no prior, or a prior looser than
   :data:`FIXED_SIGMA`), with ``y(16 s + c)`` = ``map_T_cam`` tied to ``x(s) * e(c)`` by
-  :func:`_rig_tie`; a camera with a tight prior is a constant ``body_P_sensor`` of its projection
+  :func:`~vispose.tagslam.factors.rig_tie`; a camera with a tight prior is a constant ``body_P_sensor`` of its projection
   factors on ``x(s)``;
 * ``p(t)`` = ``tag_T_map``, with the four corner points ``w(4t+k)`` tied rigidly to it (as in
-  :mod:`vispose.tagslam.graph`, whose factor code this module uses);
+  :mod:`vispose.tagslam.graph`; the factors are :mod:`vispose.tagslam.factors`);
 * ``b(k)``: ``map_T_body`` of a static body whose tags have a prior place on it (boards, listed tags),
-  tied to each such tag by :func:`_body_tie`; its ``pose`` in the config is a prior on it.
+  tied to each such tag by :func:`~vispose.tagslam.factors.body_tie`; its ``pose`` in the config is a prior on it.
 
 Corner factors: native fisheye / radtan projection (or ``CustomFactor``) with ``pixel_noise``,
 optionally robust (Huber), and observations above ``drop_rms_px`` dropped and re-solved.
@@ -27,9 +27,9 @@ from numpy.typing import NDArray
 
 from vispose.camera import CameraModel
 from vispose.errors import VisposeError
-from vispose.tagslam.graph import _pose3, _prior_noise, _projection_factory, optimize
+from vispose.tagslam.factors import body_tie, pose3, prior_noise, projection_factory, rig_tie, sqrt_info_noise
 from vispose.tagslam.graph_cov import indeterminate
-from vispose.tagslam.newton import NewtonStep
+from vispose.tagslam.newton import NewtonStep, optimize
 from vispose.tagslam.observations import Observations
 from vispose.tagslam.tag_model import tag_corners_tag
 from vispose.tagslam.tagslam_config import Measurement, PosePrior
@@ -71,6 +71,8 @@ class RigProblem:
     tag_prior: dict[int, PosePrior] = field(default_factory=dict)  # tag -> map_T_tag prior (loose tags)
     measurements: list[Measurement] = field(default_factory=list)
     odometry: list[tuple[int, int, F64, F64]] = field(default_factory=list)  # stamp a, b, body_a_T_body_b, sigmas
+    # hook (vispose.tagslam.amnesia): stamp -> (map_T_rig, 6x6 sqrt-information, rotation first), a prior
+    rig_prior: dict[int, tuple[F64, F64]] = field(default_factory=dict)
 
 
 @dataclass
@@ -100,47 +102,6 @@ def _keys() -> Any:
     from gtsam.symbol_shorthand import B, E, L, P, W, X, Y
 
     return B, E, L, P, W, X, Y
-
-
-def _rig_tie(sigma: float, xk: int, ek: int, yk: int) -> Any:
-    """``Logmap((x e)^-1 y)``: camera pose ``y`` = rig pose ``x`` times extrinsic ``e``."""
-    import gtsam
-
-    def error(this: Any, values: Any, H: Any) -> F64:
-        x, e, y = values.atPose3(xk), values.atPose3(ek), values.atPose3(yk)
-        h1, h2, h3, h4, h5 = (np.zeros((6, 6), order="F") for _ in range(5))
-        xe = x.compose(e, h1, h2)
-        d = xe.between(y, h3, h4)
-        r = gtsam.Pose3.Logmap(d, h5)
-        if H is not None:
-            H[0] = h5 @ h3 @ h1
-            H[1] = h5 @ h3 @ h2
-            H[2] = h5 @ h4
-        return np.asarray(r)
-
-    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(6, sigma), [xk, ek, yk], error)
-
-
-def _body_tie(prior: PosePrior, pk: int, bk: int) -> Any:
-    """``Logmap(z^-1 (p b)^-1)``: ``p = tag_T_map``, ``b = map_T_body``, ``z = body_T_tag``."""
-    import gtsam
-
-    z = _pose3(prior.T)
-    noise = gtsam.noiseModel.Diagonal.Sigmas(np.concatenate([prior.rotation_noise, prior.position_noise]))
-
-    def error(this: Any, values: Any, H: Any) -> F64:
-        p, b = values.atPose3(pk), values.atPose3(bk)
-        h1, h2, h3, h4, h5 = (np.zeros((6, 6), order="F") for _ in range(5))
-        pb = p.compose(b, h1, h2)
-        hat = pb.inverse(h3)
-        d = z.between(hat, np.zeros((6, 6), order="F"), h4)
-        r = gtsam.Pose3.Logmap(d, h5)
-        if H is not None:
-            H[0] = h5 @ h4 @ h3 @ h1
-            H[1] = h5 @ h4 @ h3 @ h2
-        return np.asarray(r)
-
-    return gtsam.CustomFactor(noise, [pk, bk], error)
 
 
 def _measurement_factor(m: Measurement) -> Any:
@@ -173,12 +134,6 @@ def _measurement_factor(m: Measurement) -> Any:
     return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(1, m.noise), keys, error)
 
 
-def _sqrt_info_noise(R: F64) -> Any:
-    import gtsam
-
-    return gtsam.noiseModel.Gaussian.SqrtInformation(np.asarray(R, dtype=np.float64))
-
-
 def _add_tags(graph: Any, values: Any, prob: RigProblem, st: RigState, opt: RigOptions, live: set[int]) -> None:
     import gtsam
 
@@ -189,7 +144,7 @@ def _add_tags(graph: Any, values: Any, prob: RigProblem, st: RigState, opt: RigO
     bodies_used: set[int] = set()
     for t in sorted(live):
         T = st.map_T_tag[t]
-        values.insert(P(t), _pose3(invert_T(T)))
+        values.insert(P(t), pose3(invert_T(T)))
         corners = tag_corners_tag(sizes[t])
         world = corners @ T[:3, :3].T + T[:3, 3]
         for k in range(4):
@@ -199,21 +154,21 @@ def _add_tags(graph: Any, values: Any, prob: RigProblem, st: RigState, opt: RigO
             graph.add(gtsam.ReferenceFrameFactorPoint3Pose3(W(4 * t + k), P(t), L(4 * t + k), rigid))
         if t in prob.tag_body and prob.tag_body[t][0] in st.map_T_body:
             k_body, prior = prob.tag_body[t]
-            graph.add(_body_tie(prior, P(t), B(k_body)))
+            graph.add(body_tie(prior.T, prior.position_noise, prior.rotation_noise, P(t), B(k_body)))
             bodies_used.add(k_body)
         if t in prob.tag_prior:
             pr = prob.tag_prior[t]
-            noise = _prior_noise(pr.T, pr.position_noise, pr.rotation_noise)
-            graph.add(gtsam.PriorFactorPose3(P(t), _pose3(invert_T(pr.T)), noise))
+            noise = prior_noise(pr.T, pr.position_noise, pr.rotation_noise)
+            graph.add(gtsam.PriorFactorPose3(P(t), pose3(invert_T(pr.T)), noise))
     for m in prob.measurements:
         if all(t in live for t in m.tags):
             graph.add(_measurement_factor(m))
     for k_body in sorted(bodies_used):
-        values.insert(B(k_body), _pose3(st.map_T_body[k_body]))
+        values.insert(B(k_body), pose3(st.map_T_body[k_body]))
         if k_body in prob.body_prior:
             pr = prob.body_prior[k_body]
             noise = gtsam.noiseModel.Diagonal.Sigmas(np.concatenate([pr.rotation_noise, pr.position_noise]))
-            graph.add(gtsam.PriorFactorPose3(B(k_body), _pose3(pr.T), noise))
+            graph.add(gtsam.PriorFactorPose3(B(k_body), pose3(pr.T), noise))
 
 
 def build_rig_graph(
@@ -237,22 +192,26 @@ def build_rig_graph(
     stamps = sorted({int(f) for o, u in zip(prob.obs, use) for f in o.frame[u]} & set(st.map_T_rig))
     odom = [(a, b, d, sg) for a, b, d, sg in prob.odometry if a in st.map_T_rig and b in st.map_T_rig]
     for s in sorted(set(stamps) | {s for a, b, _, _ in odom for s in (a, b)}):
-        values.insert(X(s), _pose3(st.map_T_rig[s]))
+        values.insert(X(s), pose3(st.map_T_rig[s]))
+    for k, (T, R) in sorted(prob.rig_prior.items()):  # hook: amnesia's prior from the previous stamp
+        if k in st.map_T_rig and values.exists(X(k)):
+            graph.add(gtsam.PriorFactorPose3(X(k), pose3(T), sqrt_info_noise(R)))
+            meta.append(("rig_prior", -1, k, -1))
     for a, b, d, sg in odom:
-        graph.add(gtsam.BetweenFactorPose3(X(a), X(b), _pose3(d), gtsam.noiseModel.Diagonal.Sigmas(sg)))
+        graph.add(gtsam.BetweenFactorPose3(X(a), X(b), pose3(d), gtsam.noiseModel.Diagonal.Sigmas(sg)))
         meta.append(("odom", -1, a, -1))
     for c, rig_T_cam in st.rig_T_cam.items():
         if c in prob.free:
-            values.insert(E(c), _pose3(rig_T_cam))
+            values.insert(E(c), pose3(rig_T_cam))
             prior = prob.free[c]
             if prior is not None:
-                graph.add(gtsam.PriorFactorPose3(E(c), _pose3(prior[0]), _sqrt_info_noise(prior[1])))
+                graph.add(gtsam.PriorFactorPose3(E(c), pose3(prior[0]), sqrt_info_noise(prior[1])))
                 meta.append(("extrinsic", c, 0, -1))
     for c, o in enumerate(prob.obs):
         if c not in st.rig_T_cam:
             continue
-        bps = None if c in prob.free else _pose3(prob.fixed[c])
-        make = _projection_factory(prob.cameras[c], noise, bps)
+        bps = None if c in prob.free else pose3(prob.fixed[c])
+        make = projection_factory(prob.cameras[c], noise, bps)
         cam_stamps: set[int] = set()
         for i in np.flatnonzero(use[c]):
             s, t = int(o.frame[i]), int(o.tag[i])
@@ -265,8 +224,8 @@ def build_rig_graph(
                 meta.append(("proj", c, s, int(i)))
         if c in prob.free:
             for s in sorted(cam_stamps):
-                values.insert(Y(_NCAM * s + c), _pose3(st.map_T_rig[s] @ st.rig_T_cam[c]))
-                graph.add(_rig_tie(opt.tie_sigma, X(s), E(c), Y(_NCAM * s + c)))
+                values.insert(Y(_NCAM * s + c), pose3(st.map_T_rig[s] @ st.rig_T_cam[c]))
+                graph.add(rig_tie(opt.tie_sigma, X(s), E(c), Y(_NCAM * s + c)))
                 meta.append(("tie", c, s, -1))
     return graph, values, meta
 

@@ -62,6 +62,9 @@ MAX_TAG_ID = max(FAMILY_SIZES.values()) - 1
 
 #: The rotation from this module's tag frame to TagSLAM's tag frame (180° about x).
 TAGSLAM_R_APRILTAG: F64 = np.diag([1.0, -1.0, -1.0])
+#: The same as a 4x4 transform (its own inverse): ``body_T_tag_tagslam @ TAGSLAM_T_APRILTAG`` is
+#: ``body_T_tag`` of our tag frame and back. The one definition of the TagSLAM frame flip.
+TAGSLAM_T_APRILTAG: F64 = np.diag([1.0, -1.0, -1.0, 1.0])
 
 
 def supported_families() -> tuple[str, ...]:
@@ -154,6 +157,7 @@ __all__ = [
     "FAMILY_SIZES",
     "MAX_TAG_ID",
     "TAGSLAM_R_APRILTAG",
+    "TAGSLAM_T_APRILTAG",
     "black_cells",
     "supported_families",
     "tag_corners_tag",

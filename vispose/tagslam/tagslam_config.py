@@ -20,7 +20,7 @@ What is read (TagSLAM's meaning, see docs/tagslam.md "Coming from TagSLAM"):
 * ``distance_measurements``, ``coordinate_measurements`` and ``plane_measurements`` (surveyed
   lengths on tag corners, factors of the graph).
 
-Poses are converted to our tag frame on reading (:data:`~vispose.tagslam.tag_model.TAGSLAM_R_APRILTAG`):
+Poses are converted to our tag frame on reading (:data:`~vispose.tagslam.tag_model.TAGSLAM_T_APRILTAG`):
 ``body_T_tag`` here maps our tag frame into the body frame.
 """
 
@@ -34,11 +34,10 @@ import numpy as np
 
 from vispose.keyed import Keyed, load_yaml
 from vispose.tagslam.config import read_sigmas, read_tag_size, read_xyz
-from vispose.tagslam.tag_model import MAX_TAG_ID, TAGSLAM_R_APRILTAG
+from vispose.tagslam.tag_model import MAX_TAG_ID, TAGSLAM_T_APRILTAG
 from vispose.transforms import make_T, rotvec_to_matrix
 from vispose.typing import F64
 
-_FLIP = make_T(TAGSLAM_R_APRILTAG, np.zeros(3))
 #: tagslam_parameters that have a meaning for a batch solve.
 USED_PARAMETERS = ("pixel_noise", "use_approximate_sync")
 _BODY_KEYS_USED = {
@@ -206,7 +205,7 @@ def _pose_prior(node: Keyed, defaults: tuple[float, float]) -> PosePrior:
 def _tag_prior(prior: PosePrior) -> PosePrior:
     """A TagSLAM-frame tag pose as ``body_T_tag`` of our tag frame (the flip is diagonal: the
     sigmas of the local tangent keep their values)."""
-    return PosePrior(prior.T @ _FLIP, prior.position_noise, prior.rotation_noise)
+    return PosePrior(prior.T @ TAGSLAM_T_APRILTAG, prior.position_noise, prior.rotation_noise)
 
 
 def _id(node: Keyed) -> int:

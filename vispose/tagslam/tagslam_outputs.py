@@ -22,12 +22,10 @@ import numpy as np
 from vispose.io_utils import atomic_write, save_yaml
 from vispose.tagslam.outputs import xyz_dict
 from vispose.tagslam.rig_files import Extrinsic, save_camera_poses, sqrt_info_from_cov
-from vispose.tagslam.tag_model import TAGSLAM_R_APRILTAG
+from vispose.tagslam.tag_model import TAGSLAM_T_APRILTAG
 from vispose.tagslam.tum import format_stamp, save_tum
-from vispose.transforms import invert_T, make_T, matrix_to_rotvec
+from vispose.transforms import invert_T, matrix_to_rotvec
 from vispose.typing import F64
-
-_FLIP = make_T(TAGSLAM_R_APRILTAG, np.zeros(3))
 
 
 def _short_time(stamp_ns: int) -> int:
@@ -62,7 +60,7 @@ def poses_document(run: Any) -> dict[str, Any]:
         for t in sorted(st.map_T_tag):
             if cfg.body_of_tag(t) is not spec:
                 continue
-            body_T_tag = invert_T(map_T_body) @ st.map_T_tag[t] @ _FLIP
+            body_T_tag = invert_T(map_T_body) @ st.map_T_tag[t] @ TAGSLAM_T_APRILTAG
             tags.append(
                 {
                     "id": int(t),

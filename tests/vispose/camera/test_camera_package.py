@@ -147,11 +147,11 @@ def test_glsl_adapter_gives_each_kind_its_own_code():
 @pytest.mark.parametrize("kind", KINDS)
 def test_gtsam_adapter_projects_through_the_model(kind):
     gtsam = pytest.importorskip("gtsam")
-    from vispose.tagslam.graph import _projection_factory
+    from vispose.tagslam.factors import projection_factory
 
     cam = example(kind)
     noise = gtsam.noiseModel.Isotropic.Sigma(2, 1.0)
-    make = _projection_factory(cam, noise)
+    make = projection_factory(cam, noise)
     for p_cam in points_in_view(cam, 5):
         uv = cam.project(p_cam)[0]
         values = gtsam.Values()

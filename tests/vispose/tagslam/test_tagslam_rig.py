@@ -119,18 +119,19 @@ def test_newton_step_woodbury_correction_is_exact() -> None:
     import gtsam
     from gtsam.symbol_shorthand import X
 
-    from vispose.tagslam.graph import NewtonStep, _pose3
+    from vispose.tagslam.factors import pose3
+    from vispose.tagslam.newton import NewtonStep
 
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     rng = np.random.default_rng(1)
     truth = [make_T(rotvec_to_matrix(rng.normal(0, 0.3, 3)), rng.normal(0, 1, 3)) for _ in range(4)]
     loose = gtsam.noiseModel.Diagonal.Sigmas(np.array([1.0, 1.0, 1.0, 1e-3, 1e-3, 1e-3]))
-    graph.add(gtsam.PriorFactorPose3(X(0), _pose3(truth[0]), loose))
+    graph.add(gtsam.PriorFactorPose3(X(0), pose3(truth[0]), loose))
     for a in range(3):
-        z = _pose3(invert_T(truth[a]) @ truth[a + 1])
+        z = pose3(invert_T(truth[a]) @ truth[a + 1])
         graph.add(gtsam.BetweenFactorPose3(X(a), X(a + 1), z, gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)))
     for a, T in enumerate(truth):
-        values.insert(X(a), _pose3(T @ make_T(rotvec_to_matrix(rng.normal(0, 0.05, 3)), rng.normal(0, 0.05, 3))))
+        values.insert(X(a), pose3(T @ make_T(rotvec_to_matrix(rng.normal(0, 0.05, 3)), rng.normal(0, 0.05, 3))))
     lin = graph.linearize(values)
     plain = NewtonStep(graph).solve(lin)
     cov_plain = NewtonStep(graph).marginal_covariances(graph, values, [X(2)])[X(2)]
