@@ -78,7 +78,15 @@ def _add_new(sub: Any) -> argparse.ArgumentParser:
         new,
         ["--objects"],
         metavar="FILE",
-        help="object map YAML (objects: [{id, model, world_T_obj}]) to place objects",
+        help="object map YAML (objects: [{id, model, world_T_obj}]) to place objects; "
+        "an object mounted on a moving body gives body and body_T_obj instead",
+    )
+    add_input(
+        new,
+        ["--body-poses"],
+        kind=FOLDER,
+        metavar="DIR",
+        help="tag SLAM output with trajectory_<body>.tum per moving body: the per-frame pose of objects mounted on it",
     )
     new.add_argument("--annotator", metavar="NAME", help="annotator name for the provenance")
     add_flag(
@@ -239,6 +247,8 @@ def _new(args: argparse.Namespace) -> int:
             exclude_bad_quality=not args.keep_flagged,
             max_rms=args.max_rms,
             blur_threshold=args.blur_threshold,
+            body_poses=args.body_poses,
+            report=say,
         )
         # refuse now what project info / export / annotate would refuse later
         check_inputs_inside(project, out, allow_outside=args.allow_outside)
@@ -269,10 +279,13 @@ def _info(project: Any, args: argparse.Namespace) -> None:
     consistency = _consistency(project, problems) if project.instances and not args.no_consistency else {}
     for inst in project.sorted_instances():
         cat = project.category_ids[inst.model]
-        x, y, z = inst.world_T_obj[:3, 3]
+        x, y, z = inst.pose[:3, 3]
         fig = consistency.get(inst.id)
         text = "" if fig is None else f"; consistency {fig.text()}"
-        print(f"  #{inst.id} {inst.name}: model {inst.model} (category {cat}) at ({x:.3f}, {y:.3f}, {z:.3f}) m{text}")
+        where = "" if inst.body is None else f" on body {inst.body}"
+        print(
+            f"  #{inst.id} {inst.name}: model {inst.model} (category {cat}) at ({x:.3f}, {y:.3f}, {z:.3f}) m{where}{text}"
+        )
         if inst.uncertainty is not None:
             print(f"    uncertainty ({inst.uncertainty.source}): {inst.uncertainty.text()}")
     if consistency:

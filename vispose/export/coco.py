@@ -61,6 +61,8 @@ class ExportSummary:
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # printed after the counts, e.g. an outside image_root
     unrendered: list[str] = field(default_factory=list)  # in view, inside the image, no pixel: not annotated
+    #: object-frame pairs of objects mounted on a moving body that has no pose in that frame
+    no_body_pose: int = 0
 
     @property
     def left_out_frames(self) -> int:
@@ -73,7 +75,8 @@ class ExportSummary:
             f"annotations: {self.annotations} ({self.ignored} marked ignore"
             + (f", {self.dropped} below --min-visibility left out)" if self.dropped else ")"),
             f"object-frame pairs without an annotation: {self.outside_view} outside the view, "
-            f"{self.fully_occluded} fully occluded",
+            f"{self.fully_occluded} fully occluded"
+            + (f", {self.no_body_pose} on a moving body with no pose in that frame" if self.no_body_pose else ""),
             f"frames left out: {self.left_out_frames} ({self.excluded_frames} excluded, "
             f"{self.poseless_frames} without a camera pose"
             + (f", {self.unasked_frames} not in --frames)" if self.unasked_frames else ")"),
@@ -471,8 +474,12 @@ def _count_frame(
         summary.dropped += sum(1 for r in res.records if r.px_count_visib > 0 and r.visib_fract < min_visibility)
     summary.ignored += sum(1 for a in anns if annotation_ignored(a))
     summary.fully_occluded += sum(1 for r in res.records if r.px_count_visib == 0)
-    excluded_here = sum(1 for iid in project.instances if project.is_object_excluded(res.file_name, iid))
-    summary.outside_view += len(project.instances) - excluded_here - len(res.records)
+    unposed = set(res.unposed)  # mounted on a body with no pose in this frame: no label, counted apart
+    excluded_here = sum(
+        1 for iid in project.instances if iid not in unposed and project.is_object_excluded(res.file_name, iid)
+    )
+    summary.no_body_pose += len(unposed)
+    summary.outside_view += len(project.instances) - excluded_here - len(unposed) - len(res.records)
     summary.unrendered += [f"{res.file_name} object {iid}: {why}" for iid, why in res.unrendered]
 
 

@@ -9,7 +9,7 @@ Results are merged in frame order, so the output is the same for any number of w
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +51,8 @@ class FrameResult:
     world_T_cam: F64
     records: tuple[ObjectRecord, ...]
     unrendered: tuple[tuple[int, str], ...] = ()  # (instance id, why) of objects in view that gave no pixel
+    #: ids of objects mounted on a moving body with no pose in this frame: not drawn, no label
+    unposed: tuple[int, ...] = ()
 
 
 def mask_file_name(file_name: str, instance_id: int) -> str:
@@ -124,13 +126,9 @@ class FrameWorker:
                 handles[inst.model] = self.renderer.upload(mesh)
                 model_boxes[inst.model] = ModelBox.of_vertices(np.asarray(mesh.vertices))
             self.model_boxes.append(model_boxes[inst.model])
-            fo = FrameObject(
-                inst.id,
-                self.project.category_ids[inst.model],
-                np.asarray(inst.world_T_obj),
-                uncertainty=inst.uncertainty,
-            )
-            self.objects.append((fo, RenderObject(handles[inst.model], np.asarray(inst.world_T_obj), inst.id)))
+            # the pose is per frame (AnnotationProject.world_T_obj, set in run); identity until then
+            fo = FrameObject(inst.id, self.project.category_ids[inst.model], np.eye(4), uncertainty=inst.uncertainty)
+            self.objects.append((fo, RenderObject(handles[inst.model], np.eye(4), inst.id)))
 
     def run(self, frame_index: int) -> FrameResult:
         seq = self.inputs.sequence
@@ -140,17 +138,19 @@ class FrameWorker:
         if world_T_cam is None:
             raise VisposeError("frame has no camera pose", path=seq.path(frame_index))
         world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
-        render_objects = [ro for _, ro in self.objects]
-        frame_objects = [
-            FrameObject(
-                fo.instance_id,
-                fo.category_id,
-                fo.world_T_obj,
-                self.project.is_object_excluded(file_name, fo.instance_id),
-                fo.uncertainty,
-            )
-            for fo, _ in self.objects
-        ]
+        render_objects: list[Any] = []
+        frame_objects: list[FrameObject] = []
+        model_boxes: list[ModelBox] = []
+        unposed: list[int] = []
+        for (fo, ro), model_box in zip(self.objects, self.model_boxes, strict=True):
+            world_T_obj = self.project.world_T_obj(fo.instance_id, file_name)
+            if world_T_obj is None:  # mounted on a body with no pose here: not drawn, no label
+                unposed.append(fo.instance_id)
+                continue
+            excluded = self.project.is_object_excluded(file_name, fo.instance_id)
+            frame_objects.append(replace(fo, world_T_obj=world_T_obj, excluded=excluded))
+            render_objects.append(replace(ro, world_T_obj=world_T_obj))
+            model_boxes.append(model_box)
         cam_T_world = invert_T(world_T_cam)
         boxes: dict[int, tuple[int, int, int, int]] = {}
         amodal: dict[int, Any] = {}
@@ -158,7 +158,7 @@ class FrameWorker:
             ids, _distance, stats = self.renderer.render_stats(world_T_cam, render_objects)
             boxes = {k: s.bbox for k, s in stats.items()}
             pending: list[tuple[Any, Any]] = []
-            for fo, ro, model_box in zip(frame_objects, render_objects, self.model_boxes):
+            for fo, ro, model_box in zip(frame_objects, render_objects, model_boxes):
                 if fo.excluded:
                     continue
                 region = object_image_region(self.camera, cam_T_world @ fo.world_T_obj, model_box)
@@ -183,18 +183,24 @@ class FrameWorker:
         )
         if keep:
             self._write_masks(frame_index, file_name, records, masks, height, width)
-        unrendered = self._unrendered(cam_T_world, frame_objects, {r.instance_id for r in records})
-        return FrameResult(frame_index, file_name, width, height, world_T_cam, tuple(records), unrendered)
+        unrendered = self._unrendered(cam_T_world, frame_objects, model_boxes, {r.instance_id for r in records})
+        return FrameResult(
+            frame_index, file_name, width, height, world_T_cam, tuple(records), unrendered, tuple(unposed)
+        )
 
     def _unrendered(
-        self, cam_T_world: F64, frame_objects: Sequence[FrameObject], recorded: set[int]
+        self,
+        cam_T_world: F64,
+        frame_objects: Sequence[FrameObject],
+        model_boxes: Sequence[ModelBox],
+        recorded: set[int],
     ) -> tuple[tuple[int, str], ...]:
         """Objects whose centre is in view and inside the image but that rendered to nothing, with
         the test that culled them (:func:`vispose.render.visibility.cull_reason`)."""
         from vispose.render.visibility import cull_reason, expected_in_view
 
         out = []
-        for fo, box in zip(frame_objects, self.model_boxes):
+        for fo, box in zip(frame_objects, model_boxes, strict=True):
             if fo.excluded or fo.instance_id in recorded:
                 continue
             cam_T_obj = cam_T_world @ fo.world_T_obj

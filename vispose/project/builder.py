@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -10,19 +10,26 @@ import cv2
 
 from vispose.io_utils import model_path_text
 from vispose.keyed import load_yaml
+from vispose.project.bodies import load_body_poses
 from vispose.project.model import AnnotationProject, ExcludeReason, ProjectInputs, fresh_provenance
 from vispose.project.quality import bad_frames, load_quality_csv
-from vispose.project.store import make_ref
+from vispose.project.schema import object_pose
+from vispose.project.store import body_poses_ref, make_ref
 from vispose.sequence import ImageSequence
+from vispose.typing import F64
 
 
-def load_objects_yaml(path: str | Path) -> list[dict[str, Any]]:
+def load_objects_yaml(path: str | Path, bodies: Collection[str] | None = None) -> list[dict[str, Any]]:
     """Read an object map: ``objects: [{id: 1, model: NAME, world_T_obj: [x,y,z,qw,qx,qy,qz],
-    name: optional}, ...]`` (the synthetic generator's ``ground_truth/objects.yaml``).
+    name: optional}, ...]`` (the synthetic generator's ``ground_truth/objects.yaml``). An object
+    mounted on a moving body gives ``body: NAME`` and ``body_T_obj`` (pose7) in place of
+    ``world_T_obj``; with ``bodies`` (the names with poses) an unknown body is an error.
 
-    Returns ``[{"id", "model", "name" or None, "world_T_obj" (4, 4)}]`` in file order.
+    Returns ``[{"id", "model", "name" or None, "world_T_obj" (4, 4) or "body" and "body_T_obj"}]``
+    in file order.
     """
     doc = load_yaml(path, "object map", missing_hint="give id, model, world_T_obj")
+    known: dict[str, dict[str, F64]] | None = None if bodies is None else {b: {} for b in bodies}
     objects = doc["objects"] if doc.is_map else doc
     out: list[dict[str, Any]] = []
     seen: set[int] = set()
@@ -34,7 +41,9 @@ def load_objects_yaml(path: str | Path) -> list[dict[str, Any]]:
         # a mesh path is relative to the object map's folder (held absolute, as in a project)
         model = model_path_text(o["model"].str(), Path(path).absolute().parent, to_file=False)
         name = o["name"].str(None)
-        out.append({"id": oid, "model": model, "name": name, "world_T_obj": o["world_T_obj"].pose7()})
+        body, pose = object_pose(o.expect_map(), known, lambda n: n.pose7())
+        pose_key = {"world_T_obj": pose} if body is None else {"body": body, "body_T_obj": pose}
+        out.append({"id": oid, "model": model, "name": name, **pose_key})
     return out
 
 
@@ -67,13 +76,18 @@ def new_project(
     exclude_bad_quality: bool = True,
     max_rms: float | None = None,
     blur_threshold: float | None = None,
+    body_poses: str | Path | None = None,
+    report: Callable[[str], None] | None = None,
 ) -> AnnotationProject:
     """A new project over these inputs (each hashed now).
 
     ``objects`` is an object-map YAML (see :func:`load_objects_yaml`) or its loaded list.
     With ``quality``, frames tag SLAM flagged (when ``exclude_bad_quality``) and frames whose
     RMS exceeds ``max_rms`` px are excluded with reason ``tagslam_quality``; with ``blur_threshold``,
-    blurry frames with reason ``blur``. The camera, the poses and the models registry are
+    blurry frames with reason ``blur``. ``body_poses``: tag SLAM's output folder with a
+    ``trajectory_<body>.tum`` per moving body, giving objects mounted on a body (``body`` and
+    ``body_T_obj`` in the object map) their pose per frame (:mod:`vispose.project.bodies`; what
+    it read is given to ``report``, one line per body). The camera, the poses and the models registry are
     read when the project is opened (:func:`vispose.project.inputs.open_inputs`, once): ``project
     new`` and the annotator open a new project before they write it.
     """
@@ -85,12 +99,28 @@ def new_project(
         camera_name=camera_name,
         quality=None if quality is None else make_ref(quality, what="quality file"),
         models=None if models is None else make_ref(models, what="models registry"),
+        body_poses=None if body_poses is None else body_poses_ref(body_poses),
     )
     project = AnnotationProject(inputs=inputs, provenance=fresh_provenance(annotator), name=name)
+    summary: list[str] = []
+    if body_poses is not None:
+        read = load_body_poses(body_poses, sequence.frames)
+        project.body_poses = read.poses
+        summary = read.summary()
     if objects is not None:
-        entries = load_objects_yaml(objects) if isinstance(objects, (str, Path)) else list(objects)
+        if isinstance(objects, (str, Path)):
+            entries = load_objects_yaml(objects, project.body_poses)
+        else:
+            entries = list(objects)
         for e in entries:
-            project.add_instance(e["model"], e["world_T_obj"], name=e.get("name"), instance_id=e.get("id"))
+            project.add_instance(
+                e["model"],
+                e.get("world_T_obj"),
+                name=e.get("name"),
+                instance_id=e.get("id"),
+                body=e.get("body"),
+                body_T_obj=e.get("body_T_obj"),
+            )
     if quality is not None and (exclude_bad_quality or max_rms is not None):
         frames = []
         for image in bad_frames(load_quality_csv(quality), max_rms, use_flags=exclude_bad_quality):
@@ -104,4 +134,7 @@ def new_project(
         if blurry:
             project.exclude_frames(blurry, ExcludeReason.BLUR)
     project.revision = 0
+    for line in summary:
+        if report is not None:
+            report(line)
     return project

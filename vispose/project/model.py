@@ -6,7 +6,11 @@ No widget or GL code lives here. Every edit is a plain method on :class:`Annotat
 the image folder), so flags survive frames being added to or removed from the folder.
 
 Conventions: ``world_T_obj`` is a 4x4 rigid transform mapping points from the object model
-frame to the world frame of the camera poses (metres).
+frame to the world frame of the camera poses (metres). An object mounted on a moving body
+(``body``) stores ``body_T_obj`` instead; its world pose is per frame,
+``world_T_body(frame) @ body_T_obj``, and :meth:`AnnotationProject.world_T_obj` is the one
+place that rule lives (``body_poses`` holds ``world_T_body`` per frame, read from tag SLAM's
+trajectories by :mod:`vispose.project.bodies`).
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from numpy.typing import ArrayLike
 
 from vispose import __version__
 from vispose.errors import VisposeError
-from vispose.transforms import orthonormalize
+from vispose.transforms import invert_T, orthonormalize
 from vispose.typing import F64
 
 
@@ -77,7 +81,9 @@ class ObjectInstance:
 
     ``id`` (> 0) is the instance id, also the value of the object in rendered id buffers;
     ``model`` is the model name in the registry (or a model file path), which is also the
-    category: several instances of one model share one category. ``locked``: the annotator
+    category: several instances of one model share one category. ``pose`` is ``world_T_obj``,
+    or ``body_T_obj`` when the object is mounted on the moving body ``body`` (then its world pose
+    is per frame: :meth:`AnnotationProject.world_T_obj`). ``locked``: the annotator
     marked the pose final; the GUI refuses to move it and ``project place``/``refine`` skip it
     unless told to (``--force``). ``uncertainty``: the 1-sigma of this pose from the fit that
     gave it (a :class:`vispose.project.uncertainty.PoseUncertainty`), None when unknown; any
@@ -87,9 +93,29 @@ class ObjectInstance:
     id: int
     model: str
     name: str
-    world_T_obj: F64
+    pose: F64
     locked: bool = False
     uncertainty: Any = None
+    body: str | None = None
+
+    @property
+    def world_T_obj(self) -> F64:
+        """The pose of a static object; a mounted one has none without a frame (an error
+        naming :meth:`AnnotationProject.world_T_obj`, never its body-frame pose read as a world pose)."""
+        if self.body is not None:
+            raise VisposeError(
+                f"object {self.id} is mounted on the moving body {self.body!r}: its world pose is per frame",
+                key="objects",
+                hint="this command handles static objects only; move it in the annotator (it edits body_T_obj)",
+            )
+        return self.pose
+
+    @property
+    def body_T_obj(self) -> F64:
+        """The pose on its body of a mounted object (an error for a static one)."""
+        if self.body is None:
+            raise VisposeError(f"object {self.id} is not mounted on a body", key="objects")
+        return self.pose
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, ObjectInstance):
@@ -99,8 +125,9 @@ class ObjectInstance:
             and self.model == other.model
             and self.name == other.name
             and self.locked == other.locked
+            and self.body == other.body
             and _uncertainty_key(self.uncertainty) == _uncertainty_key(other.uncertainty)
-            and bool(np.array_equal(self.world_T_obj, other.world_T_obj))
+            and bool(np.array_equal(self.pose, other.pose))
         )
 
     __hash__ = None  # type: ignore[assignment]
@@ -129,6 +156,8 @@ class ProjectInputs:
     camera_name: str | None = None
     quality: InputRef | None = None
     models: InputRef | None = None
+    #: the folder of tag SLAM's ``trajectory_<body>.tum`` files (objects mounted on moving bodies)
+    body_poses: InputRef | None = None
 
     def named(self) -> list[tuple[str, InputRef]]:
         """``(key, ref)`` of every input that is set, in schema order."""
@@ -137,6 +166,8 @@ class ProjectInputs:
             out.append(("quality", self.quality))
         if self.models is not None:
             out.append(("models", self.models))
+        if self.body_poses is not None:
+            out.append(("body_poses", self.body_poses))
         return out
 
 
@@ -175,6 +206,9 @@ class AnnotationProject:
     provenance: Provenance = field(default_factory=Provenance)
     name: str = ""
     revision: int = 0
+    #: ``{body: {frame: world_T_body}}`` of the moving bodies objects may be mounted on (frames
+    #: without a pose of the body are absent); set by :func:`vispose.project.bodies.load_body_poses`.
+    body_poses: dict[str, dict[str, F64]] = field(default_factory=dict)
 
     # ----------------------------------------------------------------------------- queries
 
@@ -184,6 +218,33 @@ class AnnotationProject:
             return self.instances[int(instance_id)]
         except KeyError:
             raise VisposeError(f"no object instance with id {instance_id}", key="objects") from None
+
+    def world_T_body(self, body: str, frame: str) -> F64 | None:
+        """The pose of moving body ``body`` in frame ``frame`` (image file name), or None when
+        tag SLAM gave it none there."""
+        try:
+            return self.body_poses[body].get(frame)
+        except KeyError:
+            raise VisposeError(
+                f"no poses of the moving body {body!r}", key="body_poses", hint="give --body-poses with its trajectory"
+            ) from None
+
+    def world_T_obj(self, instance_id: int, frame: str) -> F64 | None:
+        """The pose of an object in frame ``frame``: the one rule every reader of an object's
+        world pose goes through. A static object's ``world_T_obj``; a mounted one's
+        ``world_T_body(frame) @ body_T_obj``, or None in a frame with no pose of its body (that
+        object has no label there; never a stale pose)."""
+        inst = self.instance(instance_id)
+        if inst.body is None:
+            return inst.pose
+        world_T_body = self.world_T_body(inst.body, frame)
+        if world_T_body is None:
+            return None
+        return world_T_body @ inst.pose
+
+    def is_mounted(self, instance_id: int) -> bool:
+        """Whether the object is mounted on a moving body (its world pose is per frame)."""
+        return self.instance(instance_id).body is not None
 
     def sorted_instances(self) -> list[ObjectInstance]:
         """Instances in id order (the order of export)."""
@@ -235,42 +296,73 @@ class AnnotationProject:
         instance_id: int | None = None,
         locked: bool = False,
         uncertainty: Any = None,
+        body: str | None = None,
+        body_T_obj: ArrayLike | None = None,
     ) -> ObjectInstance:
         """Place a new instance of ``model``; returns it. ``instance_id`` defaults to the next free
-        id; ``name`` to ``<model>_<id>``; ``world_T_obj`` to the identity."""
+        id; ``name`` to ``<model>_<id>``; ``world_T_obj`` to the identity. With ``body`` the object
+        is mounted on that moving body (one of ``body_poses``) at ``body_T_obj`` instead."""
         iid = self.next_instance_id() if instance_id is None else int(instance_id)
         if iid <= 0:
             raise VisposeError(f"instance ids must be positive, got {iid}", key="objects.id")
         if iid in self.instances:
             raise VisposeError(f"instance id {iid} is already used", key="objects.id")
-        T = check_rigid(np.eye(4) if world_T_obj is None else world_T_obj)
+        if body is None:
+            if body_T_obj is not None:
+                raise VisposeError(f"object {iid}: body_T_obj without a body", key="objects", hint="name its body")
+            T = check_rigid(np.eye(4) if world_T_obj is None else world_T_obj)
+        else:
+            self._check_body(iid, body, world_T_obj)
+            T = check_rigid(np.eye(4) if body_T_obj is None else body_T_obj, "body_T_obj")
+            uncertainty = None  # a fit's uncertainty is of a world pose
         self._category(model)
         name = name if name is not None else f"{model}_{iid}"
-        inst = ObjectInstance(iid, str(model).strip(), name, T, bool(locked), uncertainty)
+        inst = ObjectInstance(iid, str(model).strip(), name, T, bool(locked), uncertainty, body)
         self.instances[iid] = inst
         self._changed()
         return inst
 
+    def _check_body(self, instance_id: int, body: str, world_T_obj: ArrayLike | None) -> None:
+        if world_T_obj is not None:
+            raise VisposeError(
+                f"object {instance_id} gives both world_T_obj and body {body!r}",
+                key="objects",
+                hint="a mounted object gives body_T_obj (its pose on the body) instead of world_T_obj",
+            )
+        if body not in self.body_poses:
+            known = ", ".join(sorted(self.body_poses)) or "none: give --body-poses DIR"
+            raise VisposeError(
+                f"object {instance_id} is mounted on the unknown body {body!r}",
+                key="objects",
+                hint=f"bodies with poses: {known}",
+            )
+
     def insert_instance(self, instance: ObjectInstance) -> ObjectInstance:
         """Put back an instance exactly as given (undo of :meth:`delete_instance`)."""
+        mounted = instance.body is not None
         return self.add_instance(
             instance.model,
-            instance.world_T_obj,
+            None if mounted else instance.pose,
             name=instance.name,
             instance_id=instance.id,
             locked=instance.locked,
             uncertainty=instance.uncertainty,
+            body=instance.body,
+            body_T_obj=instance.pose if mounted else None,
         )
 
     def duplicate_instance(self, instance_id: int, offset_world: ArrayLike | None = None) -> ObjectInstance:
         """A copy of an instance (same model and pose, shifted by ``offset_world`` metres in the
-        world frame if given) under the next free id."""
+        world frame if given; a mounted object's copy is mounted on the same body, shifted along
+        the body's axes) under the next free id."""
         src = self.instance(instance_id)
-        T = np.array(src.world_T_obj)
+        T = np.array(src.pose)
         if offset_world is not None:
             T[:3, 3] += np.asarray(offset_world, dtype=np.float64).reshape(3)
-        base = src.name
-        return self.add_instance(src.model, T, name=f"{base} copy")
+        name = f"{src.name} copy"
+        if src.body is not None:
+            return self.add_instance(src.model, name=name, body=src.body, body_T_obj=T)
+        return self.add_instance(src.model, T, name=name)
 
     def delete_instance(self, instance_id: int) -> ObjectInstance:
         """Remove an instance (and its per-frame exclusions); returns the removed instance."""
@@ -286,15 +378,41 @@ class AnnotationProject:
         self._changed()
         return inst
 
-    def set_world_T_obj(self, instance_id: int, world_T_obj: ArrayLike, uncertainty: Any = None) -> ObjectInstance:
+    def set_world_T_obj(
+        self, instance_id: int, world_T_obj: ArrayLike, uncertainty: Any = None, *, frame: str | None = None
+    ) -> ObjectInstance:
         """Move an instance: ``world_T_obj`` (4, 4) maps model-frame points to the world.
         ``uncertainty``: the new pose's (a ``PoseUncertainty``); without it an earlier one is
-        kept only when the pose is unchanged."""
+        kept only when the pose is unchanged. A mounted object is moved as seen in ``frame``: its
+        ``body_T_obj`` becomes ``world_T_body(frame)^-1 @ world_T_obj``, once for all frames."""
         old = self.instance(instance_id)
-        T = check_rigid(world_T_obj)
-        if uncertainty is None and np.array_equal(T, old.world_T_obj):
+        if old.body is None:
+            return self.set_pose(instance_id, check_rigid(world_T_obj), uncertainty)
+        if frame is None:
+            raise VisposeError(
+                f"object {old.id} is mounted on the moving body {old.body!r}: a world pose needs its frame",
+                key="objects",
+                hint="move it in the annotator, which edits body_T_obj",
+            )
+        world_T_body = self.world_T_body(old.body, frame)
+        if world_T_body is None:
+            raise VisposeError(
+                f"frame {frame} has no pose of body {old.body!r}, so object {old.id} cannot be moved there",
+                hint="move it on a frame where tag SLAM posed the body",
+            )
+        return self.set_pose(instance_id, invert_T(world_T_body) @ check_rigid(world_T_obj))
+
+    def set_pose(self, instance_id: int, pose: ArrayLike, uncertainty: Any = None) -> ObjectInstance:
+        """Set the stored pose as it is: ``world_T_obj``, or a mounted object's ``body_T_obj``
+        (the undo of a move restores it bit for bit). Uncertainty as in :meth:`set_world_T_obj`;
+        a mounted object keeps none (a fit's uncertainty is of a world pose)."""
+        old = self.instance(instance_id)
+        T = check_rigid(pose, "world_T_obj" if old.body is None else "body_T_obj")
+        if old.body is not None:
+            uncertainty = None
+        elif uncertainty is None and np.array_equal(T, old.pose):
             uncertainty = old.uncertainty
-        inst = replace(old, world_T_obj=T, uncertainty=uncertainty)
+        inst = replace(old, pose=T, uncertainty=uncertainty)
         self.instances[inst.id] = inst
         self._changed()
         return inst
@@ -367,6 +485,7 @@ class AnnotationProject:
             provenance=self.provenance,
             name=self.name,
             revision=self.revision,
+            body_poses=self.body_poses,
         )
 
     def __deepcopy__(self, memo: dict[int, Any]) -> AnnotationProject:

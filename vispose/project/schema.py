@@ -23,6 +23,7 @@ from vispose.project.model import (
 )
 from vispose.project.uncertainty import PoseUncertainty
 from vispose.sequence import natural_key
+from vispose.transforms import T_to_pose7
 from vispose.typing import F64
 
 FORMAT_NAME = "vispose-project"
@@ -74,6 +75,7 @@ def project_to_dict(project: AnnotationProject, base_dir: str | Path | None = No
             "poses": ref(inp.poses),
             "quality": ref(inp.quality),
             "models": ref(inp.models),
+            **({} if inp.body_poses is None else {"body_poses": ref(inp.body_poses)}),
         },
         "categories": [
             {"id": c.id, "name": model_path_text(c.name, base_dir, to_file=True)} for c in project.categories()
@@ -83,7 +85,11 @@ def project_to_dict(project: AnnotationProject, base_dir: str | Path | None = No
                 "id": inst.id,
                 "model": model_path_text(inst.model, base_dir, to_file=True),
                 "name": inst.name,
-                "world_T_obj": [[float(v) for v in row] for row in inst.world_T_obj],
+                **(
+                    {"world_T_obj": [[float(v) for v in row] for row in inst.pose]}
+                    if inst.body is None
+                    else {"body": inst.body, "body_T_obj": [[float(v) for v in row] for row in inst.pose]}
+                ),
                 "locked": inst.locked,
                 **({} if inst.uncertainty is None else {"uncertainty": inst.uncertainty.to_dict()}),
             }
@@ -96,7 +102,38 @@ def project_to_dict(project: AnnotationProject, base_dir: str | Path | None = No
             {"frame": f, "object_id": i}
             for f, i in sorted(project.excluded_objects, key=lambda p: (natural_key(p[0]), p[1]))
         ],
+        **({} if not project.body_poses else {"body_poses": _body_poses_to_dict(project.body_poses)}),
     }
+
+
+def _body_poses_to_dict(body_poses: dict[str, dict[str, F64]]) -> dict[str, Any]:
+    """``{body: [{frame, world_T_body: pose7}]}`` in body and frame order."""
+    return {
+        body: [
+            {"frame": f, "world_T_body": [float(v) for v in T_to_pose7(by_frame[f])]}
+            for f in sorted(by_frame, key=natural_key)
+        ]
+        for body, by_frame in sorted(body_poses.items())
+    }
+
+
+def _body_poses(doc: Keyed) -> dict[str, dict[str, F64]]:
+    """The per-frame ``world_T_body`` of each moving body (absent: none)."""
+    node = doc["body_poses"]
+    if node.optional() is None:
+        return {}
+    out: dict[str, dict[str, F64]] = {}
+    for body, rows in node.map().items():
+        by_frame: dict[str, F64] = {}
+        for row in rows.list(what="list of {frame, world_T_body}"):
+            frame = row["frame"].str()
+            if frame in by_frame:
+                raise row["frame"].fail(f"frame {frame} has two poses of body {body!r}")
+            T = row["world_T_body"].pose7(hint=_POSE_HINT)
+            T.setflags(write=False)
+            by_frame[frame] = T
+        out[str(body)] = by_frame
+    return out
 
 
 _MISSING_HINT = "the file may be truncated; restore the .bak backup"
@@ -154,10 +191,36 @@ def _inputs(inputs_d: Keyed, base_dir: str | Path | None) -> ProjectInputs:
     images, camera, poses = ref("images"), ref("camera"), ref("poses")
     assert images is not None and camera is not None and poses is not None
     cam_name = inputs_d["camera"]["name"].str(default=None)
-    return ProjectInputs(images, camera, poses, cam_name, ref("quality", True), ref("models", True))
+    return ProjectInputs(
+        images, camera, poses, cam_name, ref("quality", True), ref("models", True), ref("body_poses", True)
+    )
 
 
-def _objects(doc: Keyed, base_dir: str | Path | None) -> tuple[dict[str, int], dict[int, ObjectInstance]]:
+def object_pose(o: Keyed, bodies: dict[str, dict[str, F64]] | None, parse: Any) -> tuple[str | None, F64]:
+    """``(body, pose)`` of an object entry: ``(None, world_T_obj)`` or, for an object mounted on
+    a moving body, ``(body, body_T_obj)``; exactly one of the two forms, and a body that
+    ``bodies`` has poses of (``None``: not checked). ``parse`` reads a pose node. The one reader
+    of the two forms, for projects and object maps."""
+    has_world, has_body = "world_T_obj" in o, "body" in o
+    if has_world and (has_body or "body_T_obj" in o):
+        raise o["world_T_obj"].fail(
+            "an object gives world_T_obj or body with body_T_obj, not both",
+            hint="a mounted object moves with its body: give body and body_T_obj only",
+        )
+    if not has_body:
+        if "body_T_obj" in o:
+            raise o["body_T_obj"].fail("body_T_obj without a body", hint="name the moving body it is mounted on")
+        return None, parse(o["world_T_obj"])  # absent: the reader's missing-key error
+    body = o["body"].str()
+    if bodies is not None and body not in bodies:
+        known = ", ".join(sorted(bodies)) or "none (give --body-poses with its trajectory_<body>.tum)"
+        raise o["body"].fail(f"unknown moving body {body!r}", hint=f"bodies with poses: {known}")
+    return body, parse(o["body_T_obj"])
+
+
+def _objects(
+    doc: Keyed, base_dir: str | Path | None, bodies: dict[str, dict[str, F64]]
+) -> tuple[dict[str, int], dict[int, ObjectInstance]]:
     """``{category name: id}`` and ``{object id: instance}`` (ids positive and unique). A model
     given as a mesh path is relative to ``base_dir`` (the project file's folder) and held absolute."""
     category_ids: dict[str, int] = {}
@@ -180,7 +243,8 @@ def _objects(doc: Keyed, base_dir: str | Path | None) -> tuple[dict[str, int], d
         locked = o["locked"].bool(False)  # absent in files of 0.1.0: unlocked
         unc = o["uncertainty"].optional()  # absent: unknown
         uncertainty = None if unc is None else PoseUncertainty.from_keyed(unc.expect_map())
-        instances[oid] = ObjectInstance(oid, model, name, _world_T_obj(o["world_T_obj"]), locked, uncertainty)
+        body, pose = object_pose(o, bodies, _world_T_obj)
+        instances[oid] = ObjectInstance(oid, model, name, pose, locked, None if body else uncertainty, body)
     return category_ids, instances
 
 
@@ -211,7 +275,8 @@ def project_from_dict(
     _check_header(doc, data)
     prov = _provenance(doc["provenance"])
     inputs = _inputs(doc["inputs"], base_dir)
-    category_ids, instances = _objects(doc, base_dir)
+    body_poses = _body_poses(doc)
+    category_ids, instances = _objects(doc, base_dir, body_poses)
     excluded_frames, excluded_objects = _exclusions(doc, instances)
     return AnnotationProject(
         inputs=inputs,
@@ -221,4 +286,5 @@ def project_from_dict(
         excluded_objects=excluded_objects,
         provenance=prov,
         name=doc["name"].str(default=""),
+        body_poses=body_poses,
     )

@@ -16,6 +16,7 @@ from typing import Literal
 
 from vispose.errors import VisposeError
 from vispose.io_utils import is_mesh_path, load_json, not_a_file_error, resolve_inside, save_bytes, save_json
+from vispose.project.bodies import load_body_poses, sha256_trajectories
 from vispose.project.lock import writing
 from vispose.project.model import AnnotationProject, InputRef, ProjectInputs
 from vispose.project.schema import PROJECT_SUFFIX, project_from_dict, project_to_dict
@@ -53,6 +54,19 @@ def sha256_image_folder(folder: str | Path) -> str:
 def hash_input(path: str | Path, *, folder: bool = False) -> str:
     """sha256 of an input: a file's bytes, or an image folder's listing."""
     return sha256_image_folder(path) if folder else sha256_file(path)
+
+
+def body_poses_ref(folder: str | Path) -> InputRef:
+    """The input reference of a body poses folder (its trajectory files hashed now)."""
+    p = Path(os.path.normpath(Path(folder).absolute()))
+    return InputRef(p, sha256_trajectories(p))
+
+
+def _input_ref(key: str, path: Path) -> InputRef:
+    """A fresh reference of the input ``key`` (how each kind of input is hashed)."""
+    if key == "body_poses":
+        return body_poses_ref(path)
+    return make_ref(path, folder=key == "images", what=key)
 
 
 def make_ref(path: str | Path, *, folder: bool = False, what: str = "input") -> InputRef:
@@ -95,13 +109,13 @@ def check_inputs(project: AnnotationProject) -> list[InputProblem]:
     """Every input that is missing or whose sha256 no longer matches (empty when all is well)."""
     problems: list[InputProblem] = []
     for key, ref in project.inputs.named():
-        folder = key == "images"
+        folder = key in ("images", "body_poses")
         exists = ref.path.is_dir() if folder else ref.path.is_file()
         if not exists:
             problems.append(InputProblem(key, ref.path, "missing"))
             continue
         try:
-            digest = hash_input(ref.path, folder=folder)
+            digest = _input_ref(key, ref.path).sha256
         except VisposeError:
             problems.append(InputProblem(key, ref.path, "missing"))
             continue
@@ -112,15 +126,27 @@ def check_inputs(project: AnnotationProject) -> list[InputProblem]:
 
 def rehash_inputs(project: AnnotationProject) -> list[str]:
     """Accept the inputs as they are now: record fresh sha256s; returns the keys that changed.
-    Missing inputs are still an error."""
+    Missing inputs are still an error. Changed body trajectories (or frames) are read again:
+    the per-frame body poses follow them, and an object on a body that is gone is an error."""
     changed: list[str] = []
     fields: dict[str, InputRef] = {}
     for key, ref in project.inputs.named():
-        fresh = make_ref(ref.path, folder=key == "images", what=key)
+        fresh = _input_ref(key, ref.path)
         if fresh.sha256 != ref.sha256:
             changed.append(key)
         fields[key] = fresh
     if changed:
+        if project.inputs.body_poses is not None and {"body_poses", "images"} & set(changed):
+            frames = ImageSequence.from_folder(project.inputs.images.path).frames
+            poses = load_body_poses(project.inputs.body_poses.path, frames).poses
+            for inst in project.sorted_instances():
+                if inst.body is not None and inst.body not in poses:
+                    raise VisposeError(
+                        f"object {inst.id} is mounted on body {inst.body!r}, which has no trajectory now",
+                        path=project.inputs.body_poses.path,
+                        hint=f"restore trajectory_{inst.body}.tum",
+                    )
+            project.body_poses = poses
         project.inputs = replace(project.inputs, **fields)  # type: ignore[arg-type]
         project._changed()
     return changed

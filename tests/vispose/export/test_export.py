@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -257,9 +258,14 @@ def test_amodal_shortcut_equals_rendering_every_object_alone(tmp_path):
     for i in range(len(cams)):
         res = worker.run(i)
         T = scene.world_T_cam[f"{i:06d}.png"]
-        ids, _ = slow(T, [ro for _, ro in objs])
+        posed = [  # each object at its pose in this frame (the worker's are set per frame)
+            (replace(fo, world_T_obj=W), replace(ro, world_T_obj=W))
+            for fo, ro in objs
+            for W in [project.world_T_obj(fo.instance_id, f"{i:06d}.png")]
+        ]
+        ids, _ = slow(T, [ro for _, ro in posed])
         full = {}
-        for fo, ro in objs:
+        for fo, ro in posed:
             alone, _ = slow(T, [ro])
             full[fo.instance_id] = alone != 0
         ref, _ = annotate_frame(
@@ -267,7 +273,7 @@ def test_amodal_shortcut_equals_rendering_every_object_alone(tmp_path):
             full,
             worker.camera,
             invert_T(T),
-            [FrameObject(fo.instance_id, fo.category_id, fo.world_T_obj) for fo, _ in objs],
+            [FrameObject(fo.instance_id, fo.category_id, fo.world_T_obj) for fo, _ in posed],
         )
         got = [(r.instance_id, r.bbox_obj, r.bbox_visib, r.px_count_all, r.px_count_visib, r.rle) for r in res.records]
         want = [(r.instance_id, r.bbox_obj, r.bbox_visib, r.px_count_all, r.px_count_visib, r.rle) for r in ref]
