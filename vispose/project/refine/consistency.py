@@ -26,6 +26,8 @@ whose image moves less per centimetre; 5 / 10 / 20 cm off 12-18 / 25-35 / 54-69 
 from __future__ import annotations
 
 import math
+import threading
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -34,6 +36,7 @@ import cv2
 import numpy as np
 
 from vispose.project.model import AnnotationProject
+from vispose.project.outline import EdgeMaps, edge_maps, match_edges
 from vispose.project.refine.options import N_BINS
 from vispose.project.refine.problem import Observation, Problem
 from vispose.transforms import invert_T
@@ -54,6 +57,16 @@ MAX_WINDOW_PX = 320.0
 #: The best shift counts as found where this fraction of the outline lies within
 #: :data:`MATCH_PX` of an edge of its orientation.
 FOUND_FRACTION = 0.5
+#: The offset is the smallest shift of the shift cost's this many deepest local minima (and the
+#: best shift within :data:`NEAR_PX` pixels of none) ...
+CANDIDATES = 8
+NEAR_PX = 2.0
+#: ... whose cost is within this fraction of the lowest ...
+COST_MARGIN = 0.2
+#: ... and whose matched fraction is within this of the highest (measured on 956 frames of
+#: synthetic sequences, handles 0-20 cm off: no in-place frame then reads more than 1 px, where
+#: the lowest cost alone read 88-108 px on seafloor texture in 3 of 162)
+MATCHED_MARGIN = 0.1
 #: A pose is good when its mean offset is at most this (pixels) ...
 GOOD_OFFSET_PX = 1.0
 #: ... and at least this fraction of its outline is matched.
@@ -183,7 +196,7 @@ def best_shift(problem: Problem, T: F64, item: Observation) -> tuple[float, bool
     lo, hi = np.floor(uv.min(axis=0)).astype(int), np.ceil(uv.max(axis=0)).astype(int)
     size = float(max(hi - lo))
     R = int(round(min(max(2.0 * size, MIN_WINDOW_PX * s), MAX_WINDOW_PX * s)))
-    image = f.image if s >= 0.999 else cv2.resize(f.image, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
+    image = f.image if s >= 0.999 else _reduced(f.image, (cam.width, cam.height))
     dt = oriented_distances(image, (lo[0] - R, lo[1] - R, hi[0] + R + 1, hi[1] + R + 1))
     bins = np.rint(np.mod(np.arctan2(normals[:, 1], normals[:, 0]), np.pi) / np.pi * N_BINS).astype(int) % N_BINS
     pix = np.rint(uv - lo).astype(int)
@@ -196,16 +209,59 @@ def best_shift(problem: Problem, T: F64, item: Observation) -> tuple[float, bool
         tmpl = np.zeros((th, tw), np.float32)
         np.add.at(tmpl, (pix[sel, 1], pix[sel, 0]), 1.0)
         cost += cv2.matchTemplate(dt[k], tmpl, cv2.TM_CCORR)
-    yy, xx = np.mgrid[-R : R + 1, -R : R + 1]
-    dist = np.hypot(xx, yy)
-    cost = cost / len(uv) + 1e-3 * dist.astype(np.float32)  # ties go to the smaller shift
-    j = int(np.argmin(cost))
-    dy, dx = divmod(j, 2 * R + 1)
+    cost /= len(uv)
+    window = (lo[0] - R, lo[1] - R, hi[0] + R + 1, hi[1] + R + 1)
+    dx, dy = _smallest_good_shift(cost, R, _window_maps(image, window), uv, normals)
     shifted = pix + np.array([dx, dy])  # within the window's dt maps: pixel of the crop's origin
     hits = dt[bins, shifted[:, 1], shifted[:, 0]] <= MATCH_PX
     if float(hits.mean()) < FOUND_FRACTION:
         return float(R), True
     return _subpixel(cost, dx, dy, R), False
+
+
+def _window_maps(image: np.ndarray, box: tuple[int, int, int, int]) -> EdgeMaps | None:
+    """The refine's edge lookup (:func:`vispose.project.outline.edge_maps`) over the part of
+    ``box`` (u0, v0, u1, v1) inside the image (None: too little of it is)."""
+    h, w = image.shape[:2]
+    a0, b0, a1, b1 = max(box[0], 0), max(box[1], 0), min(box[2], w), min(box[3], h)
+    if a1 - a0 < 3 or b1 - b0 < 3:
+        return None
+    crop = np.ascontiguousarray(image[b0:b1, a0:a1])
+    return edge_maps(crop if crop.ndim == 3 else np.repeat(crop[:, :, None], 3, axis=2), (float(a0), float(b0)))
+
+
+def _smallest_good_shift(cost: F32, R: int, maps: EdgeMaps | None, uv: F64, normals: F64) -> tuple[int, int]:
+    """The shift (index into ``cost``, window radius ``R``) the offset reads: of the cost's
+    :data:`CANDIDATES` deepest local minima and the best shift within :data:`NEAR_PX` of none,
+    the smallest whose chamfer cost is within :data:`COST_MARGIN` of the lowest and whose
+    matched fraction (the outline points with an edge of the refine's edge match within
+    :data:`MATCH_PX` along their normal, the outline shifted) within :data:`MATCHED_MARGIN` of
+    the highest. On textured ground some far shift lays the outline on texture edges about as
+    well as the object's own (weaker) edges do: only a shift clearly better by both counts wins."""
+    n = 2 * R + 1
+    yy, xx = np.mgrid[-R : R + 1, -R : R + 1]
+    dist = np.hypot(xx, yy)
+    minima = cost <= cv2.erode(cost, np.ones((7, 7), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    idx = np.flatnonzero(minima)
+    idx = idx[np.argsort(cost.ravel()[idx], kind="stable")][:CANDIDATES]
+    near = int(np.argmin(np.where(dist <= NEAR_PX, cost, np.inf)))
+    cands = list(dict.fromkeys([int(near), *map(int, idx)]))
+    c = cost.ravel()[cands]
+    if maps is None:
+        matched = np.ones(len(cands))
+    else:
+        matched = np.array(
+            [
+                float(match_edges(maps, uv + np.array([j % n - R, j // n - R], dtype=np.float64), normals, MATCH_PX)[1].mean())
+                for j in cands
+            ]
+        )
+    good = (c <= (1.0 + COST_MARGIN) * c.min()) & (matched >= matched.max() - MATCHED_MARGIN)
+    if not good.any():  # no shift is best by both counts: the lowest cost
+        good = c == c.min()
+    pick = min((j for j, g in zip(cands, good, strict=True) if g), key=lambda j: float(dist.ravel()[j]))
+    dy, dx = divmod(pick, n)
+    return dx, dy
 
 
 def _subpixel(cost: F32, dx: int, dy: int, R: int) -> float:
@@ -218,6 +274,32 @@ def _subpixel(cost: F32, dx: int, dy: int, R: int) -> float:
     fx = vertex(cost[dy, dx - 1], cost[dy, dx], cost[dy, dx + 1]) if 0 < dx < 2 * R else 0.0
     fy = vertex(cost[dy - 1, dx], cost[dy, dx], cost[dy + 1, dx]) if 0 < dy < 2 * R else 0.0
     return float(math.hypot(dx - R + fx, dy - R + fy))
+
+
+#: Frames reduced to the figure's working scale, by the identity of the full-resolution image
+#: (the refiner's cached frames are the same arrays from one measure to the next); an entry
+#: goes with its image.
+_REDUCED: dict[int, tuple[weakref.ref[np.ndarray], tuple[int, int], np.ndarray]] = {}
+_REDUCED_LOCK = threading.RLock()  # the callback may run in a collection inside the lock
+
+
+def _reduced(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``image`` resized to ``size`` (w, h) with INTER_AREA, once per image and size."""
+    key = id(image)
+    with _REDUCED_LOCK:
+        hit = _REDUCED.get(key)
+        if hit is not None and hit[0]() is image and hit[1] == size:
+            return hit[2]
+    out = np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA))
+
+    def drop(ref: weakref.ref[np.ndarray]) -> None:
+        with _REDUCED_LOCK:
+            if _REDUCED.get(key, (None,))[0] is ref:
+                del _REDUCED[key]
+
+    with _REDUCED_LOCK:
+        _REDUCED[key] = (weakref.ref(image, drop), size, out)
+    return out
 
 
 def oriented_distances(image: np.ndarray, box: tuple[int, int, int, int]) -> F32:
@@ -241,10 +323,12 @@ def oriented_distances(image: np.ndarray, box: tuple[int, int, int, int]) -> F32
     gx, gy = np.take_along_axis(gx, k, 2)[..., 0], np.take_along_axis(gy, k, 2)[..., 0]
     hi = max(float(np.percentile(np.hypot(gx, gy), EDGE_PERCENTILE)), 8.0)
     edges = cv2.Canny(np.ascontiguousarray(crop.squeeze()), 0.4 * hi, hi, L2gradient=True) > 0
-    b = np.mod(np.arctan2(gy, gx), np.pi) / np.pi * N_BINS
+    ys, xs = np.nonzero(edges)  # the orientation bins of the edge pixels only (the rest is far)
+    b = np.mod(np.arctan2(gy[ys, xs], gx[ys, xs]), np.pi) / np.pi * N_BINS
     for k in range(N_BINS):
-        d = np.abs(np.mod(b - k + N_BINS / 2, N_BINS) - N_BINS / 2)
-        src = np.where(edges & (d <= 1.0), 0, 255).astype(np.uint8)
+        near = np.abs(np.mod(b - k + N_BINS / 2, N_BINS) - N_BINS / 2) <= 1.0
+        src = np.full(edges.shape, 255, np.uint8)
+        src[ys[near], xs[near]] = 0
         dist = cv2.distanceTransform(src, cv2.DIST_L2, 3)
         out[k, b0 - v0 : b1 - v0, a0 - u0 : a1 - u0] = np.minimum(dist, CHAMFER_PX)
     return out
