@@ -164,16 +164,19 @@ class AnnotatorApp(Actions):
     def loop_iteration(self) -> None:
         """One pass of the interactive loop: take input, then draw a frame.
 
-        Idle, it waits for input (without spinning the CPU). Playing, it draws continuously,
-        and when the next playback step falls due before another frame could be drawn it
-        waits for that moment first, so each step reaches the screen one frame time after it
-        is due (steady intervals), not up to a frame time late (a frame takes ~50 ms on
-        llvmpipe).
+        Idle, it waits for input (without spinning the CPU), at most 50 ms: an autosave falling
+        due meanwhile is written within that, and a background result (a decoded frame, a
+        consistency figure) wakes it at once. Idle includes the seconds after an edit while
+        autosave and the figure's background measure are pending: spinning then would take the
+        cores that measure needs. Playing or dragging, it draws continuously, and when the next
+        playback step falls due before another frame could be drawn it waits for that moment
+        first, so each step reaches the screen one frame time after it is due (steady
+        intervals), not up to a frame time late (a frame takes ~50 ms on llvmpipe).
         """
         import glfw
 
         playing = self.state.playback.playing
-        busy = playing or self.state.drag is not None or self.session.autosaver.pending
+        busy = playing or self.state.drag is not None
         if playing:
             wait = pacing_wait(self.clock.time_to_next(self.session.clock()), self.last_frame_ms / 1000.0)
             if wait > 0.0:

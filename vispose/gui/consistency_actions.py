@@ -25,7 +25,7 @@ class ConsistencyActions:
         """The worker thread (started at the first request)."""
         w = self.__dict__.get("_consistency_worker")
         if w is None:
-            w = self.__dict__["_consistency_worker"] = ConsistencyWorker(self.session.inputs)
+            w = self.__dict__["_consistency_worker"] = ConsistencyWorker(self.session.inputs, self.session.read_frame)
             wake = getattr(self, "_wake_loop", None)
             w.on_ready = wake
         return w

@@ -17,18 +17,24 @@ from typing import Any
 import numpy as np
 
 from vispose.gui.timeline import _lower_priority
-from vispose.typing import F64
+from vispose.typing import F64, U8
 
-#: A moved object is measured again once its pose has stayed put this long (seconds).
-MEASURE_DELAY_S = 0.4
+#: A moved object is measured again once its pose has stayed put this long (seconds): just over
+#: imgui's key-repeat delay (``io.key_repeat_delay``, 0.275 s), so a held nudge key, whose first
+#: repeat comes after that, starts no measurement before it is let go.
+MEASURE_DELAY_S = 0.3
 
 
 class ConsistencyWorker:
     """Measures one object at a time in a thread (see the module docstring). ``inputs``: the
-    session's opened inputs (camera, frames, poses, quality)."""
+    session's opened inputs (camera, frames, poses, quality); ``read_frame(index)``: the
+    full-resolution frame (default: decoded from ``inputs``; the annotator passes
+    :meth:`vispose.gui.session.Session.read_frame`, which takes the frames its viewport has
+    already decoded)."""
 
-    def __init__(self, inputs: Any) -> None:
+    def __init__(self, inputs: Any, read_frame: Callable[[int], U8] | None = None) -> None:
         self._inputs = inputs
+        self._read_frame = read_frame  # None: the refiner decodes the frames itself
         self._cond = threading.Condition()
         self._job: tuple[int, Any, F64, int] | None = None
         self._working: tuple[int, bytes, int] | None = None
@@ -93,7 +99,8 @@ class ConsistencyWorker:
                     self._working = (oid, T.tobytes(), k)
                 try:
                     if refiner is None:
-                        refiner = ProjectRefiner(project, self._inputs)  # a headless renderer of its own
+                        # a headless renderer of its own
+                        refiner = ProjectRefiner(project, self._inputs, read_frame=self._read_frame)
                     refiner.project = project
                     result = measure_object(refiner, oid, T, k)
                 except Exception as exc:  # reported as the figure's error, never kills the thread

@@ -88,6 +88,13 @@ class Session:
         cam = self.camera
         return self.inputs.sequence.read(index, expect_size=(cam.width, cam.height))
 
+    def read_frame(self, index: int) -> NDArray[np.uint8]:
+        """The full-resolution frame: the prefetcher's copy when it holds one, else decoded here
+        (the same pixels either way; for readers outside the viewport, e.g. the background
+        consistency measure, which then does not decode a frame the viewport already has)."""
+        img = self.prefetcher.peek(index)
+        return img if img is not None else self._decode(index)
+
     def frame_quality(self, index: int) -> FrameQuality | None:
         """The tag-SLAM quality row of a frame (None without a quality file or row)."""
         return self.inputs.quality.get(self.frame_name(index)) if self.inputs.quality else None

@@ -251,6 +251,13 @@ class FramePrefetcher:
             self._cond.notify_all()
         return img
 
+    def peek(self, index: int) -> U8 | None:
+        """The full-resolution frame if it is cached (None otherwise), without touching the
+        cache's order or queueing a decode: what another reader of the frames (the background
+        consistency measure) takes instead of decoding it again."""
+        with self._cond:
+            return self._cache.get((index, 1.0))
+
     def best(self, index: int) -> U8 | None:
         """The highest-resolution cached copy of a frame (None when none is cached)."""
         with self._cond:

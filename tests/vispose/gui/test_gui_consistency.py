@@ -21,7 +21,7 @@ def test_figure_stale_after_a_move_and_measured_again_in_the_background(tmp_path
         assert sel is not None
         assert app.consistency_lines(sel)[2]  # not measured yet
         app.consistency_tick(10.0)
-        app.consistency_tick(10.0 + MEASURE_DELAY_S)  # the selection, unmeasured: measured in the background
+        app.consistency_tick(10.0 + MEASURE_DELAY_S + 1e-6)  # the selection, unmeasured: measured in the background
         assert app.consistency_worker().wait(60.0)
         assert app.consistency_tick(11.0)
         first = app.state.consistency[sel].figure
@@ -37,7 +37,9 @@ def test_figure_stale_after_a_move_and_measured_again_in_the_background(tmp_path
         assert not worker.busy_with(sel, T, k)
         app.consistency_tick(100.0 + MEASURE_DELAY_S / 2)
         assert not worker.busy_with(sel, T, k)  # not yet: the edit may go on
-        app.consistency_tick(100.0 + MEASURE_DELAY_S)  # put for the delay: measured in the background
+        app.consistency_tick(
+            100.0 + MEASURE_DELAY_S + 1e-6
+        )  # put for the delay (+ the float sum's rounding): measured in the background
         assert worker.wait(60.0)
         assert app.consistency_tick(101.0)  # the result is taken
         m = app.state.consistency[sel]
@@ -48,3 +50,27 @@ def test_figure_stale_after_a_move_and_measured_again_in_the_background(tmp_path
     finally:
         app.close_consistency_worker()
         session.close()
+
+
+def test_reduced_frame_is_computed_once_per_image_and_goes_with_it():
+    """The background measure reduces each cached frame to the figure's working scale once
+    (the same pixels as a fresh resize), and the copy is dropped with its image."""
+    import gc
+
+    import cv2
+
+    from vispose.project.refine import consistency
+
+    rng = np.random.default_rng(3)
+    image = rng.integers(0, 255, (97, 131, 3), dtype=np.uint8)
+    first = consistency._reduced(image, (50, 37))
+    assert np.array_equal(first, cv2.resize(image, (50, 37), interpolation=cv2.INTER_AREA))
+    assert consistency._reduced(image, (50, 37)) is first  # reused
+    again = consistency._reduced(image.copy(), (50, 37))  # another image: its own copy
+    assert again is not first and np.array_equal(again, first)
+    other = consistency._reduced(image, (40, 30))  # another size: resized again
+    assert other.shape == (30, 40, 3)
+    key = id(image)
+    del image
+    gc.collect()
+    assert key not in consistency._REDUCED
