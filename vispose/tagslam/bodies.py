@@ -35,7 +35,7 @@ class DropReport:
         parts = [
             (self.squashed, "squashed by the config"),
             (self.no_body, "ids no body owns (no default_body)"),
-            (self.hamming, "above the body's max_hamming_distance"),
+            (self.hamming, "above max_hamming_distance (the body's or the top-level one)"),
             (self.duplicate, "ids seen twice in one image (different corners)"),
             (self.bad_geometry, "corners that cannot be undistorted"),
         ]
@@ -89,7 +89,7 @@ def _keep_mask(
             rep.no_body += 1
             rep.unknown_ids.add(t)
             keep[i] = False
-        elif det.hamming[i] > body.max_hamming:
+        elif det.hamming[i] > min(body.max_hamming, cfg.max_hamming_global):  # hook: top-level max_hamming_distance
             rep.hamming += 1
             keep[i] = False
     key = np.column_stack([det.stamp_ns, det.camera, tags]).reshape(len(det), 3)  # no arithmetic: no overflow

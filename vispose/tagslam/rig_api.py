@@ -14,13 +14,14 @@ from pathlib import Path
 import numpy as np
 
 from vispose.errors import VisposeError
+from vispose.tagslam.amnesia import motion_of, solve_tagslam
 from vispose.tagslam.bag import load_bag_detections
 from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
 from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_tags, rig_body_of
 from vispose.tagslam.init import InitOptions
 from vispose.tagslam.odometry import odometry_links
 from vispose.tagslam.rig_files import Extrinsic, RigCamera, load_camera_poses, load_rig_cameras
-from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigResult, solve_rig
+from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigResult
 from vispose.tagslam.rig_init import initial_state
 from vispose.tagslam.rig_unused import check_every_camera_used, unused_line, unused_reasons
 from vispose.tagslam.sync import approximate_sync
@@ -60,6 +61,7 @@ class BagRunResult:
     bag_line: str = ""  # what the bag held and what its reader dropped (BagDetections.line)
     watched: Watched | None = None  # static cameras watching a moving body: the roles swapped
     odometry_line: str = ""  # the moving body's odometry (OdometryLinks.line), where the config has one
+    notes: list[str] = field(default_factory=list)  # hook: more summary lines (amnesia, fake odometry)
 
     def trajectories(self) -> dict[str, dict[int, F64]]:
         """``{body: {stamp_ns: map_T_body}}`` of the moving body (the watched one, where swapped)."""
@@ -157,6 +159,7 @@ class BagRunResult:
         unmapped = sorted({int(t) for o in self.problem.obs for t in o.tag} - set(st.map_T_tag))
         if unmapped:
             lines.append("tags not connected to the map: " + ", ".join(map(str, unmapped[:20])))
+        lines += self.notes
         if self.config.ignored:
             lines.append("ignored settings: " + ", ".join(self.config.ignored))
         if res.damped:
@@ -249,12 +252,15 @@ def run_tagslam_bag(
         drop_rms_px=opt.drop_rms_px if opt.robust else None,
         covariances=opt.covariances,
     )
-    result = solve_rig(prob, init, ropt)
+    # hook (vispose.tagslam.amnesia): amnesia, or fake odometry, as the config asks
+    motion = motion_of(cfg, rig, None if watched is None else watched.body)
+    result, motion_line = solve_tagslam(cfg, prob, init, ropt, motion, links is not None, len(stamps))
     timings["solve"] = time.perf_counter() - t2
     run = BagRunResult(
         cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line(), watched
     )
     run.odometry_line = "" if links is None else links.line()
+    run.notes += [motion_line] if motion_line else []
     check_every_camera_used([c.name for c in cams], prob, run.unused)
     if out_dir is not None:
         from vispose.tagslam.tagslam_outputs import write_bag_outputs

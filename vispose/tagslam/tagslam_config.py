@@ -26,6 +26,7 @@ Poses are converted to our tag frame on reading (:data:`~vispose.tagslam.tag_mod
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,6 +56,8 @@ _BODY_KEYS_USED = {
     *(f"odom_{k}" for k in ("topic", "translation_noise", "rotation_noise")),
     *(f"odom_{a}acceleration{m}" for a in ("", "angular_") for m in ("", "_noise_min", "_noise_max")),
     "T_body_odom",
+    "fake_odom_translation_noise",
+    "fake_odom_rotation_noise",
 }
 _TOP_KEYS_USED = {
     "tagslam_parameters",
@@ -66,6 +69,8 @@ _TOP_KEYS_USED = {
     "distance_measurements",
     "coordinate_measurements",
     "plane_measurements",
+    "amnesia",
+    "max_hamming_distance",
 }
 #: a sigma below this (m or rad) is treated as "fixed" where a prior is needed at all
 MIN_SIGMA = 1e-7
@@ -113,6 +118,9 @@ class BodySpec:
     ignore_tags: frozenset[int] = frozenset()
     max_hamming: int = 2
     odometry: OdomSpec | None = None
+    # fake_odom_rotation_noise (rad), fake_odom_translation_noise (m): a weak motion prior between
+    # consecutive stamps, used (as in TagSLAM) only where both are > 0
+    fake_odom: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -147,6 +155,12 @@ class TagslamConfig:
     default_body: str | None
     pixel_noise: float = 1.0
     minimum_viewing_angle_deg: float = 0.0
+    # tagslam_parameters.max_subgraph_error: a frame whose worst tag-projection factor error
+    # (0.5 chi^2) in its own solve reaches it is thrown away (vispose.tagslam.subgraph)
+    max_subgraph_error: float = math.inf
+    minimum_tag_area_px: float = 0.0  # tagslam_parameters.minimum_tag_area (px^2; smaller tags dropped)
+    amnesia: bool = False  # top-level amnesia: every stamp solved on its own (vispose.tagslam.amnesia)
+    max_hamming_global: int = 100  # top-level max_hamming_distance (TagSLAM's default 100)
     approximate_sync: bool = False  # use_approximate_sync: cameras' messages matched to the first camera's
     ignored: list[str] = field(default_factory=list)
     squash: dict[int, frozenset[int]] = field(default_factory=dict)  # stamp ns -> tag ids
@@ -283,7 +297,9 @@ def _body(name: str, node: Keyed, defaults: tuple[float, float], ignored: list[s
     ignore = frozenset(_id(t) for t in node["ignore_tags"].list(default=[]) or [])
     ignored += [f"{node.key}.{k}" for k in node.value if k not in _BODY_KEYS_USED]
     hamming = node["max_hamming_distance"].int(2, min=0)
-    return BodySpec(name, is_static, kind, dsize, pose, tags, ignore, hamming, _odometry(node))
+    fake = tuple(node[f"fake_odom_{k}_noise"].float(-1.0) for k in ("rotation", "translation"))
+    fake_odom = (fake[0], fake[1]) if min(fake) > 0 else None
+    return BodySpec(name, is_static, kind, dsize, pose, tags, ignore, hamming, _odometry(node), fake_odom)
 
 
 def _odometry(node: Keyed) -> OdomSpec | None:
@@ -393,7 +409,11 @@ def load_tagslam_config(path: str | Path) -> TagslamConfig:
         bodies,
         default,
         pixel_noise=params["pixel_noise"].float(1.0, positive=True),
-        minimum_viewing_angle_deg=params["minimum_viewing_angle"].float(0.0),
+        minimum_viewing_angle_deg=params["minimum_viewing_angle"].float(0.0, min=0.0, max=90.0),
+        max_subgraph_error=params["max_subgraph_error"].float(math.inf, positive=True),
+        minimum_tag_area_px=params["minimum_tag_area"].float(0.0, min=0.0),
+        amnesia=doc["amnesia"].bool(False),
+        max_hamming_global=doc["max_hamming_distance"].int(100, min=0),
         approximate_sync=params["use_approximate_sync"].bool(False),
         ignored=ignored,
         squash=_squash(doc["squash"]),

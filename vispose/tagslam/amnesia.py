@@ -1,0 +1,166 @@
+"""TagSLAM's ``amnesia: true``: every stamp solved on its own, from the config's priors.
+
+What TagSLAM does (``TagSLAM::processTagsAndOdom`` -> ``copyPosesAndReset``): before each new
+message set it throws the graph away and starts again from a copy of the *initial* graph (the
+config's bodies, tags and their priors, the camera_poses.yaml priors, the measurements); the
+only thing carried over is each moving body's pose at the previous stamp, bolted down by an
+absolute prior of 0.001 (m, rad), which the fake odometry (``fake_odom_*_noise``) then ties to
+the current stamp. Tag poses estimated from earlier frames, extrinsics refined by them and
+tags discovered in them are forgotten.
+
+Here (:func:`solve_amnesic`): for each stamp with observations, in time order, the rig problem
+restricted to that stamp's observations, with every prior of the full problem and no odometry,
+solved by :func:`~vispose.tagslam.rig_graph.solve_rig`; where the moving body has fake
+odometry, the previous stamp's solved pose is a prior on this stamp's pose with covariance
+``0.001^2 + fake^2`` per direction (the bolted pose composed with the identity motion;
+:func:`~vispose.tagslam.fake_odom.motion_covariance` where the moving body is the watched one).
+Stamps whose own solve fails are left without a pose and listed as unconstrained.
+
+The result merges the per-stamp solves: each stamp's pose, covariance and observations' use and
+residuals from its own solve; tags, bodies and extrinsics as the last stamp that solved them left
+them (TagSLAM writes its last graph's).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vispose.tagslam.fake_odom import fake_odom_links, motion_covariance
+from vispose.tagslam.odometry import chain_poses
+from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigResult, RigState, solve_rig
+from vispose.tagslam.tagslam_config import TagslamConfig
+from vispose.typing import F64
+
+#: TagSLAM's copyPosesAndReset: the previous pose's prior sigma (m and rad)
+CARRIED_SIGMA = 1e-3
+#: a one-stamp solve's corner ties (m; pinned as tightly): one view of a small tag whose prior is
+#: loose (test_15's cube: 1 m, 1 rad) holds its out-of-plane rotation so weakly that the batch
+#: solve's 1e-5 m ties (pinned at 1e-7 m) leave a system too ill-conditioned for Cholesky, and the
+#: tag would be dropped as indeterminate; 0.1 mm is still a fifth of a pixel at 1.5 m and f 3300 px
+STAMP_CORNER_SIGMA = 1e-4
+
+
+@dataclass(frozen=True)
+class MotionPrior:
+    """The moving body's fake odometry ``(rotation rad, translation m)``; ``watched``: the moving
+    body is the watched one (the problem's rig is the camera body seen from it)."""
+
+    noise: tuple[float, float]
+    watched: bool = False
+
+
+def stamp_problem(prob: RigProblem, stamp: int) -> tuple[RigProblem, list[NDArray[np.int64]]]:
+    """The problem with only ``stamp``'s observations (all priors kept, no odometry, no rig
+    prior) and, per camera, the indices of those observations in ``prob``."""
+    idx = [np.flatnonzero(o.frame == stamp) for o in prob.obs]
+    obs = [o.subset(o.frame == stamp) for o in prob.obs]
+    return replace(prob, obs=obs, odometry=[], rig_prior={}), idx
+
+
+def carried_prior(prev_T: F64, motion: MotionPrior) -> tuple[F64, F64]:
+    """The previous stamp's pose as a prior on the current one: ``(map_T_rig, sqrt-information)``."""
+    cov = motion_covariance(motion.noise, motion.watched, prev_T) + np.eye(6) * CARRIED_SIGMA**2
+    info = np.linalg.inv(cov)
+    info = 0.5 * (info + info.T)
+    sqrt_info: F64 = np.asarray(np.linalg.cholesky(info).T, dtype=np.float64)
+    return prev_T, sqrt_info
+
+
+def solve_amnesic(
+    prob: RigProblem, init: RigState, options: RigOptions | None = None, motion: MotionPrior | None = None
+) -> RigResult:
+    """Solve every stamp on its own (module docstring)."""
+    opt = replace(options or RigOptions(), corner_sigma_m=STAMP_CORNER_SIGMA, pin_ratio=1.0)
+    stamps = sorted({int(f) for o in prob.obs for f in o.frame} & set(init.map_T_rig))
+    used = [np.zeros(len(o), dtype=bool) for o in prob.obs]
+    residuals = [np.full((len(o), 4), np.nan) for o in prob.obs]
+    state = RigState({}, dict(init.map_T_tag), dict(init.map_T_body), dict(init.rig_T_cam))
+    out = RigResult(state, used, residuals)
+    prev: F64 | None = None
+    for s in stamps:
+        sub, idx = stamp_problem(prob, s)
+        if motion is not None and prev is not None:
+            sub.rig_prior = {s: carried_prior(prev, motion)}
+        start = RigState({s: init.map_T_rig[s]}, dict(init.map_T_tag), dict(init.map_T_body), dict(init.rig_T_cam))
+        try:
+            r = solve_rig(sub, start, opt)
+        except RuntimeError:  # the solver gave up on this stamp's system: left without a pose
+            r = None
+        if r is None or s not in r.state.map_T_rig:
+            out.unconstrained.append(f"stamp {s}")
+            prev = None
+            continue
+        prev = r.state.map_T_rig[s]
+        state.map_T_rig[s] = prev
+        state.map_T_tag.update(r.state.map_T_tag)
+        state.map_T_body.update(r.state.map_T_body)
+        state.rig_T_cam.update(r.state.rig_T_cam)
+        for c, i in enumerate(idx):
+            used[c][i] = r.used[c]
+            residuals[c][i] = r.residuals_px[c]
+        out.rig_cov.update(r.rig_cov)
+        out.tag_cov.update(r.tag_cov)
+        out.extrinsic_cov.update(r.extrinsic_cov)
+        out.factor_errors += [(k, c, int(idx[c][i]) if k == "proj" else i, e) for k, c, i, e in r.factor_errors]
+        out.unconstrained += [f"{u} (stamp {s})" for u in r.unconstrained if u != f"stamp {s}"]
+        out.damped += [d for d in r.damped if d not in out.damped]
+        out.iterations += r.iterations
+        out.final_error += r.final_error
+    return out
+
+
+def motion_of(cfg: TagslamConfig, rig: str, watched: str | None) -> MotionPrior | None:
+    """The moving body's fake odometry (the watched body's where static cameras watch it), or
+    None where the config gives none (TagSLAM: both noises > 0)."""
+    body = cfg.body(watched if watched is not None else rig)
+    return None if body.fake_odom is None else MotionPrior(body.fake_odom, watched is not None)
+
+
+def solve_tagslam(
+    cfg: TagslamConfig,
+    prob: RigProblem,
+    init: RigState,
+    options: RigOptions,
+    motion: MotionPrior | None,
+    odometry: bool,
+    n_stamps: int,
+) -> tuple[RigResult, str]:
+    """The solve the config asks for: per stamp with ``amnesia``, else one batch with the fake
+    odometry's links over the ``n_stamps`` stamps where the bag gives no odometry (``odometry``:
+    it does; stamps without a tag are then posed through the links, as TagSLAM poses them); and
+    the summary line saying which."""
+    if cfg.amnesia:
+        res = solve_amnesic(prob, init, options, motion)
+        how = "" if motion is None else f", each stamp's pose held near the previous one ({_noise(motion)})"
+        return (
+            res,
+            f"amnesia: every stamp solved on its own from the config's priors ({len(res.state.map_T_rig)} posed){how}",
+        )
+    if motion is None or odometry:
+        return solve_rig(prob, init, options), ""
+    links = fake_odom_links(n_stamps, motion.noise, motion.watched, init.map_T_rig)
+    prob.odometry = links
+    chained = chain_poses(init.map_T_rig, links)
+    line = (
+        f"fake odometry: {len(links)} identity links between consecutive stamps ({_noise(motion)});"
+        f" {len(chained) - len(init.map_T_rig)} stamps without a tag posed through them alone"
+    )
+    return solve_rig(prob, replace(init, map_T_rig=chained), options), line
+
+
+def _noise(motion: MotionPrior) -> str:
+    return f"fake_odom noise {motion.noise[1]:g} m, {motion.noise[0]:g} rad"
+
+
+__all__ = [
+    "CARRIED_SIGMA",
+    "MotionPrior",
+    "carried_prior",
+    "motion_of",
+    "solve_amnesic",
+    "solve_tagslam",
+    "stamp_problem",
+]

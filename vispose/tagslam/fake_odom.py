@@ -1,0 +1,79 @@
+"""TagSLAM's fake odometry (a moving body's ``fake_odom_translation_noise`` /
+``fake_odom_rotation_noise``, both > 0): a weak motion prior between consecutive stamps.
+
+TagSLAM (``TagSLAM::fakeOdom``) adds, for every moving body, a relative pose factor with the
+identity as its value between the previous processed stamp and the current one, noise
+``PoseNoise::make(rotation, translation)`` (diagonal, in the body's frame), wherever the bag has
+no odometry message for it. Here:
+
+* where the moving body is the problem's rig (the cameras' body moves), that is an odometry link
+  ``(a, b, identity, sigmas)`` per consecutive stamp pair (:func:`fake_odom_links`);
+* where static cameras watch the moving body W (:mod:`vispose.tagslam.watched`), the problem's rig
+  is the camera body C seen from W: ``x(s) = W_T_C(s) = map_T_W(s)^-1 map_T_C``, so W's identity
+  motion ``map_T_W(b) = map_T_W(a) exp(e)`` is ``x(b) = exp(-e) x(a)``, in x's own tangent
+  ``x(a) exp(-Ad(x(a)^-1) e)``: the covariance ``Ad Sigma Ad^T`` (:func:`motion_covariance`). A
+  link's sigmas are diagonal, so links keep the rotation sigmas and take the translation sigma
+  ``sqrt(sigma_t^2 + |p|^2 sigma_r^2)``, p = C's origin in W at the earlier stamp (the bound of
+  that covariance's translation block); amnesia's prior (:mod:`vispose.tagslam.amnesia`) uses
+  the full covariance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vispose.transforms import invert_T
+from vispose.typing import F64
+
+
+def adjoint(T: F64) -> F64:
+    """GTSAM's ``Pose3.AdjointMap`` (tangent rotation first): ``[[R, 0], [[t]x R, R]]``."""
+    R, t = T[:3, :3], T[:3, 3]
+    tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+    out = np.zeros((6, 6))
+    out[:3, :3] = R
+    out[3:, 3:] = R
+    out[3:, :3] = tx @ R
+    return out
+
+
+def body_sigmas(noise: tuple[float, float]) -> F64:
+    """``(rotation rad, translation m)`` -> the 6 sigmas, rotation first."""
+    return np.array([noise[0]] * 3 + [noise[1]] * 3, dtype=np.float64)
+
+
+def motion_covariance(noise: tuple[float, float], watched: bool, rig_T: F64) -> F64:
+    """Covariance (6x6, rotation first, in the tangent of the rig pose ``rig_T``) of one stamp's
+    fake-odometry motion (module docstring); ``watched``: the noise is the watched body's."""
+    cov = np.diag(body_sigmas(noise) ** 2)
+    if not watched:
+        return cov
+    A = adjoint(invert_T(rig_T))
+    out: F64 = A @ cov @ A.T
+    return out
+
+
+def link_sigmas(noise: tuple[float, float], watched: bool, rig_T: F64 | None) -> F64:
+    """Diagonal sigmas of one fake-odometry link (module docstring)."""
+    sig = body_sigmas(noise)
+    if watched and rig_T is not None:
+        lever = float(np.linalg.norm(rig_T[:3, 3]))
+        sig[3:] = np.hypot(noise[1], lever * noise[0])
+    return sig
+
+
+def fake_odom_links(
+    n_stamps: int, noise: tuple[float, float], watched: bool = False, map_T_rig: dict[int, F64] | None = None
+) -> list[tuple[int, int, F64, F64]]:
+    """One identity link per consecutive stamp pair ``(s, s + 1)`` (TagSLAM links every processed
+    message set, empty ones included). ``watched``: only pairs whose earlier stamp has a pose in
+    ``map_T_rig`` (its lever arm sets the translation sigma)."""
+    out = []
+    for s in range(n_stamps - 1):
+        if watched and (map_T_rig is None or s not in map_T_rig):
+            continue
+        out.append((s, s + 1, np.eye(4), link_sigmas(noise, watched, None if map_T_rig is None else map_T_rig.get(s))))
+    return out
+
+
+__all__ = ["adjoint", "body_sigmas", "fake_odom_links", "link_sigmas", "motion_covariance"]
