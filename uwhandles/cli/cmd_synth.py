@@ -55,6 +55,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="SEC",
         help="exposure time for motion blur in seconds, 0 = none (default: the preset's)",
     )
+    parser.add_argument(
+        "--moving-handle",
+        action="store_true",
+        help="handle 1 and its tag board move as one body 'handle' (ground truth: "
+        "ground_truth/trajectory_handle.tum, moving_body.yaml; objects.yaml gives its body_T_obj)",
+    )
     add_camera(
         parser, required=False, help="another calibration (Kalibr, ROS, OpenCV ...); default: the real UWHandles lens"
     )
@@ -79,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         quiet=args.quiet,
         motion_blur_s=args.motion_blur,
         camera=camera,
+        moving_handle=args.moving_handle,
     )
     if not result.skipped:
         say(f"images: {result.images_dir}  ground truth: {result.ground_truth}  tag SLAM input: {result.tags}")

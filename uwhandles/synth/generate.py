@@ -24,6 +24,7 @@ from uwhandles.synth import writer
 from uwhandles.synth.blur import exposure_poses
 from uwhandles.synth.finish import Finisher, FinishSpec
 from uwhandles.synth.meshes import plates_mesh, tags_mesh, terrain_tiles
+from uwhandles.synth.moving import MovingHandle
 from uwhandles.synth.presets import UWHANDLES_CAMERA, SynthSettings, resolve_settings
 from uwhandles.synth.scene import HANDLE_MODELS, TAG_BORDER_BITS, TAG_FAMILY, Scene, build_scene
 from uwhandles.synth.trajectory import make_trajectory
@@ -114,7 +115,13 @@ class SynthResult:
             models=self.models,
             objects=self.objects,
             name=name or self.out_dir.name,
+            body_poses=self.ground_truth if self.moving_body.is_file() else None,
         )
+
+    @property
+    def moving_body(self) -> Path:
+        """``ground_truth/moving_body.yaml``: there only for a ``--moving-handle`` sequence."""
+        return self.ground_truth / "moving_body.yaml"
 
     @property
     def frames_per_second(self) -> float:
@@ -226,6 +233,7 @@ def generate(
     motion_blur_s: float | None = None,
     camera: CameraModel | None = None,
     finish_workers: int | None = None,
+    moving_handle: bool = False,
 ) -> SynthResult:
     """Generate a synthetic UWHandles sequence into ``out_dir`` (layout: :mod:`uwhandles.synth.writer`).
 
@@ -235,7 +243,8 @@ def generate(
     (default: the real UWHandles calibration), shrunk by ``scale``. A folder already holding
     this very sequence is left as it is (``skipped``); one holding anything else is refused.
     ``finish_workers``: threads for the water model and PNG writing (default: the cores, at
-    most 4; the files are the same for any number).
+    most 4; the files are the same for any number). ``moving_handle``: handle 1 and its tag
+    board move as one body, with per-frame ground truth (:mod:`uwhandles.synth.moving`).
     """
     from vispose.render import Renderer
 
@@ -244,6 +253,8 @@ def generate(
     cam = _camera(camera, settings.scale)
     out = Path(out_dir)
     manifest = _manifest(settings, cam)
+    if moving_handle:  # only then: the manifests of other sequences stay as they were
+        manifest["settings"]["moving_handle"] = True
     if writer.check_output_dir(out, manifest):
         if not quiet:
             say(f"{out}: already holds this sequence ({settings.frames} frames), nothing to do")
@@ -254,27 +265,36 @@ def generate(
     with Finisher(spec, finish_workers) as finisher:
         infos, handle_meshes, scene, path = scene_and_path(settings, cam)
         names = [writer.image_name(i) for i in range(settings.frames)]
+        mover = MovingHandle.of(scene, settings.frames) if moving_handle else None
+        if mover is not None:
+            scene = mover.static_scene(scene)
 
         renderer = Renderer(cam, tolerance_px=RENDER_TOLERANCE_PX)  # before any file: no GL, no folder
         try:
             out.mkdir(parents=True, exist_ok=True)
             writer.write_manifest(out, manifest, complete=False)
             writer.write_static(out, scene, cam, infos, names, path.times, path.world_T_cam)
-            tiles, scenery, handles = _render_objects(renderer, scene, handle_meshes)
+            tiles, scenery, all_handles = _render_objects(renderer, scene, handle_meshes)
+            body = [] if mover is None else mover.render_objects(renderer, PLATES_ID, TAGS_ID)
+            if mover is not None:
+                mover.write(out)
             loop_start = time.perf_counter()
             rows: list[tuple[object, ...]] = []
             tag_table: list[tuple[object, ...]] = []
             frames_iter = range(settings.frames)
             for i in frames_iter if quiet else progress(frames_iter, desc="synth", total=settings.frames, unit="frame"):
                 world_T_cam = path.world_T_cam[i]
-                objects = _visible_tiles(tiles, world_T_cam, cam.max_angle) + scenery + handles
+                handles = all_handles if mover is None else mover.handles_at(i, all_handles)
+                moved = [] if mover is None else mover.body_at(i, body)
+                frame_tags = scene.tags if mover is None else scene.tags + mover.tags_at(i)
+                objects = _visible_tiles(tiles, world_T_cam, cam.max_angle) + scenery + moved + handles
                 result = renderer.render(world_T_cam, objects)
                 amodal = amodal_stats(renderer, world_T_cam, handles)
                 blur = exposure_poses(path, float(path.times[i]), settings.exposure_s) if settings.exposure_s else None
                 finisher.submit(i, result.color, result.distance, blur)  # water, noise, PNG: beside the GPU
                 visible = visible_stats(result.ids, amodal)
                 rows.extend(visibility_rows(names[i], world_T_cam, handles, visible, amodal))
-                tag_table.extend(tag_rows(names[i], cam, world_T_cam, scene.tags, result.ids, TAGS_ID))
+                tag_table.extend(tag_rows(names[i], cam, world_T_cam, frame_tags, result.ids, TAGS_ID))
                 del result
         finally:
             renderer.release()

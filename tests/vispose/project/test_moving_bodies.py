@@ -1,0 +1,227 @@
+"""Objects mounted on moving bodies (issue #26 §3): the objects file's ``body`` / ``body_T_obj``,
+``project new --body-poses`` (tag SLAM's ``trajectory_<body>.tum``), the one per-frame rule
+``AnnotationProject.world_T_obj(id, frame)``, and end to end: ``uwhandles synth --moving-handle``
+-> ``vispose tagslam`` -> ``project new --body-poses`` -> ``export``: every label of the moving
+handle within 2 mm / 0.5 deg of its ground truth, and a frame without a body pose counted."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vispose.errors import VisposeError
+from vispose.project import AnnotationProject, load_objects_yaml
+from vispose.project.bodies import frame_stamps_ns, load_body_poses
+from vispose.project.model import InputRef, ProjectInputs
+from vispose.project.schema import project_from_dict, project_to_dict
+from vispose.tagslam.tum import load_tum, save_tum
+from vispose.transforms import invert_T, make_T, pose7_to_T, rotation_angle, rotvec_to_matrix
+
+FRAMES = [f"{i:06d}.png" for i in range(4)]
+
+
+def _traj(i: int) -> np.ndarray:
+    return make_T(rotvec_to_matrix([0.0, 0.0, 0.2 * i]), [0.1 * i, 0.0, 0.5])
+
+
+def _folder(tmp_path: Path, skip: int | None = None) -> Path:
+    d = tmp_path / "slam"
+    d.mkdir()
+    save_tum(d / "trajectory_arm.tum", {i * 1_000_000_000: _traj(i) for i in range(4) if i != skip})
+    return d
+
+
+def _project(body_poses: dict) -> AnnotationProject:
+    ref = InputRef(Path("/x"), "0")
+    p = AnnotationProject(inputs=ProjectInputs(ref, ref, ref))
+    p.body_poses = body_poses
+    return p
+
+
+def test_frame_stamps_by_name_or_index():
+    assert frame_stamps_ns(["000000.png", "000012.png"]) == ([0, 12_000_000_000], "file name")
+    assert frame_stamps_ns(["1530733607.618506167.png"])[0] == [1530733607_618506167]
+    assert frame_stamps_ns(["1530733607618506167.png"])[0] == [1530733607618506167]  # ROS: nanoseconds
+    assert frame_stamps_ns(["a.png", "b.png"]) == ([0, 1_000_000_000], "frame index")
+
+
+def test_body_poses_per_frame_and_missing_counted(tmp_path):
+    read = load_body_poses(_folder(tmp_path, skip=2), FRAMES)
+    assert sorted(read.poses["arm"]) == ["000000.png", "000001.png", "000003.png"]
+    assert read.missing["arm"] == 1 and read.unmatched["arm"] == 0
+    assert np.allclose(read.poses["arm"]["000003.png"], _traj(3), atol=1e-8)
+    assert "no pose in 1" in read.summary()[0]
+
+
+def test_trajectory_matching_no_frame_is_an_error(tmp_path):
+    d = tmp_path / "slam"
+    d.mkdir()
+    save_tum(d / "trajectory_arm.tum", {500_000_000: _traj(0)})
+    with pytest.raises(VisposeError, match="none of the 1 stamps"):
+        load_body_poses(d, FRAMES)
+    (d / "trajectory_arm.tum").write_text("0.0 0 0 0 nan 0 0 1\n")
+    with pytest.raises(VisposeError, match="NaN"):
+        load_body_poses(d, FRAMES)
+    with pytest.raises(VisposeError, match="no trajectory_"):
+        load_body_poses(tmp_path, FRAMES)
+
+
+def test_world_T_obj_is_the_body_pose_times_body_T_obj_and_moves_edit_body_T_obj():
+    p = _project({"arm": {f: _traj(i) for i, f in enumerate(FRAMES) if i != 2}})
+    body_T_obj = make_T(rotvec_to_matrix([0.3, 0.0, 0.0]), [0.0, 0.05, 0.0])
+    inst = p.add_instance("umichhandle", body="arm", body_T_obj=body_T_obj)
+    static = p.add_instance("soihandle", make_T(np.eye(3), [1.0, 2.0, 3.0]))
+    assert np.allclose(p.world_T_obj(inst.id, "000001.png"), _traj(1) @ body_T_obj)
+    assert p.world_T_obj(inst.id, "000002.png") is None  # no body pose there: no label, never a stale one
+    assert np.array_equal(p.world_T_obj(static.id, "000002.png"), static.pose)
+    with pytest.raises(VisposeError, match="per frame"):
+        _ = p.instance(inst.id).world_T_obj  # a caller not routed through the rule fails loudly
+    # a move seen in frame 3 edits body_T_obj once: every frame follows
+    moved = make_T(np.eye(3), [0.2, 0.1, 0.4])
+    p.set_world_T_obj(inst.id, moved, frame="000003.png")
+    assert np.allclose(p.world_T_obj(inst.id, "000003.png"), moved)
+    assert np.allclose(p.world_T_obj(inst.id, "000001.png"), _traj(1) @ invert_T(_traj(3)) @ moved)
+    with pytest.raises(VisposeError, match="needs its frame"):
+        p.set_world_T_obj(inst.id, moved)
+    with pytest.raises(VisposeError, match="no pose of body"):
+        p.set_world_T_obj(inst.id, moved, frame="000002.png")
+    p.set_pose(inst.id, body_T_obj)  # undo restores the stored pose bit for bit
+    assert np.array_equal(p.instance(inst.id).body_T_obj, body_T_obj)
+    copy = p.duplicate_instance(inst.id)
+    assert copy.body == "arm"
+    # the project file keeps both forms and the body poses
+    back = project_from_dict(json.loads(json.dumps(project_to_dict(p))))
+    assert back.instance(inst.id) == p.instance(inst.id) and back.instance(static.id) == p.instance(static.id)
+    assert np.allclose(back.world_T_obj(inst.id, "000001.png"), p.world_T_obj(inst.id, "000001.png"))
+    with pytest.raises(VisposeError, match="unknown body"):
+        p.add_instance("umichhandle", body="crane")
+
+
+@pytest.mark.parametrize(
+    ("entry", "message"),
+    [
+        ("world_T_obj: [0, 0, 0, 1, 0, 0, 0]\n    body: arm\n    body_T_obj: [0, 0, 0, 1, 0, 0, 0]", "not both"),
+        ("body: arm", "body_T_obj"),
+        ("body_T_obj: [0, 0, 0, 1, 0, 0, 0]", "without a body"),
+        ("name: x", "world_T_obj"),
+        ("body: crane\n    body_T_obj: [0, 0, 0, 1, 0, 0, 0]", "unknown moving body 'crane'"),
+        ("body: arm\n    body_T_obj: [0, 0, 0, .nan, 0, 0, 0]", "NaN"),
+        ("body: arm\n    body_T_obj: [0, 0, 0, 2, 0, 0, 0]", "quaternion"),
+    ],
+)
+def test_objects_file_errors_name_the_file_and_line(tmp_path, entry, message):
+    f = tmp_path / "objects.yaml"
+    f.write_text(f"objects:\n  - id: 1\n    model: umichhandle\n    {entry}\n")
+    with pytest.raises(VisposeError, match=message) as err:
+        load_objects_yaml(f, {"arm"})
+    assert "objects.yaml:" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_objects_file_reads_both_forms(tmp_path):
+    f = tmp_path / "objects.yaml"
+    f.write_text(
+        "objects:\n  - {id: 1, model: a, body: arm, body_T_obj: [0, 0, 0.1, 1, 0, 0, 0]}\n"
+        "  - {id: 2, model: b, world_T_obj: [1, 0, 0, 1, 0, 0, 0]}\n"
+    )
+    a, b = load_objects_yaml(f, {"arm"})
+    assert a["body"] == "arm" and np.allclose(a["body_T_obj"][:3, 3], [0, 0, 0.1]) and "world_T_obj" not in a
+    assert "body" not in b and np.allclose(b["world_T_obj"][:3, 3], [1, 0, 0])
+
+
+# ------------------------------------------------------------------ end to end (EGL rendering)
+
+
+FRAMES6 = [f"{i:06d}.png" for i in range(6)]
+
+
+def _errors(T: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    return float(np.linalg.norm(T[:3, 3] - truth[:3, 3])), math.degrees(rotation_angle(T[:3, :3], truth[:3, :3]))
+
+
+def _project_new(seq, poses: Path, bodies: Path, project: Path, *extra: str) -> int:
+    from vispose.cli import main as vispose_main
+
+    return vispose_main(["project", "new", "--images", str(seq.images_dir), "--camera", str(seq.camchain),
+                         "--poses", str(poses), "--models", str(seq.models), "--objects", str(seq.objects),
+                         "--body-poses", str(bodies), "-o", str(project), *extra])  # fmt: skip
+
+
+def _moving_labels(coco: dict) -> dict[int, np.ndarray]:
+    images = {im["id"]: im["file_name"] for im in coco["images"]}
+    return {
+        int(Path(images[a["image_id"]]).stem): pose7_to_T(a["pose"])
+        for a in coco["annotations"]
+        if a["instance_id"] == 1
+    }
+
+
+@pytest.mark.gl
+def test_moving_handle_sequence_exports_per_frame_poses_within_2mm_half_degree(headless_gl, tmp_path):
+    import uwhandles.synth as synth
+    from vispose.cli import main as vispose_main
+    from vispose.poses import load_pose_csv
+
+    seq = synth.generate(tmp_path / "seq", preset="tiny", frames=6, seed=0, quiet=True, moving_handle=True)
+    gt = seq.ground_truth
+    slam = tmp_path / "slam"
+    assert vispose_main(["tagslam", "--images", str(seq.images_dir), "--camera", str(seq.camchain),
+                         "--tags", str(seq.tags), "-o", str(slam), "--quiet"]) == 0  # fmt: skip
+    # tag SLAM of a moving board lands with helper "one program"; until then the body poses are
+    # the ground-truth trajectory as TUM (the file tag SLAM writes)
+    bodies = tmp_path / "bodies"
+    bodies.mkdir()
+    rows = load_tum(gt / "trajectory_handle.tum")
+    save_tum(bodies / "trajectory_handle.tum", {ns: T for ns, T in rows.items() if ns != 4_000_000_000})
+    moving = synth_body_T_obj(gt)
+    true_cam = load_pose_csv(seq.camera_poses)
+    for poses in (seq.camera_poses, slam / "camera_poses.csv"):
+        project = tmp_path / f"{poses.parent.name}.vispose.json"
+        assert _project_new(seq, poses, bodies, project, "--quiet") == 0
+        out = tmp_path / f"{poses.parent.name}.json"
+        assert vispose_main(["export", str(project), "-o", str(out), "--quiet"]) == 0
+        labels = _moving_labels(json.loads(out.read_text()))
+        assert sorted(labels) == [0, 1, 2, 3, 5]  # frame 4 has no body pose: no label
+        cams = load_pose_csv(poses)
+        for i, T in labels.items():
+            # exactly the rule: the frame's camera pose, the body's pose in that frame, body_T_obj
+            rule = invert_T(cams[FRAMES6[i]]) @ rows[i * 1_000_000_000] @ moving
+            assert np.allclose(T, rule, atol=2e-6), i
+        if poses == seq.camera_poses:  # against the ground truth: 2 mm / 0.5 deg
+            true_labels = labels
+            errors = [
+                _errors(T, invert_T(true_cam[FRAMES6[i]]) @ rows[i * 1_000_000_000] @ moving) for i, T in labels.items()
+            ]
+            assert max(e[0] for e in errors) <= 2e-3 and max(e[1] for e in errors) <= 0.5, errors
+    # the handle really moved: frame 0's body pose carried to frame 3 is centimetres off
+    stale = invert_T(true_cam[FRAMES6[3]]) @ rows[0] @ moving
+    assert _errors(true_labels[3], stale)[0] > 0.05
+
+
+def synth_body_T_obj(gt: Path) -> np.ndarray:
+    import yaml
+
+    doc = yaml.safe_load((gt / "moving_body.yaml").read_text())
+    return pose7_to_T(doc["objects"][1]["body_T_obj"])
+
+
+@pytest.mark.gl
+def test_export_counts_frames_without_a_body_pose(headless_gl, tmp_path, capsys):
+    import uwhandles.synth as synth
+    from vispose.cli import main as vispose_main
+
+    seq = synth.generate(tmp_path / "seq", preset="tiny", frames=3, seed=1, quiet=True, moving_handle=True)
+    bodies = tmp_path / "bodies"
+    bodies.mkdir()
+    rows = load_tum(seq.ground_truth / "trajectory_handle.tum")
+    save_tum(bodies / "trajectory_handle.tum", {ns: T for ns, T in rows.items() if ns != 1_000_000_000})
+    project = tmp_path / "p.vispose.json"
+    assert vispose_main(["project", "new", "--images", str(seq.images_dir), "--camera", str(seq.camchain),
+                         "--poses", str(seq.camera_poses), "--models", str(seq.models), "--objects",
+                         str(seq.objects), "--body-poses", str(bodies), "-o", str(project)]) == 0  # fmt: skip
+    assert "body handle: posed in 2 frames, no pose in 1" in capsys.readouterr().err
+    assert vispose_main(["export", str(project), "-o", str(tmp_path / "a.json")]) == 0
+    assert "1 on a moving body with no pose in that frame" in capsys.readouterr().err
