@@ -8,19 +8,12 @@ from typing import Any
 
 
 def click_sigma(inputs: Any, model: str, fit: Any, poses: dict[str, Any]) -> Any:
-    """The click solve's label uncertainty, printed with a depth warning where it is loose."""
-    import numpy as np
+    """The click solve's label uncertainty, printed with a depth warning where it is loose
+    (:func:`vispose.project.uncertainty.click_label_uncertainty`, as the annotator shows it)."""
+    from vispose.project.uncertainty import click_label_uncertainty
 
-    from vispose.project.uncertainty import camera_covariances, click_uncertainty, depth_warning
-
-    lo, hi = np.asarray(inputs.model_info(model).load_mesh().bounds, dtype=np.float64)
-    unc = click_uncertainty(
-        inputs.camera, fit, poses, centre_obj=(lo + hi) / 2, camera_cov=camera_covariances(inputs.quality)
-    )
+    unc, warning = click_label_uncertainty(inputs, fit, poses, inputs.model_info(model).load_mesh().bounds)
     print(f"label uncertainty: {unc.text()}")
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    used = sorted({c.image for c in fit.clicks})
-    warning = depth_warning(unc, inputs.camera, poses, fit.world_T_obj, corners, used)
     if warning:
         print(f"warning: {warning}")
     return unc

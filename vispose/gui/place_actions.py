@@ -178,18 +178,12 @@ class PlaceActions:
         return fit.residuals_px
 
     def _click_uncertainty(self, sel: int, fit: Any) -> tuple[Any, str | None]:
-        """The click solve's label uncertainty and its depth warning (None: depth is held)."""
-        from vispose.project.uncertainty import camera_covariances, click_uncertainty, depth_warning
+        """The click solve's label uncertainty and its depth warning (None: depth is held), as
+        ``vispose project place`` prints them."""
+        from vispose.project.uncertainty import click_label_uncertainty
 
-        inputs = self.session.inputs
-        lo, hi = np.asarray(self.session.mesh(self.project.instance(sel).model).bounds, dtype=np.float64)
-        poses = inputs.poses_by_name()
-        unc = click_uncertainty(
-            self.session.camera, fit, poses, centre_obj=(lo + hi) / 2, camera_cov=camera_covariances(inputs.quality)
-        )
-        corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-        used = sorted({c.image for c in fit.clicks})
-        return unc, depth_warning(unc, self.session.camera, poses, fit.world_T_obj, corners, used)
+        bounds = self.session.mesh(self.project.instance(sel).model).bounds
+        return click_label_uncertainty(self.session.inputs, fit, self.session.inputs.poses_by_name(), bounds)
 
     # ------------------------------------------------------------------ refine
     def _refine_renderer(self) -> Any:

@@ -382,6 +382,22 @@ def depth_warning(
     )
 
 
+def click_label_uncertainty(
+    inputs: Any, fit: Any, world_T_cam: Mapping[str, F64], bounds_obj: Any
+) -> tuple[PoseUncertainty, str | None]:
+    """The click solve's label uncertainty (about the centre of the model's box ``bounds_obj``,
+    its ``(lo, hi)`` corners in the object frame, with the tag-SLAM camera sigmas of ``inputs``)
+    and its depth warning (None: depth is held), what ``vispose project place`` prints and the
+    annotator shows after a place from points."""
+    lo, hi = np.asarray(bounds_obj, dtype=np.float64)
+    unc = click_uncertainty(
+        inputs.camera, fit, world_T_cam, centre_obj=(lo + hi) / 2, camera_cov=camera_covariances(inputs.quality)
+    )
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    used = sorted({c.image for c in fit.clicks})
+    return unc, depth_warning(unc, inputs.camera, world_T_cam, fit.world_T_obj, corners, used)
+
+
 def pinning_frame(
     camera: Any,
     world_T_cam: Mapping[str, F64],
@@ -426,6 +442,7 @@ __all__ = [
     "PoseUncertainty",
     "camera_covariance",
     "camera_covariances",
+    "click_label_uncertainty",
     "click_uncertainty",
     "depth_warning",
     "edge_uncertainty",

@@ -9,7 +9,7 @@ from vispose.gui.actions import Actions
 from vispose.gui.session import open_session
 
 
-def test_place_from_points_in_one_frame_warns_about_depth(tmp_path):
+def test_place_from_points_in_one_frame_warns_about_depth(tmp_path, capsys):
     """The GUI's Place from points (#27 item 4): four clicks in one frame fit to about a pixel
     and say that the depth is loose, with its sigma along the ray and a frame to pin it; the
     pose's uncertainty goes with it into the project (one undo step takes both back)."""
@@ -41,6 +41,15 @@ def test_place_from_points_in_one_frame_warns_about_depth(tmp_path):
         unc = app.project.instance(sel).uncertainty
         assert unc is not None and unc.source == "clicks" and unc.depth_weak
         assert "depth is weakly held" in app.state.status
+        # the same rule as `vispose project place` (one function): the same sigma and warning
+        from vispose.cli.project_sigma import click_sigma
+        from vispose.project.placing import solve_from_clicks
+
+        poses = session.inputs.poses_by_name()
+        fit = solve_from_clicks(seq.camera, place.clicks, poses, initial_world_T_obj=truth)
+        cli = click_sigma(session.inputs, app.project.instance(sel).model, fit, poses)
+        assert np.allclose(cli.cov, unc.cov, rtol=1e-9, atol=0.0) and cli.frame == unc.frame
+        assert f"warning: {place.depth_warning}" in capsys.readouterr().out
         app.undo()
         assert app.project.instance(sel).uncertainty is before
     finally:
