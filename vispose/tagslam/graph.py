@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from vispose.camera import CameraModel
 from vispose.robust import huber_loss
+from vispose.tagslam.ambiguity import inflate_ambiguous_frames
 from vispose.tagslam.factors import pose3, prior_noise, projection_factory
 from vispose.tagslam.graph_cov import add_covariances, indeterminate
 from vispose.tagslam.newton import optimize
@@ -254,6 +255,7 @@ def solve_graph(
     )
     if opt.covariances and (cams or tags):
         add_covariances(out, graph, result, factor_obs, obs, opt)
+        inflate_ambiguous_frames(out, obs, camera, opt.pixel_noise)  # a pose's other IPPE minima
     return out
 
 

@@ -1,0 +1,101 @@
+"""Honest per-frame sigmas where a pose rests on one tag (issue #26 §2, vispose/tagslam/ambiguity.py).
+
+The scene (tests/fixtures/ambiguity_fixtures.py): about a fifth of 80 independent frames see a
+single tag. Without the mixture the single-tag frames had their true position error within
+2 sigma on 55-84 % per seed over seeds 0-7, 70 % pooled (some sit 0.5-1.7 m off, on the other
+IPPE minimum, with a sigma of 6-16 cm); with it 92-100 %, 98 % pooled; the frames with several
+tags 99.6 % both ways (bench/tagslam_sigma_bench.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from ambiguity_fixtures import CAMERA, SIZE, solve_scene
+from tagslam_fixtures import look_at
+
+from vispose.tagslam.ambiguity import frame_alternatives, inflated_covariance, mixture_weights, offsets
+from vispose.tagslam.detect import RawDetection
+from vispose.tagslam.observations import build_observations
+from vispose.tagslam.tag_model import tag_corners_tag
+from vispose.transforms import invert_T, make_T, rotvec_to_matrix
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_true_error_within_two_sigma_on_90_percent_single_tag_frames_included(seed) -> None:
+    cov = solve_scene(seed)
+    single = cov.n_tags == 1
+    assert single.sum() >= 10 and (~single).sum() >= 40  # the scene is what it says
+    assert len(cov.n_tags) >= 0.9 * cov.frames_with_tags  # posed, not dropped to look honest
+    assert cov.within(2.0, single=True) >= 0.9
+    assert cov.within(2.0) >= 0.9
+    assert np.median(cov.ratio[~single]) > 0.3  # the frames with several tags keep their sigma
+
+
+def test_without_the_mixture_single_tag_frames_are_overconfident() -> None:
+    """The measurement the fix answers (and the proof the test above can fail)."""
+    cov = solve_scene(1, mixture=False)
+    assert cov.within(2.0, single=True) < 0.8
+    assert cov.within(2.0, single=False) >= 0.95
+
+
+def _head_on(distance: float, noise_px: float, seed: int):
+    """One tag seen nearly head-on from ``distance`` (m): its corners, both IPPE solutions."""
+    rng = np.random.default_rng(seed)
+    world_T_tag = make_T(np.diag([1.0, -1.0, -1.0]), [0.0, 0.0, 0.0])
+    world_T_cam = look_at(np.array([0.02, -0.03, distance]), np.zeros(3))
+    M = invert_T(world_T_cam) @ world_T_tag
+    uv = CAMERA.project(tag_corners_tag(SIZE) @ M[:3, :3].T + M[:3, 3]) + rng.normal(0, noise_px, (4, 2))
+    obs, bad = build_observations([[RawDetection(0, 0, 50.0, uv)]], {0: SIZE}, CAMERA)
+    assert bad == 0
+    return world_T_tag, obs
+
+
+def test_a_lone_tag_seen_head_on_has_its_other_minimum() -> None:
+    world_T_tag, obs = _head_on(1.0, 0.5, seed=1)
+    best = world_T_tag @ invert_T(obs.ippe[0, 0])
+    alt = frame_alternatives(
+        CAMERA,
+        best,
+        world_T_tag[None],
+        obs.ippe[:1],
+        np.isfinite(obs.ippe_rms[:1]),
+        obs.size[:1],
+        obs.corners_uv[:1],
+        np.ones((1, 4)),
+    )
+    assert len(alt.sq) == 1  # the other IPPE branch, refined, is a distinct minimum
+    d = offsets(best, alt.world_T_cam)[0]
+    assert np.linalg.norm(d[:3]) > np.radians(2.0) and np.linalg.norm(d[3:]) > 0.01
+    cov = np.eye(6) * 1e-6
+    wide = inflated_covariance(cov, best, alt, 0.5)
+    w = mixture_weights(alt.sq_solved, alt.sq, 0.5)[0]
+    assert 0.05 < w < 0.95  # head-on at 1 m, both fit within the noise
+    np.testing.assert_allclose(wide - cov, w * np.outer(d, d), atol=1e-12)
+
+
+def test_several_tags_leave_no_alternative() -> None:
+    world_T_tag, _ = _head_on(1.0, 0.5, seed=1)
+    tags = [world_T_tag @ make_T(rotvec_to_matrix([0, 0, 0.3 * k]), [0.25 * k - 0.25, 0.1 * k, 0]) for k in range(3)]
+    world_T_cam = look_at(np.array([0.05, 0.02, 0.9]), np.zeros(3))
+    rng = np.random.default_rng(3)
+    dets = []
+    for k, W in enumerate(tags):
+        M = invert_T(world_T_cam) @ W
+        uv = CAMERA.project(tag_corners_tag(SIZE) @ M[:3, :3].T + M[:3, 3]) + rng.normal(0, 0.5, (4, 2))
+        dets.append(RawDetection(k, 0, 50.0, uv))
+    obs, _ = build_observations([dets], dict.fromkeys(range(3), SIZE), CAMERA)
+    W = np.stack(tags)
+    alt = frame_alternatives(
+        CAMERA, world_T_cam, W, obs.ippe, np.isfinite(obs.ippe_rms), obs.size, obs.corners_uv, np.ones((3, 4))
+    )
+    assert len(alt.sq) == 0
+    np.testing.assert_array_equal(inflated_covariance(np.eye(6), world_T_cam, alt, 0.5), np.eye(6))
+
+
+def test_mixture_weights() -> None:
+    assert mixture_weights(10.0, np.zeros(0), 1.0).size == 0
+    np.testing.assert_allclose(mixture_weights(10.0, np.array([10.0]), 1.0), [0.5])
+    np.testing.assert_allclose(mixture_weights(10.0, np.array([10.0, 10.0]), 1.0), [1 / 3, 1 / 3])
+    assert mixture_weights(0.0, np.array([200.0]), 1.0)[0] < 1e-40  # a fit far worse: no weight
+    assert mixture_weights(200.0, np.array([0.0]), 1.0)[0] == pytest.approx(1.0)  # far better: nearly all
