@@ -67,9 +67,6 @@ def frame_alternatives(
     size: F64,
     corners_uv: F64,
     corner_weight: F64,
-    *,
-    cap_px: float = CAP_PX,
-    min_rotation_deg: float = MIN_ROTATION_DEG,
 ) -> Alternatives:
     """The alternative camera poses of one frame that sees K tags.
 
@@ -77,44 +74,75 @@ def frame_alternatives(
     ``cam_T_tag_ippe`` (K, 2, 4, 4) its two IPPE solutions and ``ippe_ok`` (K, 2) which exist,
     ``size`` (K,), ``corners_uv`` (K, 4, 2), ``corner_weight`` (K, 4) 1 for a kept corner, 0 not.
     """
-    K = len(size)
-    cands = (world_T_tag[:, None] @ invert_T(cam_T_tag_ippe)).reshape(2 * K, 4, 4)[ippe_ok.reshape(-1)]
-    corners = tag_corners_tag(1.0)[None] * np.asarray(size, dtype=np.float64)[:, None, None]
-    pts = (np.einsum("kij,kmj->kmi", world_T_tag[:, :3, :3], corners) + world_T_tag[:, None, :3, 3]).reshape(-1, 3)
-    uv = corners_uv.reshape(-1, 2)
-    w = np.asarray(corner_weight, dtype=np.float64).reshape(-1)
-    sq_solved = float(_sq(camera, world_T_cam[None], pts, uv, w)[0])
-    empty = Alternatives(np.zeros((0, 4, 4)), np.zeros(0), sq_solved)
-    if cands.shape[0] == 0 or w.sum() == 0:
-        return empty
-    rms = np.sqrt(_sq(camera, cands, pts, uv, w) / w.sum())
-    cands = cands[rms <= cap_px]
-    if cands.shape[0] == 0:
-        return empty
-    n = cands.shape[0]
-    refined = refine_camera_poses(
-        camera, cands, np.repeat(pts[None], n, 0), np.repeat(uv[None], n, 0), np.tile(w, (n, 1))
-    )
-    sq = _sq(camera, refined, pts, uv, w)
-    keep: list[int] = []
-    for i in np.argsort(sq, kind="stable"):
-        if not np.isfinite(sq[i]):
-            continue
-        seen = [world_T_cam, *(refined[j] for j in keep)]
-        if all(np.degrees(rotation_angle(refined[i, :3, :3], T[:3, :3])) > min_rotation_deg for T in seen):
-            keep.append(int(i))
-    return Alternatives(refined[keep], sq[keep], sq_solved)
+    return batch_alternatives(
+        camera,
+        world_T_cam[None],
+        world_T_tag[None],
+        cam_T_tag_ippe[None],
+        np.asarray(ippe_ok, dtype=bool)[None],
+        np.asarray(size, dtype=np.float64)[None],
+        corners_uv[None],
+        np.asarray(corner_weight, dtype=np.float64)[None],
+    )[0]
+
+
+def batch_alternatives(
+    camera: CameraModel,
+    world_T_cam: F64,
+    world_T_tag: F64,
+    cam_T_tag_ippe: F64,
+    ippe_ok: NDArray[np.bool_],
+    size: F64,
+    corners_uv: F64,
+    corner_weight: F64,
+    *,
+    cap_px: float = CAP_PX,
+    min_rotation_deg: float = MIN_ROTATION_DEG,
+) -> list[Alternatives]:
+    """:func:`frame_alternatives` of F frames at once, each padded to K tags: ``world_T_cam``
+    (F, 4, 4), ``world_T_tag`` (F, K, 4, 4), ``cam_T_tag_ippe`` (F, K, 2, 4, 4), ``ippe_ok``
+    (F, K, 2), ``size`` (F, K), ``corners_uv`` (F, K, 4, 2), ``corner_weight`` (F, K, 4) (0 on
+    padding, whose ``ippe_ok`` is False)."""
+    F, K = size.shape
+    cands = (world_T_tag[:, :, None] @ invert_T(cam_T_tag_ippe)).reshape(F, 2 * K, 4, 4)
+    corners = tag_corners_tag(1.0)[None, None] * np.asarray(size, dtype=np.float64)[..., None, None]
+    pts = np.einsum("fkij,fkmj->fkmi", world_T_tag[..., :3, :3], corners) + world_T_tag[..., None, :3, 3]
+    pts, uv = pts.reshape(F, 4 * K, 3), corners_uv.reshape(F, 4 * K, 2)
+    w = np.asarray(corner_weight, dtype=np.float64).reshape(F, 4 * K)
+    sq_solved = _sq(camera, world_T_cam[:, None], pts, uv, w)[:, 0]
+    n_w = np.maximum(w.sum(axis=1), 1.0)
+    rms = np.sqrt(_sq(camera, cands, pts, uv, w) / n_w[:, None])
+    far = np.degrees(rotation_angle(cands[..., :3, :3], world_T_cam[:, None, :3, :3])) > min_rotation_deg
+    fr, cj = np.nonzero(ippe_ok.reshape(F, 2 * K) & far & (rms <= cap_px) & (w.sum(axis=1) > 0)[:, None])
+    out = [Alternatives(np.zeros((0, 4, 4)), np.zeros(0), float(sq_solved[f])) for f in range(F)]
+    if fr.size == 0:
+        return out
+    refined = refine_camera_poses(camera, cands[fr, cj], pts[fr], uv[fr], w[fr])
+    sq = _sq(camera, refined[:, None], pts[fr], uv[fr], w[fr])[:, 0]
+    for f in np.unique(fr):
+        rows = np.flatnonzero(fr == f)
+        keep: list[int] = []
+        for i in rows[np.argsort(sq[rows], kind="stable")]:
+            seen = [world_T_cam[f], *(refined[j] for j in keep)]
+            if np.isfinite(sq[i]) and all(
+                np.degrees(rotation_angle(refined[i, :3, :3], T[:3, :3])) > min_rotation_deg for T in seen
+            ):
+                keep.append(int(i))
+        out[f] = Alternatives(refined[keep], sq[keep], float(sq_solved[f]))
+    return out
 
 
 def _sq(camera: CameraModel, world_T_cams: F64, pts_world: F64, uv: F64, w: F64) -> F64:
-    """Weighted sums of squared corner residuals (px^2) of ``(C, 4, 4)`` poses (inf where a
+    """Weighted sums of squared corner residuals (px^2) ``(F, C)`` of poses ``(F, C, 4, 4)`` on
+    each frame's points ``(F, N, 3)``, pixels ``(F, N, 2)`` and weights ``(F, N)`` (inf where a
     kept corner leaves the model's field of view)."""
     cam_T_world = invert_T(world_T_cams)
-    p = pts_world[None] @ np.swapaxes(cam_T_world[:, :3, :3], 1, 2) + cam_T_world[:, None, :3, 3]
+    p = pts_world[:, None] @ np.swapaxes(cam_T_world[..., :3, :3], -1, -2) + cam_T_world[..., None, :3, 3]
     proj, ok = camera.project_valid(p.reshape(-1, 3))
-    r2 = np.sum((proj.reshape(p.shape[0], -1, 2) - uv[None]) ** 2, axis=-1)
-    ok = ok.reshape(p.shape[0], -1) | (w[None] == 0)
-    return np.where(np.all(ok, axis=1), np.sum(np.where(w[None] > 0, r2 * w[None], 0.0), axis=1), np.inf)
+    r2 = np.sum((proj.reshape(p.shape[:-1] + (2,)) - uv[:, None]) ** 2, axis=-1)
+    kept = w[:, None] > 0
+    ok = ok.reshape(p.shape[:-1]) | ~kept
+    return np.where(np.all(ok, axis=-1), np.sum(np.where(kept, r2 * w[:, None], 0.0), axis=-1), np.inf)
 
 
 def mixture_weights(sq_solved: float, sq: F64, sigma_px: float) -> F64:
@@ -156,31 +184,37 @@ def inflate_ambiguous_frames(out: Any, obs: Observations, camera: CameraModel, p
     by_frame: dict[int, list[int]] = {}
     for i in np.flatnonzero(used):
         by_frame.setdefault(int(obs.frame[i]), []).append(int(i))
+    frames = [f for f in out.cam_cov if by_frame.get(int(f)) and f in out.world_T_cam]
+    if not frames:
+        return 0
+    K = max(len(by_frame[int(f)]) for f in frames)
+    idx = np.zeros((len(frames), K), dtype=np.int64)
+    mask = np.zeros((len(frames), K), dtype=bool)
+    for r, f in enumerate(frames):
+        ii = by_frame[int(f)]
+        idx[r], idx[r, : len(ii)], mask[r, : len(ii)] = ii[0], ii, True  # padding repeats a real one
+    W = np.stack([out.world_T_tag[int(t)] for t in obs.tag[idx.ravel()]]).reshape(len(frames), K, 4, 4)
+    alts = batch_alternatives(
+        camera,
+        np.stack([out.world_T_cam[f] for f in frames]),
+        W,
+        obs.ippe[idx],
+        np.isfinite(obs.ippe_rms[idx]) & mask[..., None],
+        obs.size[idx],
+        obs.corners_uv[idx],
+        corner_w[idx] * mask[..., None],
+    )
     widened = 0
-    for f, cov in list(out.cam_cov.items()):
-        idx = np.asarray(by_frame.get(int(f), []), dtype=np.int64)
-        T = out.world_T_cam.get(f)
-        if idx.size == 0 or T is None:
-            continue
-        W = np.stack([out.world_T_tag[int(t)] for t in obs.tag[idx]])
-        alt = frame_alternatives(
-            camera,
-            T,
-            W,
-            obs.ippe[idx],
-            np.isfinite(obs.ippe_rms[idx]),
-            obs.size[idx],
-            obs.corners_uv[idx],
-            corner_w[idx],
-        )
+    for f, alt in zip(frames, alts):
         if len(alt.sq):
-            out.cam_cov[f] = inflated_covariance(cov, T, alt, sigma)
+            out.cam_cov[f] = inflated_covariance(out.cam_cov[f], out.world_T_cam[f], alt, sigma)
             widened += 1
     return widened
 
 
 __all__ = [
     "Alternatives",
+    "batch_alternatives",
     "frame_alternatives",
     "inflate_ambiguous_frames",
     "inflated_covariance",
