@@ -63,10 +63,19 @@ class Actions(PlaceActions, ConsistencyActions, ViewActions):
         sel = self.state.selected
         if sel is None or sel not in self.project.instances:
             return None
-        return np.array(self.project.instance(sel).world_T_obj)
+        T = self.project.world_T_obj(sel, self.frame_name())
+        return None if T is None else np.array(T)
 
     def _pose(self, instance_id: int) -> F64:
-        return np.array(self.project.instance(instance_id).world_T_obj)
+        """The object's pose in the current frame (:meth:`AnnotationProject.world_T_obj`); an object
+        on a moving body with no pose here cannot be edited in this frame."""
+        T = self.project.world_T_obj(instance_id, self.frame_name())
+        if T is None:
+            raise VisposeError(
+                f"frame {self.frame_name()} has no pose of the body object {instance_id} is mounted on",
+                hint="step to a frame where tag SLAM posed the body",
+            )
+        return np.array(T)
 
     def _need_camera(self) -> F64 | None:
         T = self.world_T_cam()
@@ -208,10 +217,10 @@ class Actions(PlaceActions, ConsistencyActions, ViewActions):
         if self.project.instance(instance_id).locked:
             self.say(f"{self.project.instance(instance_id).name} is locked (Ctrl+L unlocks it)")
             return
-        before = np.array(self.project.instance(instance_id).world_T_obj)
+        before = self._pose(instance_id)
         after = np.asarray(world_T_obj, dtype=np.float64)
-        if not np.allclose(before, after, atol=1e-12):
-            self.session.apply(SetPose(instance_id, before, after, gesture=gesture))
+        if not np.allclose(before, after, atol=1e-12):  # a mounted object's move edits body_T_obj (all frames)
+            self.session.apply(SetPose(instance_id, before, after, gesture=gesture, frame=self.frame_name()))
 
     def nudge_translate(self, axis: int, sign: int, fine: bool | None = None) -> None:
         """One translation step along ``axis`` (0, 1, 2) of the edit frame, ``sign`` +-1."""

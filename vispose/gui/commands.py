@@ -44,7 +44,9 @@ class Command:
 
 @dataclass
 class SetPose(Command):
-    """Move an instance from ``before`` to ``after`` (both ``world_T_obj``, 4x4)."""
+    """Move an instance from ``before`` to ``after`` (both ``world_T_obj``, 4x4, as seen in
+    ``frame``: an object mounted on a moving body has its ``body_T_obj`` set from them, once for
+    all frames; undo restores the stored pose it had)."""
 
     instance_id: int
     before: F64
@@ -54,15 +56,24 @@ class SetPose(Command):
     #: the new pose's uncertainty (a PoseUncertainty, from the fit that gave it), None: unknown
     after_uncertainty: object = None
     before_uncertainty: object = None
+    frame: str = ""
+    #: the stored pose before the first apply (a mounted object's body_T_obj), restored by revert
+    before_stored: F64 | None = None
 
     def apply(self, project: AnnotationProject) -> None:
         inst = project.instance(self.instance_id)
-        if self.before_uncertainty is None and np.array_equal(inst.world_T_obj, self.before):
+        if self.before_stored is None:
+            self.before_stored = inst.pose
+        now = project.world_T_obj(inst.id, self.frame)
+        if self.before_uncertainty is None and now is not None and np.array_equal(now, self.before):
             self.before_uncertainty = inst.uncertainty
-        project.set_world_T_obj(self.instance_id, self.after, self.after_uncertainty)
+        project.set_world_T_obj(self.instance_id, self.after, self.after_uncertainty, frame=self.frame)
 
     def revert(self, project: AnnotationProject) -> None:
-        project.set_world_T_obj(self.instance_id, self.before, self.before_uncertainty)
+        if self.before_stored is not None:
+            project.set_pose(self.instance_id, self.before_stored, self.before_uncertainty)
+        else:
+            project.set_world_T_obj(self.instance_id, self.before, self.before_uncertainty, frame=self.frame)
 
     def merge(self, other: Command) -> bool:
         if (

@@ -188,7 +188,10 @@ class Scene:
                 continue
             alpha = d.alpha * (0.35 if project.is_object_excluded(frame_name, inst.id) else 1.0)
             color = None if d.mode == "textured" else object_color(inst.id)
-            out.append(RenderObject(self.handle(inst.model), inst.world_T_obj, inst.id, color, alpha, d.mode))
+            world_T_obj = project.world_T_obj(inst.id, frame_name)
+            if world_T_obj is None:  # mounted on a body with no pose in this frame: not drawn
+                continue
+            out.append(RenderObject(self.handle(inst.model), world_T_obj, inst.id, color, alpha, d.mode))
         return out
 
     def enhanced(self, key: object, image: U8, state: GuiState) -> U8:

@@ -148,7 +148,10 @@ def _draw_boxes(app: Any, dl: Any, view: ViewTransform, T_cam: np.ndarray, ox: f
         if not st.display_of(inst.id).visible:
             continue
         verts = app.box_vertices(inst.model)
-        T = cam_T_world @ inst.world_T_obj
+        world_T_obj = sess.project.world_T_obj(inst.id, sess.frame_name(st.frame))
+        if world_T_obj is None:  # on a moving body with no pose in this frame
+            continue
+        T = cam_T_world @ world_T_obj
         pts = verts @ T[:3, :3].T + T[:3, 3]
         uv, ok = sess.camera.project_valid(pts)
         if not np.any(ok):
@@ -257,7 +260,8 @@ def _mark_selection(app: Any, dl: Any, view: ViewTransform, T_cam: Any, ox: floa
     sel = app.state.selected
     if sel is None or T_cam is None or sel not in app.project.instances:
         return
-    xy = _centre_on_screen(app, view, app.project.instance(sel).world_T_obj)
+    world_T_obj = app.project.world_T_obj(sel, app.session.frame_name(app.state.frame))
+    xy = None if world_T_obj is None else _centre_on_screen(app, view, world_T_obj)
     if xy is None:
         return
     x, y = ox + float(xy[0]), oy + float(xy[1])
