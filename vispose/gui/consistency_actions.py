@@ -50,6 +50,8 @@ class ConsistencyActions:
         sel = self.state.selected
         if not self.state.auto_measure or sel is None or sel not in self.project.instances:
             return changed
+        if self.project.is_mounted(sel):  # the figure is of a static pose over several frames
+            return changed
         T = np.array(self.project.instance(sel).world_T_obj)
         k = int(self.state.depth_frames)
         m = self.measured(sel)

@@ -68,7 +68,10 @@ class ViewActions:
         T_cam = self.world_T_cam()
         if not v.follow or v.fit or sel is None or sel not in self.session.project.instances or T_cam is None:
             return
-        c = (np.linalg.inv(T_cam) @ self.session.project.instance(sel).world_T_obj)[:3, 3]
+        world_T_obj = self.session.project.world_T_obj(sel, self.frame_name())
+        if world_T_obj is None:  # on a moving body with no pose in this frame
+            return
+        c = (np.linalg.inv(T_cam) @ world_T_obj)[:3, 3]
         uv, ok = self.session.camera.project_valid(c[None])
         if ok[0]:
             v.center_uv = (float(uv[0, 0]), float(uv[0, 1]))

@@ -41,7 +41,9 @@ def strip_frames(app: Any, sel: int, n: int) -> list[int]:
         ]
         pts = sample_points(sess.mesh(inst.model))
         others = [
-            (o.world_T_obj, sample_points(sess.mesh(o.model))) for o in sess.project.sorted_instances() if o.id != sel
+            (o.world_T_obj, sample_points(sess.mesh(o.model)))
+            for o in sess.project.sorted_instances()
+            if o.id != sel and o.body is None  # an object on a moving body has no one pose to occlude with
         ]
         T_cams = [sess.world_T_cam(i) for i in range(sess.n_frames)]
         cache[key] = choose_frames(sess.camera, T_cams, cands, np.asarray(inst.world_T_obj), pts, n, others)
@@ -58,6 +60,11 @@ def draw_depth_strip(app: Any) -> None:
     sel = st.selected
     if sel is None or sel not in sess.project.instances:
         imgui.text_wrapped("Select an object: it is shown here from several frames of the sequence.")
+        imgui.end()
+        return
+    body = sess.project.instance(sel).body
+    if body is not None:
+        imgui.text_wrapped(f"The object moves with body {body}: the depth check is for static objects.")
         imgui.end()
         return
     imgui.set_next_item_width(100)
