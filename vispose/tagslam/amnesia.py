@@ -23,15 +23,18 @@ them (TagSLAM writes its last graph's).
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from vispose.tagslam.fake_odom import fake_odom_links, motion_covariance
+from vispose.tagslam.frame_filters import FrameDrops, frames_above, observation_errors, without_frames
 from vispose.tagslam.odometry import chain_poses
 from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigResult, RigState, solve_rig
-from vispose.tagslam.tagslam_config import TagslamConfig
+from vispose.tagslam.tagslam_config import PosePrior, TagslamConfig
 from vispose.typing import F64
 
 #: TagSLAM's copyPosesAndReset: the previous pose's prior sigma (m and rad)
@@ -70,9 +73,17 @@ def carried_prior(prev_T: F64, motion: MotionPrior) -> tuple[F64, F64]:
 
 
 def solve_amnesic(
-    prob: RigProblem, init: RigState, options: RigOptions | None = None, motion: MotionPrior | None = None
-) -> RigResult:
-    """Solve every stamp on its own (module docstring)."""
+    prob: RigProblem,
+    init: RigState,
+    options: RigOptions | None = None,
+    motion: MotionPrior | None = None,
+    max_error: float = math.inf,
+) -> tuple[RigResult, list[int]]:
+    """Solve every stamp on its own (module docstring); a stamp whose solve leaves an observation
+    at or above ``max_error`` (``max_subgraph_error``,
+    :func:`~vispose.tagslam.frame_filters.frames_above`) is thrown away, its observations unused,
+    and the next stamp gets no carried prior (TagSLAM has no pose to carry). Returns the result
+    and the stamps thrown away."""
     opt = replace(options or RigOptions(), corner_sigma_m=STAMP_CORNER_SIGMA, pin_ratio=1.0)
     stamps = sorted({int(f) for o in prob.obs for f in o.frame} & set(init.map_T_rig))
     used = [np.zeros(len(o), dtype=bool) for o in prob.obs]
@@ -80,6 +91,7 @@ def solve_amnesic(
     state = RigState({}, dict(init.map_T_tag), dict(init.map_T_body), dict(init.rig_T_cam))
     out = RigResult(state, used, residuals)
     prev: F64 | None = None
+    thrown: list[int] = []
     for s in stamps:
         sub, idx = stamp_problem(prob, s)
         if motion is not None and prev is not None:
@@ -91,6 +103,10 @@ def solve_amnesic(
             r = None
         if r is None or s not in r.state.map_T_rig:
             out.unconstrained.append(f"stamp {s}")
+            prev = None
+            continue
+        if frames_above(sub, r, max_error, opt.pixel_noise)[0]:
+            thrown.append(s)
             prev = None
             continue
         prev = r.state.map_T_rig[s]
@@ -109,7 +125,7 @@ def solve_amnesic(
         out.damped += [d for d in r.damped if d not in out.damped]
         out.iterations += r.iterations
         out.final_error += r.final_error
-    return out
+    return out, thrown
 
 
 def motion_of(cfg: TagslamConfig, rig: str, watched: str | None) -> MotionPrior | None:
@@ -127,28 +143,106 @@ def solve_tagslam(
     motion: MotionPrior | None,
     odometry: bool,
     n_stamps: int,
-) -> tuple[RigResult, str]:
+    names: Sequence[str],
+    drops: FrameDrops,
+) -> tuple[RigResult, RigProblem, list[str]]:
     """The solve the config asks for: per stamp with ``amnesia``, else one batch with the fake
     odometry's links over the ``n_stamps`` stamps where the bag gives no odometry (``odometry``:
-    it does; stamps without a tag are then posed through the links, as TagSLAM poses them); and
-    the summary line saying which."""
+    it does; stamps without a tag are then posed through the links, as TagSLAM poses them); the
+    frames above ``max_subgraph_error`` thrown away (batch: solved again without them; counted
+    in ``drops`` per camera ``names``). Returns the result, the problem it solved and the
+    summary lines saying how."""
+    limit = cfg.max_subgraph_error
     if cfg.amnesia:
-        res = solve_amnesic(prob, init, options, motion)
+        res, thrown = solve_amnesic(prob, init, options, motion, limit)
+        _, keep = frames_above_stamps(prob, thrown)
+        if thrown:
+            drops.stamps = thrown
+            prob = without_frames(prob, keep, names, drops)
+            res = _restricted(res, keep)
         how = "" if motion is None else f", each stamp's pose held near the previous one ({_noise(motion)})"
-        return (
-            res,
-            f"amnesia: every stamp solved on its own from the config's priors ({len(res.state.map_T_rig)} posed){how}",
+        n = len(res.state.map_T_rig)
+        return res, prob, [f"amnesia: every stamp solved on its own from the config's priors ({n} posed){how}"]
+    lines = []
+    if motion is not None and not odometry:
+        links = fake_odom_links(n_stamps, motion.noise, motion.watched, init.map_T_rig)
+        prob.odometry = links
+        chained = chain_poses(init.map_T_rig, links)
+        lines.append(
+            f"fake odometry: {len(links)} identity links between consecutive stamps ({_noise(motion)});"
+            f" {len(chained) - len(init.map_T_rig)} stamps without a tag posed through them alone"
         )
-    if motion is None or odometry:
-        return solve_rig(prob, init, options), ""
-    links = fake_odom_links(n_stamps, motion.noise, motion.watched, init.map_T_rig)
-    prob.odometry = links
-    chained = chain_poses(init.map_T_rig, links)
-    line = (
-        f"fake odometry: {len(links)} identity links between consecutive stamps ({_noise(motion)});"
-        f" {len(chained) - len(init.map_T_rig)} stamps without a tag posed through them alone"
+        init = replace(init, map_T_rig=chained)
+    res = solve_rig(prob, init, options)
+    flagged, _ = frames_above(prob, res, limit, options.pixel_noise)
+    thrown = [s for s in flagged if subgraph_error(prob, res, s, cfg.subgraph_prior, options) >= limit]
+    if len(flagged) > len(thrown):
+        lines.append(
+            f"max_subgraph_error: {len(flagged) - len(thrown)} stamps above it in the batch kept (below it solved"
+            " on their own, as TagSLAM tests them)"
+        )
+    _, keep = frames_above_stamps(prob, thrown)
+    if thrown:
+        drops.stamps = thrown
+        prob = without_frames(prob, keep, names, drops)
+        res = solve_rig(
+            prob, replace(init, map_T_rig={s: T for s, T in res.state.map_T_rig.items() if s not in thrown}), options
+        )
+    return res, prob, lines
+
+
+def subgraph_error(
+    prob: RigProblem, res: RigResult, stamp: int, abs_prior: tuple[float, float], options: RigOptions
+) -> float:
+    """TagSLAM's subgraph error of one stamp: its observations solved on their own, every value
+    the batch already knows (tags, bodies, estimated extrinsics) held at the batch's estimate by
+    an absolute prior of ``abs_prior`` (``subgraph_abs_prior_position_noise``, ``_rotation_``);
+    the largest error of one of its observations (``inf`` where the solve fails). At most the
+    batch's error of that observation (the batch holds the map tighter), so only the stamps the
+    batch flags need it."""
+    sub, _ = stamp_problem(prob, stamp)
+    st = res.state
+    pos, rot = np.full(3, abs_prior[0]), np.full(3, abs_prior[1])
+    info = np.diag(1.0 / np.array([abs_prior[1]] * 3 + [abs_prior[0]] * 3))
+    sub = replace(
+        sub,
+        tag_body={},
+        body_prior={},
+        tag_prior={t: PosePrior(T, pos, rot) for t, T in st.map_T_tag.items()},
+        free={c: (st.rig_T_cam[c], info) for c in sub.free if c in st.rig_T_cam},
     )
-    return solve_rig(prob, replace(init, map_T_rig=chained), options), line
+    if stamp not in st.map_T_rig:
+        return math.inf
+    start = RigState({stamp: st.map_T_rig[stamp]}, dict(st.map_T_tag), dict(st.map_T_body), dict(st.rig_T_cam))
+    opt = replace(options, corner_sigma_m=STAMP_CORNER_SIGMA, pin_ratio=1.0, covariances=False)
+    try:
+        r = solve_rig(sub, start, opt)
+    except RuntimeError:
+        return math.inf
+    errors = [e[u] for e, u in zip(observation_errors(r, opt.pixel_noise), r.used)]
+    return float(np.nanmax(np.concatenate(errors))) if any(e.size for e in errors) else math.inf
+
+
+def frames_above_stamps(prob: RigProblem, stamps: Sequence[int]) -> tuple[list[int], list[NDArray[np.bool_]]]:
+    """Per camera the mask of the observations not at ``stamps``."""
+    return list(stamps), [~np.isin(o.frame, list(stamps)) for o in prob.obs]
+
+
+def _restricted(res: RigResult, keep: Sequence[NDArray[np.bool_]]) -> RigResult:
+    """``res`` with its per-observation arrays restricted to ``keep`` (observation indices of
+    its factor errors renumbered)."""
+    new_index = [np.cumsum(k) - 1 for k in keep]
+    errors = [
+        (kind, c, int(new_index[c][i]) if kind == "proj" else i, e)
+        for kind, c, i, e in res.factor_errors
+        if kind != "proj" or keep[c][i]
+    ]
+    return replace(
+        res,
+        used=[u[k] for u, k in zip(res.used, keep)],
+        residuals_px=[r[k] for r, k in zip(res.residuals_px, keep)],
+        factor_errors=errors,
+    )
 
 
 def _noise(motion: MotionPrior) -> str:

@@ -18,6 +18,7 @@ from vispose.tagslam.amnesia import motion_of, solve_tagslam
 from vispose.tagslam.bag import load_bag_detections
 from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
 from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_tags, rig_body_of
+from vispose.tagslam.frame_filters import FrameDrops, drop_lines, prefilter
 from vispose.tagslam.init import InitOptions
 from vispose.tagslam.odometry import odometry_links
 from vispose.tagslam.rig_files import Extrinsic, RigCamera, load_camera_poses, load_rig_cameras
@@ -223,6 +224,9 @@ def run_tagslam_bag(
             hint="check tagtopic in cameras.yaml",
         )
     prob, stamps, drops, statics = build_rig_problem(det, cfg, cams, extrinsics)
+    # hook (vispose.tagslam.frame_filters): minimum_viewing_angle, minimum_tag_area
+    frame_drops = FrameDrops()
+    prob = prefilter(prob, cfg, [c.name for c in cams], frame_drops)
     odom = None if watched is not None else cfg.body(rig).odometry
     links = None if odom is None else odometry_links(bag, odom, stamps, cfg.approximate_sync, opt.max_bag_bytes)
     if links is not None:
@@ -254,13 +258,15 @@ def run_tagslam_bag(
     )
     # hook (vispose.tagslam.amnesia): amnesia, or fake odometry, as the config asks
     motion = motion_of(cfg, rig, None if watched is None else watched.body)
-    result, motion_line = solve_tagslam(cfg, prob, init, ropt, motion, links is not None, len(stamps))
+    result, prob, motion_lines = solve_tagslam(
+        cfg, prob, init, ropt, motion, links is not None, len(stamps), [c.name for c in cams], frame_drops
+    )
     timings["solve"] = time.perf_counter() - t2
     run = BagRunResult(
         cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line(), watched
     )
     run.odometry_line = "" if links is None else links.line()
-    run.notes += [motion_line] if motion_line else []
+    run.notes += motion_lines + drop_lines(cfg, frame_drops)
     check_every_camera_used([c.name for c in cams], prob, run.unused)
     if out_dir is not None:
         from vispose.tagslam.tagslam_outputs import write_bag_outputs

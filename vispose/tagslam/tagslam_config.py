@@ -40,7 +40,15 @@ from vispose.transforms import make_T, rotvec_to_matrix
 from vispose.typing import F64
 
 #: tagslam_parameters that have a meaning for a batch solve.
-USED_PARAMETERS = ("pixel_noise", "use_approximate_sync")
+USED_PARAMETERS = (
+    "pixel_noise",
+    "use_approximate_sync",
+    "minimum_viewing_angle",
+    "max_subgraph_error",
+    "minimum_tag_area",
+    "subgraph_abs_prior_position_noise",
+    "subgraph_abs_prior_rotation_noise",
+)
 _BODY_KEYS_USED = {
     "is_static",
     "type",
@@ -158,6 +166,7 @@ class TagslamConfig:
     # tagslam_parameters.max_subgraph_error: a frame whose worst tag-projection factor error
     # (0.5 chi^2) in its own solve reaches it is thrown away (vispose.tagslam.subgraph)
     max_subgraph_error: float = math.inf
+    subgraph_prior: tuple[float, float] = (1e-3, 1e-3)  # subgraph_abs_prior_position_noise (m), _rotation_ (rad)
     minimum_tag_area_px: float = 0.0  # tagslam_parameters.minimum_tag_area (px^2; smaller tags dropped)
     amnesia: bool = False  # top-level amnesia: every stamp solved on its own (vispose.tagslam.amnesia)
     max_hamming_global: int = 100  # top-level max_hamming_distance (TagSLAM's default 100)
@@ -411,6 +420,10 @@ def load_tagslam_config(path: str | Path) -> TagslamConfig:
         pixel_noise=params["pixel_noise"].float(1.0, positive=True),
         minimum_viewing_angle_deg=params["minimum_viewing_angle"].float(0.0, min=0.0, max=90.0),
         max_subgraph_error=params["max_subgraph_error"].float(math.inf, positive=True),
+        subgraph_prior=(
+            params["subgraph_abs_prior_position_noise"].float(1e-3, positive=True),
+            params["subgraph_abs_prior_rotation_noise"].float(1e-3, positive=True),
+        ),
         minimum_tag_area_px=params["minimum_tag_area"].float(0.0, min=0.0),
         amnesia=doc["amnesia"].bool(False),
         max_hamming_global=doc["max_hamming_distance"].int(100, min=0),

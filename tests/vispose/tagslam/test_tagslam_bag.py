@@ -34,7 +34,7 @@ def test_bag_solve_recovers_the_truth(problem, tmp_path: Path, capsys) -> None:
     summary = capsys.readouterr().out
     assert "posed 24" in summary and "extrinsics estimated: cam1" in summary
     ignored = next(ln for ln in summary.splitlines() if ln.startswith("ignored settings: "))
-    assert "tagslam_parameters.optimizer_mode" in ignored and "tagslam_parameters.minimum_viewing_angle" in ignored
+    assert "tagslam_parameters.optimizer_mode" in ignored and "tagslam_parameters.minimum_viewing_angle" not in ignored
     assert "pixel_noise" not in ignored
     lines = (out / "trajectory_rig.tum").read_text().splitlines()
     assert [ln.split()[0] for ln in lines] == [format_stamp(s) for s in truth["stamps"]]

@@ -1,0 +1,155 @@
+"""TagSLAM's rejections of observations and frames, as its ``tagslam_parameters`` define them;
+each dropped item is counted with its reason for the run summary.
+
+* ``minimum_viewing_angle`` (degrees; TagSLAM's ``init_pose::pose_from_4``): a tag whose pose
+  from its own four corners has a viewing angle below it is not used. The viewing angle is the
+  angle between the line of sight to the tag's centre and the tag's plane (90 degrees: seen
+  head-on), here from the observation's best IPPE pose (TagSLAM: its homography + PnP pose,
+  the same 4-point pose). :func:`drop_oblique`.
+* ``minimum_tag_area`` (px², TagSLAM's ``TagSLAM::processTags``, shoelace area of the detected
+  corners): smaller tags are not used. :func:`drop_small`.
+* ``max_subgraph_error`` (TagSLAM's ``GraphUpdater``): a frame's new factors are first optimized
+  on their own, the values already known held by priors of ``subgraph_abs_prior_*_noise``; if
+  the largest error of one factor (GTSAM's ``0.5 * chi^2``; one tag projection: its 8 corner
+  coordinates at ``pixel_noise``) is at or above the limit, the frame's factors are thrown away.
+  Here (a batch) the same error of each observation is taken from the solve of the whole
+  problem; every stamp with an observation at or above the limit is thrown away and the
+  problem solved again, once (:func:`frames_above`). The batch holds the map tighter than
+  TagSLAM's subgraph priors, so an observation's error here is at least its subgraph error:
+  a frame TagSLAM drops is dropped here too.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vispose.tagslam.filters import quad_area
+from vispose.tagslam.observations import Observations
+from vispose.tagslam.rig_graph import RigProblem, RigResult
+from vispose.tagslam.tagslam_config import TagslamConfig
+from vispose.typing import F64
+
+OBLIQUE = "seen below minimum_viewing_angle"
+SMALL = "smaller than minimum_tag_area"
+SUBGRAPH = "in frames above max_subgraph_error"
+
+
+@dataclass
+class FrameDrops:
+    """Per reason, per camera name: how many observations were dropped; and the stamps thrown
+    away above ``max_subgraph_error``."""
+
+    by_reason: dict[str, Counter[str]] = field(default_factory=dict)
+    stamps: list[int] = field(default_factory=list)
+
+    def add(self, reason: str, camera: str, n: int) -> None:
+        if n:
+            self.by_reason.setdefault(reason, Counter())[camera] += n
+
+    def lines(self, settings: dict[str, float]) -> list[str]:
+        """One summary line per reason (``settings``: reason -> the limit, for the words)."""
+        out = []
+        for reason, per in self.by_reason.items():
+            cams = ", ".join(f"{c} {n}" for c, n in sorted(per.items()))
+            extra = f"; {len(self.stamps)} stamps thrown away" if reason == SUBGRAPH else ""
+            out.append(f"observations dropped {reason} ({settings[reason]:g}): {sum(per.values())} ({cams}){extra}")
+        return out
+
+
+def viewing_angle_deg(obs: Observations) -> F64:
+    """Per observation: the angle (degrees) between the line of sight to the tag's centre and the
+    tag's plane, from its best IPPE ``cam_T_tag`` (90: head-on, 0: edge-on)."""
+    T = obs.ippe[:, 0]
+    normal = T[:, :3, 2]
+    ray = T[:, :3, 3] / np.maximum(np.linalg.norm(T[:, :3, 3], axis=1, keepdims=True), 1e-12)
+    cos = np.clip(np.abs(np.sum(normal * ray, axis=1)), 0.0, 1.0)
+    return np.asarray(np.degrees(np.arcsin(cos)), dtype=np.float64)
+
+
+def _keep(prob: RigProblem, keep: Sequence[NDArray[np.bool_]]) -> RigProblem:
+    return replace(prob, obs=[o.subset(k) for o, k in zip(prob.obs, keep)])
+
+
+def drop_oblique(prob: RigProblem, min_deg: float, names: Sequence[str], drops: FrameDrops) -> RigProblem:
+    """The problem without the observations seen below ``min_deg`` (counted in ``drops``)."""
+    if min_deg <= 0:
+        return prob
+    keep = [viewing_angle_deg(o) >= min_deg for o in prob.obs]
+    for name, k in zip(names, keep):
+        drops.add(OBLIQUE, name, int(np.sum(~k)))
+    return _keep(prob, keep)
+
+
+def drop_small(prob: RigProblem, min_area_px: float, names: Sequence[str], drops: FrameDrops) -> RigProblem:
+    """The problem without the observations whose corners span less than ``min_area_px``."""
+    if min_area_px <= 0:
+        return prob
+    keep = [np.array([quad_area(uv) >= min_area_px for uv in o.corners_uv], dtype=bool) for o in prob.obs]
+    for name, k in zip(names, keep):
+        drops.add(SMALL, name, int(np.sum(~k)))
+    return _keep(prob, keep)
+
+
+def observation_errors(res: RigResult, pixel_noise: float) -> list[F64]:
+    """Per camera, per observation: GTSAM's error of its tag projection, ``0.5 * sum over the 4
+    corners of |r|^2 / pixel_noise^2`` (nan where it has no residual)."""
+    return [0.5 * np.sum(r**2, axis=1) / pixel_noise**2 for r in res.residuals_px]
+
+
+def frames_above(
+    prob: RigProblem, res: RigResult, limit: float, pixel_noise: float
+) -> tuple[list[int], list[NDArray[np.bool_]]]:
+    """The stamps with a used observation whose error (:func:`observation_errors`) is at or above
+    ``limit``, and per camera the mask of the observations to keep (those stamps' removed)."""
+    if not math.isfinite(limit):
+        return [], [np.ones(len(o), dtype=bool) for o in prob.obs]
+    bad: set[int] = set()
+    for o, u, e in zip(prob.obs, res.used, observation_errors(res, pixel_noise)):
+        with np.errstate(invalid="ignore"):
+            hit = u & (e >= limit)
+        bad.update(int(f) for f in o.frame[hit])
+    keep = [~np.isin(o.frame, sorted(bad)) for o in prob.obs]
+    return sorted(bad), keep
+
+
+def without_frames(
+    prob: RigProblem, keep: Sequence[NDArray[np.bool_]], names: Sequence[str], drops: FrameDrops
+) -> RigProblem:
+    """The problem less the observations ``keep`` leaves out (counted under :data:`SUBGRAPH`)."""
+    for name, k in zip(names, keep):
+        drops.add(SUBGRAPH, name, int(np.sum(~k)))
+    return _keep(prob, keep)
+
+
+def prefilter(prob: RigProblem, cfg: TagslamConfig, names: Sequence[str], drops: FrameDrops) -> RigProblem:
+    """``minimum_viewing_angle`` and ``minimum_tag_area`` applied (before initialisation)."""
+    prob = drop_oblique(prob, cfg.minimum_viewing_angle_deg, names, drops)
+    return drop_small(prob, cfg.minimum_tag_area_px, names, drops)
+
+
+def drop_lines(cfg: TagslamConfig, drops: FrameDrops) -> list[str]:
+    """The summary lines of ``drops`` with the config's limits."""
+    limits = {OBLIQUE: cfg.minimum_viewing_angle_deg, SMALL: cfg.minimum_tag_area_px, SUBGRAPH: cfg.max_subgraph_error}
+    return drops.lines(limits)
+
+
+__all__ = [
+    "OBLIQUE",
+    "SMALL",
+    "SUBGRAPH",
+    "FrameDrops",
+    "drop_oblique",
+    "drop_lines",
+    "drop_small",
+    "frames_above",
+    "observation_errors",
+    "prefilter",
+    "viewing_angle_deg",
+    "without_frames",
+]
