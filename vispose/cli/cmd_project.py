@@ -464,11 +464,17 @@ def _refine(args: argparse.Namespace) -> int:
     if args.object is not None:
         _refuse_locked(project, args.object, args.force, "refine")
         ids = [args.object]
-    else:  # every object but the locked ones
-        ids = [i for i in sorted(project.instances) if not project.instance(i).locked]
+    else:  # every object but the locked ones and those on a moving body (refine fits one static pose)
+        ids = [i for i in sorted(project.instances) if not project.instance(i).locked and not project.is_mounted(i)]
         skipped = [project.instance(i) for i in sorted(project.instances) if project.instance(i).locked]
         if skipped:
             print(f"skipped {len(skipped)} locked: " + ", ".join(f"#{i.id} {i.name}" for i in skipped))
+        mounted = [i for i in project.sorted_instances() if i.body is not None and not i.locked]
+        if mounted:
+            print(
+                f"skipped {len(mounted)} on a moving body (move them in the annotator): "
+                + ", ".join(f"#{i.id} {i.name}" for i in mounted)
+            )
     results = refine_objects(
         project, inputs, progress(ids, desc="refine", unit="object"), RefineOptions(frames=args.frames)
     )

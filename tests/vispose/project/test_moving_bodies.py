@@ -182,8 +182,16 @@ def test_moving_handle_sequence_exports_per_frame_poses_within_2mm_half_degree(h
         project = tmp_path / f"{poses.parent.name}.vispose.json"
         assert _project_new(seq, poses, bodies, project, "--quiet") == 0
         out = tmp_path / f"{poses.parent.name}.json"
-        assert vispose_main(["export", str(project), "-o", str(out), "--quiet"]) == 0
+        bop = tmp_path / f"{poses.parent.name}_bop"
+        assert vispose_main(["export", str(project), "-o", str(out), "--bop", str(bop), "--quiet"]) == 0
         labels = _moving_labels(json.loads(out.read_text()))
+        scene_gt = json.loads((bop / "train" / "000000" / "scene_gt.json").read_text())
+        bop_labels = {int(k): [g for g in v if g["instance_id"] == 1] for k, v in scene_gt.items()}
+        for i, T in labels.items():  # BOP holds the same per-frame pose (mm)
+            (g,) = bop_labels[i]
+            assert np.allclose(np.reshape(g["cam_R_m2c"], (3, 3)), T[:3, :3], atol=1e-6)
+            assert np.allclose(np.asarray(g["cam_t_m2c"]) / 1e3, T[:3, 3], atol=1e-6)
+        assert bop_labels[4] == []
         assert sorted(labels) == [0, 1, 2, 3, 5]  # frame 4 has no body pose: no label
         cams = load_pose_csv(poses)
         for i, T in labels.items():
@@ -225,3 +233,25 @@ def test_export_counts_frames_without_a_body_pose(headless_gl, tmp_path, capsys)
     assert "body handle: posed in 2 frames, no pose in 1" in capsys.readouterr().err
     assert vispose_main(["export", str(project), "-o", str(tmp_path / "a.json")]) == 0
     assert "1 on a moving body with no pose in that frame" in capsys.readouterr().err
+
+
+def test_changed_trajectory_is_noticed_and_rehash_reads_it_again(tmp_path):
+    from gui_fixtures import make_sequence
+
+    from vispose.project import load_project, new_project, rehash_inputs, save_project
+
+    seq = make_sequence(tmp_path, n_frames=4, size=(96, 80), with_project=False)
+    bodies = _folder(tmp_path, skip=2)
+    project = new_project(seq.images, seq.camchain, seq.poses, body_poses=bodies)
+    inst = project.add_instance("umichhandle", body="arm", body_T_obj=np.eye(4))
+    save_project(project, seq.project)
+    assert load_project(seq.project).world_T_obj(inst.id, "000002.png") is None
+    save_tum(bodies / "trajectory_arm.tum", {i * 1_000_000_000: _traj(i) for i in range(4)})  # re-solved
+    with pytest.raises(VisposeError, match="body_poses changed"):
+        load_project(seq.project)
+    loaded = load_project(seq.project, verify="skip")
+    assert rehash_inputs(loaded) == ["body_poses"]
+    assert np.allclose(loaded.world_T_obj(inst.id, "000002.png"), _traj(2), atol=1e-8)
+    (bodies / "trajectory_arm.tum").rename(bodies / "trajectory_crane.tum")
+    with pytest.raises(VisposeError, match="mounted on body 'arm', which has no trajectory now"):
+        rehash_inputs(loaded)
