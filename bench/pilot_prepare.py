@@ -54,12 +54,12 @@ DRY_CONFIG: dict[str, Any] = {"log_every": 2, "val_every": 4, "checkpoint_every"
 def _sequence(work: Path, k: int, frames: int, seed: int) -> Any:
     """One synthetic sequence exported as a COCO dataset (every frame)."""
     from uwhandles.synth import generate
-    from vispose.export import export_coco
     from vispose.export.coco_read import load_coco
 
     seq = work / f"seq{k + 1:02d}"
-    project = generate(seq, preset="tiny", frames=frames, seed=seed + k, quiet=True).ground_truth_project()
-    export_coco(project, seq / "all.json", frames=list(range(frames)))
+    generate(seq, preset="tiny", frames=frames, seed=seed + k, quiet=True).export_coco(
+        seq / "all.json", frames=list(range(frames))
+    )
     return load_coco(seq / "all.json")
 
 
@@ -124,7 +124,8 @@ def write_caches(out: Path, files: dict[str, Path], sources: list[str]) -> None:
         render_caches(cfg, files["train"], out / "images", val_file=files["val"])
     test = load_coco(files["test"])
     points = model_points(test)
-    np.savez_compressed(out / "model_points.npz", **{test.categories[cid].name: p for cid, p in points.items()})
+    arrays: dict[str, Any] = {test.categories[cid].name: p for cid, p in points.items()}
+    np.savez_compressed(out / "model_points.npz", **arrays)
 
 
 def main() -> int:

@@ -518,7 +518,7 @@ CASES: list[Case] = [
         "visibility.csv",
         b"image,object_id,visib_fract\n000000.png,1,0.5\n",
         loader_of("visibility_csv"),
-        r":1: visibility file lacks the column\(s\) bbox_x, bbox_y, bbox_w, bbox_h",
+        r":1: visibility file lacks the column\(s\) bbox_amodal_x, bbox_amodal_y, bbox_amodal_w, bbox_amodal_h",
     ),
     (
         "visibility_csv",

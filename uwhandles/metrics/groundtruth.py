@@ -20,8 +20,10 @@ from vispose.io_utils import read_csv_table
 from vispose.transforms import rotation_angle
 from vispose.typing import F64
 
-#: The visible-box columns of ``visibility.csv`` ([x, y, w, h], COCO whole pixels; w = 0: not visible).
-_BOX = ("bbox_x", "bbox_y", "bbox_w", "bbox_h")
+#: The amodal-box columns of ``visibility.csv`` ([x, y, w, h], COCO whole pixels; w = 0: not in the
+#: image). Amodal, not visible: an export renders the annotated handles only, so the generator's
+#: occluders (panels, bars, boulders) change its visible boxes but not the amodal ones.
+_BOX = ("bbox_amodal_x", "bbox_amodal_y", "bbox_amodal_w", "bbox_amodal_h")
 
 
 def box_iou(a: Any, b: Any) -> float:
@@ -36,8 +38,8 @@ def box_iou(a: Any, b: Any) -> float:
 
 
 def load_visibility_csv(path: str | Path) -> dict[tuple[str, int], tuple[float, float, float, float]]:
-    """``{(image stem, object id): [x, y, w, h]}`` of the visible boxes in a ground-truth
-    visibility file; rows without a box (nothing visible) are left out."""
+    """``{(image stem, object id): [x, y, w, h]}`` of the amodal boxes in a ground-truth
+    visibility file; rows without a box (not in the image) are left out."""
     _, rows = read_csv_table(path, "visibility file", required=("image", "object_id", *_BOX))
     out: dict[tuple[str, int], tuple[float, float, float, float]] = {}
     for lineno, row in rows:
@@ -56,7 +58,7 @@ def load_visibility_csv(path: str | Path) -> dict[tuple[str, int], tuple[float, 
 
 @dataclass(frozen=True)
 class BoxAgreement:
-    """Exported visible boxes against ground truth, over (frame, object) pairs both have."""
+    """Exported amodal boxes (``bbox_amodal``) against ground truth, over (frame, object) pairs both have."""
 
     matched: int
     missing: int  # ground-truth boxes of exported frames with no annotation
@@ -70,7 +72,7 @@ def compare_boxes(coco: Mapping[str, Any], gt_boxes: Mapping[tuple[str, int], An
     """Match COCO annotations to ground-truth boxes by (image stem, instance id)."""
     stems = {im["id"]: Path(str(im["file_name"])).stem for im in coco["images"]}
     exported_frames = set(stems.values())
-    ours = {(stems[a["image_id"]], int(a["instance_id"])): a["bbox"] for a in coco["annotations"]}
+    ours = {(stems[a["image_id"]], int(a["instance_id"])): a["bbox_amodal"] for a in coco["annotations"]}
     ious = [box_iou(ours[k], gt_boxes[k]) for k in sorted(ours) if k in gt_boxes]
     missing = sum(1 for k in gt_boxes if k[0] in exported_frames and k not in ours)
     extra = sum(1 for k in ours if k not in gt_boxes)

@@ -1,8 +1,8 @@
 """``generate()``: one synthetic UWHandles sequence, from settings to files.
 
 Pipeline per frame, on the main thread (the GL context's): one renderer pass (seafloor, plates,
-tags, handles; colour, ids and distance), one id pass with the handles alone (amodal counts) and
-the visibility rows; then, while the GPU renders the next frames, the water model (optionally
+tags, occluders, handles; colour, ids and distance), one id pass with the handles alone (amodal
+counts), the visibility rows and the ground-truth visible mask; then, while the GPU renders the next frames, the water model (optionally
 after motion blur), noise and PNG writing on the threads of
 :class:`uwhandles.synth.finish.Finisher`. Meshes are uploaded once. Random streams are derived
 from the seed by purpose (scene, path, frame ``i``) and rows are gathered in frame order, so
@@ -12,6 +12,7 @@ equal settings give byte-identical files and the frames do not depend on each ot
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ from numpy.typing import NDArray
 from uwhandles.synth import writer
 from uwhandles.synth.blur import exposure_poses
 from uwhandles.synth.finish import Finisher, FinishSpec
-from uwhandles.synth.meshes import plates_mesh, tags_mesh, terrain_tiles
+from uwhandles.synth.meshes import occluders_mesh, plates_mesh, tags_mesh, terrain_tiles
 from uwhandles.synth.moving import MovingHandle
 from uwhandles.synth.presets import UWHANDLES_CAMERA, SynthSettings, resolve_settings
 from uwhandles.synth.scene import HANDLE_MODELS, TAG_BORDER_BITS, TAG_FAMILY, Scene, build_scene
@@ -41,6 +42,7 @@ from vispose.typing import assert_never
 TERRAIN_ID = 1000
 PLATES_ID = 2000
 TAGS_ID = 3000
+OCCLUDERS_ID = 4000
 #: Largest deviation (px) of a rasterized edge from its exact curved image.
 RENDER_TOLERANCE_PX = 0.1
 #: Anisotropic filtering of the seafloor texture (1: plain trilinear; see docs/synthetic.md).
@@ -102,6 +104,39 @@ class SynthResult:
     @property
     def visibility(self) -> Path:
         return self.ground_truth / "visibility.csv"
+
+    @property
+    def masks(self) -> Path:
+        """``ground_truth/masks/<image stem>.png``: each handle's visible pixels (its object id)."""
+        return self.ground_truth / "masks"
+
+    def export_coco(
+        self,
+        out_path: str | Path,
+        frames: Sequence[int] | None = None,
+        *,
+        min_visibility: float = 0.1,
+        ignored: str = "flag",
+        workers: int = 1,
+    ) -> Any:
+        """Export this sequence's ground truth as COCO (:func:`vispose.export.export_coco` of
+        :meth:`ground_truth_project` with these options; no mask files), with each annotation's visible
+        mask, box, area and ``visib_fract`` taken from the generator's masks: the export renders
+        the handles only, so it cannot see the panels and boulders that hide them
+        (:func:`uwhandles.synth.truth.apply_visible_masks`). Returns the export's summary."""
+        from uwhandles.synth.truth import apply_visible_masks
+        from vispose.export import export_coco
+
+        summary = export_coco(
+            self.ground_truth_project(),
+            out_path,
+            min_visibility=min_visibility,
+            workers=workers,
+            frames=frames,
+            ignored=ignored,
+        )
+        apply_visible_masks(out_path, self.ground_truth, summary)
+        return summary
 
     def ground_truth_project(self, name: str | None = None) -> Any:
         """An annotation project (``vispose.project.AnnotationProject``) of this sequence with
@@ -178,6 +213,9 @@ def _render_objects(
         RenderObject(renderer.upload(plates), np.eye(4), PLATES_ID),
         RenderObject(renderer.upload(tags, texture_filter="nearest"), np.eye(4), TAGS_ID),
     ]
+    occluders = occluders_mesh([(o.kind, o.extents, o.color_rgb, o.world_T_occ) for o in scene.occluders])
+    if occluders is not None:
+        scenery.append(RenderObject(renderer.upload(occluders), np.eye(4), OCCLUDERS_ID))
     uploaded = {name: renderer.upload(mesh) for name, mesh in handle_meshes.items()}
     handles = [RenderObject(uploaded[o.model], o.world_T_obj, o.object_id) for o in scene.objects]
     return tiles, scenery, handles
@@ -212,6 +250,7 @@ def scene_and_path(
         texture_size=settings.texture_size,
         terrain_cells=settings.terrain_cells,
         n_rocks=settings.n_rocks,
+        occluders_per_handle=settings.occluders_per_handle,
     )
     path = make_trajectory(
         np.random.default_rng([settings.seed, STREAM_PATH]), scene, settings.frames, settings.frame_rate_hz
@@ -233,6 +272,7 @@ def generate(
     motion_blur_s: float | None = None,
     camera: CameraModel | None = None,
     finish_workers: int | None = None,
+    occluders: int | None = None,
     moving_handle: bool = False,
 ) -> SynthResult:
     """Generate a synthetic UWHandles sequence into ``out_dir`` (layout: :mod:`uwhandles.synth.writer`).
@@ -243,13 +283,17 @@ def generate(
     (default: the real UWHandles calibration), shrunk by ``scale``. A folder already holding
     this very sequence is left as it is (``skipped``); one holding anything else is refused.
     ``finish_workers``: threads for the water model and PNG writing (default: the cores, at
-    most 4; the files are the same for any number). ``moving_handle``: handle 1 and its tag
-    board move as one body, with per-frame ground truth (:mod:`uwhandles.synth.moving`).
+    most 4; the files are the same for any number). ``occluders``: panels and boulders beside
+    each handle (default :data:`uwhandles.synth.scene.OCCLUDERS_PER_HANDLE`; 0 = none).
+    ``moving_handle``: handle 1 and its tag board move as one body, with per-frame ground truth
+    (:mod:`uwhandles.synth.moving`).
     """
     from vispose.render import Renderer
 
     start = time.perf_counter()
-    settings = resolve_settings(preset, frames, seed, scale, turbidity, motion_blur_s)
+    settings = resolve_settings(
+        preset, frames, seed, scale, turbidity, motion_blur_s, **({} if occluders is None else {"occluders": occluders})
+    )
     cam = _camera(camera, settings.scale)
     out = Path(out_dir)
     manifest = _manifest(settings, cam)
@@ -293,6 +337,7 @@ def generate(
                 blur = exposure_poses(path, float(path.times[i]), settings.exposure_s) if settings.exposure_s else None
                 finisher.submit(i, result.color, result.distance, blur)  # water, noise, PNG: beside the GPU
                 visible = visible_stats(result.ids, amodal)
+                writer.write_visible_mask(out, names[i], result.ids, [h.object_id for h in handles])
                 rows.extend(visibility_rows(names[i], world_T_cam, handles, visible, amodal))
                 tag_table.extend(tag_rows(names[i], cam, world_T_cam, frame_tags, result.ids, TAGS_ID))
                 del result

@@ -2,6 +2,8 @@
 
 * terrain: the stretched height-field grid with its texture (:mod:`uwhandles.synth.terrain`);
 * plates: boxes with the origin at the underside centre and vertex colours;
+* occluders: mount panels (boxes, as plates), bars (a beam on two legs) and boulders (squashed
+  icospheres), vertex-coloured;
 * tags: one textured quad per tag in its tag frame, covering :func:`tag_image` with its quiet
   border (corners from :func:`vispose.tagslam.tag_model.texture_to_tag`), facing ``-z_tag``
   (the viewer); all tags of a scene share one atlas texture. Upload with ``texture_filter="nearest"``.
@@ -160,8 +162,45 @@ def plates_mesh(
     return merged
 
 
+def occluders_mesh(
+    occluders: list[tuple[str, tuple[float, float, float], tuple[int, int, int], NDArray[np.float64]]],
+) -> trimesh.Trimesh | None:
+    """The occluders ``(kind, extents, colour, world_T_occ)`` as one vertex-coloured mesh
+    (:class:`uwhandles.synth.scene.OccluderSpec`: ``panel`` a box standing on its frame's origin,
+    ``bar`` a beam along x on two legs standing there, ``boulder`` a unit sphere scaled by
+    ``extents``); ``None`` when there are none."""
+    parts = []
+    for kind, extents, color, world_T_occ in occluders:
+        if kind == "panel":
+            m = plate_mesh(extents, color)
+        elif kind == "bar":
+            length, section, height = extents
+            beam = plate_mesh((length, section, section), color)
+            beam.apply_translation([0.0, 0.0, height - section])
+            legs = [plate_mesh((section, section, height), color) for _ in range(2)]
+            legs[0].apply_translation([(section - length) / 2, 0.0, 0.0])
+            legs[1].apply_translation([(length - section) / 2, 0.0, 0.0])
+            bar = trimesh.util.concatenate([beam, *legs])
+            assert isinstance(bar, trimesh.Trimesh)
+            m = bar
+        elif kind == "boulder":
+            m = trimesh.creation.icosphere(subdivisions=2)
+            m.apply_scale(extents)
+            m.visual = trimesh.visual.ColorVisuals(m, vertex_colors=np.tile([*color, 255], (len(m.vertices), 1)))
+        else:
+            raise ValueError(f"unknown occluder kind {kind!r}")
+        m.apply_transform(np.asarray(world_T_occ, np.float64))
+        parts.append(m)
+    if not parts:
+        return None
+    merged = trimesh.util.concatenate(parts)
+    assert isinstance(merged, trimesh.Trimesh)
+    return merged
+
+
 __all__ = [
     "TerrainTile",
+    "occluders_mesh",
     "plate_mesh",
     "plates_mesh",
     "tag_mesh",

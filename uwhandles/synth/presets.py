@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+from uwhandles.synth.scene import OCCLUDERS_PER_HANDLE
 from vispose.camera import KannalaBrandt
 from vispose.errors import VisposeError
 
@@ -74,6 +75,7 @@ class SynthSettings:
     terrain_cells: int
     n_rocks: int
     frame_rate_hz: float = FRAME_RATE_HZ
+    occluders_per_handle: int = OCCLUDERS_PER_HANDLE
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -87,6 +89,7 @@ class SynthSettings:
             "terrain_cells": self.terrain_cells,
             "n_rocks": self.n_rocks,
             "frame_rate_hz": self.frame_rate_hz,
+            "occluders_per_handle": self.occluders_per_handle,
         }
 
 
@@ -106,10 +109,13 @@ def resolve_settings(
     scale: float | None = None,
     turbidity: float = 1.0,
     motion_blur: float | None = None,
+    occluders: int = OCCLUDERS_PER_HANDLE,
 ) -> SynthSettings:
     """Check the user's arguments and merge them over the preset's defaults.
 
-    ``motion_blur`` is the exposure time in seconds (0 = off; ``None`` = the preset's).
+    ``motion_blur`` is the exposure time in seconds (0 = off; ``None`` = the preset's);
+    ``occluders``: mount panels and boulders beside each handle (0 = none; every preset has
+    :data:`uwhandles.synth.scene.OCCLUDERS_PER_HANDLE`).
     Raises :class:`VisposeError` naming the bad argument.
     """
     if preset not in PRESETS:
@@ -136,7 +142,11 @@ def resolve_settings(
     e = p.exposure_s if motion_blur is None else _number(motion_blur, "motion_blur")
     if not 0.0 <= e <= 0.2:
         raise VisposeError(f"motion blur exposure must lie in [0, 0.2] s, got {e:g}", key="motion_blur")
-    return SynthSettings(p.name, n, int(seed), s, t, e, p.texture_size, p.terrain_cells, p.n_rocks)
+    if isinstance(occluders, bool) or not isinstance(occluders, int) or not 0 <= occluders <= 8:
+        raise VisposeError(f"occluders must be a whole number in [0, 8], got {occluders!r}", key="occluders")
+    return SynthSettings(
+        p.name, n, int(seed), s, t, e, p.texture_size, p.terrain_cells, p.n_rocks, occluders_per_handle=occluders
+    )
 
 
 def with_frames(settings: SynthSettings, frames: int) -> SynthSettings:

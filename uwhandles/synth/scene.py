@@ -4,6 +4,14 @@ Follows the paper's data collection (Sec. IV-A): the three handles are dispersed
 the manipulator, each standing on a mount plate that carries several 2-inch tag36h11 stickers,
 and four metal plates with 4-inch tags are scattered around them. Tag ids are unique.
 
+Occluders (UWHandles' handles are often partly hidden by their mounts, each other and rocks):
+beside each handle stand ``occluders_per_handle`` of them, drawn after everything else from the
+scene's generator (so the rest of the scene is the same with or without them): mount panels
+(upright slabs on the seafloor beside the mount plate, facing the handle, as tall as it),
+boulders (squashed spheres on the seafloor beside the plate) and mount bars (a beam on two legs
+across the plate, just beside the handle, at up to its height: they hide it from above), in
+turn, each kept off the tag plates and the other mounts.
+
 Frames: world ``z`` up (see :mod:`uwhandles.synth.terrain`). A plate frame has its origin at the
 centre of the plate's underside, ``z`` along the bed normal, ``x`` along its yaw. Tag frames are
 :mod:`vispose.tagslam.tag_model`'s (``z`` into the tag face), so a tag lying face up has
@@ -35,6 +43,19 @@ STICKER_LIFT = 0.0005  # stickers sit this far above the plate top (no depth fig
 TERRAIN_EXTENT = 10.0  # metres across the seafloor square
 N_TAG_PLATES = 4
 HANDLE_MODELS = ("umichhandle", "soihandle", "whoihandle")
+#: Occluders beside each handle in every preset (mount panels and boulders).
+OCCLUDERS_PER_HANDLE = 4
+PANEL_WIDTH = (0.08, 0.2)  # m across
+PANEL_HEIGHT = (0.12, 0.3)  # m above the seafloor (the handles stand 0.125-0.205 m)
+PANEL_THICKNESS = 0.015
+PANEL_DISTANCE = (0.125, 0.18)  # m from the handle: beside the 0.23 m mount plate
+BOULDER_RADIUS = (0.08, 0.16)
+BOULDER_DISTANCE = (0.17, 0.25)  # m from the handle, centre on the seafloor
+BOULDER_SQUASH = (0.6, 1.0)  # height / radius
+BAR_LENGTH = 0.38  # m between the legs' outer faces (legs outside the plate's edges)
+BAR_HEIGHT = (0.1, 0.24)  # m of its top above the plate top
+BAR_OFFSET = (0.0, 0.05)  # m of its axis beside the handle's
+BAR_SECTION = 0.028  # m, the beam's and the legs' square section
 
 
 @dataclass(frozen=True)
@@ -74,6 +95,20 @@ class ObjectSpec:
 
 
 @dataclass(frozen=True)
+class OccluderSpec:
+    """One occluder: ``kind`` ``"panel"`` (a box, origin at its underside centre, ``extents``
+    x, y, height), ``"bar"`` (a beam along x on two legs, origin below its middle, ``extents``
+    length, section, height) or ``"boulder"`` (a unit sphere scaled by ``extents`` about its centre),
+    ``world_T_occ`` (4, 4), its colour (r, g, b) uint8 and the handle it stands beside."""
+
+    kind: str
+    world_T_occ: F64
+    extents: tuple[float, float, float]
+    color_rgb: tuple[int, int, int]
+    object_id: int
+
+
+@dataclass(frozen=True)
 class Scene:
     """Everything static in a sequence (the camera path is in :mod:`uwhandles.synth.trajectory`).
 
@@ -86,6 +121,7 @@ class Scene:
     tags: tuple[TagSpec, ...]
     objects: tuple[ObjectSpec, ...]
     anchor_tag: int
+    occluders: tuple[OccluderSpec, ...] = ()
 
     def object_centers(self) -> F64:
         """World positions ``(N, 3)`` of the handle origins."""
@@ -153,6 +189,60 @@ def _metal(rng: np.random.Generator, base: tuple[int, int, int], spread: int) ->
     )
 
 
+def _occluders(
+    rng: np.random.Generator, terrain: Terrain, plates: list[PlateSpec], objects: list[ObjectSpec], per_handle: int
+) -> tuple[OccluderSpec, ...]:
+    """``per_handle`` occluders beside each handle: panel, boulder, bar, panel, ... in random
+    directions, clear of the plates they do not belong to."""
+    keep_clear = [(p.world_T_top()[:3, 3], math.hypot(p.extents[0], p.extents[1]) / 2, p.name) for p in plates]
+    out: list[OccluderSpec] = []
+    by_name = {p.name: p for p in plates}
+    for obj in objects:
+        for k in range(per_handle):
+            if k % 3 == 2:  # a bar across the mount plate, on the plate's top
+                yaw = float(rng.uniform(0.0, math.pi))
+                side = float(rng.choice([-1.0, 1.0])) * float(rng.uniform(*BAR_OFFSET))
+                top = by_name[obj.plate].world_T_top()
+                top_T_bar = make_T(
+                    np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0, 0, 1.0]]),
+                    [-side * math.sin(yaw), side * math.cos(yaw), 0.0],
+                )
+                extents = (BAR_LENGTH, BAR_SECTION, float(rng.uniform(*BAR_HEIGHT)))
+                out.append(OccluderSpec("bar", top @ top_T_bar, extents, _metal(rng, (58, 60, 64), 10), obj.object_id))
+                continue
+            panel = k % 3 == 0
+            for _ in range(50):
+                a = float(rng.uniform(0.0, 2 * math.pi))
+                d = float(rng.uniform(*(PANEL_DISTANCE if panel else BOULDER_DISTANCE)))
+                size = float(rng.uniform(*(PANEL_WIDTH if panel else BOULDER_RADIUS)))
+                xy = obj.world_T_obj[:2, 3] + d * np.array([math.cos(a), math.sin(a)])
+                reach = size / 2 if panel else size
+                if all(
+                    np.linalg.norm(xy - c[:2]) > rad + reach + 0.02 for c, rad, name in keep_clear if name != obj.plate
+                ):
+                    break
+            else:
+                continue  # pragma: no cover - no free spot beside this handle
+            ground = float(terrain.height_at(xy[None, :])[0])
+            if panel:  # x across, facing the handle; sunk 3 cm into the seafloor
+                c, s = -math.sin(a), math.cos(a)
+                R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+                h = float(rng.uniform(*PANEL_HEIGHT))
+                world_T_occ = make_T(R, [xy[0], xy[1], ground - 0.03])
+                extents = (size, PANEL_THICKNESS, h + 0.03)
+                color = _metal(rng, (62, 64, 68), 12)
+            else:
+                yaw = float(rng.uniform(0.0, 2 * math.pi))
+                c, s = math.cos(yaw), math.sin(yaw)
+                squash = float(rng.uniform(*BOULDER_SQUASH))
+                R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+                world_T_occ = make_T(R, [xy[0], xy[1], ground - 0.2 * size * squash])
+                extents = (size, size * float(rng.uniform(0.7, 1.0)), size * squash)
+                color = _metal(rng, (96, 90, 78), 18)
+            out.append(OccluderSpec("panel" if panel else "boulder", world_T_occ, extents, color, obj.object_id))
+    return tuple(out)
+
+
 def build_scene(
     rng: np.random.Generator,
     model_base_y: dict[str, float],
@@ -160,11 +250,13 @@ def build_scene(
     texture_size: int = 1024,
     terrain_cells: int = 160,
     n_rocks: int = 60,
+    occluders_per_handle: int = OCCLUDERS_PER_HANDLE,
 ) -> Scene:
     """Lay out and build a scene from ``rng``.
 
     ``model_base_y``: for each handle model, the smallest model-frame ``y`` of its mesh (the end
-    that stands on the mount plate).
+    that stands on the mount plate). ``occluders_per_handle``: panels and boulders beside each
+    handle (0: none), drawn last from ``rng``.
     """
     mounts, tag_plates = _sample_layout(rng)
     footprints = [Footprint((x, y), (MOUNT_PLATE[0] / 2, MOUNT_PLATE[1] / 2), yaw) for x, y, yaw in mounts]
@@ -201,16 +293,19 @@ def build_scene(
         base = model_base_y[model]
         top_T_obj = make_T(top_R_obj, -top_R_obj @ np.array([0.0, base, 0.0]))
         objects.append(ObjectSpec(i + 1, model, top @ top_T_obj, plate.name))
-    return Scene(terrain, tuple(plates), tuple(tags), tuple(objects), anchor_tag=0)
+    occluders = _occluders(rng, terrain, plates, objects, occluders_per_handle)
+    return Scene(terrain, tuple(plates), tuple(tags), tuple(objects), anchor_tag=0, occluders=occluders)
 
 
 __all__ = [
     "HANDLE_MODELS",
     "MOUNT_TAG_SIZE",
+    "OCCLUDERS_PER_HANDLE",
     "PLATE_TAG_SIZE",
     "TAG_BORDER_BITS",
     "TAG_FAMILY",
     "ObjectSpec",
+    "OccluderSpec",
     "PlateSpec",
     "Scene",
     "TagSpec",

@@ -11,6 +11,7 @@
     OUT/ground_truth/objects.yaml        objects: [{id, model, world_T_obj: pose7}]
     OUT/ground_truth/tags.yaml           tags: {id: {size, world_T_tag: pose7, plate}}
     OUT/ground_truth/visibility.csv      per image and object: visible fraction, pixels, angle, boxes
+    OUT/ground_truth/masks/000000.png    per image: each handle's visible pixels hold its object id
     OUT/ground_truth/tag_visibility.csv  per image and tag in view: visible fraction, side, angles
     OUT/synth.json                       the generator settings (and whether the run completed)
 
@@ -253,6 +254,18 @@ def _write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[object
         f.write(buf.getvalue())
 
 
+def write_visible_mask(out: Path, image: str, ids: NDArray[np.int32], object_ids: Sequence[int]) -> None:
+    """``ground_truth/masks/<image stem>.png``: uint8, a handle's object id on its visible pixels
+    (the frame's id buffer ``ids``), 0 elsewhere (seafloor, plates, tags, occluders, water)."""
+    if any(not 0 < k < 256 for k in object_ids):
+        raise VisposeError(f"object ids must lie in 1..255 for the mask PNGs, got {list(object_ids)}")
+    mask = np.where(np.isin(ids, np.asarray(object_ids, np.int32)), ids, 0).astype(np.uint8)
+    ok, buf = cv2.imencode(".png", mask)
+    if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
+        raise VisposeError("cannot encode the visible-mask PNG", path=out / "ground_truth" / "masks")
+    save_bytes(out / "ground_truth" / "masks" / (Path(image).stem + ".png"), buf.tobytes())
+
+
 def write_visibility(out: Path, rows: Sequence[Sequence[object]], tag_rows: Sequence[Sequence[object]]) -> None:
     """``ground_truth/visibility.csv`` (handles) and ``ground_truth/tag_visibility.csv``."""
     _write_csv(out / "ground_truth" / "visibility.csv", VISIBILITY_HEADER, rows)
@@ -282,4 +295,5 @@ __all__ = [
     "write_manifest",
     "write_static",
     "write_visibility",
+    "write_visible_mask",
 ]
