@@ -80,7 +80,7 @@ def _keep_mask(
     keep = np.ones(len(det), dtype=bool)
     for i in range(len(det)):
         t = int(tags[i])
-        if t in cfg.squash.get(int(det.stamp_ns[i]), ()):
+        if cfg.squashed(int(det.tag[i]), cams[int(det.camera[i])].name, int(det.stamp_ns[i])):  # hook: the detected id
             rep.squashed += 1
             keep[i] = False
             continue

@@ -172,7 +172,9 @@ class TagslamConfig:
     max_hamming_global: int = 100  # top-level max_hamming_distance (TagSLAM's default 100)
     approximate_sync: bool = False  # use_approximate_sync: cameras' messages matched to the first camera's
     ignored: list[str] = field(default_factory=list)
-    squash: dict[int, frozenset[int]] = field(default_factory=dict)  # stamp ns -> tag ids
+    squash: dict[int, frozenset[int]] = field(default_factory=dict)  # stamp ns -> tag ids (every camera)
+    squash_camera: dict[tuple[str, int], frozenset[int]] = field(default_factory=dict)  # (camera, ns) -> ids
+    camera_squash: dict[str, frozenset[int]] = field(default_factory=dict)  # camera -> ids dropped always
     remaps: list[Remap] = field(default_factory=list)
     measurements: list[Measurement] = field(default_factory=list)
 
@@ -197,10 +199,21 @@ class TagslamConfig:
         return spec.size if spec is not None else b.default_tag_size
 
     def remap(self, tag_id: int, camera: str, stamp_ns: int) -> int:
+        """TagSLAM's ``tag_id_remap``: a remap without ``camera`` applies to every camera; where
+        several apply, the last listed wins (TagSLAM applies them in turn to the detected id)."""
+        out = tag_id
         for r in self.remaps:
-            if r.tag_id == tag_id and r.camera == camera and r.start_ns <= stamp_ns <= r.end_ns:
-                return r.remap_id
-        return tag_id
+            if r.tag_id == tag_id and r.camera in ("", camera) and r.start_ns <= stamp_ns <= r.end_ns:
+                out = r.remap_id
+        return out
+
+    def squashed(self, tag_id: int, camera: str, stamp_ns: int) -> bool:
+        """Whether TagSLAM's ``squash`` drops the detected (not yet remapped) id."""
+        return (
+            tag_id in self.squash.get(stamp_ns, ())
+            or tag_id in self.squash_camera.get((camera, stamp_ns), ())
+            or tag_id in self.camera_squash.get(camera, ())
+        )
 
 
 def parse_stamp_ns(text: Any) -> int:
@@ -336,11 +349,31 @@ def _stamp(node: Keyed, default: int | None = None) -> int:
         raise node.fail(f"expected seconds.nanoseconds, got {node.value!r}") from None
 
 
-def _squash(node: Keyed) -> dict[int, frozenset[int]]:
-    out: dict[int, set[int]] = {}
+def _squash(
+    node: Keyed,
+) -> tuple[dict[int, frozenset[int]], dict[tuple[str, int], frozenset[int]], dict[str, frozenset[int]]]:
+    """TagSLAM's ``squash`` entries: ``time`` + ``tags`` (every camera), ``time`` + ``camera`` +
+    ``tags`` (that camera), ``camera`` + ``tags`` without a time (that camera, always)."""
+    every: dict[int, set[int]] = {}
+    per_camera: dict[tuple[str, int], set[int]] = {}
+    always: dict[str, set[int]] = {}
     for e in node.list(default=[]) or []:
-        out.setdefault(_stamp(e["time"]), set()).update(_id(t) for t in e["tags"].list(default=[]) or [])
-    return {k: frozenset(v) for k, v in out.items()}
+        e.map()
+        tags = {_id(t) for t in e["tags"].list(default=[]) or []}
+        camera = e["camera"].str("")
+        if "time" not in e:
+            if not camera:
+                raise e.fail("a squash entry needs a time, a camera, or both", "see TagSLAM's squash")
+            always.setdefault(camera, set()).update(tags)
+        elif camera:
+            per_camera.setdefault((camera, _stamp(e["time"])), set()).update(tags)
+        else:
+            every.setdefault(_stamp(e["time"]), set()).update(tags)
+    return (
+        {k: frozenset(v) for k, v in every.items()},
+        {k: frozenset(v) for k, v in per_camera.items()},
+        {k: frozenset(v) for k, v in always.items()},
+    )
 
 
 def _remaps(node: Keyed) -> list[Remap]:
@@ -413,6 +446,7 @@ def load_tagslam_config(path: str | Path) -> TagslamConfig:
             if t in seen:
                 raise doc["bodies"].fail(f"tag {t} is in body {seen[t]} and in body {b.name}")
             seen[t] = b.name
+    squash = _squash(doc["squash"])
     return TagslamConfig(
         p,
         bodies,
@@ -429,7 +463,9 @@ def load_tagslam_config(path: str | Path) -> TagslamConfig:
         max_hamming_global=doc["max_hamming_distance"].int(100, min=0),
         approximate_sync=params["use_approximate_sync"].bool(False),
         ignored=ignored,
-        squash=_squash(doc["squash"]),
+        squash=squash[0],
+        squash_camera=squash[1],
+        camera_squash=squash[2],
         remaps=_remaps(doc["tag_id_remap"]),
         measurements=_measurements(doc),
     )
