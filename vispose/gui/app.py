@@ -23,6 +23,8 @@ from vispose.gui.session import Session
 from vispose.gui.shortcuts import SHORTCUTS
 from vispose.gui.state import GuiState
 from vispose.gui.timeline import pacing_wait
+from vispose.gui.viewport import ViewTransform
+from vispose.spherical import VirtualCamera
 
 #: The renderer tessellates on the GPU: the window needs an OpenGL 4.1 core context.
 GL_VERSION = (4, 1)
@@ -60,13 +62,18 @@ class AnnotatorApp(Actions):
         self.impl: Any = None
         self.scene: Any = None
         self.frames_drawn = 0
-        self.view: Any = None  # the viewport's ViewTransform of the last frame
+        self.view: ViewTransform | None = None  # the viewport's view transform of the last frame
         self.viewport_origin = (0.0, 0.0)  # screen position of the viewport's content region
         self._layout_done = False
         self._key_table = [(sc, _imgui_key(sc.key)) for sc in SHORTCUTS]
-        self.focus_lock: Any = None  # virtual camera frozen while the gizmo is in use
-        self.focus_follow: Any = None  # ((object, frame, zoom), the focus view's virtual camera)
-        self.focus_image: Any = None  # (frame image, view key, the focus view's resampled image)
+        self.focus_lock: VirtualCamera | None = None  # virtual camera frozen while the gizmo is in use
+        #: ((object, frame, zoom), the focus view's virtual camera)
+        self.focus_follow: tuple[tuple[int, int, float], VirtualCamera] | None = None
+        #: (frame image, view key, the focus view's resampled image)
+        self.focus_image: tuple[NDArray[np.uint8], tuple[Any, ...], NDArray[np.uint8]] | None = None
+        self.focus_view_camera: tuple[VirtualCamera, NDArray[np.float64]] | None = None  # what it shows
+        self.menu_open = False  # the menu bar has a menu open (this frame / the last one)
+        self.menu_was_open = False
         self.gizmo_op = "translate"
         self.gizmo_local = False
         self.export_path = str(session.path.with_name("annotations.json"))  # the CLI's default name
@@ -233,7 +240,7 @@ class AnnotatorApp(Actions):
 
         io = imgui.get_io()
         mods = frozenset(m for m, on in (("ctrl", io.key_ctrl), ("shift", io.key_shift), ("alt", io.key_alt)) if on)
-        menu = getattr(self, "menu_open", False) or getattr(self, "menu_was_open", False)
+        menu = self.menu_open or self.menu_was_open
         for sc, key in self._key_table:
             if not imgui.is_key_pressed(key, sc.repeat):
                 continue

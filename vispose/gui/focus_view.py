@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vispose.camera import CameraModel
+from vispose.gui.panel_app import PanelApp
 from vispose.gui.viewport import enhance
 from vispose.spherical import VirtualCamera, make_virtual_camera, perspective_maps, viewpoint
 from vispose.transforms import invert_T, make_T, orthonormalize
@@ -128,7 +129,7 @@ def virtual_image(image_bgr: NDArray[np.uint8], fisheye_cam: CameraModel, vcam: 
     return np.asarray(out, dtype=np.uint8)
 
 
-def draw_focus_panel(app: Any) -> None:
+def draw_focus_panel(app: PanelApp) -> None:
     """The "Focus view" window (see the module docstring)."""
     from imgui_bundle import imgui, imguizmo
 
@@ -180,7 +181,8 @@ def draw_focus_panel(app: Any) -> None:
         st.view.enhancement.key(),
     )
     # on a frame switch the main viewport goes first; the focus view follows on the next frame
-    defer = scene.busy and scene.focus.key is not None and scene.focus.key[1] != st.frame and not using
+    shown = scene.focus.key
+    defer = scene.busy and isinstance(shown, tuple) and shown[1] != st.frame and not using
     if scene.focus.key != key and not defer:
         view_key = (vcam.theta0, vcam.phi0, vcam.focal, size, st.view.enhancement.key())
         cached = app.focus_image
@@ -213,7 +215,13 @@ def draw_focus_panel(app: Any) -> None:
 
 
 def _pick_model_point(
-    app: Any, vcam: VirtualCamera, world_T_virt: F64, T_obj: F64, origin: Any, size: int, over_gizmo: bool
+    app: PanelApp,
+    vcam: VirtualCamera,
+    world_T_virt: F64,
+    T_obj: F64,
+    origin: tuple[float, float],
+    size: int,
+    over_gizmo: bool,
 ) -> None:
     """While placing from point pairs: a click in the focus view picks the model vertex under
     it (snapped), and the picked points are marked."""

@@ -12,11 +12,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
+from vispose.camera import CameraModel
 from vispose.errors import VisposeError
 from vispose.gui import autosave
 from vispose.gui.commands import Command, CommandStack
@@ -34,6 +35,9 @@ from vispose.project import (
     save_project,
 )
 from vispose.typing import F64
+
+if TYPE_CHECKING:
+    import trimesh
 
 #: Frames whose tag-SLAM reprojection RMS exceeds this many pixels are suggested for review.
 OUTLIER_RMS_PX = 2.0
@@ -59,7 +63,7 @@ class Session:
         self.autosaver = autosave.Autosaver(self.path, self.autosave_delay)
         self.stack.listeners.append(lambda _s: self.autosaver.edited(self.clock()))
         self.prefetcher = FramePrefetcher(self._decode, capacity=24)
-        self.meshes: dict[str, Any] = {}
+        self.meshes: dict[str, trimesh.Trimesh] = {}
         self.tags: TagOverlay | None = None
         try:
             self.tags = load_tag_overlay(self.project.inputs.poses.path)
@@ -68,7 +72,7 @@ class Session:
 
     # -- frames --------------------------------------------------------------------
     @property
-    def camera(self) -> Any:
+    def camera(self) -> CameraModel:
         return self.inputs.camera
 
     @property
@@ -125,7 +129,7 @@ class Session:
     def model_names(self) -> list[str]:
         return list(self.inputs.registry.names())
 
-    def mesh(self, model: str) -> Any:
+    def mesh(self, model: str) -> trimesh.Trimesh:
         """The trimesh of a model name or file (loaded once)."""
         if model not in self.meshes:
             self.meshes[model] = self.inputs.model_info(model).load_mesh()

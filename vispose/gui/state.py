@@ -16,6 +16,7 @@ from typing import Literal
 
 from vispose.gui.editing import EDIT_FRAMES, EditFrame, FieldFrame
 from vispose.render.objects import OBJECT_PALETTE, object_colour
+from vispose.typing import F64
 
 RenderMode = Literal["solid", "wireframe", "outline", "textured"]
 RENDER_MODES: tuple[RenderMode, ...] = ("outline", "solid", "wireframe", "textured")
@@ -120,7 +121,7 @@ class DragState:
 
     kind: Literal["translate", "rotate", "roll", "pan"]
     start_screen: tuple[float, float]
-    start_world_T_obj: object = None  # (4, 4) ndarray
+    start_world_T_obj: F64 | None = None  # (4, 4)
     object_id: int | None = None
     start_center: tuple[float, float] = (0.0, 0.0)  # view centre at the start of a pan
     moved: bool = False
@@ -133,8 +134,8 @@ class ClickPlacement:
 
     object_id: int
     clicks: list = field(default_factory=list)  # vispose.project.placing.Click
-    pending_obj: object = None  # (3,) model point waiting for its image point
-    residuals_px: object = None  # (N,) after a solve
+    pending_obj: F64 | None = None  # (3,) model point waiting for its image point
+    residuals_px: F64 | None = None  # (N,) after a solve
     depth_warning: str = ""  # after a solve that leaves the depth weakly held
 
 

@@ -7,11 +7,10 @@ status bar, every open panel and the modal prompts. Panels read ``app.state``,
 
 from __future__ import annotations
 
-from typing import Any
-
 from imgui_bundle import imgui
 
 from vispose.gui.focus_view import draw_focus_panel
+from vispose.gui.panel_app import PanelApp
 from vispose.gui.panels.contact_sheet import draw_contact_sheet
 from vispose.gui.panels.depth_strip import draw_depth_strip
 from vispose.gui.panels.help import draw_help
@@ -57,13 +56,13 @@ def screen_color(base: tuple[float, float, float]) -> tuple[float, float, float]
     return (c.x * a + base[0] * (1 - a), c.y * a + base[1] * (1 - a), c.z * a + base[2] * (1 - a))
 
 
-def _split(node: Any, direction: Any, ratio: float) -> tuple[Any, Any]:
+def _split(node: int, direction: imgui.Dir, ratio: float) -> tuple[int, int]:
     """(node at ``direction``, the rest) of a dock split (the binding returns (ret, at_dir, opposite))."""
     out = imgui.internal.dock_builder_split_node_py(node, direction, ratio)
     return out[-2], out[-1]
 
 
-def _default_layout(dock_id: Any, size: tuple[float, float]) -> None:
+def _default_layout(dock_id: int, size: tuple[float, float]) -> None:
     """Viewport in the middle; focus view, objects and pose on the right; timeline, contact
     sheet and review below."""
     internal = imgui.internal
@@ -85,7 +84,7 @@ def _default_layout(dock_id: Any, size: tuple[float, float]) -> None:
     internal.dock_builder_finish(dock_id)
 
 
-def draw_all(app: Any) -> None:
+def draw_all(app: PanelApp) -> None:
     """Everything of one frame (see the module docstring)."""
     vp = imgui.get_main_viewport()
     menu_h = draw_menu(app)

@@ -5,10 +5,10 @@ editing stays responsive."""
 from __future__ import annotations
 
 import functools
-from typing import Any
 
 from imgui_bundle import imgui
 
+from vispose.gui.panel_app import PanelApp
 from vispose.gui.panels.menu import remember
 from vispose.gui.timeline import contact_sheet_frames, thumbnail_layout
 from vispose.gui.viewport import shrink
@@ -16,7 +16,7 @@ from vispose.gui.viewport import shrink
 RENDERS_PER_FRAME = 2
 
 
-def sheet_frames(app: Any) -> list[int]:
+def sheet_frames(app: PanelApp) -> list[int]:
     c = app.state.contact
     return contact_sheet_frames(app.session.posed_frames(), c.count, c.pinned, c.auto)
 
@@ -32,7 +32,7 @@ def _fit(text: str, width: float) -> str:
     return text + "..."
 
 
-def draw_contact_sheet(app: Any) -> None:
+def draw_contact_sheet(app: PanelApp) -> None:
     st, sess, scene = app.state, app.session, app.scene
     if not imgui.begin("Contact sheet")[0]:
         imgui.end()

@@ -15,6 +15,7 @@ import numpy as np
 from imgui_bundle import imgui
 
 from vispose.gui.focus_view import focus_camera, virtual_image
+from vispose.gui.panel_app import PanelApp
 from vispose.gui.panels.menu import remember
 from vispose.gui.panels.place_panel import draw_consistency
 from vispose.gui.viewport import enhance
@@ -23,7 +24,7 @@ RENDERS_PER_FRAME = 2
 MIN_FRAMES, MAX_FRAMES = 4, 8
 
 
-def strip_frames(app: Any, sel: int, n: int) -> list[int]:
+def strip_frames(app: PanelApp, sel: int, n: int) -> list[int]:
     """The N frames of the strip for object ``sel`` (kept while the selection and its pose stay)."""
     from vispose.project.outline import choose_frames, sample_points
 
@@ -50,7 +51,7 @@ def strip_frames(app: Any, sel: int, n: int) -> list[int]:
     return list(cache[key])
 
 
-def draw_depth_strip(app: Any) -> None:
+def draw_depth_strip(app: PanelApp) -> None:
     from vispose.gui.scene import Layer
 
     st, sess, scene = app.state, app.session, app.scene

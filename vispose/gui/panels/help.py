@@ -6,6 +6,7 @@ from typing import Any
 
 from imgui_bundle import imgui
 
+from vispose.gui.panel_app import PanelApp
 from vispose.gui.shortcuts import MOUSE_HELP, SHORTCUTS
 
 
@@ -27,7 +28,7 @@ def _row(key: str, does: str) -> None:
     imgui.text_wrapped(does)
 
 
-def draw_help(app: Any) -> None:
+def draw_help(app: PanelApp) -> None:
     opened, keep = imgui.begin("Help", True)
     if keep is False:
         app.state.panels["help"] = False

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 from imgui_bundle import imgui
 
+from vispose.gui.panel_app import PanelApp
 
-def remember(app: Any, name: str) -> None:
+
+def remember(app: PanelApp, name: str) -> None:
     """Record the screen rectangle of the last widget under ``name`` (``app.widgets``)."""
     a, b = imgui.get_item_rect_min(), imgui.get_item_rect_max()
     app.widgets[name] = (float(a.x), float(a.y), float(b.x), float(b.y))
@@ -25,10 +25,10 @@ PANEL_TITLES = {
 }
 
 
-def draw_menu(app: Any) -> float:
+def draw_menu(app: PanelApp) -> float:
     """The main menu bar; returns its height."""
     height = 0.0
-    app.menu_was_open, app.menu_open = getattr(app, "menu_open", False), False
+    app.menu_was_open, app.menu_open = app.menu_open, False
     if imgui.begin_main_menu_bar():
         height = imgui.get_window_size().y
         app.menu_open = imgui.is_popup_open("", imgui.PopupFlags_.any_popup_id)
@@ -75,7 +75,7 @@ def draw_menu(app: Any) -> float:
     return float(height)
 
 
-def draw_status_bar(app: Any, pos: tuple[float, float], size: tuple[float, float]) -> None:
+def draw_status_bar(app: PanelApp, pos: tuple[float, float], size: tuple[float, float]) -> None:
     """Active frame, object, step size and edit frame; the last message on the right."""
     imgui.set_next_window_pos(pos)
     imgui.set_next_window_size(size)
@@ -118,7 +118,7 @@ _PROMPT_ANSWERS: dict[str, tuple[str, tuple[tuple[str, str, str | None], ...]]] 
 }
 
 
-def draw_prompts(app: Any) -> None:
+def draw_prompts(app: PanelApp) -> None:
     """Modal questions: restore autosaved work after a crash; unsaved changes on quit; notices."""
     prompt = app.state.prompt
     if prompt is None:

@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import math
-from typing import Any
 
 from imgui_bundle import imgui
 
+from vispose.gui.panel_app import PanelApp
 from vispose.gui.panels.menu import remember
 from vispose.gui.panels.place_panel import draw_add_at_click, draw_place_section
 from vispose.gui.state import RENDER_MODES
 
 
-def draw_objects(app: Any) -> None:
+def draw_objects(app: PanelApp) -> None:
     st, sess = app.state, app.session
     if not imgui.begin("Objects")[0]:
         imgui.end()

@@ -3,15 +3,15 @@ refine over many frames, lock, and the selected object's consistency figure."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from imgui_bundle import imgui
 
+from vispose.gui.panel_app import PanelApp
 from vispose.gui.panels.menu import remember
+from vispose.gui.viewport import ViewTransform
 
 
-def draw_add_at_click(app: Any, model: str) -> None:
+def draw_add_at_click(app: PanelApp, model: str) -> None:
     """The "Add at click" button: the next left click in the viewport drops ``model`` there."""
     st = app.state
     armed = st.add_model is not None
@@ -22,7 +22,7 @@ def draw_add_at_click(app: Any, model: str) -> None:
     remember(app, "objects:add_at_click")
 
 
-def draw_place_section(app: Any, sel: int) -> None:
+def draw_place_section(app: PanelApp, sel: int) -> None:
     st = app.state
     ui = app.__dict__.setdefault("_place_ui", {"tag": 0})
     imgui.separator()
@@ -77,7 +77,7 @@ def draw_place_section(app: Any, sel: int) -> None:
         imgui.text(f"{n + 1}: {c.image} ({c.pixel_uv[0]:.1f}, {c.pixel_uv[1]:.1f}){r}")
 
 
-def draw_consistency(app: Any, sel: int) -> None:
+def draw_consistency(app: PanelApp, sel: int) -> None:
     """The selection's consistency figure and label uncertainty, each with what counts as good,
     greyed and marked while stale (the object moved; measured again once it stays put)."""
     fig, unc, stale = app.consistency_lines(sel)
@@ -90,7 +90,7 @@ def draw_consistency(app: Any, sel: int) -> None:
     imgui.pop_style_color()
 
 
-def draw_pairs_in_viewport(app: Any, dl: Any, view: Any, ox: float, oy: float) -> None:
+def draw_pairs_in_viewport(app: PanelApp, dl: imgui.ImDrawList, view: ViewTransform, ox: float, oy: float) -> None:
     """Markers of the clicked image points of the current frame, with their residuals."""
     place = app.state.place
     if place is None:

@@ -3,17 +3,18 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import get_args
 
 from imgui_bundle import imgui
 
-from vispose.gui.editing import EDIT_FRAMES
+from vispose.gui.editing import EDIT_FRAMES, FieldFrame
+from vispose.gui.panel_app import PanelApp
 from vispose.gui.panels.menu import remember
 
 FIELD_LABELS = ("x (m)", "y (m)", "z (m)", "roll (deg)", "pitch (deg)", "yaw (deg)")
 
 
-def draw_pose(app: Any) -> None:
+def draw_pose(app: PanelApp) -> None:
     e = app.state.edit
     if not imgui.begin("Pose")[0]:
         imgui.end()
@@ -55,10 +56,10 @@ def draw_pose(app: Any) -> None:
                 remember(app, f"pose:{label}{text}")
     imgui.separator()
     imgui.text("fields in")
-    for f in ("world", "camera"):
+    for ff in get_args(FieldFrame):
         imgui.same_line()
-        if imgui.radio_button(f"{f}##fields", e.field_frame == f):
-            e.field_frame = f
+        if imgui.radio_button(f"{ff}##fields", e.field_frame == ff):
+            e.field_frame = ff
     values = app.fields()
     if values is None:
         imgui.text_disabled("select an object (camera fields need a posed frame)")

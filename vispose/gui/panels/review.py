@@ -3,15 +3,14 @@ display-only enhancement, and the export button (the same export as ``vispose ex
 
 from __future__ import annotations
 
-from typing import Any
-
 from imgui_bundle import imgui
 
+from vispose.gui.panel_app import PanelApp
 from vispose.gui.panels.menu import remember
 from vispose.gui.state import ENHANCE_MODES
 
 
-def draw_review(app: Any) -> None:
+def draw_review(app: PanelApp) -> None:
     st, sess = app.state, app.session
     if not imgui.begin("Review")[0]:
         imgui.end()

@@ -4,11 +4,11 @@
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 from imgui_bundle import imgui
 
+from vispose.gui.panel_app import PanelApp
 from vispose.gui.panels.menu import remember
 
 STRIP_HEIGHT = 22.0
@@ -18,7 +18,7 @@ def _u32(r: float, g: float, b: float, a: float = 1.0) -> int:
     return imgui.color_convert_float4_to_u32(imgui.ImVec4(r, g, b, a))
 
 
-def frame_colors(app: Any) -> list[tuple[float, float, float]]:
+def frame_colors(app: PanelApp) -> list[tuple[float, float, float]]:
     """RGB of every frame on the strip."""
     sess = app.session
     excluded = sess.excluded_flags()
@@ -39,7 +39,7 @@ def frame_colors(app: Any) -> list[tuple[float, float, float]]:
     return out
 
 
-def _widest_name(app: Any) -> float:
+def _widest_name(app: PanelApp) -> float:
     """Pixel width of the longest frame name (measured once per session)."""
     sess = app.session
     cache = app.__dict__.setdefault("_timeline_name_w", {})
@@ -51,7 +51,7 @@ def _widest_name(app: Any) -> float:
     return float(cache[id(sess)])
 
 
-def draw_timeline(app: Any) -> None:
+def draw_timeline(app: PanelApp) -> None:
     st, sess = app.state, app.session
     if not imgui.begin("Timeline")[0]:
         imgui.end()
@@ -98,7 +98,7 @@ def draw_timeline(app: Any) -> None:
     imgui.end()
 
 
-def _draw_strip(app: Any) -> None:
+def _draw_strip(app: PanelApp) -> None:
     st, sess = app.state, app.session
     n = sess.n_frames
     pos = imgui.get_cursor_screen_pos()

@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from imgui_bundle import imgui
 
 from vispose.gui.crop_plan import display_scale, plan_crop
 from vispose.gui.editing import DRAG_RADIANS_PER_PX, swept_angle
+from vispose.gui.panel_app import PanelApp
 from vispose.gui.panels.place_panel import draw_pairs_in_viewport
 from vispose.gui.state import DragState, object_color
 from vispose.gui.viewport import ViewTransform, fit_zoom, pan_by, place_labels, zoom_about
+from vispose.typing import F64
+
+if TYPE_CHECKING:
+    from vispose.gui.scene import Scene
 
 WHEEL_ZOOM = 1.15
 
@@ -21,14 +26,14 @@ def _col(bgr: tuple[float, float, float], a: float = 1.0) -> int:
     return imgui.color_convert_float4_to_u32(imgui.ImVec4(r, g, b, a))
 
 
-def frame_scale(app: Any) -> float:
+def frame_scale(app: PanelApp) -> float:
     """Resolution the viewport decodes the current frame at: what the zoom needs
     (:func:`display_scale`), and at most half resolution while playing."""
     s = display_scale(app.state.view.zoom)
     return min(s, 0.5) if app.state.playback.playing else s
 
 
-def _prefetch(app: Any, scale: float) -> None:
+def _prefetch(app: PanelApp, scale: float) -> None:
     st, sess = app.state, app.session
     n = sess.n_frames
     if st.playback.playing:
@@ -39,7 +44,7 @@ def _prefetch(app: Any, scale: float) -> None:
         sess.prefetcher.prefetch(near, (1.0, scale) if scale < 1.0 else 1.0)
 
 
-def draw_viewport(app: Any) -> None:
+def draw_viewport(app: PanelApp) -> None:
     st, sess, scene = app.state, app.session, app.scene
     imgui.push_style_var(imgui.StyleVar_.window_padding, (0.0, 0.0))
     flags = imgui.WindowFlags_.no_scrollbar | imgui.WindowFlags_.no_scroll_with_mouse
@@ -79,18 +84,18 @@ def draw_viewport(app: Any) -> None:
     comp_key = scene.composite.key
     comp_ok = (
         T_cam is not None
-        and comp_key is not None
+        and isinstance(comp_key, tuple)  # (crop plan, (frame, ...), ...)
         and comp_key[1][0] == st.frame
         and scene.frame_layer.texture is not None
     )
-    covered = comp_ok and comp_key[0] == plan_crop(view, cam)  # the composite shows all of it
+    covered = comp_ok and isinstance(comp_key, tuple) and comp_key[0] == plan_crop(view, cam)  # shows all of it
     if not covered and disp is not None:  # uploaded only when shown (no pose, or no composite yet)
         width = int(max(64, round(cam.width * display_scale(st.view.zoom))))
         scene.update_underlay((st.frame, disp.shape, enh_key), disp, max_width=width)
     if (
         not covered
         and scene.underlay.texture is not None
-        and scene.underlay.key is not None
+        and isinstance(scene.underlay.key, tuple)  # ((frame, ...), ...)
         and (scene.underlay.key[0][0] == st.frame or image is None)  # the last frame until this one decodes
     ):
         x0, y0, x1, y1 = view.image_rect_on_screen()
@@ -116,7 +121,7 @@ def draw_viewport(app: Any) -> None:
     imgui.end()
 
 
-def _draw_composite(scene: Any, dl: Any, view: ViewTransform, ox: float, oy: float) -> None:
+def _draw_composite(scene: Scene, dl: imgui.ImDrawList, view: ViewTransform, ox: float, oy: float) -> None:
     """The composite's frame over its image rectangle, then the composite texture over the
     objects' region of it (rendered with image row 0 at the framebuffer's top: v flipped)."""
     frame, comp = scene.frame_layer, scene.composite
@@ -139,7 +144,9 @@ def _draw_composite(scene: Any, dl: Any, view: ViewTransform, ox: float, oy: flo
     )
 
 
-def _draw_boxes(app: Any, dl: Any, view: ViewTransform, T_cam: np.ndarray, ox: float, oy: float) -> None:
+def _draw_boxes(
+    app: PanelApp, dl: imgui.ImDrawList, view: ViewTransform, T_cam: np.ndarray, ox: float, oy: float
+) -> None:
     from vispose.transforms import invert_T
 
     sess, st = app.session, app.state
@@ -165,11 +172,15 @@ def _draw_boxes(app: Any, dl: Any, view: ViewTransform, T_cam: np.ndarray, ox: f
         dl.add_text((ox + a[0, 0], oy + a[0, 1] - 16), col, inst.name)
 
 
-def _draw_tags(app: Any, dl: Any, view: ViewTransform, T_cam: Any, ox: float, oy: float) -> None:
+def _draw_tags(
+    app: PanelApp, dl: imgui.ImDrawList, view: ViewTransform, T_cam: F64 | None, ox: float, oy: float
+) -> None:
     """Detected corners (yellow rings), their reprojection (cyan dots) and the error between (red)."""
     sess = app.session
     yellow, cyan, red = _col((0.1, 0.9, 1.0)), _col((1.0, 0.9, 0.2)), _col((0.2, 0.2, 1.0))
     labels: list[tuple[float, float, str]] = []
+    if sess.tags is None:
+        return
     for obs in sess.tags.observations(app.state.frame, T_cam, sess.camera):
         det = view.image_to_screen(obs.detected_uv) + (ox, oy)
         for k in range(4):
@@ -192,7 +203,7 @@ def _draw_tags(app: Any, dl: Any, view: ViewTransform, T_cam: Any, ox: float, oy
             dl.add_text((float(x), float(y)), yellow, text)
 
 
-def _interact(app: Any, view: ViewTransform, pos: Any, w: float, h: float) -> None:
+def _interact(app: PanelApp, view: ViewTransform, pos: imgui.ImVec2, w: float, h: float) -> None:
     st = app.state
     io = imgui.get_io()
     imgui.set_cursor_screen_pos(pos)
@@ -245,7 +256,7 @@ def _interact(app: Any, view: ViewTransform, pos: Any, w: float, h: float) -> No
         st.drag = None
 
 
-def _centre_on_screen(app: Any, view: ViewTransform, world_T_obj: Any) -> np.ndarray | None:
+def _centre_on_screen(app: PanelApp, view: ViewTransform, world_T_obj: F64) -> np.ndarray | None:
     """Viewport position of an object's centre in the current frame (None off the image)."""
     T_cam = app.world_T_cam()
     if T_cam is None:
@@ -255,7 +266,9 @@ def _centre_on_screen(app: Any, view: ViewTransform, world_T_obj: Any) -> np.nda
     return view.image_to_screen(uv)[0] if ok[0] else None
 
 
-def _mark_selection(app: Any, dl: Any, view: ViewTransform, T_cam: Any, ox: float, oy: float) -> None:
+def _mark_selection(
+    app: PanelApp, dl: imgui.ImDrawList, view: ViewTransform, T_cam: F64 | None, ox: float, oy: float
+) -> None:
     """A cross-hair and the name at the selected object's centre, whatever its draw mode."""
     sel = app.state.selected
     if sel is None or T_cam is None or sel not in app.project.instances:
@@ -273,7 +286,7 @@ def _mark_selection(app: Any, dl: Any, view: ViewTransform, T_cam: Any, ox: floa
     )
 
 
-def _place_click(app: Any, view: ViewTransform, mouse: tuple[float, float]) -> bool:
+def _place_click(app: PanelApp, view: ViewTransform, mouse: tuple[float, float]) -> bool:
     """A left click that places: "Add at click", or the image point of a point pair."""
     st = app.state
     uv = view.screen_to_image(np.array([mouse]))[0]
@@ -287,7 +300,7 @@ def _place_click(app: Any, view: ViewTransform, mouse: tuple[float, float]) -> b
     return False
 
 
-def _start_object_drag(app: Any, mouse: tuple[float, float], io: Any) -> None:
+def _start_object_drag(app: PanelApp, mouse: tuple[float, float], io: imgui.IO) -> None:
     st = app.state
     picked = app.select_at(mouse)
     if io.key_ctrl:
