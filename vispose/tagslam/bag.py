@@ -3,7 +3,9 @@
 * :func:`load_bag_detections`: the detection messages on each camera's ``tagtopic`` (the types
   of :mod:`vispose.tagslam.bag_msgs`, checked per connection up front) -> one
   :class:`BagDetections` (stamps in integer nanoseconds of the header stamp, corners as the
-  detector wrote them, or projected from apriltag_ros poses), with what was dropped counted;
+  detector wrote them, or projected from apriltag_ros poses), with what was dropped counted, and
+  the ``nav_msgs/Odometry`` on the ``odometry_topics`` asked for, read in the same pass (the bag
+  is opened and decompressed once per run);
 * :func:`load_bag_odometry`: ``nav_msgs/Odometry`` per topic -> stamps and ``world_T_body``;
 * :func:`load_bag_tf`: the last ``/tf`` transform of every (parent, child) pair.
 
@@ -15,7 +17,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +29,8 @@ from vispose.tagslam.bag_msgs import POSE_CORNERS_NOTE, SUPPORTED, BadMessage, d
 from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES, decode, iter_messages, message_error, open_bag, raw_messages
 from vispose.typing import F64, I64
 
+#: the odometry message type (TagSLAM's odom_topic, and its own /tagslam/odom/body_* output)
+ODOMETRY = "nav_msgs/msg/Odometry"
 #: the reason repeated copies of a detection are dropped, as the summary words it
 REPEATED = "repeated (same stamp, camera, tag and corners: kept the first)"
 
@@ -50,6 +54,8 @@ class BagDetections:
     dropped: tuple[tuple[str, int], ...] = ()
     notes: tuple[str, ...] = ()
     camera_frames: tuple[I64, ...] = ()  # per camera: the stamps of its messages (empty ones too)
+    # per odometry topic asked for and present: (stamps_ns (N,), world_T_body (N, 4, 4)), bag order
+    odometry: dict[str, tuple[I64, F64]] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.stamp_ns.shape[0])
@@ -114,19 +120,30 @@ def load_bag_detections(
     cameras: Sequence[str],
     models: Sequence[CameraModel] | None = None,
     max_bytes: int = DEFAULT_MAX_BYTES,
+    odometry_topics: Sequence[str] = (),
 ) -> BagDetections:
     """Detections on ``topics[i]`` (camera ``cameras[i]``, calibration ``models[i]``: needed for
     apriltag_ros poses); a topic missing from the bag, of an unsupported type, or shared by two
-    cameras is an error; a message that cannot be read is one error naming it."""
+    cameras is an error; a message that cannot be read is one error naming it. The odometry on
+    ``odometry_topics`` is read in the same pass into ``odometry`` (a topic absent from the bag
+    is left out for the caller to name; one of another type is an error)."""
     _distinct_topics(topics, cameras)
     rows: list[tuple[int, int, int, int]] = []
     corners: list[F64] = []
     frames: list[set[int]] = [set() for _ in cameras]
     drops: Counter[str] = Counter()
     posed = set()
+    odometry: dict[str, tuple[list[int], list[F64]]] = {}
     with open_bag(path, max_bytes) as reader:
         index = {t: i for i, t in enumerate(topics)}
-        for k, conn, msg in iter_messages(reader, _tag_connections(reader, topics, path), path):
+        conns = _tag_connections(reader, topics, path) + _odometry_connections(reader, odometry_topics, path)
+        for k, conn, msg in iter_messages(reader, conns, path):
+            if conn.topic not in index:
+                stamps, poses = odometry.setdefault(conn.topic, ([], []))
+                ns, pose = _odometry_pose(path, k, conn, msg)
+                stamps.append(ns)
+                poses.append(pose)
+                continue
             i = index[conn.topic]
             try:
                 ns = _stamp_ns(msg.header)
@@ -158,7 +175,33 @@ def load_bag_detections(
         dropped=tuple((why, c) for why, c in drops.items() if c),
         notes=notes,
         camera_frames=tuple(np.asarray(sorted(f), dtype=np.int64) for f in frames),
+        odometry={
+            t: (np.asarray(ns, dtype=np.int64), np.asarray(P).reshape(-1, 4, 4)) for t, (ns, P) in odometry.items()
+        },
     )
+
+
+def _odometry_connections(reader: Any, topics: Sequence[str], path: str | Path) -> list[Any]:
+    """The connections on the odometry ``topics`` that the bag has, each ``nav_msgs/Odometry``."""
+    conns = [c for c in reader.connections if c.topic in set(topics)]
+    for c in conns:
+        if c.msgtype != ODOMETRY:
+            raise VisposeError(
+                f"topic {c.topic} carries {c.msgtype.replace('/msg/', '/')}, not nav_msgs/Odometry",
+                path=path,
+                hint="check the body's odom_topic in tagslam.yaml",
+            )
+    return conns
+
+
+def _odometry_pose(path: str | Path, k: int, conn: Any, msg: Any) -> tuple[int, F64]:
+    """Header stamp (ns) and ``world_T_body`` of a nav_msgs/Odometry message (a bad one is one
+    error naming it)."""
+    pose = _pose_of(path, k, conn, lambda: pose_T(msg.pose.pose.position, msg.pose.pose.orientation))
+    try:
+        return _stamp_ns(msg.header), pose
+    except (AttributeError, TypeError, ValueError) as exc:
+        raise message_error(path, k, conn, exc) from None
 
 
 def _pose_of(path: str | Path, k: int, conn: Any, get: Any) -> F64:
@@ -178,8 +221,9 @@ def load_bag_odometry(
         conns = [c for c in reader.connections if c.topic.startswith(topic_prefix)]
         for k, conn, msg in iter_messages(reader, conns, path):
             stamps, poses = out.setdefault(conn.topic[len(topic_prefix) :], ([], []))
-            poses.append(_pose_of(path, k, conn, lambda m=msg: pose_T(m.pose.pose.position, m.pose.pose.orientation)))
-            stamps.append(_stamp_ns(msg.header))
+            ns, pose = _odometry_pose(path, k, conn, msg)
+            stamps.append(ns)
+            poses.append(pose)
     return {k: (np.asarray(s, dtype=np.int64), np.asarray(p)) for k, (s, p) in out.items()}
 
 

@@ -9,10 +9,14 @@ T_body_odom^-1``; its noise is fixed where the config gives both ``odom_*_noise`
 the deviation of the motion from the previous message's constant velocity (position) and angular
 velocity (rotation vector), clamped to ``[min, max] * dt^2`` of the configured accelerations.
 Stamps without a tag are posed through these factors from a neighbour that has one.
+
+The messages are read with the detections, in the same pass over the bag
+(:func:`vispose.tagslam.bag.load_bag_detections` with ``odometry_topics``).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
@@ -20,8 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from vispose.errors import VisposeError
-from vispose.tagslam.bag import load_bag_odometry
-from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
 from vispose.tagslam.sync import half_median_interval, match_nearest
 from vispose.tagslam.tagslam_config import OdomSpec
 from vispose.transforms import invert_T, matrix_to_rotvec
@@ -58,14 +60,14 @@ def _noise(spec: OdomSpec, delta: F64, dt: float, last: tuple[F64, F64]) -> tupl
 
 
 def odometry_links(
-    bag: str | Path, spec: OdomSpec, stamps_ns: I64, approximate: bool, max_bytes: int = DEFAULT_MAX_BYTES
+    odometry: Mapping[str, tuple[I64, F64]], spec: OdomSpec, stamps_ns: I64, approximate: bool, bag: str | Path
 ) -> OdometryLinks:
-    """The relative pose factors of ``spec``'s topic over the solve's stamps (module docstring);
-    ``max_bytes``: the bag's decompression cap (``--max-bag-mb``), as for its detections."""
-    found = load_bag_odometry(bag, spec.topic, max_bytes)
-    if "" not in found:
+    """The relative pose factors of ``spec``'s topic over the solve's stamps (module docstring).
+    ``odometry``: the messages read from ``bag`` per topic (``BagDetections.odometry``, read with
+    ``odometry_topics=[spec.topic]``); none on the topic is an error naming the bag."""
+    if spec.topic not in odometry or len(odometry[spec.topic][0]) == 0:
         raise VisposeError(f"no nav_msgs/Odometry messages on {spec.topic}", path=bag, hint="check odom_topic")
-    ns, poses = found[""]
+    ns, poses = odometry[spec.topic]
     order = np.argsort(ns, kind="stable")
     ns, poses = ns[order], poses[order]
     if approximate:

@@ -212,9 +212,10 @@ def run_tagslam_bag(
     if watched is not None:
         cfg = watched.config
     rig = rig_body_of(cfg, cams)
-    det = load_bag_detections(
-        bag, [c.tagtopic for c in cams], [c.name for c in cams], [c.camera for c in cams], opt.max_bag_bytes
-    )
+    odom = None if watched is not None else cfg.body(rig).odometry
+    topics, names = [c.tagtopic for c in cams], [c.name for c in cams]
+    odom_topics = [] if odom is None else [odom.topic]  # read in the same pass as the detections
+    det = load_bag_detections(bag, topics, names, [c.camera for c in cams], opt.max_bag_bytes, odom_topics)
     if cfg.approximate_sync:
         det = approximate_sync(det)
     if len(det) == 0:
@@ -227,8 +228,7 @@ def run_tagslam_bag(
     # hook (vispose.tagslam.frame_filters): minimum_viewing_angle, minimum_tag_area
     frame_drops = FrameDrops()
     prob = prefilter(prob, cfg, [c.name for c in cams], frame_drops)
-    odom = None if watched is not None else cfg.body(rig).odometry
-    links = None if odom is None else odometry_links(bag, odom, stamps, cfg.approximate_sync, opt.max_bag_bytes)
+    links = None if odom is None else odometry_links(det.odometry, odom, stamps, cfg.approximate_sync, bag)
     if links is not None:
         prob.odometry = links.links
     timings["read"] = time.perf_counter() - t0
