@@ -25,7 +25,7 @@ from uwhandles.synth import writer
 from uwhandles.synth.blur import exposure_poses
 from uwhandles.synth.finish import Finisher, FinishSpec
 from uwhandles.synth.meshes import occluders_mesh, plates_mesh, tags_mesh, terrain_tiles
-from uwhandles.synth.moving import MovingHandle
+from uwhandles.synth.moving import frame_parts, moving_scene, start_moving
 from uwhandles.synth.presets import UWHANDLES_CAMERA, SynthSettings, resolve_settings
 from uwhandles.synth.scene import HANDLE_MODELS, TAG_BORDER_BITS, TAG_FAMILY, Scene, build_scene
 from uwhandles.synth.trajectory import make_trajectory
@@ -164,11 +164,12 @@ class SynthResult:
         return self.n_frames / self.frame_seconds if self.frame_seconds > 0 else float("inf")
 
 
-def _manifest(settings: SynthSettings, camera: CameraModel) -> dict[str, Any]:
+def _manifest(settings: SynthSettings, camera: CameraModel, moving_handle: bool = False) -> dict[str, Any]:
+    moving = {"moving_handle": True} if moving_handle else {}  # only then: other manifests stay as they were
     return {
         "generator": writer.GENERATOR,
         "vispose_version": vispose_version,
-        "settings": settings.to_dict(),
+        "settings": {**settings.to_dict(), **moving},
         "camera": camera.to_dict(),
     }
 
@@ -285,8 +286,7 @@ def generate(
     ``finish_workers``: threads for the water model and PNG writing (default: the cores, at
     most 4; the files are the same for any number). ``occluders``: panels and boulders beside
     each handle (default :data:`uwhandles.synth.scene.OCCLUDERS_PER_HANDLE`; 0 = none).
-    ``moving_handle``: handle 1 and its tag board move as one body, with per-frame ground truth
-    (:mod:`uwhandles.synth.moving`).
+    ``moving_handle``: handle 1 and its tag board move (:mod:`uwhandles.synth.moving`).
     """
     from vispose.render import Renderer
 
@@ -296,9 +296,7 @@ def generate(
     )
     cam = _camera(camera, settings.scale)
     out = Path(out_dir)
-    manifest = _manifest(settings, cam)
-    if moving_handle:  # only then: the manifests of other sequences stay as they were
-        manifest["settings"]["moving_handle"] = True
+    manifest = _manifest(settings, cam, moving_handle)
     if writer.check_output_dir(out, manifest):
         if not quiet:
             say(f"{out}: already holds this sequence ({settings.frames} frames), nothing to do")
@@ -309,9 +307,7 @@ def generate(
     with Finisher(spec, finish_workers) as finisher:
         infos, handle_meshes, scene, path = scene_and_path(settings, cam)
         names = [writer.image_name(i) for i in range(settings.frames)]
-        mover = MovingHandle.of(scene, settings.frames) if moving_handle else None
-        if mover is not None:
-            scene = mover.static_scene(scene)
+        scene, mover = moving_scene(scene, settings.frames, moving_handle)
 
         renderer = Renderer(cam, tolerance_px=RENDER_TOLERANCE_PX)  # before any file: no GL, no folder
         try:
@@ -319,18 +315,14 @@ def generate(
             writer.write_manifest(out, manifest, complete=False)
             writer.write_static(out, scene, cam, infos, names, path.times, path.world_T_cam)
             tiles, scenery, all_handles = _render_objects(renderer, scene, handle_meshes)
-            body = [] if mover is None else mover.render_objects(renderer, PLATES_ID, TAGS_ID)
-            if mover is not None:
-                mover.write(out)
+            body = start_moving(mover, renderer, out, PLATES_ID, TAGS_ID)
             loop_start = time.perf_counter()
             rows: list[tuple[object, ...]] = []
             tag_table: list[tuple[object, ...]] = []
             frames_iter = range(settings.frames)
             for i in frames_iter if quiet else progress(frames_iter, desc="synth", total=settings.frames, unit="frame"):
                 world_T_cam = path.world_T_cam[i]
-                handles = all_handles if mover is None else mover.handles_at(i, all_handles)
-                moved = [] if mover is None else mover.body_at(i, body)
-                frame_tags = scene.tags if mover is None else scene.tags + mover.tags_at(i)
+                handles, moved, frame_tags = frame_parts(mover, i, all_handles, body, scene.tags)
                 objects = _visible_tiles(tiles, world_T_cam, cam.max_angle) + scenery + moved + handles
                 result = renderer.render(world_T_cam, objects)
                 amodal = amodal_stats(renderer, world_T_cam, handles)

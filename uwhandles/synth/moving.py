@@ -152,4 +152,29 @@ class MovingHandle:
         )
 
 
-__all__ = ["BODY", "MovingHandle", "plate_T_moved"]
+def moving_scene(scene: Scene, n_frames: int, moving: bool) -> tuple[Scene, MovingHandle | None]:
+    """``(scene, None)``, or with ``moving`` the static rest of the scene and its moving handle."""
+    if not moving:
+        return scene, None
+    mover = MovingHandle.of(scene, n_frames)
+    return mover.static_scene(scene), mover
+
+
+def start_moving(mover: MovingHandle | None, renderer: Any, out: Path, plates_id: int, tags_id: int) -> list[Any]:
+    """The moving body's render objects (none without one), its ground truth written."""
+    if mover is None:
+        return []
+    mover.write(out)
+    return mover.render_objects(renderer, plates_id, tags_id)
+
+
+def frame_parts(
+    mover: MovingHandle | None, i: int, handles: list[Any], body: list[Any], tags: tuple[TagSpec, ...]
+) -> tuple[list[Any], list[Any], tuple[TagSpec, ...]]:
+    """Frame ``i``'s handles, moving-body objects and tags (as given when nothing moves)."""
+    if mover is None:
+        return handles, [], tags
+    return mover.handles_at(i, handles), mover.body_at(i, body), tags + mover.tags_at(i)
+
+
+__all__ = ["BODY", "MovingHandle", "frame_parts", "moving_scene", "plate_T_moved", "start_moving"]
