@@ -14,7 +14,7 @@ Ground truth, beside the other files (:mod:`uwhandles.synth.writer`)::
     OUT/ground_truth/moving_body.yaml        body, plate, body_T_obj per object, tags {id: size, body_T_tag}
     OUT/ground_truth/objects.yaml            the moving handle as {id, model, body, body_T_obj}
 
-The board's stickers are left out of ``OUT/tags.yaml`` and ``ground_truth/tags.yaml`` (the
+The handle's occluders (:mod:`uwhandles.synth.scene`) are left out. The board's stickers are left out of ``OUT/tags.yaml`` and ``ground_truth/tags.yaml`` (the
 static tag map): a static tag-SLAM solve ignores them (``unknown_tags: ignore``) and its camera
 poses are not pulled by a moving board.
 """
@@ -84,12 +84,14 @@ class MovingHandle:
         return invert_T(self.plate.world_T_plate) @ tag.world_T_tag
 
     def static_scene(self, scene: Scene) -> Scene:
-        """``scene`` without the moving plate and its stickers (the handle stays in ``objects``,
-        posed per frame by :meth:`handles_at`)."""
+        """``scene`` without the moving plate, its stickers and the occluders set beside its handle
+        (a bar across the plate would stay behind as the handle is lifted through it); the handle
+        stays in ``objects``, posed per frame by :meth:`handles_at`."""
         return replace(
             scene,
             plates=tuple(p for p in scene.plates if p.name != self.plate.name),
             tags=tuple(t for t in scene.tags if t.plate != self.plate.name),
+            occluders=tuple(o for o in scene.occluders if o.object_id != self.obj.object_id),
         )
 
     def render_objects(self, renderer: Any, plates_id: int, tags_id: int) -> list[Any]:
