@@ -267,6 +267,12 @@ def run_tagslam_bag(
     )
     run.odometry_line = "" if links is None else links.line()
     run.notes += motion_lines + drop_lines(cfg, frame_drops)
+    unposed = [c.name for k, c in enumerate(cams) if k in prob.fixed and c.name not in extrinsics]
+    if unposed:  # hook: build_rig_problem fixed this camera at the identity (TagSLAM refuses instead)
+        run.notes.append(
+            f"rig frame: {unposed[0]}'s (no camera has an extrinsic in camera_poses.yaml;"
+            " the others' extrinsics are estimated relative to it)"
+        )
     check_every_camera_used([c.name for c in cams], prob, run.unused)
     if out_dir is not None:
         from vispose.tagslam.tagslam_outputs import write_bag_outputs
