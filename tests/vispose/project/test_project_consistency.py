@@ -44,3 +44,32 @@ def test_consistency_grows_with_the_error(sequence):
         assert "good" in figures[0].text() and "off" in figures[3].text()
     finally:
         refiner.close()
+
+
+#: A sequence whose round handle sits on seafloor texture that the shift search alone takes for
+#: it (no other test generates it).
+TEXTURE_SEED = 61
+
+
+def test_in_place_reads_no_offset_on_textured_ground(tmp_path_factory, monkeypatch):
+    """In place, every object of a sequence over textured ground reads ~0 px in every frame, as
+    its matched fraction says: the shift search alone laid the round handle's outline on texture
+    88 px away in 2 of its 6 frames (29 px mean, 'off' while 97 % of the outline matched)."""
+    from vispose.project.refine import consistency
+
+    project, inputs, truth = truth_project(generate(tmp_path_factory.mktemp("texture"), TEXTURE_SEED, frames=12))
+    refiner = ProjectRefiner(project, inputs)
+    try:
+        searched = []
+        for oid, T in truth.items():
+            fig = object_consistency(refiner, oid, 6, T)
+            assert fig.good and max(fig.offset_px) <= GOOD_OFFSET_PX, (oid, fig.offset_px, fig.matched)
+            problem = refiner._problem(oid, refiner.frames_for(oid, 6, T))
+            with monkeypatch.context() as m:  # the lowest chamfer cost alone, as before
+                m.setattr(consistency, "COST_MARGIN", 0.0)
+                m.setattr(consistency, "MATCHED_MARGIN", 1.0)
+                searched += [consistency.best_shift(problem, T, item)[0] for item in problem.observations(T, 1.0)]
+        # the scene still holds the trap: the lowest cost alone reads a far shift in some frame
+        assert max(searched) > 20.0, f"seed {TEXTURE_SEED} no longer has a texture decoy: {searched}"
+    finally:
+        refiner.close()

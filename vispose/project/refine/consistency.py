@@ -7,14 +7,20 @@ Per frame, at the pose being judged:
 * ``matched``: the fraction of the rendered outline's points that have an image edge (or the
   colour contour) within :data:`MATCH_PX` pixels along their normal, the residuals refine
   fits: near 1 in place, falling as the outline leaves the object's edges;
-* ``offset_px``: how far the outline sits from where the image shows it, the length of the
-  image shift (pixels) that best lays the whole outline onto edges of its own orientation
-  (oriented chamfer cost truncated at :data:`CHAMFER_PX`, every shift within a window of twice
-  the object's projected size, at least :data:`MIN_WINDOW_PX`), found by template matching. It
-  grows with the error as the projection does (about 4 px per cm at a metre, for the tiny
-  preset's camera) instead of saturating; where no shift lays at least :data:`FOUND_FRACTION`
-  of the outline on edges the object is farther off than the window, and the figure is the
-  window's radius, a lower bound (``lower_bound``).
+* ``offset_px``: how far the outline sits from where the image shows it. Where the frame's
+  outline is matched (at least :data:`GOOD_MATCHED`) it already lies on the image's edges, and
+  the offset is the length of the shift that best lays it on its own matches
+  (:func:`residual_shift`, within :data:`LOCAL_PX`). Elsewhere it is the length of the image
+  shift that lays the whole outline onto edges of its own orientation (oriented chamfer cost
+  truncated at :data:`CHAMFER_PX`, every shift within a window of twice the object's projected
+  size, at least :data:`MIN_WINDOW_PX`, by template matching): of the cost's deepest local
+  minima, the smallest shift about as good as the best by both the chamfer cost and the matched
+  fraction (:data:`COST_MARGIN`, :data:`MATCHED_MARGIN`), since seafloor texture offers far
+  shifts nearly as good as the object's own, weaker edges. It grows with the error as the
+  projection does (about 4 px per cm at a metre, for the tiny preset's camera) instead of
+  saturating; where no shift lays at least :data:`FOUND_FRACTION` of the outline on edges the
+  object is farther off than the window, and the figure is the window's radius, a lower bound
+  (``lower_bound``).
 
 What counts as good (:data:`GOOD_OFFSET_PX`, :data:`GOOD_MATCHED`) comes from measurements on
 synthetic sequences (``tests/vispose/project/test_project_consistency.py``; the tiny preset at
@@ -67,6 +73,13 @@ COST_MARGIN = 0.2
 #: synthetic sequences, handles 0-20 cm off: no in-place frame then reads more than 1 px, where
 #: the lowest cost alone read 88-108 px on seafloor texture in 3 of 162)
 MATCHED_MARGIN = 0.1
+#: Where a frame's matched fraction is at least :data:`GOOD_MATCHED` the outline lies on the
+#: image's edges, and its offset is the shift that best lays it on its own matches within this
+#: radius (pixels; :func:`residual_shift`), not a search: a far shift that lays it on seafloor
+#: texture is not the object. On 36 frames of handles in place on six 12-frame synthetic
+#: sequences the shift search read 24-88 px in 5 frames that matched 85-100 %, this 0.0-0.6 px;
+#: 1 cm off a far handle it reads 0.9-1.4 px where the outline moved 1.1-1.6 px.
+LOCAL_PX = 2.0 * MATCH_PX
 #: A pose is good when its mean offset is at most this (pixels) ...
 GOOD_OFFSET_PX = 1.0
 #: ... and at least this fraction of its outline is matched.
@@ -178,10 +191,28 @@ def measure(problem: Problem, T: F64, names: tuple[str, ...]) -> Consistency:
         s = item[4]
         r, w = problem.residuals(T, [item], MATCH_PX * s, problem.options.regions)
         matched.append(float(np.mean((w > 0) & (np.abs(r) <= MATCH_PX * s))) if len(r) else math.nan)
-        off, bound = best_shift(problem, T, item)
+        if matched[-1] >= GOOD_MATCHED:  # the outline lies on the edges: its residuals' shift
+            r, w = problem.residuals(T, [item], LOCAL_PX * s, problem.options.regions)
+            off, bound = residual_shift(r, w, item[2], LOCAL_PX * s), False
+        else:
+            off, bound = best_shift(problem, T, item)
         offsets.append(off / s)
         lower.append(bound)
     return Consistency(names, tuple(offsets), tuple(matched), tuple(lower))
+
+
+def residual_shift(r: F64, w: F64, normals: F64, radius: float) -> float:
+    """The length (pixels) of the image shift ``d`` that best lays the outline on its matches:
+    least squares of ``r + n . d`` over the points matched within ``radius`` (``r`` and ``w``
+    from :meth:`Problem.residuals`, ``n`` the outline normals). A direction no normal constrains
+    (a straight edge's length) is damped to no shift."""
+    ok = (w > 0) & (np.abs(r) <= radius)
+    if ok.sum() < 3:
+        return math.nan
+    n, rr = normals[ok], r[ok]
+    A = n.T @ n
+    d = -np.linalg.solve(A + 1e-3 * np.trace(A) * np.eye(2), n.T @ rr)
+    return float(np.hypot(*d))
 
 
 def best_shift(problem: Problem, T: F64, item: Observation) -> tuple[float, bool]:
@@ -247,15 +278,11 @@ def _smallest_good_shift(cost: F32, R: int, maps: EdgeMaps | None, uv: F64, norm
     near = int(np.argmin(np.where(dist <= NEAR_PX, cost, np.inf)))
     cands = list(dict.fromkeys([int(near), *map(int, idx)]))
     c = cost.ravel()[cands]
+    shifts = [np.array([j % n - R, j // n - R], dtype=np.float64) for j in cands]
     if maps is None:
         matched = np.ones(len(cands))
     else:
-        matched = np.array(
-            [
-                float(match_edges(maps, uv + np.array([j % n - R, j // n - R], dtype=np.float64), normals, MATCH_PX)[1].mean())
-                for j in cands
-            ]
-        )
+        matched = np.array([float(match_edges(maps, uv + d, normals, MATCH_PX)[1].mean()) for d in shifts])
     good = (c <= (1.0 + COST_MARGIN) * c.min()) & (matched >= matched.max() - MATCHED_MARGIN)
     if not good.any():  # no shift is best by both counts: the lowest cost
         good = c == c.min()
@@ -340,11 +367,15 @@ __all__ = [
     "GOOD_MATCHED",
     "GOOD_OFFSET_PX",
     "MATCH_PX",
+    "MATCHED_MARGIN",
+    "COST_MARGIN",
+    "LOCAL_PX",
     "Consistency",
     "best_shift",
     "consistency_figures",
     "fitted_uncertainty",
     "object_consistency",
     "measure",
+    "residual_shift",
     "oriented_distances",
 ]
