@@ -6,12 +6,14 @@ the world pose ``world_T_body(frame) @ body_T_obj`` in each frame
 --body-poses DIR`` reads every ``trajectory_<body>.tum`` in ``DIR`` (TUM rows ``stamp x y z qx
 qy qz qw``, as ``vispose tagslam`` writes them; read by :func:`vispose.tagslam.tum.load_tum`).
 
-A frame's stamp (:func:`frame_stamps_ns`): when every image file name's stem is a number, that
-number (``1530733607.618506167.png`` or ``000012.png`` in seconds; a whole number of 16 digits or
-more, as ROS tools name frames, in nanoseconds); otherwise the frame's index in the folder in
-seconds (``12.000000000`` for the 13th frame), the stamp tag SLAM's image-folder outputs give a
-frame (``tag_corners.txt``). Stamps match exactly (no interpolation): a frame without a row of
-the body has no pose of it, and objects on that body get no label there (counted by export).
+A frame's stamp (:func:`stamp_rules`), by the first of these rules that matches the most rows of
+a trajectory: its image file name's stem, when every stem is a number (``000012.png`` or
+``1530733607.618506167.png`` in seconds; a whole number of 16 digits or more, as ROS tools name
+frames, in nanoseconds); its index in the folder in seconds (``12.000000000`` for the 13th
+frame); its index as a whole number of nanoseconds (``0.000000012``: tag SLAM's image-folder
+outputs stamp a frame by its index, as ``tag_corners.txt`` does). Stamps match exactly (no
+interpolation): a frame without a row of the body has no pose of it, and objects on that body
+get no label there (counted by export).
 """
 
 from __future__ import annotations
@@ -72,23 +74,26 @@ def _stem_stamp_ns(name: str) -> int | None:
     return int(sec) * _NS + int((frac + "0" * 9)[:9])
 
 
-def frame_stamps_ns(frames: Sequence[str]) -> tuple[list[int], str]:
-    """The stamp (integer nanoseconds) of each frame, and the rule used (``"file name"`` or
-    ``"frame index"``; see the module docstring)."""
+def stamp_rules(frames: Sequence[str]) -> list[tuple[str, list[int]]]:
+    """``(rule, stamp of each frame in integer nanoseconds)`` of every rule that applies to these
+    frames, in order of preference (see the module docstring)."""
+    out = []
     named = [_stem_stamp_ns(f) for f in frames]
     if frames and all(s is not None for s in named) and len(set(named)) == len(named):
-        return [int(s) for s in named if s is not None], "file name"
-    return [i * _NS for i in range(len(frames))], "frame index"
+        out.append(("file name", [int(s) for s in named if s is not None]))
+    out.append(("frame index", [i * _NS for i in range(len(frames))]))
+    out.append(("frame index in nanoseconds", list(range(len(frames)))))
+    return out
 
 
 @dataclass(frozen=True)
 class BodyPoses:
     """What :func:`load_body_poses` read: ``poses[body][frame] = world_T_body``; per body the
-    trajectory rows matching no frame (``unmatched``) and the frames it has no pose in
-    (``missing``); ``rule``: how frames got their stamps."""
+    trajectory rows matching no frame (``unmatched``), the frames it has no pose in
+    (``missing``) and how frames got their stamps (``rule``)."""
 
     poses: dict[str, dict[str, F64]]
-    rule: str
+    rule: dict[str, str] = field(default_factory=dict)
     unmatched: dict[str, int] = field(default_factory=dict)
     missing: dict[str, int] = field(default_factory=dict)
 
@@ -99,7 +104,7 @@ class BodyPoses:
             lines.append(
                 f"body {body}: posed in {len(by_frame)} frames, no pose in {self.missing.get(body, 0)} "
                 f"(objects on it get no label there), {self.unmatched.get(body, 0)} trajectory rows "
-                f"match no frame (stamps by {self.rule})"
+                f"match no frame (stamps by {self.rule.get(body, '-')})"
             )
         return lines
 
@@ -110,14 +115,13 @@ def load_body_poses(folder: str | Path, frames: Sequence[str]) -> BodyPoses:
     stamps is a frame's is an error naming the file."""
     from vispose.tagslam.tum import format_stamp, load_tum
 
-    stamps, rule = frame_stamps_ns(frames)
-    frame_of = dict(zip(stamps, frames, strict=True))
+    rules = stamp_rules(frames)
     poses: dict[str, dict[str, F64]] = {}
+    used: dict[str, str] = {}
     unmatched: dict[str, int] = {}
     missing: dict[str, int] = {}
     for body, path in trajectory_files(folder).items():
         rows = load_tum(path)
-        by_frame: dict[str, F64] = {}
         for ns, world_T_body in rows.items():
             if not np.all(np.isfinite(world_T_body)):
                 raise VisposeError(
@@ -125,27 +129,28 @@ def load_body_poses(folder: str | Path, frames: Sequence[str]) -> BodyPoses:
                     path=path,
                     hint="a TUM row is stamp x y z qx qy qz qw with a unit quaternion",
                 )
-            frame = frame_of.get(ns)
-            if frame is not None:
-                world_T_body.setflags(write=False)
-                by_frame[frame] = world_T_body
+            world_T_body.setflags(write=False)
+        # the rule matching the most rows (the first of equals)
+        rule, stamps = max(rules, key=lambda r: sum(1 for s in r[1] if s in rows))
+        by_frame = {f: rows[s] for f, s in zip(frames, stamps, strict=True) if s in rows}
         if rows and not by_frame:
             first = format_stamp(min(rows))
+            tried = "; ".join(f"by {r}: {format_stamp(st[0]) if st else '-'} ..." for r, st in rules)
             raise VisposeError(
-                f"none of the {len(rows)} stamps (first {first}) is a frame's stamp (frames are stamped by {rule}: "
-                f"{format_stamp(stamps[0]) if stamps else 'no frames'} ...)",
+                f"none of the {len(rows)} stamps (first {first}) is a frame's stamp (frames stamped {tried})",
                 path=path,
                 hint="give the trajectories tag SLAM wrote for this image folder",
             )
-        poses[body] = {f: by_frame[f] for f in frames if f in by_frame}
+        poses[body] = by_frame
+        used[body] = rule
         unmatched[body] = len(rows) - len(by_frame)
         missing[body] = len(frames) - len(by_frame)
-    return BodyPoses(poses, rule, unmatched, missing)
+    return BodyPoses(poses, used, unmatched, missing)
 
 
 __all__ = [
     "BodyPoses",
-    "frame_stamps_ns",
+    "stamp_rules",
     "load_body_poses",
     "sha256_trajectories",
     "trajectory_files",

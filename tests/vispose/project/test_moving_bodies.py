@@ -15,7 +15,7 @@ import pytest
 
 from vispose.errors import VisposeError
 from vispose.project import AnnotationProject, load_objects_yaml
-from vispose.project.bodies import frame_stamps_ns, load_body_poses
+from vispose.project.bodies import load_body_poses, stamp_rules
 from vispose.project.model import InputRef, ProjectInputs
 from vispose.project.schema import project_from_dict, project_to_dict
 from vispose.tagslam.tum import load_tum, save_tum
@@ -43,10 +43,25 @@ def _project(body_poses: dict) -> AnnotationProject:
 
 
 def test_frame_stamps_by_name_or_index():
-    assert frame_stamps_ns(["000000.png", "000012.png"]) == ([0, 12_000_000_000], "file name")
-    assert frame_stamps_ns(["1530733607.618506167.png"])[0] == [1530733607_618506167]
-    assert frame_stamps_ns(["1530733607618506167.png"])[0] == [1530733607618506167]  # ROS: nanoseconds
-    assert frame_stamps_ns(["a.png", "b.png"]) == ([0, 1_000_000_000], "frame index")
+    assert stamp_rules(["000000.png", "000012.png"])[0] == ("file name", [0, 12_000_000_000])
+    assert stamp_rules(["1530733607.618506167.png"])[0][1] == [1530733607_618506167]
+    assert stamp_rules(["1530733607618506167.png"])[0][1] == [1530733607618506167]  # ROS: nanoseconds
+    assert stamp_rules(["a.png", "b.png"]) == [
+        ("frame index", [0, 1_000_000_000]),
+        ("frame index in nanoseconds", [0, 1]),
+    ]
+
+
+@pytest.mark.parametrize("unit", [1_000_000_000, 1])
+def test_trajectory_stamped_by_frame_index_in_seconds_or_nanoseconds(tmp_path, unit):
+    d = tmp_path / "slam"
+    d.mkdir()
+    names = ["left.png", "mid.png", "right.png"]  # stems are no stamps: frames go by index
+    save_tum(d / "trajectory_arm.tum", {i * unit: _traj(i) for i in (1, 2)})
+    read = load_body_poses(d, names)
+    assert sorted(read.poses["arm"]) == ["mid.png", "right.png"] and read.missing["arm"] == 1
+    assert np.allclose(read.poses["arm"]["right.png"], _traj(2), atol=1e-8)
+    assert read.rule["arm"] == ("frame index" if unit > 1 else "frame index in nanoseconds")
 
 
 def test_body_poses_per_frame_and_missing_counted(tmp_path):
