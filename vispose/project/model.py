@@ -106,7 +106,8 @@ class ObjectInstance:
             raise VisposeError(
                 f"object {self.id} is mounted on the moving body {self.body!r}: its world pose is per frame",
                 key="objects",
-                hint="this command handles static objects only; move it in the annotator (it edits body_T_obj)",
+                hint="this handles static objects only; a mounted one is moved by its body_T_obj "
+                "(drag or nudge it in the annotator)",
             )
         return self.pose
 
