@@ -1,28 +1,34 @@
-"""Tag SLAM benchmark: detection throughput and solve time. Prints ONE JSON line.
+"""Tag SLAM benchmark: the solve of TagSLAM bags, this tree against a baseline commit in the same run. Prints ONE JSON line.
 
-* detection: full-size (2448x2048) frames with tags, our ``detect_images`` at the default
-  settings with 2 worker processes (decode + both detection passes + corner input) against
-  pupil-apriltags alone (one decimated pass, ``nthreads=2``, decoding the same files) in the
-  same run: ``detect_ratio`` = alone / ours (throughput);
-* detector defaults: the same kind of frames, once with 8 large tags and once with 8 small ones
-  (16-22 px edge) besides, detected with the default settings and with the previous defaults
-  (one decimated pass) in one process, CPU time: ``defaults_*_ratio_new_old`` and the tags
-  found by each (``defaults_*_found_*`` of ``defaults_*_present``);
-* solve: 700 frames x 8 tags (~5,500 tag observations, corners projected through the UWHandles
-  fisheye with 0.3 px noise): IPPE + initialisation + GTSAM solve (with the outlier pass) +
-  marginals, wall and CPU seconds (the CPU figure is the one to compare on a shared machine;
-  the load average is printed too), with the pose errors.
+Cases, each ``python3 -m vispose tagslam --tagslam-config tagslam.yaml --cameras cameras.yaml
+[--camera-poses camera_poses.yaml] --bag tag_detections.bag.bz2 -o OUT`` in a fresh output folder:
 
-* ``--bag tag_detections.bag[.bz2]`` (with TagSLAM's ``tagslam.yaml``, ``cameras.yaml`` and
-  ``camera_poses.yaml`` beside it): the bag solve of ``--camera`` (default cam0) through
-  ``run_tagslam_bag`` (read, init, solve, marginals), and ``--rig`` all cameras as one rig; then
-  today's solver (``init.initialize`` + ``graph.solve_graph`` with Levenberg-Marquardt only, as
-  before the Gauss-Newton change) on the same observations in the same run (``ratio_cpu`` =
-  ours / today's), and the largest position difference between the two graphs, both run to
-  convergence (``max_diff_mm``) and with today's LM stopped at its 100-iteration cap.
+* ``one_camera``: TagSLAM's test_1 (one fisheye camera, 269 frames);
+* ``rig``: test_20 (four fisheye cameras as one rig, 3001 frames);
 
-Run: ``python3 bench/tagslam_bench.py [--frames 24] [--solve-frames 700]``, or
-``python3 bench/tagslam_bench.py --bag DIR/tag_detections.bag.bz2 [--camera cam0] [--rig] [--no-baseline]``
+from the shared real data (``tests/fixtures/paths.py``: ``$VISPOSE_REALDATA`` or
+``shared/realdata`` above the checkout); a case whose data is absent is skipped with a note.
+``--quick``: instead, the synthetic TagSLAM problem of ``tests/fixtures/tagslam_bag_fixtures.py``
+(two fisheye cameras, a board, ``--quick-stamps`` stamps): cam0 alone (``--camera-name cam0``) and
+both as the rig; seconds, for the smoke test.
+
+Each case runs with the current tree and with the baseline (default ``4ccfa20``, ``--baseline
+REV``: ``git archive REV`` unpacked into a temporary folder), each its own interpreter with
+``PYTHONPATH`` at that tree (checked: ``vispose`` must import from it) and a neutral working
+folder, alternating which goes first per repeat (``--repeats``, medians reported). Per tree:
+the command's wall and CPU seconds (its process tree's), the stages of its summary's ``time:``
+line (read, init, solve: the solve proper, without Python's start and the files written) and
+their sum ``solve_s``; per case the ratios current / baseline of ``solve_s`` and of the CPU
+seconds (target: <= 1, no slower; on a shared machine the CPU ratio is the steadier one). A run
+that fails gives its last stderr line and no ratio; a baseline that cannot be exported is noted,
+the current tree still measured.
+
+``--detect``: the detection benchmark instead (full-size 2448x2048 frames: our ``detect_images``
+with 2 workers against pupil-apriltags alone, ``detect_ratio`` = alone / ours; the detector's
+defaults against the previous ones on frames with 8 large and 8 small tags, CPU time).
+
+Run: ``python3 bench/tagslam_bench.py [--baseline 4ccfa20] [--repeats 1] [--quick]``, or
+``python3 bench/tagslam_bench.py --detect [--frames 24]``
 """
 
 from __future__ import annotations
@@ -30,6 +36,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
+import resource
+import statistics
+import subprocess
+import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -37,14 +49,22 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from uwhandles.synth.presets import UWHANDLES_CAMERA
-from vispose.tagslam.detect import RawDetection, detect_images
-from vispose.tagslam.detector import DetectorSettings, TagDetector, make_detector
-from vispose.tagslam.graph import GraphOptions, solve_graph
-from vispose.tagslam.init import initialize
-from vispose.tagslam.observations import build_observations
-from vispose.tagslam.tag_model import tag_corners_tag, tag_image
-from vispose.transforms import invert_T, make_T, rotation_angle
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests" / "fixtures"))
+
+from paths import REALDATA  # noqa: E402
+
+from uwhandles.synth.presets import UWHANDLES_CAMERA  # noqa: E402
+from vispose.tagslam.detect import detect_images  # noqa: E402
+from vispose.tagslam.detector import DetectorSettings, TagDetector, make_detector  # noqa: E402
+from vispose.tagslam.tag_model import tag_image  # noqa: E402
+
+DEFAULT_BASELINE = "4ccfa20"
+#: the real-data cases: (name, TagSLAM test folder, camera picked or None for all)
+CASES = (("one_camera", "test_1", None), ("rig", "test_20", None))
+_TIME_LINE = re.compile(r"^time: (.*)$", re.MULTILINE)
+_STAGE = re.compile(r"(\w+) ([0-9.]+) s")
 
 
 def _paste(img: np.ndarray, tag_id: int, centre: tuple[float, float], side: float, rng: np.random.Generator) -> None:
@@ -91,11 +111,20 @@ def _frames(folder: Path, n: int, rng: np.random.Generator, n_small: int = 0) ->
 def _timed_detect(paths: list[Path], settings: DetectorSettings) -> tuple[float, int]:
     """CPU seconds (this process, one detector thread) and tags found on ``paths``."""
     det = TagDetector(settings)
-    images = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths]
+    images = [_gray(p) for p in paths]
     det.detect(images[0])  # warm up
     c = time.process_time()
-    found = sum(len([d for d in det.detect(g) if d.hamming == 0]) for g in images)
+    found = 0
+    for g in images:
+        found += sum(1 for d in det.detect(g) if d.hamming == 0)
     return time.process_time() - c, found
+
+
+def _gray(path: Path) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise SystemExit(f"{path}: cannot be read back")
+    return np.asarray(img, dtype=np.uint8)
 
 
 def bench_defaults(n: int, n_small: int, rng: np.random.Generator) -> dict[str, float]:
@@ -126,7 +155,7 @@ def bench_detect(n: int, workers: int, rng: np.random.Generator) -> dict[str, fl
         t = time.perf_counter()
         n_alone = 0
         for p in paths:
-            n_alone += len(det.detect(cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)))
+            n_alone += len(det.detect(_gray(p)))
         alone = time.perf_counter() - t
         del det
         t = time.perf_counter()
@@ -144,215 +173,176 @@ def bench_detect(n: int, workers: int, rng: np.random.Generator) -> dict[str, fl
     }
 
 
-def _solve_scene(n_frames: int, rng: np.random.Generator):
-    cam = UWHANDLES_CAMERA
-    size = 0.1016
-    face_up = np.diag([1.0, -1.0, -1.0])
-    tags = {}
-    for k in range(8):
-        tx, ty = (k % 4 - 1.5) * 0.3, (k // 4 - 0.5) * 0.3
-        yaw = rng.uniform(-np.pi, np.pi)
-        c, s = np.cos(yaw), np.sin(yaw)
-        Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-        tags[k] = make_T(Rz @ face_up, [tx, ty, 0.0])
-    cams, per_frame = [], []
-    for i in range(n_frames):
-        a = 2 * np.pi * i / n_frames
-        eye = np.array([0.5 * np.cos(a), 0.35 * np.sin(a), 0.7 + 0.1 * np.sin(5 * a)])
-        target = np.array([0.1 * np.cos(3 * a), 0.1 * np.sin(2 * a), 0.0])
-        z = (target - eye) / np.linalg.norm(target - eye)
-        x = np.cross(z, [0, 0, 1.0])
-        x /= np.linalg.norm(x)
-        T = make_T(np.stack([x, np.cross(z, x), z], axis=1), eye)
-        cams.append(T)
-        dets = []
-        for k, W in tags.items():
-            M = invert_T(T) @ W
-            pts = tag_corners_tag(size) @ M[:3, :3].T + M[:3, 3]
-            uv, ok = cam.project_valid(pts)
-            if (
-                np.all(ok)
-                and np.all(cam.in_image(uv))
-                and np.degrees(np.arccos(pts[:, 2] / np.linalg.norm(pts, axis=1))).max() < 85
-            ):
-                dets.append(RawDetection(k, 0, 50.0, uv + rng.normal(0, 0.3, uv.shape)))
-        per_frame.append(dets)
-    return cam, size, tags, cams, per_frame
+def export_tree(rev: str, dest: Path) -> tuple[str, str | None]:
+    """Unpack commit ``rev`` of this repository into ``dest`` (``git archive``, read-only for the
+    repository); returns its full id and None, or ``(rev, why)`` when it cannot."""
+    got = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--verify", f"{rev}^{{commit}}"], capture_output=True, text=True
+    )
+    if got.returncode != 0:
+        return (
+            rev,
+            f"no commit {rev} in {ROOT} ({got.stderr.strip().splitlines()[-1] if got.stderr.strip() else 'git failed'})",
+        )
+    sha = got.stdout.strip()
+    with subprocess.Popen(["git", "-C", str(ROOT), "archive", "--format=tar", sha], stdout=subprocess.PIPE) as proc:
+        assert proc.stdout is not None
+        with tarfile.open(fileobj=proc.stdout, mode="r|") as tar:
+            tar.extractall(dest, filter="data")
+    if proc.returncode != 0:
+        return sha, f"git archive {sha} failed (exit {proc.returncode})"
+    return sha, None
 
 
-def bench_solve(n_frames: int, rng: np.random.Generator) -> dict[str, float]:
-    cam, size, tags, cams, per_frame = _solve_scene(n_frames, rng)
-    import gtsam  # noqa: F401  (imported once, outside the timing)
+def _env(tree: Path) -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(tree)}
 
-    c0 = time.process_time()
+
+def check_tree(tree: Path, cwd: Path) -> str | None:
+    """None when ``vispose`` imports from ``tree`` under its PYTHONPATH, else why not."""
+    code = "import vispose, sys; sys.stdout.write(vispose.__file__)"
+    got = subprocess.run([sys.executable, "-c", code], env=_env(tree), cwd=cwd, capture_output=True, text=True)
+    where = Path(got.stdout.strip()).resolve() if got.returncode == 0 else None
+    if where is None or tree.resolve() not in where.parents:
+        return f"vispose imports from {where or got.stderr.strip()[-200:]}, not from {tree}"
+    return None
+
+
+def _command(folder: Path, bag: Path, out: Path, camera: str | None) -> list[str]:
+    cmd = [sys.executable, "-m", "vispose", "tagslam", "--tagslam-config", str(folder / "tagslam.yaml")]
+    cmd += ["--cameras", str(folder / "cameras.yaml"), "--bag", str(bag), "-o", str(out), "--quiet"]
+    if (folder / "camera_poses.yaml").is_file():
+        cmd += ["--camera-poses", str(folder / "camera_poses.yaml")]
+    return cmd + (["--camera-name", camera] if camera else [])
+
+
+def run_once(tree: Path, folder: Path, bag: Path, camera: str | None, work: Path, timeout: float) -> dict[str, object]:
+    """One timed run of the command with ``tree``'s vispose: wall, CPU, stages, or the error."""
+    out = Path(tempfile.mkdtemp(dir=work)) / "out"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    obs, _ = build_observations(per_frame, {k: size for k in tags}, cam)
-    t1 = time.perf_counter()
-    init = initialize(obs, {0: tags[0]}, cam)
-    t2 = time.perf_counter()
-    c2 = time.process_time()
-    known = {0: (tags[0], np.full(3, 1e-6), np.full(3, 1e-6))}
-    res_cov = solve_graph(obs, cam, init.world_T_cam, init.world_T_tag, known, GraphOptions())
-    t3 = time.perf_counter()
-    c3 = time.process_time()
-    res = res_cov
-    pos = [np.linalg.norm(T[:3, 3] - cams[f][:3, 3]) for f, T in res.world_T_cam.items()]
-    rot = [np.degrees(rotation_angle(T[:3, :3], cams[f][:3, :3])) for f, T in res.world_T_cam.items()]
+    try:
+        got = subprocess.run(
+            _command(folder, bag, out, camera),
+            env=_env(tree),
+            cwd=work,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
+    except subprocess.TimeoutExpired:
+        return {"error": f"over --timeout {timeout:g} s"}
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    if got.returncode != 0:
+        lines = (got.stderr or got.stdout).strip().splitlines()
+        return {"error": f"exit {got.returncode}: {lines[-1] if lines else ''}"[:300]}
+    m = _TIME_LINE.search(got.stdout)
+    stages = {k: float(v) for k, v in _STAGE.findall(m.group(1))} if m else {}
+    if not stages:
+        return {"error": "no 'time:' line in the summary"}
     return {
-        "solve_frames": n_frames,
-        "solve_observations": len(obs),
-        "solve_s_ippe": round(t1 - t0, 3),
-        "solve_s_init": round(t2 - t1, 3),
-        "solve_s_graph_and_marginals": round(t3 - t2, 3),
-        "solve_s_total": round(t3 - t0, 3),
-        "solve_cpu_s_total": round(c3 - c0, 3),
-        "solve_cpu_s_init": round(c2 - c0, 3),
-        "solve_target_s": 2.0,
-        "load_average_1min": round(os.getloadavg()[0], 2),
-        "pos_err_median_mm": round(float(np.median(pos)) * 1000, 3),
-        "rot_err_median_deg": round(float(np.median(rot)), 4),
-        "unposed": n_frames - len(res_cov.world_T_cam),
+        "wall_s": round(wall, 2),
+        "cpu_s": round(cpu, 2),
+        "stages_s": stages,
+        "solve_s": round(sum(stages.values()), 2),
     }
 
 
-def _timed(fn, *args, **kwargs):
-    c0, t0 = time.process_time(), time.perf_counter()
-    out = fn(*args, **kwargs)
-    return out, round(time.perf_counter() - t0, 2), round(time.process_time() - c0, 2)
+def _median(runs: list[dict[str, object]]) -> dict[str, object]:
+    bad = [r["error"] for r in runs if "error" in r]
+    if bad:
+        return {"error": bad[0], "runs": len(runs)}
+    med = {k: round(statistics.median(float(r[k]) for r in runs), 2) for k in ("wall_s", "cpu_s", "solve_s")}  # type: ignore[arg-type]
+    return {**med, "stages_s": runs[len(runs) // 2]["stages_s"], "runs": len(runs)}
 
 
-def _bag_files(bag: Path) -> tuple[Path, Path, Path | None]:
-    folder = bag.parent
-    poses = folder / "camera_poses.yaml"
-    return folder / "tagslam.yaml", folder / "cameras.yaml", poses if poses.is_file() else None
+def bench_case(
+    trees: dict[str, Path], folder: Path, bag: Path, camera: str | None, work: Path, args: argparse.Namespace
+) -> dict[str, object]:
+    """Both trees on one case, alternating which goes first; medians and ratios."""
+    runs: dict[str, list[dict[str, object]]] = {k: [] for k in trees}
+    for r in range(args.repeats):
+        for name in list(trees)[:: 1 if r % 2 == 0 else -1]:
+            runs[name].append(run_once(trees[name], folder, bag, camera, work, args.timeout))
+    out: dict[str, object] = {name: _median(rs) for name, rs in runs.items()}
+    cur, base = out.get("current"), out.get("baseline")
+    if isinstance(cur, dict) and isinstance(base, dict) and "error" not in cur and "error" not in base:
+        for key, ratio in (("solve_s", "ratio_solve"), ("cpu_s", "ratio_cpu"), ("wall_s", "ratio_wall")):
+            out[ratio] = round(float(cur[key]) / max(float(base[key]), 1e-9), 3)  # type: ignore[arg-type]
+    return out
 
 
-def _baseline_problem(bag: Path, camera: str):
-    """The one-camera problem both solvers get: the bag's observations, no surveyed measurements
-    (today's graph has none), the map anchored as ``run_tagslam_bag`` anchors it."""
-    import dataclasses
+def _quick_problem(work: Path, stamps: int) -> Path:
+    from tagslam_bag_fixtures import write_problem
 
-    from vispose.tagslam.bag import load_bag_detections
-    from vispose.tagslam.bodies import build_rig_problem, known_world_tags
-    from vispose.tagslam.rig_api import _free_world_anchor
-    from vispose.tagslam.rig_files import load_camera_poses, load_rig_cameras
-    from vispose.tagslam.tagslam_config import load_tagslam_config
-
-    config, cameras, poses = _bag_files(bag)
-    cams = [c for c in load_rig_cameras(cameras) if c.name == camera]
-    det = load_bag_detections(bag, [c.tagtopic for c in cams], [c.name for c in cams])
-    cfg = load_tagslam_config(config)
-    prob, _, _, _ = build_rig_problem(det, cfg, cams, load_camera_poses(poses) if poses else {})
-    prob = dataclasses.replace(prob, measurements=[])
-    known = known_world_tags(prob)
-    anchor = _free_world_anchor(prob, known)
-    if anchor is not None:
-        known = {anchor: prob.tag_prior[anchor].T}
-    priors = {t: (T, np.full(3, 1e-6), np.full(3, 1e-6)) for t, T in known.items()}
-    if anchor is None:
-        priors = {
-            t: (T, prob.tag_body[t][1].position_noise, prob.tag_body[t][1].rotation_noise) for t, T in known.items()
-        }
-    return prob, known, priors
+    folder = work / "quick"
+    write_problem(folder, n_stamps=stamps)
+    return folder
 
 
-def bench_bag(bag: Path, camera: str, rig: bool, baseline: bool) -> dict[str, object]:
-    import gtsam  # noqa: F401  (imported once, outside the timing)
-
-    from vispose.tagslam.rig_api import BagOptions, run_tagslam_bag
-    from vispose.tagslam.rig_graph import RigOptions, solve_rig
-    from vispose.tagslam.rig_init import initial_state
-
-    config, cameras, poses = _bag_files(bag)
-    out: dict[str, object] = {"bag": str(bag), "camera": camera, "load_average_1min": round(os.getloadavg()[0], 2)}
-    run, wall, cpu = _timed(run_tagslam_bag, config, cameras, poses, bag, None, BagOptions(cameras=(camera,)))
-    out.update(
-        frames_posed=len(run.map_T_rig),
-        observations=sum(len(o) for o in run.problem.obs),
-        tags=len(run.result.state.map_T_tag),
-        one_camera_s=wall,
-        one_camera_cpu_s=cpu,
-        one_camera_target_s=30.0,
-        stages_s={k: round(v, 2) for k, v in run.timings.items()},
-    )
-    if rig:
-        run4, wall4, cpu4 = _timed(run_tagslam_bag, config, cameras, poses, bag, None, BagOptions())
-        out.update(rig_cameras=len(run4.cameras), rig_frames_posed=len(run4.map_T_rig), rig_s=wall4, rig_cpu_s=cpu4)
-        out.update(
-            rig_target_s=90.0,
-            rig_tags=len(run4.result.state.map_T_tag),
-            rig_stages_s={k: round(v, 2) for k, v in run4.timings.items()},
-            rig_camera_rms_px={k: round(v, 3) for k, v in run4.camera_rms().items()},
-            rig_damped=run4.result.damped,
-            rig_over_one_camera_cpu=round(cpu4 / cpu, 2) if cpu > 0 else None,
-            load_average_1min_after=round(os.getloadavg()[0], 2),
-        )
-    if not baseline:
-        return out
-    prob, known, priors = _baseline_problem(bag, camera)
-    cam = prob.cameras[0]
-    st = initial_state(prob, known)
-    new, new_wall, new_cpu = _timed(solve_rig, prob, st, RigOptions(huber_k=1.5, drop_rms_px=3.0))
-    c0, t0 = time.process_time(), time.perf_counter()
-    init = initialize(prob.obs[0], known, cam)
-    old = solve_graph(
-        prob.obs[0],
-        cam,
-        init.world_T_cam,
-        init.world_T_tag,
-        priors,
-        GraphOptions(drop_single_corners=False, gn_iterations=0),
-    )
-    old_wall, old_cpu = round(time.perf_counter() - t0, 2), round(time.process_time() - c0, 2)
-    conv = solve_graph(
-        prob.obs[0],
-        cam,
-        init.world_T_cam,
-        init.world_T_tag,
-        priors,
-        GraphOptions(drop_single_corners=False, covariances=False),
-    )
-
-    def diff_mm(a: dict, b: dict) -> float:
-        common = [f for f in a if f in b]
-        return round(1e3 * max(float(np.linalg.norm(a[f][:3, 3] - b[f][:3, 3])) for f in common), 4)
-
-    out.update(
-        new_solver_s=new_wall,
-        new_solver_cpu_s=new_cpu,
-        todays_solver_s=old_wall,
-        todays_solver_cpu_s=old_cpu,
-        todays_iterations=old.iterations,
-        ratio_cpu=round(new_cpu / old_cpu, 3),
-        ratio_wall=round(new_wall / old_wall, 3),
-        new_final_error=round(new.final_error, 3),
-        todays_final_error=round(old.final_error, 3),
-        max_diff_mm=diff_mm(new.state.map_T_rig, conv.world_T_cam),
-        max_diff_mm_vs_todays_capped_lm=diff_mm(new.state.map_T_rig, old.world_T_cam),
-    )
+def bench_solves(args: argparse.Namespace) -> dict[str, object]:
+    out: dict[str, object] = {"bench": "tagslam_solve", "quick": args.quick, "target": "ratios <= 1 (no slower)"}
+    out["load_average_1min"] = round(os.getloadavg()[0], 2)
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(
+        ["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True
+    ).stdout.strip()
+    out["current"] = {"tree": str(ROOT), "head": head or None, "uncommitted_changes": bool(dirty)}
+    with tempfile.TemporaryDirectory(prefix="tagslam_bench_") as tmp:
+        work = Path(tmp)
+        trees = {"current": ROOT}
+        (work / "baseline").mkdir()
+        sha, why = export_tree(args.baseline, work / "baseline")
+        why = why or check_tree(work / "baseline", work)
+        out["baseline"] = {"rev": args.baseline, "commit": sha, **({"error": why} if why else {})}
+        if why is None:
+            trees["baseline"] = work / "baseline"
+        bad = check_tree(ROOT, work)
+        if bad:
+            out["error"] = bad
+            return out
+        if args.quick:
+            folder = _quick_problem(work, args.quick_stamps)
+            cases = [("one_camera", folder, "cam0"), ("rig", folder, None)]
+            label = f"synthetic: tests/fixtures/tagslam_bag_fixtures.py, {args.quick_stamps} stamps"
+            bag_of = lambda f: f / "tag_detections.bag"  # noqa: E731
+        else:
+            cases = [(name, REALDATA / "tagslam_test" / test, cam) for name, test, cam in CASES]
+            label = ""
+            bag_of = lambda f: f / "tag_detections.bag.bz2"  # noqa: E731
+        for name, folder, cam in cases:
+            if not bag_of(folder).is_file():
+                out[name] = {"skipped": f"no {bag_of(folder)} (the shared real data is absent)"}
+                continue
+            out[name] = {"data": label or str(folder), **bench_case(trees, folder, bag_of(folder), cam, work, args)}
+    out["load_average_1min_after"] = round(os.getloadavg()[0], 2)
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=24, help="frames for the detection benchmark")
+    ap.add_argument("--baseline", default=DEFAULT_BASELINE, help=f"commit to compare with (default {DEFAULT_BASELINE})")
+    ap.add_argument("--repeats", type=int, default=1, help="runs of each tree per case (medians)")
+    ap.add_argument("--quick", action="store_true", help="a small synthetic problem instead of test_1 / test_20")
+    ap.add_argument("--quick-stamps", type=int, default=12, help="with --quick: stamps of the synthetic problem")
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds per run")
+    ap.add_argument("--detect", action="store_true", help="the detection benchmark instead")
+    ap.add_argument("--frames", type=int, default=24, help="with --detect: frames of the detection benchmark")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--solve-frames", type=int, default=700)
-    ap.add_argument("--default-frames", type=int, default=6, help="frames for the defaults comparison")
-    ap.add_argument("--bag", type=Path, help="TagSLAM detections bag (tagslam.yaml, cameras.yaml beside it)")
-    ap.add_argument("--camera", default="cam0", help="with --bag: the camera of the one-camera solve")
-    ap.add_argument("--rig", action="store_true", help="with --bag: also every camera as one rig")
-    ap.add_argument("--no-baseline", action="store_true", help="with --bag: skip today's solver")
+    ap.add_argument("--default-frames", type=int, default=6, help="with --detect: frames for the defaults comparison")
     args = ap.parse_args()
-    if args.bag is not None:
-        print(json.dumps({"bench": "tagslam_bag", **bench_bag(args.bag, args.camera, args.rig, not args.no_baseline)}))
+    if args.repeats < 1 or args.quick_stamps < 4:
+        ap.error("--repeats must be >= 1 and --quick-stamps >= 4")
+    if args.detect:
+        rng = np.random.default_rng(0)
+        out: dict[str, object] = {"bench": "tagslam_detect"}
+        out.update(bench_detect(args.frames, args.workers, rng))
+        out.update(bench_defaults(args.default_frames, 8, rng))
+        print(json.dumps(out))
         return
-    rng = np.random.default_rng(0)
-    out: dict[str, object] = {"bench": "tagslam"}
-    out.update(bench_solve(args.solve_frames, rng))
-    out.update(bench_detect(args.frames, args.workers, rng))
-    out.update(bench_defaults(args.default_frames, 8, rng))
-    print(json.dumps(out))
+    print(json.dumps(bench_solves(args)))
 
 
 if __name__ == "__main__":
