@@ -3,10 +3,11 @@
 What is read (TagSLAM's meaning, see docs/tagslam.md "Coming from TagSLAM"):
 
 * ``tagslam_parameters``: ``pixel_noise`` (corner sigma, px), ``use_approximate_sync``
-  (:mod:`vispose.tagslam.sync`); every other parameter (they steer
-  TagSLAM's incremental optimizer; ``minimum_viewing_angle`` too, kept in
-  :attr:`TagslamConfig.minimum_viewing_angle_deg` but not applied) is accepted and listed in
+  (:mod:`vispose.tagslam.sync`), ``minimum_viewing_angle``, ``minimum_tag_area``,
+  ``max_subgraph_error`` and ``subgraph_abs_prior_*_noise`` (:mod:`vispose.tagslam.frame_filters`);
+  every other parameter (they steer TagSLAM's incremental optimizer) is accepted and listed in
   :attr:`TagslamConfig.ignored`;
+* top level: ``amnesia`` (:mod:`vispose.tagslam.amnesia`), ``max_hamming_distance`` (default 100);
 * ``body_defaults``: ``position_noise`` / ``rotation_noise`` for poses given without noise;
 * ``default_body``: tags listed nowhere belong to it (size ``default_tag_size``); without one,
   unlisted tags are ignored, as in TagSLAM;
@@ -15,8 +16,10 @@ What is read (TagSLAM's meaning, see docs/tagslam.md "Coming from TagSLAM"):
   ``tag_position_noise``, ``tag_rotation_noise``, ``tag_bits`` and an optional board ``pose``),
   ``default_tag_size``, ``pose`` (position, rotation as a rotation vector, noises: a prior),
   ``ignore_tags``, ``max_hamming_distance``, ``override_tag_position_noise`` /
-  ``override_tag_rotation_noise``;
-* ``squash`` (drop tag ids at one time stamp) and ``tag_id_remap`` (per camera and time range);
+  ``override_tag_rotation_noise``, ``fake_odom_*_noise`` (:mod:`vispose.tagslam.fake_odom`),
+  the ``odom_*`` keys (:mod:`vispose.tagslam.odometry`);
+* ``squash`` (drop tag ids per time, camera and time, or camera) and ``tag_id_remap`` (per
+  camera, or every camera, and time range);
 * ``distance_measurements``, ``coordinate_measurements`` and ``plane_measurements`` (surveyed
   lengths on tag corners, factors of the graph).
 
