@@ -29,6 +29,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from vispose.errors import VisposeError
 from vispose.tagslam.filters import quad_area
 from vispose.tagslam.observations import Observations
 from vispose.tagslam.rig_graph import RigProblem, RigResult
@@ -128,9 +129,21 @@ def without_frames(
 
 
 def prefilter(prob: RigProblem, cfg: TagslamConfig, names: Sequence[str], drops: FrameDrops) -> RigProblem:
-    """``minimum_viewing_angle`` and ``minimum_tag_area`` applied (before initialisation)."""
+    """``minimum_viewing_angle`` and ``minimum_tag_area`` applied (before initialisation); a
+    camera they leave without any of its observations is an error naming the counts."""
+    before = [len(o) for o in prob.obs]
     prob = drop_oblique(prob, cfg.minimum_viewing_angle_deg, names, drops)
-    return drop_small(prob, cfg.minimum_tag_area_px, names, drops)
+    prob = drop_small(prob, cfg.minimum_tag_area_px, names, drops)
+    for name, n, o in zip(names, before, prob.obs):
+        if n and not len(o):
+            why = ", ".join(f"{per[name]} {r}" for r, per in drops.by_reason.items() if per.get(name))
+            raise VisposeError(
+                f"none of camera {name}'s {n} tag observations is used: {why}",
+                path=cfg.source,
+                hint="lower minimum_viewing_angle / minimum_tag_area in tagslam_parameters, or solve"
+                " without the camera (--camera-name)",
+            )
+    return prob
 
 
 def drop_lines(cfg: TagslamConfig, drops: FrameDrops) -> list[str]:

@@ -117,3 +117,24 @@ def test_a_broken_frame_is_thrown_away_and_counted(tmp_path: Path) -> None:
     (tmp_path / "tagslam.yaml").write_text(CONFIG)
     plain = run_tagslam_bag(*files, None, BagOptions(covariances=False))
     assert 4 in plain.map_T_rig and not any("max_subgraph_error" in n for n in plain.notes)
+
+
+def test_a_camera_the_filters_leave_without_observations_is_an_error(tmp_path: Path) -> None:
+    from vispose.errors import VisposeError
+    from vispose.tagslam.frame_filters import prefilter
+
+    (tmp_path / "t.yaml").write_text(
+        CONFIG.replace("  minimum_viewing_angle: 12.0\n", "  minimum_viewing_angle: 80.0\n")
+    )
+    cfg = load_tagslam_config(tmp_path / "t.yaml")
+    prob = RigProblem([_tilted([0.0]), _tilted([30.0, 45.0])], [CAMERA, CAMERA], {0: np.eye(4)}, {1: None}, {}, {})
+    with pytest.raises(VisposeError, match=r"none of camera cam1's 2 tag observations is used: 2 seen below"):
+        prefilter(prob, cfg, ["cam0", "cam1"], FrameDrops())
+    kept = prefilter(replace_obs(prob, [prob.obs[0], prob.obs[0]]), cfg, ["cam0", "cam1"], FrameDrops())
+    assert [len(o) for o in kept.obs] == [1, 1]
+
+
+def replace_obs(prob: RigProblem, obs: list) -> RigProblem:
+    from dataclasses import replace
+
+    return replace(prob, obs=obs)
