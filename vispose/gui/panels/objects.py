@@ -44,6 +44,9 @@ def draw_objects(app: PanelApp) -> None:
             label += "  (locked)"
         if sess.project.is_object_excluded(sess.frame_name(st.frame), inst.id):
             label += "  (excluded here)"
+        if inst.body is not None:  # its pose is per frame: none where tag SLAM did not pose the body
+            posed = sess.project.world_T_obj(inst.id, sess.frame_name(st.frame)) is not None
+            label += f"  (on {inst.body}" + ("" if posed else ", no pose here") + ")"
         if imgui.selectable(f"{label}##obj{inst.id}", st.selected == inst.id)[0]:
             app.call("select", inst.id)
     sel = st.selected
