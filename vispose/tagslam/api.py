@@ -197,6 +197,27 @@ def _detector_settings(opt: TagSlamOptions, cfg: TagConfig) -> DetectorSettings:
     )
 
 
+def solve_observations(
+    obs: Observations, camera: CameraModel, cfg: TagConfig, opt: TagSlamOptions
+) -> tuple[InitResult, GraphResult]:
+    """The folder front-end after detection: initial poses from the tags of known pose that are
+    seen (at least one must be), then the one solver (:func:`~vispose.tagslam.graph.solve_graph`:
+    one camera over the static map of ``cfg``). Frames are keyed by their index in the folder."""
+    known_seen = [t for t in cfg.known if np.any(obs.tag == t)]
+    known_T = {t: cfg.known[t].world_T_tag for t in known_seen}
+    init: InitResult = initialize(obs, known_T, camera, opt.init)
+    known_noise = {
+        t: (cfg.known[t].world_T_tag, cfg.known[t].position_noise, cfg.known[t].rotation_noise) for t in known_seen
+    }
+    gopt = GraphOptions(
+        pixel_noise=opt.pixel_noise,
+        drop_rms_px=opt.drop_rms_px,
+        drop_single_corners=opt.drop_single_corners,
+        motion_sigmas=opt.motion_sigmas,
+    )
+    return init, solve_graph(obs, camera, init.world_T_cam, init.world_T_tag, known_noise, gopt)
+
+
 def run_tagslam(
     images_dir: str | Path,
     camera: CameraModel | str | Path,
@@ -233,18 +254,7 @@ def run_tagslam(
     known_seen = [t for t in cfg.known if t in sizes]
     if not known_seen:
         raise _known_never_seen(cfg, sorted({int(t) for t in obs.tag}), frames, camera, opt)
-    known_T = {t: cfg.known[t].world_T_tag for t in known_seen}
-    init: InitResult = initialize(obs, known_T, camera, opt.init)
-    known_noise = {
-        t: (cfg.known[t].world_T_tag, cfg.known[t].position_noise, cfg.known[t].rotation_noise) for t in known_seen
-    }
-    gopt = GraphOptions(
-        pixel_noise=opt.pixel_noise,
-        drop_rms_px=opt.drop_rms_px,
-        drop_single_corners=opt.drop_single_corners,
-        motion_sigmas=opt.motion_sigmas,
-    )
-    graph = solve_graph(obs, camera, init.world_T_cam, init.world_T_tag, known_noise, gopt)
+    init, graph = solve_observations(obs, camera, cfg, opt)
     timings["solve"] = time.perf_counter() - t1
 
     quality = assess_frames(seq.frames, obs, init, graph, camera, opt)
@@ -277,4 +287,4 @@ def run_tagslam(
     return result
 
 
-__all__ = ["TagSlamOptions", "TagSlamResult", "run_tagslam"]
+__all__ = ["TagSlamOptions", "TagSlamResult", "run_tagslam", "solve_observations"]

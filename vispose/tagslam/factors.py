@@ -8,7 +8,8 @@ public so that every module builds the same ones.
   ``camera.project`` (:func:`custom_projection`, numerical Jacobians);
 * :func:`prior_noise`: the noise of a prior on ``tag_T_world`` from sigmas of ``world_T_tag``;
 * :func:`rig_tie`, :func:`body_tie`: a camera on its rig, a tag on its body (``CustomFactor``);
-* :func:`sqrt_info_noise`: a Gaussian noise model from a square-root information matrix.
+* :func:`sqrt_info_noise`: a Gaussian noise model from a square-root information matrix;
+* :func:`measurement_factor`: a surveyed distance or coordinate on tag corners.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from vispose.camera import EUCM, CameraModel, DoubleSphere, KannalaBrandt, Pinhole
+from vispose.tagslam.tagslam_config import Measurement
 from vispose.typing import F64, assert_never
 
 
@@ -138,9 +140,40 @@ def body_tie(body_T_tag: F64, position_noise: F64, rotation_noise: F64, pk: int,
     return gtsam.CustomFactor(noise, [pk, bk], error)
 
 
+def measurement_factor(m: Measurement, W: Any) -> Any:
+    """A surveyed distance / coordinate on corner points ``W(4 tag + corner)`` (corner -1: the mean
+    of all four)."""
+    import gtsam
+
+    groups = [[W(4 * t + k) for k in (range(4) if c < 0 else [c])] for t, c in zip(m.tags, m.corners)]
+    keys = [k for g in groups for k in g]
+    direction = np.asarray(m.direction)
+
+    def error(this: Any, values: Any, H: Any) -> F64:
+        pts = [np.mean([values.atPoint3(k) for k in g], axis=0) for g in groups]
+        if m.kind == "distance":
+            d = pts[0] - pts[1]
+            n = max(float(np.linalg.norm(d)), 1e-12)
+            grads = [d / n, -d / n]
+            r = n - m.length
+        else:
+            grads = [direction]
+            r = float(direction @ pts[0]) - m.length
+        if H is not None:
+            j = 0
+            for g, grad in zip(groups, grads):
+                for _ in g:
+                    H[j] = (grad / len(g)).reshape(1, 3)
+                    j += 1
+        return np.array([r])
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(1, m.noise), keys, error)
+
+
 __all__ = [
     "body_tie",
     "custom_projection",
+    "measurement_factor",
     "pose3",
     "prior_noise",
     "projection_factory",

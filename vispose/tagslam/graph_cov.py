@@ -1,4 +1,4 @@
-"""Marginal covariances of a solved single-camera tag graph (:mod:`vispose.tagslam.graph`), and
+"""Marginal covariances of a solved image-folder graph (:mod:`vispose.tagslam.graph`), and
 what GTSAM's "indeterminant system" errors name (shared with :mod:`vispose.tagslam.rig_graph`).
 
 Tag covariances are those of ``world_T_tag`` in the tag frame, camera covariances those of
@@ -11,7 +11,6 @@ import re
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 _KEY_RE = re.compile(r"Symbol:\s*([a-zA-Z])(\d+)")
 
@@ -31,7 +30,7 @@ def indeterminate(exc: RuntimeError) -> tuple[str, int] | None:
     return None
 
 
-def add_covariances(out: Any, graph: Any, result: Any, factor_obs: NDArray[np.int64], obs: Any, opt: Any) -> None:
+def add_covariances(out: Any, graph: Any, result: Any, obs: Any, opt: Any) -> None:
     """The a-posteriori variance factor and the pose covariances of a solved graph into ``out``
     (a :class:`~vispose.tagslam.graph.GraphResult`; ``opt`` its ``GraphOptions``); variables
     ``gtsam.Marginals`` finds indeterminate are removed from ``out`` with their observations."""
@@ -40,7 +39,7 @@ def add_covariances(out: Any, graph: Any, result: Any, factor_obs: NDArray[np.in
     used_res = out.residuals_px[kept]
     out.variance_factor = float(np.sum((used_res / opt.pixel_noise) ** 2) / dof) if dof > 0 else 1.0
     try:
-        _covariances(out, graph, result, factor_obs, obs, opt)
+        _covariances(out, graph, result, obs, opt)
     except RuntimeError:
         out.cam_cov.clear()
         out.tag_cov.clear()
@@ -53,32 +52,30 @@ def add_covariances(out: Any, graph: Any, result: Any, factor_obs: NDArray[np.in
         out.residuals_px[~posed] = np.nan
 
 
-def _without(graph: Any, values: Any, drop: set[int], factor_obs: NDArray[np.int64]) -> tuple[Any, Any, Any]:
-    """The graph, values and factor tags without the variables ``drop`` (and factors touching them)."""
+def _without(graph: Any, values: Any, drop: set[int]) -> tuple[Any, Any]:
+    """The graph and values without the variables ``drop`` (and the factors touching them)."""
     import gtsam
 
     g2 = gtsam.NonlinearFactorGraph()
-    kept = []
     for j in range(graph.size()):
         f = graph.at(j)
         if f is not None and not (set(f.keys()) & drop):
             g2.add(f)
-            kept.append(j)
     v2 = gtsam.Values()
     for k in values.keys():
         if k not in drop:
             v2.insert(k, values.atPose3(k) if gtsam.Symbol(k).chr() in (ord("x"), ord("p")) else values.atPoint3(k))
-    return g2, v2, factor_obs[np.asarray(kept, dtype=np.int64)]
+    return g2, v2
 
 
-def _marginals(graph: Any, result: Any, out: Any, factor_obs: NDArray[np.int64]) -> tuple[Any, Any, Any, Any]:
+def _marginals(graph: Any, result: Any, out: Any) -> tuple[Any, Any, Any]:
     """``gtsam.Marginals``; a frame or tag it finds indeterminate is reported and left out."""
     import gtsam
     from gtsam.symbol_shorthand import L, P, W, X
 
     for _ in range(20):
         try:
-            return gtsam.Marginals(graph, result), graph, result, factor_obs
+            return gtsam.Marginals(graph, result), graph, result
         except RuntimeError as exc:
             found = indeterminate(exc)
             if found is None:
@@ -91,12 +88,12 @@ def _marginals(graph: Any, result: Any, out: Any, factor_obs: NDArray[np.int64])
                 drop = {P(idx)} | {W(4 * idx + k) for k in range(4)} | {L(4 * idx + k) for k in range(4)}
                 out.world_T_tag.pop(idx, None)
             out.unconstrained.append(f"{kind} {idx}")
-            graph, result, factor_obs = _without(graph, result, drop, factor_obs)
+            graph, result = _without(graph, result, drop)
             # frames that only saw a removed tag are indeterminate now; the next pass finds them
     raise RuntimeError("too many indeterminate variables")
 
 
-def _covariances(out: Any, graph: Any, result: Any, factor_obs: NDArray[np.int64], obs: Any, opt: Any) -> None:
+def _covariances(out: Any, graph: Any, result: Any, obs: Any, opt: Any) -> None:
     """Marginal covariances (scaled by the a-posteriori variance factor) into ``out``.
 
     Tags: ``gtsam.Marginals.jointMarginalCovariance`` of the map. Frames: without a motion prior
@@ -109,7 +106,7 @@ def _covariances(out: Any, graph: Any, result: Any, factor_obs: NDArray[np.int64
     from gtsam.symbol_shorthand import P, W, X
 
     scale = out.variance_factor
-    marg, graph, result, factor_obs = _marginals(graph, result, out, factor_obs)
+    marg, graph, result = _marginals(graph, result, out)
     tags = sorted(out.world_T_tag)
     for t in tags:
         cov_p = np.asarray(marg.marginalCovariance(P(t)))

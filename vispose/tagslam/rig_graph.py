@@ -1,4 +1,7 @@
-"""The factor graph of a camera rig (GTSAM): several cameras, static bodies, boards, extrinsics.
+"""The one tag-SLAM graph (GTSAM) and solver, for every front-end: a :class:`RigProblem`
+(:mod:`vispose.tagslam.problem`: an image folder is one camera that is the rig) solved by
+:func:`solve_rig`: one robust loop, one policy for an indeterminate system, one Gauss-Newton
+driver (:func:`vispose.tagslam.newton.optimize`).
 
 Variables (GTSAM symbols):
 
@@ -7,95 +10,53 @@ Variables (GTSAM symbols):
   :data:`FIXED_SIGMA`), with ``y(16 s + c)`` = ``map_T_cam`` tied to ``x(s) * e(c)`` by
   :func:`~vispose.tagslam.factors.rig_tie`; a camera with a tight prior is a constant ``body_P_sensor`` of its projection
   factors on ``x(s)``;
-* ``p(t)`` = ``tag_T_map``, with the four corner points ``w(4t+k)`` tied rigidly to it (as in
-  :mod:`vispose.tagslam.graph`; the factors are :mod:`vispose.tagslam.factors`);
+* ``p(t)`` = ``tag_T_map`` (GTSAM's ``ReferenceFrameFactor`` wants the global-to-local
+  transform), with the four corner points ``w(4t+k)`` tied rigidly to it through their tag-frame
+  positions ``l(4t+k)`` (pinned by a tight prior); the factors are :mod:`vispose.tagslam.factors`;
 * ``b(k)``: ``map_T_body`` of a static body whose tags have a prior place on it (boards, listed tags),
   tied to each such tag by :func:`~vispose.tagslam.factors.body_tie`; its ``pose`` in the config is a prior on it.
 
 Corner factors: native fisheye / radtan projection (or ``CustomFactor``) with ``pixel_noise``,
-optionally robust (Huber), and observations above ``drop_rms_px`` dropped and re-solved.
+optionally robust (Huber), and observations above ``drop_rms_px`` dropped and re-solved; tag
+priors (known tags, a folder's anchor), odometry links (a bag's odometry, a folder's motion prior)
+and surveyed measurements.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from vispose.camera import CameraModel
 from vispose.errors import VisposeError
-from vispose.tagslam.factors import body_tie, pose3, prior_noise, projection_factory, rig_tie, sqrt_info_noise
+from vispose.tagslam.factors import (
+    body_tie,
+    measurement_factor,
+    pose3,
+    prior_noise,
+    projection_factory,
+    rig_tie,
+    sqrt_info_noise,
+)
 from vispose.tagslam.graph_cov import indeterminate
 from vispose.tagslam.newton import NewtonStep, optimize
-from vispose.tagslam.observations import Observations
+from vispose.tagslam.problem import (
+    FIXED_SIGMA,
+    LOOSE_SIGMA,
+    MAX_DAMPED,
+    NCAM,
+    RigOptions,
+    RigProblem,
+    RigResult,
+    RigState,
+)
 from vispose.tagslam.tag_model import tag_corners_tag
-from vispose.tagslam.tagslam_config import Measurement, PosePrior
+from vispose.tagslam.tagslam_config import PosePrior
 from vispose.transforms import invert_T
 from vispose.typing import F64
-
-#: prior sigmas at or below this (m, rad) make an extrinsic a constant
-FIXED_SIGMA = 1e-5
-#: prior sigmas above this (m, rad) hold a direction loosely: damped when the system is ill-conditioned
-LOOSE_SIGMA = 1e-3
-_MAX_DAMPED = 12
-_NCAM = 16
-
-
-@dataclass(frozen=True)
-class RigOptions:
-    pixel_noise: float = 1.0
-    huber_k: float | None = None  # None: plain least squares (TagSLAM's choice)
-    drop_rms_px: float | None = None  # reject observations above this RMS and solve again
-    corner_sigma_m: float = 1e-5
-    pin_ratio: float = 1e-2  # the corners' tag-frame positions pinned at corner_sigma_m * pin_ratio
-    tie_sigma: float = 1e-4  # rig/camera tie (m, rad): tighter makes GTSAM call the system indeterminate
-    max_iterations: int = 100
-    relative_tol: float = 1e-7
-    robust_relative_tol: float = 1e-6  # Huber rounds: Gauss-Newton on a Huber loss converges linearly,
-    robust_gn_iterations: int = 60  # so more, looser steps rather than GTSAM's slow Levenberg-Marquardt
-    gn_iterations: int = 25
-    covariances: bool = True
-
-
-@dataclass
-class RigProblem:
-    obs: list[Observations]  # per camera; ``frame`` = stamp index
-    cameras: list[CameraModel]
-    fixed: dict[int, F64]  # camera -> constant rig_T_cam
-    free: dict[int, tuple[F64, F64] | None]  # camera -> extrinsic prior (rig_T_cam, sqrt-information) or None
-    tag_body: dict[int, tuple[int, PosePrior]]  # tag -> (body, body_T_tag prior)
-    body_prior: dict[int, PosePrior]  # body -> map_T_body prior
-    tag_prior: dict[int, PosePrior] = field(default_factory=dict)  # tag -> map_T_tag prior (loose tags)
-    measurements: list[Measurement] = field(default_factory=list)
-    odometry: list[tuple[int, int, F64, F64]] = field(default_factory=list)  # stamp a, b, body_a_T_body_b, sigmas
-    # hook (vispose.tagslam.amnesia): stamp -> (map_T_rig, 6x6 sqrt-information, rotation first), a prior
-    rig_prior: dict[int, tuple[F64, F64]] = field(default_factory=dict)
-
-
-@dataclass
-class RigState:
-    map_T_rig: dict[int, F64]
-    map_T_tag: dict[int, F64]
-    map_T_body: dict[int, F64]
-    rig_T_cam: dict[int, F64]  # every camera (fixed ones included)
-
-
-@dataclass
-class RigResult:
-    state: RigState
-    used: list[NDArray[np.bool_]]  # per camera (M_c,)
-    residuals_px: list[F64]  # per camera (M_c, 4)
-    rig_cov: dict[int, F64] = field(default_factory=dict)
-    tag_cov: dict[int, F64] = field(default_factory=dict)  # world_T_tag, tag frame (rotation first)
-    extrinsic_cov: dict[int, F64] = field(default_factory=dict)
-    factor_errors: list[tuple[str, int, int, float]] = field(default_factory=list)  # kind, cam/-1, stamp, err
-    unconstrained: list[str] = field(default_factory=list)
-    iterations: int = 0
-    final_error: float = 0.0
-    damped: list[str] = field(default_factory=list)  # loose prior directions the solver damped (and corrected)
 
 
 def _keys() -> Any:
@@ -104,37 +65,11 @@ def _keys() -> Any:
     return B, E, L, P, W, X, Y
 
 
-def _measurement_factor(m: Measurement) -> Any:
-    """A surveyed distance / coordinate on corner points ``w`` (corner -1: the mean of all four)."""
-    import gtsam
-
-    _, _, _, _, W, _, _ = _keys()
-    groups = [[W(4 * t + k) for k in (range(4) if c < 0 else [c])] for t, c in zip(m.tags, m.corners)]
-    keys = [k for g in groups for k in g]
-    direction = np.asarray(m.direction)
-
-    def error(this: Any, values: Any, H: Any) -> F64:
-        pts = [np.mean([values.atPoint3(k) for k in g], axis=0) for g in groups]
-        if m.kind == "distance":
-            d = pts[0] - pts[1]
-            n = max(float(np.linalg.norm(d)), 1e-12)
-            grads = [d / n, -d / n]
-            r = n - m.length
-        else:
-            grads = [direction]
-            r = float(direction @ pts[0]) - m.length
-        if H is not None:
-            j = 0
-            for g, grad in zip(groups, grads):
-                for _ in g:
-                    H[j] = (grad / len(g)).reshape(1, 3)
-                    j += 1
-        return np.array([r])
-
-    return gtsam.CustomFactor(gtsam.noiseModel.Isotropic.Sigma(1, m.noise), keys, error)
-
-
-def _add_tags(graph: Any, values: Any, prob: RigProblem, st: RigState, opt: RigOptions, live: set[int]) -> None:
+def _add_tags(
+    graph: Any, values: Any, prob: RigProblem, st: RigState, opt: RigOptions, live: set[int]
+) -> dict[int, int]:
+    """Tags, corners, bodies, priors and measurements into ``graph``; returns ``{factor index: tag}``
+    of the tag priors."""
     import gtsam
 
     B, _, L, P, W, _, _ = _keys()
@@ -142,6 +77,7 @@ def _add_tags(graph: Any, values: Any, prob: RigProblem, st: RigState, opt: RigO
     pinned = gtsam.noiseModel.Isotropic.Sigma(3, opt.corner_sigma_m * opt.pin_ratio)
     sizes = {int(t): float(s) for o in prob.obs for t, s in zip(o.tag, o.size)}
     bodies_used: set[int] = set()
+    tag_priors: dict[int, int] = {}
     for t in sorted(live):
         T = st.map_T_tag[t]
         values.insert(P(t), pose3(invert_T(T)))
@@ -160,21 +96,29 @@ def _add_tags(graph: Any, values: Any, prob: RigProblem, st: RigState, opt: RigO
             pr = prob.tag_prior[t]
             noise = prior_noise(pr.T, pr.position_noise, pr.rotation_noise)
             graph.add(gtsam.PriorFactorPose3(P(t), pose3(invert_T(pr.T)), noise))
+            tag_priors[graph.size() - 1] = t
     for m in prob.measurements:
         if all(t in live for t in m.tags):
-            graph.add(_measurement_factor(m))
+            graph.add(measurement_factor(m, W))
     for k_body in sorted(bodies_used):
         values.insert(B(k_body), pose3(st.map_T_body[k_body]))
         if k_body in prob.body_prior:
             pr = prob.body_prior[k_body]
             noise = gtsam.noiseModel.Diagonal.Sigmas(np.concatenate([pr.rotation_noise, pr.position_noise]))
             graph.add(gtsam.PriorFactorPose3(B(k_body), pose3(pr.T), noise))
+    return tag_priors
 
 
 def build_rig_graph(
-    prob: RigProblem, st: RigState, use: list[NDArray[np.bool_]], opt: RigOptions
+    prob: RigProblem,
+    st: RigState,
+    use: list[NDArray[np.bool_]],
+    opt: RigOptions,
+    corner_use: list[NDArray[np.bool_]] | None = None,
 ) -> tuple[Any, Any, list[tuple[str, int, int, int]]]:
-    """The graph, its initial values and, per factor, ``(kind, camera, stamp, observation)``."""
+    """The graph, its initial values and, per factor, ``(kind, camera, stamp, observation)``
+    (a tag prior: ``("tag_prior", -1, 0, tag)``); ``corner_use`` (per camera ``(M_c, 4)``) leaves
+    out single corners."""
     import gtsam
 
     _, E, _, _, W, X, Y = _keys()
@@ -186,9 +130,10 @@ def build_rig_graph(
         else gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(opt.huber_k), pix)
     )
     live_tags = {int(t) for o, u in zip(prob.obs, use) for t in o.tag[u]} & set(st.map_T_tag)
-    _add_tags(graph, values, prob, st, opt, live_tags)
-    n_setup = graph.size()
-    meta: list[tuple[str, int, int, int]] = [("setup", -1, 0, -1)] * n_setup
+    tag_priors = _add_tags(graph, values, prob, st, opt, live_tags)
+    meta: list[tuple[str, int, int, int]] = [("setup", -1, 0, -1)] * graph.size()
+    for j, t in tag_priors.items():
+        meta[j] = ("tag_prior", -1, 0, t)
     stamps = sorted({int(f) for o, u in zip(prob.obs, use) for f in o.frame[u]} & set(st.map_T_rig))
     odom = [(a, b, d, sg) for a, b, d, sg in prob.odometry if a in st.map_T_rig and b in st.map_T_rig]
     for s in sorted(set(stamps) | {s for a, b, _, _ in odom for s in (a, b)}):
@@ -217,15 +162,16 @@ def build_rig_graph(
             s, t = int(o.frame[i]), int(o.tag[i])
             if s not in st.map_T_rig or t not in live_tags:
                 continue
-            pose_key = X(s) if bps is not None else Y(_NCAM * s + c)
+            pose_key = X(s) if bps is not None else Y(NCAM * s + c)
             cam_stamps.add(s)
             for k in range(4):
-                graph.add(make(o.corners_uv[i, k], pose_key, W(4 * t + k)))
-                meta.append(("proj", c, s, int(i)))
+                if corner_use is None or corner_use[c][i, k]:
+                    graph.add(make(o.corners_uv[i, k], pose_key, W(4 * t + k)))
+                    meta.append(("proj", c, s, int(i)))
         if c in prob.free:
             for s in sorted(cam_stamps):
-                values.insert(Y(_NCAM * s + c), pose3(st.map_T_rig[s] @ st.rig_T_cam[c]))
-                graph.add(rig_tie(opt.tie_sigma, X(s), E(c), Y(_NCAM * s + c)))
+                values.insert(Y(NCAM * s + c), pose3(st.map_T_rig[s] @ st.rig_T_cam[c]))
+                graph.add(rig_tie(opt.tie_sigma, X(s), E(c), Y(NCAM * s + c)))
                 meta.append(("tie", c, s, -1))
     return graph, values, meta
 
@@ -264,7 +210,7 @@ def _loose_dims(prob: RigProblem, values: Any) -> list[tuple[int, list[int]]]:
     """The tangent directions (rotation 0-2, translation 3-5) of tag and body poses that only a
     loose prior holds (sigma above :data:`LOOSE_SIGMA`): where they leave the information matrix
     too ill-conditioned for Cholesky, :class:`~vispose.tagslam.newton.NewtonStep` damps them and
-    corrects the step exactly. At most ``_MAX_DAMPED`` (one extra solve each), else none."""
+    corrects the step exactly. At most ``MAX_DAMPED`` (one extra solve each), else none."""
     B, _, _, P, _, _, _ = _keys()
 
     def dims(pr: PosePrior) -> list[int]:
@@ -281,7 +227,7 @@ def _loose_dims(prob: RigProblem, values: Any) -> list[tuple[int, list[int]]]:
     for k, pr in sorted(prob.body_prior.items()):
         if values.exists(B(k)) and dims(pr):
             out.append((int(B(k)), dims(pr)))
-    return out if sum(len(d) for _, d in out) <= _MAX_DAMPED else []
+    return out if sum(len(d) for _, d in out) <= MAX_DAMPED else []
 
 
 def _describe(key: int, dims: list[int]) -> str:
@@ -293,9 +239,43 @@ def _describe(key: int, dims: list[int]) -> str:
     return f"{what} {sym.index()} {' and '.join(parts)}"
 
 
-def _solve_once(prob: RigProblem, st: RigState, use: list[NDArray[np.bool_]], opt: RigOptions, removed: list[str]):
+#: Successive softenings of the corner ties tried on a numerically indeterminate tag (x3, x10, x30).
+SOFTER_TIES = (3.0, 10.0 / 3.0, 3.0)
+
+
+@dataclass
+class _Solved:
+    graph: Any
+    result: Any
+    meta: list[tuple[str, int, int, int]]
+    iterations: int
+    step: NewtonStep
+    initial_error: float
+    options: RigOptions  # with the corner ties as softened
+
+
+def _solve_once(
+    prob: RigProblem,
+    st: RigState,
+    use: list[NDArray[np.bool_]],
+    opt: RigOptions,
+    removed: list[str],
+    corner_use: list[NDArray[np.bool_]] | None = None,
+) -> _Solved:
+    """The graph optimized. On an indeterminate system (GTSAM's Cholesky) the one policy: a tag
+    first gets softer corner ties (:data:`SOFTER_TIES`), then the variable named is removed
+    (reported in ``removed``) and the graph solved again.
+
+    The corner ties are many orders of magnitude stiffer than a pixel, and a tag seen in a
+    single frame (its tilt known from perspective alone) can then come out "indeterminate"
+    although it is well determined (its Hessian is positive definite): a question of elimination
+    order and rounding, not of information. Ties up to 30 times softer (0.3 mm by default, still a
+    small fraction of a pixel's footprint) solve it. Directions held only by a loose prior are
+    damped by :class:`~vispose.tagslam.newton.NewtonStep` instead (:func:`_loose_dims`).
+    """
+    soften = iter(SOFTER_TIES)
     for _ in range(50):
-        graph, values, meta = build_rig_graph(prob, st, use, opt)
+        graph, values, meta = build_rig_graph(prob, st, use, opt, corner_use)
         step = NewtonStep(graph, _loose_dims(prob, values))
         try:
             tol, gn = (
@@ -303,16 +283,49 @@ def _solve_once(prob: RigProblem, st: RigState, use: list[NDArray[np.bool_]], op
                 if opt.huber_k is None
                 else (opt.robust_relative_tol, opt.robust_gn_iterations)
             )
+            initial = float(graph.error(values))
             result, iters = optimize(graph, values, opt.max_iterations, tol, gn, step)
-            return graph, result, meta, iters, step
+            return _Solved(graph, result, meta, iters, step, initial, opt)
         except RuntimeError as exc:
             found = indeterminate(exc)
             if found is None:
                 raise
             kind, idx = found
+            factor = next(soften, None) if kind == "tag" else None
+            if factor is not None:
+                opt = replace(opt, corner_sigma_m=opt.corner_sigma_m * factor)
+                continue
             (st.map_T_rig if kind == "frame" else st.map_T_tag).pop(idx, None)
             removed.append(f"{'stamp' if kind == 'frame' else 'tag'} {idx}")
     raise RuntimeError("too many indeterminate variables")  # pragma: no cover
+
+
+def _single_corners(
+    bad: NDArray[np.bool_], res: F64, drop_rms_px: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The rejected observations one displaced corner explains (the other three within half the
+    threshold): their indices and that corner of each."""
+    r = np.nan_to_num(res, nan=np.inf)
+    others = np.sort(r, axis=1)[:, :3]
+    single = bad & (np.sqrt(np.mean(others**2, axis=1)) <= 0.5 * drop_rms_px)
+    idx = np.flatnonzero(single)
+    return idx, np.argmax(r, axis=1)[idx]
+
+
+def _left_without_observations(
+    prob: RigProblem, st: RigState, use: list[NDArray[np.bool_]], removed: list[str]
+) -> None:
+    """Stamps and tags whose every observation was rejected leave the graph: said so in ``removed``
+    (a stamp odometry still holds stays)."""
+    stamps = {int(f) for o, u in zip(prob.obs, use) for f in o.frame[u]}
+    stamps |= {s for a, b, _, _ in prob.odometry for s in (a, b)}
+    for s in [s for s in st.map_T_rig if s not in stamps]:
+        st.map_T_rig.pop(s)
+        removed.append(f"stamp {s} (all observations rejected)")
+    tags = {int(t) for o, u in zip(prob.obs, use) for t in o.tag[u]}
+    for t in [t for t in st.map_T_tag if t not in tags]:
+        st.map_T_tag.pop(t)
+        removed.append(f"tag {t} (all observations rejected)")
 
 
 def _check_rejection(
@@ -330,23 +343,36 @@ def _check_rejection(
 
 
 def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = None) -> RigResult:
-    """Optimize the rig, tags, bodies and extrinsics; see the module docstring."""
+    """Optimize the rig, tags, bodies and extrinsics; see the module docstring. The one robust
+    loop: with a Huber loss, plain least squares first; then the solve, and with ``drop_rms_px``
+    one more solve without the observations whose corner RMS is above it (with
+    ``drop_single_corners`` only the culprit corner where one corner explains the error)."""
     opt = options or RigOptions()
     st = RigState(dict(init.map_T_rig), dict(init.map_T_tag), dict(init.map_T_body), dict(init.rig_T_cam))
-    use = [np.ones(len(o), dtype=bool) for o in prob.obs]
+    # the observations the initial values pose (the others are not in the graph; not "rejected")
+    use = [
+        np.array([int(f) in st.map_T_rig and int(t) in st.map_T_tag for f, t in zip(o.frame, o.tag)], dtype=bool)
+        & (c in st.rig_T_cam)
+        for c, o in enumerate(prob.obs)
+    ]
+    corner_use = [np.ones((len(o), 4), dtype=bool) for o in prob.obs]
     removed: list[str] = []
     iters_total = 0
+    initial_error: float | None = None
     if opt.huber_k is not None:
         # plain least squares first: from initial values still pixels off (cameras placed through
         # prior extrinsics), Huber down-weights whole cameras and leaves rarely seen tags
         # indeterminate; from the least-squares optimum it only has the outliers left to discount
-        _, result, _, iters, _ = _solve_once(prob, st, use, replace(opt, huber_k=None), removed)
-        iters_total += iters
-        st = _read_state(result, st, prob)
+        ls = _solve_once(prob, st, use, replace(opt, huber_k=None), removed, corner_use)
+        iters_total, initial_error = ls.iterations, ls.initial_error
+        opt = replace(opt, corner_sigma_m=ls.options.corner_sigma_m)
+        st = _read_state(ls.result, st, prob)
     for rnd in range(2):
-        graph, result, meta, iters, step = _solve_once(prob, st, use, opt, removed)
-        iters_total += iters
-        st = _read_state(result, st, prob)
+        solved = _solve_once(prob, st, use, opt, removed, corner_use)
+        opt = solved.options
+        iters_total += solved.iterations
+        initial_error = solved.initial_error if initial_error is None else initial_error
+        st = _read_state(solved.result, st, prob)
         res = rig_residuals(prob, st)
         if opt.drop_rms_px is None or rnd == 1:
             break
@@ -354,11 +380,23 @@ def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = Non
             bad = [u & ~(np.sqrt(np.mean(r**2, axis=1)) <= opt.drop_rms_px) for u, r in zip(use, res)]
         if not any(np.any(b) for b in bad):
             break
+        if opt.drop_single_corners:
+            for c, (b, r) in enumerate(zip(bad, res)):
+                idx, corner = _single_corners(b, r, opt.drop_rms_px)
+                corner_use[c][idx, corner] = False
+                b[idx] = False
         _check_rejection(use, bad, res, opt.drop_rms_px)
         use = [u & ~b for u, b in zip(use, bad)]
+        _left_without_observations(prob, st, use, removed)
+    graph, result, step = solved.graph, solved.result, solved.step
     out = RigResult(st, [u & np.all(np.isfinite(r), axis=1) for u, r in zip(use, res)], res)
     out.unconstrained, out.iterations, out.final_error = removed, iters_total, float(graph.error(result))
-    out.factor_errors = _factor_errors(graph, result, meta)
+    out.corner_used, out.initial_error = corner_use, float(initial_error or 0.0)
+    out.graph, out.optimum = graph, result
+    out.factor_errors = _factor_errors(graph, result, solved.meta)
+    out.tag_prior_error = {
+        i: float(graph.at(j).error(result)) for j, (k, _, _, i) in enumerate(solved.meta) if k == "tag_prior"
+    }
     if step.active:
         out.damped = [_describe(k, d) for k, d in step.damped]
     if opt.covariances:

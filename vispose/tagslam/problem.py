@@ -1,0 +1,97 @@
+"""The one tag-SLAM problem model, whichever front-end builds it (the image folder:
+:func:`vispose.tagslam.graph.folder_problem`; TagSLAM's files and a bag:
+:func:`vispose.tagslam.bodies.build_rig_problem`), and what the one solver
+(:func:`vispose.tagslam.rig_graph.solve_rig`) returns.
+
+* :class:`RigProblem`: cameras (each with a constant ``rig_T_cam`` or an estimated one with an
+  optional prior) on one moving body, the rig, posed per stamp; observations per camera keyed by
+  stamp (``Observations.frame``); tags on static bodies (``body_T_tag`` priors, body pose priors)
+  or free with a ``map_T_tag`` prior; surveyed measurements; odometry links between stamps. An
+  image folder is one camera that is the rig (``rig_T_cam = I``) over a static map.
+* :class:`RigState`: values of every pose (initial or solved); :class:`RigResult`: the solve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vispose.camera import CameraModel
+from vispose.tagslam.observations import Observations
+from vispose.tagslam.tagslam_config import Measurement, PosePrior
+from vispose.typing import F64
+
+#: prior sigmas at or below this (m, rad) make an extrinsic a constant
+FIXED_SIGMA = 1e-5
+#: prior sigmas above this (m, rad) hold a direction loosely: damped when the system is ill-conditioned
+LOOSE_SIGMA = 1e-3
+#: at most this many loosely held directions are damped (one extra solve each), else none
+MAX_DAMPED = 12
+#: camera keys per stamp: ``y(NCAM * s + c)``
+NCAM = 16
+
+
+@dataclass(frozen=True)
+class RigOptions:
+    pixel_noise: float = 1.0
+    huber_k: float | None = None  # None: plain least squares (TagSLAM's choice)
+    drop_rms_px: float | None = None  # reject observations above this RMS and solve again
+    drop_single_corners: bool = False  # one displaced corner explains the error: drop only that corner
+    corner_sigma_m: float = 1e-5
+    pin_ratio: float = 1e-2  # the corners' tag-frame positions pinned at corner_sigma_m * pin_ratio
+    tie_sigma: float = 1e-4  # rig/camera tie (m, rad): tighter makes GTSAM call the system indeterminate
+    max_iterations: int = 100
+    relative_tol: float = 1e-7
+    robust_relative_tol: float = 1e-6  # Huber rounds: Gauss-Newton on a Huber loss converges linearly,
+    robust_gn_iterations: int = 60  # so more, looser steps rather than GTSAM's slow Levenberg-Marquardt
+    gn_iterations: int = 25
+    covariances: bool = True
+
+
+@dataclass
+class RigProblem:
+    obs: list[Observations]  # per camera; ``frame`` = stamp index
+    cameras: list[CameraModel]
+    fixed: dict[int, F64]  # camera -> constant rig_T_cam
+    free: dict[int, tuple[F64, F64] | None]  # camera -> extrinsic prior (rig_T_cam, sqrt-information) or None
+    tag_body: dict[int, tuple[int, PosePrior]]  # tag -> (body, body_T_tag prior)
+    body_prior: dict[int, PosePrior]  # body -> map_T_body prior
+    tag_prior: dict[int, PosePrior] = field(default_factory=dict)  # tag -> map_T_tag prior (loose tags)
+    measurements: list[Measurement] = field(default_factory=list)
+    odometry: list[tuple[int, int, F64, F64]] = field(default_factory=list)  # stamp a, b, body_a_T_body_b, sigmas
+    # hook (vispose.tagslam.amnesia): stamp -> (map_T_rig, 6x6 sqrt-information, rotation first), a prior
+    rig_prior: dict[int, tuple[F64, F64]] = field(default_factory=dict)
+
+
+@dataclass
+class RigState:
+    map_T_rig: dict[int, F64]
+    map_T_tag: dict[int, F64]
+    map_T_body: dict[int, F64]
+    rig_T_cam: dict[int, F64]  # every camera (fixed ones included)
+
+
+@dataclass
+class RigResult:
+    state: RigState
+    used: list[NDArray[np.bool_]]  # per camera (M_c,)
+    residuals_px: list[F64]  # per camera (M_c, 4)
+    rig_cov: dict[int, F64] = field(default_factory=dict)
+    tag_cov: dict[int, F64] = field(default_factory=dict)  # world_T_tag, tag frame (rotation first)
+    extrinsic_cov: dict[int, F64] = field(default_factory=dict)
+    factor_errors: list[tuple[str, int, int, float]] = field(default_factory=list)  # kind, cam/-1, stamp, err
+    unconstrained: list[str] = field(default_factory=list)
+    iterations: int = 0
+    final_error: float = 0.0
+    damped: list[str] = field(default_factory=list)  # loose prior directions the solver damped (and corrected)
+    corner_used: list[NDArray[np.bool_]] = field(default_factory=list)  # per camera (M_c, 4): corners kept
+    tag_prior_error: dict[int, float] = field(default_factory=dict)  # GTSAM error of each tag prior
+    initial_error: float = 0.0  # graph error at the initial values (first solve)
+    graph: Any = None  # the final graph and its optimum (gtsam), for covariance passes
+    optimum: Any = None
+
+
+__all__ = ["FIXED_SIGMA", "LOOSE_SIGMA", "RigOptions", "RigProblem", "RigResult", "RigState"]
