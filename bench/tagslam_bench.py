@@ -312,7 +312,7 @@ def bench_solves(args: argparse.Namespace) -> dict[str, object]:
             cases = [(name, REALDATA / "tagslam_test" / test, cam) for name, test, cam in CASES]
             label = ""
             bag_of = lambda f: f / "tag_detections.bag.bz2"  # noqa: E731
-        for name, folder, cam in cases:
+        for name, folder, cam in [c for c in cases if c[0] in args.cases]:
             if not bag_of(folder).is_file():
                 out[name] = {"skipped": f"no {bag_of(folder)} (the shared real data is absent)"}
                 continue
@@ -328,6 +328,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="a small synthetic problem instead of test_1 / test_20")
     ap.add_argument("--quick-stamps", type=int, default=12, help="with --quick: stamps of the synthetic problem")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per run")
+    ap.add_argument("--cases", default="one_camera,rig", help="which cases (default both: one_camera,rig)")
     ap.add_argument("--detect", action="store_true", help="the detection benchmark instead")
     ap.add_argument("--frames", type=int, default=24, help="with --detect: frames of the detection benchmark")
     ap.add_argument("--workers", type=int, default=2)
@@ -335,6 +336,9 @@ def main() -> None:
     args = ap.parse_args()
     if args.repeats < 1 or args.quick_stamps < 4:
         ap.error("--repeats must be >= 1 and --quick-stamps >= 4")
+    args.cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    if not args.cases or set(args.cases) - {name for name, _, _ in CASES}:
+        ap.error(f"--cases takes one_camera and/or rig, not {','.join(args.cases)!r}")
     if args.detect:
         rng = np.random.default_rng(0)
         out: dict[str, object] = {"bench": "tagslam_detect"}
