@@ -21,11 +21,18 @@ A real annotator window (Xvfb when no DISPLAY is set) of 1280x1071 over a synthe
   (from the intervals between shown frames: counting frames in a fixed window would lose up
   to one at its ends) and the 95th percentile of those intervals; ``play_skipped``: frames the
   playhead jumped over (none when every due frame was shown);
+* ``remeasure_ms`` (and ``_max_ms``): time from moving the selected object (one coarse nudge)
+  until its consistency figure, stale from that moment, is measured again in the background and
+  shown (the interactive loop's own passes; median over ``--moves`` moves, after a first
+  measure that starts the worker's renderer), and ``remeasure_cpu_ms``: the CPU time of the
+  measuring thread per measure (what load on the machine does not stretch; OpenCV's and the
+  renderer's own worker threads are not counted);
 * ``baseline_fps``: the naive loop (upload the full frame and render the models at full
   resolution every frame), measured in the same run; ``idle_speedup`` = idle_fps / baseline_fps.
 
 Targets (issue 19): dragging >= 30 fps, a warm frame step <= 50 ms and a cold one <= 150 ms,
-p95 frame step while scrubbing <= 100 ms, playback at 10 fps with no skipped frame.
+p95 frame step while scrubbing <= 100 ms, playback at 10 fps with no skipped frame; issue 27:
+the consistency figure measured again within about a second of a move (``remeasure_ms`` <= 1000).
 
 Usage: ``python3 bench/gui_bench.py [--frames 12] [--play-seconds 3]``
 """
@@ -107,11 +114,37 @@ def _fps(times: list[float]) -> float:
     return 1.0 / float(np.median(times)) if times else 0.0
 
 
+def remeasure_times(app, moves: int) -> list[float]:
+    """Seconds from each coarse nudge of the selection until its fresh consistency figure is
+    taken, in the interactive loop (after a first measure, not counted)."""
+    sel = app.state.selected
+
+    def fresh() -> bool:
+        m = app.measured(sel)
+        return (
+            m is not None and not m.stale(app.project.instance(sel).world_T_obj) and m.frames == app.state.depth_frames
+        )
+
+    t0 = time.perf_counter()
+    while not fresh() and time.perf_counter() - t0 < 30.0:
+        app.loop_iteration()
+    out = []
+    for k in range(moves):
+        app.nudge_translate(0, 1 if k % 2 else -1)
+        assert not fresh()  # stale the moment it moved
+        t0 = time.perf_counter()
+        while not fresh() and time.perf_counter() - t0 < 10.0:
+            app.loop_iteration()
+        out.append(time.perf_counter() - t0)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=12)
     ap.add_argument("--play-seconds", type=float, default=3.0)
     ap.add_argument("--idle-frames", type=int, default=40)
+    ap.add_argument("--moves", type=int, default=5, help="moves of the consistency re-measure")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from vispose.gui.app import AnnotatorApp
@@ -209,6 +242,11 @@ def main(argv: list[str] | None = None) -> int:
                 intervals = np.diff(shown) if len(shown) > 1 else np.array([np.inf])
                 play_fps = 1.0 / float(np.mean(intervals))
                 skipped = int(np.sum(np.maximum(np.diff(shown_frames) - 1, 0))) if len(shown_frames) > 1 else 0
+                # the consistency figure: stale the moment the selection moves, measured again
+                # in the background once it stays put, then shown
+                remeasure = remeasure_times(app, args.moves)
+                timings = list(app.consistency_worker().timings)[-args.moves :]
+                remeasure_cpu_ms = round(1000 * float(np.median([cpu for _, cpu in timings])), 1)
                 # baseline: upload the full frame and render the models at full resolution every frame
                 scene = app.scene
                 cam = session.camera
@@ -253,6 +291,9 @@ def main(argv: list[str] | None = None) -> int:
                     "play_frames_shown": len(shown),
                     "play_skipped": skipped,
                     "play_interval_p95_ms": round(1000 * float(np.percentile(intervals, 95)), 1),
+                    "remeasure_ms": round(1000 * float(np.median(remeasure)), 1),
+                    "remeasure_max_ms": round(1000 * float(np.max(remeasure)), 1),
+                    "remeasure_cpu_ms": remeasure_cpu_ms,
                     "baseline_fps": round(_fps(base), 2),
                     "idle_speedup": round(_fps(idle) / max(_fps(base), 1e-9), 1),
                     "targets_met": bool(
@@ -262,6 +303,7 @@ def main(argv: list[str] | None = None) -> int:
                         and np.percentile(scrub, 95) <= 0.100
                         and play_fps >= 9.5
                         and skipped == 0
+                        and np.median(remeasure) <= 1.0
                     ),
                     "cpus": os.cpu_count(),
                     "load_avg_1m": round(os.getloadavg()[0], 2),  # other work sharing the CPUs

@@ -30,6 +30,11 @@ from vispose.spherical import VirtualCamera
 GL_VERSION = (4, 1)
 #: What shows where no window is (under the panels' own background colour).
 CLEAR_COLOR = (0.08, 0.08, 0.09)
+#: The idle loop draws at least this often (seconds) without input ...
+IDLE_WAIT_S = 0.05
+#: ... and this often while the consistency figure is measured in the background (its result,
+#: like any input, wakes the loop at once).
+MEASURING_WAIT_S = 0.25
 
 
 def _imgui_key(name: str) -> Any:
@@ -171,11 +176,12 @@ class AnnotatorApp(Actions):
     def loop_iteration(self) -> None:
         """One pass of the interactive loop: take input, then draw a frame.
 
-        Idle, it waits for input (without spinning the CPU), at most 50 ms: an autosave falling
-        due meanwhile is written within that, and a background result (a decoded frame, a
-        consistency figure) wakes it at once. Idle includes the seconds after an edit while
-        autosave and the figure's background measure are pending: spinning then would take the
-        cores that measure needs. Playing or dragging, it draws continuously, and when the next
+        Idle, it waits for input (without spinning the CPU), at most :data:`IDLE_WAIT_S`: an
+        autosave falling due meanwhile is written within that, and a background result (a
+        decoded frame, a consistency figure) wakes it at once. Idle includes the seconds after an
+        edit while autosave is pending, and while the figure is measured in the background it
+        waits up to :data:`MEASURING_WAIT_S`: redrawing an unchanged window would take the cores
+        that measure needs. Playing or dragging, it draws continuously, and when the next
         playback step falls due before another frame could be drawn it waits for that moment
         first, so each step reaches the screen one frame time after it is due (steady
         intervals), not up to a frame time late (a frame takes ~50 ms on llvmpipe).
@@ -190,8 +196,8 @@ class AnnotatorApp(Actions):
                 time.sleep(wait)
         if busy or self.frames_drawn < 3:
             glfw.poll_events()
-        else:
-            glfw.wait_events_timeout(0.05)  # idle: do not spin the CPU
+        else:  # idle: do not spin the CPU
+            glfw.wait_events_timeout(MEASURING_WAIT_S if self.consistency_measuring() else IDLE_WAIT_S)
         self.render_frame(poll=False)
 
     def render_frame(self, *, poll: bool = True) -> None:
@@ -418,4 +424,4 @@ def _glfw_error() -> str:
     return str(description or "no reason given")
 
 
-__all__ = ["GL_VERSION", "AnnotatorApp"]
+__all__ = ["GL_VERSION", "IDLE_WAIT_S", "MEASURING_WAIT_S", "AnnotatorApp"]

@@ -35,6 +35,11 @@ class ConsistencyActions:
         if w is not None:
             w.close()
 
+    def consistency_measuring(self) -> bool:
+        """Whether a figure is being measured in the background now."""
+        w = self.__dict__.get("_consistency_worker")
+        return w is not None and w.measuring()
+
     def consistency_tick(self, now: float | None = None) -> bool:
         """Take finished measurements, and ask for one of the selection when its figure is stale
         and its pose has stayed put for ``MEASURE_DELAY_S`` (called every GUI frame); True when

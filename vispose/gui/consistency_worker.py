@@ -11,6 +11,8 @@ latest request is kept: a measurement overtaken by a newer edit is dropped when 
 from __future__ import annotations
 
 import threading
+import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -43,6 +45,8 @@ class ConsistencyWorker:
         #: Called from the worker thread when a result is ready (the window's loop wakes).
         self.on_ready: Callable[[], None] | None = None
         self._thread: threading.Thread | None = None
+        #: (wall, this thread's CPU) seconds of the last measurements (the benchmark reads them)
+        self.timings: deque[tuple[float, float]] = deque(maxlen=32)
 
     # -- main thread ---------------------------------------------------------------------
     def submit(self, object_id: int, project: Any, world_T_obj: F64, frames: int) -> None:
@@ -62,6 +66,11 @@ class ConsistencyWorker:
             job = self._job
             queued = job is not None and (job[0], job[2].tobytes(), job[3]) == key
             return queued or self._working == key
+
+    def measuring(self) -> bool:
+        """Whether any measurement is queued or running."""
+        with self._cond:
+            return self._job is not None or self._working is not None
 
     def results(self) -> list[tuple[int, F64, int, Any, Any]]:
         """The finished ``(object_id, world_T_obj, frames, Consistency, PoseUncertainty | None)``."""
@@ -97,6 +106,7 @@ class ConsistencyWorker:
                     oid, project, T, k = self._job
                     self._job = None
                     self._working = (oid, T.tobytes(), k)
+                t0, c0 = time.perf_counter(), time.thread_time()
                 try:
                     if refiner is None:
                         # a headless renderer of its own
@@ -107,6 +117,7 @@ class ConsistencyWorker:
                     result = (exc, None)
                 with self._cond:
                     self._results.append((oid, T, k, *result))
+                    self.timings.append((time.perf_counter() - t0, time.thread_time() - c0))
                     self._working = None
                     self._cond.notify_all()
                 if self.on_ready is not None:

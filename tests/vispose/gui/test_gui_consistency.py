@@ -22,7 +22,9 @@ def test_figure_stale_after_a_move_and_measured_again_in_the_background(tmp_path
         assert app.consistency_lines(sel)[2]  # not measured yet
         app.consistency_tick(10.0)
         app.consistency_tick(10.0 + MEASURE_DELAY_S + 1e-6)  # the selection, unmeasured: measured in the background
+        assert app.consistency_measuring()  # queued or running: the idle window waits longer
         assert app.consistency_worker().wait(60.0)
+        assert not app.consistency_measuring()
         assert app.consistency_tick(11.0)
         first = app.state.consistency[sel].figure
         fig, unc, stale = app.consistency_lines(sel)
