@@ -244,7 +244,12 @@ def _objects(
         unc = o["uncertainty"].optional()  # absent: unknown
         uncertainty = None if unc is None else PoseUncertainty.from_keyed(unc.expect_map())
         body, pose = object_pose(o, bodies, _world_T_obj)
-        instances[oid] = ObjectInstance(oid, model, name, pose, locked, None if body else uncertainty, body)
+        if body is not None and uncertainty is not None:
+            raise o["uncertainty"].fail(
+                "an object on a moving body carries no uncertainty (a fit's is of a world pose)",
+                hint="remove the uncertainty key",
+            )
+        instances[oid] = ObjectInstance(oid, model, name, pose, locked, uncertainty, body)
     return category_ids, instances
 
 
