@@ -65,11 +65,21 @@ def stamp_problem(prob: RigProblem, stamp: int) -> tuple[RigProblem, list[NDArra
 
 def carried_prior(prev_T: F64, motion: MotionPrior) -> tuple[F64, F64]:
     """The previous stamp's pose as a prior on the current one: ``(map_T_rig, sqrt-information)``."""
-    cov = motion_covariance(motion.noise, motion.watched, prev_T) + np.eye(6) * CARRIED_SIGMA**2
+    return _sqrt_info(prev_T, motion_covariance(motion.noise, motion.watched, prev_T))
+
+
+def odometry_prior(prev_T: F64, delta: F64, sigmas: F64) -> tuple[F64, F64]:
+    """The previous stamp's pose moved by the bag's odometry ``delta`` (its link's ``sigmas``,
+    rotation first): TagSLAM's bolted pose and odometry factor, as a prior on the current pose."""
+    return _sqrt_info(prev_T @ delta, np.diag(np.asarray(sigmas, dtype=np.float64) ** 2))
+
+
+def _sqrt_info(T: F64, motion_cov: F64) -> tuple[F64, F64]:
+    cov = motion_cov + np.eye(6) * CARRIED_SIGMA**2
     info = np.linalg.inv(cov)
     info = 0.5 * (info + info.T)
     sqrt_info: F64 = np.asarray(np.linalg.cholesky(info).T, dtype=np.float64)
-    return prev_T, sqrt_info
+    return T, sqrt_info
 
 
 def solve_amnesic(
@@ -78,25 +88,43 @@ def solve_amnesic(
     options: RigOptions | None = None,
     motion: MotionPrior | None = None,
     max_error: float = math.inf,
+    n_stamps: int | None = None,
 ) -> tuple[RigResult, list[int]]:
-    """Solve every stamp on its own (module docstring); a stamp whose solve leaves an observation
-    at or above ``max_error`` (``max_subgraph_error``,
+    """Solve every stamp on its own (module docstring), stamps ``0 .. n_stamps - 1`` in order
+    (default: up to the last the initial state poses). What carries over from stamp ``s - 1``
+    (TagSLAM's previous message set): the bag's odometry link ``(s - 1, s)`` where the problem
+    has one, else the fake odometry ``motion``, else nothing; a stamp without observations is
+    posed by what carries over alone (as TagSLAM poses it), or not at all. A stamp whose solve
+    leaves an observation at or above ``max_error`` (``max_subgraph_error``,
     :func:`~vispose.tagslam.frame_filters.frames_above`) is thrown away, its observations unused,
     and the next stamp gets no carried prior (TagSLAM has no pose to carry). Returns the result
     and the stamps thrown away."""
     opt = replace(options or RigOptions(), corner_sigma_m=STAMP_CORNER_SIGMA, pin_ratio=1.0)
-    stamps = sorted({int(f) for o in prob.obs for f in o.frame} & set(init.map_T_rig))
+    seen = {int(f) for o in prob.obs for f in o.frame}
+    last = max(init.map_T_rig, default=-1) + 1 if n_stamps is None else n_stamps
+    links = {(a, b): (d, sg) for a, b, d, sg in prob.odometry}
     used = [np.zeros(len(o), dtype=bool) for o in prob.obs]
     residuals = [np.full((len(o), 4), np.nan) for o in prob.obs]
     state = RigState({}, dict(init.map_T_tag), dict(init.map_T_body), dict(init.rig_T_cam))
     out = RigResult(state, used, residuals)
     prev: F64 | None = None
     thrown: list[int] = []
-    for s in stamps:
+    for s in range(last):
+        carry = None
+        if prev is not None and (s - 1, s) in links:
+            carry = odometry_prior(prev, *links[(s - 1, s)])
+        elif prev is not None and motion is not None:
+            carry = carried_prior(prev, motion)
+        guess = init.map_T_rig.get(s, None if carry is None else carry[0])
+        if s not in seen or guess is None:
+            prev = None if carry is None else carry[0]
+            if prev is not None:
+                state.map_T_rig[s] = prev
+            continue
         sub, idx = stamp_problem(prob, s)
-        if motion is not None and prev is not None:
-            sub.rig_prior = {s: carried_prior(prev, motion)}
-        start = RigState({s: init.map_T_rig[s]}, dict(init.map_T_tag), dict(init.map_T_body), dict(init.rig_T_cam))
+        if carry is not None:
+            sub.rig_prior = {s: carry}
+        start = RigState({s: guess}, dict(init.map_T_tag), dict(init.map_T_body), dict(init.rig_T_cam))
         try:
             r = solve_rig(sub, start, opt)
         except RuntimeError:  # the solver gave up on this stamp's system: left without a pose
@@ -154,13 +182,19 @@ def solve_tagslam(
     summary lines saying how."""
     limit = cfg.max_subgraph_error
     if cfg.amnesia:
-        res, thrown = solve_amnesic(prob, init, options, motion, limit)
+        res, thrown = solve_amnesic(prob, init, options, motion, limit, n_stamps)
         _, keep = frames_above_stamps(prob, thrown)
         if thrown:
             drops.stamps = thrown
             prob = without_frames(prob, keep, names, drops)
             res = _restricted(res, keep)
-        how = "" if motion is None else f", each stamp's pose held near the previous one ({_noise(motion)})"
+        how = (
+            ", each stamp's pose carried from the previous one by the bag's odometry"
+            if prob.odometry
+            else ""
+            if motion is None
+            else f", each stamp's pose held near the previous one ({_noise(motion)})"
+        )
         n = len(res.state.map_T_rig)
         return res, prob, [f"amnesia: every stamp solved on its own from the config's priors ({n} posed){how}"]
     lines = []

@@ -148,3 +148,36 @@ def test_test15_amnesia_matches_tagslam(tmp_path: Path) -> None:
     fig = cmp.figures()
     print("test_15", fig)
     assert fig["posed_pct"] == 100.0 and fig["pos_median_mm"] < 1.0 and fig["ang_median_deg"] < 0.1
+
+
+@pytest.mark.slow
+def test_amnesia_carries_the_pose_through_odometry_and_fake_odometry(tmp_path: Path) -> None:
+    """Stamps 4-7 see no tag: with the bag's odometry TagSLAM's amnesia poses them from the
+    previous pose and the odometry's motion (near the truth), with fake odometry at the previous
+    pose, without either not at all."""
+    from test_tagslam_odometry import BODY_T_IMU, ODOM_T_MAP, _config
+
+    truth = write_problem(tmp_path, n_stamps=12)
+    blind = set(truth["stamps"][4:8])
+    messages = [(ns, c, [] if ns in blind else dets) for ns, c, dets in truth["messages"]]
+    odometry = [(ns, ODOM_T_MAP @ T @ BODY_T_IMU) for ns, T in truth["map_T_rig"].items()]
+    (tmp_path / "tag_detections.bag").unlink()
+    write_bag(tmp_path / "tag_detections.bag", "ros1", messages, odometry=odometry)
+    amnesia = "default_body: room\namnesia: true\n"
+    files = [tmp_path / n for n in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag")]
+    (tmp_path / "tagslam.yaml").write_text(_config().replace("default_body: room\n", amnesia))
+    run = run_tagslam_bag(*files, None, BagOptions(covariances=False))
+    assert sorted(run.map_T_rig) == list(range(12))
+    for s in range(4, 8):
+        ns = truth["stamps"][s]
+        assert np.linalg.norm(run.map_T_rig[s][:3, 3] - truth["map_T_rig"][ns][:3, 3]) < 5e-2
+    assert "carried from the previous one by the bag's odometry" in " ".join(run.notes)
+    (tmp_path / "tagslam.yaml").write_text(
+        CONFIG.replace("default_body: room\n", amnesia).replace(MOVING, MOVING + FAKE)
+    )
+    fake = run_tagslam_bag(*files, None, BagOptions(covariances=False))
+    assert sorted(fake.map_T_rig) == list(range(12))
+    assert all(np.allclose(fake.map_T_rig[s], fake.map_T_rig[3]) for s in range(4, 8))
+    (tmp_path / "tagslam.yaml").write_text(CONFIG.replace("default_body: room\n", amnesia))
+    plain = run_tagslam_bag(*files, None, BagOptions(covariances=False))
+    assert sorted(plain.map_T_rig) == [0, 1, 2, 3, 8, 9, 10, 11]
