@@ -29,9 +29,10 @@ from typing import Any
 import numpy as np
 
 from uwhandles.synth.scene import TAG_BORDER_BITS, TAG_FAMILY, ObjectSpec, PlateSpec, Scene, TagSpec
+from uwhandles.synth.writer import pose7_row
 from vispose.io_utils import save_yaml
 from vispose.keyed import load_yaml
-from vispose.transforms import T_to_pose7, invert_T, make_T, rotvec_to_matrix
+from vispose.transforms import invert_T, make_T, rotvec_to_matrix
 from vispose.typing import F64
 
 BODY = "handle"
@@ -41,10 +42,6 @@ LIFT_M = 0.15
 SWAY_M = 0.06
 YAW_RAD = 0.5
 TILT_RAD = 0.25
-
-
-def _pose7(T: F64) -> list[float]:
-    return [round(float(v), 12) for v in T_to_pose7(T)]
 
 
 def plate_T_moved(s: float) -> F64:
@@ -133,9 +130,10 @@ class MovingHandle:
             {
                 "body": BODY,
                 "plate": self.plate.name,
-                "objects": {self.obj.object_id: {"body_T_obj": _pose7(self.body_T_obj)}},
+                "objects": {self.obj.object_id: {"body_T_obj": pose7_row(self.body_T_obj)}},
                 "tags": {
-                    int(t.tag_id): {"size": float(t.size), "body_T_tag": _pose7(self.body_T_tag(t))} for t in self.tags
+                    int(t.tag_id): {"size": float(t.size), "body_T_tag": pose7_row(self.body_T_tag(t))}
+                    for t in self.tags
                 },
             },
             header=f"# The moving body {BODY!r}: body frame = the plate's frame in frame 0 (poses x, y, z, qw, qx, qy, qz).\n",
@@ -145,7 +143,7 @@ class MovingHandle:
         for o in objects["objects"]:
             if o["id"] == self.obj.object_id:
                 del o["world_T_obj"]
-                o.update({"body": BODY, "body_T_obj": _pose7(self.body_T_obj)})
+                o.update({"body": BODY, "body_T_obj": pose7_row(self.body_T_obj)})
         save_yaml(
             gt / "objects.yaml",
             objects,

@@ -88,7 +88,8 @@ def image_name(index: int) -> str:
     return f"{index:06d}.png"
 
 
-def _pose7(T: NDArray[np.float64]) -> list[float]:
+def pose7_row(T: NDArray[np.float64]) -> list[float]:
+    """A pose as the ground-truth files write it: ``[x, y, z, qw, qx, qy, qz]``, 12 decimals."""
     return [round(float(v), 12) for v in T_to_pose7(T)]
 
 
@@ -162,7 +163,7 @@ def write_static(
         "tag_family": TAG_FAMILY,
         # every tag of the scene is listed, so ``unknown_tags: ignore`` only drops foreign ids
         "tag_sizes": {int(t.tag_id): float(t.size) for t in sorted(scene.tags, key=lambda t: t.tag_id)},
-        "anchor": {"id": int(anchor.tag_id), "pose": _pose7(anchor.world_T_tag)},
+        "anchor": {"id": int(anchor.tag_id), "pose": pose7_row(anchor.world_T_tag)},
         "unknown_tags": "ignore",
     }
     save_yaml(
@@ -186,7 +187,7 @@ def write_static(
         gt / "objects.yaml",
         {
             "objects": [
-                {"id": o.object_id, "model": o.model, "world_T_obj": _pose7(o.world_T_obj)} for o in scene.objects
+                {"id": o.object_id, "model": o.model, "world_T_obj": pose7_row(o.world_T_obj)} for o in scene.objects
             ]
         },
         header="# Ground-truth object poses (world_T_obj: x, y, z, qw, qx, qy, qz; metres).\n",
@@ -197,7 +198,7 @@ def write_static(
         {
             "tag_family": TAG_FAMILY,
             "tags": {
-                int(t.tag_id): {"size": float(t.size), "world_T_tag": _pose7(t.world_T_tag), "plate": t.plate}
+                int(t.tag_id): {"size": float(t.size), "world_T_tag": pose7_row(t.world_T_tag), "plate": t.plate}
                 for t in scene.tags
             },
         },
@@ -291,6 +292,7 @@ __all__ = [
     "check_output_dir",
     "encode_png",
     "image_name",
+    "pose7_row",
     "write_image",
     "write_manifest",
     "write_static",
