@@ -146,6 +146,18 @@ def prefilter(prob: RigProblem, cfg: TagslamConfig, names: Sequence[str], drops:
     return prob
 
 
+def unseen_bodies(cfg: TagslamConfig, prob: RigProblem) -> list[str]:
+    """Bodies with tags (listed, or the default body) of which no observation is left: they get
+    no pose and none of their tags is mapped."""
+    seen = set()
+    for o in prob.obs:
+        for t in {int(t) for t in o.tag}:
+            b = cfg.body_of_tag(t)
+            if b is not None:
+                seen.add(b.name)
+    return [b.name for b in cfg.bodies if (b.tags or b.name == cfg.default_body) and b.name not in seen]
+
+
 def drop_lines(cfg: TagslamConfig, drops: FrameDrops) -> list[str]:
     """The summary lines of ``drops`` with the config's limits."""
     limits = {OBLIQUE: cfg.minimum_viewing_angle_deg, SMALL: cfg.minimum_tag_area_px, SUBGRAPH: cfg.max_subgraph_error}
@@ -163,6 +175,7 @@ __all__ = [
     "frames_above",
     "observation_errors",
     "prefilter",
+    "unseen_bodies",
     "viewing_angle_deg",
     "without_frames",
 ]

@@ -18,7 +18,7 @@ from vispose.tagslam.amnesia import motion_of, solve_tagslam
 from vispose.tagslam.bag import load_bag_detections
 from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
 from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_tags, rig_body_of
-from vispose.tagslam.frame_filters import FrameDrops, drop_lines, prefilter
+from vispose.tagslam.frame_filters import FrameDrops, drop_lines, prefilter, unseen_bodies
 from vispose.tagslam.init import InitOptions
 from vispose.tagslam.odometry import odometry_links
 from vispose.tagslam.rig_files import Extrinsic, RigCamera, load_camera_poses, load_rig_cameras
@@ -194,7 +194,7 @@ def run_tagslam_bag(
     options: BagOptions | None = None,
 ) -> BagRunResult:
     """Solve a TagSLAM problem in one batch; with ``out_dir`` write the outputs there
-    (:mod:`vispose.tagslam.tagslam_outputs`)."""
+    (:mod:`vispose.tagslam.outputs`)."""
     opt = options or BagOptions()
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -267,6 +267,9 @@ def run_tagslam_bag(
     )
     run.odometry_line = "" if links is None else links.line()
     run.notes += motion_lines + drop_lines(cfg, frame_drops)
+    unseen = unseen_bodies(cfg, prob)
+    if unseen:
+        run.notes.append("bodies with no tag observed (no pose, no tag mapped): " + ", ".join(unseen))
     unposed = [c.name for k, c in enumerate(cams) if k in prob.fixed and c.name not in extrinsics]
     if unposed:  # hook: build_rig_problem fixed this camera at the identity (TagSLAM refuses instead)
         run.notes.append(
@@ -275,7 +278,7 @@ def run_tagslam_bag(
         )
     check_every_camera_used([c.name for c in cams], prob, run.unused)
     if out_dir is not None:
-        from vispose.tagslam.tagslam_outputs import write_bag_outputs
+        from vispose.tagslam.outputs import write_bag_outputs
 
         write_bag_outputs(Path(out_dir), run)
     return run

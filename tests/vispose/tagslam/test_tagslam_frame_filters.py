@@ -138,3 +138,15 @@ def replace_obs(prob: RigProblem, obs: list) -> RigProblem:
     from dataclasses import replace
 
     return replace(prob, obs=obs)
+
+
+def test_bodies_with_no_tag_observed_are_named(tmp_path: Path) -> None:
+    from vispose.tagslam.frame_filters import unseen_bodies
+
+    (tmp_path / "t.yaml").write_text(CONFIG)
+    cfg = load_tagslam_config(tmp_path / "t.yaml")
+    obs = _tilted([0.0, 10.0])  # ids 0 (room's) and 1 (no body lists it: the default body, room)
+    prob = RigProblem([obs], [CAMERA], {0: np.eye(4)}, {}, {}, {})
+    assert unseen_bodies(cfg, prob) == ["board"]
+    board = type(obs)(obs.frame, np.array([10, 11]), obs.size, obs.corners_uv, obs.ippe, obs.ippe_rms, obs.xy_norm)
+    assert unseen_bodies(cfg, replace_obs(prob, [board])) == ["room"]
