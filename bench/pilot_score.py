@@ -21,8 +21,6 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-BOX, CONSTANT = "Box-only", "Constant"
-
 
 def _row(s: dict[str, Any], box: dict[str, Any], const: dict[str, Any]) -> dict[str, Any]:
     a = s["categories"]["ALL"]
@@ -44,8 +42,7 @@ def score(data: Path, out: Path) -> dict[str, Any]:
     import yaml
 
     from uwhandles.metrics import evaluate_methods, load_predictions, predictions_from_list
-    from uwhandles.metrics.baselines import box_predictions
-    from uwhandles.metrics.constant import constant_predictions
+    from uwhandles.metrics.baselines import BOX_ONLY, CONSTANT, reference_predictions
     from vispose.export.coco_read import load_coco
 
     test, train = load_coco(data / "test.json"), load_coco(data / "train.json")
@@ -54,13 +51,14 @@ def score(data: Path, out: Path) -> dict[str, Any]:
     if len(roi_boxes) != 1:
         raise SystemExit(f"the runs were handed different boxes: {sorted(roi_boxes)}")
     methods = [(r.name, load_predictions(r / "predictions.json", test)) for r in runs]
-    methods.append((BOX, predictions_from_list(box_predictions(train, test, roi_boxes.pop()), test)))
-    methods.append((CONSTANT, predictions_from_list(constant_predictions(train, test), test)))
+    methods += [
+        (name, predictions_from_list(p, test)) for name, p in reference_predictions(train, test, roi_boxes.pop())
+    ]
     with np.load(data / "model_points.npz") as z:
         named = {k: z[k] for k in z.files}
     points = {cid: named[c.name] for cid, c in test.categories.items() if c.name in named}
     summaries, _ = evaluate_methods(test, methods, points)
-    box, const = summaries[BOX]["categories"]["ALL"], summaries[CONSTANT]["categories"]["ALL"]
+    box, const = summaries[BOX_ONLY]["categories"]["ALL"], summaries[CONSTANT]["categories"]["ALL"]
     rows = {name: _row(s, box, const) for name, s in summaries.items()}
     variants: dict[str, list[dict[str, Any]]] = {}
     for r in runs:

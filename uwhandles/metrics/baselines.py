@@ -126,7 +126,10 @@ def fit_distance(size: F64, distance: F64) -> tuple[float, float]:
 def box_translation(train: CocoDataset, test: CocoDataset, roi_box: str = "bbox_amodal") -> F64:
     """``(N, 3)`` box-only translations of ``test``'s annotations (NaN where its box or category
     has nothing to go on)."""
-    tr_geo, te_geo = box_geometry(train, roi_box), box_geometry(test, roi_box)
+    return _box_translation(train, test, box_geometry(train, roi_box), box_geometry(test, roi_box))
+
+
+def _box_translation(train: CocoDataset, test: CocoDataset, tr_geo: BoxGeometry, te_geo: BoxGeometry) -> F64:
     fits = {
         name: fit_distance(tr_geo.size[rows], np.linalg.norm(train.t[rows], axis=1))
         for name, rows in _training_rows(train, tr_geo).items()
@@ -148,9 +151,12 @@ def _medoid(R: F64, symmetry: Any) -> F64:
 
 def knn_apparent(train: CocoDataset, test: CocoDataset, roi_box: str = "bbox_amodal", k: int = DEFAULT_K) -> F64:
     """``(N, 3, 3)`` box-kNN apparent orientations ``R_p`` of ``test``'s annotations (NaN where none)."""
+    return _knn_apparent(train, test, box_geometry(train, roi_box), box_geometry(test, roi_box), k)
+
+
+def _knn_apparent(train: CocoDataset, test: CocoDataset, tr_geo: BoxGeometry, te_geo: BoxGeometry, k: int) -> F64:
     if k < 1:
         raise VisposeError("k must be at least 1")
-    tr_geo, te_geo = box_geometry(train, roi_box), box_geometry(test, roi_box)
     R_p_train = spherical.apparent_rotation(train.R, train.t)
     tr_feat, te_feat = tr_geo.features(), te_geo.features()
     out = np.full((len(test.annotations), 3, 3), np.nan)
@@ -186,8 +192,9 @@ def box_predictions(
     frame through that translation (``R = R_adj(t)^T R_p``), so its apparent orientation is the
     neighbours' exactly. Every annotation that is not ignored and has a usable box is predicted
     (its pose is never read)."""
-    t = box_translation(train, test, roi_box)
-    R_p = knn_apparent(train, test, roi_box, k)
+    tr_geo, te_geo = box_geometry(train, roi_box), box_geometry(test, roi_box)  # once for both
+    t = _box_translation(train, test, tr_geo, te_geo)
+    R_p = _knn_apparent(train, test, tr_geo, te_geo, k)
     preds = []
     for i, ann in enumerate(test.annotations):
         if annotation_ignored(ann) or not (np.all(np.isfinite(t[i])) and np.all(np.isfinite(R_p[i]))):
@@ -207,12 +214,27 @@ def baseline_predictions(
     raise VisposeError(f"unknown baseline kind {kind!r}", hint=f"use one of {', '.join(KINDS)}")
 
 
+#: The references' names in every table (``uwhandles study``, the GPU pilot's score).
+BOX_ONLY, CONSTANT = "Box-only", "Constant"
+
+
+def reference_predictions(
+    train: CocoDataset, test: CocoDataset, roi_box: str = "bbox_amodal"
+) -> list[tuple[str, list[dict[str, Any]]]]:
+    """Both image-free references for ``test``, fitted on ``train``: ``[(BOX_ONLY, predictions),
+    (CONSTANT, predictions)]`` (``roi_box``: the box the networks compared were handed)."""
+    return [(BOX_ONLY, box_predictions(train, test, roi_box)), (CONSTANT, constant_predictions(train, test))]
+
+
 __all__ = [
+    "BOX_ONLY",
+    "CONSTANT",
     "DEFAULT_K",
     "KINDS",
     "ROI_BOXES",
     "BoxGeometry",
     "baseline_predictions",
+    "reference_predictions",
     "box_geometry",
     "box_predictions",
     "box_translation",

@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from uwhandles.metrics.baselines import BOX_ONLY, CONSTANT
 from uwhandles.train.checkpoint import load_checkpoint
 from uwhandles.train.config import VARIANTS
 from uwhandles.train.loop import train
@@ -48,8 +49,6 @@ DISPLAY_NAMES = {
     "perspective_direct": "Perspective-Direct",
     "perspective_hybrid": "Perspective-Hybrid",
 }
-CONSTANT = "Constant"
-BOX_ONLY = "Box-only"
 
 
 def parse_variants(text: str | None) -> tuple[str, ...]:
@@ -149,16 +148,13 @@ def _report_lines(
 def _references(train_file: str | Path, gt: Any, roi_box: str, out: Path) -> list[tuple[str, Any]]:
     """The image-free references' predictions for ``gt`` (written to ``out``), as ``(name, Predictions)``."""
     from uwhandles.metrics import predictions_from_list
-    from uwhandles.metrics.baselines import box_predictions
-    from uwhandles.metrics.constant import constant_predictions
+    from uwhandles.metrics.baselines import reference_predictions
     from vispose.export.coco_read import load_coco
 
-    train_gt = load_coco(train_file)
+    files = {BOX_ONLY: out / "box_predictions.json", CONSTANT: out / "constant_predictions.json"}
     methods = []
-    for name, preds, path in (
-        (BOX_ONLY, box_predictions(train_gt, gt, roi_box), out / "box_predictions.json"),
-        (CONSTANT, constant_predictions(train_gt, gt), out / "constant_predictions.json"),
-    ):
+    for name, preds in reference_predictions(load_coco(train_file), gt, roi_box):
+        path = files[name]
         save_json(path, preds)
         methods.append((name, predictions_from_list(preds, gt, path)))
     return methods
