@@ -1,27 +1,27 @@
-"""The reduced six-variant study a CPU can finish in under an hour, end to end.
+"""The reduced study a CPU can finish: both presets, all seven variants, three seeds each.
 
-Generates tiny synthetic sequences (``uwhandles.synth``, preset ``tiny``: 612 x 512, the real lens
-scaled by 0.25), exports each (``vispose export``) as training frames (0-29), validation frames
-(30-33) and held-out test frames (36-41: later viewpoints of the same scenes, never trained on),
-merges them, and runs ``uwhandles study --config improved --config cpu_study`` on them. The
-report (``OUT/study/report.md``) has the paper's tables plus a constant predictor and a
-"learning check": every variant's median translation and orientation errors on the test frames
-as a fraction of the constant predictor's.
+Data: whole synthetic sequences (``uwhandles.synth``, preset ``tiny``: 612 x 512, the real lens
+scaled by 0.25, with its occluders: mount panels, bars and boulders hide the handles, visible
+fractions 0-1), exported with the generator's visible masks and split by whole sequences
+(``bench/pilot_prepare.py``'s ``make_split_data``: the last two sequences are the test split,
+scenes never trained on; the one before them validation, which alone picks ``best.pt``). Then,
+for each preset (``paper``, ``improved``, each stacked with ``cpu_small``'s sizes) and each seed,
+``uwhandles study`` on them (``OUT/study/<preset>/seed<k>/``), and one report of all runs
+(``OUT/report-<presets>.md``, ``OUT/summary-<presets>.json``): per preset, each variant's median errors and ADD-S AUC
+as mean +- sd over the seeds beside the image-free references (box-only, box-kNN ``R_p``,
+constant: deterministic, so one value), and the cost in core-minutes (CPU time of this process
+and its children).
 
-Prints ONE JSON line: per variant steps/s, seconds, and the two ratios; the constant predictor's
-medians; the wall time, and the full study's estimated minutes at the measured rates
-(``--full-iterations``, default that of the cpu_study preset).
+Prints ONE JSON line: the same numbers.
 
-    python3 bench/cpu_study.py -o /tmp/cpu_study                   # the reduced study (~45 min of one idle core)
-    python3 bench/cpu_study.py -o D --threads 1 --variants baseline,projective_direct,perspective_direct &
-    python3 bench/cpu_study.py -o D --threads 1 --variants projective,perspective,baseline_direct; wait
-    python3 bench/cpu_study.py -o D                                # the same on two cores, then the report of all six
-    python3 bench/cpu_study.py -o /tmp/cpu_study --iterations 300  # a short version, to extrapolate
+    nice python3 bench/cpu_study.py -o /tmp/cpu_study                       # 2 presets x 7 variants x 3 seeds
+    python3 bench/cpu_study.py -o D --data-only; python3 bench/cpu_study.py -o D --presets paper &
+    python3 bench/cpu_study.py -o D --presets improved; wait; python3 bench/cpu_study.py -o D  # both, one report
+    python3 bench/cpu_study.py -o D --presets improved --seeds 1 --iterations 20   # a smoke run
 
-What such a budget can show: that each variant's pipeline (framing, targets, both stages,
-recovery of R from R_p, evaluation) learns from the images (errors well below the constant
-predictor's on frames it never saw). What it cannot: how the variants rank (the paper's
-question), which needs the paper's data, image scale and 400,000 steps.
+What such a budget can show: whether each variant's pipeline learns from the images, i.e. gets
+below the image-free references on scenes it never saw, and how far the seeds spread. What it
+cannot: how the variants rank at the paper's scale (its data, image size and 400,000 steps).
 """
 
 from __future__ import annotations
@@ -29,126 +29,149 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-TRAIN_FRAMES = range(0, 30)
-VAL_FRAMES = range(30, 34)
-TEST_FRAMES = range(36, 42)
+#: what the tables report, from each method's pooled (ALL) summary: (key, label, scale, format)
+FIGURES = (
+    ("translation_median_m", "translation median (cm)", 100.0, ".2f"),
+    ("rotation_apparent_median_deg", "R_p median (°)", 1.0, ".1f"),
+    ("rotation_camera_median_deg", "R median (°)", 1.0, ".1f"),
+    ("adds_auc", "ADD-S AUC", 1.0, ".1f"),
+)
 
 
-def make_data(root: Path, sequences: int, seed: int) -> dict[str, Path]:
-    """Synthetic sequences exported as merged train/val/test COCO files under ``root``."""
-    from uwhandles.dataset.merge import merge_coco
-    from uwhandles.synth import generate
-    from vispose.export import export_coco
-    from vispose.export.coco_read import load_coco
-    from vispose.io_utils import save_json
+def _cpu_seconds() -> float:
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
-    parts: dict[str, list[Any]] = {"train": [], "val": [], "test": []}
-    for k in range(sequences):
-        seq = root / f"seq{k + 1:02d}"
-        synth = generate(seq, preset="tiny", frames=TEST_FRAMES.stop, seed=seed + k, quiet=True)
-        project = synth.ground_truth_project()
-        for split, frames in (("train", TRAIN_FRAMES), ("val", VAL_FRAMES), ("test", TEST_FRAMES)):
-            path = seq / f"{split}.json"
-            if not path.is_file():
-                export_coco(project, path, frames=list(frames))
-            parts[split].append(load_coco(path))
-    out = {}
-    for split, datasets in parts.items():
-        path = root / f"{split}.json"
-        save_json(path, merge_coco(datasets, path).data)
-        out[split] = path
+
+def mean_sd(values: list[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation (0 for one value)."""
+    import numpy as np
+
+    a = np.asarray(values, dtype=np.float64)
+    return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
+
+
+def aggregate(results: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """``{method: {figure key: [value per seed]}}`` from the seeds' ``results.json`` contents."""
+    out: dict[str, dict[str, Any]] = {}
+    for res in results:
+        for name, summary in res["methods"].items():
+            a = summary["categories"]["ALL"]
+            per = out.setdefault(name, {k: [] for k, *_ in FIGURES})
+            for k, *_ in FIGURES:
+                if a.get(k) is not None:
+                    per[k].append(float(a[k]))
     return out
+
+
+def table_lines(preset: str, agg: dict[str, dict[str, Any]], references: tuple[str, ...]) -> list[str]:
+    """One markdown table: mean +- sd over the seeds (one value for the references)."""
+    lines = [
+        f"**{preset}** (mean ± sd over the seeds; references are image-free and deterministic)",
+        "",
+        "| Method | seeds | " + " | ".join(label for _, label, *_ in FIGURES) + " |",
+        "|:---|---:|" + "---:|" * len(FIGURES),
+    ]
+    for name, per in agg.items():
+        cells = []
+        for k, _, scale, fmt in FIGURES:
+            vals = per[k]
+            if not vals:
+                cells.append("n/a")
+                continue
+            m, sd = mean_sd([v * scale for v in vals])
+            cells.append(format(m, fmt) if name in references else f"{m:{fmt}} ± {sd:{fmt}}")
+        n = len(per[FIGURES[0][0]])
+        lines.append(f"| {name} | {'-' if name in references else n} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("-o", "--output", type=Path, required=True, help="work folder (data/ and study/)")
-    ap.add_argument("--sequences", type=int, default=12, help="synthetic sequences (default 12)")
-    ap.add_argument("--iterations", type=int, help="steps per variant (default: the cpu_study preset's)")
-    ap.add_argument("--full-iterations", type=int, help="steps per variant of the study to extrapolate to")
-    ap.add_argument("--variants", help="comma-separated subset (default: all six)")
-    ap.add_argument("--config", action="append", help="presets/files (default: improved, cpu_study)")
-    ap.add_argument("--threads", type=int, default=int(os.environ.get("OMP_NUM_THREADS", "2")))
+    ap.add_argument("-o", "--output", type=Path, required=True, help="work folder (data/, study/, report.md)")
+    ap.add_argument("--sequences", type=int, default=8, help="whole sequences (default 8: 5 train, 1 val, 2 test)")
+    ap.add_argument("--frames", type=int, default=30, help="frames per sequence (default 30)")
+    ap.add_argument("--iterations", type=int, default=300, help="steps per run (default 300)")
+    ap.add_argument("--seeds", type=int, default=3, help="training seeds per variant (default 3)")
+    ap.add_argument("--presets", default="paper,improved", help="comma-separated (default paper,improved)")
+    ap.add_argument("--variants", help="comma-separated subset (default: all seven)")
+    ap.add_argument("--data-only", action="store_true", help="make OUT/data and stop (then run presets in parallel)")
+    ap.add_argument("--threads", type=int, default=int(os.environ.get("OMP_NUM_THREADS", "1")))
     args = ap.parse_args()
 
     import torch
+    from pilot_prepare import make_split_data
 
-    from uwhandles.train.config import PAPER_VARIANTS
-    from uwhandles.train.presets import load_configs
+    from uwhandles.metrics.baselines import BOX_ONLY, CONSTANT
     from uwhandles.train.study import parse_variants, run_study
-    from vispose.export.coco import recorded_image_root
 
     torch.set_num_threads(args.threads)
-    t0 = time.perf_counter()
-    data = make_data(args.output / "data", args.sequences, seed=11)
+    t0, cpu0 = time.perf_counter(), _cpu_seconds()
+    data_dir = args.output / "data"
+    files = {s: data_dir / f"{s}.json" for s in ("train", "val", "test")}
+    if not all(p.is_file() for p in files.values()):
+        files = make_split_data(data_dir, args.sequences, args.frames, seed=11, quality=90)
     t_data = time.perf_counter() - t0
-    sources = args.config or ["improved", "cpu_study"]
-    overrides: dict[str, Any] = {"device": "cpu"}
-    if args.iterations:
-        overrides["iterations"] = args.iterations
-    variants = parse_variants(args.variants or ",".join(PAPER_VARIANTS))  # perspective_hybrid only when named
-    study_dir = args.output / "study"
-    results = run_study(
-        data["train"],
-        data["test"],
-        recorded_image_root(data["train"]),
-        study_dir,
-        config=sources,
-        overrides=overrides,
-        val_file=data["val"],
-        test_images=recorded_image_root(data["test"]),
-        variants=variants,
-    )
-    full = args.full_iterations or load_configs(sources).iterations
-    runs = json.loads((study_dir / "study.json").read_text())["variants"]
-    methods = results["methods"]
-    const = methods["Constant"]["categories"]["ALL"]
-    box = methods["Box-only"]["categories"]["ALL"]  # the image-free references (no pixel read)
-    out: dict[str, Any] = {"bench": "cpu_study", "threads": args.threads, "config": sources, "variants": {}}
-    total_s = 0.0
-    for v, r in runs.items():
-        summary = json.loads((Path(r["run_dir"]) / "summary.json").read_text())
-        steps, secs = int(summary["steps"]), float(summary["seconds"])
-        a = methods[r["name"]]["categories"]["ALL"]
-        out["variants"][v] = {
-            "steps": steps,
-            "train_seconds": secs,
-            "steps_per_s": round(steps / secs, 3) if secs else None,
-            "translation_median_cm": round(100 * a["translation_median_m"], 2),
-            "translation_vs_constant": round(a["translation_median_m"] / const["translation_median_m"], 3),
-            "translation_vs_box_only": round(a["translation_median_m"] / box["translation_median_m"], 3),
-            "orientation_Rp_median_deg": round(a["rotation_apparent_median_deg"], 2),
-            "orientation_vs_constant": round(
-                a["rotation_apparent_median_deg"] / const["rotation_apparent_median_deg"], 3
-            ),
-            "orientation_vs_box_only": round(
-                a["rotation_apparent_median_deg"] / box["rotation_apparent_median_deg"], 3
-            ),
-            "adds_auc": a["adds_auc"],
-        }
-        total_s += full * secs / max(steps, 1)
-    out["constant"] = {
-        "translation_median_cm": round(100 * const["translation_median_m"], 2),
-        "orientation_Rp_median_deg": round(const["rotation_apparent_median_deg"], 2),
-        "adds_auc": const["adds_auc"],
-    }
-    out["box_only"] = {
-        "translation_median_cm": round(100 * box["translation_median_m"], 2),
-        "orientation_Rp_median_deg": round(box["rotation_apparent_median_deg"], 2),
-        "adds_auc": box["adds_auc"],
-    }
-    out["test_instances"] = const["n"]
-    out["data_seconds"] = round(t_data, 1)
-    out["wall_seconds"] = round(time.perf_counter() - t0, 1)
-    out["full_iterations"] = full
-    out["full_study_training_minutes_estimate"] = round(total_s / 60.0, 1)
+    if args.data_only:
+        print(json.dumps({"bench": "cpu_study", "data": str(data_dir), "seconds": round(t_data, 1)}))
+        return 0
+    variants = parse_variants(args.variants)
+    every = max(1, args.iterations // 3)
+    out: dict[str, Any] = {"bench": "cpu_study", "threads": args.threads, "iterations": args.iterations}
+    report = [
+        "# Reduced study (bench/cpu_study.py)",
+        "",
+        f"{args.sequences} whole tiny synthetic sequences of {args.frames} frames with occluders: "
+        f"{args.sequences - 3} train, 1 validation (picks `best.pt`), 2 test (scenes never trained on). "
+        f"{args.iterations} steps per run, seeds 0-{args.seeds - 1}, sizes of `cpu_small`.",
+        "",
+    ]
+    runs_s: dict[str, float] = {}
+    for preset in [p.strip() for p in args.presets.split(",") if p.strip()]:
+        results = []
+        for seed in range(args.seeds):
+            t1 = time.perf_counter()
+            overrides = {
+                "device": "cpu",
+                "seed": seed,
+                "iterations": args.iterations,
+                "val_every": every,
+                "checkpoint_every": every,
+                "log_every": every,
+            }
+            results.append(
+                run_study(
+                    files["train"],
+                    files["test"],
+                    data_dir / "images",
+                    args.output / "study" / preset / f"seed{seed}",
+                    config=[preset, "cpu_small"],
+                    overrides=overrides,
+                    val_file=files["val"],
+                    variants=variants,
+                )
+            )
+            runs_s[f"{preset}/seed{seed}"] = round(time.perf_counter() - t1, 1)
+        agg = aggregate(results)
+        report += table_lines(preset, agg, (BOX_ONLY, CONSTANT))
+        out[preset] = {name: {k: [round(v, 4) for v in per[k]] for k, *_ in FIGURES} for name, per in agg.items()}
+    core_min = (_cpu_seconds() - cpu0) / 60.0
+    wall_min = (time.perf_counter() - t0) / 60.0
+    report += [f"Cost: {core_min:.1f} core-minutes of CPU time ({wall_min:.1f} min wall, data {t_data:.0f} s)."]
+    out.update(core_minutes=round(core_min, 1), wall_minutes=round(wall_min, 1), seconds_per_study=runs_s)
+    tag = args.presets.replace(",", "+")  # presets run in parallel processes write beside each other
+    (args.output / f"report-{tag}.md").write_text("\n".join(report) + "\n", encoding="utf-8")
+    (args.output / f"summary-{tag}.json").write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
     print(json.dumps(out))
     return 0
 
