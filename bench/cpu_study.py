@@ -101,7 +101,7 @@ def main() -> int:
     ap.add_argument("-o", "--output", type=Path, required=True, help="work folder (data/, study/, report.md)")
     ap.add_argument("--sequences", type=int, default=8, help="whole sequences (default 8: 5 train, 1 val, 2 test)")
     ap.add_argument("--frames", type=int, default=30, help="frames per sequence (default 30)")
-    ap.add_argument("--iterations", type=int, default=300, help="steps per run (default 300)")
+    ap.add_argument("--iterations", type=int, default=400, help="steps per run (default 400)")
     ap.add_argument("--seeds", type=int, default=3, help="training seeds per variant (default 3)")
     ap.add_argument("--presets", default="paper,improved", help="comma-separated (default paper,improved)")
     ap.add_argument("--variants", help="comma-separated subset (default: all seven)")
