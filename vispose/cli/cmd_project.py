@@ -201,7 +201,6 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "new":
         return _new(args)
     if args.action in ("place", "refine"):  # read, change, write: under the lock from the start
-        _check_output_root(args)
         with project_lock(args.project):
             return _place(args) if args.action == "place" else _refine(args)
     if args.action in ("lock", "unlock"):
@@ -338,18 +337,16 @@ def _lock(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_output_root(args: argparse.Namespace) -> None:
+def _check_output_root(args: argparse.Namespace, project: Any) -> None:
     """``place``/``refine -o`` into another folder: the project written there keeps its inputs
     only if they lie below that folder (every later open holds them to it), so it is refused
     before any work, or with ``--allow-outside`` written and said."""
     from vispose.errors import VisposeError
     from vispose.progress import say
-    from vispose.project import load_project
     from vispose.project.store import check_inputs_inside
 
     if not args.output:
         return
-    project = load_project(args.project, verify="skip", allow_outside=args.allow_outside)
     try:
         check_inputs_inside(project, args.output)
     except VisposeError as exc:
@@ -378,6 +375,7 @@ def _open(args: argparse.Namespace):  # type: ignore[no-untyped-def]
     from vispose.project import load_project, open_inputs
 
     project = load_project(args.project, verify="skip", allow_outside=args.allow_outside)
+    _check_output_root(args, project)  # before the inputs are opened or any work is done
     return project, open_inputs(project, verify=False)
 
 
@@ -388,14 +386,7 @@ def _place(args: argparse.Namespace) -> int:
     from vispose.errors import VisposeError
     from vispose.progress import say
     from vispose.project import save_project
-    from vispose.project.placing import (
-        load_clicks_csv,
-        load_tag_map,
-        parse_offset,
-        place_on_tags,
-        pose_change,
-        solve_from_clicks,
-    )
+    from vispose.project.placing import pose_change
 
     project, inputs = _open(args)
     if args.model is not None or args.object is None or args.click:  # add a new object
@@ -405,40 +396,16 @@ def _place(args: argparse.Namespace) -> int:
     if args.points:
         if args.offset:
             raise VisposeError("--offset goes with --on-tag, not --points", key="--offset")
-        clicks = load_clicks_csv(args.points)
-        poses = inputs.poses_by_name()
-        try:
-            fit = solve_from_clicks(inputs.camera, clicks, poses, initial_world_T_obj=inst.world_T_obj)
-        except VisposeError as e:  # what is wrong with the clicks: name their file
-            raise VisposeError(e.message, path=e.path or args.points, key=e.key, hint=e.hint) from None
+        fit = project_add.from_points(args, inputs, inst.world_T_obj)
         world_T_obj = fit.world_T_obj
         for c, r in zip(fit.clicks, fit.residuals_px, strict=True):
             u, v = c.pixel_uv
             print(f"  {c.image} ({u:.1f}, {v:.1f}): residual {'outside the view' if math.isnan(r) else f'{r:.2f} px'}")
         print(f"click residual RMS {fit.rms_px:.2f} px over {len(fit.clicks)} clicks")
-        uncertainty = click_sigma(inputs, inst.model, fit, poses)
-    else:
-        tags = load_tag_map(project.inputs.poses.path)
-        if tags is None:
-            raise VisposeError(
-                "no tag map (poses.yaml) beside the camera poses",
-                path=project.inputs.poses.path,
-                hint="run vispose tagslam, whose output folder holds poses.yaml",
-            )
-        if args.offset:
-            tag_T_obj = parse_offset(args.offset)
-        else:
-            tag_T_obj = inputs.model_info(inst.model).tag_T_obj
-            if tag_T_obj is None:
-                raise VisposeError(
-                    f"model {inst.model!r} has no mount offset",
-                    hint="give --offset x,y,z,qw,qx,qy,qz or add 'mount:' to its models.yaml entry",
-                )
-        if args.on_tag not in tags.world_T_tag:
-            raise VisposeError(
-                f"tag {args.on_tag} is not in the tag map", hint=f"mapped tags: {sorted(tags.world_T_tag)}"
-            )
-        world_T_obj, _ = place_on_tags({args.on_tag: tag_T_obj}, tags.world_T_tag, tags.sizes)
+        uncertainty = click_sigma(inputs, inst.model, fit, inputs.poses_by_name())
+    else:  # the same mount pose and orientation search as a new instance gets
+        world_T_obj, line = project_add.on_tag(args, project, inputs, inst.model, inst.id)
+        print(f"  {line}")
         uncertainty = None
     moved_m, turned = pose_change(inst.world_T_obj, world_T_obj)
     project.set_world_T_obj(inst.id, world_T_obj, uncertainty)

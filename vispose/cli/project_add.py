@@ -64,32 +64,48 @@ def check_object_or_model(args: argparse.Namespace, project: Any, inputs: Any) -
 def add(args: argparse.Namespace, project: Any, inputs: Any) -> tuple[int, np.ndarray, str]:
     """Add ``--model`` by ``--click``, ``--on-tag`` or ``--points``; ``(id, world_T_obj, line)``."""
     from vispose.cli.project_sigma import click_sigma
-    from vispose.project.placing import load_clicks_csv, load_tag_map, solve_from_clicks
+    from vispose.project.placing import load_tag_map
     from vispose.project.refine.placement import add_at_click
 
-    tags = load_tag_map(project.inputs.poses.path)
     uncertainty = None
     if args.click:
         frame, uv = parse_click(args.click, list(inputs.sequence.frames))
+        tags = load_tag_map(project.inputs.poses.path)
         pl = add_at_click(project, inputs, args.model, frame, uv, tags, search=not args.no_search)
         T, line = pl.world_T_obj, pl.message
     elif args.on_tag is not None:
-        T, line = _on_tag(args, project, inputs, tags)
+        T, line = on_tag(args, project, inputs, args.model)
     else:
-        try:
-            fit = solve_from_clicks(inputs.camera, load_clicks_csv(args.points), inputs.poses_by_name())
-        except VisposeError as e:
-            raise VisposeError(e.message, path=e.path or args.points, key=e.key, hint=e.hint) from None
-        T, line = fit.world_T_obj, f"click residual RMS {fit.rms_px:.2f} px over {len(fit.clicks)} clicks"
+        fit = from_points(args, inputs)
         uncertainty = click_sigma(inputs, args.model, fit, inputs.poses_by_name())  # and the depth warning
+        T, line = fit.world_T_obj, f"click residual RMS {fit.rms_px:.2f} px over {len(fit.clicks)} clicks"
     inst = project.add_instance(args.model, T, name=args.name, uncertainty=uncertainty)
     return inst.id, np.asarray(T, dtype=np.float64), line
 
 
-def _on_tag(args: argparse.Namespace, project: Any, inputs: Any, tags: Any) -> tuple[np.ndarray, str]:
-    from vispose.project.placing import parse_offset, place_on_tags
+def from_points(args: argparse.Namespace, inputs: Any, start: np.ndarray | None = None) -> Any:
+    """``--points``: the click solve (a :class:`~vispose.project.placing.ClickFit`; from
+    ``start``, the object's pose, when it moves one); errors about the clicks name their file."""
+    from vispose.project.placing import load_clicks_csv, solve_from_clicks
+
+    try:
+        return solve_from_clicks(
+            inputs.camera, load_clicks_csv(args.points), inputs.poses_by_name(), initial_world_T_obj=start
+        )
+    except VisposeError as e:
+        raise VisposeError(e.message, path=e.path or args.points, key=e.key, hint=e.hint) from None
+
+
+def on_tag(
+    args: argparse.Namespace, project: Any, inputs: Any, model: str, object_id: int | None = None
+) -> tuple[np.ndarray, str]:
+    """``--on-tag N``: the mount pose on tag N (``--offset`` or the model's mount), then the
+    orientation search about the tag's normal unless ``--no-search``, for a new ``model``
+    instance (``object_id`` None) or the object ``object_id``; ``(world_T_obj, line)``."""
+    from vispose.project.placing import load_tag_map, parse_offset, place_on_tags
     from vispose.project.refine.placement import search_on_tag
 
+    tags = load_tag_map(project.inputs.poses.path)
     if tags is None:
         raise VisposeError(
             "no tag map (poses.yaml) beside the camera poses",
@@ -98,18 +114,19 @@ def _on_tag(args: argparse.Namespace, project: Any, inputs: Any, tags: Any) -> t
         )
     if args.on_tag not in tags.world_T_tag:
         raise VisposeError(f"tag {args.on_tag} is not in the tag map", hint=f"mapped tags: {sorted(tags.world_T_tag)}")
-    offset = parse_offset(args.offset) if args.offset else inputs.model_info(args.model).tag_T_obj
+    offset = parse_offset(args.offset) if args.offset else inputs.model_info(model).tag_T_obj
     if offset is None:
         raise VisposeError(
-            f"model {args.model!r} has no mount offset",
+            f"model {model!r} has no mount offset",
             hint="give --offset x,y,z,qw,qx,qy,qz or add 'mount:' to its models.yaml entry",
         )
     T, _ = place_on_tags({args.on_tag: offset}, tags.world_T_tag, tags.sizes)
     if args.no_search:
         return T, f"on tag {args.on_tag} (orientation not searched)"
     work = project.copy()
-    oid = work.add_instance(args.model, T).id
-    pl = search_on_tag(work, inputs, oid, T, args.on_tag, tags)
+    if object_id is None:
+        object_id = work.add_instance(model, T).id
+    pl = search_on_tag(work, inputs, object_id, T, args.on_tag, tags)
     return pl.world_T_obj, pl.message
 
 
@@ -135,4 +152,4 @@ def run_add(args: argparse.Namespace, project: Any, inputs: Any, out: Any) -> in
     return 0
 
 
-__all__ = ["add", "add_arguments", "check_object_or_model", "parse_click", "report", "run_add"]
+__all__ = ["add", "add_arguments", "check_object_or_model", "from_points", "on_tag", "parse_click", "report", "run_add"]

@@ -153,6 +153,32 @@ def test_place_on_tag_searches_the_turns_about_the_tag(sequence):
 
 
 @pytest.mark.slow
+def test_place_object_on_tag_runs_the_search_a_new_instance_gets(sequence):
+    """``project place --object ID --on-tag N`` with a mount offset 40 degrees off in yaw: the same
+    orientation search as ``--model NAME --on-tag N`` turns it back (it used to keep the offset)."""
+    from vispose.project.placing import load_tag_map
+    from vispose.transforms import invert_T, matrix_to_quat
+
+    project, inputs, truth, path = tag_map_project(sequence, with_objects=True)
+    tags = load_tag_map(project.inputs.poses.path)
+    model, T_true = truth[1]
+    tag = min(tags.world_T_tag, key=lambda t: float(np.linalg.norm(tags.world_T_tag[t][:3, 3] - T_true[:3, 3])))
+    tag_T_obj = invert_T(tags.world_T_tag[tag]) @ turned_about_up(inputs, model, T_true, 40.0)
+    offset = ",".join(f"{v:.9f}" for v in (*tag_T_obj[:3, 3], *matrix_to_quat(tag_T_obj[:3, :3])))
+    out = sequence / "on_tag_cli.vispose.json"
+    for how, flags in (("--object", ["--object", "1"]), ("--model", ["--model", model])):
+        res = _cli("project", "place", str(path), *flags, "--on-tag", str(tag), "--offset", offset, "-o", str(out))
+        assert res.returncode == 0, res.stderr
+        assert "orientation search" in res.stdout, res.stdout
+        placed = load_project(out, verify="skip")
+        oid = 1 if how == "--object" else max(placed.instances)
+        e = pose_error(inputs, model, T_true, placed.instance(oid).world_T_obj)
+        assert math.degrees(e[1]) < 6.0, (how, e, res.stdout)
+    no = _cli("project", "place", str(path), "--object", "1", "--on-tag", str(tag), "--offset", offset, "--no-search")
+    assert no.returncode == 0 and "orientation not searched" in no.stdout, no.stdout + no.stderr
+
+
+@pytest.mark.slow
 def test_refine_thirty_degrees_off_ends_right_or_is_reverted(sequence):
     from uwhandles.metrics.pose_errors import adds_error
 

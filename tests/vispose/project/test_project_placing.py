@@ -125,8 +125,10 @@ def test_cli_place_from_points_and_on_a_tag(seq, tmp_path):
     placed = load_project(seq.project, verify="skip").instance(1).world_T_obj
     assert pose_change(truth, placed)[0] < 3e-3
     out = tmp_path / "on_tag.vispose.json"
-    r = _cli("project", "place", str(seq.project), "--object", "1", "--on-tag", "5", "--offset", "0,0,-0.01,1,0,0,0")
-    assert r.returncode == 0, r.stderr
+    # the mount pose itself (--no-search; the orientation search after it: test_project_add.py)
+    mount = ("project", "place", str(seq.project), "--object", "1", "--on-tag", "5", "--offset", "0,0,-0.01,1,0,0,0")
+    r = _cli(*mount, "--no-search")
+    assert r.returncode == 0 and "orientation not searched" in r.stdout, r.stderr
     r = _cli("project", "place", str(seq.project), "--object", "1", "--on-tag", "5", "-o", str(out))
     assert r.returncode == 2 and "mount offset" in r.stderr and "Traceback" not in r.stderr
     project = load_project(seq.project, verify="skip")
