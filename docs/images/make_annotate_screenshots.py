@@ -5,8 +5,10 @@
 ``DATA`` is a synthetic sequence (``uwhandles synth DATA --preset demo``); when
 ``DATA/tagslam/camera_poses.csv`` exists (``vispose tagslam ... -o DATA/tagslam``) its poses,
 quality and tag corners are used, else the ground-truth camera poses. The objects start at their
-ground-truth poses, one of them moved off so the alignment step has something to show.
-Images are written as palette PNGs below 300 KB.
+ground-truth poses, one of them moved off so the alignment step has something to show; the
+first is locked, and its consistency figure (with what counts as good) and label uncertainty
+are measured in the background before the overview is taken. Images are written as palette
+PNGs below 300 KB.
 """
 
 from __future__ import annotations
@@ -106,6 +108,23 @@ def main() -> int:
                 while time.monotonic() < end:
                     app.render_frame()
 
+            def measured(oid: int, timeout: float = 60.0) -> str:
+                """Draw until the object's consistency figure is measured (in the background) at
+                its pose; its line and the label uncertainty's."""
+                end = time.monotonic() + timeout
+                while time.monotonic() < end:
+                    m = app.measured(oid)
+                    if m is not None and not m.stale(session.project.instance(oid).world_T_obj):
+                        break
+                    app.loop_iteration()
+                fig, unc, stale = app.consistency_lines(oid)
+                if stale:
+                    raise SystemExit(
+                        f"make_annotate_screenshots: the figure of #{oid} was not measured in {timeout:g} s"
+                    )
+                pump(2)
+                return f"{fig}; {unc}"
+
             posed = session.posed_frames()
             # a frame where most objects are in view
             app.goto(posed[len(posed) // 3])
@@ -113,26 +132,29 @@ def main() -> int:
             off = ids[1] if len(ids) > 1 else ids[0]
             T = np.array(session.project.instance(off).world_T_obj)
             T_off = make_T(rotvec_to_matrix([0.0, 0.0, math.radians(12)]) @ T[:3, :3], T[:3, 3] + [0.03, -0.02, 0.0])
+            app.select(ids[0])  # the first object aligned and locked (before the move: undo takes the move back)
+            app.toggle_lock()
             app.set_pose(off, T_off)
-            app.select(off)
             session.prefetcher.wait_for(app.state.frame)
             app.state.view.show_boxes = True
             app.state.view.show_tags = False
+            # the overview: the locked object's figure and sigma measured
             pump(8, settle=1.5)
+            print(f"overview, #{ids[0]} (locked): {measured(ids[0])}")
             shot("overview", app.screenshot())
+            app.select(off)
             # the Depth check of the misaligned object, then the same after Refine (R)
             if "depth" in shots:
                 app.show_panel("depth")
                 pump(10, settle=3.0)
-                app.measure_consistency()
-                pump(4)
+                print(f"depth check, misaligned: {measured(off)}")
                 rect = app.window_rect("Depth check")
                 shot("depth", crop(app.screenshot(), rect))
-                print(f"depth check, misaligned: {app.state.consistency.get(off, float('nan')):.2f} px")
                 app.refine_selected()
+                print(f"refine: {app.state.status}")
                 pump(10, settle=3.0)
+                print(f"depth check, refined: {measured(off)} (the captions)")
                 save(crop(app.screenshot(), app.window_rect("Depth check")), args.output / "annotate_depth_refined.png")
-                print(f"depth check, refined: {app.state.consistency.get(off, float('nan')):.2f} px (the captions)")
                 app.undo()
                 app.show_panel("contact")
                 pump(4)
