@@ -24,7 +24,7 @@ So, per posed frame, the other minima are looked for and their probability added
    coordinates (rotation vector, then the position offset, both in the solved camera frame).
 
 The tag's own uncertainty is already in ``C``: the single-camera graph's frame covariances are the
-marginals, the tags' joint covariance included (:mod:`vispose.tagslam.graph_cov`).
+marginals, the tags' joint covariance included (:mod:`vispose.tagslam.covariance`).
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ smooth-motion prior is an identity odometry link between consecutive frames (sig
 the square root of the frame gap). The solver's robust loop runs with a Huber loss, rejection of
 observations above ``drop_rms_px`` and, where one corner explains the error, of that corner only.
 
-The frame covariances here are the exact marginals (:mod:`vispose.tagslam.graph_cov`: the map's
+The frame covariances here are the exact marginals (:mod:`vispose.tagslam.covariance`: the map's
 own uncertainty included), scaled by the a-posteriori variance factor, and widened where a
 frame's pose has other IPPE minima (:mod:`vispose.tagslam.ambiguity`).
 """
@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from vispose.camera import CameraModel
 from vispose.robust import huber_loss
 from vispose.tagslam.ambiguity import inflate_ambiguous_frames
-from vispose.tagslam.graph_cov import add_covariances
+from vispose.tagslam.covariance import add_covariances
 from vispose.tagslam.observations import Observations
 from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigState, solve_rig
 from vispose.tagslam.tagslam_config import PosePrior

@@ -1,34 +1,36 @@
-"""The Gauss-Newton step of a linearized factor graph in one fixed ordering, exact even where a
-loosely held prior direction makes GTSAM's Cholesky call the system indeterminate (see
-:class:`NewtonStep`). Used by the one-camera graph (:mod:`vispose.tagslam.graph`) and the rig
-graph (:mod:`vispose.tagslam.rig_graph`)."""
+"""The tag-SLAM solver's Gauss-Newton driver (:func:`optimize`) and its step (:class:`NewtonStep`):
+one fixed ordering, exact even where a loosely held prior direction makes GTSAM's Cholesky call
+the system indeterminate; and what GTSAM's "indeterminant system" errors name
+(:func:`indeterminate`). Used by :func:`vispose.tagslam.rig_graph.solve_rig`, the one solver."""
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from vispose.tagslam.graph_cov import indeterminate
 from vispose.typing import F64
 
 #: Information (1 / sigma^2, SI units) of the temporary damping on loosely held directions.
 _DAMPING = 1e6
+_KEY_RE = re.compile(r"Symbol:\s*([a-zA-Z])(\d+)")
 
 
-def _damping_factor(dims: Sequence[tuple[int, Sequence[int]]], beta: F64) -> Any:
-    """Linear factors ``sqrt(d) * delta_key[dims] = beta[rows]`` over the damped directions."""
-    import gtsam
-
-    graph, row = gtsam.GaussianFactorGraph(), 0
-    for key, ds in dims:
-        A = np.zeros((len(ds), 6))
-        A[np.arange(len(ds)), list(ds)] = np.sqrt(_DAMPING)
-        b = np.asarray(beta[row : row + len(ds)], dtype=np.float64)
-        graph.push_back(gtsam.JacobianFactor(key, A, b, gtsam.noiseModel.Unit.Create(len(ds))))
-        row += len(ds)
-    return graph
+def indeterminate(exc: RuntimeError) -> tuple[str, int] | None:
+    """What GTSAM's "indeterminant system" error names: ``("frame", index)`` for a rig (stamp) key
+    (``x``), ``("tag", id)`` for a tag pose or corner key (``p``, ``w``, ``l``); None when the
+    error names no such variable."""
+    m = _KEY_RE.search(str(exc))
+    if m is None:
+        return None
+    sym, idx = m.group(1), int(m.group(2))
+    if sym == "x":
+        return "frame", idx
+    if sym in ("p", "w", "l"):
+        return "tag", idx if sym == "p" else idx // 4
+    return None
 
 
 class NewtonStep:
@@ -43,9 +45,11 @@ class NewtonStep:
     ``sqrt(d) (E delta - z)``, eliminated last: eliminating ``delta`` first works on the well
     conditioned ``M = H + d E^T E``, and marginalising ``z`` out removes the damping exactly
     (``min_z`` of the factor is 0), so the step and the marginals are those of ``H`` itself.
-    Should even the small ``z`` block be refused, the step comes from ``M`` and the
-    Sherman-Morrison-Woodbury identity ``H^-1 g = M^-1 g + W (I - U^T W)^-1 U^T M^-1 g``
-    (``U = sqrt(d) E^T``, ``W = M^-1 U``: one extra solve per damped direction).
+    Should even the small ``z`` block be refused, the step comes from QR (``gtsam.EliminateQR``,
+    on the Jacobian, whose condition number is the square root of ``H``'s): the same step, but
+    measured 10 times slower (a 60-stamp rig with test_20's loose tag: 12.2 s CPU against 1.2 s;
+    test_20 itself: unfinished after 3.4 CPU minutes against 20 s), so it is the last resort, and
+    its marginals may be refused (they are then reported as skipped).
     """
 
     def __init__(self, graph: Any, damped: Sequence[tuple[int, Sequence[int]]] = ()) -> None:
@@ -54,13 +58,13 @@ class NewtonStep:
         self.ordering = gtsam.Ordering.Colamd(gtsam.VariableIndex(graph))
         self.damped = [(k, list(d)) for k, d in damped if len(d)]
         self.active = False  # damping in use (switched on by the first indeterminate system)
-        self.woodbury = False  # the auxiliary block was refused too: Woodbury solves
-        self.W: list[Any] = []
-        self.C: F64 = np.zeros((0, 0))
+        self.qr = False  # the auxiliary block was refused too: QR steps
         self._aux_keys = [int(gtsam.symbol("z", j)) for j in range(len(self.damped))]
         self._aux_ordering: Any = None
 
     def solve(self, lin: Any) -> Any:
+        import gtsam
+
         if not self.active:
             try:
                 return lin.optimize(self.ordering)
@@ -68,14 +72,14 @@ class NewtonStep:
                 if not self.damped or indeterminate(exc) is None:
                     raise
                 self.active = True
-        if not self.woodbury:
+        if not self.qr:
             try:
                 return self._augmented(lin).optimize(self._aux_order())
             except RuntimeError as exc:
                 if indeterminate(exc) is None:
                     raise
-                self.woodbury = True
-        return self._woodbury(lin)
+                self.qr = True
+        return lin.optimize(self.ordering, gtsam.EliminateQR)
 
     def marginal_covariances(self, graph: Any, values: Any, keys: Sequence[int]) -> dict[int, F64]:
         """Marginal covariances (tangent space) of ``keys`` at ``values``, through the same path
@@ -86,20 +90,11 @@ class NewtonStep:
             marg = gtsam.Marginals(graph, values)
             return {k: np.asarray(marg.marginalCovariance(k)) for k in keys}
         lin = graph.linearize(values)
-        if not self.woodbury:
+        if self.qr:
+            bt = lin.eliminateMultifrontal(self.ordering, gtsam.EliminateQR)
+        else:
             bt = self._augmented(lin).eliminateMultifrontal(self._aux_order())
-            return {k: np.asarray(bt.marginalCovariance(k)) for k in keys}
-        self._woodbury(lin)  # W at this linearization
-        g = gtsam.NonlinearFactorGraph(graph)
-        g.push_back(self.damping_graph(values))
-        marg = gtsam.Marginals(g, values)
-        out = {}
-        for k in keys:
-            Wk = np.stack([np.asarray(w.at(k)) for w in self.W], axis=1)
-            out[k] = np.asarray(marg.marginalCovariance(k)) + Wk @ self.C @ Wk.T
-        return out
-
-    # -- the auxiliary-variable form --------------------------------------------------------------
+        return {k: np.asarray(bt.marginalCovariance(k)) for k in keys}
 
     def _aux_order(self) -> Any:
         import gtsam
@@ -128,42 +123,6 @@ class NewtonStep:
                 )
             )
         return g
-
-    # -- Woodbury ---------------------------------------------------------------------------------
-
-    def _solve_with(self, lin: Any, beta: F64) -> Any:
-        import gtsam
-
-        g = gtsam.GaussianFactorGraph()
-        g.push_back(lin)
-        g.push_back(_damping_factor(self.damped, beta))
-        return g.optimize(self.ordering)
-
-    def _rows(self, v: Any) -> F64:
-        return np.concatenate([np.asarray(v.at(k))[d] for k, d in self.damped])
-
-    def _woodbury(self, lin: Any) -> Any:
-        k = sum(len(d) for _, d in self.damped)
-        s0 = self._solve_with(lin, np.zeros(k))
-        self.W = [self._solve_with(lin, np.eye(k)[j]).subtract(s0) for j in range(k)]
-        UtW = np.sqrt(_DAMPING) * np.stack([self._rows(w) for w in self.W], axis=1)
-        self.C = np.linalg.inv(np.eye(k) - UtW)
-        c = self.C @ (np.sqrt(_DAMPING) * self._rows(s0))
-        step = s0
-        for j in range(k):
-            step = step.add(self.W[j].scale(float(c[j])))
-        return step
-
-    def damping_graph(self, values: Any) -> Any:
-        """The damping as nonlinear priors at ``values`` (for ``gtsam.Marginals`` of ``M``)."""
-        import gtsam
-
-        out = gtsam.NonlinearFactorGraph()
-        for key, d in self.damped:
-            prec = np.full(6, 1e-12)
-            prec[d] = _DAMPING
-            out.add(gtsam.PriorFactorPose3(key, values.atPose3(key), gtsam.noiseModel.Diagonal.Precisions(prec)))
-        return out
 
 
 def optimize(
@@ -217,4 +176,4 @@ def optimize(
     return result, int(lm.iterations())
 
 
-__all__ = ["NewtonStep", "optimize"]
+__all__ = ["NewtonStep", "indeterminate", "optimize"]

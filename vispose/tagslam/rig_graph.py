@@ -41,8 +41,7 @@ from vispose.tagslam.factors import (
     rig_tie,
     sqrt_info_noise,
 )
-from vispose.tagslam.graph_cov import indeterminate
-from vispose.tagslam.newton import NewtonStep, optimize
+from vispose.tagslam.newton import NewtonStep, indeterminate, optimize
 from vispose.tagslam.problem import (
     FIXED_SIGMA,
     LOOSE_SIGMA,
@@ -400,7 +399,7 @@ def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = Non
     if step.active:
         out.damped = [_describe(k, d) for k, d in step.damped]
     if opt.covariances:
-        from vispose.tagslam.rig_cov import rig_covariances
+        from vispose.tagslam.covariance import rig_covariances
 
         rig_covariances(out, graph, result, prob, step)
     return out

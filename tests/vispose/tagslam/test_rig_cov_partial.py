@@ -48,7 +48,7 @@ class _FailsOn:
 def test_one_failing_key_skips_only_its_own_covariance() -> None:
     from gtsam.symbol_shorthand import P
 
-    from vispose.tagslam.rig_cov import rig_covariances
+    from vispose.tagslam.covariance import rig_covariances
 
     g, result, out = _graph()
     rig_covariances(out, g, result, SimpleNamespace(free={}), _FailsOn(P(1)))
@@ -61,7 +61,7 @@ def test_one_failing_key_skips_only_its_own_covariance() -> None:
 
 
 def test_no_failure_reports_nothing_but_the_missing_stamp() -> None:
-    from vispose.tagslam.rig_cov import rig_covariances
+    from vispose.tagslam.covariance import rig_covariances
 
     g, result, out = _graph()
     rig_covariances(out, g, result, SimpleNamespace(free={}), None)

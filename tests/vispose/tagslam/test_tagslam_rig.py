@@ -76,7 +76,9 @@ def _problem(n: int = 60, noise_px: float = 0.1, seed: int = 0) -> tuple[RigProb
         )
         assert bad == 0
         obs.append(o)
-    prior = {c: (RIG_T_CAM[c], np.eye(6) * 1e3) for c in (1, 2, 3)}  # 1 mm / 1 mrad, as test_20's
+    prior: dict[int, tuple[np.ndarray, np.ndarray] | None] = {
+        c: (RIG_T_CAM[c], np.eye(6) * 1e3) for c in (1, 2, 3)
+    }  # 1 mm / 1 mrad, as test_20's
     tie = PosePrior(TAGS[0], np.full(3, 1e-3), np.full(3, 1.0))  # test_20's tag 45: rotation held at 1 rad
     body = PosePrior(np.eye(4), np.full(3, 1e-4), np.full(3, 1e-5))
     prob = RigProblem(obs, [CAMERA] * 4, {0: np.eye(4)}, prior, {0: (0, tie)}, {0: body})
@@ -114,8 +116,9 @@ def test_rig_groups_without_the_anchor_are_placed_through_the_rig() -> None:
         assert np.sqrt(np.nanmean(r**2)) < 0.3  # 0.1 px noise per coordinate
 
 
-def test_newton_step_woodbury_correction_is_exact() -> None:
-    """The damped solve plus its low-rank correction equals the plain Gauss-Newton step."""
+def test_newton_step_damped_and_qr_steps_are_exact() -> None:
+    """The damped solve (its auxiliary variable eliminated last) and the QR fallback both equal the
+    plain Gauss-Newton step, and the damped marginals the plain ones."""
     import gtsam
     from gtsam.symbol_shorthand import X
 
@@ -135,9 +138,9 @@ def test_newton_step_woodbury_correction_is_exact() -> None:
     lin = graph.linearize(values)
     plain = NewtonStep(graph).solve(lin)
     cov_plain = NewtonStep(graph).marginal_covariances(graph, values, [X(2)])[X(2)]
-    for woodbury in (False, True):
+    for qr in (False, True):
         step = NewtonStep(graph, [(X(0), [0, 1, 2])])
-        step.active, step.woodbury = True, woodbury  # as after an indeterminate system
+        step.active, step.qr = True, qr  # as after an indeterminate system (and a refused damped one)
         damped = step.solve(lin)
         for a in range(4):
             assert np.allclose(np.asarray(damped.at(X(a))), np.asarray(plain.at(X(a))), atol=1e-7)
@@ -149,7 +152,6 @@ def test_estimated_extrinsic_starts_robust_to_flipped_frames() -> None:
     """An extrinsic without a prior starts from the rig and camera poses at their shared stamps;
     a third of them flipped (IPPE's other solution, 40 degrees off) must not drag it (test_8's
     cameras started 7-18 degrees off with a plain chordal mean)."""
-    from types import SimpleNamespace
 
     from vispose.tagslam.rig_init import _rig_poses
 
@@ -158,7 +160,7 @@ def test_estimated_extrinsic_starts_robust_to_flipped_frames() -> None:
     rig = {s: make_T(rotvec_to_matrix(rng.normal(0, 0.5, 3)), rng.normal(0, 1, 3)) for s in range(30)}
     flip = make_T(rotvec_to_matrix([np.radians(40), 0, 0]), [0.05, 0, 0])
     cam1 = {s: T @ rig_T_cam1 @ (flip if s % 3 == 0 else np.eye(4)) for s, T in rig.items()}
-    prob = SimpleNamespace(fixed={0: np.eye(4)}, free={1: None})
+    prob = RigProblem([], [], {0: np.eye(4)}, {1: None}, {}, {})
     _, rig_T_cam = _rig_poses(prob, {0: rig, 1: cam1}, {0: dict.fromkeys(rig, 4), 1: dict.fromkeys(rig, 4)})
     assert np.degrees(rotation_angle(rig_T_cam[1][:3, :3], rig_T_cam1[:3, :3])) < 1e-6
     assert np.linalg.norm(rig_T_cam[1][:3, 3] - rig_T_cam1[:3, 3]) < 1e-9
