@@ -528,3 +528,32 @@ def test_consistency_measured_in_the_background_while_drawing(display, seq):
         assert m is not None and np.array_equal(m.world_T_obj, T) and "offset" in app.consistency_lines(sel)[0]
     finally:
         app.close()
+
+
+def test_help_text_wraps_inside_a_narrow_panel(display, seq):
+    """#27 item 7: the Help panel's descriptions wrap inside it however narrow it is (they ran
+    past its right edge and were cut off)."""
+    from imgui_bundle import imgui
+
+    app, drv = _open(seq)
+    try:
+        if app.state.prompt is not None:  # an earlier case's autosave
+            app.answer_recovery("discard")
+            drv.pump(2)
+        app.show_panel("help")
+        drv.pump(3)
+        imgui.internal.dock_builder_dock_window("Help", 0)
+        drv.pump(2)
+        imgui.set_window_pos("Help", (40.0, 60.0))
+        imgui.set_window_size("Help", (260.0, 700.0))
+        drv.pump(4)
+        rect = app.window_rect("Help")
+        assert rect is not None
+        rows = [r for k, r in app.widgets.items() if k.startswith("help:")]
+        shown = [r for r in rows if r[1] >= rect[1] and r[3] <= rect[3]]  # on screen, not scrolled away
+        assert len(rows) > 20 and len(shown) > 5
+        assert all(r[2] <= rect[2] + 0.5 for r in shown), (rect, max(r[2] for r in shown))
+        line = imgui.get_text_line_height()
+        assert any(r[3] - r[1] > 1.5 * line for r in shown)  # the long ones wrapped onto more lines
+    finally:
+        app.close()

@@ -7,6 +7,7 @@ from typing import Any
 from imgui_bundle import imgui
 
 from vispose.gui.panel_app import PanelApp
+from vispose.gui.panels.menu import remember
 from vispose.gui.shortcuts import MOUSE_HELP, SHORTCUTS
 
 
@@ -20,12 +21,13 @@ def _begin_table(name: str) -> bool:
     return True
 
 
-def _row(key: str, does: str) -> None:
+def _row(app: PanelApp, key: str, does: str) -> None:
     imgui.table_next_row()
     imgui.table_next_column()
     imgui.text(key)
     imgui.table_next_column()
     imgui.text_wrapped(does)
+    remember(app, f"help:{key}")  # tests check the wrapped text stays inside the panel
 
 
 def draw_help(app: PanelApp) -> None:
@@ -46,11 +48,11 @@ def draw_help(app: PanelApp) -> None:
         if imgui.collapsing_header(group, imgui.TreeNodeFlags_.default_open):
             if _begin_table(f"##keys_{group}"):
                 for sc in items:
-                    _row(sc.label(), sc.help)
+                    _row(app, sc.label(), sc.help)
                 imgui.end_table()
     if imgui.collapsing_header("mouse", imgui.TreeNodeFlags_.default_open):
         if _begin_table("##mouse"):
             for what, does in MOUSE_HELP:
-                _row(what, does)
+                _row(app, what, does)
             imgui.end_table()
     imgui.end()
