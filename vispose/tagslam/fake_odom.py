@@ -13,7 +13,7 @@ no odometry message for it. Here:
   motion ``map_T_W(b) = map_T_W(a) exp(e)`` is ``x(b) = exp(-e) x(a)``, in x's own tangent
   ``x(a) exp(-Ad(x(a)^-1) e)``: the covariance ``Ad Sigma Ad^T`` (:func:`motion_covariance`). A
   link's sigmas are diagonal, so links keep the rotation sigmas and take the translation sigma
-  ``sqrt(sigma_t^2 + |p|^2 sigma_r^2)``, p = C's origin in W at the earlier stamp (the bound of
+  ``sqrt(sigma_t^2 + |p|^2 sigma_r^2)``, p = C's origin in W at the earlier stamp, else the later (the bound of
   that covariance's translation block); amnesia's prior (:mod:`vispose.tagslam.amnesia`) uses
   the full covariance.
 """
@@ -66,13 +66,15 @@ def fake_odom_links(
     n_stamps: int, noise: tuple[float, float], watched: bool = False, map_T_rig: dict[int, F64] | None = None
 ) -> list[tuple[int, int, F64, F64]]:
     """One identity link per consecutive stamp pair ``(s, s + 1)`` (TagSLAM links every processed
-    message set, empty ones included). ``watched``: only pairs whose earlier stamp has a pose in
-    ``map_T_rig`` (its lever arm sets the translation sigma)."""
+    message set, empty ones included). ``watched``: only pairs of which a stamp has a pose in
+    ``map_T_rig`` (its lever arm sets the translation sigma: the earlier's, else the later's)."""
+    known = map_T_rig or {}
     out = []
     for s in range(n_stamps - 1):
-        if watched and (map_T_rig is None or s not in map_T_rig):
+        lever = known.get(s, known.get(s + 1))
+        if watched and lever is None:
             continue
-        out.append((s, s + 1, np.eye(4), link_sigmas(noise, watched, None if map_T_rig is None else map_T_rig.get(s))))
+        out.append((s, s + 1, np.eye(4), link_sigmas(noise, watched, lever)))
     return out
 
 

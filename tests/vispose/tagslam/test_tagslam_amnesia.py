@@ -181,3 +181,28 @@ def test_amnesia_carries_the_pose_through_odometry_and_fake_odometry(tmp_path: P
     (tmp_path / "tagslam.yaml").write_text(CONFIG.replace("default_body: room\n", amnesia))
     plain = run_tagslam_bag(*files, None, BagOptions(covariances=False))
     assert sorted(plain.map_T_rig) == [0, 1, 2, 3, 8, 9, 10, 11]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("amnesia", [False, True])
+def test_fake_odometry_of_a_watched_body(tmp_path: Path, amnesia: bool) -> None:
+    """Static cameras watching the moving room (test_tagslam_watched's scene) with fake
+    odometry on the room: a stamp with no tag seen is posed between its neighbours, in the batch
+    (links in the camera body's frame) and under amnesia (the carried prior)."""
+    from test_tagslam_watched import _watched_config
+
+    truth = write_problem(tmp_path, n_stamps=10)
+    blind = truth["stamps"][5]
+    messages = [(ns, c, [] if ns == blind else dets) for ns, c, dets in truth["messages"]]
+    config = _watched_config(with_board=False).replace(
+        " - room:\n     is_static: false\n", " - room:\n     is_static: false\n" + FAKE
+    )
+    _solve(tmp_path, ("amnesia: true\n" if amnesia else "") + config, messages)
+    run = _solve(tmp_path, ("amnesia: true\n" if amnesia else "") + config)
+    assert run.watched is not None
+    room = run.trajectories()["room"]
+    assert sorted(room) == truth["stamps"]
+    p = [room[truth["stamps"][k]][:3, 3] for k in (4, 5, 6)]
+    step = float(np.linalg.norm(p[2] - p[0]))
+    assert np.linalg.norm(p[1] - p[0]) <= step + 1e-3 and np.linalg.norm(p[1] - p[2]) <= step + 1e-3
+    assert any(n.startswith("amnesia" if amnesia else "fake odometry: 9 identity links") for n in run.notes)
