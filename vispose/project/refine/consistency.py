@@ -45,6 +45,7 @@ from vispose.project.model import AnnotationProject
 from vispose.project.outline import EdgeMaps, edge_maps, match_edges
 from vispose.project.refine.options import N_BINS
 from vispose.project.refine.problem import Observation, Problem
+from vispose.project.refine.search import oriented_edge_distances
 from vispose.transforms import invert_T
 from vispose.typing import F32, F64
 
@@ -331,8 +332,9 @@ def _reduced(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 
 def oriented_distances(image: np.ndarray, box: tuple[int, int, int, int]) -> F32:
     """Distance (pixels, truncated at :data:`CHAMFER_PX`) to the nearest image edge of each
-    orientation bin, (N_BINS, H, W) over ``box`` (u0, v0, u1, v1) of the image; pixels of the
-    box outside the image are far from every edge."""
+    orientation bin, (N_BINS, H, W) over ``box`` (u0, v0, u1, v1) of the image (blurred; the
+    coarse search's edges, :func:`~vispose.project.refine.search.oriented_edge_distances`);
+    pixels of the box outside the image are far from every edge."""
     u0, v0, u1, v1 = box
     h, w = image.shape[:2]
     out = np.full((N_BINS, v1 - v0, u1 - u0), CHAMFER_PX, np.float32)
@@ -340,24 +342,7 @@ def oriented_distances(image: np.ndarray, box: tuple[int, int, int, int]) -> F32
     if a1 - a0 < 3 or b1 - b0 < 3:
         return out
     crop = cv2.GaussianBlur(np.ascontiguousarray(image[b0:b1, a0:a1]), (0, 0), 1.0)
-    if crop.ndim == 2:
-        crop = crop[:, :, None]
-    # the colour gradient (the channel that changes most): a red handle on a grey-green floor
-    # differs in hue more than in brightness
-    gx = cv2.Sobel(crop, cv2.CV_32F, 1, 0, ksize=3).reshape(*crop.shape[:2], -1)
-    gy = cv2.Sobel(crop, cv2.CV_32F, 0, 1, ksize=3).reshape(*crop.shape[:2], -1)
-    k = np.argmax(gx * gx + gy * gy, axis=2)[..., None]
-    gx, gy = np.take_along_axis(gx, k, 2)[..., 0], np.take_along_axis(gy, k, 2)[..., 0]
-    hi = max(float(np.percentile(np.hypot(gx, gy), EDGE_PERCENTILE)), 8.0)
-    edges = cv2.Canny(np.ascontiguousarray(crop.squeeze()), 0.4 * hi, hi, L2gradient=True) > 0
-    ys, xs = np.nonzero(edges)  # the orientation bins of the edge pixels only (the rest is far)
-    b = np.mod(np.arctan2(gy[ys, xs], gx[ys, xs]), np.pi) / np.pi * N_BINS
-    for k in range(N_BINS):
-        near = np.abs(np.mod(b - k + N_BINS / 2, N_BINS) - N_BINS / 2) <= 1.0
-        src = np.full(edges.shape, 255, np.uint8)
-        src[ys[near], xs[near]] = 0
-        dist = cv2.distanceTransform(src, cv2.DIST_L2, 3)
-        out[k, b0 - v0 : b1 - v0, a0 - u0 : a1 - u0] = np.minimum(dist, CHAMFER_PX)
+    out[:, b0 - v0 : b1 - v0, a0 - u0 : a1 - u0] = oriented_edge_distances(crop, CHAMFER_PX, EDGE_PERCENTILE)
     return out
 
 

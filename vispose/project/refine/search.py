@@ -59,20 +59,34 @@ def _grid_best(problem: Problem, T: F64, obs: list[Observation], kind: str, grid
 
 
 def chamfer_map(problem: Problem, f: Frame, s: float, cam: Any) -> F32:
-    """Truncated distance to the nearest edge of each orientation (bins, H, W): an outline
-    point is only near an edge that runs along it."""
+    """Truncated distance to the nearest edge of each orientation (bins, H, W) over the frame's
+    crop at scale ``s``: an outline point is only near an edge that runs along it."""
     if s not in f.chamfer:
         maps = problem.maps(f, s, cam)
         gray = cv2.cvtColor(np.clip(maps.image, 0, 255).astype(np.uint8), cv2.COLOR_BGR2GRAY)
-        gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
-        gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
-        hi = max(float(np.percentile(np.hypot(gx, gy), 90)), 8.0)
-        edges = cv2.Canny(gray, 0.4 * hi, hi, L2gradient=True) > 0
-        b = np.mod(np.arctan2(gy, gx), np.pi) / np.pi * N_BINS
-        out = np.empty((N_BINS, *gray.shape), np.float32)
-        for k in range(N_BINS):
-            d = np.abs(np.mod(b - k + N_BINS / 2, N_BINS) - N_BINS / 2)
-            src = np.where(edges & (d <= 1.0), 0, 255).astype(np.uint8)
-            out[k] = np.minimum(cv2.distanceTransform(src, cv2.DIST_L2, 3), CHAMFER_TRUNCATE_PX)
-        f.chamfer[s] = out
+        f.chamfer[s] = oriented_edge_distances(gray, CHAMFER_TRUNCATE_PX)
     return f.chamfer[s]
+
+
+def oriented_edge_distances(image: np.ndarray, truncate_px: float, percentile: float = 90.0) -> F32:
+    """Distance (pixels, truncated at ``truncate_px``) to the nearest Canny edge of each of the
+    :data:`N_BINS` orientation bins (an edge counts in the bins within one of its gradient's),
+    (N_BINS, H, W), of a blurred ``uint8`` image, grey or colour (the gradient of the channel
+    that changes most: a red handle on a grey-green floor differs in hue more than in
+    brightness); Canny's thresholds from the ``percentile`` of that gradient (at least 8)."""
+    img = image if image.ndim == 3 else image[:, :, None]
+    gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3).reshape(*img.shape[:2], -1)
+    gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3).reshape(*img.shape[:2], -1)
+    k = np.argmax(gx * gx + gy * gy, axis=2)[..., None]
+    gx, gy = np.take_along_axis(gx, k, 2)[..., 0], np.take_along_axis(gy, k, 2)[..., 0]
+    hi = max(float(np.percentile(np.hypot(gx, gy), percentile)), 8.0)
+    edges = cv2.Canny(np.ascontiguousarray(image), 0.4 * hi, hi, L2gradient=True) > 0
+    ys, xs = np.nonzero(edges)  # the orientation bins of the edge pixels only (the rest is far)
+    b = np.mod(np.arctan2(gy[ys, xs], gx[ys, xs]), np.pi) / np.pi * N_BINS
+    out = np.empty((N_BINS, *edges.shape), np.float32)
+    for k in range(N_BINS):
+        near = np.abs(np.mod(b - k + N_BINS / 2, N_BINS) - N_BINS / 2) <= 1.0
+        src = np.full(edges.shape, 255, np.uint8)
+        src[ys[near], xs[near]] = 0
+        out[k] = np.minimum(cv2.distanceTransform(src, cv2.DIST_L2, 3), truncate_px)
+    return out
