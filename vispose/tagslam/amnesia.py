@@ -107,6 +107,7 @@ def solve_amnesic(
     residuals = [np.full((len(o), 4), np.nan) for o in prob.obs]
     state = RigState({}, dict(init.map_T_tag), dict(init.map_T_body), dict(init.rig_T_cam))
     out = RigResult(state, used, residuals)
+    out.corner_used = [np.ones((len(o), 4), dtype=bool) for o in prob.obs]
     prev: F64 | None = None
     thrown: list[int] = []
     for s in range(last):
@@ -145,6 +146,8 @@ def solve_amnesic(
         for c, i in enumerate(idx):
             used[c][i] = r.used[c]
             residuals[c][i] = r.residuals_px[c]
+            if len(r.corner_used) > c:
+                out.corner_used[c][i] = r.corner_used[c]
         out.rig_cov.update(r.rig_cov)
         out.tag_cov.update(r.tag_cov)
         out.extrinsic_cov.update(r.extrinsic_cov)
@@ -271,8 +274,10 @@ def _restricted(res: RigResult, keep: Sequence[NDArray[np.bool_]]) -> RigResult:
         for kind, c, i, e in res.factor_errors
         if kind != "proj" or keep[c][i]
     ]
+    corners = [cu[k] for cu, k in zip(res.corner_used, keep)] if res.corner_used else []
     return replace(
         res,
+        corner_used=corners,
         used=[u[k] for u, k in zip(res.used, keep)],
         residuals_px=[r[k] for r, k in zip(res.residuals_px, keep)],
         factor_errors=errors,
