@@ -206,19 +206,25 @@ def camera_covariances(quality: Mapping[str, Any] | None) -> dict[str, F64]:
     return out
 
 
-def point_jacobians(camera: Any, cam_T_world: F64, points_world: F64, centre: F64) -> tuple[F64, F64, F64]:
-    """Residual rows (2N, 6) of the projections of ``points_world`` with respect to the
-    object's ``(w, t)`` about ``centre``, the same with respect to the camera's pose, and
-    ``uv`` (N, 2), by central differences through the camera model."""
-    pc = points_world @ cam_T_world[:3, :3].T + cam_T_world[:3, 3]
+def projection_jacobian(camera: Any, points_cam: F64) -> F64:
+    """``d uv / d p_cam`` (N, 2, 3) of ``camera.project`` at camera-frame points (N, 3), by
+    central differences through the camera model (one projection of the 6 displaced copies)."""
+    pc = np.asarray(points_cam, dtype=np.float64)
     n = len(pc)
     eps = 1e-6 * np.maximum(np.linalg.norm(pc, axis=1), 1e-3)
     d = np.zeros((6, n, 3))
     for j in range(3):
         d[2 * j, :, j], d[2 * j + 1, :, j] = eps, -eps
     uv = np.asarray(camera.project((pc[None] + d).reshape(-1, 3)), dtype=np.float64).reshape(6, n, 2)
-    duv_dpc = np.stack([(uv[2 * j] - uv[2 * j + 1]) / (2 * eps[:, None]) for j in range(3)], axis=2)  # (N,2,3)
-    g = duv_dpc @ cam_T_world[:3, :3]  # d uv / d p_world (N, 2, 3)
+    return np.stack([(uv[2 * j] - uv[2 * j + 1]) / (2 * eps[:, None]) for j in range(3)], axis=2)
+
+
+def point_jacobians(camera: Any, cam_T_world: F64, points_world: F64, centre: F64) -> tuple[F64, F64, F64]:
+    """Residual rows (2N, 6) of the projections of ``points_world`` with respect to the
+    object's ``(w, t)`` about ``centre``, the same with respect to the camera's pose, and
+    ``uv`` (N, 2) (:func:`projection_jacobian`)."""
+    pc = points_world @ cam_T_world[:3, :3].T + cam_T_world[:3, 3]
+    g = projection_jacobian(camera, pc) @ cam_T_world[:3, :3]  # d uv / d p_world (N, 2, 3)
     eye = invert_T(cam_T_world)[:3, 3]
     J_obj = np.concatenate([np.cross((points_world - centre)[:, None, :], g), g], axis=2).reshape(-1, 6)
     J_cam = -np.concatenate([np.cross((points_world - eye)[:, None, :], g), g], axis=2).reshape(-1, 6)
@@ -449,4 +455,5 @@ __all__ = [
     "fit_uncertainty",
     "pinning_frame",
     "point_jacobians",
+    "projection_jacobian",
 ]

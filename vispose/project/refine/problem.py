@@ -14,6 +14,7 @@ import numpy as np
 from vispose.project.outline import EdgeMaps, edge_maps, match_edges, outline
 from vispose.project.refine.options import SCORE_TRUNCATE_PX, RefineOptions
 from vispose.project.regions import REGION_MAX_PX, colour_posterior, match_regions
+from vispose.project.uncertainty import projection_jacobian
 from vispose.transforms import invert_T, rotvec_to_matrix
 from vispose.typing import F32, F64, U8
 
@@ -143,16 +144,7 @@ class Problem:
         Js = []
         for f, pts_obj, normals, cam, _s, _runs in obs:
             cam_T_world = invert_T(f.world_T_cam)
-            pc = self._points_cam(T, f, pts_obj)
-            # d uv / d p_cam by central differences through the camera model (one projection
-            # of the 6 displaced copies of the points)
-            n = len(pc)
-            eps = 1e-6 * np.maximum(np.linalg.norm(pc, axis=1), 1e-3)
-            d = np.zeros((6, n, 3))
-            for j in range(3):
-                d[2 * j, :, j], d[2 * j + 1, :, j] = eps, -eps
-            uv = np.asarray(cam.project((pc[None] + d).reshape(-1, 3)), dtype=np.float64).reshape(6, n, 2)
-            duv_dpc = np.stack([(uv[2 * j] - uv[2 * j + 1]) / (2 * eps[:, None]) for j in range(3)], axis=2)
+            duv_dpc = projection_jacobian(cam, self._points_cam(T, f, pts_obj))
             g = np.einsum("ni,nij->nj", normals, duv_dpc) @ cam_T_world[:3, :3]  # d r / d p_world (N, 3)
             q = pts_obj @ T[:3, :3].T + T[:3, 3] - centre
             Js.append(np.concatenate([np.cross(q, g), g], axis=1))  # d(w x q)/dw . g = q x g
