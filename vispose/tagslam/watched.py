@@ -35,6 +35,7 @@ class Watched:
     camera_body: str
     map_T_camera_body: F64
     camera_body_posed: bool  # False: the camera body had no pose prior (map frame = its frame)
+    static_default: str | None = None  # a static default body without listed tags: its ids are dropped
 
     def trajectory(self, body_T_cameras: dict[int, F64]) -> dict[int, F64]:
         """``map_T_W`` per stamp from the swapped problem's ``W_T_C`` per stamp."""
@@ -42,10 +43,16 @@ class Watched:
 
     def line(self) -> str:
         where = "its pose prior" if self.camera_body_posed else "the identity (no pose prior: the map is its frame)"
-        return (
+        out = (
             f"watched: {self.body} moving before static cameras on {self.camera_body}; solved in {self.body}'s"
             f" frame, placed through {self.camera_body}'s pose ({where})"
         )
+        if self.static_default is not None:
+            out += (
+                f"; default_body {self.static_default} is static and lists no tags: ids no body lists are"
+                " dropped (counted), static tags besides the watched body are not supported"
+            )
+        return out
 
 
 def watched_body(cfg: TagslamConfig, cams: list[RigCamera]) -> Watched | None:
@@ -56,7 +63,11 @@ def watched_body(cfg: TagslamConfig, cams: list[RigCamera]) -> Watched | None:
         return None
     cam_body = cfg.body(names.pop())
     movers = [b for b in cfg.bodies if not b.is_static and (b.tags or b.name == cfg.default_body)]
-    static_tags = [b.name for b in cfg.bodies if b.is_static and (b.tags or b.name == cfg.default_body)]
+    static_tags = [b.name for b in cfg.bodies if b.is_static and b.tags]
+    # hook (issue #26 default_body): a static default body that lists no tags only receives ids
+    # no body lists; with static cameras those are dropped and counted (TagSLAM test_24's "lab")
+    default = cfg.body(cfg.default_body) if cfg.default_body is not None else None
+    static_default = default.name if default is not None and default.is_static and not default.tags else None
     if len(movers) != 1 or static_tags:
         raise VisposeError(
             f"body {cam_body.name!r} carrying the cameras is static, and "
@@ -79,7 +90,8 @@ def watched_body(cfg: TagslamConfig, cams: list[RigCamera]) -> Watched | None:
         for b in cfg.bodies
     ]
     pose = cam_body.pose.T if cam_body.pose is not None else np.eye(4)
-    return Watched(replace(cfg, bodies=swapped), mover.name, cam_body.name, pose, cam_body.pose is not None)
+    swapped_cfg = replace(cfg, bodies=swapped, default_body=None if static_default else cfg.default_body)
+    return Watched(swapped_cfg, mover.name, cam_body.name, pose, cam_body.pose is not None, static_default)
 
 
 __all__ = ["Watched", "watched_body"]

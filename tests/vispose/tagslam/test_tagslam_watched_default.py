@@ -1,0 +1,46 @@
+"""Static cameras watching a moving body while a static default body lists no tags (TagSLAM's
+test_24 layout: ``default_body: lab``, a moving board, a static camera rig): solved, the ids no
+body lists dropped and counted, said in the summary."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tagslam_bag_fixtures import write_problem
+from test_tagslam_watched import _run, _watched_config
+
+from vispose.errors import VisposeError
+from vispose.transforms import invert_T
+
+LAB = """ - lab:
+     is_static: true
+     default_tag_size: 1.0
+     type: simple
+     pose:
+       position: {x: 0, y: 0, z: 0}
+       rotation: {x: 0, y: 0, z: 0}
+       position_noise: {x: 1.0e-4, y: 1.0e-4, z: 1.0e-4}
+       rotation_noise: {x: 1.0e-5, y: 1.0e-5, z: 1.0e-5}
+"""
+
+
+@pytest.mark.slow
+def test_static_default_body_without_tags_does_not_block_the_watched_solve(tmp_path: Path) -> None:
+    truth = write_problem(tmp_path, n_stamps=10)
+    config = "default_body: lab\n" + _watched_config(with_board=False).replace("bodies:\n", "bodies:\n" + LAB)
+    (tmp_path / "tagslam.yaml").write_text(config)
+    run = _run(tmp_path, None)
+    summary = run.summary()
+    assert "default_body lab is static and lists no tags: ids no body lists are dropped (counted)" in summary
+    assert "ids no body owns" in summary and run.drops.no_body > 0
+    room = run.trajectories()["room"]
+    assert sorted(room) == truth["stamps"]
+    for ns, map_T_rig in truth["map_T_rig"].items():
+        assert np.linalg.norm(room[ns][:3, 3] - invert_T(map_T_rig)[:3, 3]) < 0.01
+    # a static default body that lists tags is still refused (static tags besides the watched body)
+    listed = config.replace(LAB, LAB + "     tags:\n       - id: 3\n         size: 0.2\n")
+    (tmp_path / "tagslam.yaml").write_text(listed)
+    with pytest.raises(VisposeError, match="static bodies carry tags too"):
+        _run(tmp_path, None)
