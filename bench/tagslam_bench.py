@@ -255,7 +255,8 @@ def _median(runs: list[dict[str, object]]) -> dict[str, object]:
     if bad:
         return {"error": bad[0], "runs": len(runs)}
     med = {k: round(statistics.median(float(r[k]) for r in runs), 2) for k in ("wall_s", "cpu_s", "solve_s")}  # type: ignore[arg-type]
-    return {**med, "stages_s": runs[len(runs) // 2]["stages_s"], "runs": len(runs)}
+    every = {f"{k}_runs": [r[k] for r in runs] for k in ("cpu_s", "solve_s")} if len(runs) > 1 else {}
+    return {**med, "stages_s": runs[len(runs) // 2]["stages_s"], "runs": len(runs), **every}
 
 
 def bench_case(
