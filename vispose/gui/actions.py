@@ -29,6 +29,7 @@ from vispose.gui.state import GuiState, Prompt
 from vispose.gui.timeline import PlaybackClock
 from vispose.gui.view_actions import ViewActions
 from vispose.io_utils import model_path_text
+from vispose.project import AnnotationProject
 from vispose.typing import F64
 
 _AXES = np.eye(3)
@@ -52,7 +53,7 @@ class Actions(PlaceActions, ConsistencyActions, ViewActions):
 
     # ------------------------------------------------------------------ helpers
     @property
-    def project(self) -> Any:
+    def project(self) -> AnnotationProject:
         return self.session.project
 
     def _first_posed(self) -> int:

@@ -6,20 +6,27 @@ stale the moment the object moves, measured again in the background
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from vispose.gui.consistency_worker import MEASURE_DELAY_S, ConsistencyWorker, describe
 from vispose.gui.state import GuiState, MeasuredConsistency
 
+if TYPE_CHECKING:
+    from vispose.gui.session import Session
+    from vispose.project import AnnotationProject
+
 
 class ConsistencyActions:
     """Background measuring over ``self.session`` and ``self.state``."""
 
-    session: Any
+    session: Session
     state: GuiState
-    project: Any
+    if TYPE_CHECKING:  # provided by Actions (a definition here would shadow it at run time)
+
+        @property
+        def project(self) -> AnnotationProject: ...
 
     def consistency_worker(self) -> ConsistencyWorker:
         """The worker thread (started at the first request)."""

@@ -16,7 +16,7 @@ the same library code as ``vispose project place`` / ``refine`` (:mod:`vispose.p
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -34,13 +34,20 @@ from vispose.project.placing import (
 )
 from vispose.typing import F64
 
+if TYPE_CHECKING:
+    from vispose.gui.session import Session
+    from vispose.project import AnnotationProject
+
 
 class PlaceActions:
     """Placement and refinement over ``self.session`` and ``self.state``."""
 
-    session: Any
+    session: Session
     state: GuiState
-    project: Any
+    if TYPE_CHECKING:  # provided by Actions (a definition here would shadow it at run time)
+
+        @property
+        def project(self) -> AnnotationProject: ...
 
     # say, _need_selection, world_T_cam, frame_name and add_object come from Actions / ViewActions
     # (declared there: stubs here would shadow them in the method resolution order)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from vispose.gui.session import Session
 from vispose.gui.state import ENHANCE_MODES, RENDER_MODES, GuiState
 from vispose.gui.timeline import PlaybackClock, next_flagged, step_frame
 from vispose.typing import F64
+
+if TYPE_CHECKING:
+    from vispose.project import AnnotationProject
 
 #: Seconds a status message stays in the status bar.
 STATUS_SECONDS = 8.0
@@ -31,8 +34,10 @@ class ViewActions:
     state: GuiState
     clock: PlaybackClock
 
-    # provided by Actions
-    project: Any
+    if TYPE_CHECKING:  # provided by Actions (a definition here would shadow it at run time)
+
+        @property
+        def project(self) -> AnnotationProject: ...
 
     def frame_name(self) -> str:
         return self.session.frame_name(self.state.frame)
