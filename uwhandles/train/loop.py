@@ -469,7 +469,7 @@ def train(
             r.checkpoint(step, last_path)
         if val_set is None or not best_path.is_file():
             r.checkpoint(step, best_path)
-        write_summary(run, cfg, step, log, r.best_val, val_res, train_set, val_set)
+        write_summary(run, cfg, step, log, r.best_val, val_res, train_set, val_set, resumed_at=start)
     _barrier(info)
     _end_distributed(info)
     return TrainResult(run, best_path, last_path, step, log.first_loss, log.last_loss, val_res, info.main)

@@ -81,8 +81,14 @@ def write_summary(
     val_res: dict[str, float] | None,
     train_set: RoiSet,
     val_set: RoiSet | None,
+    resumed_at: int = 0,
 ) -> None:
-    """``summary.json``: the run's losses, last validation and ROI counts."""
+    """``summary.json``: the run's losses, last validation and ROI counts, and what a rerun must
+    match to give the same numbers: the torch threads (CPU reductions are split by thread, so
+    another count gives other floats) and the step it resumed at (0: none; a resume reshuffles
+    the data order)."""
+    import torch
+
     summary = {
         "variant": cfg.variant,
         "steps": step,
@@ -94,6 +100,8 @@ def write_summary(
         "train_rois": len(train_set),
         "val_rois": len(val_set) if val_set is not None else 0,
         "seconds": round(time.perf_counter() - log.t0, 2),
+        "torch_threads": torch.get_num_threads(),
+        "resumed_at": resumed_at,
     }
     save_json(run / "summary.json", summary)
 

@@ -134,14 +134,20 @@ def _report_lines(
         "`best.pt` (the checkpoint every table uses) is the validation pass with the best `best.pt by`"
         " figure (the final model without a validation file).",
         "",
-        "| Variant | Steps | `best.pt` step | `best.pt` by | Training time (s) | First loss | Last loss |",
-        "|:---|---:|---:|:---|---:|---:|---:|",
+        "A rerun gives the same numbers only with the same torch threads and without a resume"
+        " (another thread count splits the CPU reductions another way; a resume reshuffles the data).",
+        "",
+        "| Variant | Steps | `best.pt` step | `best.pt` by | Training time (s) | First loss | Last loss"
+        " | Threads | Resumed at |",
+        "|:---|---:|---:|:---|---:|---:|---:|---:|---:|",
     ]
     for r in runs.values():
         fl = "n/a" if r["first_loss"] is None else f"{r['first_loss']:.3f}"
         ll = "n/a" if r["last_loss"] is None else f"{r['last_loss']:.3f}"
         row = f"| {r['name']} | {r['steps']} | {r['best_step']} | {r['best_metric']} | {r['train_seconds']:.1f}"
-        lines.append(f"{row} | {fl} | {ll} |")
+        thr = "n/a" if r.get("torch_threads") is None else str(r["torch_threads"])
+        res = "n/a" if r.get("resumed_at") is None else str(r["resumed_at"])
+        lines.append(f"{row} | {fl} | {ll} | {thr} | {res} |")
     return lines
 
 
@@ -220,6 +226,8 @@ def run_study(
             "best_metric": cfg.best_metric if val_file is not None else "final model (no --val)",
             "first_loss": summary.get("first_loss"),
             "last_loss": summary.get("last_loss"),
+            "torch_threads": summary.get("torch_threads"),
+            "resumed_at": summary.get("resumed_at"),
             "predictions": str(pred_path),
             "n_predictions": len(preds),
         }

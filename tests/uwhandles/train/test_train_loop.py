@@ -177,6 +177,10 @@ def test_resume_continues_from_last(tmp_path):
     cfg = tiny_cfg("baseline_direct", iterations=20, checkpoint_every=10, log_every=5, cache_dir=cache_dir())
     train(cfg, ann, tf.tiny_images(), run)
     assert load_checkpoint(run / "last.pt")["step"] == 20
+    import torch
+
+    first = json.loads((run / "summary.json").read_text())
+    assert (first["resumed_at"], first["torch_threads"]) == (0, torch.get_num_threads())  # what a rerun must match
     res = train(
         tiny_cfg("baseline_direct", iterations=30, checkpoint_every=10, log_every=5, cache_dir=cache_dir()),
         ann,
@@ -184,6 +188,7 @@ def test_resume_continues_from_last(tmp_path):
         run,
     )
     assert res.steps == 30
+    assert json.loads((run / "summary.json").read_text())["resumed_at"] == 20
     steps = [r["step"] for r in _train_rows(run)]
     assert steps == sorted(steps) and steps[-1] == 30 and steps.count(20) == 1
     wider = tiny_cfg(
