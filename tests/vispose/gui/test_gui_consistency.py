@@ -76,3 +76,21 @@ def test_reduced_frame_is_computed_once_per_image_and_goes_with_it():
     del image
     gc.collect()
     assert key not in consistency._REDUCED
+
+
+def test_background_measure_reads_the_viewports_decoded_frames(tmp_path):
+    """Session.read_frame (what the consistency worker reads): the prefetcher's copy when it
+    holds the frame (no second decode), else decoded; the same pixels either way."""
+    seq = make_sequence(tmp_path, n_frames=3, size=(160, 128))
+    session = open_session(seq.project)
+    try:
+        cached = session.prefetcher.wait_for(1)
+        assert cached is not None
+        decoded = session.prefetcher.decoded
+        assert session.read_frame(1) is cached and session.prefetcher.decoded == decoded
+        assert session.prefetcher.peek(2) is None
+        fresh = session.read_frame(2)  # not cached: decoded here, not queued
+        assert np.array_equal(fresh, session.inputs.sequence.read(2)) and session.prefetcher.peek(2) is None
+        assert np.array_equal(session.read_frame(1), session.inputs.sequence.read(1))
+    finally:
+        session.close()
