@@ -175,11 +175,11 @@ CASES: list[Case] = [
     ),
     (
         "tagslam_bodies_yaml",
-        "board body",
+        "board body without its board",  # boards are read (TagSLAM's one reader); this one lacks board:
         "tagslam.yaml",
         seed_of("tagslam_bodies_yaml").replace("type: simple", "type: board", 1).encode(),
         loader_of("tagslam_bodies_yaml"),
-        r"bodies\.lab\.type.*not supported",
+        r"bodies\[0\]\.lab\.board: missing key",
     ),
     # -- project file
     ("project", "empty", "scene.vispose.json", b"", loader_of("project"), r"malformed JSON"),

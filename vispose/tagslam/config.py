@@ -12,14 +12,16 @@ Three inputs give a :class:`TagConfig`:
     unknown_tags: default_size        # or: ignore
     tag_map: previous/poses.yaml      # optional: a saved tag map, its tags become known
 
-* TagSLAM's ``tagslam.yaml`` ``bodies:`` layout (static bodies of ``type: simple``): a body's
-  ``pose`` and each tag's ``pose`` (``position`` {x, y, z}, ``rotation`` as a rotation vector,
-  ``position_noise``, ``rotation_noise``); tags without ``pose`` are unknown but used;
+* TagSLAM's ``tagslam.yaml`` ``bodies:`` layout, read by TagSLAM's one reader
+  (:func:`vispose.tagslam.tagslam_config.load_tagslam_config`; static bodies, simple or boards): a
+  body's ``pose`` and each tag's ``pose`` (``position`` {x, y, z}, ``rotation`` as a rotation
+  vector, ``position_noise``, ``rotation_noise``; a board places its tags); tags without ``pose``
+  are unknown but used;
 * a ``poses.yaml`` written by :mod:`vispose.tagslam.outputs` (the same ``bodies:`` layout), read as
   known poses with the noise it stores.
 
-Poses in TagSLAM files use TagSLAM's tag frame; they are converted to ours
-(:data:`~vispose.tagslam.tag_model.TAGSLAM_T_APRILTAG`) here and nowhere else.
+Poses in TagSLAM files use TagSLAM's tag frame; TagSLAM's reader converts them to ours
+(:data:`~vispose.tagslam.tag_model.TAGSLAM_T_APRILTAG`), and nothing else does.
 """
 
 from __future__ import annotations
@@ -32,8 +34,9 @@ import numpy as np
 
 from vispose.errors import VisposeError
 from vispose.keyed import Keyed, load_yaml
-from vispose.tagslam.tag_model import FAMILY_SIZES, TAGSLAM_T_APRILTAG, supported_families
-from vispose.transforms import make_T, rotvec_to_matrix
+from vispose.tagslam.config_values import read_sigmas, read_tag_size
+from vispose.tagslam.tag_model import FAMILY_SIZES, supported_families
+from vispose.tagslam.tagslam_config import load_tagslam_config
 from vispose.typing import F64
 
 #: Prior sigmas of the anchor tag (metres, radians): it defines the world frame.
@@ -81,20 +84,9 @@ class TagConfig:
         return replace(self, sizes=merged, known=known)
 
 
-#: Plausible tag edge lengths (metres): a 1 mm sticker to a 5 m board.
-TAG_SIZE_LIMITS_M = (0.001, 5.0)
 #: Number of ids of each AprilTag family.
 #: Ids per family (ids run 0..n-1): the tag model's one table.
 FAMILY_IDS = FAMILY_SIZES
-
-
-def read_tag_size(node: Keyed) -> float:
-    """A tag edge length in metres, within :data:`TAG_SIZE_LIMITS_M`."""
-    x = node.float(positive=True)
-    lo, hi = TAG_SIZE_LIMITS_M
-    if not lo <= x <= hi:
-        raise node.fail(f"tag size {x} m is outside {lo}..{hi} m", "sizes are the black-border edge in metres")
-    return x
 
 
 def _tag_id(node: Keyed, family: str) -> int:
@@ -104,40 +96,6 @@ def _tag_id(node: Keyed, family: str) -> int:
     if n_ids is not None and i >= n_ids:
         raise node.fail(f"tag id {i} does not exist in {family} (ids 0..{n_ids - 1})")
     return i
-
-
-def read_sigmas(node: Keyed, default: float) -> F64:
-    """Prior sigmas per axis: one number, 3 numbers or ``{x, y, z}`` (absent: ``default``)."""
-    if node.optional() is None:
-        return np.full(3, default)
-    if node.is_map:
-        return np.array([node[a].float(positive=True) for a in "xyz"])
-    if node.is_list:
-        sigmas = node.floats(3, what="noise of 1 or 3 numbers")
-        if np.any(sigmas <= 0):
-            raise node.fail(f"expected positive numbers, got {node.value!r}")
-        return sigmas
-    return np.full(3, node.float(positive=True))
-
-
-def read_xyz(node: Keyed) -> F64:
-    """A vector written as ``{x, y, z}`` (absent components 0)."""
-    node.expect_map()
-    return np.array([node[a].float(0.0) for a in "xyz"])
-
-
-def _tagslam_pose(node: Keyed) -> tuple[F64, F64, F64]:
-    """``T`` (TagSLAM frames), position and rotation noise of a TagSLAM ``pose`` block."""
-    node.expect_map()
-    if "position" not in node or "rotation" not in node:
-        raise node.fail("a pose needs position and rotation", "see TagSLAM's tagslam.yaml")
-    t = read_xyz(node["position"])
-    rv = read_xyz(node["rotation"])
-    if float(np.max(np.abs(rv))) > 1e3:  # an angle of more than 1000 rad is not a rotation vector
-        raise node["rotation"].fail("rotation must be a rotation vector (axis times angle in radians)")
-    pn = read_sigmas(node["position_noise"], 1e-4)
-    rn = read_sigmas(node["rotation_noise"], 1e-4)
-    return make_T(rotvec_to_matrix(rv), t), pn, rn
 
 
 def load_tags_config(
@@ -160,7 +118,7 @@ def load_tags_config(
             "give an aprilgrid.yaml with --aprilgrid in place of --tags",
         )
     family = _family(doc)
-    cfg = _from_tagslam(doc, family) if "bodies" in doc.value else _from_ours(doc, family)
+    cfg = _from_tagslam(p, family) if "bodies" in doc.value else _from_ours(doc, family)
     maps = []
     own_map = doc["tag_map"].str(None, what="a file name")
     if own_map:
@@ -223,53 +181,51 @@ def _from_ours(doc: Keyed, family: str) -> TagConfig:
     return TagConfig(family, default_size, sizes, known, anchor_id, unknown, str(doc.path))
 
 
-def _from_tagslam(doc: Keyed, family: str) -> TagConfig:
-    bodies = doc["bodies"].list(what="a list of bodies")
-    defaults = doc["body_defaults"]
-    if defaults.optional() is not None:
-        defaults.expect_map()
+def _from_tagslam(path: Path, family: str) -> TagConfig:
+    """The static map of a TagSLAM ``bodies:`` layout, read by TagSLAM's one reader
+    (:func:`~vispose.tagslam.tagslam_config.load_tagslam_config`: simple bodies and boards): every
+    tag of a static body is sized; one placed on a body with a pose is known at
+    ``world_T_body @ body_T_tag`` (sigmas of both combined per axis). Moving bodies are skipped."""
+    ts = load_tagslam_config(path)
+    n_ids = FAMILY_IDS.get(family)
     sizes: dict[int, float] = {}
     known: dict[int, KnownTag] = {}
     default_size = None
-    for item in bodies:
-        if len(item.map()) != 1:
-            raise item.fail("each body is a one-key mapping name: {...}")
-        ((name, body),) = item.map().items()
-        body = body.renamed(f"bodies.{name}")
-        body.expect_map()
-        if not body["is_static"].bool(False):
+    for body in ts.bodies:
+        if not body.is_static:
             continue  # the camera rig or a moving body: not part of the static tag map
-        kind = body["type"].str("simple")
-        if kind != "simple":
-            raise body["type"].fail(f"body type {kind!r} is not supported", "list the board's tags as simple tags")
-        body_size = body["default_tag_size"]
-        if body_size.optional() is not None:
-            default_size = read_tag_size(body_size)
-        world_T_body = np.eye(4)
-        body_pn = read_sigmas(defaults["position_noise"], 1e-4)
-        body_rn = read_sigmas(defaults["rotation_noise"], 1e-4)
-        has_body_pose = "pose" in body
-        if has_body_pose:
-            world_T_body, body_pn, body_rn = _tagslam_pose(body["pose"])
-        for tag in body["tags"]:
-            tag.expect_map()
-            if "id" not in tag:
-                raise tag["id"].fail("a tag needs an id")
-            tid = _tag_id(tag["id"], family)
-            size = tag["size"] if "size" in tag else body_size
-            if size.optional() is None:
-                raise tag["size"].fail("tag has no size and its body no default_tag_size")
-            sizes[tid] = read_tag_size(size)
-            if "pose" in tag:
-                if not has_body_pose:
-                    raise body["pose"].fail("a tag pose in a body without pose", "give the body a pose")
-                body_T_tag, pn, rn = _tagslam_pose(tag["pose"])
-                world_T_tag = world_T_body @ body_T_tag @ TAGSLAM_T_APRILTAG  # TagSLAM tag frame -> ours
-                known[tid] = KnownTag(tid, world_T_tag, np.hypot(pn, body_pn), np.hypot(rn, body_rn))
+        if body.default_tag_size is not None:
+            default_size = body.default_tag_size
+        for tid, tag in sorted(body.tags.items()):
+            if n_ids is not None and tid >= n_ids:
+                raise VisposeError(
+                    f"tag id {tid} does not exist in {family} (ids 0..{n_ids - 1})",
+                    path=path,
+                    key=f"bodies.{body.name}",
+                )
+            sizes[tid] = tag.size
+            if tag.body_T_tag is None:
+                continue
+            if body.pose is None:
+                raise VisposeError(
+                    f"tag {tid} has a pose on body {body.name}, which has none",
+                    path=path,
+                    key=f"bodies.{body.name}.pose",
+                    hint="give the body a pose",
+                )
+            prior = tag.body_T_tag  # our tag frame already
+            known[tid] = KnownTag(
+                tid,
+                body.pose.T @ prior.T,
+                np.hypot(prior.position_noise, body.pose.position_noise),
+                np.hypot(prior.rotation_noise, body.pose.rotation_noise),
+            )
     if not sizes and default_size is None:
-        raise doc["bodies"].fail("no static body with tags", "mark the tag body is_static: true")
+        raise VisposeError(
+            "no static body with tags", path=path, key="bodies", hint="mark the tag body is_static: true"
+        )
     unknown = "default_size" if default_size is not None else "ignore"
-    return TagConfig(family, default_size, sizes, known, None, unknown, str(doc.path))
+    return TagConfig(family, default_size, sizes, known, None, unknown, str(path))
 
 
 __all__ = [
@@ -278,7 +234,4 @@ __all__ = [
     "KnownTag",
     "TagConfig",
     "load_tags_config",
-    "read_sigmas",
-    "read_tag_size",
-    "read_xyz",
 ]

@@ -132,8 +132,9 @@ def optimize(
     relative_tol: float = 1e-7,
     gn_iterations: int = 25,
     step: NewtonStep | None = None,
-) -> tuple[Any, int]:
-    r"""Gauss-Newton from the (good) initial values, Levenberg-Marquardt where it fails.
+) -> tuple[Any, int, float]:
+    r"""Gauss-Newton from the (good) initial values, Levenberg-Marquardt where it fails; returns the
+    optimum, the iterations and the error at the initial values.
 
     The rigid corner ties make the problem stiff: LM's first trial steps raise the error, so it
     keeps a large damping and crawls (100 iterations on 3,000 frames), while Gauss-Newton
@@ -161,7 +162,7 @@ def optimize(
             if err < best_err:
                 best, best_err = current, err
             if it >= 2 and abs(prev - err) <= relative_tol * max(prev, 1e-12):
-                return best, it
+                return best, it, float(start)
             prev = err
     except RuntimeError as exc:
         if indeterminate(exc) is not None:
@@ -173,7 +174,7 @@ def optimize(
     params.setAbsoluteErrorTol(1e-9)
     lm = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     result = lm.optimize()
-    return result, int(lm.iterations())
+    return result, int(lm.iterations()), float(start)
 
 
 __all__ = ["NewtonStep", "indeterminate", "optimize"]

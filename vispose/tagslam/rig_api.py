@@ -21,8 +21,8 @@ from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_ta
 from vispose.tagslam.frame_filters import FrameDrops, drop_lines, prefilter, unseen_bodies
 from vispose.tagslam.init import InitOptions
 from vispose.tagslam.odometry import odometry_links
+from vispose.tagslam.problem import RigOptions, RigProblem, RigResult, RigState
 from vispose.tagslam.rig_files import Extrinsic, RigCamera, load_camera_poses, load_rig_cameras
-from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigResult
 from vispose.tagslam.rig_init import initial_state
 from vispose.tagslam.rig_unused import check_every_camera_used, unused_line, unused_reasons
 from vispose.tagslam.sync import approximate_sync
@@ -185,6 +185,40 @@ def _free_world_anchor(prob: RigProblem, known: dict[int, F64]) -> int | None:
     return tag
 
 
+def _selected_cameras(cameras_file: str | Path, names: tuple[str, ...]) -> list[RigCamera]:
+    """The cameras of ``cameras.yaml``, only those ``names`` where given (an unknown one is an error)."""
+    cams = load_rig_cameras(cameras_file)
+    if not names:
+        return cams
+    unknown = [c for c in names if c not in {rc.name for rc in cams}]
+    if unknown:
+        raise VisposeError(
+            f"no camera {unknown[0]!r}", path=cameras_file, hint="cameras: " + ", ".join(c.name for c in cams)
+        )
+    return [c for c in cams if c.name in names]
+
+
+def _initial(prob: RigProblem, opt: BagOptions, tagslam_config: str | Path) -> tuple[RigState, int | None]:
+    """The initial state from the tags of known map pose (or the anchor put at the origin where the
+    config fixes no map frame: returned too); no posed stamp is an error naming the tags."""
+    known = known_world_tags(prob)
+    anchor = _free_world_anchor(prob, known)
+    if anchor is not None:
+        known = {anchor: prob.tag_prior[anchor].T}
+    init = initial_state(prob, known, opt.init)
+    if not init.map_T_rig:
+        seen = sorted({int(t) for o in prob.obs for t in o.tag})
+        raise VisposeError(
+            "no stamp sees a tag whose map pose is known",
+            path=tagslam_config,
+            hint="tags with a pose: "
+            + ", ".join(map(str, sorted(known)))
+            + "; seen: "
+            + ", ".join(map(str, seen[:20])),
+        )
+    return init, anchor
+
+
 def run_tagslam_bag(
     tagslam_config: str | Path,
     cameras_file: str | Path,
@@ -199,14 +233,7 @@ def run_tagslam_bag(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     cfg = load_tagslam_config(tagslam_config)
-    cams = load_rig_cameras(cameras_file)
-    if opt.cameras:
-        unknown = [c for c in opt.cameras if c not in {rc.name for rc in cams}]
-        if unknown:
-            raise VisposeError(
-                f"no camera {unknown[0]!r}", path=cameras_file, hint="cameras: " + ", ".join(c.name for c in cams)
-            )
-        cams = [c for c in cams if c.name in opt.cameras]
+    cams = _selected_cameras(cameras_file, opt.cameras)
     extrinsics = load_camera_poses(camera_poses) if camera_poses is not None else {}
     watched = watched_body(cfg, cams)
     if watched is not None:
@@ -232,22 +259,8 @@ def run_tagslam_bag(
     if links is not None:
         prob.odometry = links.links
     timings["read"] = time.perf_counter() - t0
-    known = known_world_tags(prob)
-    anchor = _free_world_anchor(prob, known)
-    if anchor is not None:
-        known = {anchor: prob.tag_prior[anchor].T}
     t1 = time.perf_counter()
-    init = initial_state(prob, known, opt.init)
-    if not init.map_T_rig:
-        seen = sorted({int(t) for o in prob.obs for t in o.tag})
-        raise VisposeError(
-            "no stamp sees a tag whose map pose is known",
-            path=tagslam_config,
-            hint="tags with a pose: "
-            + ", ".join(map(str, sorted(known)))
-            + "; seen: "
-            + ", ".join(map(str, seen[:20])),
-        )
+    init, anchor = _initial(prob, opt, tagslam_config)
     timings["init"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     ropt = RigOptions(

@@ -273,6 +273,8 @@ def _solve_once(
     damped by :class:`~vispose.tagslam.newton.NewtonStep` instead (:func:`_loose_dims`).
     """
     soften = iter(SOFTER_TIES)
+    if corner_use is not None and all(np.all(c) for c in corner_use):
+        corner_use = None  # every corner kept: no per-corner test while building
     for _ in range(50):
         graph, values, meta = build_rig_graph(prob, st, use, opt, corner_use)
         step = NewtonStep(graph, _loose_dims(prob, values))
@@ -282,8 +284,7 @@ def _solve_once(
                 if opt.huber_k is None
                 else (opt.robust_relative_tol, opt.robust_gn_iterations)
             )
-            initial = float(graph.error(values))
-            result, iters = optimize(graph, values, opt.max_iterations, tol, gn, step)
+            result, iters, initial = optimize(graph, values, opt.max_iterations, tol, gn, step)
             return _Solved(graph, result, meta, iters, step, initial, opt)
         except RuntimeError as exc:
             found = indeterminate(exc)

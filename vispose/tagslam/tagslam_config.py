@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from vispose.keyed import Keyed, load_yaml
-from vispose.tagslam.config import read_sigmas, read_tag_size, read_xyz
+from vispose.tagslam.config_values import read_sigmas, read_tag_size, read_xyz
 from vispose.tagslam.tag_model import MAX_TAG_ID, TAGSLAM_T_APRILTAG
 from vispose.transforms import make_T, rotvec_to_matrix
 from vispose.typing import F64

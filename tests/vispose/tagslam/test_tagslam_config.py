@@ -111,11 +111,23 @@ def test_tagslam_bodies_layout(tmp_path):
     np.testing.assert_allclose(cfg.known[4].world_T_tag, world_T_body @ body_T_tag @ flip, atol=1e-12)
 
 
-def test_tagslam_board_body_is_refused(tmp_path):
-    doc = {"bodies": [{"board": {"is_static": True, "type": "board", "default_tag_size": 0.1}}]}
+def test_tagslam_board_body_is_read_as_the_bag_path_reads_it(tmp_path):
+    """A board (TagSLAM's one reader, as for a bag): its tags are sized and, the board having a
+    pose, known where the board's layout puts them; a board body without a board is refused."""
+    world_T_body = make_T(rotvec_to_matrix([0.0, 0.0, 0.4]), [0.5, -0.2, 0.0])
+    board = {"tag_start_id": 10, "tag_size": 0.1, "tag_spacing": 0.5, "tag_rows": 1, "tag_columns": 2}
+    board |= {"tag_position_noise": 0.001, "tag_rotation_noise": 0.002}
+    body = {"is_static": True, "type": "board", "pose": _tagslam_pose(world_T_body), "board": board}
+    cfg = load_tags_config(_write(tmp_path, {"bodies": [{"board": body}]}, "tagslam.yaml"))
+    assert set(cfg.known) == {10, 11} and cfg.size_of(11) == 0.1 and cfg.size_of(12) is None
+    flip = make_T(TAGSLAM_R_APRILTAG, np.zeros(3))
+    centre = make_T(np.eye(3), [0.15, 0.0, 0.0])  # one tag size and a half apart, TagSLAM's tag frame
+    np.testing.assert_allclose(cfg.known[11].world_T_tag, world_T_body @ centre @ flip, atol=1e-12)
+    assert cfg.known[11].position_noise[0] > 0.001  # the board's and the body's sigmas combined
+    del body["board"]
     with pytest.raises(VisposeError) as exc:
-        load_tags_config(_write(tmp_path, doc, "tagslam.yaml"))
-    assert exc.value.key == "bodies.board.type"
+        load_tags_config(_write(tmp_path, {"bodies": [{"board": body}]}, "tagslam.yaml"))
+    assert "board" in str(exc.value)
 
 
 def test_saved_tag_map_round_trip(tmp_path):
