@@ -360,7 +360,8 @@ def _due(step: int, every: int, last: int) -> bool:
 @dataclass
 class _Run:
     """What the phases of :func:`train` share: the run's paths, networks and the state a
-    checkpoint records (``stage2_step``: steps of the separate stage-2 phase done)."""
+    checkpoint records (``stage2_step``: steps of the separate stage-2 phase done; ``best_step``:
+    the step ``best.pt`` holds)."""
 
     cfg: TrainConfig
     info: DistInfo
@@ -369,10 +370,12 @@ class _Run:
     payload: Any
     best_val: float = math.inf
     stage2_step: int = 0
+    best_step: int = 0
 
     def checkpoint(self, step: int, path: Path) -> None:
         payload = self.payload()
-        save_checkpoint(path, {**payload, "step": step, "best_val": self.best_val, "stage2_step": self.stage2_step})
+        state = {"step": step, "best_val": self.best_val, "stage2_step": self.stage2_step, "best_step": self.best_step}
+        save_checkpoint(path, {**payload, **state})
 
 
 def _train_stage2_first(r: _Run, start: int, tables_dev: SymmetryTables, batches: Stage2Batches) -> None:
@@ -423,6 +426,7 @@ def train(
     start = 0
     if resumed is not None:
         start, r.best_val = nets.restore(resumed, last_path)
+        r.best_step = int(resumed.get("best_step", 0))
         r.stage2_step = int(resumed.get("stage2_step", 0))
         say(f"resuming {run} at step {start}")
     tables = symmetry_tables(cats.symmetries)
@@ -459,7 +463,7 @@ def train(
             )
             append_metric(metrics_path, {"kind": "val", "step": step, **val_res})
             if val_res["score"] < r.best_val:
-                r.best_val = val_res["score"]
+                r.best_val, r.best_step = val_res["score"], step
                 r.checkpoint(step, best_path)
         if info.main and _due(step, cfg.checkpoint_every, cfg.iterations):
             r.checkpoint(step, last_path)
@@ -468,8 +472,11 @@ def train(
         if step == start:  # nothing left to train: refresh the final checkpoint
             r.checkpoint(step, last_path)
         if val_set is None or not best_path.is_file():
+            r.best_step = step
             r.checkpoint(step, best_path)
-        write_summary(run, cfg, step, log, r.best_val, val_res, train_set, val_set, resumed_at=start)
+        write_summary(
+            run, cfg, step, log, r.best_val, val_res, train_set, val_set, resumed_at=start, best_step=r.best_step
+        )
     _barrier(info)
     _end_distributed(info)
     return TrainResult(run, best_path, last_path, step, log.first_loss, log.last_loss, val_res, info.main)

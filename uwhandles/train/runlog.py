@@ -82,11 +82,12 @@ def write_summary(
     train_set: RoiSet,
     val_set: RoiSet | None,
     resumed_at: int = 0,
+    best_step: int | None = None,
 ) -> None:
     """``summary.json``: the run's losses, last validation and ROI counts, and what a rerun must
     match to give the same numbers: the torch threads (CPU reductions are split by thread, so
     another count gives other floats) and the step it resumed at (0: none; a resume reshuffles
-    the data order)."""
+    the data order). ``best_step``: the step ``best.pt`` holds."""
     import torch
 
     summary = {
@@ -96,6 +97,7 @@ def write_summary(
         "last_loss": log.last_loss if math.isfinite(log.last_loss) else None,
         "best_metric": cfg.best_metric,
         "best_val_score": best_val if math.isfinite(best_val) else None,  # minus ADD-S AUC, or the loss
+        "best_step": step if best_step is None else best_step,
         "val": val_res,
         "train_rois": len(train_set),
         "val_rois": len(val_set) if val_set is not None else 0,

@@ -73,6 +73,14 @@ def _finished(run: Path, iterations: int) -> bool:
         return False
 
 
+def _best_step(run: Path, summary: dict[str, Any]) -> int:
+    """The step ``best.pt`` holds: from ``summary.json`` (runs before it recorded it: read off
+    the checkpoint)."""
+    if summary.get("best_step") is not None:
+        return int(summary["best_step"])
+    return int(load_checkpoint(run / "best.pt")["step"])
+
+
 def _learning_rows(summaries: dict[str, Any]) -> list[str]:
     """Markdown rows: each method's median errors and their ratios to the box-only and the
     constant predictors'."""
@@ -222,7 +230,7 @@ def run_study(
             "train_seconds": round(train_s, 2),
             "predict_seconds": round(time.perf_counter() - t1, 2),
             "steps": summary.get("steps"),
-            "best_step": int(load_checkpoint(run / "best.pt")["step"]),
+            "best_step": _best_step(run, summary),
             "best_metric": cfg.best_metric if val_file is not None else "final model (no --val)",
             "first_loss": summary.get("first_loss"),
             "last_loss": summary.get("last_loss"),

@@ -188,7 +188,9 @@ def test_resume_continues_from_last(tmp_path):
         run,
     )
     assert res.steps == 30
-    assert json.loads((run / "summary.json").read_text())["resumed_at"] == 20
+    second = json.loads((run / "summary.json").read_text())
+    assert second["resumed_at"] == 20
+    assert first["best_step"] == 20 and second["best_step"] == 30 == load_checkpoint(run / "best.pt")["step"]
     steps = [r["step"] for r in _train_rows(run)]
     assert steps == sorted(steps) and steps[-1] == 30 and steps.count(20) == 1
     wider = tiny_cfg(
