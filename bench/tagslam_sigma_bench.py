@@ -43,7 +43,9 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--frames", type=int, default=80)
     args = ap.parse_args()
-    per_seed, pooled = [], {True: {"single": [], "several": []}, False: {"single": [], "several": []}}
+    per_seed: list[dict[str, object]] = []
+    pooled: dict[bool, dict[str, list[bool]]] = {m: {"single": [], "several": []} for m in (True, False)}
+    worst = 1.0
     cpu = {True: 0.0, False: 0.0}
     for seed in range(args.seeds):
         row: dict[str, object] = {"seed": seed}
@@ -53,6 +55,7 @@ def main() -> None:
             cpu[mixture] += time.process_time() - c0
             key = "mixture" if mixture else "baseline"
             row[key] = {"single_tag": _figures(cov, True), "several_tags": _figures(cov, False)}
+            worst = min(worst, cov.within(2.0, single=True)) if mixture else worst
             pooled[mixture]["single"].extend((cov.ratio[cov.n_tags == 1] <= 2.0).tolist())
             pooled[mixture]["several"].extend((cov.ratio[cov.n_tags > 1] <= 2.0).tolist())
         per_seed.append(row)
@@ -65,7 +68,7 @@ def main() -> None:
         "single_tag_within_2sigma_baseline": round(float(np.mean(pooled[False]["single"])), 3),
         "several_tags_within_2sigma": round(float(np.mean(pooled[True]["several"])), 3),
         "several_tags_within_2sigma_baseline": round(float(np.mean(pooled[False]["several"])), 3),
-        "worst_seed_single_tag_within_2sigma": min(r["mixture"]["single_tag"]["within_2sigma"] for r in per_seed),
+        "worst_seed_single_tag_within_2sigma": round(worst, 3),
         "solve_cpu_s": round(cpu[True], 2),
         "solve_cpu_s_baseline": round(cpu[False], 2),
         "per_seed": per_seed,

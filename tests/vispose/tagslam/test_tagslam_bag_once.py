@@ -23,9 +23,10 @@ def _problem(tmp_path: Path, odometry: bool = True) -> tuple[Path, dict]:
     folder = tmp_path / "p"
     truth = write_problem(folder, n_stamps=6)
     (folder / "tagslam.yaml").write_text(CONFIG.replace(RIG, RIG + ODOM))
-    odo = [(ns, T) for ns, T in truth["map_T_rig"].items()] if odometry else []
+    map_T_rig: dict[int, np.ndarray] = truth["map_T_rig"]  # type: ignore[assignment]
+    messages: list = truth["messages"]  # type: ignore[assignment]
     (folder / "tag_detections.bag").unlink()
-    write_bag(folder / "tag_detections.bag", "ros1", truth["messages"], odometry=odo)
+    write_bag(folder / "tag_detections.bag", "ros1", messages, odometry=list(map_T_rig.items()) if odometry else [])
     return folder, truth
 
 
