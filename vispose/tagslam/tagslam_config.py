@@ -83,6 +83,9 @@ _TOP_KEYS_USED = {
     "amnesia",
     "max_hamming_distance",
 }
+#: TagSLAM's defaults (GraphUpdater::parse) where tagslam_parameters leaves them out (TagSLAM's test_19 does)
+DEFAULT_VIEWING_ANGLE = 20.0
+DEFAULT_SUBGRAPH_ERROR = 50.0
 #: a sigma below this (m or rad) is treated as "fixed" where a prior is needed at all
 MIN_SIGMA = 1e-7
 
@@ -455,8 +458,8 @@ def load_tagslam_config(path: str | Path) -> TagslamConfig:
         bodies,
         default,
         pixel_noise=params["pixel_noise"].float(1.0, positive=True),
-        minimum_viewing_angle_deg=params["minimum_viewing_angle"].float(0.0, min=0.0, max=90.0),
-        max_subgraph_error=params["max_subgraph_error"].float(math.inf, positive=True),
+        minimum_viewing_angle_deg=params["minimum_viewing_angle"].float(DEFAULT_VIEWING_ANGLE, min=0.0, max=90.0),
+        max_subgraph_error=params["max_subgraph_error"].float(DEFAULT_SUBGRAPH_ERROR, positive=True),
         subgraph_prior=(
             params["subgraph_abs_prior_position_noise"].float(1e-3, positive=True),
             params["subgraph_abs_prior_rotation_noise"].float(1e-3, positive=True),

@@ -89,13 +89,15 @@ def test_config_reads_the_limits(tmp_path: Path) -> None:
     assert not any(k.startswith("tagslam_parameters.m") or "subgraph" in k for k in cfg.ignored)
     (tmp_path / "d.yaml").write_text(CONFIG)
     d = load_tagslam_config(tmp_path / "d.yaml")
-    assert d.max_subgraph_error == float("inf") and d.max_hamming_global == 100
+    assert d.max_subgraph_error == 50.0 and d.max_hamming_global == 100  # TagSLAM's defaults
+    assert d.minimum_viewing_angle_deg == 12.0  # CONFIG gives it; absent: 20
 
 
 @pytest.mark.slow
 def test_a_broken_frame_is_thrown_away_and_counted(tmp_path: Path) -> None:
     """One corner of every tag at stamp 4 moved 25 px (a frame no rigid tag fits): with
-    max_subgraph_error it is thrown away, counted in the summary, the other stamps posed."""
+    max_subgraph_error 50 (also TagSLAM's default) it is thrown away, counted in the summary, the
+    other stamps posed; with a limit of 1e9 it is posed."""
     truth = write_problem(tmp_path, n_stamps=8)
     bad_ns = truth["stamps"][4]
     messages = []
@@ -114,7 +116,11 @@ def test_a_broken_frame_is_thrown_away_and_counted(tmp_path: Path) -> None:
     line = next(n for n in run.notes if n.startswith("observations dropped in frames above max_subgraph_error (50)"))
     assert line.endswith("; 1 stamps thrown away")
     assert "max_subgraph_error" not in " ".join(run.config.ignored)
-    (tmp_path / "tagslam.yaml").write_text(CONFIG)
+    (tmp_path / "tagslam.yaml").write_text(CONFIG)  # no max_subgraph_error: TagSLAM's default, 50
+    default = run_tagslam_bag(*files, None, BagOptions(covariances=False))
+    assert 4 not in default.map_T_rig
+    loose = CONFIG.replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  max_subgraph_error: 1000000000.0\n")
+    (tmp_path / "tagslam.yaml").write_text(loose)
     plain = run_tagslam_bag(*files, None, BagOptions(covariances=False))
     assert 4 in plain.map_T_rig and not any("max_subgraph_error" in n for n in plain.notes)
 
