@@ -108,7 +108,7 @@ def synthetic_batch(
 
 def reference_planes(cfg: Any) -> int:
     """Channels of a category's reference views: one per view, three with ``references.color``."""
-    return cfg.references.views * (3 if cfg.references.color else 1)
+    return int(cfg.references.planes)
 
 
 def stage2_steps(cfg: Any, variant: str) -> int:

@@ -122,6 +122,11 @@ class PerspectiveConfig:
     focal: float = _option(350.0, "its focal length in pixels (the paper: 350)", gt=0.0)
 
 
+def view_channels(color: bool) -> int:
+    """Planes of one reference view: 3 (BGR) in colour, 1 in grey."""
+    return 3 if color else 1
+
+
 @dataclass(frozen=True)
 class ReferencesConfig:
     views: int = _option(12, "rendered reference views per category (icosahedron vertices)", ge=1, le=500)
@@ -144,6 +149,16 @@ class ReferencesConfig:
         " | silhonet (per view: max-pooled, two 5x5 transposed convolutions to the ROI grid; views concatenated)",
         choices=("interpolate", "silhonet"),
     )
+
+    @property
+    def view_channels(self) -> int:
+        """Planes of one view (:func:`view_channels`)."""
+        return view_channels(self.color)
+
+    @property
+    def planes(self) -> int:
+        """Planes of a category's stacked views: ``views * view_channels``."""
+        return self.views * self.view_channels
 
 
 @dataclass(frozen=True)
@@ -483,6 +498,7 @@ __all__ = [
     "commented_yaml",
     "config_to_yaml",
     "default_config_dict",
+    "view_channels",
     "load_config",
     "read_config",
 ]

@@ -220,7 +220,7 @@ class SilhoNetFisheye(nn.Module):
         self.register_buffer("references", references.float().clone())
         self.register_buffer("distance_scale", torch.tensor(float(distance_scale)))
         rc = cfg.references
-        view_channels = 3 if rc.color else 1
+        view_channels = rc.view_channels
         shared = self.backbone if rc.encoder == "shared" else None
         self.ref_encoder = ReferenceEncoder(
             references.shape[1] // view_channels,

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from uwhandles.train.config import TrainConfig
+from uwhandles.train.config import TrainConfig, view_channels
 from uwhandles.train.data import CategoryTable, RoiSet
 from vispose.camera import CameraModel, Pinhole
 from vispose.errors import VisposeError
@@ -232,7 +232,7 @@ def render_reference_views(
     renderer.set_camera(Pinhole.create(size, size, f, f, (size - 1) / 2.0, (size - 1) / 2.0))
     handle = renderer.upload(mesh)
     obj = RenderObject(handle, make_T(np.eye(3), -centre), object_id=1)
-    c = 3 if color else 1
+    c = view_channels(color)
     out = np.zeros((views * c, size, size), dtype=np.uint8)
     for k, d in enumerate(view_directions(views)):
         res = renderer.render(look_at(d * dist, np.zeros(3)), [obj], lighting=True)
