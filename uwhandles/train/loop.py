@@ -296,6 +296,17 @@ class _Rendered:
     points: list[NDArray[np.float64]]
 
 
+def _render_all(cfg: TrainConfig, rendered: RenderedData, train_set: RoiSet, val_set: RoiSet | None) -> _Rendered:
+    """Everything a run of ``cfg`` renders or samples, by one rule (:func:`train`, :func:`render_caches`)."""
+    return _Rendered(
+        rendered.references(),
+        rendered.silhouette_targets(train_set) if cfg.predicts_silhouettes else None,
+        None if (not cfg.predicts_silhouettes or val_set is None) else rendered.silhouette_targets(val_set),
+        None if cfg.direct else rendered.silhouette_bank(train_set),
+        rendered.surface_points(VAL_POINTS),
+    )
+
+
 def _render(
     cfg: TrainConfig,
     info: DistInfo,
@@ -316,13 +327,7 @@ def _render(
     out: _Rendered | None = None
     for phase in (0, 1):
         if (phase == 0) == info.main:
-            out = _Rendered(
-                rendered.references(),
-                rendered.silhouette_targets(train_set) if cfg.predicts_silhouettes else None,
-                None if (not cfg.predicts_silhouettes or val_set is None) else rendered.silhouette_targets(val_set),
-                None if cfg.direct else rendered.silhouette_bank(train_set),
-                rendered.surface_points(VAL_POINTS),
-            )
+            out = _render_all(cfg, rendered, train_set, val_set)
         _barrier(info)
     rendered.release()
     assert out is not None
@@ -340,14 +345,7 @@ def render_caches(
     train_set, val_set = _load_sets(cfg, train_file, images_dir, val_file, None)
     rendered = RenderedData(cfg, train_set.categories, Path(train_file), Path(cfg.cache_dir))
     try:
-        rendered.references()
-        rendered.surface_points(VAL_POINTS)
-        if cfg.predicts_silhouettes:
-            rendered.silhouette_targets(train_set)
-            if val_set is not None:
-                rendered.silhouette_targets(val_set)
-        if not cfg.direct:
-            rendered.silhouette_bank(train_set)
+        _render_all(cfg, rendered, train_set, val_set)
     finally:
         rendered.release()
     return Path(cfg.cache_dir)
