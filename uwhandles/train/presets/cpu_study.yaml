@@ -1,7 +1,7 @@
-# cpu_study: the reduced six-variant study for a CPU (bench/cpu_study.py: tiny synthetic data,
-# 8,000 steps per variant, under an hour on one core of this 2-core machine). It is
-# meant to show that every variant learns (errors below a constant predictor's on held-out
-# frames); it cannot rank the variants. Stack it on a preset: --config improved --config cpu_study.
+# cpu_study: the settings of the first reduced study (improved only, 8,000 steps per variant on
+# tiny synthetic data, test frames from the training scenes; docs/training.md). It changes more
+# than sizes (norm, dropout, lr), so bench/cpu_study.py now stacks cpu_small on each preset
+# instead. Stack it on a preset: --config improved --config cpu_study.
 downsample: 4.0
 batch_size: 4
 iterations: 8000
