@@ -342,8 +342,14 @@ def test_lock_add_at_click_point_pairs_and_refine_key(display, seq):
         # the depth check shows the selection from several spread frames, redrawn after an edit
         app.state.raise_panels.append("depth")
         drv.pump(8)
-        views = sorted(k for k in app.widgets if k.startswith("depth:") and k != "depth:measure")
-        assert len(views) >= 4, views
+
+        def views() -> list[str]:
+            return sorted(k for k in app.widgets if k.startswith("depth:") and k != "depth:measure")
+
+        t_end = time.monotonic() + 10.0  # its frames decode in the background (slower under load)
+        while len(views()) < 4 and time.monotonic() < t_end:
+            drv.pump(1)
+        assert len(views()) >= 4, views()
         keys = {k: layer.key for k, layer in app._depth_layers.items()}
         drv.move(*_viewport_centre(app))
         drv.key("d")
