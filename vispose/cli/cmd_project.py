@@ -442,10 +442,14 @@ def _refine(args: argparse.Namespace) -> int:
                 f"skipped {len(mounted)} on a moving body (move them in the annotator): "
                 + ", ".join(f"#{i.id} {i.name}" for i in mounted)
             )
+    sigmas: dict[int, Any] = {}
     results = refine_objects(
-        project, inputs, progress(ids, desc="refine", unit="object"), RefineOptions(frames=args.frames)
+        project,
+        inputs,
+        progress(ids, desc="refine", unit="object"),
+        RefineOptions(frames=args.frames),
+        then=lambda refiner, done: sigmas.update(refined_sigmas(refiner, done, args.frames)),
     )
-    sigmas = refined_sigmas(project, inputs, results, args.frames)
     for res in results:
         inst = project.instance(res.object_id)
         sigma = sigmas.get(res.object_id)

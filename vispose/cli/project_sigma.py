@@ -19,28 +19,19 @@ def click_sigma(inputs: Any, model: str, fit: Any, poses: dict[str, Any]) -> Any
     return unc
 
 
-def refined_sigmas(project: Any, inputs: Any, results: Any, frames: int) -> dict[int, Any]:
+def refined_sigmas(refiner: Any, results: Any, frames: int) -> dict[int, Any]:
     """The label uncertainty of each object refine moved, from its outline fit there (a
-    PoseUncertainty), or why there is none (a line)."""
-    from vispose.project.refine import ProjectRefiner
+    PoseUncertainty), or why there is none (a line); on the refiner that refined them
+    (:func:`vispose.project.refine.refine_objects`'s ``then``)."""
     from vispose.project.refine.consistency import fitted_uncertainty
     from vispose.project.uncertainty import camera_covariances
 
-    moved = [r for r in results if r.moved_m or r.turned_rad]
-    if not moved:
-        return {}
-    work = project.copy()
-    for r in results:
-        work.set_world_T_obj(r.object_id, r.world_T_obj)
-    refiner = ProjectRefiner(work, inputs)
+    cov = camera_covariances(refiner.inputs.quality)
     out = {}
-    try:
-        cov = camera_covariances(inputs.quality)
-        for r in moved:  # given only where the consistency figure (not what refine fits) is good
+    for r in results:  # given only where the consistency figure (not what refine fits) is good
+        if r.moved_m or r.turned_rad:
             fig, unc = fitted_uncertainty(refiner, r.object_id, frames, r.world_T_obj, cov)
             out[r.object_id] = unc if unc is not None else f"not given: consistency {fig.text()}"
-    finally:
-        refiner.close()
     return out
 
 

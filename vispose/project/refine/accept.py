@@ -140,7 +140,7 @@ def implausible(refiner: Any, object_id: int, world_T_obj: F64, frames: Sequence
     """Why ``world_T_obj`` cannot be right ("" when it can): behind a camera of ``frames``, or
     sunk below its support ``plane`` (more than :data:`SINK_M` past where it already reached)."""
     inst = refiner.project.instance(object_id)
-    verts = np.asarray(refiner.inputs.model_info(inst.model).load_mesh().vertices, dtype=np.float64)
+    verts = refiner.vertices(inst.model)
     centre = refiner._mesh_data(inst.model)[2]
     c_world = world_T_obj[:3, :3] @ centre + world_T_obj[:3, 3]
     for i in frames:
@@ -172,7 +172,7 @@ def check_change(
     then show :data:`CONFIRM_FRACTION` of it or improve by :data:`CONFIRM_RELATIVE`. ``before`` and ``after`` are scored on the same frames."""
     before, after = np.asarray(before, dtype=np.float64), np.asarray(after, dtype=np.float64)
     inst = refiner.project.instance(object_id)
-    verts = np.asarray(refiner.inputs.model_info(inst.model).load_mesh().vertices, dtype=np.float64)
+    verts = refiner.vertices(inst.model)
     held = held_out_frames(refiner, object_id, fit_frames, before)  # chosen where the old pose is in view
     depth = refiner.frames_for(object_id, DEPTH_FRAMES, world_T_obj=before)
     why = implausible(refiner, object_id, after, [*fit_frames, *held], support_plane(tags, verts, before))

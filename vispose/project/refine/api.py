@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -15,7 +16,7 @@ from vispose.project.outline import choose_frames, project_box, sample_points
 from vispose.project.placing import load_tag_map, pose_change
 from vispose.project.refine.accept import check_change, support_plane
 from vispose.project.refine.coarse import Support, coarse_search
-from vispose.project.refine.levels import solve
+from vispose.project.refine.levels import descend, solve
 from vispose.project.refine.options import (
     MIN_GAIN_PX,
     SCORE_TRUNCATE_PX,
@@ -23,7 +24,7 @@ from vispose.project.refine.options import (
     RefineResult,
     mean_finite,
 )
-from vispose.project.refine.problem import Frame, Problem
+from vispose.project.refine.problem import Frame, Problem, apply_step
 from vispose.transforms import invert_T
 from vispose.typing import F64, U8
 
@@ -34,6 +35,10 @@ MAX_ROUNDS = 4
 #: Another yaw about the support's normal is tried when its outline's chamfer cost is below
 #: this fraction of the refined pose's.
 BASIN_GAIN = 0.98
+#: The settled pose is probed this far either way about each object axis (radians).
+PROBE_RAD = math.radians(4.0)
+#: ... and descended from there by the levels with fewer passes each
+PROBE_LEVELS: dict[str, Any] = {"iterations": (2, 2, 1)}
 NOT_SETTLED_HINT = "moving it nearer by hand (within about 2 cm and 5 deg), or Place from points, then Refine"
 
 
@@ -59,6 +64,7 @@ class ProjectRefiner:
         # silhouettes need no sub-hundredth-pixel edges: a looser tessellation is much cheaper
         self.renderer = renderer if renderer is not None else Renderer(self.camera, tolerance_px=0.25)
         self._handles: dict[str, Any] = {}
+        self._meshes: dict[str, Any] = {}
         self._points: dict[str, F64] = {}
         self._centres: dict[str, F64] = {}
         cam = self.camera
@@ -75,12 +81,21 @@ class ProjectRefiner:
 
     def _mesh_data(self, model: str) -> tuple[Any, F64, F64]:
         if model not in self._handles:
-            mesh = self.inputs.model_info(model).load_mesh()
+            mesh = self._meshes[model] = self.inputs.model_info(model).load_mesh()
             self._handles[model] = self.renderer.upload(mesh)
             self._points[model] = sample_points(mesh)
             lo, hi = np.asarray(mesh.bounds, dtype=np.float64)
             self._centres[model] = (lo + hi) / 2
         return self._handles[model], self._points[model], self._centres[model]
+
+    def mesh(self, model: str) -> Any:
+        """The model's mesh (metres), read once per refiner: not to be changed."""
+        self._mesh_data(model)
+        return self._meshes[model]
+
+    def vertices(self, model: str) -> F64:
+        """The model's mesh vertices (N, 3), object frame, metres."""
+        return np.asarray(self.mesh(model).vertices, dtype=np.float64)
 
     def candidate_frames(self) -> list[int]:
         names = self.inputs.sequence.frames
@@ -160,6 +175,8 @@ class ProjectRefiner:
         T, after, settled = self._rounds(object_id, chosen, T0, before)
         if settled:  # a yaw tens of degrees off settles in a wrong basin: try the others
             T, after, settled = self._yaw_basins(object_id, chosen, T, after)
+        if settled:  # a tilt of a few degrees can settle in a wrong basin too: probe its sides
+            T, after = self._turn_probes(object_id, chosen, T, after)
         # never leave it worse, and leave it alone when the fit does not clearly improve (a pose
         # that is already right then stays exactly where the annotator put it)
         if not mean_finite(after) < mean_finite(before) - MIN_GAIN_PX:
@@ -198,7 +215,7 @@ class ProjectRefiner:
         edges clearly better (:data:`BASIN_GAIN`), the rounds again from there, whose result
         wins if its fit is better. ``(pose, scores, settled)``."""
         inst = self.project.instance(object_id)
-        verts = np.asarray(self.inputs.model_info(inst.model).load_mesh().vertices, dtype=np.float64)
+        verts = self.vertices(inst.model)
         plane = support_plane(self.tag_map(), verts, T)
         if plane is None:
             return T, scores, True
@@ -211,6 +228,26 @@ class ProjectRefiner:
         if settled and mean_finite(scores2) < mean_finite(scores) - MIN_GAIN_PX:
             return T2, scores2, True
         return T, scores, True
+
+    def _turn_probes(self, object_id: int, frames: list[int], T: F64, scores: list[float]) -> tuple[F64, list[float]]:
+        """The levels again from ``T`` turned :data:`PROBE_RAD` either way about each of the
+        object's axes (through its centre); the best-scoring end wins where it beats ``T`` by
+        :data:`MIN_GAIN_PX`. A start 5 degrees off can settle in a neighbouring basin a few
+        degrees off whose outline still matches 90 % (a WHOI handle 5 degrees off about its
+        length: 0.90 px there, 0.53 px at the truth); its far side lies about 4 degrees away."""
+        problem = self._problem(object_id, frames, [T])
+        problem.options = replace(self.options, **PROBE_LEVELS)  # a short descent from each side
+        centre = T[:3, :3] @ problem.centre_obj + T[:3, 3]
+        best = (mean_finite(scores), T, scores)
+        for axis in range(3):
+            for sign in (1.0, -1.0):
+                step = np.zeros(6)
+                step[:3] = sign * PROBE_RAD * T[:3, axis]
+                T_probe = descend(problem, apply_step(step, T, centre))
+                new = problem.scores(T_probe)
+                if mean_finite(new) < best[0] - MIN_GAIN_PX:
+                    best = (mean_finite(new), T_probe, new)
+        return best[1], best[2]
 
     def tag_map(self) -> Any:
         """The tag-SLAM map beside the camera poses (:func:`vispose.project.placing.load_tag_map`;
@@ -243,10 +280,12 @@ def refine_objects(
     inputs: Any,
     object_ids: Iterable[int],
     options: RefineOptions | None = None,
+    then: Callable[[ProjectRefiner, list[RefineResult]], None] | None = None,
 ) -> list[RefineResult]:
     """:meth:`ProjectRefiner.refine` for each object in turn (each later one sees the earlier
     ones at their refined poses, for occlusion). The project itself is not changed.
-    ``object_ids`` may be a progress-bar iterable."""
+    ``object_ids`` may be a progress-bar iterable; ``then(refiner, results)`` runs on the same
+    refiner (its project holding every refined pose) before it is released, e.g. to measure."""
     work = project.copy()
     refiner = ProjectRefiner(work, inputs, options)
     out = []
@@ -255,6 +294,8 @@ def refine_objects(
             res = refiner.refine(oid)
             work.set_world_T_obj(oid, res.world_T_obj)
             out.append(res)
+        if then is not None:
+            then(refiner, out)
     finally:
         refiner.close()
     return out

@@ -225,9 +225,8 @@ def coarse_search(
     frames where the first candidate is in view), best first. The project is not changed."""
     inst = refiner.project.instance(object_id)
     info = refiner.inputs.model_info(inst.model)
-    mesh = info.load_mesh()
     up = np.asarray(info.up, dtype=np.float64)
-    poses = candidate_poses(mesh, up, support, yaw_steps, n_stable, start, info.symmetry)
+    poses = candidate_poses(refiner.mesh(inst.model), up, support, yaw_steps, n_stable, start, info.symmetry)
     chosen = list(frames) if frames is not None else refiner.frames_for(object_id, COARSE_FRAMES, poses[0][2])
     if not chosen:
         raise VisposeError(
