@@ -47,11 +47,11 @@ class Placement:
     search: CoarseResult | None = None
 
 
-def _up_and_base(inputs: Any, model: str) -> tuple[F64, float]:
-    info = inputs.model_info(model)
+def _up_and_base(info: Any, verts: F64) -> tuple[F64, float]:
+    """The model's unit up axis and its lowest point along it (object frame)."""
     up = np.asarray(info.up, dtype=np.float64)
     up /= np.linalg.norm(up)
-    return up, float(np.min(np.asarray(info.load_mesh().vertices, dtype=np.float64) @ up))
+    return up, float(np.min(verts @ up))
 
 
 def add_at_click(
@@ -73,8 +73,10 @@ def add_at_click(
 
         name = inputs.sequence.frames[frame]
         raise VisposeError(f"frame {name} has no camera pose", hint="click in a posed frame")
-    up, base = _up_and_base(inputs, model)
-    diameter = inputs.model_info(model).model_diameter()
+    info = inputs.model_info(model)
+    verts = np.asarray(info.load_mesh().vertices, dtype=np.float64)  # once: its base and its poses
+    up, base = _up_and_base(info, verts)
+    diameter = info.model_diameter()
     T0, tag = place_at_pixel(
         inputs.camera, T_cam, pixel_uv, tags, up_obj=up, base_obj=base, fallback_depth=max(0.3, 3.0 * diameter)
     )
@@ -88,7 +90,6 @@ def add_at_click(
     support = Support(T0[:3, 3] + base * up_world, up_world, np.asarray(T_cam)[:3, 3] - T0[:3, 3])
     # the search's first candidate (upright, yaw 0: facing the camera, its footprint centred on
     # the clicked point) is the start, so that "the start is the best" means what it says
-    verts = np.asarray(inputs.model_info(model).load_mesh().vertices, dtype=np.float64)
     T0 = standing_pose(verts, support_frame(support) @ resting_rotations(None, up, 0)[0][1], support)
     return _searched(project, inputs, model, None, T0, support, tags, renderer, tag)
 
