@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from vispose.camera import KannalaBrandt
 from vispose.project.placing import Click, solve_from_clicks
@@ -110,3 +111,56 @@ def test_camera_sigmas_add_to_the_uncertainty_and_a_pinning_frame_is_named():
     assert pinning_frame(CAMERA, POSES, TRUTH, POINTS, ["a.png"]) == "c.png"  # c looks from the far side
     assert pinning_frame(CAMERA, POSES, TRUTH, POINTS, ["a.png", "c.png"]) == "b.png"
     assert pinning_frame(CAMERA, POSES, TRUTH, POINTS, list(POSES)) is None
+
+
+#: The outline fit's coverage sequence (no other test generates it): 12 frames at the refine
+#: tests' scale (at scale 0.25 the handles are too small to refine to a few degrees).
+EDGE_SEED = 89
+EDGE_STARTS = 7  # per object: 21 refines
+
+
+@pytest.mark.slow
+def test_outline_fit_sigma_is_honest_over_perturbed_starts(tmp_path_factory):
+    """Refined from 21 starts 2 cm and 5 degrees off (7 per handle), the true error of the
+    outline fit's pose lies within 2 sigma (:func:`fitted_uncertainty`, as ``project refine``
+    reports it) in at least 90 % of them: the centre in 3-D and along the viewing ray, and the
+    rotation (reduced by the model's symmetry)."""
+    from refine_fixtures import generate, perturb, pose_error, truth_project
+
+    from vispose.project.refine import ProjectRefiner
+    from vispose.project.refine.consistency import fitted_uncertainty
+
+    seq = generate(tmp_path_factory.mktemp("edge_sigma"), EDGE_SEED, frames=12)
+    project, inputs, truth = truth_project(seq)
+    inside, rows = [], []
+    for oid, T_true in truth.items():
+        rng = np.random.default_rng(EDGE_SEED + oid)
+        model = project.instance(oid).model
+        for _ in range(EDGE_STARTS):
+            work = project.copy()
+            work.set_world_T_obj(oid, perturb(T_true, rng))
+            refiner = ProjectRefiner(work, inputs)
+            try:
+                T = refiner.refine(oid).world_T_obj
+                fig, u = fitted_uncertainty(refiner, oid, refiner.options.frames, T)
+            finally:
+                refiner.close()
+            assert u is not None, fig.text()  # a refined handle in place reads good
+            c_obj = np.linalg.solve(T[:3, :3], u.centre_world - T[:3, 3])
+            err = transform_points(T, c_obj[None])[0] - transform_points(T_true, c_obj[None])[0]
+            angle = pose_error(inputs, model, T_true, T)[1]
+            ray = abs(float(err @ u.ray_world))
+            inside.append(
+                (np.linalg.norm(err) <= 2 * u.sigma_t_m, ray <= 2 * u.sigma_ray_m, angle <= 2 * u.sigma_rot_rad)
+            )
+            rows.append(
+                (
+                    oid,
+                    1000 * np.linalg.norm(err),
+                    2000 * u.sigma_t_m,
+                    math.degrees(angle),
+                    2 * math.degrees(u.sigma_rot_rad),
+                )
+            )
+    t, ray, rot = np.mean(inside, axis=0)
+    assert min(t, ray, rot) >= 0.9, (t, ray, rot, [tuple(round(float(v), 2) for v in r) for r in rows])
