@@ -19,7 +19,10 @@ at the truth no move above 0.5 mm, <= 3 s per object. Issue 27: from 2 cm / 5 de
 within 1 mm / 0.5 deg; from 30 deg every object within 1 deg or reverted, none kept with a worse
 ADD-S.
 
-Usage: ``python3 bench/refine_bench.py [--frames 40] [--seeds 17,23]``
+``--starts N`` refines every object from N different starts (the figures then cover all of
+them; the seconds per object only the first).
+
+Usage: ``python3 bench/refine_bench.py [--frames 40] [--seeds 17,23] [--starts 1]``
 """
 
 from __future__ import annotations
@@ -53,6 +56,12 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=30.0,
         help="also refine every handle turned this far about its up axis (0: skip)",
+    )
+    ap.add_argument(
+        "--starts",
+        type=int,
+        default=1,
+        help="perturbed starts per object (the first as before; each further one with the others at their truth)",
     )
     args = ap.parse_args(argv)
     rows = []
@@ -92,6 +101,24 @@ def main(argv: list[str] | None = None) -> int:
                     f"{1000 * e1[0]:6.2f} mm {math.degrees(e1[1]):6.2f} deg  ({times[-1]:.2f} s)",
                     file=sys.stderr,
                 )
+            more = np.random.default_rng(1000 + seed)  # --starts: further starts, the others in place
+            for oid, T_true in truth.items():
+                project.set_world_T_obj(oid, T_true)
+            for _ in range(args.starts - 1):
+                for oid, T_true in truth.items():
+                    model = project.instance(oid).model
+                    refiner.project.set_world_T_obj(oid, perturb(T_true, more))
+                    start = np.array(refiner.project.instance(oid).world_T_obj)
+                    res = refiner.refine(oid)
+                    refiner.project.set_world_T_obj(oid, T_true)
+                    e0 = pose_error(inputs, model, T_true, start)
+                    e1 = pose_error(inputs, model, T_true, res.world_T_obj)
+                    rows.append((seed, oid, model, e0, e1))
+                    print(
+                        f"seed {seed} #{oid} {model:12s} {1000 * e0[0]:5.1f} mm {math.degrees(e0[1]):5.2f} deg -> "
+                        f"{1000 * e1[0]:6.2f} mm {math.degrees(e1[1]):6.2f} deg  (another start)",
+                        file=sys.stderr,
+                    )
             for oid, T_true in truth.items():  # from the truth
                 project.set_world_T_obj(oid, T_true)
             for oid, T_true in truth.items():
