@@ -37,7 +37,10 @@ def exported(tmp_path_factory, headless_gl) -> Path:
     from vispose.project.builder import new_project
 
     root = tmp_path_factory.mktemp("synth")
-    generate(root, preset="tiny", frames=4, quiet=True)
+    # no occluders: the export renders the handles only, and these tests compare it with the
+    # generator's counts and with direct renders of the handles (occlusion by the generator's
+    # panels, bars and boulders: tests/uwhandles/synth/test_synth_occluders.py)
+    generate(root, preset="tiny", frames=4, quiet=True, occluders=0)
     project = new_project(
         root / "images",
         root / "camchain.yaml",
