@@ -103,6 +103,8 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=30, help="frames per sequence (default 30)")
     ap.add_argument("--iterations", type=int, default=400, help="steps per run (default 400)")
     ap.add_argument("--seeds", type=int, default=3, help="training seeds per variant (default 3)")
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first..first+seeds-1 (default 0)")
+    ap.add_argument("--downsample", type=float, help="image downsampling (default cpu_small's 8)")
     ap.add_argument("--presets", default="paper,improved", help="comma-separated (default paper,improved)")
     ap.add_argument("--variants", help="comma-separated subset (default: all seven)")
     ap.add_argument("--data-only", action="store_true", help="make OUT/data and stop (then run presets in parallel)")
@@ -126,6 +128,7 @@ def main() -> int:
         print(json.dumps({"bench": "cpu_study", "data": str(data_dir), "seconds": round(t_data, 1)}))
         return 0
     variants = parse_variants(args.variants)
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
     every = max(1, args.iterations // 3)
     out: dict[str, Any] = {"bench": "cpu_study", "threads": args.threads, "iterations": args.iterations}
     report = [
@@ -133,13 +136,14 @@ def main() -> int:
         "",
         f"{args.sequences} whole tiny synthetic sequences of {args.frames} frames with occluders: "
         f"{args.sequences - 3} train, 1 validation (picks `best.pt`), 2 test (scenes never trained on). "
-        f"{args.iterations} steps per run, seeds 0-{args.seeds - 1}, sizes of `cpu_small`.",
+        f"{args.iterations} steps per run, seeds {seeds[0]}-{seeds[-1]}, sizes of `cpu_small`"
+        + ("." if args.downsample is None else f", downsample {args.downsample:g}."),
         "",
     ]
     runs_s: dict[str, float] = {}
     for preset in [p.strip() for p in args.presets.split(",") if p.strip()]:
         results = []
-        for seed in range(args.seeds):
+        for seed in seeds:
             t1 = time.perf_counter()
             overrides = {
                 "device": "cpu",
@@ -148,6 +152,7 @@ def main() -> int:
                 "val_every": every,
                 "checkpoint_every": every,
                 "log_every": every,
+                **({} if args.downsample is None else {"downsample": args.downsample}),
             }
             results.append(
                 run_study(
@@ -169,7 +174,7 @@ def main() -> int:
     wall_min = (time.perf_counter() - t0) / 60.0
     report += [f"Cost: {core_min:.1f} core-minutes of CPU time ({wall_min:.1f} min wall, data {t_data:.0f} s)."]
     out.update(core_minutes=round(core_min, 1), wall_minutes=round(wall_min, 1), seconds_per_study=runs_s)
-    tag = args.presets.replace(",", "+")  # presets run in parallel processes write beside each other
+    tag = args.presets.replace(",", "+") + ("" if args.first_seed == 0 else f"-from{args.first_seed}")
     (args.output / f"report-{tag}.md").write_text("\n".join(report) + "\n", encoding="utf-8")
     (args.output / f"summary-{tag}.json").write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
     print(json.dumps(out))
