@@ -1,8 +1,9 @@
 """From a TagSLAM config and its cameras to a rig problem: which tags count, on which body, with
 which priors; detections filtered (squash, remap, hamming, duplicates, ids no body owns).
 
-The moving body carrying the cameras (their ``rig_body``) gets one pose per stamp; tags must sit
-on static bodies (a moving board seen by a static camera is refused with a one-line message).
+The moving body carrying the cameras (their ``rig_body``) gets one pose per stamp; tags sit on
+static bodies or on other moving bodies (``RigProblem.moving``, each posed per stamp it is seen);
+static cameras watching one moving body: :mod:`vispose.tagslam.watched`.
 """
 
 from __future__ import annotations
@@ -60,13 +61,6 @@ def rig_body_of(cfg: TagslamConfig, cams: list[RigCamera]) -> str:
             f"body {name!r} carrying the cameras is static: a static camera watching a moving body is not supported",
             path=cfg.source,
         )
-    for b in cfg.bodies:
-        if not b.is_static and b.name != name and b.tags:
-            raise VisposeError(
-                f"tags on moving body {b.name!r} are not supported",
-                path=cfg.source,
-                hint="only the camera rig may move",
-            )
     return name
 
 
@@ -138,7 +132,16 @@ def build_rig_problem(
         first = min(free)
         fixed[first] = extrinsics[cams[first].name].rig_T_cam if cams[first].name in extrinsics else np.eye(4)
         free.pop(first)
+    moving = [b.name for b in cfg.bodies if not b.is_static and b.name != cams[0].rig_body]
+    moving_tag: dict[int, tuple[int, PosePrior | None]] = {}
+    for o in obs:
+        for t in {int(t) for t in o.tag}:
+            owner = cfg.body_of_tag(t)
+            if owner is not None and owner.name in moving:
+                listed = owner.tags.get(t)
+                moving_tag[t] = (moving.index(owner.name), None if listed is None else listed.body_T_tag)
     prob = RigProblem(obs, [c.camera for c in cams], fixed, free, tag_body, body_prior, measurements=cfg.measurements)
+    prob.moving, prob.moving_tag = moving, moving_tag
     return prob, stamps, rep, statics
 
 

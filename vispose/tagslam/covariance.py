@@ -210,17 +210,24 @@ def _stamp_blocks(graph: Any, result: Any, stamps: list[int], skipped: list[str]
 
 
 def rig_covariances(out: Any, graph: Any, result: Any, prob: Any, step: Any = None) -> None:
-    """Fill ``out.tag_cov``, ``out.extrinsic_cov`` and ``out.rig_cov`` (a RigResult; see the module
+    """Fill ``out.tag_cov``, ``out.extrinsic_cov``, ``out.rig_cov`` and ``out.moving_cov`` (the other
+    moving bodies' ``map_T_body`` per stamp, body frame) of a RigResult (see the module
     docstring). ``step``: the
     solver's :class:`~vispose.tagslam.newton.NewtonStep`, so that the marginals go the way the
     steps went (exact also where it damped loose directions)."""
     from gtsam.symbol_shorthand import E, P
 
-    tags = [t for t in sorted(out.state.map_T_tag) if result.exists(P(t))]
+    from vispose.tagslam.rig_graph import moving_keys
+
+    tags = [t for t in sorted({*out.state.map_T_tag, *out.state.body_T_tag}) if result.exists(P(t))]
     cams = [c for c in sorted(prob.free) if result.exists(E(c))]
-    keys = [P(t) for t in tags] + [E(c) for c in cams]
+    moving = {ks: moving_keys(*ks)[0] for ks in sorted(out.state.map_T_moving)}
+    moving = {ks: key for ks, key in moving.items() if result.exists(key)}
+    keys = [P(t) for t in tags] + [E(c) for c in cams] + list(moving.values())
     names = {**{P(t): f"tag {t}" for t in tags}, **{E(c): f"camera {c} extrinsics" for c in cams}}
+    names.update({key: f"{prob.moving[k]} at stamp {s}" for (k, s), key in moving.items()})
     covs = _rig_marginals(graph, result, step, keys, names, out.unconstrained)
+    out.moving_cov.update({ks: covs[key] for ks, key in moving.items() if key in covs})
     for t in tags:
         if P(t) in covs:
             ad = result.atPose3(P(t)).AdjointMap()

@@ -172,6 +172,22 @@ def poses_document(run: Any) -> dict[str, Any]:
             body["pose"] = pose_block(map_T_body, None, 1e-6)
         body["tags"] = tags
         bodies.append({name: body})
+    for k, name in enumerate(prob.moving):  # moving bodies besides the rig: their tags in their frame
+        spec = cfg.body(name)
+        tags = [
+            {
+                "id": int(t),
+                "size": sizes.get(t, spec.default_tag_size),
+                "pose": pose_block(T @ TAGSLAM_T_APRILTAG, res.tag_cov.get(t), 1e-2),
+            }
+            for t, T in sorted(st.body_T_tag.items())
+            if prob.moving_of(t) == k
+        ]
+        body = {"is_static": False, "type": "simple"}
+        if spec.default_tag_size is not None:
+            body["default_tag_size"] = float(spec.default_tag_size)
+        body["tags"] = tags
+        bodies.append({name: body})
     return {"bodies": bodies}
 
 

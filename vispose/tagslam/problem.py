@@ -32,6 +32,8 @@ LOOSE_SIGMA = 1e-3
 MAX_DAMPED = 12
 #: camera keys per stamp: ``y(NCAM * s + c)``
 NCAM = 16
+#: moving body keys per stamp (besides the rig): ``d(NMOV * s + k)``
+NMOV = 64
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,13 @@ class RigProblem:
     odometry: list[tuple[int, int, F64, F64]] = field(default_factory=list)  # stamp a, b, body_a_T_body_b, sigmas
     # hook (vispose.tagslam.amnesia): stamp -> (map_T_rig, 6x6 sqrt-information, rotation first), a prior
     rig_prior: dict[int, tuple[F64, F64]] = field(default_factory=dict)
+    moving: list[str] = field(default_factory=list)  # moving bodies besides the rig (index = body id)
+    moving_tag: dict[int, tuple[int, PosePrior | None]] = field(default_factory=dict)  # tag -> (body, prior)
+
+    def moving_of(self, tag: int) -> int | None:
+        """The moving body carrying ``tag`` (None: the tag is static in the map)."""
+        entry = self.moving_tag.get(tag)
+        return None if entry is None else entry[0]
 
 
 @dataclass
@@ -72,6 +81,16 @@ class RigState:
     map_T_tag: dict[int, F64]
     map_T_body: dict[int, F64]
     rig_T_cam: dict[int, F64]  # every camera (fixed ones included)
+    body_T_tag: dict[int, F64] = field(default_factory=dict)  # tags on moving bodies, in their body's frame
+    map_T_moving: dict[tuple[int, int], F64] = field(default_factory=dict)  # (moving body, stamp) -> pose
+
+    def tag_at(self, prob: RigProblem, tag: int, stamp: int) -> F64 | None:
+        """``map_T_tag`` of ``tag`` at ``stamp`` (a moving body's tag through its pose then), or None."""
+        k = prob.moving_of(tag)
+        if k is None:
+            return self.map_T_tag.get(tag)
+        body = self.map_T_moving.get((k, stamp))
+        return None if body is None or tag not in self.body_T_tag else body @ self.body_T_tag[tag]
 
 
 @dataclass
@@ -82,6 +101,7 @@ class RigResult:
     rig_cov: dict[int, F64] = field(default_factory=dict)
     tag_cov: dict[int, F64] = field(default_factory=dict)  # world_T_tag, tag frame (rotation first)
     extrinsic_cov: dict[int, F64] = field(default_factory=dict)
+    moving_cov: dict[tuple[int, int], F64] = field(default_factory=dict)  # (body, stamp): map_T_body, body frame
     factor_errors: list[tuple[str, int, int, float]] = field(default_factory=list)  # kind, cam/-1, stamp, err
     unconstrained: list[str] = field(default_factory=list)
     iterations: int = 0
@@ -94,4 +114,4 @@ class RigResult:
     optimum: Any = None
 
 
-__all__ = ["FIXED_SIGMA", "LOOSE_SIGMA", "RigOptions", "RigProblem", "RigResult", "RigState"]
+__all__ = ["FIXED_SIGMA", "LOOSE_SIGMA", "NCAM", "NMOV", "RigOptions", "RigProblem", "RigResult", "RigState"]

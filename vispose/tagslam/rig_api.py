@@ -69,7 +69,30 @@ class BagRunResult:
         by_stamp = {int(self.stamps_ns[s]): T for s, T in self.map_T_rig.items()}
         if self.watched is not None:
             return {self.watched.body: self.watched.trajectory(by_stamp)}
-        return {self.rig_body: by_stamp}
+        out = {self.rig_body: by_stamp}
+        for k, name in enumerate(self.problem.moving):
+            poses = sorted((s, T) for (kk, s), T in self.result.state.map_T_moving.items() if kk == k)
+            out[name] = {int(self.stamps_ns[s]): T for s, T in poses}
+        return out
+
+    def moving_lines(self) -> list[str]:
+        """Per moving body besides the rig: the stamps posed, and those not posed with the reason."""
+        st, out = self.result.state, []
+        for k, name in enumerate(self.problem.moving):
+            tags = {t for t, (kk, _) in self.problem.moving_tag.items() if kk == k}
+            seen = {int(f) for o in self.problem.obs for f, t in zip(o.frame, o.tag) if int(t) in tags}
+            posed = {s for kk, s in st.map_T_moving if kk == k}
+            no_rig = {s for s in seen - posed if s not in st.map_T_rig}
+            parts = [f"posed at {len(posed)} of {len(self.stamps_ns)} stamps"]
+            for n, why in (
+                (len(self.stamps_ns) - len(seen | posed), "none of its tags seen"),
+                (len(no_rig), "its tags seen but the rig not posed"),
+                (len(seen - posed - no_rig), "its tags seen, not placed (no tag with a known pose on it seen)"),
+            ):
+                if n:
+                    parts.append(f"{n} not posed: {why}")
+            out.append(f"moving body {name}: " + ", ".join(parts))
+        return out
 
     @property
     def map_T_rig(self) -> dict[int, F64]:
@@ -101,8 +124,10 @@ class BagRunResult:
             w = self.watched
             static = [b for b in self.static_bodies if b != w.body] + [w.camera_body]
             return f"bodies: {w.body} (moving, watched by {len(self.cameras)} camera(s)), static: {', '.join(static)}"
+        others = "".join(f", {m} (moving)" for m in self.problem.moving)
         return (
-            f"bodies: {self.rig_body} (moving, {len(self.cameras)} camera(s)), static: {', '.join(self.static_bodies)}"
+            f"bodies: {self.rig_body} (moving, {len(self.cameras)} camera(s)){others},"
+            f" static: {', '.join(self.static_bodies)}"
         )
 
     def summary(self) -> str:
@@ -113,7 +138,9 @@ class BagRunResult:
         lines = [
             self._bodies_line(),
             f"stamps: {n_stamps}, with tags {len(seen)}, posed {len(st.map_T_rig)}",
-            f"tags mapped: {len(st.map_T_tag)}, observations used {sum(int(u.sum()) for u in res.used)}"
+            f"tags mapped: {len(st.map_T_tag)}"
+            + (f" (+{len(st.body_T_tag)} on moving bodies)" if st.body_T_tag else "")
+            + f", observations used {sum(int(u.sum()) for u in res.used)}"
             f" of {sum(len(o) for o in self.problem.obs)}",
             f"corner RMS: {self.corner_rms():.3f} px"
             + (
@@ -157,9 +184,10 @@ class BagRunResult:
         unposed = sorted(seen - set(st.map_T_rig))
         if unposed:
             lines.append(f"stamps with tags but no pose: {len(unposed)}")
-        unmapped = sorted({int(t) for o in self.problem.obs for t in o.tag} - set(st.map_T_tag))
+        unmapped = sorted({int(t) for o in self.problem.obs for t in o.tag} - set(st.map_T_tag) - set(st.body_T_tag))
         if unmapped:
             lines.append("tags not connected to the map: " + ", ".join(map(str, unmapped[:20])))
+        lines += self.moving_lines()
         lines += self.notes
         if self.config.ignored:
             lines.append("ignored settings: " + ", ".join(self.config.ignored))

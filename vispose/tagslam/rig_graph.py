@@ -15,6 +15,13 @@ Variables (GTSAM symbols):
   positions ``l(4t+k)`` (pinned by a tight prior); the factors are :mod:`vispose.tagslam.factors`;
 * ``b(k)``: ``map_T_body`` of a static body whose tags have a prior place on it (boards, listed tags),
   tied to each such tag by :func:`~vispose.tagslam.factors.body_tie`; its ``pose`` in the config is a prior on it.
+* other moving bodies (``RigProblem.moving``): a tag on one has ``p(t)`` = ``tag_T_body`` and its
+  corners ``w`` in that body's frame (its ``body_T_tag`` prior a prior on ``p(t)``); per (body
+  ``k``, stamp ``s``) seen, ``d(NMOV s + k)`` = ``map_T_body`` and ``r(NMOV s + k)`` =
+  ``body_T_rig``, tied by ``x(s) = d r`` (:func:`~vispose.tagslam.factors.rig_tie`); the
+  projection factors of its tags are on ``r`` (a constant extrinsic) or on
+  ``z(NCAM (NMOV s + k) + c)`` = ``body_T_cam`` tied by ``z = r e(c)``: the chain
+  ``map_T_rig(s) rig_T_cam`` against ``map_T_body(s) body_T_tag``.
 
 Corner factors: native fisheye / radtan projection (or ``CustomFactor``) with ``pixel_noise``,
 optionally robust (Huber), and observations above ``drop_rms_px`` dropped and re-solved; tag
@@ -47,6 +54,7 @@ from vispose.tagslam.problem import (
     LOOSE_SIGMA,
     MAX_DAMPED,
     NCAM,
+    NMOV,
     RigOptions,
     RigProblem,
     RigResult,
@@ -64,6 +72,19 @@ def _keys() -> Any:
     return B, E, L, P, W, X, Y
 
 
+def moving_keys(k: int, s: int) -> tuple[int, int]:
+    """GTSAM keys ``(map_T_body, body_T_rig)`` of moving body ``k`` at stamp ``s``."""
+    import gtsam
+
+    return int(gtsam.Symbol("d", NMOV * s + k).key()), int(gtsam.Symbol("r", NMOV * s + k).key())
+
+
+def _moving_cam_key(k: int, s: int, c: int) -> int:
+    import gtsam
+
+    return int(gtsam.Symbol("z", NCAM * (NMOV * s + k) + c).key())
+
+
 def _add_tags(
     graph: Any, values: Any, prob: RigProblem, st: RigState, opt: RigOptions, live: set[int]
 ) -> dict[int, int]:
@@ -78,7 +99,8 @@ def _add_tags(
     bodies_used: set[int] = set()
     tag_priors: dict[int, int] = {}
     for t in sorted(live):
-        T = st.map_T_tag[t]
+        moving = prob.moving_of(t) is not None
+        T = st.body_T_tag[t] if moving else st.map_T_tag[t]
         values.insert(P(t), pose3(invert_T(T)))
         corners = tag_corners_tag(sizes[t])
         world = corners @ T[:3, :3].T + T[:3, 3]
@@ -87,6 +109,12 @@ def _add_tags(
             values.insert(L(4 * t + k), corners[k])
             graph.add(gtsam.PriorFactorPoint3(L(4 * t + k), corners[k], pinned))
             graph.add(gtsam.ReferenceFrameFactorPoint3Pose3(W(4 * t + k), P(t), L(4 * t + k), rigid))
+        mprior = prob.moving_tag[t][1] if moving else None
+        if mprior is not None:  # body_T_tag on its moving body: a prior on tag_T_body
+            noise = prior_noise(mprior.T, mprior.position_noise, mprior.rotation_noise)
+            graph.add(gtsam.PriorFactorPose3(P(t), pose3(invert_T(mprior.T)), noise))
+        if moving:
+            continue
         if t in prob.tag_body and prob.tag_body[t][0] in st.map_T_body:
             k_body, prior = prob.tag_body[t]
             graph.add(body_tie(prior.T, prior.position_noise, prior.rotation_noise, P(t), B(k_body)))
@@ -97,7 +125,7 @@ def _add_tags(
             graph.add(gtsam.PriorFactorPose3(P(t), pose3(invert_T(pr.T)), noise))
             tag_priors[graph.size() - 1] = t
     for m in prob.measurements:
-        if all(t in live for t in m.tags):
+        if all(t in live for t in m.tags) and len({prob.moving_of(t) for t in m.tags}) == 1:
             graph.add(measurement_factor(m, W))
     for k_body in sorted(bodies_used):
         values.insert(B(k_body), pose3(st.map_T_body[k_body]))
@@ -128,7 +156,7 @@ def build_rig_graph(
         if opt.huber_k is None
         else gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(opt.huber_k), pix)
     )
-    live_tags = {int(t) for o, u in zip(prob.obs, use) for t in o.tag[u]} & set(st.map_T_tag)
+    live_tags = {int(t) for o, u in zip(prob.obs, use) for t in o.tag[u]} & (set(st.map_T_tag) | set(st.body_T_tag))
     tag_priors = _add_tags(graph, values, prob, st, opt, live_tags)
     meta: list[tuple[str, int, int, int]] = [("setup", -1, 0, -1)] * graph.size()
     for j, t in tag_priors.items():
@@ -151,6 +179,8 @@ def build_rig_graph(
             if prior is not None:
                 graph.add(gtsam.PriorFactorPose3(E(c), pose3(prior[0]), sqrt_info_noise(prior[1])))
                 meta.append(("extrinsic", c, 0, -1))
+    moving_seen: set[tuple[int, int]] = set()
+    moving_cams: set[tuple[int, int, int]] = set()
     for c, o in enumerate(prob.obs):
         if c not in st.rig_T_cam:
             continue
@@ -161,8 +191,19 @@ def build_rig_graph(
             s, t = int(o.frame[i]), int(o.tag[i])
             if s not in st.map_T_rig or t not in live_tags:
                 continue
-            pose_key = X(s) if bps is not None else Y(NCAM * s + c)
-            cam_stamps.add(s)
+            k_mov = prob.moving_of(t)
+            if k_mov is not None:
+                if (k_mov, s) not in st.map_T_moving:
+                    continue
+                moving_seen.add((k_mov, s))
+                if bps is not None:
+                    pose_key = moving_keys(k_mov, s)[1]
+                else:
+                    pose_key = _moving_cam_key(k_mov, s, c)
+                    moving_cams.add((k_mov, s, c))
+            else:
+                pose_key = X(s) if bps is not None else Y(NCAM * s + c)
+                cam_stamps.add(s)
             for k in range(4):
                 if corner_use is None or corner_use[c][i, k]:
                     graph.add(make(o.corners_uv[i, k], pose_key, W(4 * t + k)))
@@ -172,6 +213,18 @@ def build_rig_graph(
                 values.insert(Y(NCAM * s + c), pose3(st.map_T_rig[s] @ st.rig_T_cam[c]))
                 graph.add(rig_tie(opt.tie_sigma, X(s), E(c), Y(NCAM * s + c)))
                 meta.append(("tie", c, s, -1))
+    for k, s in sorted(moving_seen):  # x(s) = d r: the rig at s seen from moving body k
+        dk, rk = moving_keys(k, s)
+        map_T_body = st.map_T_moving[(k, s)]
+        values.insert(dk, pose3(map_T_body))
+        values.insert(rk, pose3(invert_T(map_T_body) @ st.map_T_rig[s]))
+        graph.add(rig_tie(opt.tie_sigma, dk, rk, X(s)))
+        meta.append(("moving_tie", -1, s, k))
+    for k, s, c in sorted(moving_cams):  # z = r e(c): a camera with an estimated extrinsic
+        rk, zk = moving_keys(k, s)[1], _moving_cam_key(k, s, c)
+        values.insert(zk, pose3(invert_T(st.map_T_moving[(k, s)]) @ st.map_T_rig[s] @ st.rig_T_cam[c]))
+        graph.add(rig_tie(opt.tie_sigma, rk, E(c), zk))
+        meta.append(("tie", c, s, -1))
     return graph, values, meta
 
 
@@ -181,7 +234,11 @@ def _read_state(result: Any, st: RigState, prob: RigProblem) -> RigState:
     tags = {t: invert_T(result.atPose3(P(t)).matrix()) for t in st.map_T_tag if result.exists(P(t))}
     bodies = {k: result.atPose3(B(k)).matrix() if result.exists(B(k)) else T for k, T in st.map_T_body.items()}
     ext = {c: result.atPose3(E(c)).matrix() if result.exists(E(c)) else T for c, T in st.rig_T_cam.items()}
-    return RigState(rig, tags, bodies, ext)
+    on_bodies = {t: invert_T(result.atPose3(P(t)).matrix()) for t in st.body_T_tag if result.exists(P(t))}
+    moving = {
+        ks: result.atPose3(moving_keys(*ks)[0]).matrix() for ks in st.map_T_moving if result.exists(moving_keys(*ks)[0])
+    }
+    return RigState(rig, tags, bodies, ext, on_bodies, moving)
 
 
 def rig_residuals(prob: RigProblem, st: RigState) -> list[F64]:
@@ -189,14 +246,15 @@ def rig_residuals(prob: RigProblem, st: RigState) -> list[F64]:
     out = []
     for c, o in enumerate(prob.obs):
         res = np.full((len(o), 4), np.nan)
-        ok = np.array(
-            [int(f) in st.map_T_rig and int(t) in st.map_T_tag and c in st.rig_T_cam for f, t in zip(o.frame, o.tag)],
-            dtype=bool,
-        )
+        at = [
+            st.tag_at(prob, int(t), int(f)) if int(f) in st.map_T_rig and c in st.rig_T_cam else None
+            for f, t in zip(o.frame, o.tag)
+        ]
+        ok = np.array([T is not None for T in at], dtype=bool)
         if np.any(ok):
             idx = np.flatnonzero(ok)
             cam = invert_T(np.stack([st.map_T_rig[int(f)] @ st.rig_T_cam[c] for f in o.frame[idx]]))
-            M = cam @ np.stack([st.map_T_tag[int(t)] for t in o.tag[idx]])
+            M = cam @ np.stack([T for T in at if T is not None])
             corners = tag_corners_tag(1.0)[None] * o.size[idx][:, None, None]
             pts = np.einsum("nij,nkj->nki", M[:, :3, :3], corners) + M[:, None, :3, 3]
             uv = prob.cameras[c].project(pts.reshape(-1, 3)).reshape(-1, 4, 2)
@@ -323,9 +381,19 @@ def _left_without_observations(
         st.map_T_rig.pop(s)
         removed.append(f"stamp {s} (all observations rejected)")
     tags = {int(t) for o, u in zip(prob.obs, use) for t in o.tag[u]}
-    for t in [t for t in st.map_T_tag if t not in tags]:
-        st.map_T_tag.pop(t)
-        removed.append(f"tag {t} (all observations rejected)")
+    for poses in (st.map_T_tag, st.body_T_tag):
+        for t in [t for t in poses if t not in tags]:
+            poses.pop(t)
+            removed.append(f"tag {t} (all observations rejected)")
+    seen = {
+        (k, int(f))
+        for o, u in zip(prob.obs, use)
+        for f, t in zip(o.frame[u], o.tag[u])
+        if (k := prob.moving_of(int(t))) is not None
+    }
+    for k, s in [ks for ks in st.map_T_moving if ks not in seen]:
+        st.map_T_moving.pop((k, s))
+        removed.append(f"{prob.moving[k]} at stamp {s} (all observations rejected)")
 
 
 def _check_rejection(
@@ -348,10 +416,20 @@ def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = Non
     one more solve without the observations whose corner RMS is above it (with
     ``drop_single_corners`` only the culprit corner where one corner explains the error)."""
     opt = options or RigOptions()
-    st = RigState(dict(init.map_T_rig), dict(init.map_T_tag), dict(init.map_T_body), dict(init.rig_T_cam))
+    st = RigState(
+        dict(init.map_T_rig),
+        dict(init.map_T_tag),
+        dict(init.map_T_body),
+        dict(init.rig_T_cam),
+        dict(init.body_T_tag),
+        dict(init.map_T_moving),
+    )
     # the observations the initial values pose (the others are not in the graph; not "rejected")
     use = [
-        np.array([int(f) in st.map_T_rig and int(t) in st.map_T_tag for f, t in zip(o.frame, o.tag)], dtype=bool)
+        np.array(
+            [int(f) in st.map_T_rig and st.tag_at(prob, int(t), int(f)) is not None for f, t in zip(o.frame, o.tag)],
+            dtype=bool,
+        )
         & (c in st.rig_T_cam)
         for c, o in enumerate(prob.obs)
     ]

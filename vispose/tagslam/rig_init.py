@@ -12,12 +12,21 @@ each stamp; ``rig_T_cam`` of a camera without a prior is the robust mean (:func:
 flipped IPPE frames do not drag it) of ``map_T_rig^-1 map_T_cam`` over the stamps both are posed.
 Last, each stamp that several cameras pose takes the rig pose, among theirs, that all of that
 stamp's observations fit best (:func:`_rig_consistent`).
+
+Tags on other moving bodies are left out of all that; each such body is then initialised on its
+own (:func:`_init_moving`): per camera, the same initialisation on its observations of the body's
+tags with the tags of known ``body_T_tag`` as the known ones gives ``body_T_cam`` per stamp (and
+the body's other tags in its frame), so ``map_T_body = map_T_rig rig_T_cam body_T_cam^-1``, from
+the camera seeing most of its tags at that stamp.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
+from vispose.errors import VisposeError
 from vispose.tagslam.geometry import corner_rms
 from vispose.tagslam.init import InitOptions, initialize
 from vispose.tagslam.odometry import chain_poses
@@ -216,15 +225,55 @@ def _join_components(
                         reliable.setdefault(c, set()).add(s)
 
 
+def _init_moving(
+    prob: RigProblem, map_T_rig: dict[int, F64], rig_T_cam: dict[int, F64], opt: InitOptions
+) -> tuple[dict[int, F64], dict[tuple[int, int], F64]]:
+    """``body_T_tag`` of the moving bodies' tags and ``map_T_body`` per (body, stamp) (module docstring)."""
+    body_T_tag: dict[int, F64] = {}
+    map_T_moving: dict[tuple[int, int], F64] = {}
+    for k, name in enumerate(prob.moving):
+        tags = np.array(sorted(t for t, (kk, _) in prob.moving_tag.items() if kk == k), dtype=np.int64)
+        known = {int(t): pr.T for t in tags if (pr := prob.moving_tag[int(t)][1]) is not None}
+        seen = any(np.isin(o.tag, tags).any() for o in prob.obs)
+        if seen and not known:
+            raise VisposeError(
+                f"moving body {name!r}: none of its tags has a pose on it, so its frame is undefined",
+                hint="give one of its tags a pose (or make it a board)",
+            )
+        best: dict[int, tuple[int, F64]] = {}
+        for c, o in enumerate(prob.obs):
+            sub = o.subset(np.isin(o.tag, tags))
+            if c not in rig_T_cam or len(sub) == 0:
+                continue
+            res = initialize(sub, {**body_T_tag, **known}, prob.cameras[c], opt)
+            body_T_tag.update({t: T for t, T in res.world_T_tag.items() if t not in body_T_tag})
+            for s, fi in res.frames.items():
+                if s in map_T_rig and fi.n_tags > best.get(s, (0, None))[0]:
+                    best[s] = (fi.n_tags, map_T_rig[s] @ rig_T_cam[c] @ invert_T(fi.world_T_cam))
+        map_T_moving.update({(k, s): T for s, (_, T) in best.items()})
+    return body_T_tag, map_T_moving
+
+
+def _static_view(prob: RigProblem) -> RigProblem:
+    """The problem without the observations of moving bodies' tags (the rig's own initialisation)."""
+    if not prob.moving_tag:
+        return prob
+    ids = np.fromiter(prob.moving_tag, dtype=np.int64)
+    return replace(prob, obs=[o.subset(~np.isin(o.tag, ids)) for o in prob.obs])
+
+
 def initial_state(prob: RigProblem, known: dict[int, F64], options: InitOptions | None = None) -> RigState:
-    """Initial ``map_T_rig`` per stamp, ``map_T_tag``, ``map_T_body`` and every ``rig_T_cam``."""
+    """Initial ``map_T_rig`` per stamp, ``map_T_tag``, ``map_T_body``, every ``rig_T_cam`` and
+    the other moving bodies' poses and tags."""
     opt = options or InitOptions()
+    full, prob = prob, _static_view(prob)
     map_T_tag, cam_poses, n_tags, reliable = _init_cameras(prob, _with_boards(prob, dict(known)), opt)
     map_T_tag = _with_boards(prob, _join_components(prob, map_T_tag, cam_poses, n_tags, reliable, opt))
     map_T_rig, rig_T_cam = _rig_poses(prob, cam_poses, n_tags)
     map_T_rig = _rig_consistent(prob, map_T_rig, rig_T_cam, cam_poses, map_T_tag, opt.cap_px)
     map_T_rig = chain_poses(map_T_rig, prob.odometry)  # stamps without a tag, through odometry
-    return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam)
+    body_T_tag, map_T_moving = _init_moving(full, map_T_rig, rig_T_cam, opt)
+    return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam, body_T_tag, map_T_moving)
 
 
 __all__ = ["initial_state"]

@@ -33,7 +33,7 @@ def unused_reasons(prob: RigProblem, res: RigResult) -> list[Counter[str]]:
                 why[NO_EXTRINSIC] += 1
             elif int(o.frame[i]) not in st.map_T_rig:
                 why[NO_STAMP] += 1
-            elif int(o.tag[i]) not in st.map_T_tag:
+            elif st.tag_at(prob, int(o.tag[i]), int(o.frame[i])) is None:  # a moving body's: not posed then
                 why[NO_TAG] += 1
             elif np.all(np.isfinite(res.residuals_px[c][i])):
                 why[REJECTED] += 1

@@ -24,9 +24,12 @@ def _graph():
         values.insert(k, gtsam.Pose3())
     result = gtsam.LevenbergMarquardtOptimizer(g, values).optimize()
     state = SimpleNamespace(
-        map_T_tag={0: np.eye(4), 1: np.eye(4)}, map_T_rig={0: np.eye(4), 1: np.eye(4), 7: np.eye(4)}
+        map_T_tag={0: np.eye(4), 1: np.eye(4)},
+        map_T_rig={0: np.eye(4), 1: np.eye(4), 7: np.eye(4)},
+        body_T_tag={},
+        map_T_moving={},
     )
-    out = SimpleNamespace(state=state, tag_cov={}, extrinsic_cov={}, rig_cov={}, unconstrained=[])
+    out = SimpleNamespace(state=state, tag_cov={}, extrinsic_cov={}, rig_cov={}, moving_cov={}, unconstrained=[])
     return g, result, out
 
 

@@ -1,0 +1,140 @@
+"""Several moving bodies per stamp (issue #26 §2): a moving two-camera rig among static tags
+watching two other moving bodies, a board (``wand``) and a simple body with one tag of known
+place and one estimated (``cube``); each gets a pose per stamp it is seen and its
+``trajectory_<body>.tum``. A synthetic bag in TagSLAM's layout (tests/fixtures/tagslam_bag_fixtures)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tagslam_bag_fixtures import CAMERA, CONFIG, RIG_T_CAM1, T0_NS, TAGS_TS, rig_path, write_bag, write_problem
+
+from vispose.tagslam.rig_api import BagOptions, run_tagslam_bag
+from vispose.tagslam.tum import load_tum
+from vispose.transforms import invert_T, make_T, rotation_angle, rotvec_to_matrix
+
+_MOVERS = """ - wand:
+     is_static: false
+     type: board
+     board:
+       tag_start_id: 20
+       tag_size: 0.1
+       tag_spacing: 0.5
+       tag_rows: 2
+       tag_columns: 2
+       tag_position_noise: 0.0005
+       tag_rotation_noise: 0.0005
+ - cube:
+     is_static: false
+     type: simple
+     tags:
+       - id: 30
+         size: 0.1
+         pose:
+           position: {x: 0, y: 0, z: 0}
+           rotation: {x: 0, y: 0, z: 0}
+           position_noise: {x: 1.0e-4, y: 1.0e-4, z: 1.0e-4}
+           rotation_noise: {x: 1.0e-4, y: 1.0e-4, z: 1.0e-4}
+       - id: 31
+         size: 0.1
+"""
+CUBE_T_31 = make_T(rotvec_to_matrix([0.0, 0.3, 0.0]), [0.18, 0.02, -0.03])  # estimated by the solve
+
+
+def _wand_tags() -> dict[int, tuple[np.ndarray, float]]:
+    step = 0.1 * 1.5
+    return {20 + 2 * r + c: (make_T(np.eye(3), [c * step, r * step, 0.0]), 0.1) for r in range(2) for c in range(2)}
+
+
+def _path(n: int, phase: float, centre: tuple[float, float]) -> list[np.ndarray]:
+    """map_T_body: between the rig (z ~ 1.6) and the room's tags (z = 0), facing the rig."""
+    out = []
+    for i in range(n):
+        a = 2 * np.pi * i / n + phase
+        pos = [centre[0] + 0.15 * np.cos(a), centre[1] + 0.1 * np.sin(a), 0.7 + 0.05 * np.sin(2 * a)]
+        out.append(make_T(rotvec_to_matrix([0.15 * np.sin(a), 0.1 * np.cos(a), 0.3 * a]), pos))
+    return out
+
+
+def _seen(map_T_cam: np.ndarray, tags: dict[int, tuple[np.ndarray, float]], rng: np.random.Generator, noise: float):
+    out = []
+    for t, (map_T_tag, size) in tags.items():
+        s = size / 2
+        corners = np.array([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]])  # TagSLAM's order
+        cam_T_tag = invert_T(map_T_cam) @ map_T_tag
+        pts = cam_T_tag[:3, :3] @ corners.T + cam_T_tag[:3, 3:4]
+        uv, ok = CAMERA.project_valid(pts.T)
+        if np.all(ok) and np.all(CAMERA.in_image(uv, margin=-5)) and cam_T_tag[2, 2] < -0.2:
+            out.append((t, uv + rng.normal(0, noise, uv.shape), cam_T_tag, size))
+    return out
+
+
+def _write(folder: Path, n: int, noise: float = 0.05) -> dict[str, dict[int, np.ndarray]]:
+    """The fixture's room, rig and cameras (its board left out) plus the two moving bodies."""
+    write_problem(folder, n_stamps=2)  # cameras.yaml, camera_poses.yaml
+    (folder / "tag_detections.bag").unlink()
+    head = CONFIG.split(" - board:")[0]
+    (folder / "tagslam.yaml").write_text(head + " - rig:\n     is_static: false\n     type: simple\n" + _MOVERS)
+    rng = np.random.default_rng(3)
+    stamps = [T0_NS + i * 100_000_001 for i in range(n)]
+    wand, cube = _path(n, 0.0, (-0.25, 0.1)), _path(n, 2.0, (0.25, -0.1))
+    messages = []
+    for i, (ns, map_T_rig) in enumerate(zip(stamps, rig_path(n))):
+        tags = dict(TAGS_TS)
+        tags.update({t: (wand[i] @ T, size) for t, (T, size) in _wand_tags().items()})
+        tags.update({30: (cube[i], 0.1), 31: (cube[i] @ CUBE_T_31, 0.1)})
+        if i % 5 == 4:  # the cube out of sight at every fifth stamp
+            tags.pop(30), tags.pop(31)
+        for c in (0, 1):
+            map_T_cam = map_T_rig @ (RIG_T_CAM1 if c == 1 else np.eye(4))
+            messages.append((ns, c, _seen(map_T_cam, tags, rng, noise)))
+    write_bag(folder / "tag_detections.bag", "ros1", messages)
+    hidden = {ns for i, ns in enumerate(stamps) if i % 5 == 4}
+    return {
+        "wand": dict(zip(stamps, wand)),
+        "cube": {ns: T for ns, T in zip(stamps, cube) if ns not in hidden},
+    }
+
+
+def _errors(ours: dict[int, np.ndarray], truth: dict[int, np.ndarray]) -> tuple[float, float]:
+    pos = [np.linalg.norm(ours[s][:3, 3] - T[:3, 3]) for s, T in truth.items()]
+    ang = [np.degrees(rotation_angle(ours[s][:3, :3], T[:3, :3])) for s, T in truth.items()]
+    return float(np.median(pos)), float(np.median(ang))
+
+
+@pytest.mark.slow
+def test_two_moving_bodies_beside_a_moving_rig(tmp_path: Path) -> None:
+    truth = _write(tmp_path / "p", 15)
+    folder = tmp_path / "p"
+    args = (folder / "tagslam.yaml", folder / "cameras.yaml", folder / "camera_poses.yaml")
+    run = run_tagslam_bag(*args, folder / "tag_detections.bag", tmp_path / "out", BagOptions())
+    summary = run.summary()
+    assert summary.startswith("bodies: rig (moving, 2 camera(s)), wand (moving), cube (moving), static: room")
+    assert "moving body cube: posed at 12 of 15 stamps, 3 not posed: none of its tags seen" in summary
+    rig = load_tum(tmp_path / "out" / "trajectory_rig.tum")
+    rig_truth = dict(zip(sorted(truth["wand"]), rig_path(15)))
+    rig_pos, rig_ang = _errors(rig, rig_truth)  # the map itself turns about the one anchored tag
+    for body in ("wand", "cube"):
+        ours = load_tum(tmp_path / "out" / f"trajectory_{body}.tum")
+        assert sorted(ours) == sorted(truth[body]), body
+        # seen from the rig: the solve's own accuracy (the chain rig -> camera -> tag -> body)
+        rel = {s: invert_T(rig[s]) @ ours[s] for s in ours}
+        rel_truth = {s: invert_T(rig_truth[s]) @ T for s, T in truth[body].items()}
+        pos, ang = _errors(rel, rel_truth)
+        assert pos < 1e-3 and ang < 0.5, (body, pos, ang)
+        pos, ang = _errors(ours, truth[body])  # in the map: no worse than the rig's own error there
+        assert pos < rig_pos + 1e-3 and ang < rig_ang + 0.3, (body, pos, ang, rig_pos, rig_ang)
+    # tag 31's place on the cube, estimated in the cube's frame (ours: the AprilTag frame)
+    body_T_31 = run.result.state.body_T_tag[31]
+    assert np.linalg.norm(body_T_31[:3, 3] - CUBE_T_31[:3, 3]) < 2e-3
+    # every pose of a moving body has its covariance (body frame, rotation first; at the config's
+    # 1 px, so scaled to the 0.05 px of the corners): the true error within 3 sigma everywhere
+    assert len(run.result.moving_cov) == 15 + 12
+    st, stamps = run.result.state, [int(ns) for ns in run.stamps_ns]
+    for (k, s), cov in run.result.moving_cov.items():
+        map_T_body, want = st.map_T_moving[(k, s)], truth[run.problem.moving[k]][stamps[s]]
+        err = np.linalg.norm(map_T_body[:3, 3] - want[:3, 3])
+        sigma = 0.05 * np.sqrt(np.trace(cov[3:, 3:]))
+        assert 0 < sigma and err < 3 * sigma, (k, s, err, sigma)
