@@ -37,8 +37,9 @@ MAX_ROUNDS = 4
 BASIN_GAIN = 0.98
 #: The settled pose is probed this far either way about each object axis (radians).
 PROBE_RAD = math.radians(4.0)
-#: ... and descended from there by the levels with fewer passes each
-PROBE_LEVELS: dict[str, Any] = {"iterations": (2, 2, 1)}
+#: ... and descended from there by the levels with one pass each (2, 2, 1 found the same basins
+#: at 1.2x the time)
+PROBE_LEVELS: dict[str, Any] = {"iterations": (1, 1, 1)}
 NOT_SETTLED_HINT = "moving it nearer by hand (within about 2 cm and 5 deg), or Place from points, then Refine"
 
 
