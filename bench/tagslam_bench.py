@@ -13,9 +13,10 @@ from the shared real data (``tests/fixtures/paths.py``: ``$VISPOSE_REALDATA`` or
 both as the rig; seconds, for the smoke test.
 
 Each case runs with the current tree and with the baseline (default ``4ccfa20``, ``--baseline
-REV``: ``git archive REV`` unpacked into a temporary folder), each its own interpreter with
-``PYTHONPATH`` at that tree (checked: ``vispose`` must import from it) and a neutral working
-folder, alternating which goes first per repeat (``--repeats``, medians reported). Per tree:
+REV``: ``git archive REV`` unpacked into a temporary folder; ``--current REV`` likewise measures a
+commit instead of the working tree, which on a shared checkout holds others' unfinished edits),
+each its own interpreter with ``PYTHONPATH`` at that tree (checked: ``vispose`` must import from
+it) and a neutral working folder, alternating which goes first per repeat (``--repeats``, medians reported). Per tree:
 the command's wall and CPU seconds (its process tree's), the stages of its summary's ``time:``
 line (read, init, solve: the solve proper, without Python's start and the files written) and
 their sum ``solve_s``; per case the ratios current / baseline of ``solve_s`` and of the CPU
@@ -286,21 +287,36 @@ def _quick_problem(work: Path, stamps: int) -> Path:
 def bench_solves(args: argparse.Namespace) -> dict[str, object]:
     out: dict[str, object] = {"bench": "tagslam_solve", "quick": args.quick, "target": "ratios <= 1 (no slower)"}
     out["load_average_1min"] = round(os.getloadavg()[0], 2)
-    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run(
-        ["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True
-    ).stdout.strip()
-    out["current"] = {"tree": str(ROOT), "head": head or None, "uncommitted_changes": bool(dirty)}
     with tempfile.TemporaryDirectory(prefix="tagslam_bench_") as tmp:
         work = Path(tmp)
-        trees = {"current": ROOT}
+        trees: dict[str, Path] = {}
+        if args.current is None:  # the working tree as it is (others' uncommitted edits included)
+            head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
+            dirty = subprocess.run(
+                ["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+                capture_output=True,
+                text=True,
+            ).stdout.strip()
+            out["current"] = {
+                "tree": str(ROOT),
+                "head": head.stdout.strip() or None,
+                "uncommitted_changes": bool(dirty),
+            }
+            trees["current"] = ROOT
+        else:
+            (work / "current").mkdir()
+            sha, why = export_tree(args.current, work / "current")
+            out["current"] = {"rev": args.current, "commit": sha, **({"error": why} if why else {})}
+            if why is not None:
+                return out
+            trees["current"] = work / "current"
         (work / "baseline").mkdir()
         sha, why = export_tree(args.baseline, work / "baseline")
         why = why or check_tree(work / "baseline", work)
         out["baseline"] = {"rev": args.baseline, "commit": sha, **({"error": why} if why else {})}
         if why is None:
             trees["baseline"] = work / "baseline"
-        bad = check_tree(ROOT, work)
+        bad = check_tree(trees["current"], work)
         if bad:
             out["error"] = bad
             return out
@@ -325,6 +341,7 @@ def bench_solves(args: argparse.Namespace) -> dict[str, object]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", default=DEFAULT_BASELINE, help=f"commit to compare with (default {DEFAULT_BASELINE})")
+    ap.add_argument("--current", help="a commit to measure as the current tree (default: the working tree as it is)")
     ap.add_argument("--repeats", type=int, default=1, help="runs of each tree per case (medians)")
     ap.add_argument("--quick", action="store_true", help="a small synthetic problem instead of test_1 / test_20")
     ap.add_argument("--quick-stamps", type=int, default=12, help="with --quick: stamps of the synthetic problem")

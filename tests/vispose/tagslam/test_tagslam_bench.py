@@ -55,3 +55,12 @@ def test_a_baseline_that_is_no_commit_is_noted_and_the_tree_still_measured() -> 
     out = _bench("--baseline", "no-such-rev-h6")
     assert out["baseline"]["error"].startswith("no commit no-such-rev-h6")
     assert "error" not in out["rig"]["current"] and "ratio_cpu" not in out["rig"]
+
+
+@pytest.mark.slow
+def test_current_may_be_a_commit_instead_of_the_working_tree() -> None:
+    if not _has_baseline():
+        pytest.skip("no git history in this checkout")
+    out = _bench("--current", "4ccfa20", "--cases", "rig")
+    assert out["current"]["commit"].startswith("4ccfa20") and "one_camera" not in out
+    assert "error" not in out["rig"]["current"] and out["rig"]["ratio_cpu"] > 0
