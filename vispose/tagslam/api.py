@@ -76,6 +76,11 @@ class TagSlamResult:
             f"corner RMS: median {np.median(rms):.3f} px, max {np.max(rms):.3f} px" if rms else "corner RMS: -",
             f"time: detect {self.timings.get('detect', 0):.1f} s, solve {self.timings.get('solve', 0):.2f} s",
         ]
+        for body, poses in self.graph.world_T_body.items():  # moving bodies of the tags file
+            lines.append(
+                f"moving body {body}: posed in {len(poses)} of {n} frames"
+                + (f", {n - len(poses)} without a pose (no tag of it used there)" if len(poses) < n else "")
+            )
         dropped = self.filters.dropped_text()
         if dropped:
             lines.append("detections dropped: " + dropped)
@@ -111,7 +116,7 @@ def _removed_tag(entry: str) -> int | None:
 def _never_placed(obs: Observations, init: InitResult, graph: GraphResult) -> list[int]:
     """Tags left without a pose whose every frame had an ambiguous (or no) initial pose."""
     out = []
-    for t in sorted({int(t) for t in obs.tag} - set(graph.world_T_tag)):
+    for t in sorted({int(t) for t in obs.tag} - set(graph.world_T_tag) - set(graph.body_T_tag)):
         frames = {int(f) for f in obs.frame[obs.tag == t]}
         if all(f not in init.frames or init.frames[f].ambiguous for f in frames):
             out.append(t)
@@ -205,7 +210,8 @@ def solve_observations(
     one camera over the static map of ``cfg``). Frames are keyed by their index in the folder."""
     known_seen = [t for t in cfg.known if np.any(obs.tag == t)]
     known_T = {t: cfg.known[t].world_T_tag for t in known_seen}
-    init: InitResult = initialize(obs, known_T, camera, opt.init)
+    static = obs.subset(~np.isin(obs.tag, list(cfg.moving))) if cfg.moving else obs  # moving bodies: the solver's
+    init: InitResult = initialize(static, known_T, camera, opt.init)
     known_noise = {
         t: (cfg.known[t].world_T_tag, cfg.known[t].position_noise, cfg.known[t].rotation_noise) for t in known_seen
     }
@@ -215,7 +221,7 @@ def solve_observations(
         drop_single_corners=opt.drop_single_corners,
         motion_sigmas=opt.motion_sigmas,
     )
-    return init, solve_graph(obs, camera, init.world_T_cam, init.world_T_tag, known_noise, gopt)
+    return init, solve_graph(obs, camera, init.world_T_cam, init.world_T_tag, known_noise, gopt, cfg.moving)
 
 
 def run_tagslam(

@@ -36,7 +36,7 @@ from vispose.errors import VisposeError
 from vispose.keyed import Keyed, load_yaml
 from vispose.tagslam.config_values import read_sigmas, read_tag_size
 from vispose.tagslam.tag_model import FAMILY_SIZES, supported_families
-from vispose.tagslam.tagslam_config import load_tagslam_config
+from vispose.tagslam.tagslam_config import PosePrior, load_tagslam_config
 from vispose.typing import F64
 
 #: Prior sigmas of the anchor tag (metres, radians): it defines the world frame.
@@ -66,6 +66,8 @@ class TagConfig:
     unknown_tags: str = "default_size"
     source: str = "<tags>"
     aprilgrid: bool = False  # a Kalibr aprilgrid (vispose.tagslam.aprilgrid): detected with its own detector
+    # tags on moving bodies (a TagSLAM layout's is_static: false bodies): tag -> (body, body_T_tag prior or None)
+    moving: Mapping[int, tuple[str, PosePrior | None]] = field(default_factory=dict)
 
     def size_of(self, tag_id: int) -> float | None:
         """The edge length of ``tag_id`` (m), or ``None`` when the tag is to be ignored."""
@@ -185,15 +187,20 @@ def _from_tagslam(path: Path, family: str) -> TagConfig:
     """The static map of a TagSLAM ``bodies:`` layout, read by TagSLAM's one reader
     (:func:`~vispose.tagslam.tagslam_config.load_tagslam_config`: simple bodies and boards): every
     tag of a static body is sized; one placed on a body with a pose is known at
-    ``world_T_body @ body_T_tag`` (sigmas of both combined per axis). Moving bodies are skipped."""
+    ``world_T_body @ body_T_tag`` (sigmas of both combined per axis). The tags of moving bodies
+    (``is_static: false``) are sized and listed in ``moving``: the solve poses their body per frame."""
     ts = load_tagslam_config(path)
     n_ids = FAMILY_IDS.get(family)
     sizes: dict[int, float] = {}
     known: dict[int, KnownTag] = {}
     default_size = None
+    moving: dict[int, tuple[str, PosePrior | None]] = {}
     for body in ts.bodies:
-        if not body.is_static:
-            continue  # the camera rig or a moving body: not part of the static tag map
+        if not body.is_static:  # a moving body: its tags sized, posed per frame by the solve
+            for tid, tag in sorted(body.tags.items()):
+                sizes[tid] = tag.size
+                moving[tid] = (body.name, tag.body_T_tag)
+            continue
         if body.default_tag_size is not None:
             default_size = body.default_tag_size
         for tid, tag in sorted(body.tags.items()):
@@ -220,12 +227,12 @@ def _from_tagslam(path: Path, family: str) -> TagConfig:
                 np.hypot(prior.position_noise, body.pose.position_noise),
                 np.hypot(prior.rotation_noise, body.pose.rotation_noise),
             )
-    if not sizes and default_size is None:
+    if not set(sizes) - set(moving) and default_size is None:
         raise VisposeError(
             "no static body with tags", path=path, key="bodies", hint="mark the tag body is_static: true"
         )
     unknown = "default_size" if default_size is not None else "ignore"
-    return TagConfig(family, default_size, sizes, known, None, unknown, str(path))
+    return TagConfig(family, default_size, sizes, known, None, unknown, str(path), moving=moving)
 
 
 __all__ = [

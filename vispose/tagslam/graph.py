@@ -13,6 +13,11 @@ observations above ``drop_rms_px`` and, where one corner explains the error, of 
 The frame covariances here are the exact marginals (:mod:`vispose.tagslam.covariance`: the map's
 own uncertainty included), scaled by the a-posteriori variance factor, and widened where a
 frame's pose has other IPPE minima (:mod:`vispose.tagslam.ambiguity`).
+
+Tags on moving bodies (a TagSLAM-layout tags file's ``is_static: false`` bodies, ``moving``: tag
+-> (body, ``body_T_tag`` prior)) make those bodies moving bodies of the problem, posed per frame
+they are seen (:mod:`vispose.tagslam.rig_graph`), initialised from the camera's pose
+(:func:`vispose.tagslam.rig_init.init_moving_bodies`): ``GraphResult.world_T_body``.
 """
 
 from __future__ import annotations
@@ -28,8 +33,10 @@ from vispose.camera import CameraModel
 from vispose.robust import huber_loss
 from vispose.tagslam.ambiguity import inflate_ambiguous_frames
 from vispose.tagslam.covariance import add_covariances
+from vispose.tagslam.init import InitOptions
 from vispose.tagslam.observations import Observations
 from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigState, solve_rig
+from vispose.tagslam.rig_init import init_moving_bodies
 from vispose.tagslam.tagslam_config import PosePrior
 from vispose.typing import F64
 
@@ -64,6 +71,8 @@ class GraphResult:
     iterations: int = 0
     initial_error: float = 0.0
     final_error: float = 0.0
+    world_T_body: dict[str, dict[int, F64]] = field(default_factory=dict)  # moving body -> frame -> pose
+    body_T_tag: dict[int, F64] = field(default_factory=dict)  # tags on moving bodies, in their body's frame
 
 
 def folder_problem(
@@ -72,14 +81,18 @@ def folder_problem(
     known: Mapping[int, tuple[F64, F64, F64]],
     frames: list[int],
     motion_sigmas: tuple[float, float] | None = None,
+    moving: Mapping[int, tuple[str, PosePrior | None]] | None = None,
 ) -> RigProblem:
     """The folder's problem: camera 0 = the rig, ``known`` tags ``{tag: (world_T_tag, position
-    sigmas, rotation sigmas)}`` as priors, and with ``motion_sigmas`` (m, rad per frame) identity
-    links between consecutive ``frames`` (the posed ones, sorted)."""
+    sigmas, rotation sigmas)}`` as priors, with ``motion_sigmas`` (m, rad per frame) identity
+    links between consecutive ``frames`` (the posed ones, sorted), and the tags of ``moving``
+    bodies ``{tag: (body, body_T_tag prior or None)}``."""
     odometry = []
     if motion_sigmas is not None:
         sig = np.array([motion_sigmas[1]] * 3 + [motion_sigmas[0]] * 3)
         odometry = [(a, b, np.eye(4), sig * np.sqrt(b - a)) for a, b in itertools.pairwise(frames)]
+    names = sorted({body for body, _ in (moving or {}).values()})
+    moving_tag = {int(t): (names.index(body), pr) for t, (body, pr) in (moving or {}).items()}
     return RigProblem(
         [obs],
         [camera],
@@ -91,6 +104,8 @@ def folder_problem(
             int(t): PosePrior(np.asarray(T), np.asarray(pn), np.asarray(rn)) for t, (T, pn, rn) in known.items()
         },
         odometry=odometry,
+        moving=names,
+        moving_tag=moving_tag,
     )
 
 
@@ -106,13 +121,15 @@ def solve_graph(
     init_tags: Mapping[int, F64],
     known: Mapping[int, tuple[F64, F64, F64]],
     options: GraphOptions | None = None,
+    moving: Mapping[int, tuple[str, PosePrior | None]] | None = None,
 ) -> GraphResult:
-    """Optimize camera and tag poses; see the module docstring."""
+    """Optimize camera and tag poses (and those of ``moving`` bodies); see the module docstring."""
     opt = options or GraphOptions()
     cams = {int(f): np.asarray(T) for f, T in init_cams.items()}
     tags = {int(t): np.asarray(T) for t, T in init_tags.items()}
     seen = {int(f) for f, t in zip(obs.frame, obs.tag) if int(t) in tags}
-    prob = folder_problem(obs, camera, known, sorted(seen & set(cams)), opt.motion_sigmas)
+    prob = folder_problem(obs, camera, known, sorted(seen & set(cams)), opt.motion_sigmas, moving)
+    body_T_tag, map_T_moving = init_moving_bodies(prob, cams, {0: np.eye(4)}, InitOptions())
     gn = opt.gn_iterations
     ropt = RigOptions(
         pixel_noise=opt.pixel_noise,
@@ -125,7 +142,7 @@ def solve_graph(
         robust_gn_iterations=gn if gn == 0 else RigOptions.robust_gn_iterations,
         covariances=False,
     )
-    res = solve_rig(prob, RigState(cams, tags, {}, {0: np.eye(4)}), ropt)
+    res = solve_rig(prob, RigState(cams, tags, {}, {0: np.eye(4)}, body_T_tag, map_T_moving), ropt)
     st, residuals, corner_use = res.state, res.residuals_px[0], res.corner_used[0]
     obs_error = np.nansum(np.where(corner_use, huber_loss(residuals / opt.pixel_noise, opt.huber_k), 0.0), axis=1)
     out = GraphResult(
@@ -140,10 +157,21 @@ def solve_graph(
         iterations=res.iterations,
         initial_error=res.initial_error,
         final_error=res.final_error,
+        world_T_body={
+            name: {s: T for (kk, s), T in sorted(st.map_T_moving.items()) if kk == k}
+            for k, name in enumerate(prob.moving)
+        },
+        body_T_tag=dict(st.body_T_tag),
     )
     if opt.covariances and (out.world_T_cam or out.world_T_tag):
+        # the frame covariances and the variance factor from the static map's observations (those
+        # of moving bodies' tags left out: a frame's covariance is then, if anything, wider)
+        on_moving = np.isin(obs.tag, np.fromiter(prob.moving_tag, dtype=np.int64))
+        moving_used = out.used & on_moving
+        out.used = out.used & ~on_moving
         add_covariances(out, res.graph, res.optimum, obs, opt)
         inflate_ambiguous_frames(out, obs, camera, opt.pixel_noise)  # a pose's other IPPE minima
+        out.used = out.used | moving_used
     return out
 
 

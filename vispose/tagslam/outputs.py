@@ -10,7 +10,10 @@ An image folder (:func:`write_outputs`) to OUTDIR:
 * ``tag_corners.txt``: ``time_stamp tagid cameraid corner u v`` (TagSLAM's columns; the time
   stamp is the frame index);
 * ``error_map.txt``: ``optimizer_err time_stamp factor_name``, one line per tag observation
-  (its four corner factors summed) and per tag prior.
+  (its four corner factors summed) and per tag prior;
+* ``trajectory_<body>.tum``: ``world_T_body`` of each moving body of the tags file per frame it
+  is posed in, stamped by the frame's index in seconds (``12.000000000``: the rule
+  :mod:`vispose.project.bodies` reads as "frame index").
 
 TagSLAM's inputs and a bag (:func:`write_bag_outputs`), TagSLAM's files:
 
@@ -115,6 +118,8 @@ def write_outputs(out: Path, result: Any, camera: CameraModel) -> None:
     """Write every output file of a :class:`~vispose.tagslam.api.TagSlamResult` into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     save_pose_csv(out / "camera_poses.csv", result.world_T_cam)
+    for body, traj in result.graph.world_T_body.items():
+        save_tum(out / f"trajectory_{body}.tum", {int(f) * 1_000_000_000: T for f, T in traj.items()})
     write_quality_csv(out / "quality.csv", result.quality)
     doc = tag_map_document(result.world_T_tag, result.tag_sizes, result.tag_cov)
     save_yaml(out / "poses.yaml", doc, header="# tag map written by vispose tagslam (TagSLAM layout and tag frame)\n")

@@ -101,7 +101,8 @@ def assess_frames(
         cov = graph.cam_cov.get(f)
         pos_sigma = float(np.sqrt(np.trace(cov[3:, 3:]))) if cov is not None else math.nan
         rot_sigma = float(np.degrees(np.sqrt(np.trace(cov[:3, :3])))) if cov is not None else math.nan
-        ambiguous = _alternative_fits(obs, idx, T, graph.world_T_tag, camera, opt)
+        mapped = idx[np.isin(obs.tag[idx], np.fromiter(graph.world_T_tag, dtype=np.int64))]  # not moving bodies'
+        ambiguous = mapped.size > 0 and _alternative_fits(obs, mapped, T, graph.world_T_tag, camera, opt)
         q = FrameQuality(
             name, int(idx.size), rms, float(np.max(res)), idx.size == 1, ambiguous, False, pos_sigma, rot_sigma, ""
         )

@@ -14,7 +14,7 @@ Last, each stamp that several cameras pose takes the rig pose, among theirs, tha
 stamp's observations fit best (:func:`_rig_consistent`).
 
 Tags on other moving bodies are left out of all that; each such body is then initialised on its
-own (:func:`_init_moving`): per camera, the same initialisation on its observations of the body's
+own (:func:`init_moving_bodies`): per camera, the same initialisation on its observations of the body's
 tags with the tags of known ``body_T_tag`` as the known ones gives ``body_T_cam`` per stamp (and
 the body's other tags in its frame), so ``map_T_body = map_T_rig rig_T_cam body_T_cam^-1``, from
 the camera seeing most of its tags at that stamp.
@@ -225,7 +225,7 @@ def _join_components(
                         reliable.setdefault(c, set()).add(s)
 
 
-def _init_moving(
+def init_moving_bodies(
     prob: RigProblem, map_T_rig: dict[int, F64], rig_T_cam: dict[int, F64], opt: InitOptions
 ) -> tuple[dict[int, F64], dict[tuple[int, int], F64]]:
     """``body_T_tag`` of the moving bodies' tags and ``map_T_body`` per (body, stamp) (module docstring)."""
@@ -272,8 +272,8 @@ def initial_state(prob: RigProblem, known: dict[int, F64], options: InitOptions 
     map_T_rig, rig_T_cam = _rig_poses(prob, cam_poses, n_tags)
     map_T_rig = _rig_consistent(prob, map_T_rig, rig_T_cam, cam_poses, map_T_tag, opt.cap_px)
     map_T_rig = chain_poses(map_T_rig, prob.odometry)  # stamps without a tag, through odometry
-    body_T_tag, map_T_moving = _init_moving(full, map_T_rig, rig_T_cam, opt)
+    body_T_tag, map_T_moving = init_moving_bodies(full, map_T_rig, rig_T_cam, opt)
     return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam, body_T_tag, map_T_moving)
 
 
-__all__ = ["initial_state"]
+__all__ = ["init_moving_bodies", "initial_state"]

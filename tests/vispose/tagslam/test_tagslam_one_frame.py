@@ -52,7 +52,7 @@ def test_anchor_dropped_by_a_filter_is_named(nine):
 def test_never_placed_is_told_apart():
     obs = SimpleNamespace(frame=np.array([0, 0, 1, 2]), tag=np.array([5, 6, 6, 7]))
     init = SimpleNamespace(frames={0: SimpleNamespace(ambiguous=True), 1: SimpleNamespace(ambiguous=False)})
-    graph = SimpleNamespace(world_T_tag={})
+    graph = SimpleNamespace(world_T_tag={}, body_T_tag={})
     # 5: only in ambiguous frame 0; 6: also in the good frame 1; 7: only in frame 2, never posed
     assert _never_placed(obs, init, graph) == [5, 7]
 

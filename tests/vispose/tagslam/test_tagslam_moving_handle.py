@@ -1,0 +1,90 @@
+"""The image-folder front-end with a moving body (issue #26 §3): ``uwhandles synth
+--moving-handle`` makes a sequence whose handle carries its own tag board; a tags file in
+TagSLAM's bodies layout puts the static tags on ``map`` and the board on the moving body
+``handle`` (its stickers' ``body_T_tag`` from the generator's moving_body.yaml: a board's layout
+is known by design); ``vispose tagslam IMAGES`` writes ``trajectory_handle.tum`` from the solve."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vispose.keyed import load_yaml
+from vispose.tagslam.tag_model import TAGSLAM_T_APRILTAG
+from vispose.tagslam.tum import load_tum
+from vispose.transforms import matrix_to_rotvec, pose7_to_T, rotation_angle
+
+
+def _pose(T: np.ndarray, sigma: float) -> dict:
+    ts = T @ TAGSLAM_T_APRILTAG  # our tag frame -> TagSLAM's
+    noise = {"x": sigma, "y": sigma, "z": sigma}
+    return {
+        "position": dict(zip("xyz", map(float, ts[:3, 3]))),
+        "rotation": dict(zip("xyz", map(float, matrix_to_rotvec(ts[:3, :3])))),
+        "position_noise": noise,
+        "rotation_noise": noise,
+    }
+
+
+def tagslam_tags_file(seq_dir: Path, path: Path) -> None:
+    """The sequence's static tag map (tags.yaml: sizes, the anchor's pose) as body ``map`` and the
+    handle's board (ground_truth/moving_body.yaml) as the moving body ``handle``."""
+    from vispose.io_utils import save_yaml
+
+    ours = load_yaml(seq_dir / "tags.yaml").value
+    anchor = ours["anchor"]
+    static = []
+    for t, size in sorted(ours["tag_sizes"].items()):
+        entry: dict = {"id": int(t), "size": float(size)}
+        if int(t) == int(anchor["id"]):
+            entry["pose"] = _pose(pose7_to_T(anchor["pose"]), 1e-6)
+        static.append(entry)
+    moving = load_yaml(seq_dir / "ground_truth" / "moving_body.yaml").value
+    board = [
+        {"id": int(t), "size": float(spec["size"]), "pose": _pose(pose7_to_T(spec["body_T_tag"]), 1e-4)}
+        for t, spec in sorted(moving["tags"].items())
+    ]
+    zero = {"x": 0.0, "y": 0.0, "z": 0.0}
+    tight = {"x": 1e-6, "y": 1e-6, "z": 1e-6}
+    doc = {
+        "bodies": [
+            {
+                "map": {
+                    "is_static": True,
+                    "type": "simple",
+                    "pose": {"position": zero, "rotation": zero, "position_noise": tight, "rotation_noise": tight},
+                    "tags": static,
+                }
+            },
+            {moving["body"]: {"is_static": False, "type": "simple", "tags": board}},
+        ]
+    }
+    save_yaml(path, doc)
+
+
+@pytest.mark.gl
+def test_moving_handle_trajectory_from_the_solve_within_2mm_half_degree(
+    headless_gl, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import uwhandles.synth as synth
+    from vispose.cli import main as vispose_main
+
+    seq = synth.generate(
+        tmp_path / "seq", preset="tiny", frames=8, seed=0, scale=1.0, quiet=True, moving_handle=True
+    )  # full resolution: the 2-inch stickers 10-20 px wide
+    tags = tmp_path / "tagslam_tags.yaml"
+    tagslam_tags_file(seq.images_dir.parent, tags)
+    slam = tmp_path / "slam"
+    assert vispose_main(["tagslam", "--images", str(seq.images_dir), "--camera", str(seq.camchain),
+                         "--tags", str(tags), "-o", str(slam)]) == 0  # fmt: skip
+    printed = capsys.readouterr()
+    posed = len(load_tum(slam / "trajectory_handle.tum"))
+    assert f"moving body handle: posed in {posed} of 8 frames" in printed.out + printed.err
+    ours = load_tum(slam / "trajectory_handle.tum")
+    truth = load_tum(seq.ground_truth / "trajectory_handle.tum")
+    assert len(ours) >= 6 and set(ours) <= set(truth)
+    pos = [np.linalg.norm(T[:3, 3] - truth[s][:3, 3]) for s, T in ours.items()]
+    ang = [np.degrees(rotation_angle(T[:3, :3], truth[s][:3, :3])) for s, T in ours.items()]
+    assert np.median(pos) <= 2e-3 and np.median(ang) <= 0.5, (np.median(pos), np.median(ang))
