@@ -68,6 +68,9 @@ class RigProblem:
     rig_prior: dict[int, tuple[F64, F64]] = field(default_factory=dict)
     moving: list[str] = field(default_factory=list)  # moving bodies besides the rig (index = body id)
     moving_tag: dict[int, tuple[int, PosePrior | None]] = field(default_factory=dict)  # tag -> (body, prior)
+    # moving body -> fake odometry sigmas per stamp step (6, rotation first): identity links
+    # between the stamps it is posed at, sigmas times sqrt(stamp gap) (the links in between compounded)
+    moving_fake_odom: dict[int, F64] = field(default_factory=dict)
 
     def moving_of(self, tag: int) -> int | None:
         """The moving body carrying ``tag`` (None: the tag is static in the map)."""

@@ -280,6 +280,12 @@ def run_tagslam_bag(
             hint="check tagtopic in cameras.yaml",
         )
     prob, stamps, drops, statics = build_rig_problem(det, cfg, cams, extrinsics)
+    if cfg.amnesia and prob.moving_tag:
+        raise VisposeError(
+            f"amnesia with moving bodies besides the rig ({', '.join(prob.moving)}) is not supported",
+            path=tagslam_config,
+            hint="solve in one batch (amnesia: false)",
+        )
     # hook (vispose.tagslam.frame_filters): minimum_viewing_angle, minimum_tag_area
     frame_drops = FrameDrops()
     prob = prefilter(prob, cfg, [c.name for c in cams], frame_drops)

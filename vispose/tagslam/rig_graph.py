@@ -21,7 +21,8 @@ Variables (GTSAM symbols):
   ``body_T_rig``, tied by ``x(s) = d r`` (:func:`~vispose.tagslam.factors.rig_tie`); the
   projection factors of its tags are on ``r`` (a constant extrinsic) or on
   ``z(NCAM (NMOV s + k) + c)`` = ``body_T_cam`` tied by ``z = r e(c)``: the chain
-  ``map_T_rig(s) rig_T_cam`` against ``map_T_body(s) body_T_tag``.
+  ``map_T_rig(s) rig_T_cam`` against ``map_T_body(s) body_T_tag``; a body's fake odometry
+  (``RigProblem.moving_fake_odom``) links its ``d`` of consecutive posed stamps.
 
 Corner factors: native fisheye / radtan projection (or ``CustomFactor``) with ``pixel_noise``,
 optionally robust (Huber), and observations above ``drop_rms_px`` dropped and re-solved; tag
@@ -31,6 +32,7 @@ and surveyed measurements.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
@@ -220,6 +222,12 @@ def build_rig_graph(
         values.insert(rk, pose3(invert_T(map_T_body) @ st.map_T_rig[s]))
         graph.add(rig_tie(opt.tie_sigma, dk, rk, X(s)))
         meta.append(("moving_tie", -1, s, k))
+    for k, sigmas in sorted(prob.moving_fake_odom.items()):  # fake odometry of a moving body
+        posed = sorted(s for kk, s in moving_seen if kk == k)
+        for a, b in itertools.pairwise(posed):
+            step = gtsam.noiseModel.Diagonal.Sigmas(sigmas * np.sqrt(b - a))
+            graph.add(gtsam.BetweenFactorPose3(moving_keys(k, a)[0], moving_keys(k, b)[0], gtsam.Pose3(), step))
+            meta.append(("odom", -1, a, k))
     for k, s, c in sorted(moving_cams):  # z = r e(c): a camera with an estimated extrinsic
         rk, zk = moving_keys(k, s)[1], _moving_cam_key(k, s, c)
         values.insert(zk, pose3(invert_T(st.map_T_moving[(k, s)]) @ st.map_T_rig[s] @ st.rig_T_cam[c]))

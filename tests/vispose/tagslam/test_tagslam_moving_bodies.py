@@ -138,3 +138,25 @@ def test_two_moving_bodies_beside_a_moving_rig(tmp_path: Path) -> None:
         err = np.linalg.norm(map_T_body[:3, 3] - want[:3, 3])
         sigma = 0.05 * np.sqrt(np.trace(cov[3:, 3:]))
         assert 0 < sigma and err < 3 * sigma, (k, s, err, sigma)
+
+
+@pytest.mark.slow
+def test_fake_odometry_of_a_moving_body_links_its_stamps(tmp_path: Path) -> None:
+    """A moving body's fake_odom_*_noise links its consecutive posed stamps: held tight, the
+    cube's poses all but coincide; the rig's and the wand's trajectories keep moving."""
+    folder = tmp_path / "p"
+    _write(folder, 10)
+    text = (folder / "tagslam.yaml").read_text()
+    tight = "     type: simple\n     fake_odom_translation_noise: 1.0e-6\n     fake_odom_rotation_noise: 1.0e-6\n"
+    (folder / "tagslam.yaml").write_text(
+        text.replace(
+            " - cube:\n     is_static: false\n     type: simple\n", " - cube:\n     is_static: false\n" + tight
+        )
+    )
+    args = (folder / "tagslam.yaml", folder / "cameras.yaml", folder / "camera_poses.yaml")
+    run = run_tagslam_bag(*args, folder / "tag_detections.bag", None, BagOptions(covariances=False))
+    cube = list(run.trajectories()["cube"].values())
+    wand = list(run.trajectories()["wand"].values())
+    assert len(cube) == 8
+    assert max(np.linalg.norm(T[:3, 3] - cube[0][:3, 3]) for T in cube) < 1e-3
+    assert max(np.linalg.norm(T[:3, 3] - wand[0][:3, 3]) for T in wand) > 0.1
