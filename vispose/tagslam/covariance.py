@@ -133,6 +133,8 @@ def _covariances(out: Any, graph: Any, result: Any, obs: Any, opt: Any) -> None:
     import gtsam
     from gtsam.symbol_shorthand import P, W, X
 
+    from vispose.tagslam.rig_graph import moving_keys
+
     scale = out.variance_factor
     marg, graph, result = _marginals(graph, result, out)
     tags = sorted(out.world_T_tag)
@@ -140,6 +142,11 @@ def _covariances(out: Any, graph: Any, result: Any, obs: Any, opt: Any) -> None:
         cov_p = np.asarray(marg.marginalCovariance(P(t)))
         ad = result.atPose3(P(t)).AdjointMap()  # eta(world_T_tag) = -Ad(tag_T_world) xi
         out.tag_cov[t] = scale * (ad @ cov_p @ ad.T)
+    for k, (name, poses) in enumerate(out.world_T_body.items()):  # moving bodies: map_T_body, body frame
+        keys = {f: moving_keys(k, f)[0] for f in poses}
+        out.body_cov[name] = {
+            f: scale * np.asarray(marg.marginalCovariance(d)) for f, d in keys.items() if result.exists(d)
+        }
     frames = sorted(out.world_T_cam)
     if opt.motion_sigmas is not None or opt.covariance_method == "marginals" or not frames:
         for f in frames:

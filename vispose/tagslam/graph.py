@@ -73,6 +73,7 @@ class GraphResult:
     final_error: float = 0.0
     world_T_body: dict[str, dict[int, F64]] = field(default_factory=dict)  # moving body -> frame -> pose
     body_T_tag: dict[int, F64] = field(default_factory=dict)  # tags on moving bodies, in their body's frame
+    body_cov: dict[str, dict[int, F64]] = field(default_factory=dict)  # 6x6 of world_T_body, body frame
 
 
 def folder_problem(

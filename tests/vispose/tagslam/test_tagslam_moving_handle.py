@@ -65,11 +65,9 @@ def tagslam_tags_file(seq_dir: Path, path: Path) -> None:
 
 
 @pytest.mark.gl
-def test_moving_handle_trajectory_from_the_solve_within_2mm_half_degree(
-    headless_gl, tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_moving_handle_trajectory_from_the_solve_within_2mm_half_degree(headless_gl, tmp_path: Path) -> None:
     import uwhandles.synth as synth
-    from vispose.cli import main as vispose_main
+    from vispose.tagslam.api import run_tagslam
 
     seq = synth.generate(
         tmp_path / "seq", preset="tiny", frames=8, seed=0, scale=1.0, quiet=True, moving_handle=True
@@ -77,14 +75,17 @@ def test_moving_handle_trajectory_from_the_solve_within_2mm_half_degree(
     tags = tmp_path / "tagslam_tags.yaml"
     tagslam_tags_file(seq.images_dir.parent, tags)
     slam = tmp_path / "slam"
-    assert vispose_main(["tagslam", "--images", str(seq.images_dir), "--camera", str(seq.camchain),
-                         "--tags", str(tags), "-o", str(slam)]) == 0  # fmt: skip
-    printed = capsys.readouterr()
-    posed = len(load_tum(slam / "trajectory_handle.tum"))
-    assert f"moving body handle: posed in {posed} of 8 frames" in printed.out + printed.err
+    run = run_tagslam(seq.images_dir, seq.camchain, tags, slam)
     ours = load_tum(slam / "trajectory_handle.tum")
+    assert f"moving body handle: posed in {len(ours)} of 8 frames" in run.summary()
     truth = load_tum(seq.ground_truth / "trajectory_handle.tum")
     assert len(ours) >= 6 and set(ours) <= set(truth)
-    pos = [np.linalg.norm(T[:3, 3] - truth[s][:3, 3]) for s, T in ours.items()]
-    ang = [np.degrees(rotation_angle(T[:3, :3], truth[s][:3, :3])) for s, T in ours.items()]
-    assert np.median(pos) <= 2e-3 and np.median(ang) <= 0.5, (np.median(pos), np.median(ang))
+    pos = np.array([np.linalg.norm(T[:3, 3] - truth[s][:3, 3]) for s, T in ours.items()])
+    ang = np.array([rotation_angle(T[:3, :3], truth[s][:3, :3]) for s, T in ours.items()])
+    assert np.median(pos) <= 2e-3 and np.degrees(np.median(ang)) <= 0.5, (np.median(pos), np.degrees(np.median(ang)))
+    # each pose's covariance (body frame, rotation first): the true error within 2 sigma on >= 90 %
+    covs = run.graph.body_cov["handle"]
+    assert sorted(covs) == sorted(run.graph.world_T_body["handle"])
+    sig_pos = np.array([np.sqrt(np.trace(covs[s // 10**9][3:, 3:])) for s in ours])
+    sig_rot = np.array([np.sqrt(np.trace(covs[s // 10**9][:3, :3])) for s in ours])
+    assert np.mean(pos <= 2 * sig_pos) >= 0.9 and np.mean(ang <= 2 * sig_rot) >= 0.9, (pos, sig_pos, ang, sig_rot)
