@@ -7,6 +7,7 @@ is known by design); ``vispose tagslam IMAGES`` writes ``trajectory_handle.tum``
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ import pytest
 from vispose.keyed import load_yaml
 from vispose.tagslam.tag_model import TAGSLAM_T_APRILTAG
 from vispose.tagslam.tum import load_tum
-from vispose.transforms import matrix_to_rotvec, pose7_to_T, rotation_angle
+from vispose.transforms import invert_T, matrix_to_rotvec, pose7_to_T, rotation_angle
 
 
 def _pose(T: np.ndarray, sigma: float) -> dict:
@@ -89,3 +90,36 @@ def test_moving_handle_trajectory_from_the_solve_within_2mm_half_degree(headless
     sig_pos = np.array([np.sqrt(np.trace(covs[s // 10**9][3:, 3:])) for s in ours])
     sig_rot = np.array([np.sqrt(np.trace(covs[s // 10**9][:3, :3])) for s in ours])
     assert np.mean(pos <= 2 * sig_pos) >= 0.9 and np.mean(ang <= 2 * sig_rot) >= 0.9, (pos, sig_pos, ang, sig_rot)
+    # end to end: the solved trajectory -> project new --body-poses -> export: the handle's
+    # per-frame labels within 2 mm / 0.5 deg (median) of the true cam_T_obj
+    _export_matches_truth(seq, slam, tmp_path)
+
+
+def _export_matches_truth(seq: Any, slam: Path, tmp_path: Path) -> None:
+    import json
+
+    from vispose.cli import main as vispose_main
+    from vispose.poses import load_pose_csv
+
+    project, out = tmp_path / "p.vispose.json", tmp_path / "labels.json"
+    assert vispose_main(["project", "new", "--images", str(seq.images_dir), "--camera", str(seq.camchain),
+                         "--poses", str(slam / "camera_poses.csv"), "--models", str(seq.models),
+                         "--objects", str(seq.objects), "--body-poses", str(slam), "-o", str(project),
+                         "--quiet"]) == 0  # fmt: skip
+    assert vispose_main(["export", str(project), "-o", str(out), "--quiet"]) == 0
+    coco = json.loads(out.read_text())
+    names = {im["id"]: im["file_name"] for im in coco["images"]}
+    labels = {
+        Path(names[a["image_id"]]).name: pose7_to_T(a["pose"]) for a in coco["annotations"] if a["instance_id"] == 1
+    }
+    moving = load_yaml(seq.ground_truth / "moving_body.yaml").value
+    body_T_obj = pose7_to_T(moving["objects"][1]["body_T_obj"])
+    true_cam = load_pose_csv(seq.camera_poses)
+    truth = load_tum(seq.ground_truth / "trajectory_handle.tum")
+    assert len(labels) >= 6
+    pos, ang = [], []
+    for name, cam_T_obj in labels.items():
+        want = invert_T(true_cam[name]) @ truth[int(Path(name).stem) * 10**9] @ body_T_obj
+        pos.append(np.linalg.norm(cam_T_obj[:3, 3] - want[:3, 3]))
+        ang.append(np.degrees(rotation_angle(cam_T_obj[:3, :3], want[:3, :3])))
+    assert np.median(pos) <= 2e-3 and np.median(ang) <= 0.5, (pos, ang)
