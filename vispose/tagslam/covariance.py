@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from vispose.tagslam.newton import indeterminate
-from vispose.tagslam.problem import NCAM
+from vispose.tagslam.problem import NCAM, NMOV
 
 
 def whitened_jacobian(graph: Any, result: Any) -> tuple[Any, dict[int, int]]:
@@ -49,7 +49,7 @@ def is_pose(key: int) -> bool:
     """A Pose3 variable of the graph (rig, camera, tag, extrinsic, body), not a corner point."""
     import gtsam
 
-    return chr(gtsam.Symbol(key).chr()) in "xypeb"
+    return chr(gtsam.Symbol(key).chr()) in "xypebdrv"
 
 
 def first_line(exc: Exception) -> str:
@@ -101,6 +101,8 @@ def _marginals(graph: Any, result: Any, out: Any) -> tuple[Any, Any, Any]:
     import gtsam
     from gtsam.symbol_shorthand import L, P, W, X
 
+    from vispose.tagslam.rig_graph import moving_keys
+
     for _ in range(20):
         try:
             return gtsam.Marginals(graph, result), graph, result
@@ -112,6 +114,11 @@ def _marginals(graph: Any, result: Any, out: Any) -> tuple[Any, Any, Any]:
             if kind == "frame":
                 drop = {X(idx)}
                 out.world_T_cam.pop(idx, None)
+            elif kind == "moving":  # a moving body at one frame (the folder's camera is constant on the rig)
+                k, f = idx % NMOV, idx // NMOV
+                drop = set(moving_keys(k, f))
+                out.world_T_body[list(out.world_T_body)[k]].pop(f, None)
+                kind, idx = f"{list(out.world_T_body)[k]} at frame", f
             else:
                 drop = {P(idx)} | {W(4 * idx + k) for k in range(4)} | {L(4 * idx + k) for k in range(4)}
                 out.world_T_tag.pop(idx, None)

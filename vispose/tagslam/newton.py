@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from vispose.tagslam.problem import NCAM
 from vispose.typing import F64
 
 #: Information (1 / sigma^2, SI units) of the temporary damping on loosely held directions.
@@ -20,8 +21,9 @@ _KEY_RE = re.compile(r"Symbol:\s*([a-zA-Z])(\d+)")
 
 def indeterminate(exc: RuntimeError) -> tuple[str, int] | None:
     """What GTSAM's "indeterminant system" error names: ``("frame", index)`` for a rig (stamp) key
-    (``x``), ``("tag", id)`` for a tag pose or corner key (``p``, ``w``, ``l``); None when the
-    error names no such variable."""
+    (``x``), ``("tag", id)`` for a tag pose or corner key (``p``, ``w``, ``l``), ``("moving",
+    NMOV s + k)`` for moving body ``k`` at stamp ``s`` (``d``, ``r``, ``v``); None when the error
+    names no such variable."""
     m = _KEY_RE.search(str(exc))
     if m is None:
         return None
@@ -30,6 +32,8 @@ def indeterminate(exc: RuntimeError) -> tuple[str, int] | None:
         return "frame", idx
     if sym in ("p", "w", "l"):
         return "tag", idx if sym == "p" else idx // 4
+    if sym in ("d", "r", "v"):  # a moving body's pose at a stamp (rig_graph.moving_keys): NMOV s + k
+        return "moving", idx if sym != "v" else idx // NCAM
     return None
 
 

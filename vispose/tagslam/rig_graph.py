@@ -20,7 +20,7 @@ Variables (GTSAM symbols):
   ``k``, stamp ``s``) seen, ``d(NMOV s + k)`` = ``map_T_body`` and ``r(NMOV s + k)`` =
   ``body_T_rig``, tied by ``x(s) = d r`` (:func:`~vispose.tagslam.factors.rig_tie`); the
   projection factors of its tags are on ``r`` (a constant extrinsic) or on
-  ``z(NCAM (NMOV s + k) + c)`` = ``body_T_cam`` tied by ``z = r e(c)``: the chain
+  ``v(NCAM (NMOV s + k) + c)`` = ``body_T_cam`` tied by ``v = r e(c)``: the chain
   ``map_T_rig(s) rig_T_cam`` against ``map_T_body(s) body_T_tag``; a body's fake odometry
   (``RigProblem.moving_fake_odom``) links its ``d`` of consecutive posed stamps.
 
@@ -84,7 +84,7 @@ def moving_keys(k: int, s: int) -> tuple[int, int]:
 def _moving_cam_key(k: int, s: int, c: int) -> int:
     import gtsam
 
-    return int(gtsam.Symbol("z", NCAM * (NMOV * s + k) + c).key())
+    return int(gtsam.Symbol("v", NCAM * (NMOV * s + k) + c).key())
 
 
 def _add_tags(
@@ -228,7 +228,7 @@ def build_rig_graph(
             step = gtsam.noiseModel.Diagonal.Sigmas(sigmas * np.sqrt(b - a))
             graph.add(gtsam.BetweenFactorPose3(moving_keys(k, a)[0], moving_keys(k, b)[0], gtsam.Pose3(), step))
             meta.append(("odom", -1, a, k))
-    for k, s, c in sorted(moving_cams):  # z = r e(c): a camera with an estimated extrinsic
+    for k, s, c in sorted(moving_cams):  # v = r e(c): a camera with an estimated extrinsic
         rk, zk = moving_keys(k, s)[1], _moving_cam_key(k, s, c)
         values.insert(zk, pose3(invert_T(st.map_T_moving[(k, s)]) @ st.map_T_rig[s] @ st.rig_T_cam[c]))
         graph.add(rig_tie(opt.tie_sigma, rk, E(c), zk))
@@ -360,6 +360,11 @@ def _solve_once(
             factor = next(soften, None) if kind == "tag" else None
             if factor is not None:
                 opt = replace(opt, corner_sigma_m=opt.corner_sigma_m * factor)
+                continue
+            if kind == "moving":  # a moving body at one stamp: that pose leaves, its observations unused
+                k, s = idx % NMOV, idx // NMOV
+                st.map_T_moving.pop((k, s), None)
+                removed.append(f"{prob.moving[k]} at stamp {s}")
                 continue
             (st.map_T_rig if kind == "frame" else st.map_T_tag).pop(idx, None)
             removed.append(f"{'stamp' if kind == 'frame' else 'tag'} {idx}")

@@ -160,3 +160,36 @@ def test_fake_odometry_of_a_moving_body_links_its_stamps(tmp_path: Path) -> None
     assert len(cube) == 8
     assert max(np.linalg.norm(T[:3, 3] - cube[0][:3, 3]) for T in cube) < 1e-3
     assert max(np.linalg.norm(T[:3, 3] - wand[0][:3, 3]) for T in wand) > 0.1
+
+
+def test_indeterminate_moving_body_pose_leaves_that_stamp_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """GTSAM naming a moving body's pose at one stamp indeterminate (``d``, ``r`` or ``v`` key):
+    that pose leaves the graph, said so, and the rest is solved again."""
+    import gtsam
+
+    from vispose.tagslam import rig_graph
+    from vispose.tagslam.newton import indeterminate
+    from vispose.tagslam.problem import NCAM, NMOV
+
+    for sym, idx in (("d", NMOV * 2 + 1), ("r", NMOV * 2 + 1), ("v", NCAM * (NMOV * 2 + 1) + 1)):
+        msg = f"Indeterminant linear system detected while working near variable 1 (Symbol: {sym}{idx})."
+        assert indeterminate(RuntimeError(msg)) == ("moving", NMOV * 2 + 1)
+    folder = tmp_path / "p"
+    _write(folder, 6)
+    real = rig_graph.optimize
+    calls = []
+
+    def once(graph, values, *args):
+        calls.append(1)
+        if len(calls) == 1:
+            key = gtsam.Symbol("d", NMOV * 2 + 1)
+            raise RuntimeError(f"Indeterminant linear system ... (Symbol: {key.string()}).")
+        return real(graph, values, *args)
+
+    monkeypatch.setattr(rig_graph, "optimize", once)
+    args = (folder / "tagslam.yaml", folder / "cameras.yaml", folder / "camera_poses.yaml")
+    run = run_tagslam_bag(*args, folder / "tag_detections.bag", None, BagOptions(covariances=False))
+    stamps = [int(ns) for ns in run.stamps_ns]
+    assert stamps[2] not in run.trajectories()["cube"] and len(run.trajectories()["cube"]) == 4  # stamp 4 hidden
+    assert "unconstrained (removed): cube at stamp 2" in run.summary()
+    assert len(run.trajectories()["wand"]) == 6
