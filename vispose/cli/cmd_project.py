@@ -439,7 +439,7 @@ def _refine(args: argparse.Namespace) -> int:
         mounted = [i for i in project.sorted_instances() if i.body is not None and not i.locked]
         if mounted:
             print(
-                f"skipped {len(mounted)} on a moving body (move them in the annotator): "
+                f"skipped {len(mounted)} on a moving body (refine each with --object ID, which fits its body_T_obj): "
                 + ", ".join(f"#{i.id} {i.name}" for i in mounted)
             )
     sigmas: dict[int, Any] = {}
@@ -453,7 +453,8 @@ def _refine(args: argparse.Namespace) -> int:
     for res in results:
         inst = project.instance(res.object_id)
         sigma = sigmas.get(res.object_id)
-        project.set_world_T_obj(res.object_id, res.world_T_obj, None if isinstance(sigma, str) else sigma)
+        # a mounted object's result is its body_T_obj (set as it is; it keeps no uncertainty)
+        project.set_pose(res.object_id, res.world_T_obj, None if isinstance(sigma, str) else sigma)
         scores = ", ".join(f"{name} {s:.2f}" for name, s in zip(res.frames, res.frame_scores_px, strict=True))
         print(
             f"#{inst.id} {inst.name}: moved {1000 * res.moved_m:.1f} mm, turned {math.degrees(res.turned_rad):.2f} deg; "

@@ -62,9 +62,7 @@ class ConsistencyActions:
         sel = self.state.selected
         if not self.state.auto_measure or sel is None or sel not in self.project.instances:
             return changed
-        if self.project.is_mounted(sel):  # the figure is of a static pose over several frames
-            return changed
-        T = np.array(self.project.instance(sel).world_T_obj)
+        T = np.array(self.project.instance(sel).pose)  # a mounted object: body_T_obj, measured per frame
         k = int(self.state.depth_frames)
         m = self.measured(sel)
         if m is not None and not m.stale(T) and m.frames == k:
@@ -90,7 +88,7 @@ class ConsistencyActions:
         m = self.measured(instance_id)
         if m is None:
             return "consistency: not measured yet", "uncertainty: -", True
-        stale = m.stale(self.project.instance(instance_id).world_T_obj)
+        stale = m.stale(self.project.instance(instance_id).pose)
         unc = self.project.instance(instance_id).uncertainty
         if unc is not None:  # the fit that placed it (clicks, refine) knows best
             u_line = f"uncertainty ({unc.source}): {unc.text()}"

@@ -220,7 +220,16 @@ class PlaceActions:
         if not res.kept:  # the acceptance test failed: the pose stays (vispose.project.refine.accept)
             self.say(f"refine {self.project.instance(sel).name}: {res.check}")
             return res
-        self._move(sel, res.world_T_obj, "refine", unc)
+        body = self.project.instance(sel).body
+        if body is None:
+            self._move(sel, res.world_T_obj, "refine", unc)
+        else:  # the fit is of body_T_obj: one undo step, as seen in a frame it fitted
+            frame = res.frames[0]
+            world_T_body = self.project.world_T_body(body, frame)
+            assert world_T_body is not None  # refine fits only frames where its body is posed
+            before = self.project.world_T_obj(sel, frame)
+            after = world_T_body @ res.world_T_obj
+            self.session.apply(SetPose(sel, np.array(before), after, label="refine", frame=frame))
         self.state.consistency.pop(sel, None)  # measured again in the background
         self.say(
             f"refined {self.project.instance(sel).name} over {len(res.frames)} frames: moved {1000 * res.moved_m:.1f} mm, "
@@ -241,7 +250,7 @@ class PlaceActions:
         if sel is None:
             return None
         k = int(frames if frames is not None else self.state.depth_frames)
-        T = np.array(self.project.instance(sel).world_T_obj)
+        T = np.array(self.project.instance(sel).pose)  # a mounted object: body_T_obj, measured per frame
         refiner = ProjectRefiner(self.project, self.session.inputs, renderer=self._refine_renderer())
         try:
             fig, unc = measure_object(refiner, sel, T, k)

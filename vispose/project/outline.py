@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,10 +48,11 @@ def choose_frames(
     world_T_obj: F64,
     points_obj: F64,
     k: int,
-    others: Sequence[tuple[F64, F64]] = (),
+    others: Sequence[tuple[F64, F64]] | Callable[[int], Sequence[tuple[F64, F64]]] = (),
 ) -> list[int]:
     """K frame indices spread over ``candidates`` where the object projects large, inside the
-    view, and its box is not covered by nearer objects (``others``: ``(world_T_obj, points_obj)``)."""
+    view, and its box is not covered by nearer objects (``others``: ``(world_T_obj, points_obj)``,
+    or a function of the frame index giving them in that frame, e.g. where some move)."""
     scores = np.zeros(len(candidates))
     for n, i in enumerate(candidates):
         T_cam = world_T_cam[i]
@@ -63,7 +64,7 @@ def choose_frames(
             continue
         area = (box[2] - box[0]) * (box[3] - box[1])
         covered = 0.0
-        for T_o, pts_o in others:
+        for T_o, pts_o in others(i) if callable(others) else others:
             ob, od, _ = project_box(camera, cam_T_world @ T_o, pts_o)
             if ob is None or od >= depth:
                 continue

@@ -107,12 +107,18 @@ def held_out_frames(
     names = inputs.sequence.frames
     used = set(fit_frames)
     cands = [
-        i for i in refiner.candidate_frames() if i not in used and not project.is_object_excluded(names[i], object_id)
+        i
+        for i in refiner.candidate_frames(object_id)
+        if i not in used and not project.is_object_excluded(names[i], object_id)
     ]
     inst = project.instance(object_id)
     pts = refiner._mesh_data(inst.model)[1]
-    others = [(o.world_T_obj, refiner._mesh_data(o.model)[1]) for o in project.sorted_instances() if o.id != object_id]
-    return choose_frames(refiner.camera, inputs.world_T_cam, cands, np.asarray(world_T_obj), pts, n, others)
+
+    def others(i: int) -> list[tuple[F64, F64]]:
+        return [(T_o, refiner._mesh_data(o.model)[1]) for o, T_o in refiner.others_at(object_id, i)]
+
+    ref = refiner.ref_T_cam(object_id)  # a mounted object's pose is its body_T_obj
+    return choose_frames(refiner.camera, ref, cands, np.asarray(world_T_obj), pts, n, others)
 
 
 def support_plane(tags: Any, vertices: F64, world_T_obj: F64) -> Plane | None:
@@ -144,7 +150,7 @@ def implausible(refiner: Any, object_id: int, world_T_obj: F64, frames: Sequence
     centre = refiner._mesh_data(inst.model)[2]
     c_world = world_T_obj[:3, :3] @ centre + world_T_obj[:3, 3]
     for i in frames:
-        cam_T_world = invert_T(refiner.inputs.world_T_cam[i])
+        cam_T_world = invert_T(refiner.ref_T_cam(object_id)[i])
         if float(cam_T_world[2, :3] @ c_world + cam_T_world[2, 3]) <= 0.0:
             return f"it would be behind the camera of frame {refiner.inputs.sequence.frames[i]}"
     if plane is not None:

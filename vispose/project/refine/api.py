@@ -71,6 +71,7 @@ class ProjectRefiner:
         cam = self.camera
         self._read = read_frame or (lambda i: inputs.sequence.read(i, expect_size=(cam.width, cam.height)))
         self._frames: dict[int, Frame] = {}
+        self._ref_cams: dict[str | None, list[F64 | None]] = {}
 
     def close(self) -> None:
         """Release the meshes uploaded here, and the renderer if it was made here."""
@@ -98,26 +99,92 @@ class ProjectRefiner:
         """The model's mesh vertices (N, 3), object frame, metres."""
         return np.asarray(self.mesh(model).vertices, dtype=np.float64)
 
-    def candidate_frames(self) -> list[int]:
-        names = self.inputs.sequence.frames
-        return [
-            i
+    def ref_T_cam(self, object_id: int) -> list[F64 | None]:
+        """Per frame index, the camera pose in the frame the object's pose is refined in: the
+        world for a static object (``world_T_cam``), its body for a mounted one
+        (``world_T_body(frame)^-1 @ world_T_cam``, the unknown then being ``body_T_obj``); None
+        where the camera, or the body, has no pose."""
+        body = self.project.instance(object_id).body
+        if body not in self._ref_cams:
+            names = self.inputs.sequence.frames
+            out: list[F64 | None] = []
+            for i, T in enumerate(self.inputs.world_T_cam):
+                world_T_body = None if T is None or body is None else self.project.world_T_body(body, names[i])
+                out.append(
+                    None
+                    if T is None
+                    else T
+                    if body is None
+                    else None
+                    if world_T_body is None
+                    else invert_T(world_T_body) @ T
+                )
+            self._ref_cams[body] = out
+        return self._ref_cams[body]
+
+    def pose_of(self, object_id: int) -> F64:
+        """The pose refine moves: ``world_T_obj``, or ``body_T_obj`` of a mounted object."""
+        return np.asarray(self.project.instance(object_id).pose, dtype=np.float64)
+
+    def bodyless_frames(self, object_id: int) -> int:
+        """How many posed, not excluded frames a mounted object is left out of because its body
+        has no pose there (0 for a static object)."""
+        names, ref = self.inputs.sequence.frames, self.ref_T_cam(object_id)
+        return sum(
+            1
             for i, T in enumerate(self.inputs.world_T_cam)
-            if T is not None and not self.project.is_frame_excluded(names[i])
-        ]
+            if T is not None and ref[i] is None and not self.project.is_frame_excluded(names[i])
+        )
+
+    def others_at(self, object_id: int, i: int) -> list[tuple[Any, F64]]:
+        """``(instance, ref_T_other)`` of every other object in frame ``i``, in the frame
+        ``object_id`` is refined in (:meth:`ref_T_cam`); one mounted on a body with no pose in
+        that frame is absent there."""
+        ref_T_cam, world_T_cam = self.ref_T_cam(object_id)[i], self.inputs.world_T_cam[i]
+        if ref_T_cam is None or world_T_cam is None:
+            return []
+        ref_T_world = None if self.project.instance(object_id).body is None else ref_T_cam @ invert_T(world_T_cam)
+        name = self.inputs.sequence.frames[i]
+        out = []
+        for o in self.project.sorted_instances():
+            if o.id == object_id:
+                continue
+            world_T_o = self.project.world_T_obj(o.id, name)
+            if world_T_o is not None:
+                out.append((o, world_T_o if ref_T_world is None else ref_T_world @ world_T_o))
+        return out
+
+    def missing_occluders(self, object_id: int, frames: Sequence[int]) -> int:
+        """How many of ``frames`` lack some other object (mounted on a body with no pose there),
+        which then hides nothing of this one."""
+        names = self.inputs.sequence.frames
+        mounted = [o.id for o in self.project.sorted_instances() if o.id != object_id and o.body is not None]
+        return sum(1 for i in frames if any(self.project.world_T_obj(m, names[i]) is None for m in mounted))
+
+    def candidate_frames(self, object_id: int | None = None) -> list[int]:
+        """Posed, not excluded frames (with ``object_id`` mounted: those its body is posed in)."""
+        names = self.inputs.sequence.frames
+        cams = self.inputs.world_T_cam if object_id is None else self.ref_T_cam(object_id)
+        return [i for i, T in enumerate(cams) if T is not None and not self.project.is_frame_excluded(names[i])]
 
     def frames_for(self, object_id: int, k: int | None = None, world_T_obj: F64 | None = None) -> list[int]:
-        """The K frames :func:`choose_frames` picks for an object (at ``world_T_obj``, default its pose)."""
+        """The K frames :func:`choose_frames` picks for an object (at ``world_T_obj``, default its
+        pose; a mounted object's ``body_T_obj``, see :meth:`ref_T_cam`)."""
         inst = self.project.instance(object_id)
-        T = inst.world_T_obj if world_T_obj is None else world_T_obj
+        T = self.pose_of(object_id) if world_T_obj is None else world_T_obj
         _, pts, _ = self._mesh_data(inst.model)
         names = self.inputs.sequence.frames
-        cands = [i for i in self.candidate_frames() if not self.project.is_object_excluded(names[i], object_id)]
-        others = [
-            (o.world_T_obj, self._mesh_data(o.model)[1]) for o in self.project.sorted_instances() if o.id != object_id
+        cands = [
+            i for i in self.candidate_frames(object_id) if not self.project.is_object_excluded(names[i], object_id)
         ]
         return choose_frames(
-            self.camera, self.inputs.world_T_cam, cands, np.asarray(T), pts, k or self.options.frames, others
+            self.camera,
+            self.ref_T_cam(object_id),
+            cands,
+            np.asarray(T),
+            pts,
+            k or self.options.frames,
+            lambda i: [(T_o, self._mesh_data(o.model)[1]) for o, T_o in self.others_at(object_id, i)],
         )
 
     def _frame(self, i: int) -> Frame:
@@ -137,39 +204,41 @@ class ProjectRefiner:
 
         inst = self.project.instance(object_id)
         handle, _, centre = self._mesh_data(inst.model)
-        others = [o for o in self.project.sorted_instances() if o.id != object_id]
-        near: list[Any] = []  # other objects that can hide part of it in some chosen frame
+        near: dict[int, list[Any]] = {}  # per frame: the other objects that can hide part of it
 
-        def objects_for(T: F64) -> list[Any]:
-            return [RenderObject(handle, T, object_id), *near]
+        def objects_for(T: F64, f: Frame) -> list[Any]:
+            return [RenderObject(handle, T, object_id), *near.get(f.index, ())]
 
         _, pts, _ = self._mesh_data(inst.model)
+        ref = self.ref_T_cam(object_id)
         fr = []
         for i in frames:
-            f = self._frame(i)
-            box = _union_box(self.camera, invert_T(f.world_T_cam), [inst.world_T_obj, *poses], pts)
+            f, ref_T_cam = self._frame(i), ref[i]
+            if ref_T_cam is None:
+                continue  # a mounted object's body has no pose there (counted by bodyless_frames)
+            box = _union_box(self.camera, invert_T(ref_T_cam), [self.pose_of(object_id), *poses], pts)
             if box is not None:
                 pad = max(0.35 * max(box[2] - box[0], box[3] - box[1]), 24.0)
                 roi = (box[0] - pad, box[1] - pad, box[2] + pad, box[3] + pad)
             else:
                 roi = (0.0, 0.0, float(self.camera.width), float(self.camera.height))
-            fr.append(Frame(f.index, f.name, f.world_T_cam, f.image, roi))
-            for o in others:
-                ob, _, _ = project_box(
-                    self.camera, invert_T(f.world_T_cam) @ o.world_T_obj, self._mesh_data(o.model)[1]
-                )
-                overlaps = ob is not None and ob[0] < roi[2] and ob[2] > roi[0] and ob[1] < roi[3] and ob[3] > roi[1]
-                if overlaps and all(n.object_id != o.id for n in near):
-                    near.append(RenderObject(self._mesh_data(o.model)[0], o.world_T_obj, o.id))
+            fr.append(Frame(f.index, f.name, ref_T_cam, f.image, roi))
+            here = near.setdefault(i, [])
+            for o, ref_T_o in self.others_at(object_id, i):
+                ob, _, _ = project_box(self.camera, invert_T(ref_T_cam) @ ref_T_o, self._mesh_data(o.model)[1])
+                if ob is not None and ob[0] < roi[2] and ob[2] > roi[0] and ob[1] < roi[3] and ob[3] > roi[1]:
+                    here.append(RenderObject(self._mesh_data(o.model)[0], ref_T_o, o.id))
         return Problem(self.renderer, self.camera, fr, objects_for, object_id, centre, self.options)
 
     def refine(self, object_id: int, frames: list[int] | None = None) -> RefineResult:
         inst = self.project.instance(object_id)
-        T0 = np.asarray(inst.world_T_obj, dtype=np.float64)
+        T0 = self.pose_of(object_id)
         chosen = self.frames_for(object_id) if frames is None else frames
         if not chosen:
+            bodyless = self.bodyless_frames(object_id)
+            where = f" (its body {inst.body!r} has no pose in {bodyless} of them)" if bodyless else ""
             raise VisposeError(
-                f"object #{object_id} ({inst.name}) is not fully in view in any posed frame",
+                f"object #{object_id} ({inst.name}) is not fully in view in any posed frame{where}",
                 hint="move it onto its object in one frame first",
             )
         before = self._problem(object_id, chosen).scores(T0)
@@ -186,8 +255,10 @@ class ProjectRefiner:
             kept, check = False, f"reverted: still moving after {MAX_ROUNDS} rounds; try {NOT_SETTLED_HINT}"
         else:  # kept only where frames it did not fit agree (vispose.project.refine.accept)
             gain = mean_finite(before) - mean_finite(after)
-            verdict = check_change(self, object_id, T0, T, chosen, tags=self.tag_map(), fit_gain_px=gain)
+            tags = self.tag_map() if inst.body is None else None  # the map's planes do not move with a body
+            verdict = check_change(self, object_id, T0, T, chosen, tags=tags, fit_gain_px=gain)
             kept, check = verdict.kept, verdict.text()
+        check += self._left_out(object_id, chosen)
         if not kept:
             T, after = T0, before
         moved, turned = pose_change(T0, T)
@@ -216,6 +287,8 @@ class ProjectRefiner:
         edges clearly better (:data:`BASIN_GAIN`), the rounds again from there, whose result
         wins if its fit is better. ``(pose, scores, settled)``."""
         inst = self.project.instance(object_id)
+        if inst.body is not None:  # the tag map's planes are the world's; it moves with its body
+            return T, scores, True
         verts = self.vertices(inst.model)
         plane = support_plane(self.tag_map(), verts, T)
         if plane is None:
@@ -250,6 +323,19 @@ class ProjectRefiner:
                     best = (mean_finite(new), T_probe, new)
         return best[1], best[2]
 
+    def _left_out(self, object_id: int, chosen: Sequence[int]) -> str:
+        """What the fit went without: frames without a pose of the object's body, chosen frames
+        where another (mounted) object had none and so hid nothing ("" when nothing)."""
+        notes = []
+        bodyless = self.bodyless_frames(object_id)
+        if bodyless:
+            body = self.project.instance(object_id).body
+            notes.append(f"{bodyless} posed frames left out: body {body!r} has no pose there")
+        missing = self.missing_occluders(object_id, chosen)
+        if missing:
+            notes.append(f"in {missing} of its {len(chosen)} frames a mounted object has no pose and hides nothing")
+        return "".join(f"; {n}" for n in notes)
+
     def tag_map(self) -> Any:
         """The tag-SLAM map beside the camera poses (:func:`vispose.project.placing.load_tag_map`;
         None without one, or when it cannot be read: the support-plane check is then skipped)."""
@@ -261,9 +347,9 @@ class ProjectRefiner:
         return self.__dict__["_tags"]
 
     def scores(self, object_id: int, frames: list[int], world_T_obj: F64 | None = None) -> list[float]:
-        """Per-frame mean outline-to-edge distance (full-resolution px) of an object."""
-        inst = self.project.instance(object_id)
-        T = np.asarray(inst.world_T_obj if world_T_obj is None else world_T_obj, dtype=np.float64)
+        """Per-frame mean outline-to-edge distance (full-resolution px) of an object (at
+        ``world_T_obj``, default its pose; a mounted object's ``body_T_obj``)."""
+        T = np.asarray(self.pose_of(object_id) if world_T_obj is None else world_T_obj, dtype=np.float64)
         return self._problem(object_id, frames).scores(T)
 
 
@@ -293,7 +379,7 @@ def refine_objects(
     try:
         for oid in object_ids:
             res = refiner.refine(oid)
-            work.set_world_T_obj(oid, res.world_T_obj)
+            work.set_pose(oid, res.world_T_obj)
             out.append(res)
         if then is not None:
             then(refiner, out)

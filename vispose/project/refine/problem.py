@@ -55,7 +55,7 @@ class Problem:
         renderer: Any,
         camera: Any,
         frames: list[Frame],
-        objects_for: Callable[[F64], Sequence[Any]],
+        objects_for: Callable[[F64, Frame], Sequence[Any]],
         object_id: int,
         centre_obj: F64,
         options: RefineOptions,
@@ -99,7 +99,7 @@ class Problem:
                 int(math.ceil(f.roi[3] * s)) + 1,
             )
             uv, normals, pts_cam, runs = outline(
-                self.renderer, cam, f.world_T_cam, self.objects_for(T), self.object_id, self.options.max_points, roi
+                self.renderer, cam, f.world_T_cam, self.objects_for(T, f), self.object_id, self.options.max_points, roi
             )
             if len(uv) == 0:
                 continue
