@@ -18,6 +18,7 @@ NO_EXTRINSIC = (
 )
 NO_STAMP = "at a stamp without a pose"
 NO_TAG = "of a tag not connected to the map"
+NO_BODY_POSE = "of a moving body's tag at a stamp where that body has no pose"
 REJECTED = "rejected above --drop-rms"
 NO_PROJECTION = "not projecting into the camera at the solved poses"
 
@@ -33,8 +34,8 @@ def unused_reasons(prob: RigProblem, res: RigResult) -> list[Counter[str]]:
                 why[NO_EXTRINSIC] += 1
             elif int(o.frame[i]) not in st.map_T_rig:
                 why[NO_STAMP] += 1
-            elif st.tag_at(prob, int(o.tag[i]), int(o.frame[i])) is None:  # a moving body's: not posed then
-                why[NO_TAG] += 1
+            elif st.tag_at(prob, int(o.tag[i]), int(o.frame[i])) is None:
+                why[NO_TAG if prob.moving_of(int(o.tag[i])) is None else NO_BODY_POSE] += 1
             elif np.all(np.isfinite(res.residuals_px[c][i])):
                 why[REJECTED] += 1
             else:

@@ -192,4 +192,5 @@ def test_indeterminate_moving_body_pose_leaves_that_stamp_only(tmp_path: Path, m
     stamps = [int(ns) for ns in run.stamps_ns]
     assert stamps[2] not in run.trajectories()["cube"] and len(run.trajectories()["cube"]) == 4  # stamp 4 hidden
     assert "unconstrained (removed): cube at stamp 2" in run.summary()
+    assert "at a stamp where that body has no pose" in run.summary()  # its observations there, counted
     assert len(run.trajectories()["wand"]) == 6
