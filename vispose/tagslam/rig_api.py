@@ -314,6 +314,12 @@ def run_tagslam_bag(
     )
     run.odometry_line = "" if links is None else links.line()
     run.notes += motion_lines + drop_lines(cfg, frame_drops)
+    for name in prob.moving:  # hook (issue #26): odometry of a moving body besides the rig
+        other = cfg.body(name).odometry
+        if other is not None:
+            run.notes.append(
+                f"odometry of moving body {name} ({other.topic}) not used: only the rig's odometry is fused"
+            )
     unseen = unseen_bodies(cfg, prob)
     if unseen:
         run.notes.append("bodies with no tag observed (no pose, no tag mapped): " + ", ".join(unseen))

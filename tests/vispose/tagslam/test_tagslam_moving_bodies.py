@@ -40,6 +40,7 @@ _MOVERS = """ - wand:
        - id: 31
          size: 0.1
 """
+_WAND_ODOM = "     odom_topic: /wand/odom\n     odom_translation_noise: 0.01\n     odom_rotation_noise: 0.01\n"
 CUBE_T_31 = make_T(rotvec_to_matrix([0.0, 0.3, 0.0]), [0.18, 0.02, -0.03])  # estimated by the solve
 
 
@@ -148,6 +149,7 @@ def test_fake_odometry_of_a_moving_body_links_its_stamps(tmp_path: Path) -> None
     _write(folder, 10)
     text = (folder / "tagslam.yaml").read_text()
     tight = "     type: simple\n     fake_odom_translation_noise: 1.0e-6\n     fake_odom_rotation_noise: 1.0e-6\n"
+    text = text.replace(" - wand:\n     is_static: false\n", " - wand:\n     is_static: false\n" + _WAND_ODOM)
     (folder / "tagslam.yaml").write_text(
         text.replace(
             " - cube:\n     is_static: false\n     type: simple\n", " - cube:\n     is_static: false\n" + tight
@@ -158,6 +160,7 @@ def test_fake_odometry_of_a_moving_body_links_its_stamps(tmp_path: Path) -> None
     cube = list(run.trajectories()["cube"].values())
     wand = list(run.trajectories()["wand"].values())
     assert len(cube) == 8
+    assert "odometry of moving body wand (/wand/odom) not used: only the rig's odometry is fused" in run.summary()
     assert max(np.linalg.norm(T[:3, 3] - cube[0][:3, 3]) for T in cube) < 1e-3
     assert max(np.linalg.norm(T[:3, 3] - wand[0][:3, 3]) for T in wand) > 0.1
 
