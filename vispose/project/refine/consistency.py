@@ -20,7 +20,10 @@ Per frame, at the pose being judged:
   projection does (about 4 px per cm at a metre, for the tiny preset's camera) instead of
   saturating; where no shift lays at least :data:`FOUND_FRACTION` of the outline on edges the
   object is farther off than the window, and the figure is the window's radius, a lower bound
-  (``lower_bound``).
+  (``lower_bound``). Where that shift is farther than :data:`LOCAL_PX` but does not clearly lay
+  more of the outline on edges than no shift (:func:`clearly_better`), the object may be where
+  it is drawn and only partly seen (hidden by scenery the project does not model): the frame's
+  offset is undetermined (``undetermined``; NaN, left out of the mean, said in the text).
 
 What counts as good (:data:`GOOD_OFFSET_PX`, :data:`GOOD_MATCHED`) comes from measurements on
 synthetic sequences (``tests/vispose/project/test_project_consistency.py``; the tiny preset at
@@ -81,6 +84,21 @@ MATCHED_MARGIN = 0.1
 #: sequences the shift search read 24-88 px in 5 frames that matched 85-100 %, this 0.0-0.6 px;
 #: 1 cm off a far handle it reads 0.9-1.4 px where the outline moved 1.1-1.6 px.
 LOCAL_PX = 2.0 * MATCH_PX
+#: A frame's offset is undetermined (NaN, left out of the mean, counted in the text) where the
+#: shift it would read (farther than :data:`LOCAL_PX`) does not clearly lay more of the outline
+#: on edges (the refine's edge match within :data:`MATCH_PX`) than no shift: it gains less than
+#: this fraction of the outline ...
+CLEAR_GAIN = 0.1
+#: ... or the outline in place already has this fraction matched (the object may be there,
+#: partly seen: hidden by scenery the project does not model, or against a background of its
+#: own shade) and the shift does not reach :data:`GOOD_MATCHED`, as a wholly seen object's true
+#: shift does. Measured at the truth on two synthetic sequences with unmodelled occluders, where
+#: the shift search read 15-193 px on tag and texture edges: a soi handle 22 % / 55 % visible
+#: matched 0.52 / 0.49 in place and 0.73 / 0.63 at its shift; a umich handle 37-50 % visible
+#: 0.58-0.67 in place and 0.73-0.78 shifted. Off the truth by 1 / 2 / 5 / 10 / 20 cm (seed 37)
+#: the shift reached 0.73-1.0 / 0.74-0.96 / 0.66-0.93 / 0.55-0.78 / 0.64-0.88 from 0.33-0.57 /
+#: 0.24-0.31 / 0.24-0.43 / 0.34-0.52 / 0.21-0.38 in place.
+PARTLY_SEEN = 0.45
 #: A pose is good when its mean offset is at most this (pixels) ...
 GOOD_OFFSET_PX = 1.0
 #: ... and at least this fraction of its outline is matched.
@@ -96,6 +114,9 @@ class Consistency:
     offset_px: tuple[float, ...]
     matched: tuple[float, ...]
     lower_bound: tuple[bool, ...]
+    #: per frame: no shift clearly lays more of the outline on edges (:data:`CLEAR_GAIN`); its
+    #: offset is NaN, left out of the mean (empty: none)
+    undetermined: tuple[bool, ...] = ()
 
     @property
     def mean_offset_px(self) -> float:
@@ -111,7 +132,11 @@ class Consistency:
 
     @property
     def in_view(self) -> bool:
-        return math.isfinite(self.mean_offset_px)
+        return math.isfinite(self.mean_matched)
+
+    @property
+    def n_undetermined(self) -> int:
+        return int(sum(self.undetermined))
 
     @property
     def good(self) -> bool:
@@ -122,6 +147,21 @@ class Consistency:
         if not self.in_view:
             return "not in view in any chosen frame"
         more = ">" if any(self.lower_bound) else ""
+        if self.n_undetermined:
+            why = (
+                f"no shift clearly lays more of its outline on edges in {self.n_undetermined} of "
+                f"{len(self.frames)} frames (partly hidden, e.g. by scenery the project does not model, or "
+                "low contrast there)"
+            )
+            if not math.isfinite(self.mean_offset_px):
+                return (
+                    f"offset undetermined: {why}; {100 * self.mean_matched:.0f} % of outline within {MATCH_PX:g} px: "
+                    f"off (good: <= {GOOD_OFFSET_PX:g} px, >= {100 * GOOD_MATCHED:.0f} %)"
+                )
+            return f"{self._line(more)}; those frames are left out of the offset: {why}"
+        return self._line(more)
+
+    def _line(self, more: str) -> str:
         verdict = "good" if self.good else "off"
         return (
             f"offset {more}{self.mean_offset_px:.1f} px, {100 * self.mean_matched:.0f} % of outline within "
@@ -134,8 +174,7 @@ def object_consistency(refiner: Any, object_id: int, frames: int = 6, world_T_ob
     """The consistency figure of an object of ``refiner``'s project (a
     :class:`~vispose.project.refine.api.ProjectRefiner`) over ``frames`` frames spread over the
     sequence, at ``world_T_obj`` (default: its pose)."""
-    inst = refiner.project.instance(object_id)
-    T = np.asarray(inst.world_T_obj if world_T_obj is None else world_T_obj, dtype=np.float64)
+    T = np.asarray(refiner.pose_of(object_id) if world_T_obj is None else world_T_obj, dtype=np.float64)
     return _measured(refiner, object_id, frames, T)[0]
 
 
@@ -160,8 +199,8 @@ def fitted_uncertainty(
 
     T = np.asarray(world_T_obj, dtype=np.float64)
     fig, problem = _measured(refiner, object_id, frames, T)
-    if not fig.good or problem is None:
-        return fig, None
+    if not fig.good or problem is None or refiner.project.is_mounted(object_id):
+        return fig, None  # a mounted object's fit is of body_T_obj, not of a world pose
     return fig, edge_uncertainty(problem, T, camera_cov)
 
 
@@ -181,9 +220,10 @@ def consistency_figures(
 def measure(problem: Problem, T: F64, names: tuple[str, ...]) -> Consistency:
     """The consistency figure of ``problem``'s object at ``world_T_obj`` ``T`` over its frames."""
     by_frame = {id(item[0]): item for item in problem.observations(T, 1.0)}
-    offsets, matched, lower = [], [], []
+    offsets, matched, lower, unsure = [], [], [], []
     for f in problem.frames:
         item = by_frame.get(id(f))
+        unsure.append(False)
         if item is None:
             offsets.append(math.nan)
             matched.append(math.nan)
@@ -196,10 +236,12 @@ def measure(problem: Problem, T: F64, names: tuple[str, ...]) -> Consistency:
             r, w = problem.residuals(T, [item], LOCAL_PX * s, problem.options.regions)
             off, bound = residual_shift(r, w, item[2], LOCAL_PX * s), False
         else:
-            off, bound = best_shift(problem, T, item)
+            off, bound, at_zero, at_shift = shift_and_gain(problem, T, item)
+            if off > LOCAL_PX * s and not clearly_better(at_zero, at_shift):
+                off, bound, unsure[-1] = math.nan, False, True
         offsets.append(off / s)
         lower.append(bound)
-    return Consistency(names, tuple(offsets), tuple(matched), tuple(lower))
+    return Consistency(names, tuple(offsets), tuple(matched), tuple(lower), tuple(unsure))
 
 
 def residual_shift(r: F64, w: F64, normals: F64, radius: float) -> float:
@@ -219,12 +261,27 @@ def residual_shift(r: F64, w: F64, normals: F64, radius: float) -> float:
 def best_shift(problem: Problem, T: F64, item: Observation) -> tuple[float, bool]:
     """``(pixels, lower_bound)``: the length of the image shift that best lays the outline of
     one frame on edges of its own orientation (see the module docstring)."""
+    off, bound, _zero, _shifted = shift_and_gain(problem, T, item)
+    return off, bound
+
+
+def clearly_better(at_zero: float, at_shift: float) -> bool:
+    """Whether a shift that lays ``at_shift`` of the outline on edges, where no shift lays
+    ``at_zero``, clearly shows the object there (:data:`CLEAR_GAIN`, :data:`PARTLY_SEEN`)."""
+    if at_shift - at_zero < CLEAR_GAIN:
+        return False
+    return at_zero < PARTLY_SEEN or at_shift >= GOOD_MATCHED
+
+
+def shift_and_gain(problem: Problem, T: F64, item: Observation) -> tuple[float, bool, float, float]:
+    """:func:`best_shift`'s ``(pixels, lower_bound)`` and the fraction of the outline on edges
+    (within :data:`MATCH_PX` by the refine's edge match) with no shift and with that one."""
     f, pts_obj, normals, cam, s, _runs = item
     cam_T_obj = invert_T(f.world_T_cam) @ T
     uv, ok = cam.project_valid(pts_obj @ cam_T_obj[:3, :3].T + cam_T_obj[:3, 3])
     uv, normals = np.asarray(uv, dtype=np.float64)[ok], normals[ok]
     if len(uv) == 0:
-        return math.nan, False
+        return math.nan, False, math.nan, math.nan
     lo, hi = np.floor(uv.min(axis=0)).astype(int), np.ceil(uv.max(axis=0)).astype(int)
     size = float(max(hi - lo))
     R = int(round(min(max(2.0 * size, MIN_WINDOW_PX * s), MAX_WINDOW_PX * s)))
@@ -243,12 +300,12 @@ def best_shift(problem: Problem, T: F64, item: Observation) -> tuple[float, bool
         cost += cv2.matchTemplate(dt[k], tmpl, cv2.TM_CCORR)
     cost /= len(uv)
     window = (lo[0] - R, lo[1] - R, hi[0] + R + 1, hi[1] + R + 1)
-    dx, dy = _smallest_good_shift(cost, R, _window_maps(image, window), uv, normals)
+    dx, dy, at_zero, at_shift = _smallest_good_shift(cost, R, _window_maps(image, window), uv, normals)
     shifted = pix + np.array([dx, dy])  # within the window's dt maps: pixel of the crop's origin
     hits = dt[bins, shifted[:, 1], shifted[:, 0]] <= MATCH_PX
     if float(hits.mean()) < FOUND_FRACTION:
-        return float(R), True
-    return _subpixel(cost, dx, dy, R), False
+        return float(R), True, at_zero, at_shift
+    return _subpixel(cost, dx, dy, R), False, at_zero, at_shift
 
 
 def _window_maps(image: np.ndarray, box: tuple[int, int, int, int]) -> EdgeMaps | None:
@@ -262,14 +319,18 @@ def _window_maps(image: np.ndarray, box: tuple[int, int, int, int]) -> EdgeMaps 
     return edge_maps(crop if crop.ndim == 3 else np.repeat(crop[:, :, None], 3, axis=2), (float(a0), float(b0)))
 
 
-def _smallest_good_shift(cost: F32, R: int, maps: EdgeMaps | None, uv: F64, normals: F64) -> tuple[int, int]:
+def _smallest_good_shift(
+    cost: F32, R: int, maps: EdgeMaps | None, uv: F64, normals: F64
+) -> tuple[int, int, float, float]:
     """The shift (index into ``cost``, window radius ``R``) the offset reads: of the cost's
     :data:`CANDIDATES` deepest local minima and the best shift within :data:`NEAR_PX` of none,
     the smallest whose chamfer cost is within :data:`COST_MARGIN` of the lowest and whose
     matched fraction (the outline points with an edge of the refine's edge match within
     :data:`MATCH_PX` along their normal, the outline shifted) within :data:`MATCHED_MARGIN` of
     the highest. On textured ground some far shift lays the outline on texture edges about as
-    well as the object's own (weaker) edges do: only a shift clearly better by both counts wins."""
+    well as the object's own (weaker) edges do: only a shift clearly better by both counts wins.
+    ``(dx, dy, at_zero, at_pick)``: the pick and the matched fractions with no shift and with
+    the pick's (-inf and 1 without maps)."""
     n = 2 * R + 1
     yy, xx = np.mgrid[-R : R + 1, -R : R + 1]
     dist = np.hypot(xx, yy)
@@ -281,15 +342,16 @@ def _smallest_good_shift(cost: F32, R: int, maps: EdgeMaps | None, uv: F64, norm
     c = cost.ravel()[cands]
     shifts = [np.array([j % n - R, j // n - R], dtype=np.float64) for j in cands]
     if maps is None:
-        matched = np.ones(len(cands))
+        matched, at_zero = np.ones(len(cands)), -math.inf
     else:
         matched = np.array([float(match_edges(maps, uv + d, normals, MATCH_PX)[1].mean()) for d in shifts])
+        at_zero = float(match_edges(maps, uv, normals, MATCH_PX)[1].mean())
     good = (c <= (1.0 + COST_MARGIN) * c.min()) & (matched >= matched.max() - MATCHED_MARGIN)
     if not good.any():  # no shift is best by both counts: the lowest cost
         good = c == c.min()
-    pick = min((j for j, g in zip(cands, good, strict=True) if g), key=lambda j: float(dist.ravel()[j]))
-    dy, dx = divmod(pick, n)
-    return dx, dy
+    pick = min((k for k, g in enumerate(good) if g), key=lambda k: float(dist.ravel()[cands[k]]))
+    dy, dx = divmod(cands[pick], n)
+    return dx, dy, at_zero, float(matched[pick])
 
 
 def _subpixel(cost: F32, dx: int, dy: int, R: int) -> float:
@@ -348,6 +410,8 @@ def oriented_distances(image: np.ndarray, box: tuple[int, int, int, int]) -> F32
 
 __all__ = [
     "CHAMFER_PX",
+    "CLEAR_GAIN",
+    "PARTLY_SEEN",
     "FOUND_FRACTION",
     "GOOD_MATCHED",
     "GOOD_OFFSET_PX",
@@ -357,6 +421,8 @@ __all__ = [
     "LOCAL_PX",
     "Consistency",
     "best_shift",
+    "clearly_better",
+    "shift_and_gain",
     "consistency_figures",
     "fitted_uncertainty",
     "object_consistency",
