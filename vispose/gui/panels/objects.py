@@ -39,7 +39,7 @@ def draw_objects(app: PanelApp) -> None:
         m = app.measured(inst.id)
         offset = getattr(m.figure, "mean_offset_px", math.nan) if m is not None else math.nan
         if math.isfinite(offset):
-            label += f"  {offset:.1f} px" + ("?" if m is not None and m.stale(inst.world_T_obj) else "")
+            label += f"  {offset:.1f} px" + ("?" if m is not None and m.stale(inst.pose) else "")
         if inst.locked:
             label += "  (locked)"
         if sess.project.is_object_excluded(sess.frame_name(st.frame), inst.id):
