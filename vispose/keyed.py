@@ -45,7 +45,8 @@ T = TypeVar("T")
 REQUIRED: Any = type("Required", (), {"__repr__": lambda self: "REQUIRED"})()
 
 _INT_TEXT = re.compile(r"[+-]?[0-9]+\Z")
-_FLOAT_TEXT = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?\Z")
+#: a plain decimal number as text (no "_", no spaces, no nan/inf, no hex)
+FLOAT_TEXT = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?\Z")
 POSE7_HINT = "write x, y, z, qw, qx, qy, qz: 7 finite numbers, the quaternion of unit length"
 
 
@@ -310,7 +311,7 @@ class Keyed:
         v = self.value
         if isinstance(v, str) and strings:
             text = v
-            if not (_INT_TEXT if integer else _FLOAT_TEXT).match(text):
+            if not (_INT_TEXT if integer else FLOAT_TEXT).match(text):
                 raise self.fail(
                     f"expected {what}, got {v!r}", hint or "write plain digits, without '_', spaces or words"
                 )

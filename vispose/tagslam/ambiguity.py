@@ -58,34 +58,6 @@ class Alternatives:
     sq_solved: float
 
 
-def frame_alternatives(
-    camera: CameraModel,
-    world_T_cam: F64,
-    world_T_tag: F64,
-    cam_T_tag_ippe: F64,
-    ippe_ok: NDArray[np.bool_],
-    size: F64,
-    corners_uv: F64,
-    corner_weight: F64,
-) -> Alternatives:
-    """The alternative camera poses of one frame that sees K tags.
-
-    ``world_T_cam`` (4, 4) the solved pose; per tag: ``world_T_tag`` (K, 4, 4) the solved map,
-    ``cam_T_tag_ippe`` (K, 2, 4, 4) its two IPPE solutions and ``ippe_ok`` (K, 2) which exist,
-    ``size`` (K,), ``corners_uv`` (K, 4, 2), ``corner_weight`` (K, 4) 1 for a kept corner, 0 not.
-    """
-    return batch_alternatives(
-        camera,
-        world_T_cam[None],
-        world_T_tag[None],
-        cam_T_tag_ippe[None],
-        np.asarray(ippe_ok, dtype=bool)[None],
-        np.asarray(size, dtype=np.float64)[None],
-        corners_uv[None],
-        np.asarray(corner_weight, dtype=np.float64)[None],
-    )[0]
-
-
 def batch_alternatives(
     camera: CameraModel,
     world_T_cam: F64,
@@ -99,10 +71,13 @@ def batch_alternatives(
     cap_px: float = CAP_PX,
     min_rotation_deg: float = MIN_ROTATION_DEG,
 ) -> list[Alternatives]:
-    """:func:`frame_alternatives` of F frames at once, each padded to K tags: ``world_T_cam``
-    (F, 4, 4), ``world_T_tag`` (F, K, 4, 4), ``cam_T_tag_ippe`` (F, K, 2, 4, 4), ``ippe_ok``
-    (F, K, 2), ``size`` (F, K), ``corners_uv`` (F, K, 4, 2), ``corner_weight`` (F, K, 4) (0 on
-    padding, whose ``ippe_ok`` is False)."""
+    """The alternative camera poses of F frames at once, each seeing up to K tags (padded to K).
+
+    ``world_T_cam`` (F, 4, 4) the solved poses; per frame and tag: ``world_T_tag`` (F, K, 4, 4)
+    the solved map, ``cam_T_tag_ippe`` (F, K, 2, 4, 4) its two IPPE solutions and ``ippe_ok``
+    (F, K, 2) which exist, ``size`` (F, K), ``corners_uv`` (F, K, 4, 2), ``corner_weight``
+    (F, K, 4) 1 for a kept corner, 0 not (0 on padding, whose ``ippe_ok`` is False). One frame:
+    give each array with a leading axis of 1 and take ``[0]``."""
     F, K = size.shape
     cands = (world_T_tag[:, :, None] @ invert_T(cam_T_tag_ippe)).reshape(F, 2 * K, 4, 4)
     corners = tag_corners_tag(1.0)[None, None] * np.asarray(size, dtype=np.float64)[..., None, None]
@@ -215,7 +190,6 @@ def inflate_ambiguous_frames(out: Any, obs: Observations, camera: CameraModel, p
 __all__ = [
     "Alternatives",
     "batch_alternatives",
-    "frame_alternatives",
     "inflate_ambiguous_frames",
     "inflated_covariance",
     "mixture_weights",

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from vispose.tagslam.newton import indeterminate
-from vispose.tagslam.problem import NCAM, NMOV
+from vispose.tagslam.problem import NCAM, NMOV, moving_keys
 
 
 def whitened_jacobian(graph: Any, result: Any) -> tuple[Any, dict[int, int]]:
@@ -101,8 +101,6 @@ def _marginals(graph: Any, result: Any, out: Any) -> tuple[Any, Any, Any]:
     import gtsam
     from gtsam.symbol_shorthand import L, P, W, X
 
-    from vispose.tagslam.rig_graph import moving_keys
-
     for _ in range(20):
         try:
             return gtsam.Marginals(graph, result), graph, result
@@ -139,8 +137,6 @@ def _covariances(out: Any, graph: Any, result: Any, obs: Any, opt: Any) -> None:
     """
     import gtsam
     from gtsam.symbol_shorthand import P, W, X
-
-    from vispose.tagslam.rig_graph import moving_keys
 
     scale = out.variance_factor
     marg, graph, result = _marginals(graph, result, out)
@@ -230,8 +226,6 @@ def rig_covariances(out: Any, graph: Any, result: Any, prob: Any, step: Any = No
     solver's :class:`~vispose.tagslam.newton.NewtonStep`, so that the marginals go the way the
     steps went (exact also where it damped loose directions)."""
     from gtsam.symbol_shorthand import E, P
-
-    from vispose.tagslam.rig_graph import moving_keys
 
     tags = [t for t in sorted({*out.state.map_T_tag, *out.state.body_T_tag}) if result.exists(P(t))]
     cams = [c for c in sorted(prob.free) if result.exists(E(c))]

@@ -36,6 +36,28 @@ NCAM = 16
 NMOV = 64
 
 
+def graph_symbols() -> Any:
+    """GTSAM's symbol shorthands of the graph's variables ``(B, E, L, P, W, X, Y)`` (see
+    :mod:`vispose.tagslam.rig_graph`)."""
+    from gtsam.symbol_shorthand import B, E, L, P, W, X, Y
+
+    return B, E, L, P, W, X, Y
+
+
+def moving_keys(k: int, s: int) -> tuple[int, int]:
+    """GTSAM keys ``(map_T_body, body_T_rig)`` of moving body ``k`` at stamp ``s``."""
+    import gtsam
+
+    return int(gtsam.Symbol("d", NMOV * s + k).key()), int(gtsam.Symbol("r", NMOV * s + k).key())
+
+
+def moving_cam_key(k: int, s: int, c: int) -> int:
+    """GTSAM key of ``body_T_cam`` of camera ``c`` (estimated extrinsic) seen from moving body ``k`` at stamp ``s``."""
+    import gtsam
+
+    return int(gtsam.Symbol("v", NCAM * (NMOV * s + k) + c).key())
+
+
 @dataclass(frozen=True)
 class RigOptions:
     pixel_noise: float = 1.0
@@ -117,4 +139,16 @@ class RigResult:
     optimum: Any = None
 
 
-__all__ = ["FIXED_SIGMA", "LOOSE_SIGMA", "NCAM", "NMOV", "RigOptions", "RigProblem", "RigResult", "RigState"]
+__all__ = [
+    "FIXED_SIGMA",
+    "LOOSE_SIGMA",
+    "NCAM",
+    "NMOV",
+    "RigOptions",
+    "RigProblem",
+    "RigResult",
+    "RigState",
+    "graph_symbols",
+    "moving_cam_key",
+    "moving_keys",
+]

@@ -21,6 +21,7 @@ from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_ta
 from vispose.tagslam.frame_filters import FrameDrops, drop_lines, prefilter, unseen_bodies
 from vispose.tagslam.init import InitOptions
 from vispose.tagslam.odometry import odometry_links
+from vispose.tagslam.outputs import write_bag_outputs
 from vispose.tagslam.problem import RigOptions, RigProblem, RigResult, RigState
 from vispose.tagslam.rig_files import Extrinsic, RigCamera, load_camera_poses, load_rig_cameras
 from vispose.tagslam.rig_init import initial_state
@@ -313,28 +314,33 @@ def run_tagslam_bag(
         cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line(), watched
     )
     run.odometry_line = "" if links is None else links.line()
-    run.notes += motion_lines + drop_lines(cfg, frame_drops)
+    run.notes += motion_lines + drop_lines(cfg, frame_drops) + _unused_notes(cfg, cams, extrinsics, prob)
+    check_every_camera_used([c.name for c in cams], prob, run.unused)
+    if out_dir is not None:
+        write_bag_outputs(Path(out_dir), run)
+    return run
+
+
+def _unused_notes(
+    cfg: TagslamConfig, cams: list[RigCamera], extrinsics: dict[str, Extrinsic], prob: RigProblem
+) -> list[str]:
+    """The summary's lines on what the solve leaves out: odometry of moving bodies besides the
+    rig, bodies never seen, and which camera defines the rig frame where none has an extrinsic."""
+    notes = []
     for name in prob.moving:  # hook (issue #26): odometry of a moving body besides the rig
         other = cfg.body(name).odometry
         if other is not None:
-            run.notes.append(
-                f"odometry of moving body {name} ({other.topic}) not used: only the rig's odometry is fused"
-            )
+            notes.append(f"odometry of moving body {name} ({other.topic}) not used: only the rig's odometry is fused")
     unseen = unseen_bodies(cfg, prob)
     if unseen:
-        run.notes.append("bodies with no tag observed (no pose, no tag mapped): " + ", ".join(unseen))
+        notes.append("bodies with no tag observed (no pose, no tag mapped): " + ", ".join(unseen))
     unposed = [c.name for k, c in enumerate(cams) if k in prob.fixed and c.name not in extrinsics]
     if unposed:  # hook: build_rig_problem fixed this camera at the identity (TagSLAM refuses instead)
-        run.notes.append(
+        notes.append(
             f"rig frame: {unposed[0]}'s (no camera has an extrinsic in camera_poses.yaml;"
             " the others' extrinsics are estimated relative to it)"
         )
-    check_every_camera_used([c.name for c in cams], prob, run.unused)
-    if out_dir is not None:
-        from vispose.tagslam.outputs import write_bag_outputs
-
-        write_bag_outputs(Path(out_dir), run)
-    return run
+    return notes
 
 
 __all__ = ["BagOptions", "BagRunResult", "run_tagslam_bag"]

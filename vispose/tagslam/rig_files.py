@@ -17,7 +17,7 @@ import numpy as np
 
 from vispose.camera import CameraModel
 from vispose.io_utils import atomic_write
-from vispose.keyed import _FLOAT_TEXT, Keyed, load_yaml
+from vispose.keyed import FLOAT_TEXT, Keyed, load_yaml
 from vispose.transforms import make_T, matrix_to_rotvec, rotvec_to_matrix
 from vispose.typing import F64
 
@@ -77,7 +77,7 @@ def _numbers(node: Keyed) -> F64:
     """``R``'s 36 numbers; YAML 1.1 reads ``1.0e6`` (no exponent sign) as text, yaml-cpp (TagSLAM)
     as a number, so such text is taken when it is a plain decimal number."""
     raw = node.value if isinstance(node.value, list) else []
-    fixed = [float(v) if isinstance(v, str) and _FLOAT_TEXT.match(v.strip()) else v for v in raw]
+    fixed = [float(v) if isinstance(v, str) and FLOAT_TEXT.match(v.strip()) else v for v in raw]
     return Keyed(fixed if raw else node.value, node.path, node.key).floats(36, what="R: 36 numbers (6x6)")
 
 

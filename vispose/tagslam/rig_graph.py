@@ -1,7 +1,9 @@
 """The one tag-SLAM graph (GTSAM) and solver, for every front-end: a :class:`RigProblem`
 (:mod:`vispose.tagslam.problem`: an image folder is one camera that is the rig) solved by
 :func:`solve_rig`: one robust loop, one policy for an indeterminate system, one Gauss-Newton
-driver (:func:`vispose.tagslam.newton.optimize`).
+driver (:func:`vispose.tagslam.newton.optimize`); the graph is built by
+:func:`vispose.tagslam.rig_build.build_rig_graph`, its GTSAM keys are
+:func:`~vispose.tagslam.problem.graph_symbols` and :func:`~vispose.tagslam.problem.moving_keys`.
 
 Variables (GTSAM symbols):
 
@@ -32,7 +34,6 @@ and surveyed measurements.
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
@@ -41,203 +42,29 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vispose.errors import VisposeError
-from vispose.tagslam.factors import (
-    body_tie,
-    measurement_factor,
-    pose3,
-    prior_noise,
-    projection_factory,
-    rig_tie,
-    sqrt_info_noise,
-)
+from vispose.tagslam.covariance import rig_covariances
 from vispose.tagslam.newton import NewtonStep, indeterminate, optimize
 from vispose.tagslam.problem import (
     FIXED_SIGMA,
     LOOSE_SIGMA,
     MAX_DAMPED,
-    NCAM,
     NMOV,
     RigOptions,
     RigProblem,
     RigResult,
     RigState,
+    graph_symbols,
+    moving_keys,
 )
+from vispose.tagslam.rig_build import Meta, build_rig_graph
 from vispose.tagslam.tag_model import tag_corners_tag
 from vispose.tagslam.tagslam_config import PosePrior
 from vispose.transforms import invert_T
 from vispose.typing import F64
 
 
-def _keys() -> Any:
-    from gtsam.symbol_shorthand import B, E, L, P, W, X, Y
-
-    return B, E, L, P, W, X, Y
-
-
-def moving_keys(k: int, s: int) -> tuple[int, int]:
-    """GTSAM keys ``(map_T_body, body_T_rig)`` of moving body ``k`` at stamp ``s``."""
-    import gtsam
-
-    return int(gtsam.Symbol("d", NMOV * s + k).key()), int(gtsam.Symbol("r", NMOV * s + k).key())
-
-
-def _moving_cam_key(k: int, s: int, c: int) -> int:
-    import gtsam
-
-    return int(gtsam.Symbol("v", NCAM * (NMOV * s + k) + c).key())
-
-
-def _add_tags(
-    graph: Any, values: Any, prob: RigProblem, st: RigState, opt: RigOptions, live: set[int]
-) -> dict[int, int]:
-    """Tags, corners, bodies, priors and measurements into ``graph``; returns ``{factor index: tag}``
-    of the tag priors."""
-    import gtsam
-
-    B, _, L, P, W, _, _ = _keys()
-    rigid = gtsam.noiseModel.Isotropic.Sigma(3, opt.corner_sigma_m)
-    pinned = gtsam.noiseModel.Isotropic.Sigma(3, opt.corner_sigma_m * opt.pin_ratio)
-    sizes = {int(t): float(s) for o in prob.obs for t, s in zip(o.tag, o.size)}
-    bodies_used: set[int] = set()
-    tag_priors: dict[int, int] = {}
-    for t in sorted(live):
-        moving = prob.moving_of(t) is not None
-        T = st.body_T_tag[t] if moving else st.map_T_tag[t]
-        values.insert(P(t), pose3(invert_T(T)))
-        corners = tag_corners_tag(sizes[t])
-        world = corners @ T[:3, :3].T + T[:3, 3]
-        for k in range(4):
-            values.insert(W(4 * t + k), world[k])
-            values.insert(L(4 * t + k), corners[k])
-            graph.add(gtsam.PriorFactorPoint3(L(4 * t + k), corners[k], pinned))
-            graph.add(gtsam.ReferenceFrameFactorPoint3Pose3(W(4 * t + k), P(t), L(4 * t + k), rigid))
-        mprior = prob.moving_tag[t][1] if moving else None
-        if mprior is not None:  # body_T_tag on its moving body: a prior on tag_T_body
-            noise = prior_noise(mprior.T, mprior.position_noise, mprior.rotation_noise)
-            graph.add(gtsam.PriorFactorPose3(P(t), pose3(invert_T(mprior.T)), noise))
-        if moving:
-            continue
-        if t in prob.tag_body and prob.tag_body[t][0] in st.map_T_body:
-            k_body, prior = prob.tag_body[t]
-            graph.add(body_tie(prior.T, prior.position_noise, prior.rotation_noise, P(t), B(k_body)))
-            bodies_used.add(k_body)
-        if t in prob.tag_prior:
-            pr = prob.tag_prior[t]
-            noise = prior_noise(pr.T, pr.position_noise, pr.rotation_noise)
-            graph.add(gtsam.PriorFactorPose3(P(t), pose3(invert_T(pr.T)), noise))
-            tag_priors[graph.size() - 1] = t
-    for m in prob.measurements:
-        if all(t in live for t in m.tags) and len({prob.moving_of(t) for t in m.tags}) == 1:
-            graph.add(measurement_factor(m, W))
-    for k_body in sorted(bodies_used):
-        values.insert(B(k_body), pose3(st.map_T_body[k_body]))
-        if k_body in prob.body_prior:
-            pr = prob.body_prior[k_body]
-            noise = gtsam.noiseModel.Diagonal.Sigmas(np.concatenate([pr.rotation_noise, pr.position_noise]))
-            graph.add(gtsam.PriorFactorPose3(B(k_body), pose3(pr.T), noise))
-    return tag_priors
-
-
-def build_rig_graph(
-    prob: RigProblem,
-    st: RigState,
-    use: list[NDArray[np.bool_]],
-    opt: RigOptions,
-    corner_use: list[NDArray[np.bool_]] | None = None,
-) -> tuple[Any, Any, list[tuple[str, int, int, int]]]:
-    """The graph, its initial values and, per factor, ``(kind, camera, stamp, observation)``
-    (a tag prior: ``("tag_prior", -1, 0, tag)``); ``corner_use`` (per camera ``(M_c, 4)``) leaves
-    out single corners."""
-    import gtsam
-
-    _, E, _, _, W, X, Y = _keys()
-    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-    pix = gtsam.noiseModel.Isotropic.Sigma(2, opt.pixel_noise)
-    noise = (
-        pix
-        if opt.huber_k is None
-        else gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(opt.huber_k), pix)
-    )
-    live_tags = {int(t) for o, u in zip(prob.obs, use) for t in o.tag[u]} & (set(st.map_T_tag) | set(st.body_T_tag))
-    tag_priors = _add_tags(graph, values, prob, st, opt, live_tags)
-    meta: list[tuple[str, int, int, int]] = [("setup", -1, 0, -1)] * graph.size()
-    for j, t in tag_priors.items():
-        meta[j] = ("tag_prior", -1, 0, t)
-    stamps = sorted({int(f) for o, u in zip(prob.obs, use) for f in o.frame[u]} & set(st.map_T_rig))
-    odom = [(a, b, d, sg) for a, b, d, sg in prob.odometry if a in st.map_T_rig and b in st.map_T_rig]
-    for s in sorted(set(stamps) | {s for a, b, _, _ in odom for s in (a, b)}):
-        values.insert(X(s), pose3(st.map_T_rig[s]))
-    for k, (T, R) in sorted(prob.rig_prior.items()):  # hook: amnesia's prior from the previous stamp
-        if k in st.map_T_rig and values.exists(X(k)):
-            graph.add(gtsam.PriorFactorPose3(X(k), pose3(T), sqrt_info_noise(R)))
-            meta.append(("rig_prior", -1, k, -1))
-    for a, b, d, sg in odom:
-        graph.add(gtsam.BetweenFactorPose3(X(a), X(b), pose3(d), gtsam.noiseModel.Diagonal.Sigmas(sg)))
-        meta.append(("odom", -1, a, -1))
-    for c, rig_T_cam in st.rig_T_cam.items():
-        if c in prob.free:
-            values.insert(E(c), pose3(rig_T_cam))
-            prior = prob.free[c]
-            if prior is not None:
-                graph.add(gtsam.PriorFactorPose3(E(c), pose3(prior[0]), sqrt_info_noise(prior[1])))
-                meta.append(("extrinsic", c, 0, -1))
-    moving_seen: set[tuple[int, int]] = set()
-    moving_cams: set[tuple[int, int, int]] = set()
-    for c, o in enumerate(prob.obs):
-        if c not in st.rig_T_cam:
-            continue
-        bps = None if c in prob.free else pose3(prob.fixed[c])
-        make = projection_factory(prob.cameras[c], noise, bps)
-        cam_stamps: set[int] = set()
-        for i in np.flatnonzero(use[c]):
-            s, t = int(o.frame[i]), int(o.tag[i])
-            if s not in st.map_T_rig or t not in live_tags:
-                continue
-            k_mov = prob.moving_of(t)
-            if k_mov is not None:
-                if (k_mov, s) not in st.map_T_moving:
-                    continue
-                moving_seen.add((k_mov, s))
-                if bps is not None:
-                    pose_key = moving_keys(k_mov, s)[1]
-                else:
-                    pose_key = _moving_cam_key(k_mov, s, c)
-                    moving_cams.add((k_mov, s, c))
-            else:
-                pose_key = X(s) if bps is not None else Y(NCAM * s + c)
-                cam_stamps.add(s)
-            for k in range(4):
-                if corner_use is None or corner_use[c][i, k]:
-                    graph.add(make(o.corners_uv[i, k], pose_key, W(4 * t + k)))
-                    meta.append(("proj", c, s, int(i)))
-        if c in prob.free:
-            for s in sorted(cam_stamps):
-                values.insert(Y(NCAM * s + c), pose3(st.map_T_rig[s] @ st.rig_T_cam[c]))
-                graph.add(rig_tie(opt.tie_sigma, X(s), E(c), Y(NCAM * s + c)))
-                meta.append(("tie", c, s, -1))
-    for k, s in sorted(moving_seen):  # x(s) = d r: the rig at s seen from moving body k
-        dk, rk = moving_keys(k, s)
-        map_T_body = st.map_T_moving[(k, s)]
-        values.insert(dk, pose3(map_T_body))
-        values.insert(rk, pose3(invert_T(map_T_body) @ st.map_T_rig[s]))
-        graph.add(rig_tie(opt.tie_sigma, dk, rk, X(s)))
-        meta.append(("moving_tie", -1, s, k))
-    for k, sigmas in sorted(prob.moving_fake_odom.items()):  # fake odometry of a moving body
-        posed = sorted(s for kk, s in moving_seen if kk == k)
-        for a, b in itertools.pairwise(posed):
-            step = gtsam.noiseModel.Diagonal.Sigmas(sigmas * np.sqrt(b - a))
-            graph.add(gtsam.BetweenFactorPose3(moving_keys(k, a)[0], moving_keys(k, b)[0], gtsam.Pose3(), step))
-            meta.append(("odom", -1, a, k))
-    for k, s, c in sorted(moving_cams):  # v = r e(c): a camera with an estimated extrinsic
-        rk, zk = moving_keys(k, s)[1], _moving_cam_key(k, s, c)
-        values.insert(zk, pose3(invert_T(st.map_T_moving[(k, s)]) @ st.map_T_rig[s] @ st.rig_T_cam[c]))
-        graph.add(rig_tie(opt.tie_sigma, rk, E(c), zk))
-        meta.append(("tie", c, s, -1))
-    return graph, values, meta
-
-
 def _read_state(result: Any, st: RigState, prob: RigProblem) -> RigState:
-    B, E, _, P, _, X, _ = _keys()
+    B, E, _, P, _, X, _ = graph_symbols()
     rig = {s: result.atPose3(X(s)).matrix() for s in st.map_T_rig if result.exists(X(s))}
     tags = {t: invert_T(result.atPose3(P(t)).matrix()) for t in st.map_T_tag if result.exists(P(t))}
     bodies = {k: result.atPose3(B(k)).matrix() if result.exists(B(k)) else T for k, T in st.map_T_body.items()}
@@ -276,7 +103,7 @@ def _loose_dims(prob: RigProblem, values: Any) -> list[tuple[int, list[int]]]:
     loose prior holds (sigma above :data:`LOOSE_SIGMA`): where they leave the information matrix
     too ill-conditioned for Cholesky, :class:`~vispose.tagslam.newton.NewtonStep` damps them and
     corrects the step exactly. At most ``MAX_DAMPED`` (one extra solve each), else none."""
-    B, _, _, P, _, _, _ = _keys()
+    B, _, _, P, _, _, _ = graph_symbols()
 
     def dims(pr: PosePrior) -> list[int]:
         rot = [0, 1, 2] if float(np.max(pr.rotation_noise)) > LOOSE_SIGMA else []
@@ -312,7 +139,7 @@ SOFTER_TIES = (3.0, 10.0 / 3.0, 3.0)
 class _Solved:
     graph: Any
     result: Any
-    meta: list[tuple[str, int, int, int]]
+    meta: Meta
     iterations: int
     step: NewtonStep
     initial_error: float
@@ -491,13 +318,11 @@ def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = Non
     if step.active:
         out.damped = [_describe(k, d) for k, d in step.damped]
     if opt.covariances:
-        from vispose.tagslam.covariance import rig_covariances
-
         rig_covariances(out, graph, result, prob, step)
     return out
 
 
-def _factor_errors(graph: Any, result: Any, meta: list[tuple[str, int, int, int]]) -> list[tuple[str, int, int, float]]:
+def _factor_errors(graph: Any, result: Any, meta: Meta) -> list[tuple[str, int, int, float]]:
     """Errors summed per observation (4 corner factors) plus extrinsic priors: for error_map.txt."""
     errs: dict[tuple[str, int, int, int], float] = {}
     for j, (kind, c, s, i) in enumerate(meta):

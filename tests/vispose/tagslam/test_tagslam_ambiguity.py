@@ -14,7 +14,7 @@ import pytest
 from ambiguity_fixtures import CAMERA, SIZE, solve_scene
 from tagslam_fixtures import look_at
 
-from vispose.tagslam.ambiguity import frame_alternatives, inflated_covariance, mixture_weights, offsets
+from vispose.tagslam.ambiguity import Alternatives, batch_alternatives, inflated_covariance, mixture_weights, offsets
 from vispose.tagslam.detect import RawDetection
 from vispose.tagslam.observations import build_observations
 from vispose.tagslam.tag_model import tag_corners_tag
@@ -51,11 +51,15 @@ def _head_on(distance: float, noise_px: float, seed: int):
     return world_T_tag, obs
 
 
+def _one_frame(*arrays: np.ndarray) -> Alternatives:
+    """:func:`batch_alternatives` of one frame: its arrays each given a leading axis of 1."""
+    return batch_alternatives(CAMERA, *(np.asarray(a)[None] for a in arrays))[0]
+
+
 def test_a_lone_tag_seen_head_on_has_its_other_minimum() -> None:
     world_T_tag, obs = _head_on(1.0, 0.5, seed=1)
     best = world_T_tag @ invert_T(obs.ippe[0, 0])
-    alt = frame_alternatives(
-        CAMERA,
+    alt = _one_frame(
         best,
         world_T_tag[None],
         obs.ippe[:1],
@@ -86,9 +90,7 @@ def test_several_tags_leave_no_alternative() -> None:
         dets.append(RawDetection(k, 0, 50.0, uv))
     obs, _ = build_observations([dets], dict.fromkeys(range(3), SIZE), CAMERA)
     W = np.stack(tags)
-    alt = frame_alternatives(
-        CAMERA, world_T_cam, W, obs.ippe, np.isfinite(obs.ippe_rms), obs.size, obs.corners_uv, np.ones((3, 4))
-    )
+    alt = _one_frame(world_T_cam, W, obs.ippe, np.isfinite(obs.ippe_rms), obs.size, obs.corners_uv, np.ones((3, 4)))
     assert len(alt.sq) == 0
     np.testing.assert_array_equal(inflated_covariance(np.eye(6), world_T_cam, alt, 0.5), np.eye(6))
 

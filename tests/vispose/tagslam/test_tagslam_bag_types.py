@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tagslam_bag_fixtures import CAMERA, _detections, rig_path, typestore, write_bag, write_problem
+from tagslam_bag_fixtures import CAMERA, camera_detections, rig_path, typestore, write_bag, write_problem
 
 from vispose.cli import main as cli_main
 from vispose.errors import VisposeError
@@ -85,7 +85,7 @@ def test_corners_from_poses_are_as_close_as_the_summary_says() -> None:
     the 8 corner coordinates, so the synthetic corners lie sqrt(2/8) of the noise from the
     detected ones; without noise they are exact."""
     rng = np.random.default_rng(1)
-    views = [d for map_T_rig in rig_path(60) for c in (0, 1) for d in _detections(map_T_rig @ _cam(c), rng, 0.0)]
+    views = [d for map_T_rig in rig_path(60) for c in (0, 1) for d in camera_detections(map_T_rig @ _cam(c), rng, 0.0)]
     assert len(views) > 500
     for sigma in (0.0, 0.5):
         sq = []

@@ -9,13 +9,24 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tagslam_bag_fixtures import CAMERA, CONFIG, RIG_T_CAM1, T0_NS, TAGS_TS, rig_path, write_bag, write_problem
+from tagslam_bag_fixtures import (
+    CAMERA,
+    CONFIG,
+    RIG_T_CAM1,
+    T0_NS,
+    TAGS_TS,
+    pose_yaml,
+    rig_path,
+    write_bag,
+    write_problem,
+)
 
 from vispose.tagslam.rig_api import BagOptions, run_tagslam_bag
 from vispose.tagslam.tum import load_tum
 from vispose.transforms import invert_T, make_T, rotation_angle, rotvec_to_matrix
 
-_MOVERS = """ - wand:
+_MOVERS = (
+    """ - wand:
      is_static: false
      type: board
      board:
@@ -32,14 +43,10 @@ _MOVERS = """ - wand:
      tags:
        - id: 30
          size: 0.1
-         pose:
-           position: {x: 0, y: 0, z: 0}
-           rotation: {x: 0, y: 0, z: 0}
-           position_noise: {x: 1.0e-4, y: 1.0e-4, z: 1.0e-4}
-           rotation_noise: {x: 1.0e-4, y: 1.0e-4, z: 1.0e-4}
-       - id: 31
-         size: 0.1
 """
+    + pose_yaml(9, "1.0e-4", "1.0e-4")
+    + "       - id: 31\n         size: 0.1\n"
+)
 _WAND_ODOM = "     odom_topic: /wand/odom\n     odom_translation_noise: 0.01\n     odom_rotation_noise: 0.01\n"
 CUBE_T_31 = make_T(rotvec_to_matrix([0.0, 0.3, 0.0]), [0.18, 0.02, -0.03])  # estimated by the solve
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tagslam_bag_fixtures import CAMERA, T0_NS, TAGS_TS, _detections, rig_path, write_bag
+from tagslam_bag_fixtures import CAMERA, T0_NS, TAGS_TS, camera_detections, rig_path, static_map_body, write_bag
 
 from vispose.tagslam.api import TagSlamOptions, solve_observations
 from vispose.tagslam.config import load_tags_config
@@ -18,31 +18,11 @@ from vispose.transforms import rotation_angle
 
 #: One static body holding the map (tag 0 placed, tags 1-3 free on it) and a moving rig: read as
 #: TagSLAM's config by the bag front-end and as the tags file by the folder front-end.
-CONFIG = """tagslam_parameters:
-  pixel_noise: 1.0
-default_body: map
-bodies:
- - map:
-     is_static: true
-     default_tag_size: 0.2
-     pose:
-       position: {x: 0, y: 0, z: 0}
-       rotation: {x: 0, y: 0, z: 0}
-       position_noise: {x: 1.0e-6, y: 1.0e-6, z: 1.0e-6}
-       rotation_noise: {x: 1.0e-6, y: 1.0e-6, z: 1.0e-6}
-     type: simple
-     tags:
-       - id: 0
-         size: 0.2
-         pose:
-           position: {x: 0, y: 0, z: 0}
-           rotation: {x: 0, y: 0, z: 0}
-           position_noise: {x: 1.0e-6, y: 1.0e-6, z: 1.0e-6}
-           rotation_noise: {x: 1.0e-6, y: 1.0e-6, z: 1.0e-6}
- - rig:
-     is_static: false
-     type: simple
-"""
+CONFIG = (
+    "tagslam_parameters:\n  pixel_noise: 1.0\ndefault_body: map\nbodies:\n"
+    + static_map_body("map", "1.0e-6", "1.0e-6")
+    + " - rig:\n     is_static: false\n     type: simple\n"
+)
 
 CAMERAS = """cam0:
   camera_model: pinhole
@@ -76,7 +56,7 @@ def scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list]:
     rng = np.random.default_rng(5)
     per_stamp = []
     for map_T_cam in rig_path(N_STAMPS):
-        dets = [d for d in _detections(map_T_cam, rng, 0.1) if d[0] in TAGS_TS]
+        dets = [d for d in camera_detections(map_T_cam, rng, 0.1) if d[0] in TAGS_TS]
         per_stamp.append(dets)
     assert all(len(d) >= 2 for d in per_stamp)
     messages = [(T0_NS + i * 100_000_000, 0, dets) for i, dets in enumerate(per_stamp)]
