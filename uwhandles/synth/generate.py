@@ -261,6 +261,43 @@ def scene_and_path(
     return infos, handle_meshes, scene, path
 
 
+class _FrameLoop:
+    """One frame after another: render, hand the image to the finisher, write the visible mask
+    and gather the visibility and tag rows (in frame order)."""
+
+    def __init__(
+        self,
+        renderer: Any,
+        finisher: Finisher,
+        cam: CameraModel,
+        out: Path,
+        settings: SynthSettings,
+        path: Any,
+        mover: Any,
+        body: Any,
+        tags: tuple[Any, ...],
+    ) -> None:
+        self.renderer, self.finisher, self.cam, self.out = renderer, finisher, cam, out
+        self.settings, self.path, self.mover, self.body, self.tags = settings, path, mover, body, tags
+        self.rows: list[tuple[object, ...]] = []
+        self.tag_table: list[tuple[object, ...]] = []
+
+    def frame(self, i: int, name: str, tiles: list[_Tile], scenery: list[Any], all_handles: list[Any]) -> None:
+        """Frame ``i`` (image ``name``): its render, finishing, mask and rows."""
+        world_T_cam = self.path.world_T_cam[i]
+        handles, moved, frame_tags = frame_parts(self.mover, i, all_handles, self.body, self.tags)
+        objects = _visible_tiles(tiles, world_T_cam, self.cam.max_angle) + scenery + moved + handles
+        result = self.renderer.render(world_T_cam, objects)
+        amodal = amodal_stats(self.renderer, world_T_cam, handles)
+        exposure_s = self.settings.exposure_s
+        blur = exposure_poses(self.path, float(self.path.times[i]), exposure_s) if exposure_s else None
+        self.finisher.submit(i, result.color, result.distance, blur)  # water, noise, PNG: beside the GPU
+        visible = visible_stats(result.ids, amodal)
+        writer.write_visible_mask(self.out, name, result.ids, [h.object_id for h in handles])
+        self.rows.extend(visibility_rows(name, world_T_cam, handles, visible, amodal))
+        self.tag_table.extend(tag_rows(name, self.cam, world_T_cam, frame_tags, result.ids, TAGS_ID))
+
+
 def generate(
     out_dir: str | Path,
     preset: str = "tiny",
@@ -316,26 +353,15 @@ def generate(
             writer.write_static(out, scene, cam, infos, names, path.times, path.world_T_cam)
             tiles, scenery, all_handles = _render_objects(renderer, scene, handle_meshes)
             body = start_moving(mover, renderer, out, PLATES_ID, TAGS_ID)
+            loop = _FrameLoop(renderer, finisher, cam, out, settings, path, mover, body, scene.tags)
             loop_start = time.perf_counter()
-            rows: list[tuple[object, ...]] = []
-            tag_table: list[tuple[object, ...]] = []
             frames_iter = range(settings.frames)
             for i in frames_iter if quiet else progress(frames_iter, desc="synth", total=settings.frames, unit="frame"):
-                world_T_cam = path.world_T_cam[i]
-                handles, moved, frame_tags = frame_parts(mover, i, all_handles, body, scene.tags)
-                objects = _visible_tiles(tiles, world_T_cam, cam.max_angle) + scenery + moved + handles
-                result = renderer.render(world_T_cam, objects)
-                amodal = amodal_stats(renderer, world_T_cam, handles)
-                blur = exposure_poses(path, float(path.times[i]), settings.exposure_s) if settings.exposure_s else None
-                finisher.submit(i, result.color, result.distance, blur)  # water, noise, PNG: beside the GPU
-                visible = visible_stats(result.ids, amodal)
-                writer.write_visible_mask(out, names[i], result.ids, [h.object_id for h in handles])
-                rows.extend(visibility_rows(names[i], world_T_cam, handles, visible, amodal))
-                tag_table.extend(tag_rows(names[i], cam, world_T_cam, frame_tags, result.ids, TAGS_ID))
-                del result
+                loop.frame(i, names[i], tiles, scenery, all_handles)
         finally:
             renderer.release()
     loop_seconds = time.perf_counter() - loop_start  # every image written
+    rows, tag_table = loop.rows, loop.tag_table
     writer.write_visibility(out, rows, tag_table)
     writer.write_manifest(out, manifest, complete=True)
     total = time.perf_counter() - start

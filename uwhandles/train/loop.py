@@ -394,6 +394,28 @@ def _train_stage2_first(r: _Run, start: int, tables_dev: SymmetryTables, batches
             r.checkpoint(start, r.run / "last.pt")
 
 
+def _write_final(
+    r: _Run,
+    step: int,
+    start: int,
+    log: TrainLog,
+    val_res: dict[str, float] | None,
+    train_set: RoiSet,
+    val_set: RoiSet | None,
+) -> None:
+    """The main process's last files: ``last.pt`` refreshed when nothing was left to train,
+    ``best.pt`` = the final model without validation, and the run summary."""
+    last_path, best_path = r.run / "last.pt", r.run / "best.pt"
+    if step == start:  # nothing left to train: refresh the final checkpoint
+        r.checkpoint(step, last_path)
+    if val_set is None or not best_path.is_file():
+        r.best_step = step
+        r.checkpoint(step, best_path)
+    write_summary(
+        r.run, r.cfg, step, log, r.best_val, val_res, train_set, val_set, resumed_at=start, best_step=r.best_step
+    )
+
+
 def train(
     cfg: TrainConfig,
     train_file: str | Path,
@@ -467,14 +489,7 @@ def train(
             r.checkpoint(step, last_path)
     log.first_loss, log.last_loss = mean_over_ranks([log.first_loss, log.last_loss], info, device)
     if info.main:
-        if step == start:  # nothing left to train: refresh the final checkpoint
-            r.checkpoint(step, last_path)
-        if val_set is None or not best_path.is_file():
-            r.best_step = step
-            r.checkpoint(step, best_path)
-        write_summary(
-            run, cfg, step, log, r.best_val, val_res, train_set, val_set, resumed_at=start, best_step=r.best_step
-        )
+        _write_final(r, step, start, log, val_res, train_set, val_set)
     _barrier(info)
     _end_distributed(info)
     return TrainResult(run, best_path, last_path, step, log.first_loss, log.last_loss, val_res, info.main)

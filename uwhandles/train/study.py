@@ -174,6 +174,31 @@ def _references(train_file: str | Path, gt: Any, roi_box: str, out: Path) -> lis
     return methods
 
 
+def _write_study(
+    out: Path,
+    train_file: str | Path,
+    test_file: str | Path,
+    names: list[str],
+    overrides: dict[str, Any] | None,
+    variants: Sequence[str],
+    summaries: dict[str, Any],
+    runs: dict[str, Any],
+) -> dict[str, Any]:
+    """Write the study's ``tables.tex``, ``results.json``, ``study.json`` and ``report.md``
+    (``names``: its ``--config`` sources); returns the ``results.json`` content."""
+    from uwhandles.metrics import to_json, to_latex
+
+    with atomic_write(out / "tables.tex") as f:
+        f.write(to_latex(summaries, groups=groups_of(variants)))
+    results = {"train": str(train_file), "test": str(test_file), **to_json(summaries)}
+    save_json(out / "results.json", results)
+    save_json(out / "study.json", {"variants": runs, "config": names, "overrides": overrides or {}})
+    with atomic_write(out / "report.md") as f:
+        f.write("\n".join(_report_lines(train_file, test_file, names, summaries, runs)) + "\n")
+    say(f"wrote {out / 'report.md'}, {out / 'tables.tex'} and {out / 'results.json'}")
+    return results
+
+
 def run_study(
     train_file: str | Path,
     test_file: str | Path,
@@ -194,7 +219,7 @@ def run_study(
 
     ``config``: ``--config`` sources (preset names or files, later overriding earlier).
     """
-    from uwhandles.metrics import evaluate_methods, model_points, predictions_from_list, to_json, to_latex
+    from uwhandles.metrics import evaluate_methods, model_points, predictions_from_list
     from vispose.export.coco_read import load_coco
     from vispose.models import load_registry
 
@@ -245,16 +270,7 @@ def run_study(
     registry = load_registry(models) if models is not None else None
     points = model_points(gt, registry=registry, allow_outside=allow_outside)
     summaries, _ = evaluate_methods(gt, methods, points, orientation=orientation)
-    with atomic_write(out / "tables.tex") as f:
-        f.write(to_latex(summaries, groups=groups_of(variants)))
-    results = {"train": str(train_file), "test": str(test_file), **to_json(summaries)}
-    save_json(out / "results.json", results)
-    names = [str(c) for c in sources]
-    save_json(out / "study.json", {"variants": runs, "config": names, "overrides": overrides or {}})
-    with atomic_write(out / "report.md") as f:
-        f.write("\n".join(_report_lines(train_file, test_file, names, summaries, runs)) + "\n")
-    say(f"wrote {out / 'report.md'}, {out / 'tables.tex'} and {out / 'results.json'}")
-    return results
+    return _write_study(out, train_file, test_file, [str(c) for c in sources], overrides, variants, summaries, runs)
 
 
 __all__ = ["BOX_ONLY", "CONSTANT", "DISPLAY_NAMES", "groups_of", "parse_variants", "run_study"]
