@@ -17,8 +17,9 @@ An image folder (:func:`write_outputs`) to OUTDIR:
 
 TagSLAM's inputs and a bag (:func:`write_bag_outputs`), TagSLAM's files:
 
-* ``trajectory_<body>.tum``: ``world_T_body`` of the moving body per stamp, in the ``map`` frame
-  (the camera rig's, or the body static cameras watch: :mod:`vispose.tagslam.watched`);
+* ``trajectory_<body>.tum``: ``world_T_body`` of each moving body per stamp it is posed at, in the
+  ``map`` frame (the camera rig, every other moving body, or the body static cameras watch:
+  :mod:`vispose.tagslam.watched`);
 * ``poses.yaml``: every static body (its pose and its tags' poses on it, TagSLAM tag frame; a
   watched moving body with its tags and no pose,
   marginal sigmas as noise; written as ``type: simple`` so it loads as a TagSLAM config again);

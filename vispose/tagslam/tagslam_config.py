@@ -52,7 +52,8 @@ USED_PARAMETERS = (
     "subgraph_abs_prior_position_noise",
     "subgraph_abs_prior_rotation_noise",
 )
-_BODY_KEYS_USED = {
+#: the body keys the reader uses (docs/tagslam.md lists each; any other is an ignored setting)
+BODY_KEYS_USED = {
     "is_static",
     "type",
     "default_tag_size",
@@ -70,7 +71,8 @@ _BODY_KEYS_USED = {
     "fake_odom_translation_noise",
     "fake_odom_rotation_noise",
 }
-_TOP_KEYS_USED = {
+#: the top-level keys of tagslam.yaml the reader uses (docs/tagslam.md lists each)
+TOP_KEYS_USED = {
     "tagslam_parameters",
     "body_defaults",
     "default_body",
@@ -323,7 +325,7 @@ def _body(name: str, node: Keyed, defaults: tuple[float, float], ignored: list[s
     ov = (override[0], override[1])
     tags = _simple_tags(node, dsize, defaults, ov) if kind == "simple" else _board_tags(node, kind, ov)
     ignore = frozenset(_id(t) for t in node["ignore_tags"].list(default=[]) or [])
-    ignored += [f"{node.key}.{k}" for k in node.value if k not in _BODY_KEYS_USED]
+    ignored += [f"{node.key}.{k}" for k in node.value if k not in BODY_KEYS_USED]
     hamming = node["max_hamming_distance"].int(2, min=0)
     fake = tuple(node[f"fake_odom_{k}_noise"].float(-1.0) for k in ("rotation", "translation"))
     fake_odom = (fake[0], fake[1]) if min(fake) > 0 else None
@@ -440,7 +442,7 @@ def load_tagslam_config(path: str | Path) -> TagslamConfig:
     bd = doc["body_defaults"]
     defaults = (bd["position_noise"].float(1e-3, positive=True), bd["rotation_noise"].float(1e-3, positive=True))
     ignored = [f"tagslam_parameters.{k}" for k in (params.value or {}) if k not in USED_PARAMETERS]
-    ignored += [str(k) for k in doc.value if k not in _TOP_KEYS_USED]
+    ignored += [str(k) for k in doc.value if k not in TOP_KEYS_USED]
     bodies = [_body(name, node, defaults, ignored) for name, node in _named(doc["bodies"])]
     names = [b.name for b in bodies]
     default = doc["default_body"].str(None)
@@ -478,6 +480,9 @@ def load_tagslam_config(path: str | Path) -> TagslamConfig:
 
 
 __all__ = [
+    "BODY_KEYS_USED",
+    "TOP_KEYS_USED",
+    "USED_PARAMETERS",
     "BodySpec",
     "Measurement",
     "OdomSpec",
