@@ -314,7 +314,7 @@ def run_tagslam_bag(
         cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line(), watched
     )
     run.odometry_line = "" if links is None else links.line()
-    run.notes += motion_lines + drop_lines(cfg, frame_drops) + _unused_notes(cfg, cams, extrinsics, prob)
+    run.notes += motion_lines + drop_lines(cfg, frame_drops) + _unused_notes(cfg, cams, extrinsics, prob, watched)
     check_every_camera_used([c.name for c in cams], prob, run.unused)
     if out_dir is not None:
         write_bag_outputs(Path(out_dir), run)
@@ -322,15 +322,26 @@ def run_tagslam_bag(
 
 
 def _unused_notes(
-    cfg: TagslamConfig, cams: list[RigCamera], extrinsics: dict[str, Extrinsic], prob: RigProblem
+    cfg: TagslamConfig,
+    cams: list[RigCamera],
+    extrinsics: dict[str, Extrinsic],
+    prob: RigProblem,
+    watched: Watched | None,
 ) -> list[str]:
     """The summary's lines on what the solve leaves out: odometry of moving bodies besides the
-    rig, bodies never seen, and which camera defines the rig frame where none has an extrinsic."""
+    rig (or of the body static cameras watch), bodies never seen, and which camera defines the
+    rig frame where none has an extrinsic."""
     notes = []
     for name in prob.moving:  # hook (issue #26): odometry of a moving body besides the rig
         other = cfg.body(name).odometry
         if other is not None:
             notes.append(f"odometry of moving body {name} ({other.topic}) not used: only the rig's odometry is fused")
+    seen_odom = None if watched is None else cfg.body(watched.body).odometry
+    if watched is not None and seen_odom is not None:
+        notes.append(
+            f"odometry of watched body {watched.body} ({seen_odom.topic}) not used:"
+            " with static cameras no odometry is fused"
+        )
     unseen = unseen_bodies(cfg, prob)
     if unseen:
         notes.append("bodies with no tag observed (no pose, no tag mapped): " + ", ".join(unseen))

@@ -7,22 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tagslam_bag_fixtures import CONFIG, write_problem
+from tagslam_bag_fixtures import CONFIG, pose_yaml, write_problem
 
 from vispose.errors import VisposeError
 from vispose.tagslam.rig_api import BagOptions, run_tagslam_bag
 from vispose.tagslam.tum import load_tum
 from vispose.transforms import invert_T, rotation_angle
 
-_RIG_STATIC = """ - rig:
-     is_static: true
-     type: simple
-     pose:
-       position: {x: 0, y: 0, z: 0}
-       rotation: {x: 0, y: 0, z: 0}
-       position_noise: {x: 1.0e-6, y: 1.0e-6, z: 1.0e-6}
-       rotation_noise: {x: 1.0e-6, y: 1.0e-6, z: 1.0e-6}
-"""
+_RIG_STATIC = " - rig:\n     is_static: true\n     type: simple\n" + pose_yaml(5, "1.0e-6", "1.0e-6")
 
 
 def _watched_config(with_board: bool) -> str:
@@ -68,3 +60,17 @@ def test_static_cameras_and_static_tags_are_refused(tmp_path: Path) -> None:
     (tmp_path / "p" / "tagslam.yaml").write_text(_watched_config(with_board=True))
     with pytest.raises(VisposeError, match="static bodies carry tags too"):
         _run(tmp_path / "p", None)
+
+
+def test_odometry_of_the_watched_body_is_said_not_used(tmp_path: Path) -> None:
+    """With static cameras no odometry is fused: the watched body's odom_topic is said so, not
+    dropped in silence (the solve is the same as without it)."""
+    write_problem(tmp_path / "p", n_stamps=4)
+    odom = "     odom_topic: /room/odom\n     odom_translation_noise: 0.01\n     odom_rotation_noise: 0.01\n"
+    config = _watched_config(with_board=False).replace(
+        " - room:\n     is_static: false\n", " - room:\n     is_static: false\n" + odom
+    )
+    assert "/room/odom" in config
+    (tmp_path / "p" / "tagslam.yaml").write_text(config)
+    summary = _run(tmp_path / "p", None).summary()
+    assert "odometry of watched body room (/room/odom) not used: with static cameras no odometry is fused" in summary
