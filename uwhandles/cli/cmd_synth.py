@@ -12,6 +12,7 @@ NAME = "synth"
 HELP = "generate a synthetic underwater fisheye sequence (handles, tags, seafloor) with exact ground truth"
 EXAMPLE = (
     "uwhandles synth out/tiny --preset tiny --seed 3   |   uwhandles synth out/full --preset uwhandles --frames 200"
+    "   |   uwhandles synth out/clear --occluders 0"
 )
 
 
@@ -24,6 +25,7 @@ def holds_synthetic_sequence(folder: Path) -> bool:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from uwhandles.synth.presets import PRESETS
+    from uwhandles.synth.scene import OCCLUDERS_PER_HANDLE
 
     add_output(
         parser,
@@ -56,6 +58,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="exposure time for motion blur in seconds, 0 = none (default: the preset's)",
     )
     parser.add_argument(
+        "--occluders",
+        type=int,
+        default=OCCLUDERS_PER_HANDLE,
+        metavar="N",
+        help=f"mount panels, boulders and bars beside each handle, 0..8 (default {OCCLUDERS_PER_HANDLE}); "
+        "0 switches them off, e.g. --occluders 0 for unoccluded handles",
+    )
+    parser.add_argument(
         "--moving-handle",
         action="store_true",
         help="handle 1 and its tag board move as one body 'handle' (ground truth: "
@@ -85,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
         quiet=args.quiet,
         motion_blur_s=args.motion_blur,
         camera=camera,
+        occluders=args.occluders,
         moving_handle=args.moving_handle,
     )
     if not result.skipped:

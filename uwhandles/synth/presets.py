@@ -143,7 +143,11 @@ def resolve_settings(
     if not 0.0 <= e <= 0.2:
         raise VisposeError(f"motion blur exposure must lie in [0, 0.2] s, got {e:g}", key="motion_blur")
     if isinstance(occluders, bool) or not isinstance(occluders, int) or not 0 <= occluders <= 8:
-        raise VisposeError(f"occluders must be a whole number in [0, 8], got {occluders!r}", key="occluders")
+        raise VisposeError(
+            f"occluders must be a whole number in [0, 8], got {occluders!r}",
+            key="occluders",
+            hint=f"0 = none, {OCCLUDERS_PER_HANDLE} = every preset's",
+        )
     return SynthSettings(
         p.name, n, int(seed), s, t, e, p.texture_size, p.terrain_cells, p.n_rocks, occluders_per_handle=occluders
     )

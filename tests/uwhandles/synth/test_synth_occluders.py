@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -95,3 +96,32 @@ def test_ground_truth_export_carries_the_occlusion(seq, tmp_path):
     assert lowered >= 0.25 * len(anns)
     assert summary.ignored == sum(a["ignore"] for a in anns) > 0
     assert [a["id"] for a in anns] == list(range(1, len(anns) + 1))
+
+
+@pytest.mark.gl
+def test_cli_occluders_0_leaves_every_handle_in_view_unhidden(seq, tmp_path):
+    """``uwhandles synth --occluders 0``: the same scene and path without panels, boulders and bars,
+    so every annotation of seed 11 (its handles never hide each other) has ``visib_fract`` 1,
+    where the default (the ``seq`` fixture, same seed and frames) hides some; the CLI's default is
+    :data:`OCCLUDERS_PER_HANDLE`."""
+    from uwhandles.cli import main
+    from uwhandles.synth.generate import SynthResult
+
+    bare_dir = tmp_path / "bare"
+    args = ["synth", str(bare_dir), "--preset", "tiny", "--frames", str(FRAMES), "--seed", str(SEED), "-q"]
+    assert main([*args, "--occluders", "0"]) == 0
+    manifest = json.loads((bare_dir / "synth.json").read_text())
+    assert manifest["settings"]["occluders_per_handle"] == 0
+    assert (bare_dir / "ground_truth" / "camera_poses.csv").read_bytes() == seq.camera_poses.read_bytes()
+    bare = SynthResult(bare_dir, replace(seq.settings, occluders_per_handle=0), FRAMES, False, 0.0, 0.0)
+    bare.export_coco(tmp_path / "bare.json")
+    anns = json.loads((tmp_path / "bare.json").read_text())["annotations"]
+    assert len(anns) >= 40 and all(a["visib_fract"] == 1.0 for a in anns), sorted(a["visib_fract"] for a in anns)[:5]
+    seq.export_coco(tmp_path / "default.json")
+    occluded = json.loads((tmp_path / "default.json").read_text())["annotations"]
+    assert sum(a["visib_fract"] < 1.0 for a in occluded) >= 0.25 * len(occluded)
+
+    default_dir = tmp_path / "default"
+    assert main(["synth", str(default_dir), "--frames", "1", "-q"]) == 0
+    settings = json.loads((default_dir / "synth.json").read_text())["settings"]
+    assert settings["occluders_per_handle"] == OCCLUDERS_PER_HANDLE > 0
