@@ -62,6 +62,7 @@ class TagSlamResult:
     graph: GraphResult
     timings: dict[str, float]
     hint: str | None = None  # frames that look like a Kalibr aprilgrid read by the plain detector
+    not_used: tuple[str, ...] = ()  # settings of a TagSLAM tags file this front-end does not apply
 
     def summary(self) -> str:
         n = len(self.images)
@@ -104,6 +105,11 @@ class TagSlamResult:
             lines.append("unconstrained (removed): " + ", ".join(rest[:10]))
         if self.hint:
             lines.append(self.hint)
+        if self.not_used:
+            lines.append(
+                "tags file settings not used by the image-folder front-end (the bag front-end's): "
+                + ", ".join(self.not_used)
+            )
         return "\n".join(lines)
 
 
@@ -285,6 +291,7 @@ def run_tagslam(
         graph,
         timings,
         aprilgrid_hint(frames),
+        cfg.not_used,
     )
     if out is not None:
         from vispose.tagslam.outputs import write_outputs

@@ -29,6 +29,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -68,6 +69,8 @@ class TagConfig:
     aprilgrid: bool = False  # a Kalibr aprilgrid (vispose.tagslam.aprilgrid): detected with its own detector
     # tags on moving bodies (a TagSLAM layout's is_static: false bodies): tag -> (body, body_T_tag prior or None)
     moving: Mapping[int, tuple[str, PosePrior | None]] = field(default_factory=dict)
+    # settings of a TagSLAM tags file the image-folder front-end does not apply (said on its summary)
+    not_used: tuple[str, ...] = ()
 
     def size_of(self, tag_id: int) -> float | None:
         """The edge length of ``tag_id`` (m), or ``None`` when the tag is to be ignored."""
@@ -120,7 +123,7 @@ def load_tags_config(
             "give an aprilgrid.yaml with --aprilgrid in place of --tags",
         )
     family = _family(doc)
-    cfg = _from_tagslam(p, family) if "bodies" in doc.value else _from_ours(doc, family)
+    cfg = _from_tagslam(p, family, doc.value) if "bodies" in doc.value else _from_ours(doc, family)
     maps = []
     own_map = doc["tag_map"].str(None, what="a file name")
     if own_map:
@@ -183,7 +186,39 @@ def _from_ours(doc: Keyed, family: str) -> TagConfig:
     return TagConfig(family, default_size, sizes, known, anchor_id, unknown, str(doc.path))
 
 
-def _from_tagslam(path: Path, family: str) -> TagConfig:
+#: body keys of a TagSLAM tags file that the image-folder front-end applies (the others: the bag front-end's)
+FOLDER_BODY_KEYS = frozenset(
+    {
+        "is_static",
+        "type",
+        "default_tag_size",
+        "pose",
+        "tags",
+        "board",
+        "staggered_board",
+        "override_tag_position_noise",
+        "override_tag_rotation_noise",
+    }
+)
+#: top-level keys of a TagSLAM tags file that the image-folder front-end applies
+FOLDER_TOP_KEYS = frozenset({"bodies", "body_defaults", "default_body", "tag_family", "tag_map"})
+
+
+def _not_used_by_folder(raw: Mapping[str, Any]) -> tuple[str, ...]:
+    """The settings given in a TagSLAM tags file that the image-folder front-end does not apply
+    (``tagslam_parameters.K``, top-level keys, ``bodies.NAME.K``: odometry, amnesia, filters ...)."""
+    params = raw.get("tagslam_parameters")
+    out = [f"tagslam_parameters.{k}" for k in (params if isinstance(params, Mapping) else {})]
+    out += [str(k) for k in raw if k not in FOLDER_TOP_KEYS and k != "tagslam_parameters"]
+    for entry in raw.get("bodies") or []:
+        for name, body in entry.items() if isinstance(entry, Mapping) else ():
+            out += [
+                f"bodies.{name}.{k}" for k in (body if isinstance(body, Mapping) else {}) if k not in FOLDER_BODY_KEYS
+            ]
+    return tuple(out)
+
+
+def _from_tagslam(path: Path, family: str, raw: Mapping[str, Any]) -> TagConfig:
     """The static map of a TagSLAM ``bodies:`` layout, read by TagSLAM's one reader
     (:func:`~vispose.tagslam.tagslam_config.load_tagslam_config`: simple bodies and boards): every
     tag of a static body is sized; one placed on a body with a pose is known at
@@ -232,7 +267,9 @@ def _from_tagslam(path: Path, family: str) -> TagConfig:
             "no static body with tags", path=path, key="bodies", hint="mark the tag body is_static: true"
         )
     unknown = "default_size" if default_size is not None else "ignore"
-    return TagConfig(family, default_size, sizes, known, None, unknown, str(path), moving=moving)
+    return TagConfig(
+        family, default_size, sizes, known, None, unknown, str(path), moving=moving, not_used=_not_used_by_folder(raw)
+    )
 
 
 __all__ = [

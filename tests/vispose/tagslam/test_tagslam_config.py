@@ -111,6 +111,32 @@ def test_tagslam_bodies_layout(tmp_path):
     np.testing.assert_allclose(cfg.known[4].world_T_tag, world_T_body @ body_T_tag @ flip, atol=1e-12)
 
 
+def test_tagslam_settings_the_folder_does_not_apply_are_listed(tmp_path):
+    """Odometry, amnesia, filters and the like of a TagSLAM tags file are the bag front-end's:
+    listed in ``not_used`` (said on the folder summary), the bodies and tags are not."""
+    lab = {
+        "is_static": True,
+        "type": "simple",
+        "default_tag_size": 0.16,
+        "max_hamming_distance": 1,
+        "pose": _tagslam_pose(np.eye(4)),
+        "tags": [{"id": 5, "pose": _tagslam_pose(np.eye(4))}],
+    }
+    rig = {"is_static": False, "type": "simple", "odom_topic": "/odom", "fake_odom_rotation_noise": 0.1}
+    doc = {"tagslam_parameters": {"pixel_noise": 1.0}, "amnesia": True, "bodies": [{"lab": lab}, {"rig": rig}]}
+    cfg = load_tags_config(_write(tmp_path, doc, "tagslam.yaml"))
+    assert sorted(cfg.not_used) == [
+        "amnesia",
+        "bodies.lab.max_hamming_distance",
+        "bodies.rig.fake_odom_rotation_noise",
+        "bodies.rig.odom_topic",
+        "tagslam_parameters.pixel_noise",
+    ]
+    plain = {"default_tag_size": 0.1, "tag_family": "tag36h11", "anchor": {"id": 0}}
+    ours = load_tags_config(_write(tmp_path, plain, "tags.yaml"))
+    assert ours.not_used == ()
+
+
 def test_tagslam_board_body_is_read_as_the_bag_path_reads_it(tmp_path):
     """A board (TagSLAM's one reader, as for a bag): its tags are sized and, the board having a
     pose, known where the board's layout puts them; a board body without a board is refused."""

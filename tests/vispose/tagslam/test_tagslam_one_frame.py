@@ -91,3 +91,19 @@ def test_single_real_frames_map_every_tag(tmp_path):
         for t, T in graph.world_T_tag.items():
             ref = tf[("map", "lab")] @ tf[("lab", f"tag_{t}")]
             assert np.linalg.norm(T[:3, 3] - ref[:3, 3]) < 0.01
+
+
+def test_tags_file_settings_not_used_are_said(nine):
+    """A TagSLAM tags file's settings the image-folder front-end does not apply (TagConfig.not_used,
+    from vispose.tagslam.config) are listed on its summary, not dropped in silence."""
+    from dataclasses import replace
+
+    from vispose.tagslam.config import load_tags_config
+
+    root, cam, _ = nine
+    cfg = replace(load_tags_config(root / "tags.yaml"), not_used=("amnesia", "bodies.rig.odom_topic"))
+    summary = run_tagslam(root / "images", cam, cfg, None, TagSlamOptions()).summary()
+    want = "tags file settings not used by the image-folder front-end (the bag front-end's): amnesia, bodies.rig.odom_topic"
+    assert want in summary.splitlines()
+    plain = run_tagslam(root / "images", cam, root / "tags.yaml", None, TagSlamOptions()).summary()
+    assert "not used by the image-folder" not in plain
