@@ -16,6 +16,7 @@ so its edges are ``x - 0.5`` and ``x + w - 0.5``; downsampled by ``1/s`` they be
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -265,17 +266,22 @@ def _annotation_entries(
     include_ignored: bool,
     min_area: float = 0.0,
     min_fill: float = 0.0,
+    left_out: Counter[str] | None = None,
 ) -> list[_Entry]:
     """The usable annotated boxes (not ignored unless asked, visible enough, at least a pixel,
-    passing :func:`roi_passes`)."""
+    passing :func:`roi_passes`); ``left_out`` counts the others by reason."""
     entries: list[_Entry] = []
+    dropped: Counter[str] = Counter() if left_out is None else left_out
     for i, ann in enumerate(ds.annotations):
         if annotation_ignored(ann) and not include_ignored:
+            dropped["ignored"] += 1
             continue
         if float(ann.get("visib_fract", 1.0)) < min_visib_fract:
+            dropped[f"visib_fract below {min_visib_fract:g}"] += 1
             continue
         box = ann.get(roi_box) or ann.get("bbox")
         if box is None:
+            dropped["no box"] += 1
             continue
         cid = int(ann["category_id"])
         if cid not in cls_of:
@@ -287,6 +293,9 @@ def _annotation_entries(
             )
         edges = coco_box_to_edges(box, downsample)
         if _too_small(edges) or not roi_passes(ann, edges, min_area, min_fill):
+            dropped[
+                "box under a pixel at the network's scale" if _too_small(edges) else "box below min_roi_area/fill"
+            ] += 1
             continue
         entries.append(_Entry(int(ann["id"]), images.row(int(ann["image_id"])), cls_of[cid], edges, i, 1.0))
     return entries
@@ -371,6 +380,7 @@ def load_roi_set(
     require_poses: bool = True,
     include_ignored: bool = False,
     rois: list[dict[str, Any]] | None = None,
+    left_out: Counter[str] | None = None,
 ) -> RoiSet:
     """ROI samples of the COCO export ``coco_path`` with images under ``images_dir``.
 
@@ -378,6 +388,7 @@ def load_roi_set(
     annotation of a category it lacks is an error naming the category. ``rois``: detections
     (``image_id, category_id, bbox, score``) to use instead of the annotated boxes.
     ``min_visib_fract``, ``min_roi_area``, ``min_roi_fill``: the training ROI filters (:func:`roi_passes`).
+    ``left_out``: counts the annotations not taken, by reason (annotated boxes only).
     """
     coco_path = Path(coco_path)
     images_dir = Path(images_dir)
@@ -404,6 +415,7 @@ def load_roi_set(
             include_ignored=include_ignored,
             min_area=min_roi_area,
             min_fill=min_roi_fill,
+            left_out=left_out,
         )
     else:
         entries = _detection_entries(rois, ds, images, cls_of, downsample)

@@ -10,6 +10,7 @@ frame), ``t = distance * ray``, and the camera-frame orientation is recovered wi
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,7 @@ from uwhandles.train.stage2net import SilhouetteToQuaternion
 from vispose import spherical
 from vispose.errors import VisposeError
 from vispose.io_utils import load_json, save_json
-from vispose.progress import progress
+from vispose.progress import progress, say
 from vispose.transforms import T_to_pose7, make_T, quat_to_matrix
 from vispose.typing import F64
 
@@ -210,6 +211,7 @@ def predict_file(
             roi_list = roi_list.get("annotations")
         if not isinstance(roi_list, list):
             raise VisposeError("a ROI file is a JSON list of {image_id, category_id, bbox, score}", path=rois)
+    left_out: Counter[str] = Counter()
     roiset = load_roi_set(
         annotations,
         images_dir,
@@ -219,7 +221,11 @@ def predict_file(
         categories=lm.categories,
         require_poses=False,
         rois=roi_list,
+        left_out=left_out,
     )
+    if left_out:  # the evaluation skips ignored annotations too (uwhandles.metrics.evaluate)
+        reasons = ", ".join(f"{n} {why}" for why, n in sorted(left_out.items()))
+        say(f"{annotations}: {sum(left_out.values())} annotations not predicted ({reasons})")
     outs = infer(lm.model, lm.stage2, roiset, lm.cfg, dev, batch_size=batch_size, workers=workers)
     R, t = poses_from_outputs(roiset, outs["offset"], outs["distance"], outs["q_apparent"])
     preds = predictions_list(roiset, R, t)

@@ -61,8 +61,10 @@ def _predict_cli(run: Path, ann: Path, out: Path) -> None:
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_variant_learns_and_predicts(variant, tmp_path):
+    from uwhandles.train.data import load_roi_set
     from vispose.export.coco_read import load_coco
 
+    assert tf.TINY_CONFIG["downsample"] == 4.0
     run = trained(variant)
     ann = tf.tiny_dataset()
     rows = _train_rows(run)
@@ -89,7 +91,11 @@ def test_variant_learns_and_predicts(variant, tmp_path):
     preds = json.loads(pred_path.read_text())
     gt = load_coco(ann)
     by_ann = {a["id"]: i for i, a in enumerate(gt.annotations)}
-    assert len(preds) == len(gt.annotations)
+    # every usable ROI once (not the ignored ones, nor boxes under a pixel at the network's scale:
+    # test_predict_says_which_annotations_it_leaves_out)
+    usable = load_roi_set(ann, tf.tiny_images(), downsample=4.0, base_variant="baseline", require_poses=False)
+    assert sorted(p["annotation_id"] for p in preds) == sorted(usable.ann_ids.tolist())
+    assert len(preds) >= len(gt.annotations) - 1
     t_pred = np.array([p["pose"][:3] for p in preds])
     t_gt = np.array([gt.t[by_ann[p["annotation_id"]]] for p in preds])
     err = np.linalg.norm(t_pred - t_gt, axis=1).mean()
@@ -97,6 +103,24 @@ def test_variant_learns_and_predicts(variant, tmp_path):
     assert err < 0.5 * const, (err, const)
     q = np.array([p["pose"][3:] for p in preds])
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6)
+
+
+def test_predict_says_which_annotations_it_leaves_out(tmp_path, capsys, monkeypatch):
+    """``uwhandles predict`` leaves out the ROIs it cannot use and says how many, by reason: on the
+    tiny set at downsample 4, the one 3 px wide box (visible part of an occluded handle)."""
+    from uwhandles.train.predict import predict_file
+    from vispose import progress
+    from vispose.export.coco_read import load_coco
+
+    monkeypatch.setattr(progress, "_QUIET", False)  # an earlier in-process command may have said -q
+    ann = tf.tiny_dataset()
+    anns = load_coco(ann).annotations
+    narrow = [a["id"] for a in anns if min(a["bbox"][2:]) / tf.TINY_CONFIG["downsample"] < 1.0]
+    preds = predict_file(trained("baseline_direct") / "best.pt", ann, tf.tiny_images(), tmp_path / "pred.json")
+    assert len(narrow) == 1 and len(preds) + len(narrow) == len(anns)
+    assert narrow[0] not in {p["annotation_id"] for p in preds}
+    err = capsys.readouterr().err
+    assert "1 annotations not predicted (1 box under a pixel at the network's scale)" in err, err
 
 
 def test_checkpoint_round_trip_and_eval(tmp_path):
