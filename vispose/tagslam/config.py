@@ -37,7 +37,7 @@ from vispose.errors import VisposeError
 from vispose.keyed import Keyed, load_yaml
 from vispose.tagslam.config_values import read_sigmas, read_tag_size
 from vispose.tagslam.tag_model import FAMILY_SIZES, supported_families
-from vispose.tagslam.tagslam_config import PosePrior, load_tagslam_config
+from vispose.tagslam.tagslam_config import BODY_KEYS_USED, PosePrior, load_tagslam_config
 from vispose.typing import F64
 
 #: Prior sigmas of the anchor tag (metres, radians): it defines the world frame.
@@ -186,20 +186,9 @@ def _from_ours(doc: Keyed, family: str) -> TagConfig:
     return TagConfig(family, default_size, sizes, known, anchor_id, unknown, str(doc.path))
 
 
-#: body keys of a TagSLAM tags file that the image-folder front-end applies (the others: the bag front-end's)
-FOLDER_BODY_KEYS = frozenset(
-    {
-        "is_static",
-        "type",
-        "default_tag_size",
-        "pose",
-        "tags",
-        "board",
-        "staggered_board",
-        "override_tag_position_noise",
-        "override_tag_rotation_noise",
-    }
-)
+#: body keys of a TagSLAM tags file that the image-folder front-end applies (the others: the bag
+#: front-end's: odometry, fake odometry, ignore_tags, max_hamming_distance)
+FOLDER_BODY_KEYS = frozenset(k for k in BODY_KEYS_USED if "odom" not in k) - {"ignore_tags", "max_hamming_distance"}
 #: top-level keys of a TagSLAM tags file that the image-folder front-end applies
 FOLDER_TOP_KEYS = frozenset({"bodies", "body_defaults", "default_body", "tag_family", "tag_map"})
 

@@ -15,6 +15,7 @@ from tagslam_bag_fixtures import (
     RIG_T_CAM1,
     T0_NS,
     TAGS_TS,
+    board_yaml,
     pose_yaml,
     rig_path,
     write_bag,
@@ -26,24 +27,8 @@ from vispose.tagslam.tum import load_tum
 from vispose.transforms import invert_T, make_T, rotation_angle, rotvec_to_matrix
 
 _MOVERS = (
-    """ - wand:
-     is_static: false
-     type: board
-     board:
-       tag_start_id: 20
-       tag_size: 0.1
-       tag_spacing: 0.5
-       tag_rows: 2
-       tag_columns: 2
-       tag_position_noise: 0.0005
-       tag_rotation_noise: 0.0005
- - cube:
-     is_static: false
-     type: simple
-     tags:
-       - id: 30
-         size: 0.1
-"""
+    board_yaml("wand", False, 20)
+    + " - cube:\n     is_static: false\n     type: simple\n     tags:\n       - id: 30\n         size: 0.1\n"
     + pose_yaml(9, "1.0e-4", "1.0e-4")
     + "       - id: 31\n         size: 0.1\n"
 )

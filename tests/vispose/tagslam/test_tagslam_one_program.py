@@ -8,7 +8,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tagslam_bag_fixtures import CAMERA, T0_NS, TAGS_TS, camera_detections, rig_path, static_map_body, write_bag
+from tagslam_bag_fixtures import (
+    CAMERA,
+    T0_NS,
+    TAGS_TS,
+    camera_detections,
+    camera_pose_yaml,
+    camera_yaml,
+    rig_path,
+    static_map_body,
+    write_bag,
+)
 
 from vispose.tagslam.api import TagSlamOptions, solve_observations
 from vispose.tagslam.config import load_tags_config
@@ -24,24 +34,10 @@ CONFIG = (
     + " - rig:\n     is_static: false\n     type: simple\n"
 )
 
-CAMERAS = """cam0:
-  camera_model: pinhole
-  intrinsics: [250.0, 250.0, 319.5, 255.5]
-  distortion_model: equidistant
-  distortion_coeffs: [-0.01, 0.005, 0.0, 0.0]
-  resolution: [640, 512]
-  tagtopic: /cam0/tags
-  rig_body: rig
-"""
+CAMERAS = camera_yaml("cam0")
 
 #: the camera is the rig (a fixed identity extrinsic, as the folder front-end has it)
-CAMERA_POSES = """cam0:
-  pose:
-    position: {x: 0, y: 0, z: 0}
-    rotation: {x: 0, y: 0, z: 0}
-    R: [1.0e7, 0, 0, 0, 0, 0, 0, 1.0e7, 0, 0, 0, 0, 0, 0, 1.0e7, 0, 0, 0,
-        0, 0, 0, 1.0e7, 0, 0, 0, 0, 0, 0, 1.0e7, 0, 0, 0, 0, 0, 0, 1.0e7]
-"""
+CAMERA_POSES = camera_pose_yaml("cam0", "1.0e7")
 
 N_STAMPS = 16
 
