@@ -43,7 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def main(argv: list[str] | None = None) -> int:
     sys.path.insert(0, str(ROOT))
     sys.path.insert(0, str(ROOT / "tests" / "fixtures"))
-    from refine_fixtures import REFINE_SEEDS, generate, perturb, pose_error, truth_project
+    from refine_fixtures import REFINE_SEEDS, generate, perturb, truth_project
 
     from vispose.project.refine import ProjectRefiner, RefineOptions
     from vispose.render import RenderObject
@@ -93,14 +93,7 @@ def main(argv: list[str] | None = None) -> int:
                 t0 = time.perf_counter()
                 res = refiner.refine(oid)
                 times.append(time.perf_counter() - t0)
-                e0 = pose_error(inputs, model, T_true, start)
-                e1 = pose_error(inputs, model, T_true, res.world_T_obj)
-                rows.append((seed, oid, model, e0, e1))
-                print(
-                    f"seed {seed} #{oid} {model:12s} {1000 * e0[0]:5.1f} mm {math.degrees(e0[1]):5.2f} deg -> "
-                    f"{1000 * e1[0]:6.2f} mm {math.degrees(e1[1]):6.2f} deg  ({times[-1]:.2f} s)",
-                    file=sys.stderr,
-                )
+                rows.append(_scored(inputs, seed, oid, model, T_true, start, res.world_T_obj, f"({times[-1]:.2f} s)"))
             more = np.random.default_rng(1000 + seed)  # --starts: further starts, the others in place
             for oid, T_true in truth.items():
                 project.set_world_T_obj(oid, T_true)
@@ -111,14 +104,7 @@ def main(argv: list[str] | None = None) -> int:
                     start = np.array(refiner.project.instance(oid).world_T_obj)
                     res = refiner.refine(oid)
                     refiner.project.set_world_T_obj(oid, T_true)
-                    e0 = pose_error(inputs, model, T_true, start)
-                    e1 = pose_error(inputs, model, T_true, res.world_T_obj)
-                    rows.append((seed, oid, model, e0, e1))
-                    print(
-                        f"seed {seed} #{oid} {model:12s} {1000 * e0[0]:5.1f} mm {math.degrees(e0[1]):5.2f} deg -> "
-                        f"{1000 * e1[0]:6.2f} mm {math.degrees(e1[1]):6.2f} deg  (another start)",
-                        file=sys.stderr,
-                    )
+                    rows.append(_scored(inputs, seed, oid, model, T_true, start, res.world_T_obj, "(another start)"))
             for oid, T_true in truth.items():  # from the truth
                 project.set_world_T_obj(oid, T_true)
             for oid, T_true in truth.items():
@@ -159,6 +145,19 @@ def main(argv: list[str] | None = None) -> int:
         }
     print(json.dumps(out))
     return 0
+
+
+def _scored(inputs, seed: int, oid: int, model: str, T_true, start, end, tail: str) -> tuple:
+    """One refine's row (seed, object, model, start error, end error), printed to stderr."""
+    from refine_fixtures import pose_error
+
+    e0, e1 = pose_error(inputs, model, T_true, start), pose_error(inputs, model, T_true, end)
+    print(
+        f"seed {seed} #{oid} {model:12s} {1000 * e0[0]:5.1f} mm {math.degrees(e0[1]):5.2f} deg -> "
+        f"{1000 * e1[0]:6.2f} mm {math.degrees(e1[1]):6.2f} deg  {tail}",
+        file=sys.stderr,
+    )
+    return (seed, oid, model, e0, e1)
 
 
 def _yaw_off(seq: Path, seed: int, deg: float) -> list[dict]:
