@@ -26,13 +26,12 @@ from typing import Any
 
 import numpy as np
 
-from uwhandles.metrics.constant import constant_predictions
+from uwhandles.metrics.constant import constant_predictions, prediction_entry
 from uwhandles.metrics.symmetry import symmetric_rotation_error
 from vispose import spherical
 from vispose.errors import VisposeError
 from vispose.export.coco import annotation_ignored
 from vispose.export.coco_read import CocoDataset
-from vispose.transforms import T_to_pose7, make_T
 from vispose.typing import F64
 
 ROI_BOXES = ("bbox", "bbox_amodal")
@@ -174,16 +173,6 @@ def _knn_apparent(train: CocoDataset, test: CocoDataset, tr_geo: BoxGeometry, te
     return out
 
 
-def _prediction(ann: dict[str, Any], R: F64, t: F64) -> dict[str, Any]:
-    return {
-        "image_id": int(ann["image_id"]),
-        "category_id": int(ann["category_id"]),
-        "annotation_id": int(ann["id"]),
-        "pose": [float(v) for v in T_to_pose7(make_T(R, t))],
-        "score": 1.0,
-    }
-
-
 def box_predictions(
     train: CocoDataset, test: CocoDataset, roi_box: str = "bbox_amodal", k: int = DEFAULT_K
 ) -> list[dict[str, Any]]:
@@ -199,7 +188,7 @@ def box_predictions(
     for i, ann in enumerate(test.annotations):
         if annotation_ignored(ann) or not (np.all(np.isfinite(t[i])) and np.all(np.isfinite(R_p[i]))):
             continue
-        preds.append(_prediction(ann, spherical.rotation_from_apparent(R_p[i], t[i]), t[i]))
+        preds.append(prediction_entry(ann, spherical.rotation_from_apparent(R_p[i], t[i]), t[i]))
     return preds
 
 

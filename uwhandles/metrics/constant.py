@@ -58,16 +58,20 @@ def constant_predictions(train: CocoDataset, test: CocoDataset) -> list[dict[str
         if not test.has_pose[i] or name not in by_name:
             continue
         R, t = by_name[name]
-        preds.append(
-            {
-                "image_id": int(ann["image_id"]),
-                "category_id": int(ann["category_id"]),
-                "annotation_id": int(ann["id"]),
-                "pose": [float(v) for v in T_to_pose7(make_T(R, t))],
-                "score": 1.0,
-            }
-        )
+        preds.append(prediction_entry(ann, R, t))
     return preds
 
 
-__all__ = ["constant_pose", "constant_predictions"]
+def prediction_entry(ann: dict[str, Any], R: F64, t: F64) -> dict[str, Any]:
+    """One entry of a predictions list (the toolkit's format) for the annotation ``ann``: the
+    camera-frame pose ``(R, t)`` with score 1 (the image-free references' form)."""
+    return {
+        "image_id": int(ann["image_id"]),
+        "category_id": int(ann["category_id"]),
+        "annotation_id": int(ann["id"]),
+        "pose": [float(v) for v in T_to_pose7(make_T(R, t))],
+        "score": 1.0,
+    }
+
+
+__all__ = ["constant_pose", "constant_predictions", "prediction_entry"]
