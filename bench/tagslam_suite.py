@@ -1,7 +1,7 @@
 """TagSLAM's regression suite, end to end: one JSON line per test, then a summary line.
 
-For every ``test_*`` folder under the suite root (default ``../shared/realdata/tagslam_test``,
-``$VISPOSE_REALDATA/tagslam_test`` when that is set; ``--tests 1,2,8`` picks some), it runs
+For every ``test_*`` folder under the suite root (default ``REALDATA/tagslam_test``, the shared
+real data as the tests find it, ``tests/fixtures/paths.py``; ``--tests 1,2,8`` picks some), it runs
 exactly the command of issue #26's done-when, in a fresh output folder::
 
     vispose tagslam --tagslam-config tagslam.yaml --cameras cameras.yaml \
@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -39,15 +38,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "fixtures"))
+
+from paths import REALDATA
+
 from vispose.tagslam.compare import compare_trajectories, load_reference_trajectories, map_frame_free
 from vispose.tagslam.tagslam_config import load_tagslam_config
 from vispose.tagslam.tum import load_tum
-
-
-def _default_root() -> Path:
-    env = os.environ.get("VISPOSE_REALDATA")
-    base = Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
-    return base / "tagslam_test"
 
 
 def _command(d: Path, out: Path) -> list[str]:
@@ -116,7 +113,7 @@ def _tests(root: Path, picked: str | None) -> list[Path]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--root", type=Path, default=_default_root(), help="the suite folder (test_* inside)")
+    ap.add_argument("--root", type=Path, default=REALDATA / "tagslam_test", help="the suite folder (test_* inside)")
     ap.add_argument("--tests", help="comma-separated test numbers (default: all)")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per test")
     args = ap.parse_args()
