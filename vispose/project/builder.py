@@ -16,7 +16,6 @@ from vispose.project.quality import bad_frames, load_quality_csv
 from vispose.project.schema import object_pose
 from vispose.project.store import body_poses_ref, make_ref
 from vispose.sequence import ImageSequence
-from vispose.typing import F64
 
 
 def load_objects_yaml(path: str | Path, bodies: Collection[str] | None = None) -> list[dict[str, Any]]:
@@ -29,7 +28,6 @@ def load_objects_yaml(path: str | Path, bodies: Collection[str] | None = None) -
     in file order.
     """
     doc = load_yaml(path, "object map", missing_hint="give id, model, world_T_obj")
-    known: dict[str, dict[str, F64]] | None = None if bodies is None else {b: {} for b in bodies}
     objects = doc["objects"] if doc.is_map else doc
     out: list[dict[str, Any]] = []
     seen: set[int] = set()
@@ -41,7 +39,7 @@ def load_objects_yaml(path: str | Path, bodies: Collection[str] | None = None) -
         # a mesh path is relative to the object map's folder (held absolute, as in a project)
         model = model_path_text(o["model"].str(), Path(path).absolute().parent, to_file=False)
         name = o["name"].str(None)
-        body, pose = object_pose(o.expect_map(), known, lambda n: n.pose7())
+        body, pose = object_pose(o.expect_map(), bodies, lambda n: n.pose7())
         pose_key = {"world_T_obj": pose} if body is None else {"body": body, "body_T_obj": pose}
         out.append({"id": oid, "model": model, "name": name, **pose_key})
     return out

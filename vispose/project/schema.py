@@ -7,6 +7,7 @@ a file written by a newer schema is refused with a hint to upgrade.
 from __future__ import annotations
 
 import os
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -196,10 +197,10 @@ def _inputs(inputs_d: Keyed, base_dir: str | Path | None) -> ProjectInputs:
     )
 
 
-def object_pose(o: Keyed, bodies: dict[str, dict[str, F64]] | None, parse: Any) -> tuple[str | None, F64]:
+def object_pose(o: Keyed, bodies: Collection[str] | None, parse: Any) -> tuple[str | None, F64]:
     """``(body, pose)`` of an object entry: ``(None, world_T_obj)`` or, for an object mounted on
-    a moving body, ``(body, body_T_obj)``; exactly one of the two forms, and a body that
-    ``bodies`` has poses of (``None``: not checked). ``parse`` reads a pose node. The one reader
+    a moving body, ``(body, body_T_obj)``; exactly one of the two forms, and a body among
+    ``bodies``, the names of the bodies with poses (``None``: not checked). ``parse`` reads a pose node. The one reader
     of the two forms, for projects and object maps."""
     has_world, has_body = "world_T_obj" in o, "body" in o
     if has_world and (has_body or "body_T_obj" in o):
