@@ -140,9 +140,8 @@ def _run_bag(args: argparse.Namespace) -> int:
     run = run_tagslam_bag(args.tags, cameras, args.camera_poses, args.bag, args.output, options)
     print(run.summary())
     out = Path(args.output)
-    print(
-        f"wrote {out / f'trajectory_{run.rig_body}.tum'}, poses.yaml, camera_poses.yaml, tag_corners.txt, error_map.txt"
-    )
+    written = ", ".join(f"trajectory_{body}.tum" for body in run.trajectories())  # what write_bag_outputs wrote
+    print(f"wrote {out}/: {written}, poses.yaml, camera_poses.yaml, tag_corners.txt, error_map.txt")
     return 0
 
 

@@ -105,16 +105,20 @@ def test_regression_against_tagslam(name: str, tmp_path: Path, capsys) -> None:
     assert math.isfinite(rms_ours) and rms_ours <= rms_ref * (1 + 1e-4)
 
 
-@pytest.mark.parametrize("name", ["test_4", "test_8", "test_11", "test_21"])
-def test_done_when_holds(name: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize("name", ["test_4", "test_8", "test_11", "test_15", "test_21"])
+def test_done_when_holds(name: str, tmp_path: Path, capsys) -> None:
     """issue #26's done-when (bench/tagslam_suite.py's command and comparison) for every reference
     body: test_4's wand watched by 8 static cameras, test_8's 4-camera rig calibrating its
-    extrinsics, test_11's and test_21's VIO odometry (test_21 approximately synced). (test_8's corner RMS is 0.808 px against TagSLAM's 0.788 at its poses: not asserted.)"""
+    extrinsics, test_11's and test_21's VIO odometry (test_21 approximately synced), test_15's cube watched by two static
+    cameras under amnesia. (test_8's corner RMS is 0.808 px against TagSLAM's 0.788 at its poses: not asserted.)"""
     d = SUITE / name
     out = tmp_path / "out"
     args = ["tagslam", "--tagslam-config", str(d / "tagslam.yaml"), "--cameras", str(d / "cameras.yaml")]
     args += ["--camera-poses", str(d / "camera_poses.yaml"), "--bag", str(d / "tag_detections.bag.bz2")]
     assert cli_main([*args, "-o", str(out), "--no-covariances", "--quiet"]) == 0
+    wrote = [line for line in capsys.readouterr().out.splitlines() if line.startswith("wrote ")]
+    named = {w for w in wrote[-1].replace(",", " ").split() if w.startswith("trajectory_")}
+    assert named == {p.name for p in out.glob("trajectory_*.tum")}, wrote  # the summary names the files written
     align = map_frame_free(load_tagslam_config(d / "tagslam.yaml"))
     for body, ref in load_reference_trajectories(d / "reference.bag.bz2").items():
         cmp = compare_trajectories(load_tum(out / f"trajectory_{body}.tum"), ref, align)
