@@ -165,9 +165,8 @@ def _yaw_off(seq: Path, seed: int, deg: float) -> list[dict]:
     with the tag map beside the camera poses as tag SLAM writes it; per object its end error,
     whether the refine kept its result, and ADD-S before and after."""
     from place_fixtures import tag_map_project, turned_about_up
-    from refine_fixtures import pose_error
+    from refine_fixtures import adds_m, pose_error
 
-    from uwhandles.metrics.pose_errors import adds_error
     from vispose.project.refine import ProjectRefiner, RefineOptions
 
     project, inputs, objects, _ = tag_map_project(seq, with_objects=True)
@@ -182,11 +181,7 @@ def _yaw_off(seq: Path, seed: int, deg: float) -> list[dict]:
             model = project.instance(oid).model
             start = np.array(project.instance(oid).world_T_obj)
             res = refiner.refine(oid)
-            pts = np.asarray(inputs.model_info(model).load_mesh().vertices)
-            adds = [
-                float(adds_error(pts, T[:3, :3], T[:3, 3], T_true[:3, :3], T_true[:3, 3])[0])
-                for T in (start, res.world_T_obj)
-            ]
+            adds = adds_m(inputs, model, T_true, start, res.world_T_obj)
             e0, e1 = pose_error(inputs, model, T_true, start), pose_error(inputs, model, T_true, res.world_T_obj)
             kept = getattr(res, "kept", True)  # the code before the acceptance test kept everything
             moved = bool(res.moved_m or res.turned_rad)

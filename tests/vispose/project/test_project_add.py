@@ -19,7 +19,7 @@ import sys
 import numpy as np
 import pytest
 from place_fixtures import PLACE_TEST_SEED, base_click, tag_map_project, turned_about_up
-from refine_fixtures import generate, pose_error
+from refine_fixtures import adds_m, generate, pose_error
 
 from vispose.project import load_project
 from vispose.project.refine import ProjectRefiner, RefineOptions
@@ -180,8 +180,6 @@ def test_place_object_on_tag_runs_the_search_a_new_instance_gets(sequence):
 
 @pytest.mark.slow
 def test_refine_thirty_degrees_off_ends_right_or_is_reverted(sequence):
-    from uwhandles.metrics.pose_errors import adds_error
-
     project, inputs, truth, _ = tag_map_project(sequence, with_objects=True)
     for oid in (1, 3):  # the T-handles 30 degrees off in yaw (the soihandle is round)
         model, T = truth[oid]
@@ -192,11 +190,7 @@ def test_refine_thirty_degrees_off_ends_right_or_is_reverted(sequence):
             model, T_true = truth[oid]
             start = np.array(project.instance(oid).world_T_obj)
             res = refiner.refine(oid)
-            pts = np.asarray(inputs.model_info(model).load_mesh().vertices)
-            adds = [
-                float(adds_error(pts, T[:3, :3], T[:3, 3], T_true[:3, :3], T_true[:3, 3])[0])
-                for T in (start, res.world_T_obj)
-            ]
+            adds = adds_m(inputs, model, T_true, start, res.world_T_obj)
             deg = math.degrees(pose_error(inputs, model, T_true, res.world_T_obj)[1])
             if res.kept:
                 assert deg <= 1.0 and adds[1] < adds[0], (oid, deg, adds, res.check)
