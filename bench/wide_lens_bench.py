@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import statistics
 import sys
 import time
@@ -33,16 +32,9 @@ from vispose.render import Renderer, RenderObject
 from vispose.render.gl_camera import pixels_per_radian
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests" / "fixtures"))
 
-
-def _realdata() -> Path:
-    env = os.environ.get("VISPOSE_REALDATA")
-    if env:
-        return Path(env)
-    for folder in (ROOT, *ROOT.parents):
-        if (folder / "shared" / "realdata").is_dir():
-            return folder / "shared" / "realdata"
-    return ROOT.parent / "shared" / "realdata"
+from paths import REALDATA  # noqa: E402
 
 
 def _box_pose() -> np.ndarray:
@@ -102,7 +94,7 @@ def main() -> None:
     for row in synthetic:
         row["ratio_vs_100deg"] = round(float(row["ms"]) / ref_ms, 3)  # type: ignore[arg-type]
     real = []
-    realdata = _realdata()
+    realdata = REALDATA
     for f in sorted(realdata.glob("**/*.yaml")) if realdata.is_dir() else []:
         try:
             entries = load_camera_file(f).entries
