@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 from vispose.errors import VisposeError
 from vispose.gui.commands import SetLocked, SetPose
 from vispose.gui.consistency_worker import measure_object
-from vispose.gui.state import ClickPlacement, GuiState
+from vispose.gui.state import ClickPlacement, GuiState, MeasuredConsistency
 from vispose.project.placing import (
     Click,
     TagMap,
@@ -242,8 +242,6 @@ class PlaceActions:
         """The consistency figure of an object (default: the selection) over the depth check's N
         frames, now (:mod:`vispose.project.refine.consistency`; the annotator also measures the
         selection in the background after each edit); shown in the Objects and Depth panels."""
-        from vispose.gui.consistency_worker import measure_object
-        from vispose.gui.state import MeasuredConsistency
         from vispose.project.refine import ProjectRefiner
 
         sel = instance_id if instance_id is not None else self._need_selection()
