@@ -132,7 +132,7 @@ def new_project(
         if blurry:
             project.exclude_frames(blurry, ExcludeReason.BLUR)
     project.revision = 0
-    for line in summary:
-        if report is not None:
+    if report is not None:
+        for line in summary:
             report(line)
     return project
