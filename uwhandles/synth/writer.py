@@ -40,6 +40,7 @@ from vispose.errors import VisposeError
 from vispose.io_utils import atomic_write, load_json, save_bytes, save_json, save_yaml
 from vispose.models import ModelInfo, ModelRegistry, save_registry
 from vispose.poses import save_pose_csv
+from vispose.sequence import encode_image
 from vispose.transforms import T_to_pose7
 
 MANIFEST = "synth.json"
@@ -261,10 +262,8 @@ def write_visible_mask(out: Path, image: str, ids: NDArray[np.int32], object_ids
     if any(not 0 < k < 256 for k in object_ids):
         raise VisposeError(f"object ids must lie in 1..255 for the mask PNGs, got {list(object_ids)}")
     mask = np.where(np.isin(ids, np.asarray(object_ids, np.int32)), ids, 0).astype(np.uint8)
-    ok, buf = cv2.imencode(".png", mask)
-    if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
-        raise VisposeError("cannot encode the visible-mask PNG", path=out / "ground_truth" / "masks")
-    save_bytes(out / "ground_truth" / "masks" / (Path(image).stem + ".png"), buf.tobytes())
+    path = out / "ground_truth" / "masks" / (Path(image).stem + ".png")
+    save_bytes(path, encode_image(path, mask))
 
 
 def write_visibility(out: Path, rows: Sequence[Sequence[object]], tag_rows: Sequence[Sequence[object]]) -> None:
