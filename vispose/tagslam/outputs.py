@@ -96,6 +96,20 @@ def pose_block(T: F64, cov: F64 | None, default_sigma: float) -> dict[str, Any]:
     }
 
 
+def _tag_entry(t: int, size: float | None, tagslam_T_tag: F64, cov: F64 | None) -> dict[str, Any]:
+    """One tag of a ``poses.yaml`` body: id, size and its pose (TagSLAM tag frame, 1 cm / 0.01 rad
+    where ``cov`` has no sigmas)."""
+    return {"id": int(t), "size": size, "pose": pose_block(tagslam_T_tag, cov, 1e-2)}
+
+
+def _body_head(is_static: bool, default_tag_size: float | None) -> dict[str, Any]:
+    """The first keys of a ``poses.yaml`` body (``type: simple``, its ``default_tag_size`` if any)."""
+    body: dict[str, Any] = {"is_static": is_static, "type": "simple"}
+    if default_tag_size is not None:
+        body["default_tag_size"] = float(default_tag_size)
+    return body
+
+
 def tag_map_document(
     world_T_tag: dict[int, F64], sizes: dict[int, float], tag_cov: dict[int, F64], default_size: float | None = None
 ) -> dict[str, Any]:
@@ -103,7 +117,7 @@ def tag_map_document(
     tags = []
     for t in sorted(world_T_tag):
         T = world_T_tag[t] @ TAGSLAM_T_APRILTAG  # our tag frame -> TagSLAM's
-        tags.append({"id": int(t), "size": float(sizes[t]), "pose": pose_block(T, tag_cov.get(t), 1e-2)})
+        tags.append(_tag_entry(t, float(sizes[t]), T, tag_cov.get(t)))
     body: dict[str, Any] = {
         "is_static": True,
         "type": "simple",
@@ -163,17 +177,9 @@ def poses_document(run: Any) -> dict[str, Any]:
             if cfg.body_of_tag(t) is not spec:
                 continue
             body_T_tag = invert_T(map_T_body) @ st.map_T_tag[t] @ TAGSLAM_T_APRILTAG
-            tags.append(
-                {
-                    "id": int(t),
-                    "size": sizes.get(t, spec.default_tag_size),
-                    "pose": pose_block(body_T_tag, res.tag_cov.get(t), 1e-2),
-                }
-            )
+            tags.append(_tag_entry(t, sizes.get(t, spec.default_tag_size), body_T_tag, res.tag_cov.get(t)))
         watched = run.watched is not None and run.watched.body == name  # moving: its tags only
-        body: dict[str, Any] = {"is_static": not watched, "type": "simple"}
-        if spec.default_tag_size is not None:
-            body["default_tag_size"] = float(spec.default_tag_size)
+        body = _body_head(not watched, spec.default_tag_size)
         if not watched:
             body["pose"] = pose_block(map_T_body, None, 1e-6)
         body["tags"] = tags
@@ -181,17 +187,11 @@ def poses_document(run: Any) -> dict[str, Any]:
     for k, name in enumerate(prob.moving):  # moving bodies besides the rig: their tags in their frame
         spec = cfg.body(name)
         tags = [
-            {
-                "id": int(t),
-                "size": sizes.get(t, spec.default_tag_size),
-                "pose": pose_block(T @ TAGSLAM_T_APRILTAG, res.tag_cov.get(t), 1e-2),
-            }
+            _tag_entry(t, sizes.get(t, spec.default_tag_size), T @ TAGSLAM_T_APRILTAG, res.tag_cov.get(t))
             for t, T in sorted(st.body_T_tag.items())
             if prob.moving_of(t) == k
         ]
-        body = {"is_static": False, "type": "simple"}
-        if spec.default_tag_size is not None:
-            body["default_tag_size"] = float(spec.default_tag_size)
+        body = _body_head(False, spec.default_tag_size)
         body["tags"] = tags
         bodies.append({name: body})
     return {"bodies": bodies}
