@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vispose.errors import VisposeError
+from vispose.transforms import make_T
 from vispose.typing import F64
 
 #: Cells across the black square of every supported family: data bits plus a 1-cell black border.
@@ -64,7 +65,7 @@ MAX_TAG_ID = max(FAMILY_SIZES.values()) - 1
 TAGSLAM_R_APRILTAG: F64 = np.diag([1.0, -1.0, -1.0])
 #: The same as a 4x4 transform (its own inverse): ``body_T_tag_tagslam @ TAGSLAM_T_APRILTAG`` is
 #: ``body_T_tag`` of our tag frame and back. The one definition of the TagSLAM frame flip.
-TAGSLAM_T_APRILTAG: F64 = np.diag([1.0, -1.0, -1.0, 1.0])
+TAGSLAM_T_APRILTAG: F64 = make_T(TAGSLAM_R_APRILTAG, np.zeros(3))
 
 
 def supported_families() -> tuple[str, ...]:
