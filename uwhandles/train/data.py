@@ -292,10 +292,11 @@ def _annotation_entries(
                 hint="train a network on this category, or drop its annotations",
             )
         edges = coco_box_to_edges(box, downsample)
-        if _too_small(edges) or not roi_passes(ann, edges, min_area, min_fill):
-            dropped[
-                "box under a pixel at the network's scale" if _too_small(edges) else "box below min_roi_area/fill"
-            ] += 1
+        if _too_small(edges):
+            dropped["box under a pixel at the network's scale"] += 1
+            continue
+        if not roi_passes(ann, edges, min_area, min_fill):
+            dropped["box below min_roi_area/fill"] += 1
             continue
         entries.append(_Entry(int(ann["id"]), images.row(int(ann["image_id"])), cls_of[cid], edges, i, 1.0))
     return entries
