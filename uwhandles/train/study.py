@@ -29,7 +29,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from uwhandles.metrics.baselines import BOX_ONLY, CONSTANT
+from uwhandles.metrics.baselines import BOX_ONLY, CONSTANT, DEFAULT_K
 from uwhandles.train.checkpoint import load_checkpoint
 from uwhandles.train.config import VARIANTS
 from uwhandles.train.loop import train
@@ -134,7 +134,7 @@ def _report_lines(
         f"Training file: `{train_file}`; test file: `{test_file}`; configuration: "
         f"`{' + '.join(names) if names else 'defaults'}`. Image-free references (no pixel read): `{BOX_ONLY}` (the"
         " ray through the ROI box's centre at a distance fitted to the box's angular size per category on the"
-        " training set, the R_p of the 5 nearest training boxes); "
+        f" training set, the R_p of the {DEFAULT_K} nearest training boxes); "
         f"`{CONSTANT}` (the training set's mean translation and medoid apparent orientation per category).",
         "",
         to_markdown(summaries),
