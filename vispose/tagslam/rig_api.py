@@ -199,6 +199,8 @@ class BagRunResult:
             )
         if res.unconstrained:
             lines.append("unconstrained (removed): " + ", ".join(res.unconstrained[:10]))
+        if res.covariance_skipped:
+            lines.append("covariances skipped: " + ", ".join(res.covariance_skipped[:10]))
         return "\n".join(lines)
 
 
@@ -289,7 +291,7 @@ def run_tagslam_bag(
         )
     # hook (vispose.tagslam.frame_filters): minimum_viewing_angle, minimum_tag_area
     frame_drops = FrameDrops()
-    prob = prefilter(prob, cfg, [c.name for c in cams], frame_drops)
+    prob = prefilter(prob, cfg, names, frame_drops)
     links = None if odom is None else odometry_links(det.odometry, odom, stamps, cfg.approximate_sync, bag)
     if links is not None:
         prob.odometry = links.links
@@ -307,7 +309,7 @@ def run_tagslam_bag(
     # hook (vispose.tagslam.amnesia): amnesia, or fake odometry, as the config asks
     motion = motion_of(cfg, rig, None if watched is None else watched.body)
     result, prob, motion_lines = solve_tagslam(
-        cfg, prob, init, ropt, motion, links is not None, len(stamps), [c.name for c in cams], frame_drops
+        cfg, prob, init, ropt, motion, links is not None, len(stamps), names, frame_drops
     )
     timings["solve"] = time.perf_counter() - t2
     run = BagRunResult(
@@ -315,7 +317,7 @@ def run_tagslam_bag(
     )
     run.odometry_line = "" if links is None else links.line()
     run.notes += motion_lines + drop_lines(cfg, frame_drops) + _unused_notes(cfg, cams, extrinsics, prob, watched)
-    check_every_camera_used([c.name for c in cams], prob, run.unused)
+    check_every_camera_used(names, prob, run.unused)
     if out_dir is not None:
         write_bag_outputs(Path(out_dir), run)
     return run
