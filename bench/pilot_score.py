@@ -99,9 +99,13 @@ def main() -> int:
     if len(sys.argv) != 3:
         raise SystemExit("usage: pilot_score.py DATA OUT")
     data, out = Path(sys.argv[1]), Path(sys.argv[2])
+    from vispose.io_utils import atomic_write
+
     result = score(data, out)
-    (out / "pilot.json").write_text(json.dumps(result, indent=1), encoding="utf-8")
-    (out / "pilot.md").write_text(markdown(result), encoding="utf-8")
+    with atomic_write(out / "pilot.json") as f:  # the project's rule: a temporary file, renamed
+        f.write(json.dumps(result, indent=1))
+    with atomic_write(out / "pilot.md") as f:
+        f.write(markdown(result))
     print(json.dumps(result))
     return 0
 
