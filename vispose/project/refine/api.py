@@ -106,19 +106,13 @@ class ProjectRefiner:
         where the camera, or the body, has no pose."""
         body = self.project.instance(object_id).body
         if body not in self._ref_cams:
-            names = self.inputs.sequence.frames
-            out: list[F64 | None] = []
-            for i, T in enumerate(self.inputs.world_T_cam):
-                world_T_body = None if T is None or body is None else self.project.world_T_body(body, names[i])
-                out.append(
-                    None
-                    if T is None
-                    else T
-                    if body is None
-                    else None
-                    if world_T_body is None
-                    else invert_T(world_T_body) @ T
-                )
+            out: list[F64 | None] = list(self.inputs.world_T_cam)
+            if body is not None:
+                for i, name in enumerate(self.inputs.sequence.frames):
+                    world_T_cam = self.inputs.world_T_cam[i]
+                    if world_T_cam is not None:
+                        world_T_body = self.project.world_T_body(body, name)
+                        out[i] = None if world_T_body is None else invert_T(world_T_body) @ world_T_cam
             self._ref_cams[body] = out
         return self._ref_cams[body]
 
