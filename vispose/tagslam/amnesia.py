@@ -153,6 +153,7 @@ def solve_amnesic(
         out.extrinsic_cov.update(r.extrinsic_cov)
         out.factor_errors += [(k, c, int(idx[c][i]) if k == "proj" else i, e) for k, c, i, e in r.factor_errors]
         out.unconstrained += [f"{u} (stamp {s})" for u in r.unconstrained if u != f"stamp {s}"]
+        out.covariance_skipped += [f"{u} (stamp {s})" for u in r.covariance_skipped]
         out.damped += [d for d in r.damped if d not in out.damped]
         out.iterations += r.iterations
         out.final_error += r.final_error

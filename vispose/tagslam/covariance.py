@@ -16,7 +16,7 @@ covariances in the pose's own frame (rotation first). What the two front-ends re
   ``y`` of its estimated cameras, eliminated together): a lower bound on the marginal, one small
   inverse per stamp instead of one Bayes-tree query per stamp (30 s for 3,000 stamps).
 
-One failing query costs only its own covariance, named in the report (``unconstrained``).
+One failing query costs only its own covariance, named in the report (``covariance_skipped`` on the bag path).
 """
 
 from __future__ import annotations
@@ -234,7 +234,7 @@ def rig_covariances(out: Any, graph: Any, result: Any, prob: Any, step: Any = No
     keys = [P(t) for t in tags] + [E(c) for c in cams] + list(moving.values())
     names = {**{P(t): f"tag {t}" for t in tags}, **{E(c): f"camera {c} extrinsics" for c in cams}}
     names.update({key: f"{prob.moving[k]} at stamp {s}" for (k, s), key in moving.items()})
-    covs = _rig_marginals(graph, result, step, keys, names, out.unconstrained)
+    covs = _rig_marginals(graph, result, step, keys, names, out.covariance_skipped)
     out.moving_cov.update({ks: covs[key] for ks, key in moving.items() if key in covs})
     for t in tags:
         if P(t) in covs:
@@ -243,7 +243,7 @@ def rig_covariances(out: Any, graph: Any, result: Any, prob: Any, step: Any = No
     for c in cams:
         if E(c) in covs:
             out.extrinsic_cov[c] = covs[E(c)]
-    out.rig_cov.update(_stamp_blocks(graph, result, sorted(out.state.map_T_rig), out.unconstrained))
+    out.rig_cov.update(_stamp_blocks(graph, result, sorted(out.state.map_T_rig), out.covariance_skipped))
 
 
 def _rig_marginals(

@@ -128,7 +128,8 @@ class RigResult:
     extrinsic_cov: dict[int, F64] = field(default_factory=dict)
     moving_cov: dict[tuple[int, int], F64] = field(default_factory=dict)  # (body, stamp): map_T_body, body frame
     factor_errors: list[tuple[str, int, int, float]] = field(default_factory=list)  # kind, cam/-1, stamp, err
-    unconstrained: list[str] = field(default_factory=list)
+    unconstrained: list[str] = field(default_factory=list)  # variables removed as indeterminate
+    covariance_skipped: list[str] = field(default_factory=list)  # covariances not computed, with the reason
     iterations: int = 0
     final_error: float = 0.0
     damped: list[str] = field(default_factory=list)  # loose prior directions the solver damped (and corrected)

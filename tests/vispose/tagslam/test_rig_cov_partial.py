@@ -29,7 +29,7 @@ def _graph():
         body_T_tag={},
         map_T_moving={},
     )
-    out = SimpleNamespace(state=state, tag_cov={}, extrinsic_cov={}, rig_cov={}, moving_cov={}, unconstrained=[])
+    out = SimpleNamespace(state=state, tag_cov={}, extrinsic_cov={}, rig_cov={}, moving_cov={}, covariance_skipped=[])
     return g, result, out
 
 
@@ -58,9 +58,9 @@ def test_one_failing_key_skips_only_its_own_covariance() -> None:
     assert set(out.tag_cov) == {0}  # tag 1's query failed, tag 0 kept its covariance
     assert set(out.rig_cov) == {0, 1}  # the stamps' covariances do not depend on the marginals
     assert np.all(np.linalg.eigvalsh(out.rig_cov[0]) > 0)
-    assert any(u.startswith("tag 1 covariance skipped: invalid key") for u in out.unconstrained)
+    assert any(u.startswith("tag 1 covariance skipped: invalid key") for u in out.covariance_skipped)
     # stamp 7 has a pose but no variable in the graph: counted with its reason
-    assert "1 stamp covariances skipped (not in the solved graph): 7" in out.unconstrained
+    assert "1 stamp covariances skipped (not in the solved graph): 7" in out.covariance_skipped
 
 
 def test_no_failure_reports_nothing_but_the_missing_stamp() -> None:
@@ -69,4 +69,4 @@ def test_no_failure_reports_nothing_but_the_missing_stamp() -> None:
     g, result, out = _graph()
     rig_covariances(out, g, result, SimpleNamespace(free={}), None)
     assert set(out.tag_cov) == {0, 1} and set(out.rig_cov) == {0, 1}
-    assert out.unconstrained == ["1 stamp covariances skipped (not in the solved graph): 7"]
+    assert out.covariance_skipped == ["1 stamp covariances skipped (not in the solved graph): 7"]
