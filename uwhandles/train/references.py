@@ -331,14 +331,19 @@ class RenderedData:
         self._meshes: list[MeshArrays] | None = None
         self._renderer: Any = None
 
+    @property
+    def sources(self) -> list[MeshSource]:
+        """Each category's mesh source (:func:`mesh_sources`), resolved once."""
+        if self._sources is None:
+            self._sources = mesh_sources(
+                self.categories, self.cfg.models, self.annotation_file, allow_outside=self.allow_outside
+            )
+        return self._sources
+
     def mesh(self, k: int) -> trimesh.Trimesh:
         """Category ``k``'s mesh, loaded (needs trimesh: only to render or sample what is not cached)."""
         if k not in self._loaded:
-            if self._sources is None:
-                self._sources = mesh_sources(
-                    self.categories, self.cfg.models, self.annotation_file, allow_outside=self.allow_outside
-                )
-            self._loaded[k] = self._sources[k].load()
+            self._loaded[k] = self.sources[k].load()
         return self._loaded[k]
 
     @property
@@ -346,11 +351,8 @@ class RenderedData:
         """Each category's vertices and faces, cached by the mesh file's content: a cache prepared
         beforehand (``bench/pilot_prepare.py``) serves a machine without trimesh."""
         if self._meshes is None:
-            self._sources = mesh_sources(
-                self.categories, self.cfg.models, self.annotation_file, allow_outside=self.allow_outside
-            )
             self._meshes = []
-            for k, (name, src) in enumerate(zip(self.categories.names, self._sources)):
+            for k, (name, src) in enumerate(zip(self.categories.names, self.sources)):
 
                 def compute(k: int = k) -> dict[str, NDArray[Any]]:
                     m = self.mesh(k)
