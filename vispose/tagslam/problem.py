@@ -99,6 +99,10 @@ class RigProblem:
         entry = self.moving_tag.get(tag)
         return None if entry is None else entry[0]
 
+    def moving_tags(self, k: int) -> list[int]:
+        """The tags on moving body ``k`` (sorted)."""
+        return sorted(t for t, (kk, _) in self.moving_tag.items() if kk == k)
+
 
 @dataclass
 class RigState:

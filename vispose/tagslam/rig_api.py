@@ -80,7 +80,7 @@ class BagRunResult:
         """Per moving body besides the rig: the stamps posed, and those not posed with the reason."""
         st, out = self.result.state, []
         for k, name in enumerate(self.problem.moving):
-            tags = {t for t, (kk, _) in self.problem.moving_tag.items() if kk == k}
+            tags = set(self.problem.moving_tags(k))
             seen = {int(f) for o in self.problem.obs for f, t in zip(o.frame, o.tag) if int(t) in tags}
             posed = {s for kk, s in st.map_T_moving if kk == k}
             no_rig = {s for s in seen - posed if s not in st.map_T_rig}

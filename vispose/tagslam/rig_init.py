@@ -232,7 +232,7 @@ def init_moving_bodies(
     body_T_tag: dict[int, F64] = {}
     map_T_moving: dict[tuple[int, int], F64] = {}
     for k, name in enumerate(prob.moving):
-        tags = np.array(sorted(t for t, (kk, _) in prob.moving_tag.items() if kk == k), dtype=np.int64)
+        tags = np.array(prob.moving_tags(k), dtype=np.int64)
         known = {int(t): pr.T for t in tags if (pr := prob.moving_tag[int(t)][1]) is not None}
         seen = any(np.isin(o.tag, tags).any() for o in prob.obs)
         if seen and not known:
