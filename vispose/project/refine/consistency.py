@@ -286,7 +286,8 @@ def shift_and_gain(problem: Problem, T: F64, item: Observation) -> tuple[float, 
     size = float(max(hi - lo))
     R = int(round(min(max(2.0 * size, MIN_WINDOW_PX * s), MAX_WINDOW_PX * s)))
     image = f.image if s >= 0.999 else _reduced(f.image, (cam.width, cam.height))
-    dt = oriented_distances(image, (lo[0] - R, lo[1] - R, hi[0] + R + 1, hi[1] + R + 1))
+    window = (lo[0] - R, lo[1] - R, hi[0] + R + 1, hi[1] + R + 1)  # the outline's box at every shift (px)
+    dt = oriented_distances(image, window)
     bins = np.rint(np.mod(np.arctan2(normals[:, 1], normals[:, 0]), np.pi) / np.pi * N_BINS).astype(int) % N_BINS
     pix = np.rint(uv - lo).astype(int)
     th, tw = hi[1] - lo[1] + 1, hi[0] - lo[0] + 1
@@ -299,7 +300,6 @@ def shift_and_gain(problem: Problem, T: F64, item: Observation) -> tuple[float, 
         np.add.at(tmpl, (pix[sel, 1], pix[sel, 0]), 1.0)
         cost += cv2.matchTemplate(dt[k], tmpl, cv2.TM_CCORR)
     cost /= len(uv)
-    window = (lo[0] - R, lo[1] - R, hi[0] + R + 1, hi[1] + R + 1)
     dx, dy, at_zero, at_shift = _smallest_good_shift(cost, R, _window_maps(image, window), uv, normals)
     shifted = pix + np.array([dx, dy])  # within the window's dt maps: pixel of the crop's origin
     hits = dt[bins, shifted[:, 1], shifted[:, 0]] <= MATCH_PX
