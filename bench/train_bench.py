@@ -106,11 +106,6 @@ def synthetic_batch(
     return out
 
 
-def reference_planes(cfg: Any) -> int:
-    """Channels of a category's reference views: one per view, three with ``references.color``."""
-    return int(cfg.references.planes)
-
-
 def stage2_steps(cfg: Any, variant: str) -> int:
     """Stage-2 steps of a paper-length run: one per stage-1 step, or its own count when separate."""
     return cfg.effective_stage2_iterations if cfg.stage2.schedule == "separate" else PAPER_STEPS[variant]
@@ -148,7 +143,7 @@ def flops_variant(variant: str, args: argparse.Namespace) -> dict[str, Any]:
     cfg = bench_config(variant, args)
     meta = torch.device("meta")
     rng = np.random.default_rng(0)
-    refs = torch.zeros(3, reference_planes(cfg), cfg.references.size, cfg.references.size, dtype=torch.uint8)
+    refs = torch.zeros(3, cfg.references.planes, cfg.references.size, cfg.references.size, dtype=torch.uint8)
     model, stage2 = build_networks(cfg, 3, refs, 1.0)
     model.to(meta).train()
     batch = {k: v.to(meta) for k, v in synthetic_batch(cfg, args.rois_per_image, rng, torch.device("cpu")).items()}
@@ -188,7 +183,7 @@ def bench_variant(variant: str, args: argparse.Namespace, device: torch.device) 
     cfg = bench_config(variant, args)
     rng = np.random.default_rng(0)
     refs = torch.from_numpy(
-        rng.integers(0, 255, (3, reference_planes(cfg), cfg.references.size, cfg.references.size), dtype=np.uint8)
+        rng.integers(0, 255, (3, cfg.references.planes, cfg.references.size, cfg.references.size), dtype=np.uint8)
     )
     model, stage2 = build_networks(cfg, 3, refs, 1.0)
     model.to(device).train()
