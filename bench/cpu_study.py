@@ -116,6 +116,7 @@ def main() -> int:
 
     from uwhandles.metrics.baselines import BOX_ONLY, CONSTANT
     from uwhandles.train.study import parse_variants, run_study
+    from vispose.io_utils import atomic_write
 
     torch.set_num_threads(args.threads)
     t0, cpu0 = time.perf_counter(), _cpu_seconds()
@@ -175,8 +176,10 @@ def main() -> int:
     report += [f"Cost: {core_min:.1f} core-minutes of CPU time ({wall_min:.1f} min wall, data {t_data:.0f} s)."]
     out.update(core_minutes=round(core_min, 1), wall_minutes=round(wall_min, 1), seconds_per_study=runs_s)
     tag = args.presets.replace(",", "+") + ("" if args.first_seed == 0 else f"-from{args.first_seed}")
-    (args.output / f"report-{tag}.md").write_text("\n".join(report) + "\n", encoding="utf-8")
-    (args.output / f"summary-{tag}.json").write_text(json.dumps(out, indent=1) + "\n", encoding="utf-8")
+    with atomic_write(args.output / f"report-{tag}.md") as f:  # a temporary file, renamed
+        f.write("\n".join(report) + "\n")
+    with atomic_write(args.output / f"summary-{tag}.json") as f:
+        f.write(json.dumps(out, indent=1) + "\n")
     print(json.dumps(out))
     return 0
 
