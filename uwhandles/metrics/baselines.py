@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from uwhandles.metrics.constant import constant_predictions, prediction_entry
+from uwhandles.metrics.constant import category_ids, constant_predictions, prediction_entry
 from uwhandles.metrics.symmetry import symmetric_rotation_error
 from vispose import spherical
 from vispose.errors import VisposeError
@@ -97,14 +97,10 @@ def box_geometry(ds: CocoDataset, roi_box: str = "bbox_amodal") -> BoxGeometry:
     return BoxGeometry(ray, size, aspect, ok)
 
 
-def _category_ids(ds: CocoDataset) -> np.ndarray:
-    return np.array([int(a["category_id"]) for a in ds.annotations], dtype=np.int64)
-
-
 def _training_rows(train: CocoDataset, geo: BoxGeometry) -> dict[str, np.ndarray]:
     """Per category name: the training rows with a pose, a usable box and not ignored."""
     usable = train.has_pose & ~train.ignored() & geo.ok
-    cats = _category_ids(train)
+    cats = category_ids(train)
     out = {}
     for cid, cat in train.categories.items():
         rows = np.nonzero(usable & (cats == cid))[0]

@@ -33,10 +33,15 @@ def _medoid(R_p: F64, symmetry: Any) -> F64:
     return np.asarray(cand[int(np.argmin(cost))], dtype=np.float64)
 
 
+def category_ids(ds: CocoDataset) -> NDArray[np.int64]:
+    """``(N,)``: the category id of each annotation row of ``ds``."""
+    return np.array([int(a["category_id"]) for a in ds.annotations], dtype=np.int64)
+
+
 def constant_pose(train: CocoDataset) -> dict[int, tuple[F64, F64]]:
     """Per category id of ``train``: the constant ``(R, t)`` (camera frame) predicted for it."""
     usable = train.has_pose & ~train.ignored()
-    cats = np.array([int(a["category_id"]) for a in train.annotations], dtype=np.int64)
+    cats = category_ids(train)
     out: dict[int, tuple[F64, F64]] = {}
     for cid, cat in train.categories.items():
         sel = usable & (cats == cid)
@@ -74,4 +79,4 @@ def prediction_entry(ann: dict[str, Any], R: F64, t: F64) -> dict[str, Any]:
     }
 
 
-__all__ = ["constant_pose", "constant_predictions", "prediction_entry"]
+__all__ = ["category_ids", "constant_pose", "constant_predictions", "prediction_entry"]
