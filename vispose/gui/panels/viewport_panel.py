@@ -273,7 +273,7 @@ def _mark_selection(
     sel = app.state.selected
     if sel is None or T_cam is None or sel not in app.project.instances:
         return
-    world_T_obj = app.project.world_T_obj(sel, app.session.frame_name(app.state.frame))
+    world_T_obj = app.selected_pose()  # None: on a moving body with no pose in this frame
     xy = None if world_T_obj is None else _centre_on_screen(app, view, world_T_obj)
     if xy is None:
         return
