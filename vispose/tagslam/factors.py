@@ -7,6 +7,7 @@ public so that every module builds the same ones.
   ``GenericProjectionFactorCal3DS2`` (radtan pinhole without k3), else a ``CustomFactor`` through
   ``camera.project`` (:func:`custom_projection`, numerical Jacobians);
 * :func:`prior_noise`: the noise of a prior on ``tag_T_world`` from sigmas of ``world_T_tag``;
+  :func:`inverse_prior_factor`: that prior as a factor;
 * :func:`rig_tie`, :func:`body_tie`: a camera on its rig, a tag on its body (``CustomFactor``);
 * :func:`sqrt_info_noise`: a Gaussian noise model from a square-root information matrix;
 * :func:`measurement_factor`: a surveyed distance or coordinate on tag corners.
@@ -19,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from vispose.camera import EUCM, CameraModel, DoubleSphere, KannalaBrandt, Pinhole
-from vispose.tagslam.tagslam_config import Measurement
+from vispose.tagslam.tagslam_config import Measurement, PosePrior
+from vispose.transforms import invert_T
 from vispose.typing import F64, assert_never
 
 
@@ -90,6 +92,15 @@ def prior_noise(world_T_tag: F64, position_noise: F64, rotation_noise: F64) -> A
     cov = np.diag(np.concatenate([rotation_noise, position_noise]) ** 2)
     ad = pose3(world_T_tag).AdjointMap()  # xi(tag_T_world) = -Ad(world_T_tag) eta(world_T_tag)
     return gtsam.noiseModel.Gaussian.Covariance(ad @ cov @ ad.T)
+
+
+def inverse_prior_factor(key: int, prior: PosePrior) -> Any:
+    """A prior on the pose ``tag_T_world`` at ``key`` from ``prior`` on ``world_T_tag`` (its sigmas
+    in its own tangent space, :func:`prior_noise`)."""
+    import gtsam
+
+    noise = prior_noise(prior.T, prior.position_noise, prior.rotation_noise)
+    return gtsam.PriorFactorPose3(key, pose3(invert_T(prior.T)), noise)
 
 
 def sqrt_info_noise(R: F64) -> Any:
@@ -173,6 +184,7 @@ def measurement_factor(m: Measurement, W: Any) -> Any:
 __all__ = [
     "body_tie",
     "custom_projection",
+    "inverse_prior_factor",
     "measurement_factor",
     "pose3",
     "prior_noise",

@@ -14,9 +14,9 @@ from numpy.typing import NDArray
 
 from vispose.tagslam.factors import (
     body_tie,
+    inverse_prior_factor,
     measurement_factor,
     pose3,
-    prior_noise,
     projection_factory,
     rig_tie,
     sqrt_info_noise,
@@ -63,8 +63,7 @@ def _add_tags(
             graph.add(gtsam.ReferenceFrameFactorPoint3Pose3(W(4 * t + k), P(t), L(4 * t + k), rigid))
         mprior = prob.moving_tag[t][1] if moving else None
         if mprior is not None:  # body_T_tag on its moving body: a prior on tag_T_body
-            noise = prior_noise(mprior.T, mprior.position_noise, mprior.rotation_noise)
-            graph.add(gtsam.PriorFactorPose3(P(t), pose3(invert_T(mprior.T)), noise))
+            graph.add(inverse_prior_factor(P(t), mprior))
         if moving:
             continue
         if t in prob.tag_body and prob.tag_body[t][0] in st.map_T_body:
@@ -72,9 +71,7 @@ def _add_tags(
             graph.add(body_tie(prior.T, prior.position_noise, prior.rotation_noise, P(t), B(k_body)))
             bodies_used.add(k_body)
         if t in prob.tag_prior:
-            pr = prob.tag_prior[t]
-            noise = prior_noise(pr.T, pr.position_noise, pr.rotation_noise)
-            graph.add(gtsam.PriorFactorPose3(P(t), pose3(invert_T(pr.T)), noise))
+            graph.add(inverse_prior_factor(P(t), prob.tag_prior[t]))
             tag_priors[graph.size() - 1] = t
     for m in prob.measurements:
         if all(t in live for t in m.tags) and len({prob.moving_of(t) for t in m.tags}) == 1:
