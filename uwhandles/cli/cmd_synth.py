@@ -100,4 +100,6 @@ def run(args: argparse.Namespace) -> int:
     )
     if not result.skipped:
         say(f"images: {result.images_dir}  ground truth: {result.ground_truth}  tag SLAM input: {result.tags}")
+        if (result.out_dir / "tags_moving.yaml").is_file():
+            say(f"with the moving handle's tag board on its body: {result.out_dir / 'tags_moving.yaml'}")
     return 0

@@ -14,6 +14,13 @@ Ground truth, beside the other files (:mod:`uwhandles.synth.writer`)::
     OUT/ground_truth/moving_body.yaml        body, plate, body_T_obj per object, tags {id: size, body_T_tag}
     OUT/ground_truth/objects.yaml            the moving handle as {id, model, body, body_T_obj}
 
+and the tag SLAM input with the board on its body (TagSLAM's bodies layout: the static tags on
+the static body ``map``, the anchor's pose a tight prior; the stickers on the moving body, their
+``body_T_tag`` known by design, a board's layout)::
+
+    OUT/tags_moving.yaml                     vispose tagslam --images OUT/images --tags OUT/tags_moving.yaml
+                                             writes trajectory_handle.tum from the solve
+
 The handle's occluders (:mod:`uwhandles.synth.scene`) are left out. The board's stickers are left out of ``OUT/tags.yaml`` and ``ground_truth/tags.yaml`` (the
 static tag map): a static tag-SLAM solve ignores them (``unknown_tags: ignore``) and its camera
 poses are not pulled by a moving board.
@@ -139,6 +146,7 @@ class MovingHandle:
             header=f"# The moving body {BODY!r}: body frame = the plate's frame in frame 0 (poses x, y, z, qw, qx, qy, qz).\n",
             flow=None,
         )
+        self.write_tagslam_tags(out)
         objects = load_yaml(gt / "objects.yaml").value
         for o in objects["objects"]:
             if o["id"] == self.obj.object_id:
@@ -148,6 +156,42 @@ class MovingHandle:
             gt / "objects.yaml",
             objects,
             header="# Ground-truth object poses (world_T_obj, or body and body_T_obj: x, y, z, qw, qx, qy, qz; metres).\n",
+            flow=None,
+        )
+
+    def write_tagslam_tags(self, out: Path) -> None:
+        """``OUT/tags_moving.yaml`` (see the module docstring) from ``OUT/tags.yaml``'s static map."""
+        from vispose.tagslam.outputs import pose_block
+        from vispose.tagslam.tag_model import TAGSLAM_T_APRILTAG
+        from vispose.transforms import pose7_to_T
+
+        ours = load_yaml(out / "tags.yaml").value
+        anchor = ours["anchor"]
+        static = []
+        for t, size in sorted(ours["tag_sizes"].items()):
+            entry: dict[str, Any] = {"id": int(t), "size": float(size)}
+            if int(t) == int(anchor["id"]):
+                entry["pose"] = pose_block(pose7_to_T(anchor["pose"]) @ TAGSLAM_T_APRILTAG, None, 1e-6)
+            static.append(entry)
+        board = [
+            {
+                "id": int(t.tag_id),
+                "size": float(t.size),
+                "pose": pose_block(self.body_T_tag(t) @ TAGSLAM_T_APRILTAG, None, 1e-4),
+            }
+            for t in self.tags
+        ]
+        at_origin = {**pose_block(np.eye(4), None, 1e-6)}
+        doc = {
+            "bodies": [
+                {"map": {"is_static": True, "type": "simple", "pose": at_origin, "tags": static}},
+                {BODY: {"is_static": False, "type": "simple", "tags": board}},
+            ]
+        }
+        save_yaml(
+            out / "tags_moving.yaml",
+            doc,
+            header=f"# Tag SLAM input with the moving body {BODY!r} (TagSLAM's bodies layout; metres, radians).\n",
             flow=None,
         )
 

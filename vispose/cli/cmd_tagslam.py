@@ -196,5 +196,8 @@ def run(args: argparse.Namespace) -> int:
     _claim(args.output)
     result = run_tagslam(args.images, camera, tags, args.output, options)
     print(result.summary())
-    print(f"wrote {Path(args.output) / 'camera_poses.csv'} and quality.csv, poses.yaml, tag_corners.txt, error_map.txt")
+    moving = "".join(f", trajectory_{body}.tum" for body in result.graph.world_T_body)  # as write_outputs writes them
+    print(
+        f"wrote {Path(args.output) / 'camera_poses.csv'} and quality.csv, poses.yaml, tag_corners.txt, error_map.txt{moving}"
+    )
     return 0

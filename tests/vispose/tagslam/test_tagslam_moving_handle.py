@@ -1,8 +1,8 @@
 """The image-folder front-end with a moving body (issue #26 §3): ``uwhandles synth
---moving-handle`` makes a sequence whose handle carries its own tag board; a tags file in
+--moving-handle`` makes a sequence whose handle carries its own tag board and its tags file in
 TagSLAM's bodies layout puts the static tags on ``map`` and the board on the moving body
 ``handle`` (its stickers' ``body_T_tag`` from the generator's moving_body.yaml: a board's layout
-is known by design); ``vispose tagslam IMAGES`` writes ``trajectory_handle.tum`` from the solve."""
+is known by design), ``OUT/tags_moving.yaml``; ``vispose tagslam IMAGES`` writes ``trajectory_handle.tum`` from the solve."""
 
 from __future__ import annotations
 
@@ -13,56 +13,8 @@ import numpy as np
 import pytest
 
 from vispose.keyed import load_yaml
-from vispose.tagslam.tag_model import TAGSLAM_T_APRILTAG
 from vispose.tagslam.tum import load_tum
-from vispose.transforms import invert_T, matrix_to_rotvec, pose7_to_T, rotation_angle
-
-
-def _pose(T: np.ndarray, sigma: float) -> dict:
-    ts = T @ TAGSLAM_T_APRILTAG  # our tag frame -> TagSLAM's
-    noise = {"x": sigma, "y": sigma, "z": sigma}
-    return {
-        "position": dict(zip("xyz", map(float, ts[:3, 3]))),
-        "rotation": dict(zip("xyz", map(float, matrix_to_rotvec(ts[:3, :3])))),
-        "position_noise": noise,
-        "rotation_noise": noise,
-    }
-
-
-def tagslam_tags_file(seq_dir: Path, path: Path) -> None:
-    """The sequence's static tag map (tags.yaml: sizes, the anchor's pose) as body ``map`` and the
-    handle's board (ground_truth/moving_body.yaml) as the moving body ``handle``."""
-    from vispose.io_utils import save_yaml
-
-    ours = load_yaml(seq_dir / "tags.yaml").value
-    anchor = ours["anchor"]
-    static = []
-    for t, size in sorted(ours["tag_sizes"].items()):
-        entry: dict = {"id": int(t), "size": float(size)}
-        if int(t) == int(anchor["id"]):
-            entry["pose"] = _pose(pose7_to_T(anchor["pose"]), 1e-6)
-        static.append(entry)
-    moving = load_yaml(seq_dir / "ground_truth" / "moving_body.yaml").value
-    board = [
-        {"id": int(t), "size": float(spec["size"]), "pose": _pose(pose7_to_T(spec["body_T_tag"]), 1e-4)}
-        for t, spec in sorted(moving["tags"].items())
-    ]
-    zero = {"x": 0.0, "y": 0.0, "z": 0.0}
-    tight = {"x": 1e-6, "y": 1e-6, "z": 1e-6}
-    doc = {
-        "bodies": [
-            {
-                "map": {
-                    "is_static": True,
-                    "type": "simple",
-                    "pose": {"position": zero, "rotation": zero, "position_noise": tight, "rotation_noise": tight},
-                    "tags": static,
-                }
-            },
-            {moving["body"]: {"is_static": False, "type": "simple", "tags": board}},
-        ]
-    }
-    save_yaml(path, doc)
+from vispose.transforms import invert_T, pose7_to_T, rotation_angle
 
 
 @pytest.mark.gl
@@ -73,8 +25,7 @@ def test_moving_handle_trajectory_from_the_solve_within_2mm_half_degree(headless
     seq = synth.generate(
         tmp_path / "seq", preset="tiny", frames=8, seed=0, scale=1.0, quiet=True, moving_handle=True
     )  # full resolution: the 2-inch stickers 10-20 px wide
-    tags = tmp_path / "tagslam_tags.yaml"
-    tagslam_tags_file(seq.images_dir.parent, tags)
+    tags = seq.out_dir / "tags_moving.yaml"  # the generator's tag SLAM input with the board on its body
     slam = tmp_path / "slam"
     run = run_tagslam(seq.images_dir, seq.camchain, tags, slam)
     ours = load_tum(slam / "trajectory_handle.tum")
