@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vispose.tagslam.fake_odom import fake_odom_links, motion_covariance
-from vispose.tagslam.frame_filters import FrameDrops, frames_above, observation_errors, without_frames
+from vispose.tagslam.frame_filters import FrameDrops, frames_above, not_at_stamps, observation_errors, without_frames
 from vispose.tagslam.odometry import chain_poses
 from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigResult, RigState, solve_rig
 from vispose.tagslam.tagslam_config import PosePrior, TagslamConfig
@@ -187,7 +187,7 @@ def solve_tagslam(
     limit = cfg.max_subgraph_error
     if cfg.amnesia:
         res, thrown = solve_amnesic(prob, init, options, motion, limit, n_stamps)
-        _, keep = frames_above_stamps(prob, thrown)
+        keep = not_at_stamps(prob, thrown)
         if thrown:
             drops.stamps = thrown
             prob = without_frames(prob, keep, names, drops)
@@ -219,7 +219,7 @@ def solve_tagslam(
             f"max_subgraph_error: {len(flagged) - len(thrown)} stamps above it in the batch kept (below it solved"
             " on their own, as TagSLAM tests them)"
         )
-    _, keep = frames_above_stamps(prob, thrown)
+    keep = not_at_stamps(prob, thrown)
     if thrown:
         drops.stamps = thrown
         prob = without_frames(prob, keep, names, drops)
@@ -259,11 +259,6 @@ def subgraph_error(
         return math.inf
     errors = [e[u] for e, u in zip(observation_errors(r, opt.pixel_noise), r.used)]
     return float(np.nanmax(np.concatenate(errors))) if any(e.size for e in errors) else math.inf
-
-
-def frames_above_stamps(prob: RigProblem, stamps: Sequence[int]) -> tuple[list[int], list[NDArray[np.bool_]]]:
-    """Per camera the mask of the observations not at ``stamps``."""
-    return list(stamps), [~np.isin(o.frame, list(stamps)) for o in prob.obs]
 
 
 def _restricted(res: RigResult, keep: Sequence[NDArray[np.bool_]]) -> RigResult:

@@ -115,8 +115,13 @@ def frames_above(
         with np.errstate(invalid="ignore"):
             hit = u & (e >= limit)
         bad.update(int(f) for f in o.frame[hit])
-    keep = [~np.isin(o.frame, sorted(bad)) for o in prob.obs]
-    return sorted(bad), keep
+    stamps = sorted(bad)
+    return stamps, not_at_stamps(prob, stamps)
+
+
+def not_at_stamps(prob: RigProblem, stamps: Sequence[int]) -> list[NDArray[np.bool_]]:
+    """Per camera the mask of the observations not at ``stamps``."""
+    return [~np.isin(o.frame, list(stamps)) for o in prob.obs]
 
 
 def without_frames(
@@ -173,6 +178,7 @@ __all__ = [
     "drop_lines",
     "drop_small",
     "frames_above",
+    "not_at_stamps",
     "observation_errors",
     "prefilter",
     "unseen_bodies",
