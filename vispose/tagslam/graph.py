@@ -158,10 +158,7 @@ def solve_graph(
         iterations=res.iterations,
         initial_error=res.initial_error,
         final_error=res.final_error,
-        world_T_body={
-            name: {s: T for (kk, s), T in sorted(st.map_T_moving.items()) if kk == k}
-            for k, name in enumerate(prob.moving)
-        },
+        world_T_body={name: st.moving_poses(k) for k, name in enumerate(prob.moving)},
         body_T_tag=dict(st.body_T_tag),
     )
     if opt.covariances and (out.world_T_cam or out.world_T_tag):

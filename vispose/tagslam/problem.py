@@ -113,6 +113,10 @@ class RigState:
     body_T_tag: dict[int, F64] = field(default_factory=dict)  # tags on moving bodies, in their body's frame
     map_T_moving: dict[tuple[int, int], F64] = field(default_factory=dict)  # (moving body, stamp) -> pose
 
+    def moving_poses(self, k: int) -> dict[int, F64]:
+        """``{stamp: map_T_body}`` of moving body ``k``, by stamp."""
+        return {s: T for (kk, s), T in sorted(self.map_T_moving.items(), key=lambda e: e[0]) if kk == k}
+
     def tag_at(self, prob: RigProblem, tag: int, stamp: int) -> F64 | None:
         """``map_T_tag`` of ``tag`` at ``stamp`` (a moving body's tag through its pose then), or None."""
         k = prob.moving_of(tag)

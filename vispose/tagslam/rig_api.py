@@ -72,8 +72,7 @@ class BagRunResult:
             return {self.watched.body: self.watched.trajectory(by_stamp)}
         out = {self.rig_body: by_stamp}
         for k, name in enumerate(self.problem.moving):
-            poses = sorted((s, T) for (kk, s), T in self.result.state.map_T_moving.items() if kk == k)
-            out[name] = {int(self.stamps_ns[s]): T for s, T in poses}
+            out[name] = {int(self.stamps_ns[s]): T for s, T in self.result.state.moving_poses(k).items()}
         return out
 
     def moving_lines(self) -> list[str]:
