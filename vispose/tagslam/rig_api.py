@@ -81,7 +81,7 @@ class BagRunResult:
         for k, name in enumerate(self.problem.moving):
             tags = set(self.problem.moving_tags(k))
             seen = {int(f) for o in self.problem.obs for f, t in zip(o.frame, o.tag) if int(t) in tags}
-            posed = {s for kk, s in st.map_T_moving if kk == k}
+            posed = set(st.moving_poses(k))
             no_rig = {s for s in seen - posed if s not in st.map_T_rig}
             parts = [f"posed at {len(posed)} of {len(self.stamps_ns)} stamps"]
             for n, why in (
