@@ -86,11 +86,13 @@ def model_points(
     Per category, by name: ``points`` given directly; else the model of that name in
     ``registry`` (a ``vispose.models.ModelRegistry``; default: the shipped models); else the
     category's ``model_file`` (relative to the COCO file's folder, and below it unless
-    ``allow_outside``: a file outside is an error, never read). Surface points are sampled
+    ``allow_outside``: a file outside is an error, never read; in its ``model_units``, else
+    scaled to the category's ``diameter``: :func:`vispose.models.load_category_mesh`). Surface points are sampled
     deterministically (:func:`sample_model_points`). Categories with no model are left out.
     """
+    from vispose.export.coco_read import category_model_units
     from vispose.io_utils import resolve_inside
-    from vispose.models import default_registry, load_mesh
+    from vispose.models import default_registry, load_category_mesh
 
     reg = registry if registry is not None else default_registry()
     base = gt.path.parent if gt.path is not None else Path.cwd()
@@ -112,8 +114,8 @@ def model_points(
                 )
             except VisposeError as exc:
                 raise VisposeError(exc.message, path=gt.path, key="categories", hint=exc.hint) from None
-            if path.is_file():
-                mesh = load_mesh(path)
+            if path.is_file():  # in its model_units (else scaled to the category's diameter), as training reads it
+                mesh = load_category_mesh(path, category_model_units(gt)[cid], cat.diameter)
         if mesh is not None:
             out[cid] = sample_model_points(mesh, n_points)
     return out

@@ -31,7 +31,7 @@ from vispose import spherical
 from vispose.camera import CameraModel
 from vispose.errors import VisposeError
 from vispose.export.coco import annotation_ignored
-from vispose.export.coco_read import CocoDataset, load_coco
+from vispose.export.coco_read import CocoDataset, category_model_units, load_coco
 from vispose.models import Symmetry
 from vispose.sequence import load_image
 from vispose.transforms import matrix_to_quat
@@ -52,11 +52,8 @@ class CategoryTable:
     @classmethod
     def from_coco(cls, ds: CocoDataset) -> CategoryTable:
         cats = [ds.categories[k] for k in sorted(ds.categories)]
-        raw = {r.get("id"): r for r in ds.raw_categories if isinstance(r, dict)}
-        units = []
-        for c in cats:
-            u = raw.get(c.id, {}).get("model_units")
-            units.append(float(u) if isinstance(u, int | float) and not isinstance(u, bool) and u > 0 else None)
+        units_of = category_model_units(ds)
+        units = [units_of[c.id] for c in cats]
         return cls(
             tuple(c.id for c in cats),
             tuple(c.name for c in cats),

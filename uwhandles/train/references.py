@@ -33,7 +33,7 @@ from uwhandles.train.data import CategoryTable, RoiSet
 from vispose.camera import CameraModel, Pinhole
 from vispose.errors import VisposeError
 from vispose.io_utils import save_bytes
-from vispose.models import ModelRegistry, default_registry, load_mesh, load_registry, mesh_diameter
+from vispose.models import ModelRegistry, default_registry, load_category_mesh, load_registry, mesh_diameter
 from vispose.progress import say
 from vispose.transforms import make_T, quat_to_matrix
 
@@ -58,10 +58,7 @@ class MeshSource(NamedTuple):
         return {"file": file_key(self.path), "units": self.units, "diameter": self.diameter}
 
     def load(self) -> trimesh.Trimesh:
-        mesh = load_mesh(self.path, units=self.units if self.units else 1.0)
-        if not self.units and self.diameter:
-            mesh.apply_scale(float(self.diameter) / max(mesh_diameter(mesh), 1e-12))
-        return mesh
+        return load_category_mesh(self.path, self.units, self.diameter)
 
 
 def mesh_sources(

@@ -258,6 +258,17 @@ def dataset_from_dict(data: Any, path: Path | str | None = None, *, require_pose
     )
 
 
+def category_model_units(ds: CocoDataset) -> dict[int, float | None]:
+    """Each category's ``model_units`` (metres per unit of its ``model_file``), ``None`` where the
+    file gives no positive number."""
+    raw = {r.get("id"): r for r in ds.raw_categories if isinstance(r, dict)}
+    out: dict[int, float | None] = {}
+    for cid in ds.categories:
+        u = raw.get(cid, {}).get("model_units")
+        out[cid] = float(u) if isinstance(u, int | float) and not isinstance(u, bool) and u > 0 else None
+    return out
+
+
 def load_coco(path: str | Path, *, require_poses: bool = True) -> CocoDataset:
     """Load and validate a COCO export. Bad structure, unknown ids, NaN values, or (with
     ``require_poses``) an annotation without a pose raise :class:`VisposeError` naming the key.

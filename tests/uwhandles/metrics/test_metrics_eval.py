@@ -230,3 +230,24 @@ def test_matching_goes_by_score_not_by_closeness(coco, points) -> None:
         s = summarize(err, gt)
         assert s["false_positives"] == len(exact)
         assert s["categories"][ALL]["translation_pct"]["5cm"] == 0.0
+
+
+def test_a_model_file_is_read_in_its_model_units(tmp_path: Path) -> None:
+    """A category whose ``model_file`` is in millimetres (``model_units: 0.001``, as the export
+    writes it) gives its points in metres, as training reads the mesh; without units the mesh is
+    scaled to the category's ``diameter``."""
+    import trimesh
+
+    trimesh.creation.box(extents=(100.0, 40.0, 20.0)).export(tmp_path / "box_mm.ply")  # millimetres
+    data = make_coco(n_images=1, objects_per_image=3, seed=8)
+    data["categories"][2].update(name="custom", model_file="box_mm.ply", model_units=0.001)
+    (tmp_path / "gt.json").write_text(json.dumps(data))
+    pts = model_points(load_coco(tmp_path / "gt.json"), n_points=200)
+    extent = pts[data["categories"][2]["id"]].max(axis=0) - pts[data["categories"][2]["id"]].min(axis=0)
+    assert np.allclose(np.sort(extent), [0.02, 0.04, 0.1], atol=2e-3), extent
+    del data["categories"][2]["model_units"]
+    data["categories"][2]["diameter"] = 0.2
+    (tmp_path / "gt.json").write_text(json.dumps(data))
+    pts = model_points(load_coco(tmp_path / "gt.json"), n_points=200)[data["categories"][2]["id"]]
+    diameter = max(np.linalg.norm(p - q) for p in pts for q in pts)
+    assert 0.17 < diameter <= 0.2 + 1e-9, diameter
