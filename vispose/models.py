@@ -243,17 +243,6 @@ def _too_many_faces(path: Path, faces: int, max_faces: int) -> VisposeError:
     )
 
 
-def load_category_mesh(
-    path: str | Path, units: float | None, diameter: float | None, *, allow_outside: bool = False
-) -> trimesh.Trimesh:
-    """A COCO category's mesh in metres: ``model_units`` metres per unit when given, else scaled so
-    that its diameter is the category's ``diameter``, else as the file is (metres)."""
-    mesh = load_mesh(path, units=units if units else 1.0, allow_outside=allow_outside)
-    if not units and diameter:
-        mesh.apply_scale(float(diameter) / max(mesh_diameter(mesh), 1e-12))
-    return mesh
-
-
 def mesh_diameter(mesh: trimesh.Trimesh) -> float:
     """Largest distance between two vertices (metres), over the convex hull's vertices."""
     verts = np.asarray(mesh.vertices, dtype=np.float64)

@@ -87,12 +87,12 @@ def model_points(
     ``registry`` (a ``vispose.models.ModelRegistry``; default: the shipped models); else the
     category's ``model_file`` (relative to the COCO file's folder, and below it unless
     ``allow_outside``: a file outside is an error, never read; in its ``model_units``, else
-    scaled to the category's ``diameter``: :func:`vispose.models.load_category_mesh`). Surface points are sampled
+    scaled to the category's ``diameter``: :func:`vispose.export.coco_read.load_category_mesh`). Surface points are sampled
     deterministically (:func:`sample_model_points`). Categories with no model are left out.
     """
-    from vispose.export.coco_read import category_model_units
+    from vispose.export.coco_read import category_model_units, load_category_mesh
     from vispose.io_utils import resolve_inside
-    from vispose.models import default_registry, load_category_mesh
+    from vispose.models import default_registry
 
     reg = registry if registry is not None else default_registry()
     base = gt.path.parent if gt.path is not None else Path.cwd()

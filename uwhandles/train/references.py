@@ -32,8 +32,9 @@ from uwhandles.train.config import TrainConfig, view_channels
 from uwhandles.train.data import CategoryTable, RoiSet
 from vispose.camera import CameraModel, Pinhole
 from vispose.errors import VisposeError
+from vispose.export.coco_read import load_category_mesh
 from vispose.io_utils import save_bytes
-from vispose.models import ModelRegistry, default_registry, load_category_mesh, load_registry, mesh_diameter
+from vispose.models import ModelRegistry, default_registry, load_registry, mesh_diameter
 from vispose.progress import say
 from vispose.transforms import make_T, quat_to_matrix
 

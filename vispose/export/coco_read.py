@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,8 +27,11 @@ from vispose.export.coco import annotation_ignored
 from vispose.export.coco_fields import check_annotation_fields, check_category_fields, check_image_fields
 from vispose.io_utils import load_json
 from vispose.keyed import REQUIRED, Keyed
-from vispose.models import Symmetry, parse_symmetry
+from vispose.models import Symmetry, load_mesh, mesh_diameter, parse_symmetry
 from vispose.typing import F64
+
+if TYPE_CHECKING:
+    import trimesh
 
 _REEXPORT = "re-export the annotations"
 
@@ -267,6 +270,17 @@ def category_model_units(ds: CocoDataset) -> dict[int, float | None]:
         u = raw.get(cid, {}).get("model_units")
         out[cid] = float(u) if isinstance(u, int | float) and not isinstance(u, bool) and u > 0 else None
     return out
+
+
+def load_category_mesh(
+    path: str | Path, units: float | None, diameter: float | None, *, allow_outside: bool = False
+) -> trimesh.Trimesh:
+    """A COCO category's mesh in metres: ``model_units`` metres per unit when given, else scaled so
+    that its diameter is the category's ``diameter``, else as the file is (metres)."""
+    mesh = load_mesh(path, units=units if units else 1.0, allow_outside=allow_outside)
+    if not units and diameter:
+        mesh.apply_scale(float(diameter) / max(mesh_diameter(mesh), 1e-12))
+    return mesh
 
 
 def load_coco(path: str | Path, *, require_poses: bool = True) -> CocoDataset:
