@@ -41,13 +41,17 @@ def strip_frames(app: PanelApp, sel: int, n: int) -> list[int]:
             if not sess.project.is_frame_excluded(names[i]) and not sess.project.is_object_excluded(names[i], sel)
         ]
         pts = sample_points(sess.mesh(inst.model))
-        others = [
-            (o.world_T_obj, sample_points(sess.mesh(o.model)))
-            for o in sess.project.sorted_instances()
-            if o.id != sel and o.body is None  # an object on a moving body has no one pose to occlude with
-        ]
+        project = sess.project
+        others = [(o.id, sample_points(sess.mesh(o.model))) for o in project.sorted_instances() if o.id != sel]
+
+        def others_in(i: int) -> list[tuple[Any, Any]]:
+            """The other objects at their pose in frame ``i`` (one on a moving body at its pose
+            there, absent where its body has none)."""
+            poses = [(project.world_T_obj(oid, names[i]), pts_o) for oid, pts_o in others]
+            return [(T, pts_o) for T, pts_o in poses if T is not None]
+
         T_cams = [sess.world_T_cam(i) for i in range(sess.n_frames)]
-        cache[key] = choose_frames(sess.camera, T_cams, cands, np.asarray(inst.world_T_obj), pts, n, others)
+        cache[key] = choose_frames(sess.camera, T_cams, cands, np.asarray(inst.world_T_obj), pts, n, others_in)
     return list(cache[key])
 
 
