@@ -388,32 +388,34 @@ def _place(args: argparse.Namespace) -> int:
     from vispose.project import save_project
     from vispose.project.placing import pose_change
 
+    if args.offset and args.on_tag is None:
+        raise VisposeError("--offset goes with --on-tag", key="--offset")
     project, inputs = _open(args)
-    if args.model is not None or args.object is None or args.click:  # add a new object
+    if args.model is not None or args.object is None or args.click or args.body is not None:  # add a new object
         return project_add.run_add(args, project, inputs, args.output or args.project)
     _refuse_locked(project, args.object, args.force, "place")
     inst = project.instance(args.object)
-    if args.points:
-        if args.offset:
-            raise VisposeError("--offset goes with --on-tag, not --points", key="--offset")
-        fit = project_add.from_points(args, inputs, inst.world_T_obj)
-        world_T_obj = fit.world_T_obj
+    if args.points:  # a mounted object's clicks solve its body_T_obj, each frame through its body pose
+        poses = project_add.reference_poses(project, inputs, inst.body)
+        fit = project_add.from_points(args, inputs, inst.pose, poses=poses, body=inst.body)
         for c, r in zip(fit.clicks, fit.residuals_px, strict=True):
             u, v = c.pixel_uv
             print(f"  {c.image} ({u:.1f}, {v:.1f}): residual {'outside the view' if math.isnan(r) else f'{r:.2f} px'}")
         print(f"click residual RMS {fit.rms_px:.2f} px over {len(fit.clicks)} clicks")
-        uncertainty = click_sigma(inputs, inst.model, fit, inputs.poses_by_name())
+        pose, uncertainty = fit.world_T_obj, click_sigma(inputs, inst.model, fit, poses)
     else:  # the same mount pose and orientation search as a new instance gets
-        world_T_obj, line = project_add.on_tag(args, project, inputs, inst.model, inst.id)
+        pose, line = project_add.on_tag(args, project, inputs, inst.model, inst.id, body=inst.body)
         print(f"  {line}")
         uncertainty = None
-    moved_m, turned = pose_change(inst.world_T_obj, world_T_obj)
-    project.set_world_T_obj(inst.id, world_T_obj, uncertainty)
+    moved_m, turned = pose_change(inst.pose, pose)
+    project.set_pose(inst.id, pose, uncertainty)  # world_T_obj, or a mounted object's body_T_obj
     out = args.output or args.project
     save_project(project, out)
-    x, y, z = world_T_obj[:3, 3]
+    x, y, z = pose[:3, 3]
+    where = "" if inst.body is None else f" on body {inst.body} (body_T_obj, in the body's frame)"
     print(
-        f"#{inst.id} {inst.name}: at ({x:.4f}, {y:.4f}, {z:.4f}) m, moved {1000 * moved_m:.1f} mm, turned {math.degrees(turned):.2f} deg"
+        f"#{inst.id} {inst.name}: at ({x:.4f}, {y:.4f}, {z:.4f}) m{where}, moved {1000 * moved_m:.1f} mm, "
+        f"turned {math.degrees(turned):.2f} deg"
     )
     say(f"wrote {out}")
     return 0

@@ -21,6 +21,11 @@ def add_arguments(place: argparse.ArgumentParser, how: Any) -> None:
     """The flags of adding (``--model``, ``--name``, ``--click``, ``--no-search``) beside ``--object``."""
     place.add_argument("--model", metavar="NAME", help="add a new instance of this model (instead of --object)")
     place.add_argument("--name", metavar="NAME", help="the new instance's name (with --model; default <model>_<id>)")
+    place.add_argument(
+        "--body",
+        metavar="NAME",
+        help="with --model: mount the new instance on this moving body (its pose is then body_T_obj)",
+    )
     how.add_argument(
         "--click",
         metavar="IMAGE,U,V",
@@ -57,51 +62,124 @@ def check_object_or_model(args: argparse.Namespace, project: Any, inputs: Any) -
         raise VisposeError("it adds a new object: give --model NAME, not --object", key="--click")
     if args.name is not None and args.model is None:
         raise VisposeError("--name names a new object: give it with --model", key="--name")
+    if args.body is not None:
+        if args.model is None:
+            raise VisposeError("--body mounts a new object: give it with --model", key="--body")
+        if args.body not in project.body_poses:
+            known = ", ".join(sorted(project.body_poses)) or "none (the project was made without --body-poses)"
+            raise VisposeError(
+                f"--body: no moving body {args.body!r} in the project", key="--body", hint=f"bodies: {known}"
+            )
     if args.model is not None:
         inputs.model_info(args.model)  # an unknown model is one line naming the registry
 
 
 def add(args: argparse.Namespace, project: Any, inputs: Any) -> tuple[int, np.ndarray, str]:
-    """Add ``--model`` by ``--click``, ``--on-tag`` or ``--points``; ``(id, world_T_obj, line)``."""
+    """Add ``--model`` by ``--click``, ``--on-tag`` or ``--points`` (on ``--body``: its
+    ``body_T_obj``); ``(id, pose, line)``."""
     from vispose.cli.project_sigma import click_sigma
     from vispose.project.placing import load_tag_map
     from vispose.project.refine.placement import add_at_click
 
-    uncertainty = None
+    uncertainty, body = None, args.body
     if args.click:
         frame, uv = parse_click(args.click, list(inputs.sequence.frames))
         tags = load_tag_map(project.inputs.poses.path)
-        pl = add_at_click(project, inputs, args.model, frame, uv, tags, search=not args.no_search)
-        T, line = pl.world_T_obj, pl.message
+        if body is not None:
+            T, line = click_on_body(project, inputs, args.model, frame, uv, tags, body)
+        else:
+            pl = add_at_click(project, inputs, args.model, frame, uv, tags, search=not args.no_search)
+            T, line = pl.world_T_obj, pl.message
     elif args.on_tag is not None:
-        T, line = on_tag(args, project, inputs, args.model)
+        T, line = on_tag(args, project, inputs, args.model, body=body)
     else:
-        fit = from_points(args, inputs)
-        uncertainty = click_sigma(inputs, args.model, fit, inputs.poses_by_name())  # and the depth warning
+        poses = reference_poses(project, inputs, body)
+        fit = from_points(args, inputs, poses=poses, body=body)
+        uncertainty = click_sigma(inputs, args.model, fit, poses)  # and the depth warning
         T, line = fit.world_T_obj, f"click residual RMS {fit.rms_px:.2f} px over {len(fit.clicks)} clicks"
-    inst = project.add_instance(args.model, T, name=args.name, uncertainty=uncertainty)
+    if body is None:
+        inst = project.add_instance(args.model, T, name=args.name, uncertainty=uncertainty)
+    else:
+        inst = project.add_instance(args.model, name=args.name, uncertainty=uncertainty, body=body, body_T_obj=T)
     return inst.id, np.asarray(T, dtype=np.float64), line
 
 
-def from_points(args: argparse.Namespace, inputs: Any, start: np.ndarray | None = None) -> Any:
+def reference_poses(project: Any, inputs: Any, body: str | None) -> dict[str, np.ndarray]:
+    """The camera poses by image name a click solve runs against: ``world_T_cam``, or for an
+    object on moving body ``body`` each frame's ``body_T_cam`` (the solve is then of ``body_T_obj``,
+    each frame's clicks through that frame's body pose)."""
+    from vispose.project.bodies import body_T_cam
+
+    poses = inputs.poses_by_name()
+    return poses if body is None else body_T_cam(project, poses, body)
+
+
+def from_points(
+    args: argparse.Namespace,
+    inputs: Any,
+    start: np.ndarray | None = None,
+    *,
+    poses: dict[str, np.ndarray] | None = None,
+    body: str | None = None,
+) -> Any:
     """``--points``: the click solve (a :class:`~vispose.project.placing.ClickFit`; from
-    ``start``, the object's pose, when it moves one); errors about the clicks name their file."""
+    ``start``, the object's pose, when it moves one) against ``poses`` (default the camera
+    poses; :func:`reference_poses`); errors about the clicks name their file."""
     from vispose.project.placing import load_clicks_csv, solve_from_clicks
 
     try:
-        return solve_from_clicks(
-            inputs.camera, load_clicks_csv(args.points), inputs.poses_by_name(), initial_world_T_obj=start
-        )
+        clicks = load_clicks_csv(args.points)
+        if poses is None:
+            poses = inputs.poses_by_name()
+        if body is not None:
+            world = inputs.poses_by_name()
+            bodyless = sorted({c.image for c in clicks if c.image in world and c.image not in poses})
+            if bodyless:
+                raise VisposeError(
+                    f"body {body!r} has no pose in the clicked image(s) {', '.join(bodyless[:3])}",
+                    hint="click in frames where tag SLAM posed the body (its trajectory_<body>.tum has their stamps)",
+                )
+        return solve_from_clicks(inputs.camera, clicks, poses, initial_world_T_obj=start)
     except VisposeError as e:
         raise VisposeError(e.message, path=e.path or args.points, key=e.key, hint=e.hint) from None
 
 
+def click_on_body(
+    project: Any, inputs: Any, model: str, frame: int, pixel_uv: np.ndarray, tags: Any, body: str
+) -> tuple[np.ndarray, str]:
+    """Add at click for an object on moving body ``body``: standing on the nearest tag's plane
+    in the clicked frame (the map's, and its body's tags posed there), as that frame's
+    ``body_T_obj = world_T_body(frame)^-1 world_T_obj``; ``(body_T_obj, line)``. The orientation
+    search is not run: it scores one world pose over several frames."""
+    from vispose.project.refine.placement import add_at_click
+    from vispose.transforms import invert_T
+
+    name = inputs.sequence.frames[frame]
+    world_T_body = project.world_T_body(body, name)
+    if world_T_body is None:
+        raise VisposeError(
+            f"--click: body {body!r} has no pose in {name}", key="--click", hint="click in a frame where it is posed"
+        )
+    seen = None if tags is None else tags.on_body(body, world_T_body)
+    pl = add_at_click(project, inputs, model, frame, pixel_uv, seen, search=False)
+    return invert_T(
+        world_T_body
+    ) @ pl.world_T_obj, f"{pl.message} in {name} (orientation not searched: on a moving body)"
+
+
 def on_tag(
-    args: argparse.Namespace, project: Any, inputs: Any, model: str, object_id: int | None = None
+    args: argparse.Namespace,
+    project: Any,
+    inputs: Any,
+    model: str,
+    object_id: int | None = None,
+    *,
+    body: str | None = None,
 ) -> tuple[np.ndarray, str]:
     """``--on-tag N``: the mount pose on tag N (``--offset`` or the model's mount), then the
     orientation search about the tag's normal unless ``--no-search``, for a new ``model``
-    instance (``object_id`` None) or the object ``object_id``; ``(world_T_obj, line)``."""
+    instance (``object_id`` None) or the object ``object_id``; ``(world_T_obj, line)``. On
+    moving body ``body`` the tag must be one of the body's: ``(body_T_tag @ offset, line)``."""
     from vispose.project.placing import load_tag_map, parse_offset, place_on_tags
     from vispose.project.refine.placement import search_on_tag
 
@@ -112,14 +190,13 @@ def on_tag(
             path=project.inputs.poses.path,
             hint="run vispose tagslam, whose output folder holds poses.yaml",
         )
+    offset = parse_offset(args.offset) if args.offset else inputs.model_info(model).tag_T_obj
+    if body is not None:
+        return _on_body_tag(args.on_tag, tags, body, offset, model)
     if args.on_tag not in tags.world_T_tag:
         raise VisposeError(f"tag {args.on_tag} is not in the tag map", hint=f"mapped tags: {sorted(tags.world_T_tag)}")
-    offset = parse_offset(args.offset) if args.offset else inputs.model_info(model).tag_T_obj
     if offset is None:
-        raise VisposeError(
-            f"model {model!r} has no mount offset",
-            hint="give --offset x,y,z,qw,qx,qy,qz or add 'mount:' to its models.yaml entry",
-        )
+        raise VisposeError(f"model {model!r} has no mount offset", hint=_MOUNT_HINT)
     T, _ = place_on_tags({args.on_tag: offset}, tags.world_T_tag, tags.sizes)
     if args.no_search:
         return T, f"on tag {args.on_tag} (orientation not searched)"
@@ -130,10 +207,29 @@ def on_tag(
     return pl.world_T_obj, pl.message
 
 
-def report(inst: Any, world_T_obj: np.ndarray, line: str) -> None:
-    """What ``place --model`` prints: the new id first (``added #ID NAME``), where, and how."""
-    x, y, z = world_T_obj[:3, 3]
-    print(f"added #{inst.id} {inst.name}: model {inst.model} at ({x:.4f}, {y:.4f}, {z:.4f}) m")
+_MOUNT_HINT = "give --offset x,y,z,qw,qx,qy,qz or add 'mount:' to its models.yaml entry"
+
+
+def _on_body_tag(tag: int, tags: Any, body: str, offset: np.ndarray | None, model: str) -> tuple[np.ndarray, str]:
+    """``body_T_obj`` of an object mounted at ``offset`` from tag ``tag`` of moving body ``body``."""
+    mine = sorted(t for t, (b, _) in tags.body_tags.items() if b == body)
+    if tag not in mine:
+        where = "on the static map" if tag in tags.world_T_tag else "not in the tag map"
+        raise VisposeError(
+            f"tag {tag} is {where}, not a tag of the moving body {body!r} the object moves with",
+            hint=f"tags of {body!r} in poses.yaml: {mine or 'none'}; or place it from clicks (--points) or --click",
+        )
+    if offset is None:
+        raise VisposeError(f"model {model!r} has no mount offset", hint=_MOUNT_HINT)
+    return tags.body_tags[tag][1] @ offset, f"on tag {tag} of body {body} (orientation not searched: on a moving body)"
+
+
+def report(inst: Any, pose: np.ndarray, line: str) -> None:
+    """What ``place --model`` prints: the new id first (``added #ID NAME``), where (its
+    ``world_T_obj``, or on a moving body its ``body_T_obj``), and how."""
+    x, y, z = pose[:3, 3]
+    where = "" if inst.body is None else f" on body {inst.body} (body_T_obj, in the body's frame)"
+    print(f"added #{inst.id} {inst.name}: model {inst.model} at ({x:.4f}, {y:.4f}, {z:.4f}) m{where}")
     print(f"  {line}")
 
 
@@ -143,8 +239,6 @@ def run_add(args: argparse.Namespace, project: Any, inputs: Any, out: Any) -> in
     from vispose.project import save_project
 
     check_object_or_model(args, project, inputs)
-    if args.offset and args.on_tag is None:
-        raise VisposeError("--offset goes with --on-tag", key="--offset")
     oid, T, line = add(args, project, inputs)
     save_project(project, out)
     report(project.instance(oid), T, line)
@@ -152,4 +246,15 @@ def run_add(args: argparse.Namespace, project: Any, inputs: Any, out: Any) -> in
     return 0
 
 
-__all__ = ["add", "add_arguments", "check_object_or_model", "from_points", "on_tag", "parse_click", "report", "run_add"]
+__all__ = [
+    "add",
+    "add_arguments",
+    "check_object_or_model",
+    "click_on_body",
+    "from_points",
+    "on_tag",
+    "parse_click",
+    "reference_poses",
+    "report",
+    "run_add",
+]

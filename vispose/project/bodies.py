@@ -14,14 +14,22 @@ frame); its index as a whole number of nanoseconds (``0.000000012``: tag SLAM's 
 outputs stamp a frame by its index, as ``tag_corners.txt`` does). Stamps match exactly (no
 interpolation): a frame without a row of the body has no pose of it, and objects on that body
 get no label there (counted by export).
+
+Beside a trajectory, ``trajectory_<body>_sigma.csv`` (as ``vispose tagslam`` writes it,
+:func:`vispose.tagslam.tum.save_sigmas`) gives each pose's position and rotation sigmas; matched
+to frames by the same rule, they are :attr:`BodyPoses.cov` (spread evenly over the axes, as the
+camera sigmas of ``quality.csv`` are: :func:`vispose.project.uncertainty.camera_covariance`), the
+body's share of the label uncertainty of an object mounted on it. Without that file the body's
+poses count as exact and the label uncertainty of objects on it is not given.
 """
 
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -58,9 +66,13 @@ def trajectory_files(folder: str | Path) -> dict[str, Path]:
 
 def sha256_trajectories(folder: str | Path) -> str:
     """Hex sha256 over the trajectory files of ``folder``: one ``name<TAB>sha256<LF>`` line each."""
+    from vispose.tagslam.tum import sigma_path
+
     h = hashlib.sha256()
     for path in trajectory_files(folder).values():
-        h.update(f"{path.name}\t{hashlib.sha256(path.read_bytes()).hexdigest()}\n".encode())
+        for p in (path, sigma_path(path)):  # a trajectory's sigma file, where there is one
+            if p is path or p.is_file():
+                h.update(f"{p.name}\t{hashlib.sha256(p.read_bytes()).hexdigest()}\n".encode())
     return h.hexdigest()
 
 
@@ -96,6 +108,9 @@ class BodyPoses:
     rule: dict[str, str] = field(default_factory=dict)
     unmatched: dict[str, int] = field(default_factory=dict)
     missing: dict[str, int] = field(default_factory=dict)
+    #: ``cov[body][frame]``: the covariance (6, 6: rotation, position) of ``world_T_body`` from its
+    #: sigma file; a body without one is absent, a frame without a row of it too
+    cov: dict[str, dict[str, F64]] = field(default_factory=dict)
 
     def summary(self) -> list[str]:
         """One line per body: frames posed, frames without a pose, rows matching no frame."""
@@ -113,10 +128,12 @@ def load_body_poses(folder: str | Path, frames: Sequence[str]) -> BodyPoses:
     """``world_T_body`` of every body with a trajectory in ``folder``, per frame of ``frames``
     (the image file names in folder order). A non-finite pose or a trajectory none of whose
     stamps is a frame's is an error naming the file."""
-    from vispose.tagslam.tum import format_stamp, load_tum
+    from vispose.project.uncertainty import camera_covariance
+    from vispose.tagslam.tum import format_stamp, load_sigmas, load_tum, sigma_path
 
     rules = stamp_rules(frames)
     poses: dict[str, dict[str, F64]] = {}
+    cov: dict[str, dict[str, F64]] = {}
     used: dict[str, str] = {}
     unmatched: dict[str, int] = {}
     missing: dict[str, int] = {}
@@ -142,14 +159,34 @@ def load_body_poses(folder: str | Path, frames: Sequence[str]) -> BodyPoses:
                 hint="give the trajectories tag SLAM wrote for this image folder",
             )
         poses[body] = by_frame
+        sig = sigma_path(path)
+        if sig.is_file():
+            sigmas = load_sigmas(sig)
+            pairs = ((f, sigmas.get(st)) for f, st in zip(frames, stamps, strict=True) if f in by_frame)
+            cov[body] = {f: c for f, v in pairs if v is not None and (c := camera_covariance(*v)) is not None}
         used[body] = rule
         unmatched[body] = len(rows) - len(by_frame)
         missing[body] = len(frames) - len(by_frame)
-    return BodyPoses(poses, used, unmatched, missing)
+    return BodyPoses(poses, used, unmatched, missing, cov)
+
+
+def body_T_cam(project: Any, world_T_cam: Mapping[str, F64], body: str) -> dict[str, F64]:
+    """``{frame: body_T_cam}``: the camera poses ``world_T_cam`` (by image name) in the frame of
+    moving body ``body``, ``world_T_body(frame)^-1 @ world_T_cam``, for the frames the body is
+    posed in (a pose solved against these is ``body_T_obj``)."""
+    from vispose.transforms import invert_T
+
+    out = {}
+    for frame, T in world_T_cam.items():
+        world_T_body = project.world_T_body(body, frame)
+        if world_T_body is not None:
+            out[frame] = invert_T(world_T_body) @ np.asarray(T, dtype=np.float64)
+    return out
 
 
 __all__ = [
     "BodyPoses",
+    "body_T_cam",
     "stamp_rules",
     "load_body_poses",
     "sha256_trajectories",

@@ -315,7 +315,6 @@ class AnnotationProject:
         else:
             self._check_body(iid, body, world_T_obj)
             T = check_rigid(np.eye(4) if body_T_obj is None else body_T_obj, "body_T_obj")
-            uncertainty = None  # a fit's uncertainty is of a world pose
         self._category(model)
         name = name if name is not None else f"{model}_{iid}"
         inst = ObjectInstance(iid, str(model).strip(), name, T, bool(locked), uncertainty, body)
@@ -385,7 +384,8 @@ class AnnotationProject:
         """Move an instance: ``world_T_obj`` (4, 4) maps model-frame points to the world.
         ``uncertainty``: the new pose's (a ``PoseUncertainty``); without it an earlier one is
         kept only when the pose is unchanged. A mounted object is moved as seen in ``frame``: its
-        ``body_T_obj`` becomes ``world_T_body(frame)^-1 @ world_T_obj``, once for all frames."""
+        ``body_T_obj`` becomes ``world_T_body(frame)^-1 @ world_T_obj``, once for all frames,
+        and keeps no world-frame ``uncertainty`` (its own is of ``body_T_obj``: :meth:`set_pose`)."""
         old = self.instance(instance_id)
         if old.body is None:
             return self.set_pose(instance_id, check_rigid(world_T_obj), uncertainty)
@@ -406,12 +406,10 @@ class AnnotationProject:
     def set_pose(self, instance_id: int, pose: ArrayLike, uncertainty: Any = None) -> ObjectInstance:
         """Set the stored pose as it is: ``world_T_obj``, or a mounted object's ``body_T_obj``
         (the undo of a move restores it bit for bit). Uncertainty as in :meth:`set_world_T_obj`;
-        a mounted object keeps none (a fit's uncertainty is of a world pose)."""
+        a mounted object's is of its ``body_T_obj``, in the body's frame."""
         old = self.instance(instance_id)
         T = check_rigid(pose, "world_T_obj" if old.body is None else "body_T_obj")
-        if old.body is not None:
-            uncertainty = None
-        elif uncertainty is None and np.array_equal(T, old.pose):
+        if uncertainty is None and np.array_equal(T, old.pose):
             uncertainty = old.uncertainty
         inst = replace(old, pose=T, uncertainty=uncertainty)
         self.instances[inst.id] = inst

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -202,7 +202,9 @@ def solve_from_clicks(
     initial_world_T_obj: ArrayLike | None = None,
 ) -> ClickFit:
     """The ``world_T_obj`` minimising the (robust) squared pixel distances between each click
-    and the projection of its model point, over every clicked frame (camera poses fixed).
+    and the projection of its model point, over every clicked frame (camera poses fixed). The
+    camera poses may be in any frame: against a moving body's ``body_T_cam`` per image
+    (:func:`vispose.project.bodies.body_T_cam`) the result is the object's ``body_T_obj``.
 
     Needs >= 4 clicks, of which >= 4 in one frame unless ``initial_world_T_obj`` is given."""
     from scipy.optimize import least_squares
@@ -308,10 +310,19 @@ def parse_offset(text: str, what: str = "--offset") -> F64:
 
 @dataclass(frozen=True)
 class TagMap:
-    """Mapped tags: ``world_T_tag`` (4, 4) and black-border size (m) per tag id."""
+    """Mapped tags: ``world_T_tag`` (4, 4) and black-border size (m) per tag id; the tags of
+    moving bodies the map lists with their place on the body: ``body_tags[tag] = (body,
+    body_T_tag)`` (sized in ``sizes`` too)."""
 
     world_T_tag: dict[int, F64]
     sizes: dict[int, float]
+    body_tags: dict[int, tuple[str, F64]] = field(default_factory=dict)
+
+    def on_body(self, body: str, world_T_body: F64) -> TagMap:
+        """The map as seen in one frame where moving body ``body`` is at ``world_T_body``: its
+        tags join the static ones at ``world_T_body @ body_T_tag``."""
+        posed = {t: world_T_body @ T for t, (b, T) in self.body_tags.items() if b == body}
+        return TagMap({**self.world_T_tag, **posed}, self.sizes, self.body_tags)
 
     def corners_world(self, tag_id: int) -> F64:
         from vispose.tagslam.tag_model import tag_corners_tag
@@ -335,7 +346,13 @@ def load_tag_map(poses_path: str | Path) -> TagMap | None:
         if size is not None:
             poses[int(tag)] = np.asarray(known.world_T_tag, dtype=np.float64)
             sizes[int(tag)] = float(size)
-    return TagMap(poses, sizes)
+    body_tags: dict[int, tuple[str, F64]] = {}
+    for tag, (body, prior) in cfg.moving.items():  # a moving body's tags, placed on it
+        size = cfg.sizes.get(tag, cfg.default_size)
+        if prior is not None and size is not None:
+            body_tags[int(tag)] = (body, np.asarray(prior.T, dtype=np.float64))
+            sizes[int(tag)] = float(size)
+    return TagMap(poses, sizes, body_tags)
 
 
 # ------------------------------------------------------------------------------ at a pixel

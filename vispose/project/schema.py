@@ -242,14 +242,9 @@ def _objects(
             raise o["model"].fail(f"model {model!r} has no entry in categories")
         name = o["name"].str()
         locked = o["locked"].bool(False)  # absent in files of 0.1.0: unlocked
-        unc = o["uncertainty"].optional()  # absent: unknown
+        unc = o["uncertainty"].optional()  # absent: unknown; on a moving body: of body_T_obj
         uncertainty = None if unc is None else PoseUncertainty.from_keyed(unc.expect_map())
         body, pose = object_pose(o, bodies, _world_T_obj)
-        if body is not None and uncertainty is not None:
-            raise o["uncertainty"].fail(
-                "an object on a moving body carries no uncertainty (a fit's is of a world pose)",
-                hint="remove the uncertainty key",
-            )
         instances[oid] = ObjectInstance(oid, model, name, pose, locked, uncertainty, body)
     return category_ids, instances
 

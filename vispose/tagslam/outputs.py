@@ -14,12 +14,18 @@ An image folder (:func:`write_outputs`) to OUTDIR:
 * ``trajectory_<body>.tum``: ``world_T_body`` of each moving body of the tags file per frame it
   is posed in, stamped by the frame's index in seconds (``12.000000000``: the rule
   :mod:`vispose.project.bodies` reads as "frame index").
+* ``trajectory_<body>_sigma.csv``: ``stamp,position_sigma_m,rotation_sigma_deg`` of each of
+  those poses, from its marginal covariance (:func:`vispose.tagslam.tum.save_sigmas`; the
+  annotator's label uncertainty of objects mounted on the body).
 
 TagSLAM's inputs and a bag (:func:`write_bag_outputs`), TagSLAM's files:
 
 * ``trajectory_<body>.tum``: ``world_T_body`` of each moving body per stamp it is posed at, in the
   ``map`` frame (the camera rig, every other moving body, or the body static cameras watch:
   :mod:`vispose.tagslam.watched`);
+* ``trajectory_<body>_sigma.csv``: the sigmas of each pose of a moving body besides the rig
+  (its exact marginal; the rig's per-stamp covariance is a lower bound, given the map, and is not
+  written);
 * ``poses.yaml``: every static body (its pose and its tags' poses on it, TagSLAM tag frame; a
   watched moving body with its tags and no pose,
   marginal sigmas as noise; written as ``type: simple`` so it loads as a TagSLAM config again);
@@ -45,7 +51,7 @@ from vispose.poses import save_pose_csv
 from vispose.tagslam.quality import QUALITY_HEADER, FrameQuality
 from vispose.tagslam.rig_files import Extrinsic, save_camera_poses, sqrt_info_from_cov
 from vispose.tagslam.tag_model import TAGSLAM_T_APRILTAG
-from vispose.tagslam.tum import format_stamp, save_tum
+from vispose.tagslam.tum import format_stamp, save_sigmas, save_tum, sigma_path
 from vispose.transforms import invert_T, matrix_to_rotvec
 from vispose.typing import F64
 
@@ -135,6 +141,8 @@ def write_outputs(out: Path, result: Any, camera: CameraModel) -> None:
     save_pose_csv(out / "camera_poses.csv", result.world_T_cam)
     for body, traj in result.graph.world_T_body.items():
         save_tum(out / f"trajectory_{body}.tum", {int(f) * 1_000_000_000: T for f, T in traj.items()})
+        cov = result.graph.body_cov.get(body, {})
+        save_sigmas(sigma_path(out / f"trajectory_{body}.tum"), {int(f) * 1_000_000_000: C for f, C in cov.items()})
     write_quality_csv(out / "quality.csv", result.quality)
     doc = tag_map_document(result.world_T_tag, result.tag_sizes, result.tag_cov)
     save_yaml(out / "poses.yaml", doc, header="# tag map written by vispose tagslam (TagSLAM layout and tag frame)\n")
@@ -220,6 +228,9 @@ def write_bag_outputs(out: Path, run: Any) -> None:
     stamps = run.stamps_ns
     for body, traj in run.trajectories().items():
         save_tum(out / f"trajectory_{body}.tum", traj)
+    for k, body in enumerate(run.problem.moving if run.watched is None else ()):
+        cov = {int(stamps[s]): C for (b, s), C in run.result.moving_cov.items() if b == k}
+        save_sigmas(sigma_path(out / f"trajectory_{body}.tum"), cov)
     save_yaml(out / "poses.yaml", poses_document(run))
     save_camera_poses(out / "camera_poses.yaml", _extrinsics_out(run))
     prob, res = run.problem, run.result

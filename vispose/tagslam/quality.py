@@ -28,6 +28,7 @@ from vispose.tagslam.geometry import corner_rms
 from vispose.tagslam.graph import GraphResult
 from vispose.tagslam.init import InitResult
 from vispose.tagslam.observations import Observations
+from vispose.tagslam.tum import pose_sigmas
 from vispose.transforms import interpolate_T, invert_T, rotation_angle
 from vispose.typing import F64
 
@@ -99,8 +100,7 @@ def assess_frames(
             res = res[graph.corner_used[idx]]
         rms = float(np.sqrt(np.mean(res**2)))
         cov = graph.cam_cov.get(f)
-        pos_sigma = float(np.sqrt(np.trace(cov[3:, 3:]))) if cov is not None else math.nan
-        rot_sigma = float(np.degrees(np.sqrt(np.trace(cov[:3, :3])))) if cov is not None else math.nan
+        pos_sigma, rot_sigma = pose_sigmas(cov) if cov is not None else (math.nan, math.nan)
         mapped = idx[np.isin(obs.tag[idx], np.fromiter(graph.world_T_tag, dtype=np.int64))]  # not moving bodies'
         ambiguous = mapped.size > 0 and _alternative_fits(obs, mapped, T, graph.world_T_tag, camera, opt)
         q = FrameQuality(
