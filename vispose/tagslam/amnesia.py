@@ -24,15 +24,15 @@ them (TagSLAM writes its last graph's).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from vispose.tagslam.fake_odom import fake_odom_links, motion_covariance
+from vispose.tagslam.fake_odom import fake_noise, fake_odom_links, motion_covariance, moving_fake_links
 from vispose.tagslam.frame_filters import FrameDrops, frames_above, not_at_stamps, observation_errors, without_frames
-from vispose.tagslam.odometry import chain_poses
+from vispose.tagslam.odometry import chain_moving, chain_poses
 from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigResult, RigState, solve_rig
 from vispose.tagslam.tagslam_config import PosePrior, TagslamConfig
 from vispose.typing import F64
@@ -56,11 +56,11 @@ class MotionPrior:
 
 
 def stamp_problem(prob: RigProblem, stamp: int) -> tuple[RigProblem, list[NDArray[np.int64]]]:
-    """The problem with only ``stamp``'s observations (all priors kept, no odometry, no rig
-    prior) and, per camera, the indices of those observations in ``prob``."""
+    """The problem with only ``stamp``'s observations (all priors kept, no odometry, no carried
+    priors) and, per camera, the indices of those observations in ``prob``."""
     idx = [np.flatnonzero(o.frame == stamp) for o in prob.obs]
     obs = [o.subset(o.frame == stamp) for o in prob.obs]
-    return replace(prob, obs=obs, odometry=[], rig_prior={}), idx
+    return replace(prob, obs=obs, odometry=[], rig_prior={}, moving_odometry={}, moving_prior={}), idx
 
 
 def carried_prior(prev_T: F64, motion: MotionPrior) -> tuple[F64, F64]:
@@ -82,6 +82,85 @@ def _sqrt_info(T: F64, motion_cov: F64) -> tuple[F64, F64]:
     return T, sqrt_info
 
 
+Link = tuple[F64, F64]  # (body_a_T_body_b, sigmas rotation first) of one odometry link
+
+
+def _carried(prev: F64 | None, link: Link | None, motion: MotionPrior | None) -> tuple[F64, F64] | None:
+    """What carries a body's pose over from the previous stamp: the bag's odometry link, else the
+    fake odometry ``motion``, else nothing (also where there is no previous pose)."""
+    if prev is None:
+        return None
+    if link is not None:
+        return odometry_prior(prev, *link)
+    return None if motion is None else carried_prior(prev, motion)
+
+
+@dataclass
+class _Carry:
+    """The poses carried into the next stamp: the rig's and each other moving body's."""
+
+    rig: F64 | None = None
+    moving: dict[int, F64] = field(default_factory=dict)
+
+
+def _merge(out: RigResult, r: RigResult, idx: list[NDArray[np.int64]], s: int) -> None:
+    """One stamp's solve into the merged result: its stamp's pose (the caller's), tags, bodies and
+    extrinsics as it left them, its observations' use and residuals, covariances and notes."""
+    state = out.state
+    state.map_T_tag.update(r.state.map_T_tag)
+    state.map_T_body.update(r.state.map_T_body)
+    state.rig_T_cam.update(r.state.rig_T_cam)
+    state.body_T_tag.update(r.state.body_T_tag)
+    for c, i in enumerate(idx):
+        out.used[c][i] = r.used[c]
+        out.residuals_px[c][i] = r.residuals_px[c]
+        if len(r.corner_used) > c:
+            out.corner_used[c][i] = r.corner_used[c]
+    out.rig_cov.update(r.rig_cov)
+    out.tag_cov.update(r.tag_cov)
+    out.extrinsic_cov.update(r.extrinsic_cov)
+    out.moving_cov.update(r.moving_cov)
+    out.factor_errors += [(k, c, int(idx[c][i]) if k == "proj" else i, e) for k, c, i, e in r.factor_errors]
+    out.unconstrained += [f"{u} (stamp {s})" for u in r.unconstrained if u != f"stamp {s}"]
+    out.covariance_skipped += [f"{u} (stamp {s})" for u in r.covariance_skipped]
+    out.damped += [d for d in r.damped if d not in out.damped]
+    out.iterations += r.iterations
+    out.final_error += r.final_error
+
+
+def _solve_stamp(
+    prob: RigProblem,
+    init: RigState,
+    opt: RigOptions,
+    s: int,
+    guess: F64,
+    carry: tuple[F64, F64] | None,
+    moving: dict[int, tuple[F64, F64]],
+) -> tuple[RigResult | None, list[NDArray[np.int64]], RigProblem]:
+    """Stamp ``s`` solved on its own: the rig from ``guess`` with the ``carry`` prior, each moving
+    body with its carried prior (``moving``) from the batch's initial pose there, else the carried
+    one; None where the solver gives up or leaves the stamp without a pose."""
+    sub, idx = stamp_problem(prob, s)
+    if carry is not None:
+        sub.rig_prior = {s: carry}
+    sub.moving_prior = {(k, s): c for k, c in moving.items()}
+    start_moving = {(k, s): c[0] for k, c in moving.items()}
+    start_moving.update({(k, ss): T for (k, ss), T in init.map_T_moving.items() if ss == s})
+    start = RigState(
+        {s: guess},
+        dict(init.map_T_tag),
+        dict(init.map_T_body),
+        dict(init.rig_T_cam),
+        dict(init.body_T_tag),
+        start_moving,
+    )
+    try:
+        r = solve_rig(sub, start, opt)
+    except RuntimeError:  # the solver gave up on this stamp's system: left without a pose
+        return None, idx, sub
+    return (r if s in r.state.map_T_rig else None), idx, sub
+
+
 def solve_amnesic(
     prob: RigProblem,
     init: RigState,
@@ -89,13 +168,15 @@ def solve_amnesic(
     motion: MotionPrior | None = None,
     max_error: float = math.inf,
     n_stamps: int | None = None,
+    moving_motion: Mapping[int, MotionPrior] | None = None,
 ) -> tuple[RigResult, list[int]]:
     """Solve every stamp on its own (module docstring), stamps ``0 .. n_stamps - 1`` in order
     (default: up to the last the initial state poses). What carries over from stamp ``s - 1``
-    (TagSLAM's previous message set): the bag's odometry link ``(s - 1, s)`` where the problem
-    has one, else the fake odometry ``motion``, else nothing; a stamp without observations is
-    posed by what carries over alone (as TagSLAM poses it), or not at all. A stamp whose solve
-    leaves an observation at or above ``max_error`` (``max_subgraph_error``,
+    (TagSLAM's previous message set), for the rig and for each other moving body: the bag's
+    odometry link ``(s - 1, s)`` where the problem has one (``odometry``, ``moving_odometry``),
+    else the fake odometry (``motion``, ``moving_motion`` per moving body), else nothing; a body
+    not seen at a stamp is posed by what carries over alone (as TagSLAM poses it), or not at all.
+    A stamp whose solve leaves an observation at or above ``max_error`` (``max_subgraph_error``,
     :func:`~vispose.tagslam.frame_filters.frames_above`) is thrown away, its observations unused,
     and the next stamp gets no carried prior (TagSLAM has no pose to carry). Returns the result
     and the stamps thrown away."""
@@ -103,68 +184,124 @@ def solve_amnesic(
     seen = {int(f) for o in prob.obs for f in o.frame}
     last = max(init.map_T_rig, default=-1) + 1 if n_stamps is None else n_stamps
     links = {(a, b): (d, sg) for a, b, d, sg in prob.odometry}
+    mlinks = {k: {(a, b): (d, sg) for a, b, d, sg in ls} for k, ls in prob.moving_odometry.items()}
+    mmotion = dict(moving_motion or {})
     used = [np.zeros(len(o), dtype=bool) for o in prob.obs]
     residuals = [np.full((len(o), 4), np.nan) for o in prob.obs]
-    state = RigState({}, dict(init.map_T_tag), dict(init.map_T_body), dict(init.rig_T_cam))
+    state = RigState({}, dict(init.map_T_tag), dict(init.map_T_body), dict(init.rig_T_cam), dict(init.body_T_tag))
     out = RigResult(state, used, residuals)
     out.corner_used = [np.ones((len(o), 4), dtype=bool) for o in prob.obs]
-    prev: F64 | None = None
+    prev = _Carry()
     thrown: list[int] = []
     for s in range(last):
-        carry = None
-        if prev is not None and (s - 1, s) in links:
-            carry = odometry_prior(prev, *links[(s - 1, s)])
-        elif prev is not None and motion is not None:
-            carry = carried_prior(prev, motion)
-        guess = init.map_T_rig.get(s, None if carry is None else carry[0])
-        if s not in seen or guess is None:
-            prev = None if carry is None else carry[0]
-            if prev is not None:
-                state.map_T_rig[s] = prev
+        carry = _carried(prev.rig, links.get((s - 1, s)), motion)
+        moving = {
+            k: c
+            for k, T in prev.moving.items()
+            if (c := _carried(T, mlinks.get(k, {}).get((s - 1, s)), mmotion.get(k))) is not None
+        }
+        carried = _Carry(None if carry is None else carry[0], {k: c[0] for k, c in moving.items()})
+        guess = init.map_T_rig.get(s, carried.rig)
+        if s not in seen or guess is None:  # posed by what carries over alone, or not at all
+            prev = carried
+            _record(state, s, carried)
             continue
-        sub, idx = stamp_problem(prob, s)
-        if carry is not None:
-            sub.rig_prior = {s: carry}
-        start = RigState({s: guess}, dict(init.map_T_tag), dict(init.map_T_body), dict(init.rig_T_cam))
-        try:
-            r = solve_rig(sub, start, opt)
-        except RuntimeError:  # the solver gave up on this stamp's system: left without a pose
-            r = None
-        if r is None or s not in r.state.map_T_rig:
+        r, idx, sub = _solve_stamp(prob, init, opt, s, guess, carry, moving)
+        if r is None:
             out.unconstrained.append(f"stamp {s}")
-            prev = None
+            prev = _Carry()
             continue
         if frames_above(sub, r, max_error, opt.pixel_noise)[0]:
             thrown.append(s)
-            prev = None
+            prev = _Carry()
             continue
-        prev = r.state.map_T_rig[s]
-        state.map_T_rig[s] = prev
-        state.map_T_tag.update(r.state.map_T_tag)
-        state.map_T_body.update(r.state.map_T_body)
-        state.rig_T_cam.update(r.state.rig_T_cam)
-        for c, i in enumerate(idx):
-            used[c][i] = r.used[c]
-            residuals[c][i] = r.residuals_px[c]
-            if len(r.corner_used) > c:
-                out.corner_used[c][i] = r.corner_used[c]
-        out.rig_cov.update(r.rig_cov)
-        out.tag_cov.update(r.tag_cov)
-        out.extrinsic_cov.update(r.extrinsic_cov)
-        out.factor_errors += [(k, c, int(idx[c][i]) if k == "proj" else i, e) for k, c, i, e in r.factor_errors]
-        out.unconstrained += [f"{u} (stamp {s})" for u in r.unconstrained if u != f"stamp {s}"]
-        out.covariance_skipped += [f"{u} (stamp {s})" for u in r.covariance_skipped]
-        out.damped += [d for d in r.damped if d not in out.damped]
-        out.iterations += r.iterations
-        out.final_error += r.final_error
+        solved = {k: T for (k, ss), T in r.state.map_T_moving.items() if ss == s}
+        prev = _Carry(r.state.map_T_rig[s], {**carried.moving, **solved})
+        _record(state, s, prev)
+        _merge(out, r, idx, s)
     return out, thrown
+
+
+def _record(state: RigState, s: int, poses: _Carry) -> None:
+    """Stamp ``s``'s poses into the merged state."""
+    if poses.rig is not None:
+        state.map_T_rig[s] = poses.rig
+    state.map_T_moving.update({(k, s): T for k, T in poses.moving.items()})
 
 
 def motion_of(cfg: TagslamConfig, rig: str, watched: str | None) -> MotionPrior | None:
     """The moving body's fake odometry (the watched body's where static cameras watch it), or
-    None where the config gives none (TagSLAM: both noises > 0)."""
-    body = cfg.body(watched if watched is not None else rig)
-    return None if body.fake_odom is None else MotionPrior(body.fake_odom, watched is not None)
+    None where the config gives none (TagSLAM: both noises > 0; a rig without its own while
+    another moving body has one: :func:`~vispose.tagslam.fake_odom.fake_noise`)."""
+    if watched is not None:
+        own = cfg.body(watched).fake_odom
+        return None if own is None else MotionPrior(own, True)
+    noise = fake_noise(cfg, rig)
+    return None if noise is None else MotionPrior(noise)
+
+
+def _moving_motion(cfg: TagslamConfig, prob: RigProblem) -> dict[int, MotionPrior]:
+    """The fake odometry of the moving bodies besides the rig, where the bag gives no odometry at
+    all (TagSLAM fakes it only for message sets without odometry)."""
+    if prob.odometry or prob.moving_odometry:
+        return {}
+    return {k: MotionPrior(n) for k, name in enumerate(prob.moving) if (n := fake_noise(cfg, name)) is not None}
+
+
+def _solve_amnesia(
+    cfg: TagslamConfig,
+    prob: RigProblem,
+    init: RigState,
+    options: RigOptions,
+    motion: MotionPrior | None,
+    n_stamps: int,
+    names: Sequence[str],
+    drops: FrameDrops,
+) -> tuple[RigResult, RigProblem, list[str]]:
+    """``amnesia``: :func:`solve_amnesic`, the stamps it throws away dropped and counted."""
+    moving = _moving_motion(cfg, prob)
+    res, thrown = solve_amnesic(prob, init, options, motion, cfg.max_subgraph_error, n_stamps, moving)
+    keep = not_at_stamps(prob, thrown)
+    if thrown:
+        drops.stamps = thrown
+        prob = without_frames(prob, keep, names, drops)
+        res = _restricted(res, keep)
+    how = (
+        ", each stamp's pose carried from the previous one by the bag's odometry"
+        if prob.odometry
+        else ""
+        if motion is None
+        else f", each stamp's pose held near the previous one ({_noise(motion)})"
+    )
+    n = len(res.state.map_T_rig)
+    lines = [f"amnesia: every stamp solved on its own from the config's priors ({n} posed){how}"]
+    for k, name in enumerate(prob.moving):
+        via = "its odometry" if k in prob.moving_odometry else _noise(moving[k]) if k in moving else None
+        if via is not None:
+            lines.append(f"amnesia: moving body {name}'s pose carried from the previous stamp ({via})")
+    return res, prob, lines
+
+
+def _fake_links(
+    cfg: TagslamConfig, prob: RigProblem, init: RigState, motion: MotionPrior | None, odometry: bool, n_stamps: int
+) -> tuple[RigState, list[str]]:
+    """The batch's fake odometry where the bag gives none: the rig's links (``motion``) and the
+    other moving bodies' (:func:`~vispose.tagslam.fake_odom.moving_fake_links`) into ``prob``; the
+    initial state extended along them and along the moving bodies' odometry; the summary's lines."""
+    lines = []
+    if motion is not None and not odometry and not prob.moving_odometry:
+        links = fake_odom_links(n_stamps, motion.noise, motion.watched, init.map_T_rig)
+        prob.odometry = links
+        chained = chain_poses(init.map_T_rig, links)
+        lines.append(
+            f"fake odometry: {len(links)} identity links between consecutive stamps ({_noise(motion)});"
+            f" {len(chained) - len(init.map_T_rig)} stamps without a tag posed through them alone"
+        )
+        init = replace(init, map_T_rig=chained)
+    if not odometry and not prob.moving_odometry:
+        prob.moving_odometry, more = moving_fake_links(cfg, prob.moving, n_stamps)
+        lines += more
+    return replace(init, map_T_moving=chain_moving(init.map_T_moving, prob.moving_odometry)), lines
 
 
 def solve_tagslam(
@@ -180,37 +317,15 @@ def solve_tagslam(
 ) -> tuple[RigResult, RigProblem, list[str]]:
     """The solve the config asks for: per stamp with ``amnesia``, else one batch with the fake
     odometry's links over the ``n_stamps`` stamps where the bag gives no odometry (``odometry``:
-    it does; stamps without a tag are then posed through the links, as TagSLAM poses them); the
-    frames above ``max_subgraph_error`` thrown away (batch: solved again without them; counted
-    in ``drops`` per camera ``names``). Returns the result, the problem it solved and the
-    summary lines saying how."""
+    it does for the rig; ``prob.moving_odometry``: for another moving body; stamps without a tag
+    are then posed through the links, as TagSLAM poses them); the frames above
+    ``max_subgraph_error`` thrown away (batch: solved again without them; counted in ``drops``
+    per camera ``names``). Returns the result, the problem it solved and the summary lines
+    saying how."""
     limit = cfg.max_subgraph_error
     if cfg.amnesia:
-        res, thrown = solve_amnesic(prob, init, options, motion, limit, n_stamps)
-        keep = not_at_stamps(prob, thrown)
-        if thrown:
-            drops.stamps = thrown
-            prob = without_frames(prob, keep, names, drops)
-            res = _restricted(res, keep)
-        how = (
-            ", each stamp's pose carried from the previous one by the bag's odometry"
-            if prob.odometry
-            else ""
-            if motion is None
-            else f", each stamp's pose held near the previous one ({_noise(motion)})"
-        )
-        n = len(res.state.map_T_rig)
-        return res, prob, [f"amnesia: every stamp solved on its own from the config's priors ({n} posed){how}"]
-    lines = []
-    if motion is not None and not odometry:
-        links = fake_odom_links(n_stamps, motion.noise, motion.watched, init.map_T_rig)
-        prob.odometry = links
-        chained = chain_poses(init.map_T_rig, links)
-        lines.append(
-            f"fake odometry: {len(links)} identity links between consecutive stamps ({_noise(motion)});"
-            f" {len(chained) - len(init.map_T_rig)} stamps without a tag posed through them alone"
-        )
-        init = replace(init, map_T_rig=chained)
+        return _solve_amnesia(cfg, prob, init, options, motion, n_stamps, names, drops)
+    init, lines = _fake_links(cfg, prob, init, motion, odometry, n_stamps)
     res = solve_rig(prob, init, options)
     flagged, _ = frames_above(prob, res, limit, options.pixel_noise)
     thrown = [s for s in flagged if subgraph_error(prob, res, s, cfg.subgraph_prior, options) >= limit]

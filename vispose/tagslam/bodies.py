@@ -15,7 +15,6 @@ from numpy.typing import NDArray
 
 from vispose.errors import VisposeError
 from vispose.tagslam.bag import BagDetections
-from vispose.tagslam.fake_odom import body_sigmas
 from vispose.tagslam.observations import Observations, make_observations
 from vispose.tagslam.rig_files import Extrinsic, RigCamera
 from vispose.tagslam.rig_graph import FIXED_SIGMA, RigProblem
@@ -143,9 +142,6 @@ def build_rig_problem(
                 moving_tag[t] = (moving.index(owner.name), None if listed is None else listed.body_T_tag)
     prob = RigProblem(obs, [c.camera for c in cams], fixed, free, tag_body, body_prior, measurements=cfg.measurements)
     prob.moving, prob.moving_tag = moving, moving_tag
-    prob.moving_fake_odom = {
-        k: body_sigmas(fake) for k, name in enumerate(moving) if (fake := cfg.body(name).fake_odom) is not None
-    }
     return prob, stamps, rep, statics
 
 

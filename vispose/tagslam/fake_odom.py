@@ -8,6 +8,10 @@ no odometry message for it. Here:
 
 * where the moving body is the problem's rig (the cameras' body moves), that is an odometry link
   ``(a, b, identity, sigmas)`` per consecutive stamp pair (:func:`fake_odom_links`);
+* every other moving body gets the same links between its own poses (:func:`moving_fake_links`),
+  so once seen at one stamp it is posed at every stamp, as TagSLAM poses it. TagSLAM's
+  switch is global: once one moving body has a fake odometry noise, every moving body gets the
+  links, a body without one at sigma 1 m / 1 rad (:data:`UNSET_NOISE`, :func:`fake_noise`);
 * where static cameras watch the moving body W (:mod:`vispose.tagslam.watched`), the problem's rig
   is the camera body C seen from W: ``x(s) = W_T_C(s) = map_T_W(s)^-1 map_T_C``, so W's identity
   motion ``map_T_W(b) = map_T_W(a) exp(e)`` is ``x(b) = exp(-e) x(a)``, in x's own tangent
@@ -20,10 +24,18 @@ no odometry message for it. Here:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
+from vispose.tagslam.tagslam_config import TagslamConfig
 from vispose.transforms import invert_T
 from vispose.typing import F64
+
+#: TagSLAM's fake odometry noise (rotation rad, translation m) of a moving body that gives none
+#: while another moving body does: its switch (``useFakeOdom_``) is global, and the body's
+#: default noise -1 enters squared (``PoseNoise::make``): sigma 1
+UNSET_NOISE = (1.0, 1.0)
 
 
 def adjoint(T: F64) -> F64:
@@ -62,6 +74,37 @@ def link_sigmas(noise: tuple[float, float], watched: bool, rig_T: F64 | None) ->
     return sig
 
 
+def fake_noise(cfg: TagslamConfig, name: str) -> tuple[float, float] | None:
+    """Moving body ``name``'s fake odometry noise ``(rotation rad, translation m)`` as TagSLAM applies
+    it: its own (both > 0); else, where another moving body has one, :data:`UNSET_NOISE`; else None."""
+    own = cfg.body(name).fake_odom
+    if own is not None:
+        return own
+    return UNSET_NOISE if any(b.fake_odom is not None for b in cfg.bodies if not b.is_static) else None
+
+
+def moving_fake_links(
+    cfg: TagslamConfig, moving: Sequence[str], n_stamps: int
+) -> tuple[dict[int, list[tuple[int, int, F64, F64]]], list[str]]:
+    """Fake odometry of the moving bodies besides the rig (``moving``, by index): identity links
+    between every two consecutive stamps (:func:`fake_odom_links`) of each body with a noise
+    (:func:`fake_noise`), and the summary's lines."""
+    links, lines = {}, []
+    for k, name in enumerate(moving):
+        noise = fake_noise(cfg, name)
+        if noise is None:
+            continue
+        links[k] = fake_odom_links(n_stamps, noise)
+        own = (
+            "" if cfg.body(name).fake_odom is not None else ", TagSLAM's for a body that gives none while another does"
+        )
+        lines.append(
+            f"fake odometry of moving body {name}: {len(links[k])} identity links between consecutive stamps"
+            f" (noise {noise[1]:g} m, {noise[0]:g} rad{own})"
+        )
+    return links, lines
+
+
 def fake_odom_links(
     n_stamps: int, noise: tuple[float, float], watched: bool = False, map_T_rig: dict[int, F64] | None = None
 ) -> list[tuple[int, int, F64, F64]]:
@@ -78,4 +121,13 @@ def fake_odom_links(
     return out
 
 
-__all__ = ["adjoint", "body_sigmas", "fake_odom_links", "link_sigmas", "motion_covariance"]
+__all__ = [
+    "UNSET_NOISE",
+    "adjoint",
+    "body_sigmas",
+    "fake_noise",
+    "fake_odom_links",
+    "link_sigmas",
+    "motion_covariance",
+    "moving_fake_links",
+]

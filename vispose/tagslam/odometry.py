@@ -10,6 +10,12 @@ the deviation of the motion from the previous message's constant velocity (posit
 velocity (rotation vector), clamped to ``[min, max] * dt^2`` of the configured accelerations.
 Stamps without a tag are posed through these factors from a neighbour that has one.
 
+Every moving body with an ``odom_topic`` is linked so (TagSLAM runs one OdometryProcessor per
+body): the rig's links join its poses ``x``, another moving body's (:func:`moving_odometry`,
+``RigProblem.moving_odometry``) its own poses ``d``, which then exist at every stamp its links
+carry from one where it is seen (:func:`linked_stamps`, :func:`chain_moving`), as TagSLAM poses
+it there.
+
 The messages are read with the detections, in the same pass over the bag
 (:func:`vispose.tagslam.bag.load_bag_detections` with ``odometry_topics``).
 """
@@ -24,8 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from vispose.errors import VisposeError
+from vispose.tagslam.problem import RigProblem
 from vispose.tagslam.sync import half_median_interval, match_nearest
-from vispose.tagslam.tagslam_config import OdomSpec
+from vispose.tagslam.tagslam_config import OdomSpec, TagslamConfig
 from vispose.transforms import invert_T, matrix_to_rotvec
 from vispose.typing import F64, I64
 
@@ -39,9 +46,11 @@ class OdometryLinks:
     matched: int
     links: list[tuple[int, int, F64, F64]]
 
-    def line(self) -> str:
+    def line(self, body: str | None = None) -> str:
+        """The summary's line: ``odometry: ...`` (the rig's), ``odometry of moving body NAME: ...``."""
+        head = "odometry" if body is None else f"odometry of moving body {body}"
         return (
-            f"odometry: {self.read} messages on {self.topic}, {self.matched} at a stamp of the solve"
+            f"{head}: {self.read} messages on {self.topic}, {self.matched} at a stamp of the solve"
             f" ({self.read - self.matched} at none: not used), {len(self.links)} relative pose factors"
         )
 
@@ -100,4 +109,69 @@ def chain_poses(map_T_rig: dict[int, F64], links: list[tuple[int, int, F64, F64]
     return out
 
 
-__all__ = ["OdometryLinks", "chain_poses", "odometry_links"]
+def odometry_topics(cfg: TagslamConfig) -> list[str]:
+    """The ``odom_topic`` of every moving body (the rig's and the others'), each once, in the
+    config's order: the topics to read in the same pass as the detections."""
+    return list(dict.fromkeys(b.odometry.topic for b in cfg.bodies if b.odometry is not None and not b.is_static))
+
+
+def moving_odometry(
+    cfg: TagslamConfig,
+    prob: RigProblem,
+    odometry: Mapping[str, tuple[I64, F64]],
+    stamps_ns: I64,
+    approximate: bool,
+    bag: str | Path,
+) -> list[str]:
+    """The odometry of every moving body besides the rig that has an ``odom_topic``: its messages
+    matched to the stamps and linked as the rig's (:func:`odometry_links`, the body's own
+    ``T_body_odom`` and noise), into ``prob.moving_odometry``; returns the summary's lines."""
+    lines = []
+    for k, name in enumerate(prob.moving):
+        spec = cfg.body(name).odometry
+        if spec is None:
+            continue
+        links = odometry_links(odometry, spec, stamps_ns, approximate, bag)
+        prob.moving_odometry[k] = links.links
+        lines.append(links.line(name))
+    return lines
+
+
+def linked_stamps(seen: set[int], known: set[int], links: list[tuple[int, int, F64, F64]]) -> set[int]:
+    """The stamps of ``known`` that ``links`` (both ends in ``known``) connect to a stamp of ``seen``
+    (``seen`` included): where a body's odometry carries its pose from a stamp it is seen at."""
+    adjacent: dict[int, list[int]] = {}
+    for a, b, _, _ in links:
+        if a in known and b in known:
+            adjacent.setdefault(a, []).append(b)
+            adjacent.setdefault(b, []).append(a)
+    out, todo = set(seen), list(seen)
+    while todo:
+        for n in adjacent.get(todo.pop(), []):
+            if n not in out:
+                out.add(n)
+                todo.append(n)
+    return out
+
+
+def chain_moving(
+    map_T_moving: dict[tuple[int, int], F64], links: Mapping[int, list[tuple[int, int, F64, F64]]]
+) -> dict[tuple[int, int], F64]:
+    """``map_T_moving`` extended along each moving body's links (:func:`chain_poses`) to stamps
+    where it has no pose yet (never seen bodies stay without)."""
+    out = dict(map_T_moving)
+    for k, body_links in links.items():
+        poses = chain_poses({s: T for (kk, s), T in map_T_moving.items() if kk == k}, body_links)
+        out.update({(k, s): T for s, T in poses.items()})
+    return out
+
+
+__all__ = [
+    "OdometryLinks",
+    "chain_moving",
+    "chain_poses",
+    "linked_stamps",
+    "moving_odometry",
+    "odometry_links",
+    "odometry_topics",
+]

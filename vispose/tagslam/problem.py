@@ -6,7 +6,8 @@
 * :class:`RigProblem`: cameras (each with a constant ``rig_T_cam`` or an estimated one with an
   optional prior) on one moving body, the rig, posed per stamp; observations per camera keyed by
   stamp (``Observations.frame``); tags on static bodies (``body_T_tag`` priors, body pose priors)
-  or free with a ``map_T_tag`` prior; surveyed measurements; odometry links between stamps. An
+  or free with a ``map_T_tag`` prior; surveyed measurements; odometry links between stamps (the
+  rig's, and each other moving body's between its own poses). An
   image folder is one camera that is the rig (``rig_T_cam = I``) over a static map.
 * :class:`RigState`: values of every pose (initial or solved); :class:`RigResult`: the solve.
 """
@@ -90,9 +91,11 @@ class RigProblem:
     rig_prior: dict[int, tuple[F64, F64]] = field(default_factory=dict)
     moving: list[str] = field(default_factory=list)  # moving bodies besides the rig (index = body id)
     moving_tag: dict[int, tuple[int, PosePrior | None]] = field(default_factory=dict)  # tag -> (body, prior)
-    # moving body -> fake odometry sigmas per stamp step (6, rotation first): identity links
-    # between the stamps it is posed at, sigmas times sqrt(stamp gap) (the links in between compounded)
-    moving_fake_odom: dict[int, F64] = field(default_factory=dict)
+    # moving body -> links between its poses at two stamps (a, b, body_a_T_body_b, sigmas rotation
+    # first): the bag's odometry (vispose.tagslam.odometry), else fake odometry (identity links)
+    moving_odometry: dict[int, list[tuple[int, int, F64, F64]]] = field(default_factory=dict)
+    # hook (vispose.tagslam.amnesia): (moving body, stamp) -> (map_T_body, 6x6 sqrt-information), a prior
+    moving_prior: dict[tuple[int, int], tuple[F64, F64]] = field(default_factory=dict)
 
     def moving_of(self, tag: int) -> int | None:
         """The moving body carrying ``tag`` (None: the tag is static in the map)."""

@@ -20,7 +20,7 @@ from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
 from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_tags, rig_body_of
 from vispose.tagslam.frame_filters import FrameDrops, drop_lines, prefilter, unseen_bodies
 from vispose.tagslam.init import InitOptions
-from vispose.tagslam.odometry import odometry_links
+from vispose.tagslam.odometry import moving_odometry, odometry_links, odometry_topics
 from vispose.tagslam.outputs import write_bag_outputs
 from vispose.tagslam.problem import RigOptions, RigProblem, RigResult, RigState
 from vispose.tagslam.rig_files import Extrinsic, RigCamera, load_camera_poses, load_rig_cameras
@@ -84,6 +84,8 @@ class BagRunResult:
             posed = set(st.moving_poses(k))
             no_rig = {s for s in seen - posed if s not in st.map_T_rig}
             parts = [f"posed at {len(posed)} of {len(self.stamps_ns)} stamps"]
+            if posed - seen:  # hook (issue #26): carried there by its odometry or fake odometry
+                parts[0] += f" ({len(posed - seen)} through its odometry alone, none of its tags seen)"
             for n, why in (
                 (len(self.stamps_ns) - len(seen | posed), "none of its tags seen"),
                 (len(no_rig), "its tags seen but the rig not posed"),
@@ -271,7 +273,7 @@ def run_tagslam_bag(
     rig = rig_body_of(cfg, cams)
     odom = None if watched is not None else cfg.body(rig).odometry
     topics, names = [c.tagtopic for c in cams], [c.name for c in cams]
-    odom_topics = [] if odom is None else [odom.topic]  # read in the same pass as the detections
+    odom_topics = odometry_topics(cfg)  # every moving body's, read in the same pass as the detections
     det = load_bag_detections(bag, topics, names, [c.camera for c in cams], opt.max_bag_bytes, odom_topics)
     if cfg.approximate_sync:
         det = approximate_sync(det)
@@ -282,18 +284,13 @@ def run_tagslam_bag(
             hint="check tagtopic in cameras.yaml",
         )
     prob, stamps, drops, statics = build_rig_problem(det, cfg, cams, extrinsics)
-    if cfg.amnesia and prob.moving_tag:
-        raise VisposeError(
-            f"amnesia with moving bodies besides the rig ({', '.join(prob.moving)}) is not supported",
-            path=tagslam_config,
-            hint="solve in one batch (amnesia: false)",
-        )
     # hook (vispose.tagslam.frame_filters): minimum_viewing_angle, minimum_tag_area
     frame_drops = FrameDrops()
     prob = prefilter(prob, cfg, names, frame_drops)
     links = None if odom is None else odometry_links(det.odometry, odom, stamps, cfg.approximate_sync, bag)
     if links is not None:
         prob.odometry = links.links
+    odometry_lines = moving_odometry(cfg, prob, det.odometry, stamps, cfg.approximate_sync, bag)
     timings["read"] = time.perf_counter() - t0
     t1 = time.perf_counter()
     init, anchor = _initial(prob, opt, tagslam_config)
@@ -315,7 +312,8 @@ def run_tagslam_bag(
         cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line(), watched
     )
     run.odometry_line = "" if links is None else links.line()
-    run.notes += motion_lines + drop_lines(cfg, frame_drops) + _unused_notes(cfg, cams, extrinsics, prob, watched)
+    run.notes += odometry_lines + motion_lines + drop_lines(cfg, frame_drops)
+    run.notes += _unused_notes(cfg, cams, extrinsics, prob, watched)
     check_every_camera_used(names, prob, run.unused)
     if out_dir is not None:
         write_bag_outputs(Path(out_dir), run)
@@ -329,14 +327,10 @@ def _unused_notes(
     prob: RigProblem,
     watched: Watched | None,
 ) -> list[str]:
-    """The summary's lines on what the solve leaves out: odometry of moving bodies besides the
-    rig (or of the body static cameras watch), bodies never seen, and which camera defines the
+    """The summary's lines on what the solve leaves out: the odometry of the body static cameras
+    watch, bodies never seen, and which camera defines the
     rig frame where none has an extrinsic."""
     notes = []
-    for name in prob.moving:  # hook (issue #26): odometry of a moving body besides the rig
-        other = cfg.body(name).odometry
-        if other is not None:
-            notes.append(f"odometry of moving body {name} ({other.topic}) not used: only the rig's odometry is fused")
     seen_odom = None if watched is None else cfg.body(watched.body).odometry
     if watched is not None and seen_odom is not None:
         notes.append(

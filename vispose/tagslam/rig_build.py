@@ -6,7 +6,6 @@ factors are described in :mod:`vispose.tagslam.rig_graph`, which solves the grap
 
 from __future__ import annotations
 
-import itertools
 from typing import Any
 
 import numpy as np
@@ -21,6 +20,7 @@ from vispose.tagslam.factors import (
     rig_tie,
     sqrt_info_noise,
 )
+from vispose.tagslam.odometry import linked_stamps
 from vispose.tagslam.problem import (
     NCAM,
     RigOptions,
@@ -189,11 +189,10 @@ def _add_moving_bodies(
     moving_seen: set[tuple[int, int]],
     moving_cams: set[tuple[int, int, int]],
 ) -> None:
-    """Per moving body and stamp seen: ``d``, ``r`` tied by ``x = d r``; its fake odometry; the
-    ``v = r e(c)`` ties of cameras with an estimated extrinsic."""
-    import gtsam
-
-    E, X = graph_symbols()[1], graph_symbols()[5]
+    """Per moving body and stamp seen: ``d``, ``r`` tied by ``x = d r``; its odometry links
+    (:func:`_add_moving_links`); the ``v = r e(c)`` ties of cameras with an estimated extrinsic."""
+    X = graph_symbols()[5]
+    E = graph_symbols()[1]
     for k, s in sorted(moving_seen):  # x(s) = d r: the rig at s seen from moving body k
         dk, rk = moving_keys(k, s)
         map_T_body = st.map_T_moving[(k, s)]
@@ -201,17 +200,37 @@ def _add_moving_bodies(
         values.insert(rk, pose3(invert_T(map_T_body) @ st.map_T_rig[s]))
         graph.add(rig_tie(opt.tie_sigma, dk, rk, X(s)))
         meta.append(("moving_tie", -1, s, k))
-    for k, sigmas in sorted(prob.moving_fake_odom.items()):  # fake odometry of a moving body
-        posed = sorted(s for kk, s in moving_seen if kk == k)
-        for a, b in itertools.pairwise(posed):
-            step = gtsam.noiseModel.Diagonal.Sigmas(sigmas * np.sqrt(b - a))
-            graph.add(gtsam.BetweenFactorPose3(moving_keys(k, a)[0], moving_keys(k, b)[0], gtsam.Pose3(), step))
-            meta.append(("odom", -1, a, k))
+    _add_moving_links(graph, values, meta, prob, st, moving_seen)
     for k, s, c in sorted(moving_cams):  # v = r e(c): a camera with an estimated extrinsic
         rk, zk = moving_keys(k, s)[1], moving_cam_key(k, s, c)
         values.insert(zk, pose3(invert_T(st.map_T_moving[(k, s)]) @ st.map_T_rig[s] @ st.rig_T_cam[c]))
         graph.add(rig_tie(opt.tie_sigma, rk, E(c), zk))
         meta.append(("tie", c, s, -1))
+
+
+def _add_moving_links(
+    graph: Any, values: Any, meta: Meta, prob: RigProblem, st: RigState, moving_seen: set[tuple[int, int]]
+) -> None:
+    """A moving body's odometry (the bag's or fake): ``d`` at the stamps its links carry from one it
+    is seen at (:func:`~vispose.tagslam.odometry.linked_stamps`; posed there only so), the links
+    between them, and amnesia's priors on ``d`` (the previous stamp's pose carried)."""
+    import gtsam
+
+    for k, links in sorted(prob.moving_odometry.items()):
+        seen = {s for kk, s in moving_seen if kk == k}
+        known = {s for kk, s in st.map_T_moving if kk == k}
+        posed = linked_stamps(seen, known, links)
+        for s in sorted(posed - seen):
+            values.insert(moving_keys(k, s)[0], pose3(st.map_T_moving[(k, s)]))
+        for a, b, delta, sigmas in links:
+            if a in posed and b in posed:
+                noise = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+                graph.add(gtsam.BetweenFactorPose3(moving_keys(k, a)[0], moving_keys(k, b)[0], pose3(delta), noise))
+                meta.append(("odom", -1, a, k))
+    for (k, s), (T, R) in sorted(prob.moving_prior.items(), key=lambda e: e[0]):
+        if values.exists(moving_keys(k, s)[0]):
+            graph.add(gtsam.PriorFactorPose3(moving_keys(k, s)[0], pose3(T), sqrt_info_noise(R)))
+            meta.append(("moving_prior", -1, s, k))
 
 
 def build_rig_graph(

@@ -32,7 +32,6 @@ _MOVERS = (
     + pose_yaml(9, "1.0e-4", "1.0e-4")
     + "       - id: 31\n         size: 0.1\n"
 )
-_WAND_ODOM = "     odom_topic: /wand/odom\n     odom_translation_noise: 0.01\n     odom_rotation_noise: 0.01\n"
 CUBE_T_31 = make_T(rotvec_to_matrix([0.0, 0.3, 0.0]), [0.18, 0.02, -0.03])  # estimated by the solve
 
 
@@ -135,13 +134,14 @@ def test_two_moving_bodies_beside_a_moving_rig(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_fake_odometry_of_a_moving_body_links_its_stamps(tmp_path: Path) -> None:
-    """A moving body's fake_odom_*_noise links its consecutive posed stamps: held tight, the
-    cube's poses all but coincide; the rig's and the wand's trajectories keep moving."""
+    """A moving body's fake_odom_*_noise links every two consecutive stamps: held tight, the
+    cube's poses all but coincide, and it is posed at the two stamps it is hidden at too (as
+    TagSLAM poses it); the rig and the wand (TagSLAM's 1 m / 1 rad links, its switch being
+    global) keep moving."""
     folder = tmp_path / "p"
     _write(folder, 10)
     text = (folder / "tagslam.yaml").read_text()
     tight = "     type: simple\n     fake_odom_translation_noise: 1.0e-6\n     fake_odom_rotation_noise: 1.0e-6\n"
-    text = text.replace(" - wand:\n     is_static: false\n", " - wand:\n     is_static: false\n" + _WAND_ODOM)
     (folder / "tagslam.yaml").write_text(
         text.replace(
             " - cube:\n     is_static: false\n     type: simple\n", " - cube:\n     is_static: false\n" + tight
@@ -151,8 +151,10 @@ def test_fake_odometry_of_a_moving_body_links_its_stamps(tmp_path: Path) -> None
     run = run_tagslam_bag(*args, folder / "tag_detections.bag", None, BagOptions(covariances=False))
     cube = list(run.trajectories()["cube"].values())
     wand = list(run.trajectories()["wand"].values())
-    assert len(cube) == 8
-    assert "odometry of moving body wand (/wand/odom) not used: only the rig's odometry is fused" in run.summary()
+    assert len(cube) == 10
+    summary = run.summary()
+    assert "moving body cube: posed at 10 of 10 stamps (2 through its odometry alone, none of its tags seen)" in summary
+    assert "fake odometry of moving body wand: 9 identity links between consecutive stamps (noise 1 m, 1 rad" in summary
     assert max(np.linalg.norm(T[:3, 3] - cube[0][:3, 3]) for T in cube) < 1e-3
     assert max(np.linalg.norm(T[:3, 3] - wand[0][:3, 3]) for T in wand) > 0.1
 
