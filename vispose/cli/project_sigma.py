@@ -29,8 +29,11 @@ def refined_sigmas(refiner: Any, results: Any, frames: int) -> dict[int, Any]:
     cov = camera_covariances(refiner.inputs.quality)
     out = {}
     for r in results:  # given only where the consistency figure (not what refine fits) is good
-        if refiner.project.is_mounted(r.object_id):  # its fit is of body_T_obj, the body poses' own error unknown here
-            out[r.object_id] = "not given: the object is mounted on a moving body (sigma is of a static world pose)"
+        if refiner.project.is_mounted(r.object_id):  # the outline fit's sigma is of static world poses only
+            out[r.object_id] = (
+                "not given: the outline fit of a mounted object's body_T_obj gives none (the click solve, "
+                "project place --points, does)"
+            )
         elif r.moved_m or r.turned_rad:
             fig, unc = fitted_uncertainty(refiner, r.object_id, frames, r.world_T_obj, cov)
             out[r.object_id] = unc if unc is not None else f"not given: consistency {fig.text()}"

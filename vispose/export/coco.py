@@ -71,6 +71,9 @@ class ExportSummary:
     unrendered: list[str] = field(default_factory=list)  # in view, inside the image, no pixel: not annotated
     #: object-frame pairs of objects mounted on a moving body that has no pose in that frame
     no_body_pose: int = 0
+    #: labels of objects mounted on a moving body, their body_T_obj's uncertainty known, without
+    #: ``pose_sigma``: the body's pose has no covariance in that frame
+    no_body_sigma: int = 0
 
     @property
     def left_out_frames(self) -> int:
@@ -93,6 +96,11 @@ class ExportSummary:
             out.append(
                 f"warning: {len(self.unrendered)} object-frame pairs in view rendered nothing and are not "
                 f"annotated: {'; '.join(self.unrendered[:3])}" + (" ..." if len(self.unrendered) > 3 else "")
+            )
+        if self.no_body_sigma:
+            out.append(
+                f"note: {self.no_body_sigma} labels of objects on a moving body have no pose_sigma: their body's "
+                "pose has no covariance in that frame (tag SLAM writes it as trajectory_<body>_sigma.csv)"
             )
         return out + self.notes + [f"warning: {w}" for w in self.warnings]
 
@@ -377,6 +385,7 @@ def _count_frame(
         1 for iid in project.instances if iid not in unposed and project.is_object_excluded(res.file_name, iid)
     )
     summary.no_body_pose += len(unposed)
+    summary.no_body_sigma += len(res.no_body_sigma)
     summary.outside_view += len(project.instances) - excluded_here - len(unposed) - len(res.records)
     summary.unrendered += [f"{res.file_name} object {iid}: {why}" for iid, why in res.unrendered]
 

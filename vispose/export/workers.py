@@ -53,6 +53,9 @@ class FrameResult:
     unrendered: tuple[tuple[int, str], ...] = ()  # (instance id, why) of objects in view that gave no pixel
     #: ids of objects mounted on a moving body with no pose in this frame: not drawn, no label
     unposed: tuple[int, ...] = ()
+    #: ids of objects mounted on a moving body, their body_T_obj's uncertainty known, labelled
+    #: without ``pose_sigma`` here: the body's pose has no covariance in this frame
+    no_body_sigma: tuple[int, ...] = ()
 
 
 def mask_file_name(file_name: str, instance_id: int) -> str:
@@ -119,6 +122,7 @@ class FrameWorker:
         model_boxes: dict[str, ModelBox] = {}
         self.objects: list[tuple[FrameObject, Any]] = []
         self.camera_cov = camera_covariances(self.inputs.quality)  # tag SLAM's, per frame
+        self.body_cov = self._body_covariances()  # tag SLAM's, per body and frame
         self.model_boxes: list[ModelBox] = []
         for inst in self.project.sorted_instances():
             if inst.model not in handles:
@@ -129,6 +133,33 @@ class FrameWorker:
             # the pose is per frame (AnnotationProject.world_T_obj, set in run); identity until then
             fo = FrameObject(inst.id, self.project.category_ids[inst.model], np.eye(4), uncertainty=inst.uncertainty)
             self.objects.append((fo, RenderObject(handles[inst.model], np.eye(4), inst.id)))
+
+    def _body_covariances(self) -> dict[str, dict[str, F64]]:
+        """``{body: {frame: covariance of world_T_body}}`` where an object on a moving body has a
+        known uncertainty (:attr:`vispose.project.bodies.BodyPoses.cov`); empty otherwise."""
+        from vispose.project.bodies import load_body_poses
+
+        ref = self.project.inputs.body_poses
+        if ref is None or not any(
+            i.body is not None and i.uncertainty is not None for i in self.project.sorted_instances()
+        ):
+            return {}
+        return load_body_poses(ref.path, self.inputs.sequence.frames).cov
+
+    def _frame_uncertainty(self, fo: FrameObject, file_name: str) -> tuple[Any, bool]:
+        """An object's label uncertainty in this frame (:func:`vispose.project.uncertainty.on_body`
+        for one on a moving body) and whether it is unknown here only for want of the body's
+        covariance."""
+        from vispose.project.uncertainty import on_body
+
+        body = self.project.instance(fo.instance_id).body
+        if body is None or fo.uncertainty is None:
+            return fo.uncertainty, False
+        world_T_body = self.project.world_T_body(body, file_name)
+        cov = self.body_cov.get(body, {}).get(file_name)
+        if world_T_body is None or cov is None:
+            return None, True
+        return on_body(fo.uncertainty, world_T_body, cov), False
 
     def run(self, frame_index: int) -> FrameResult:
         seq = self.inputs.sequence
@@ -142,13 +173,17 @@ class FrameWorker:
         frame_objects: list[FrameObject] = []
         model_boxes: list[ModelBox] = []
         unposed: list[int] = []
+        no_sigma: list[int] = []
         for (fo, ro), model_box in zip(self.objects, self.model_boxes, strict=True):
             world_T_obj = self.project.world_T_obj(fo.instance_id, file_name)
             if world_T_obj is None:  # mounted on a body with no pose here: not drawn, no label
                 unposed.append(fo.instance_id)
                 continue
             excluded = self.project.is_object_excluded(file_name, fo.instance_id)
-            frame_objects.append(replace(fo, world_T_obj=world_T_obj, excluded=excluded))
+            uncertainty, unknown = self._frame_uncertainty(fo, file_name)
+            if unknown and not excluded:
+                no_sigma.append(fo.instance_id)
+            frame_objects.append(replace(fo, world_T_obj=world_T_obj, excluded=excluded, uncertainty=uncertainty))
             render_objects.append(replace(ro, world_T_obj=world_T_obj))
             model_boxes.append(model_box)
         cam_T_world = invert_T(world_T_cam)
@@ -184,8 +219,18 @@ class FrameWorker:
         if keep:
             self._write_masks(frame_index, file_name, records, masks, height, width)
         unrendered = self._unrendered(cam_T_world, frame_objects, model_boxes, {r.instance_id for r in records})
+        labelled = {r.instance_id for r in records}
+        no_sigma = [i for i in no_sigma if i in labelled]
         return FrameResult(
-            frame_index, file_name, width, height, world_T_cam, tuple(records), unrendered, tuple(unposed)
+            frame_index,
+            file_name,
+            width,
+            height,
+            world_T_cam,
+            tuple(records),
+            unrendered,
+            tuple(unposed),
+            tuple(no_sigma),
         )
 
     def _unrendered(

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -63,7 +63,9 @@ GOOD_ROTATION_RAD = math.radians(2.0)
 class PoseUncertainty:
     """The covariance (6, 6) of a small change ``(w, t)`` of ``world_T_obj`` (rotation vector
     about ``centre_world`` in the world frame, radians; the centre's translation, metres), and
-    the viewing ray (world, unit) from the camera of the reference frame ``frame``."""
+    the viewing ray (world, unit) from the camera of the reference frame ``frame``. Of an
+    object mounted on a moving body it is of ``body_T_obj``: the centre, the ray and the
+    covariance are then in the body's frame (:func:`on_body` gives one frame's world one)."""
 
     cov: F64
     centre_world: F64
@@ -155,7 +157,7 @@ class PoseUncertainty:
         C_r = self.cov[:3, :3].copy()
         if camera_cov is not None:  # the camera's own error moves what it sees: -(t_c + w_c x (p - c))
             d = self.centre_world - invert_T(cTw)[:3, 3]
-            X = np.array([[0.0, -d[2], d[1]], [d[2], 0.0, -d[0]], [-d[1], d[0], 0.0]])
+            X = cross_matrix(d)
             C_t = C_t + X @ camera_cov[:3, :3] @ X.T + camera_cov[3:, 3:]
             C_r = C_r + camera_cov[:3, :3]
         C = R @ C_t @ R.T
@@ -180,6 +182,31 @@ class PoseUncertainty:
             f"{1000 * GOOD_TRANSLATION_M:g} mm, <= {math.degrees(GOOD_ROTATION_RAD):g} deg, <= "
             f"{1000 * DEPTH_WARN_M:g} mm along the ray{cams})"
         )
+
+
+def cross_matrix(v: F64) -> F64:
+    """``[v]x`` (3, 3): ``cross_matrix(v) @ p == np.cross(v, p)``."""
+    x, y, z = np.asarray(v, dtype=np.float64)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def on_body(unc: PoseUncertainty, world_T_body: F64, body_cov: F64 | None) -> PoseUncertainty:
+    """The label uncertainty in one frame of an object mounted on a moving body: ``unc`` is of
+    its ``body_T_obj`` (body frame), carried into the world by the frame's ``world_T_body``, plus
+    the body pose's covariance ``body_cov`` (6, 6: rotation, position; a right perturbation in
+    the body frame, tag SLAM's) to first order: moving the body by ``(w_b, v_b)`` turns the
+    object by ``R w_b`` and moves its centre ``c`` (body frame) by ``R (w_b x c + v_b)``. The two
+    are taken as independent (the fit's share of the body's error in its own frames is left out)."""
+    T = np.asarray(world_T_body, dtype=np.float64)
+    R = T[:3, :3]
+    A = np.zeros((6, 6))
+    A[:3, :3] = A[3:, 3:] = R
+    cov = A @ unc.cov @ A.T
+    if body_cov is not None:
+        A[3:, :3] = -R @ cross_matrix(unc.centre_world)
+        cov = cov + A @ np.asarray(body_cov, dtype=np.float64) @ A.T
+    centre = R @ unc.centre_world + T[:3, 3]
+    return replace(unc, cov=cov, centre_world=centre, ray_world=R @ unc.ray_world)
 
 
 def camera_covariance(position_sigma_m: float, rotation_sigma_deg: float) -> F64 | None:
@@ -450,9 +477,11 @@ __all__ = [
     "camera_covariances",
     "click_label_uncertainty",
     "click_uncertainty",
+    "cross_matrix",
     "depth_warning",
     "edge_uncertainty",
     "fit_uncertainty",
+    "on_body",
     "pinning_frame",
     "point_jacobians",
     "projection_jacobian",

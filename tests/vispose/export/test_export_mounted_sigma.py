@@ -1,0 +1,133 @@
+"""The label uncertainty of an object mounted on a moving body (issue #27 item 3 with #26 §3):
+per frame, the body pose's covariance (tag SLAM's ``trajectory_<body>_sigma.csv``) composed with
+``body_T_obj``'s fit covariance, to first order (:func:`vispose.project.uncertainty.on_body`);
+the COCO export carries it per annotation, ``null`` and counted where the body's pose has no
+covariance, and pycocotools still loads the file."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from vispose.project.bodies import load_body_poses
+from vispose.project.uncertainty import PoseUncertainty, on_body
+from vispose.tagslam.tum import load_sigmas, save_sigmas, save_tum
+from vispose.transforms import make_T, matrix_to_rotvec, rotvec_to_matrix
+
+BODY_COV = np.diag([4e-4, 1e-4, 2e-4, 9e-6, 4e-6, 1e-6])  # rad^2 then m^2, body frame
+
+
+def _sample(cov: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    return rng.multivariate_normal(np.zeros(6), cov, size=n)
+
+
+def test_on_body_matches_monte_carlo():
+    """Perturb the body (right, body frame) and body_T_obj (about its centre, body frame); the
+    world centre's and rotation's spread is what on_body says, to sampling error."""
+    rng = np.random.default_rng(3)
+    world_T_body = make_T(rotvec_to_matrix([0.4, -0.7, 0.2]), [0.3, -0.1, 1.2])
+    R_bo = rotvec_to_matrix([0.1, 0.2, -0.3])
+    centre_b = np.array([0.05, -0.2, 0.1])  # far from the body origin: the body's turn moves it
+    cov_b = np.diag([1e-4, 3e-4, 2e-4, 1e-6, 4e-6, 2e-6])
+    unc = PoseUncertainty(cov_b, centre_b, np.array([0.0, 0.0, 1.0]), "000000.png", 1.0, "clicks", False)
+    got = on_body(unc, world_T_body, BODY_COV)
+    R, t = world_T_body[:3, :3], world_T_body[:3, 3]
+    n = 20000
+    xb, xo = _sample(BODY_COV, n, rng), _sample(cov_b, n, rng)
+    d = np.zeros((n, 6))
+    for k in range(n):
+        Rb = R @ rotvec_to_matrix(xb[k, :3])  # world_T_body Exp(xi)
+        tb = t + R @ xb[k, 3:]
+        R_obj = Rb @ rotvec_to_matrix(xo[k, :3]) @ R_bo  # the object turned about its centre (body frame)
+        c = Rb @ (centre_b + xo[k, 3:]) + tb
+        d[k, :3] = matrix_to_rotvec(R_obj @ (R @ R_bo).T)
+        d[k, 3:] = c - (R @ centre_b + t)
+    mc = np.cov(d.T)
+    assert np.allclose(got.centre_world, R @ centre_b + t)
+    assert np.allclose(np.sqrt(np.diag(got.cov)), np.sqrt(np.diag(mc)), rtol=0.05), (np.diag(got.cov), np.diag(mc))
+    # and without the body's covariance only the fit's, turned into the world
+    alone = on_body(unc, world_T_body, None)
+    assert math.isclose(alone.sigma_t_m, unc.sigma_t_m) and got.sigma_t_m > 2 * alone.sigma_t_m
+
+
+def test_sigma_file_round_trip_and_frames(tmp_path):
+    stamps = {i * 1_000_000_000: BODY_COV * (i + 1) for i in range(4) if i != 1}
+    save_tum(tmp_path / "trajectory_arm.tum", {s: np.eye(4) for s in range(0, 4_000_000_000, 1_000_000_000)})
+    save_sigmas(tmp_path / "trajectory_arm_sigma.csv", stamps)
+    read = load_sigmas(tmp_path / "trajectory_arm_sigma.csv")
+    assert math.isclose(read[2_000_000_000][0], math.sqrt(3 * 14e-6), rel_tol=1e-5)
+    poses = load_body_poses(tmp_path, [f"{i:06d}.png" for i in range(4)])
+    assert sorted(poses.cov["arm"]) == ["000000.png", "000002.png", "000003.png"]  # no row for frame 1
+    assert math.isclose(float(np.trace(poses.cov["arm"]["000003.png"][3:, 3:])), 4 * 14e-6, rel_tol=1e-5)
+    (tmp_path / "trajectory_arm_sigma.csv").write_text("stamp,position_sigma_m,rotation_sigma_deg\n1.0,-1,2\n")
+    from vispose.errors import VisposeError
+
+    with pytest.raises(VisposeError, match=r"trajectory_arm_sigma.csv:2.*not negative"):
+        load_body_poses(tmp_path, ["000000.png"])
+
+
+def _world_T_body(i: int) -> np.ndarray:
+    return make_T(rotvec_to_matrix([0.0, 0.15 * i, 0.05 * i]), [0.03 * i, -0.01 * i, 0.02])
+
+
+@pytest.mark.gl
+@pytest.mark.filterwarnings("ignore::DeprecationWarning:pycocotools")
+def test_export_carries_the_per_frame_sigma_of_a_mounted_object(tmp_path, headless_gl, capsys):
+    """Clicks solve the mounted object's body_T_obj (its uncertainty kept); the export's
+    pose_sigma per frame adds the body's sigma of that frame (larger where the body is looser),
+    is null where the sigma file has no row (counted in the summary), and pycocotools loads it."""
+    from gui_fixtures import make_sequence
+    from pycocotools.coco import COCO
+
+    from vispose.cli import main as vispose_main
+    from vispose.project import load_project, new_project, save_project
+    from vispose.transforms import invert_T, transform_points
+
+    seq = make_sequence(tmp_path, n_frames=4, size=(320, 256), with_project=False)
+    bodies = tmp_path / "slam"
+    bodies.mkdir()
+    save_tum(bodies / "trajectory_arm.tum", {i * 10**9: _world_T_body(i) for i in range(4)})
+    save_sigmas(bodies / "trajectory_arm_sigma.csv", {0: BODY_COV, 2 * 10**9: 16 * BODY_COV, 3 * 10**9: BODY_COV})
+    project = new_project(seq.images, seq.camchain, seq.poses, name="scene", body_poses=bodies)
+    project.add_instance("umichhandle", body="arm", body_T_obj=np.eye(4), name="carried")
+    save_project(project, seq.project)
+    points = np.array([[0.0, 0.0, 0.0], [0.03, 0.0, 0.0], [0.0, 0.05, 0.0], [0.0, 0.0, 0.03], [0.02, 0.03, -0.02]])
+    rows = ["image,u,v,x_obj,y_obj,z_obj"]
+    for i in (0, 3):
+        uv = seq.camera.project(transform_points(invert_T(seq.world_T_cam[i]) @ _world_T_body(i), points))
+        rows += [f"{i:06d}.png,{u:.4f},{v:.4f},{','.join(f'{c:g}' for c in q)}" for (u, v), q in zip(uv, points)]
+    (tmp_path / "clicks.csv").write_text("\n".join(rows) + "\n")
+    assert (
+        vispose_main(["project", "place", str(seq.project), "--object", "1", "--points", str(tmp_path / "clicks.csv")])
+        == 0
+    )
+    unc = load_project(seq.project, verify="skip").instance(1).uncertainty
+    assert unc is not None
+    out = tmp_path / "labels.json"
+    capsys.readouterr()
+    assert vispose_main(["export", str(seq.project), "-o", str(out)]) == 0
+    assert "note: 1 labels of objects on a moving body have no pose_sigma" in capsys.readouterr().err
+    coco = json.loads(out.read_text())
+    names = {im["id"]: im["file_name"] for im in coco["images"]}
+    sigma = {names[a["image_id"]]: a["pose_sigma"] for a in coco["annotations"]}
+    assert sorted(sigma) == [f"{i:06d}.png" for i in range(4)]
+    assert sigma["000001.png"] is None  # the sigma file has no row for frame 1
+    t0, t2, t3 = (sigma[f"{i:06d}.png"]["t_mm"] for i in (0, 2, 3))
+    assert t2 > 1.4 * t3 and t0 > 0, (t0, t2, t3)  # frame 2's body sigma is 4 times the others'
+    fit_only = on_body(unc, _world_T_body(2), None).annotation_fields(invert_T(seq.world_T_cam[2]))["t_mm"]
+    assert t2 > fit_only * 1.4, (t2, fit_only)
+    # each is the fit's sigma carried through that frame's body pose, plus the body's
+    want = on_body(unc, _world_T_body(2), _iso(16 * BODY_COV)).annotation_fields(invert_T(seq.world_T_cam[2]))
+    assert math.isclose(t2, want["t_mm"], rel_tol=1e-3), (t2, want)
+    COCO(str(out))  # pycocotools still loads it
+
+
+def _iso(cov: np.ndarray) -> np.ndarray:
+    """The covariance the sigma file keeps of ``cov``: its two traces spread evenly over the axes."""
+    out = np.zeros((6, 6))
+    out[:3, :3] = np.eye(3) * np.trace(cov[:3, :3]) / 3
+    out[3:, 3:] = np.eye(3) * np.trace(cov[3:, 3:]) / 3
+    return out
