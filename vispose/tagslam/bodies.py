@@ -3,7 +3,8 @@ which priors; detections filtered (squash, remap, hamming, duplicates, ids no bo
 
 The moving body carrying the cameras (their ``rig_body``) gets one pose per stamp; tags sit on
 static bodies or on other moving bodies (``RigProblem.moving``, each posed per stamp it is seen);
-static cameras watching one moving body: :mod:`vispose.tagslam.watched`.
+static cameras (a static rig body, ``RigProblem.static_rig``): one rig pose for every stamp, the
+moving bodies posed per stamp as before (one watched body alone: :mod:`vispose.tagslam.watched`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,9 @@ from vispose.tagslam.rig_files import Extrinsic, RigCamera
 from vispose.tagslam.rig_graph import FIXED_SIGMA, RigProblem
 from vispose.tagslam.tagslam_config import PosePrior, TagslamConfig
 from vispose.typing import F64
+
+#: sigma (m, rad) of the identity prior that makes a static rig's frame the map's
+_TIGHT = 1e-6
 
 
 @dataclass
@@ -44,7 +48,8 @@ class DropReport:
 
 
 def rig_body_of(cfg: TagslamConfig, cams: list[RigCamera]) -> str:
-    """The one moving body carrying every camera; refuses what this solver does not cover."""
+    """The one body carrying every camera (moving, or static: :func:`static_rig_prior`); refuses
+    cameras on several bodies or on a body the config does not define."""
     names = {c.rig_body for c in cams}
     if len(names) != 1:
         raise VisposeError(
@@ -56,12 +61,20 @@ def rig_body_of(cfg: TagslamConfig, cams: list[RigCamera]) -> str:
         raise VisposeError(
             f"rig_body {name!r} is not a body of the config", path=cfg.source, hint="bodies: " + ", ".join(known)
         )
-    if cfg.body(name).is_static:
-        raise VisposeError(
-            f"body {name!r} carrying the cameras is static: a static camera watching a moving body is not supported",
-            path=cfg.source,
-        )
     return name
+
+
+def static_rig_prior(prob: RigProblem, cfg: TagslamConfig, rig: str) -> PosePrior | None:
+    """The prior on ``map_T_rig`` of a static rig body: its ``pose`` where the config gives one;
+    else, where no seen static tag has a known map pose, the identity (tight: the map frame is the
+    rig's); else None (the static tags place it)."""
+    pose = cfg.body(rig).pose
+    if pose is not None:
+        return pose
+    seen = {int(t) for o in prob.obs for t in o.tag}
+    if seen & set(known_world_tags(prob)):
+        return None
+    return PosePrior(np.eye(4), np.full(3, _TIGHT), np.full(3, _TIGHT))
 
 
 def _keep_mask(
@@ -142,6 +155,8 @@ def build_rig_problem(
                 moving_tag[t] = (moving.index(owner.name), None if listed is None else listed.body_T_tag)
     prob = RigProblem(obs, [c.camera for c in cams], fixed, free, tag_body, body_prior, measurements=cfg.measurements)
     prob.moving, prob.moving_tag = moving, moving_tag
+    if cfg.body(cams[0].rig_body).is_static:  # static cameras: one rig pose for every stamp
+        prob.static_rig, prob.static_rig_prior = True, static_rig_prior(prob, cfg, cams[0].rig_body)
     return prob, stamps, rep, statics
 
 
@@ -150,4 +165,4 @@ def known_world_tags(prob: RigProblem) -> dict[int, F64]:
     return {t: prob.body_prior[k].T @ pr.T for t, (k, pr) in prob.tag_body.items() if k in prob.body_prior}
 
 
-__all__ = ["DropReport", "build_rig_problem", "known_world_tags", "rig_body_of"]
+__all__ = ["DropReport", "build_rig_problem", "known_world_tags", "rig_body_of", "static_rig_prior"]

@@ -96,6 +96,11 @@ class RigProblem:
     moving_odometry: dict[int, list[tuple[int, int, F64, F64]]] = field(default_factory=dict)
     # hook (vispose.tagslam.amnesia): (moving body, stamp) -> (map_T_body, 6x6 sqrt-information), a prior
     moving_prior: dict[tuple[int, int], tuple[F64, F64]] = field(default_factory=dict)
+    # static cameras (the rig body is static: TagSLAM's ``is_static: true`` rig): the per-stamp
+    # ``x(s)`` are one pose, tied by tight identity links (:mod:`vispose.tagslam.rig_build`), with
+    # ``static_rig_prior`` on the first (its ``pose``, or the identity where nothing else fixes the map)
+    static_rig: bool = False
+    static_rig_prior: PosePrior | None = None
 
     def moving_of(self, tag: int) -> int | None:
         """The moving body carrying ``tag`` (None: the tag is static in the map)."""

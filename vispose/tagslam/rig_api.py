@@ -29,6 +29,7 @@ from vispose.tagslam.rig_unused import check_every_camera_used, unused_line, unu
 from vispose.tagslam.sync import approximate_sync
 from vispose.tagslam.tagslam_config import PosePrior, TagslamConfig, load_tagslam_config
 from vispose.tagslam.watched import Watched, watched_body
+from vispose.transforms import rotation_angle
 from vispose.typing import F64, I64
 
 
@@ -66,11 +67,12 @@ class BagRunResult:
     notes: list[str] = field(default_factory=list)  # hook: more summary lines (amnesia, fake odometry)
 
     def trajectories(self) -> dict[str, dict[int, F64]]:
-        """``{body: {stamp_ns: map_T_body}}`` of the moving body (the watched one, where swapped)."""
+        """``{body: {stamp_ns: map_T_body}}`` of every moving body: the rig (unless static) and the
+        others (the watched one, where swapped)."""
         by_stamp = {int(self.stamps_ns[s]): T for s, T in self.map_T_rig.items()}
         if self.watched is not None:
             return {self.watched.body: self.watched.trajectory(by_stamp)}
-        out = {self.rig_body: by_stamp}
+        out = {} if self.problem.static_rig else {self.rig_body: by_stamp}
         for k, name in enumerate(self.problem.moving):
             out[name] = {int(self.stamps_ns[s]): T for s, T in self.result.state.moving_poses(k).items()}
         return out
@@ -127,9 +129,32 @@ class BagRunResult:
             static = [b for b in self.static_bodies if b != w.body] + [w.camera_body]
             return f"bodies: {w.body} (moving, watched by {len(self.cameras)} camera(s)), static: {', '.join(static)}"
         others = "".join(f", {m} (moving)" for m in self.problem.moving)
+        if self.problem.static_rig:
+            static = [
+                f"{b} ({len(self.cameras)} static camera(s))" if b == self.rig_body else b for b in self.static_bodies
+            ]
+            return f"bodies: {others[2:] or '-'}, static: {', '.join(static)}"
         return (
             f"bodies: {self.rig_body} (moving, {len(self.cameras)} camera(s)){others},"
             f" static: {', '.join(self.static_bodies)}"
+        )
+
+    def _static_rig_line(self) -> str:
+        """How static cameras were solved: one pose of their body, and from what."""
+        if self.config.body(self.rig_body).pose is not None:
+            where = "its pose prior"
+        elif self.problem.static_rig_prior is not None:
+            where = "the identity: no pose prior and no static tag of known pose seen, the map is its frame"
+        else:
+            where = "no pose prior: placed by the static tags of known pose"
+        movers = ", ".join(self.problem.moving) or "-"
+        poses = list(self.map_T_rig.values())
+        pos = max((float(np.linalg.norm(T[:3, 3] - poses[0][:3, 3])) for T in poses), default=0.0)
+        ang = max((float(rotation_angle(T[:3, :3], poses[0][:3, :3])) for T in poses), default=0.0)
+        return (
+            f"static cameras: {len(self.cameras)} on {self.rig_body}, one pose for every stamp ({where};"
+            f" its {len(poses)} stamps' poses within {1e3 * pos:.3f} mm / {np.degrees(ang):.3f} deg of one"
+            f" another); moving bodies posed per stamp they are seen: {movers}"
         )
 
     def summary(self) -> str:
@@ -159,6 +184,8 @@ class BagRunResult:
             lines.insert(1, self.bag_line)
         if self.watched is not None:
             lines.insert(1, self.watched.line())
+        if self.problem.static_rig:
+            lines.insert(1, self._static_rig_line())
         if self.anchor is not None:
             lines.append(
                 f"map frame: free in the config (no seen tag has a known pose): tag {self.anchor} at the origin"
@@ -234,7 +261,8 @@ def _initial(prob: RigProblem, opt: BagOptions, tagslam_config: str | Path) -> t
     """The initial state from the tags of known map pose (or the anchor put at the origin where the
     config fixes no map frame: returned too); no posed stamp is an error naming the tags."""
     known = known_world_tags(prob)
-    anchor = _free_world_anchor(prob, known)
+    # static cameras with a pose prior (or at the identity) fix the map frame themselves
+    anchor = None if prob.static_rig_prior is not None else _free_world_anchor(prob, known)
     if anchor is not None:
         known = {anchor: prob.tag_prior[anchor].T}
     init = initial_state(prob, known, opt.init)
@@ -271,7 +299,7 @@ def run_tagslam_bag(
     if watched is not None:
         cfg = watched.config
     rig = rig_body_of(cfg, cams)
-    odom = None if watched is not None else cfg.body(rig).odometry
+    odom = None if watched is not None or cfg.body(rig).is_static else cfg.body(rig).odometry
     topics, names = [c.tagtopic for c in cams], [c.name for c in cams]
     odom_topics = odometry_topics(cfg)  # every moving body's, read in the same pass as the detections
     det = load_bag_detections(bag, topics, names, [c.camera for c in cams], opt.max_bag_bytes, odom_topics)
@@ -303,7 +331,7 @@ def run_tagslam_bag(
         covariances=opt.covariances,
     )
     # hook (vispose.tagslam.amnesia): amnesia, or fake odometry, as the config asks
-    motion = motion_of(cfg, rig, None if watched is None else watched.body)
+    motion = None if prob.static_rig else motion_of(cfg, rig, None if watched is None else watched.body)
     result, prob, motion_lines = solve_tagslam(
         cfg, prob, init, ropt, motion, links is not None, len(stamps), names, frame_drops
     )
@@ -312,12 +340,22 @@ def run_tagslam_bag(
         cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line(), watched
     )
     run.odometry_line = "" if links is None else links.line()
+    _place_static_rig(run)
     run.notes += odometry_lines + motion_lines + drop_lines(cfg, frame_drops)
     run.notes += _unused_notes(cfg, cams, extrinsics, prob, watched)
     check_every_camera_used(names, prob, run.unused)
     if out_dir is not None:
         write_bag_outputs(Path(out_dir), run)
     return run
+
+
+def _place_static_rig(run: BagRunResult) -> None:
+    """Static cameras: their body's solved pose (every ``x(s)`` is one) as that static body's
+    ``map_T_body``, for ``poses.yaml`` (where no tag of its own already placed it)."""
+    st = run.result.state
+    k = run.static_bodies.index(run.rig_body) if run.problem.static_rig else -1
+    if k >= 0 and k not in st.map_T_body and st.map_T_rig:
+        st.map_T_body[k] = st.map_T_rig[min(st.map_T_rig)]
 
 
 def _unused_notes(

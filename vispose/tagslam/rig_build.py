@@ -6,6 +6,7 @@ factors are described in :mod:`vispose.tagslam.rig_graph`, which solves the grap
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 import numpy as np
@@ -31,6 +32,7 @@ from vispose.tagslam.problem import (
     moving_keys,
 )
 from vispose.tagslam.tag_model import tag_corners_tag
+from vispose.tagslam.tagslam_config import PosePrior
 from vispose.transforms import invert_T
 
 #: per factor ``(kind, camera, stamp, observation)``
@@ -79,10 +81,16 @@ def _add_tags(
     for k_body in sorted(bodies_used):
         values.insert(B(k_body), pose3(st.map_T_body[k_body]))
         if k_body in prob.body_prior:
-            pr = prob.body_prior[k_body]
-            noise = gtsam.noiseModel.Diagonal.Sigmas(np.concatenate([pr.rotation_noise, pr.position_noise]))
-            graph.add(gtsam.PriorFactorPose3(B(k_body), pose3(pr.T), noise))
+            graph.add(_pose_prior(B(k_body), prob.body_prior[k_body]))
     return tag_priors
+
+
+def _pose_prior(key: int, pr: PosePrior) -> Any:
+    """A prior on the pose ``key`` (``map_T_body``) from a config's :class:`PosePrior`."""
+    import gtsam
+
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.concatenate([pr.rotation_noise, pr.position_noise]))
+    return gtsam.PriorFactorPose3(key, pose3(pr.T), noise)
 
 
 def _pixel_noise(opt: RigOptions) -> Any:
@@ -95,14 +103,20 @@ def _pixel_noise(opt: RigOptions) -> Any:
     return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(opt.huber_k), pix)
 
 
-def _add_rig_poses(graph: Any, values: Any, meta: Meta, prob: RigProblem, st: RigState, stamps: list[int]) -> None:
-    """``x(s)`` of every stamp observed or linked by odometry, amnesia's rig priors, odometry links."""
+def _add_rig_poses(
+    graph: Any, values: Any, meta: Meta, prob: RigProblem, st: RigState, stamps: list[int], opt: RigOptions
+) -> None:
+    """``x(s)`` of every stamp observed or linked by odometry, amnesia's rig priors, odometry links;
+    a static rig's ties (:func:`_add_static_rig`)."""
     import gtsam
 
     X = graph_symbols()[5]
     odom = [(a, b, d, sg) for a, b, d, sg in prob.odometry if a in st.map_T_rig and b in st.map_T_rig]
-    for s in sorted(set(stamps) | {s for a, b, _, _ in odom for s in (a, b)}):
+    posed = sorted(set(stamps) | {s for a, b, _, _ in odom for s in (a, b)})
+    for s in posed:
         values.insert(X(s), pose3(st.map_T_rig[s]))
+    if prob.static_rig:
+        _add_static_rig(graph, meta, prob, posed, opt.tie_sigma)
     for k, (T, R) in sorted(prob.rig_prior.items()):  # hook: amnesia's prior from the previous stamp
         if k in st.map_T_rig and values.exists(X(k)):
             graph.add(gtsam.PriorFactorPose3(X(k), pose3(T), sqrt_info_noise(R)))
@@ -110,6 +124,24 @@ def _add_rig_poses(graph: Any, values: Any, meta: Meta, prob: RigProblem, st: Ri
     for a, b, d, sg in odom:
         graph.add(gtsam.BetweenFactorPose3(X(a), X(b), pose3(d), gtsam.noiseModel.Diagonal.Sigmas(sg)))
         meta.append(("odom", -1, a, -1))
+
+
+def _add_static_rig(graph: Any, meta: Meta, prob: RigProblem, posed: list[int], sigma: float) -> None:
+    """Static cameras: the ``x(s)`` of consecutive posed stamps tied as one pose by an identity
+    relative pose at ``sigma`` (``RigOptions.tie_sigma``: tighter, 10 µm or 3 µm, and GTSAM calls
+    a static tag seen from the two cameras of the synthetic test indeterminate; at 0.1 mm its
+    stamps' poses come out within 6 µm of one another), the rig body's prior on the first."""
+    import gtsam
+
+    X = graph_symbols()[5]
+    tie = gtsam.noiseModel.Isotropic.Sigma(6, sigma)
+    for a, b in itertools.pairwise(posed):
+        graph.add(gtsam.BetweenFactorPose3(X(a), X(b), gtsam.Pose3(), tie))
+        meta.append(("static_rig", -1, a, -1))
+    pr = prob.static_rig_prior
+    if pr is not None and posed:
+        graph.add(_pose_prior(X(posed[0]), pr))
+        meta.append(("static_rig_prior", -1, posed[0], -1))
 
 
 def _add_extrinsics(graph: Any, values: Any, meta: Meta, prob: RigProblem, st: RigState) -> None:
@@ -252,7 +284,7 @@ def build_rig_graph(
     for j, t in tag_priors.items():
         meta[j] = ("tag_prior", -1, 0, t)
     stamps = sorted({int(f) for o, u in zip(prob.obs, use) for f in o.frame[u]} & set(st.map_T_rig))
-    _add_rig_poses(graph, values, meta, prob, st, stamps)
+    _add_rig_poses(graph, values, meta, prob, st, stamps, opt)
     _add_extrinsics(graph, values, meta, prob, st)
     moving_seen, moving_cams = _add_projections(graph, values, meta, prob, st, use, opt, live_tags, corner_use)
     _add_moving_bodies(graph, values, meta, prob, st, opt, moving_seen, moving_cams)

@@ -254,6 +254,38 @@ def init_moving_bodies(
     return body_T_tag, map_T_moving
 
 
+def moving_extrinsics(
+    prob: RigProblem,
+    map_T_rig: dict[int, F64],
+    rig_T_cam: dict[int, F64],
+    body_T_tag: dict[int, F64],
+    map_T_moving: dict[tuple[int, int], F64],
+    opt: InitOptions,
+) -> dict[int, F64]:
+    """``rig_T_cam`` of the estimated cameras still without one (they see no static tag, e.g.
+    static cameras watching moving bodies only): the robust mean, over the (body, stamp) posed by
+    the other cameras, of ``map_T_rig^-1 map_T_body body_T_cam``, ``body_T_cam`` from the camera's
+    own view of the body's tags. Returns ``rig_T_cam`` with them added."""
+    out = dict(rig_T_cam)
+    for c in sorted(c for c in prob.free if c not in rig_T_cam):
+        pairs = []
+        for k in range(len(prob.moving)):
+            tags = np.array(prob.moving_tags(k), dtype=np.int64)
+            sub = prob.obs[c].subset(np.isin(prob.obs[c].tag, tags))
+            known = {int(t): body_T_tag[int(t)] for t in tags if int(t) in body_T_tag}
+            if len(sub) == 0 or not known:
+                continue
+            res = initialize(sub, known, prob.cameras[c], opt)
+            pairs += [
+                invert_T(map_T_rig[s]) @ map_T_moving[(k, s)] @ fi.world_T_cam
+                for s, fi in res.frames.items()
+                if (k, s) in map_T_moving and s in map_T_rig
+            ]
+        if pairs:
+            out[c] = _robust_mean_T(np.stack(pairs))
+    return out
+
+
 def _static_view(prob: RigProblem) -> RigProblem:
     """The problem without the observations of moving bodies' tags (the rig's own initialisation)."""
     if not prob.moving_tag:
@@ -262,11 +294,45 @@ def _static_view(prob: RigProblem) -> RigProblem:
     return replace(prob, obs=[o.subset(~np.isin(o.tag, ids)) for o in prob.obs])
 
 
+def _static_rig_state(full: RigProblem, prob: RigProblem, known: dict[int, F64], opt: InitOptions) -> RigState:
+    """Static cameras (``RigProblem.static_rig``): one ``map_T_rig`` for every stamp with a tag.
+    The static tags are initialised as for a moving rig (from the known ones, else from the
+    most-seen one at the origin of a local frame); the rig's pose is the robust mean of its
+    per-stamp poses, placed by the rig body's prior where the static tags give no map frame (that
+    frame then brought into the map through it: ``map_T_local = map_T_rig local_T_rig^-1``)."""
+    pr = full.static_rig_prior
+    map_T_C = pr.T if pr is not None else np.eye(4)
+    rig_T_cam = dict(prob.fixed)
+    rig_T_cam.update({c: p[0] for c, p in prob.free.items() if p is not None})
+    map_T_tag: dict[int, F64] = dict(known)
+    seen = np.concatenate([o.tag for o in prob.obs]) if prob.obs else np.zeros(0, dtype=np.int64)
+    if seen.size:
+        ids, counts = np.unique(seen, return_counts=True)
+        seed = dict(known) if known else {int(ids[np.argmax(counts)]): np.eye(4)}
+        tags, cam_poses, n_tags, reliable = _init_cameras(prob, _with_boards(prob, seed), opt)
+        tags = _with_boards(prob, _join_components(prob, tags, cam_poses, n_tags, reliable, opt))
+        local_T_rig, rig_T_cam = _rig_poses(prob, cam_poses, n_tags)
+        local_T_rig = _rig_consistent(prob, local_T_rig, rig_T_cam, cam_poses, tags, opt.cap_px)
+        if local_T_rig:
+            local_T_C = _robust_mean_T(np.stack(list(local_T_rig.values())))
+            if known:  # the static tags' frame is the map's
+                map_T_C = local_T_C
+            map_T_local = map_T_C @ invert_T(local_T_C)
+            map_T_tag = {t: T if known else map_T_local @ T for t, T in tags.items()}
+    stamps = sorted({int(f) for o in full.obs for f in o.frame})
+    map_T_rig = {s: map_T_C for s in stamps}
+    body_T_tag, map_T_moving = init_moving_bodies(full, map_T_rig, rig_T_cam, opt)
+    rig_T_cam = moving_extrinsics(full, map_T_rig, rig_T_cam, body_T_tag, map_T_moving, opt)
+    return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam, body_T_tag, map_T_moving)
+
+
 def initial_state(prob: RigProblem, known: dict[int, F64], options: InitOptions | None = None) -> RigState:
     """Initial ``map_T_rig`` per stamp, ``map_T_tag``, ``map_T_body``, every ``rig_T_cam`` and
-    the other moving bodies' poses and tags."""
+    the other moving bodies' poses and tags (static cameras: :func:`_static_rig_state`)."""
     opt = options or InitOptions()
     full, prob = prob, _static_view(prob)
+    if full.static_rig:
+        return _static_rig_state(full, prob, known, opt)
     map_T_tag, cam_poses, n_tags, reliable = _init_cameras(prob, _with_boards(prob, dict(known)), opt)
     map_T_tag = _with_boards(prob, _join_components(prob, map_T_tag, cam_poses, n_tags, reliable, opt))
     map_T_rig, rig_T_cam = _rig_poses(prob, cam_poses, n_tags)
@@ -276,4 +342,4 @@ def initial_state(prob: RigProblem, known: dict[int, F64], options: InitOptions 
     return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam, body_T_tag, map_T_moving)
 
 
-__all__ = ["init_moving_bodies", "initial_state"]
+__all__ = ["init_moving_bodies", "initial_state", "moving_extrinsics"]

@@ -8,7 +8,10 @@ static world (its pose the identity, tight) and C moving: ``W_T_C(s) = map_T_W(s
 So the config is solved with the roles swapped and W's trajectory follows from C's pose prior:
 ``map_T_W(s) = map_T_C W_T_C(s)^-1`` (C without a pose prior: the identity, said in the summary).
 C's poses per stamp are not tied to one another (nothing moves C, as nothing ties W's poses
-without odometry), so the answer is that of the unswapped problem.
+without odometry), so the answer is that of the unswapped problem, and of the general static-camera
+solve (``RigProblem.static_rig``: C one pose, W posed per stamp), which covers the other cases
+(several moving bodies, static tags besides); the swap stays for the one-body case because it also
+runs TagSLAM's ``amnesia`` (test_15) and the watched body's fake odometry through the rig's.
 """
 
 from __future__ import annotations
@@ -17,7 +20,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from vispose.errors import VisposeError
 from vispose.tagslam.rig_files import RigCamera
 from vispose.tagslam.tagslam_config import PosePrior, TagslamConfig
 from vispose.transforms import invert_T
@@ -50,13 +52,15 @@ class Watched:
         if self.static_default is not None:
             out += (
                 f"; default_body {self.static_default} is static and lists no tags: ids no body lists are"
-                " dropped (counted), static tags besides the watched body are not supported"
+                " dropped (counted), the swap has no static tags"
             )
         return out
 
 
 def watched_body(cfg: TagslamConfig, cams: list[RigCamera]) -> Watched | None:
-    """The swap (module docstring) where the cameras' body is static; None where it moves."""
+    """The swap (module docstring) where the cameras' body is static and watches exactly one moving
+    body and no static tags; None otherwise (a moving rig; static cameras watching several moving
+    bodies or static tags too: the general path, ``RigProblem.static_rig``)."""
     names = {c.rig_body for c in cams}
     known = {b.name for b in cfg.bodies}
     if len(names) != 1 or not names <= known or not cfg.body(next(iter(names))).is_static:
@@ -69,16 +73,7 @@ def watched_body(cfg: TagslamConfig, cams: list[RigCamera]) -> Watched | None:
     default = cfg.body(cfg.default_body) if cfg.default_body is not None else None
     static_default = default.name if default is not None and default.is_static and not default.tags else None
     if len(movers) != 1 or static_tags:
-        raise VisposeError(
-            f"body {cam_body.name!r} carrying the cameras is static, and "
-            + (
-                f"static bodies carry tags too ({', '.join(static_tags)})"
-                if static_tags
-                else f"{len(movers)} moving bodies carry tags"
-            ),
-            path=cfg.source,
-            hint="static cameras are supported watching one moving body and no static tags",
-        )
+        return None
     mover = movers[0]
     eye = PosePrior(np.eye(4), np.full(3, _TIGHT), np.full(3, _TIGHT))
     swapped = [

@@ -9,9 +9,11 @@ import numpy as np
 import pytest
 from tagslam_bag_fixtures import CONFIG, pose_yaml, write_problem
 
-from vispose.errors import VisposeError
 from vispose.tagslam.rig_api import BagOptions, run_tagslam_bag
+from vispose.tagslam.rig_files import load_rig_cameras
+from vispose.tagslam.tagslam_config import load_tagslam_config
 from vispose.tagslam.tum import load_tum
+from vispose.tagslam.watched import watched_body
 from vispose.transforms import invert_T, rotation_angle
 
 _RIG_STATIC = " - rig:\n     is_static: true\n     type: simple\n" + pose_yaml(5, "1.0e-6", "1.0e-6")
@@ -55,11 +57,15 @@ def test_static_cameras_watching_a_moving_body(tmp_path: Path) -> None:
         assert rotation_angle(ours[s][:3, :3], same[:3, :3]) < 1e-5
 
 
-def test_static_cameras_and_static_tags_are_refused(tmp_path: Path) -> None:
+def test_static_cameras_and_static_tags_take_the_general_path(tmp_path: Path) -> None:
+    """Static tags besides the one watched body: no swap (the general static-camera solve,
+    tests/vispose/tagslam/test_static_cameras.py); the watched body alone: the swap."""
     write_problem(tmp_path / "p", n_stamps=4)
-    (tmp_path / "p" / "tagslam.yaml").write_text(_watched_config(with_board=True))
-    with pytest.raises(VisposeError, match="static bodies carry tags too"):
-        _run(tmp_path / "p", None)
+    cams = load_rig_cameras(tmp_path / "p" / "cameras.yaml")
+    for with_board in (True, False):
+        (tmp_path / "p" / "tagslam.yaml").write_text(_watched_config(with_board=with_board))
+        swap = watched_body(load_tagslam_config(tmp_path / "p" / "tagslam.yaml"), cams)
+        assert (swap is None) == with_board
 
 
 def test_odometry_of_the_watched_body_is_said_not_used(tmp_path: Path) -> None:

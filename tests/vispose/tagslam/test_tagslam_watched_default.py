@@ -11,7 +11,8 @@ import pytest
 from tagslam_bag_fixtures import write_problem
 from test_tagslam_watched import _run, _watched_config
 
-from vispose.errors import VisposeError
+from vispose.tagslam.tagslam_config import load_tagslam_config
+from vispose.tagslam.watched import watched_body
 from vispose.transforms import invert_T
 
 LAB = """ - lab:
@@ -39,8 +40,7 @@ def test_static_default_body_without_tags_does_not_block_the_watched_solve(tmp_p
     assert sorted(room) == truth["stamps"]
     for ns, map_T_rig in truth["map_T_rig"].items():
         assert np.linalg.norm(room[ns][:3, 3] - invert_T(map_T_rig)[:3, 3]) < 0.01
-    # a static default body that lists tags is still refused (static tags besides the watched body)
+    # a static default body that lists tags is static tags: no swap, the general static-camera solve
     listed = config.replace(LAB, LAB + "     tags:\n       - id: 3\n         size: 0.2\n")
     (tmp_path / "tagslam.yaml").write_text(listed)
-    with pytest.raises(VisposeError, match="static bodies carry tags too"):
-        _run(tmp_path, None)
+    assert watched_body(load_tagslam_config(tmp_path / "tagslam.yaml"), run.cameras) is None

@@ -1,0 +1,125 @@
+"""Static cameras (issue #26 §2): a static rig body (``is_static: true``) watching several moving
+bodies and static tags at once: the cameras' body one pose for every stamp, each moving body posed
+per stamp it is seen (``RigProblem.static_rig``); and the one-body case solved by this general path
+agrees with the role swap (:mod:`vispose.tagslam.watched`). Synthetic bags in TagSLAM's layout."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from tagslam_bag_fixtures import CONFIG, RIG_T_CAM1, T0_NS, TAGS_TS, pose_yaml, rig_path, write_bag, write_problem
+from test_tagslam_moving_bodies import _MOVERS, CUBE_T_31, _errors, _path, _seen, _wand_tags
+from test_tagslam_watched import _run, _watched_config
+
+from vispose.tagslam import rig_api
+from vispose.tagslam.tum import load_tum
+from vispose.transforms import invert_T, matrix_to_rotvec, rotation_angle
+
+#: the cameras' body, static; with ``pose``: a prior at the true place of the cameras
+_STATIC_RIG = " - rig:\n     is_static: true\n     type: simple\n"
+
+
+def _write(folder: Path, n: int, rig_prior: bool) -> dict[str, dict[int, np.ndarray]]:
+    """The fixture's room (tag 0 known, 1-3 estimated) and cameras, the cameras held still at the
+    rig path's first pose, the wand (board) and the cube moving between them and the room."""
+    write_problem(folder, n_stamps=2)  # cameras.yaml, camera_poses.yaml
+    (folder / "tag_detections.bag").unlink()
+    map_T_rig = rig_path(8)[0]
+    rig = _STATIC_RIG
+    if rig_prior:
+        rv, p = matrix_to_rotvec(map_T_rig[:3, :3]).tolist(), map_T_rig[:3, 3].tolist()
+        rig += (
+            pose_yaml(5, "1.0e-6", "1.0e-6")
+            .replace("position: {x: 0, y: 0, z: 0}", f"position: {{x: {p[0]!r}, y: {p[1]!r}, z: {p[2]!r}}}")
+            .replace("rotation: {x: 0, y: 0, z: 0}", f"rotation: {{x: {rv[0]!r}, y: {rv[1]!r}, z: {rv[2]!r}}}")
+        )
+    head = CONFIG.split(" - board:")[0]
+    (folder / "tagslam.yaml").write_text(head + rig + _MOVERS)
+    rng = np.random.default_rng(5)
+    stamps = [T0_NS + i * 100_000_001 for i in range(n)]
+    wand, cube = _path(n, 0.0, (0.25, 0.1)), _path(n, 2.0, (0.75, -0.1))
+    messages = []
+    for i, ns in enumerate(stamps):
+        tags = dict(TAGS_TS)
+        tags.update({t: (wand[i] @ T, size) for t, (T, size) in _wand_tags().items()})
+        tags.update({30: (cube[i], 0.1), 31: (cube[i] @ CUBE_T_31, 0.1)})
+        if i % 5 == 4:  # the cube out of sight at every fifth stamp
+            tags.pop(30), tags.pop(31)
+        for c in (0, 1):
+            messages.append((ns, c, _seen(map_T_rig @ (RIG_T_CAM1 if c == 1 else np.eye(4)), tags, rng, 0.05)))
+    write_bag(folder / "tag_detections.bag", "ros1", messages)
+    hidden = {ns for i, ns in enumerate(stamps) if i % 5 == 4}
+    return {
+        "rig": {0: map_T_rig},
+        "wand": dict(zip(stamps, wand)),
+        "cube": {ns: T for ns, T in zip(stamps, cube) if ns not in hidden},
+    }
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rig_prior", [False, True])
+def test_static_cameras_watching_two_moving_bodies_and_static_tags(tmp_path: Path, rig_prior: bool) -> None:
+    """Two static cameras see the room's tags (static, tag 0 known) and two moving bodies: the
+    cameras' body gets one pose (from the room's tags, or its pose prior), the wand and the cube
+    a pose per stamp they are seen, each its trajectory_<body>.tum, mm-level."""
+    folder = tmp_path / "p"
+    truth = _write(folder, 12, rig_prior)
+    run = _run(folder, tmp_path / "out")
+    summary = run.summary()
+    assert summary.startswith("bodies: wand (moving), cube (moving), static: room, rig (2 static camera(s))"), summary
+    where = "its pose prior" if rig_prior else "no pose prior: placed by the static tags of known pose"
+    assert f"static cameras: 2 on rig, one pose for every stamp ({where}; its 12 stamps' poses within " in summary
+    spread = re.search(r"stamps' poses within ([0-9.]+) mm", summary)
+    assert spread is not None and float(spread.group(1)) < 0.01, summary
+    assert "moving body cube: posed at 10 of 12 stamps, 2 not posed: none of its tags seen" in summary
+    assert not (tmp_path / "out" / "trajectory_rig.tum").exists()  # the cameras do not move
+    st = run.result.state
+    rig_poses = list(st.map_T_rig.values())
+    assert len(rig_poses) == 12
+    assert max(np.linalg.norm(T[:3, 3] - rig_poses[0][:3, 3]) for T in rig_poses) < 1e-5  # one pose (ties at 0.1 mm)
+    map_T_rig = rig_poses[0]
+    rig_err = np.linalg.norm(map_T_rig[:3, 3] - truth["rig"][0][:3, 3])
+    assert rig_err < (1e-5 if rig_prior else 3e-3), rig_err
+    assert np.linalg.norm(st.rig_T_cam[1][:3, 3] - RIG_T_CAM1[:3, 3]) < 1e-3  # cam1's extrinsic, estimated
+    for body in ("wand", "cube"):
+        ours = load_tum(tmp_path / "out" / f"trajectory_{body}.tum")
+        assert sorted(ours) == sorted(truth[body]), body
+        # seen from the cameras: the solve's own accuracy
+        rel = {s: invert_T(map_T_rig) @ T for s, T in ours.items()}
+        rel_truth = {s: invert_T(truth["rig"][0]) @ T for s, T in truth[body].items()}
+        pos, ang = _errors(rel, rel_truth)
+        assert pos < 1e-3 and ang < 0.5, (body, pos, ang)
+        pos, ang = _errors(ours, truth[body])  # in the map: within the cameras' own error there
+        assert pos < rig_err + 1e-3 and ang < 0.5, (body, pos, ang, rig_err)
+    # the room's estimated tags stay static in the map, the cube's tag 31 is placed on the cube
+    seen = {int(t) for o in run.problem.obs for t in o.tag}
+    assert seen & set(TAGS_TS) == set(st.map_T_tag) and len(st.map_T_tag) >= 3
+    assert "tags not connected to the map" not in summary
+    assert np.linalg.norm(st.body_T_tag[31][:3, 3] - CUBE_T_31[:3, 3]) < 2e-3
+    # poses.yaml carries the cameras' body with its solved pose
+    text = (tmp_path / "out" / "poses.yaml").read_text()
+    assert "- rig:" in text
+
+
+@pytest.mark.slow
+def test_general_path_agrees_with_the_swap_on_one_watched_body(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """One moving body (the room) before static cameras with a pose prior, no static tags: the
+    role swap (the default) and the general static-camera solve give the same trajectory."""
+    truth = write_problem(tmp_path / "p", n_stamps=10)
+    (tmp_path / "p" / "tagslam.yaml").write_text(_watched_config(with_board=False))
+    swapped = _run(tmp_path / "p", None)
+    assert swapped.watched is not None
+    monkeypatch.setattr(rig_api, "watched_body", lambda cfg, cams: None)
+    general = _run(tmp_path / "p", tmp_path / "general")
+    assert general.watched is None and general.problem.static_rig
+    assert (
+        "static cameras: 2 on rig, one pose for every stamp (its pose prior; its 10 stamps' poses" in general.summary()
+    )
+    a, b = swapped.trajectories()["room"], load_tum(tmp_path / "general" / "trajectory_room.tum")
+    assert sorted(a) == sorted(b) == truth["stamps"]
+    for s in a:
+        assert np.linalg.norm(a[s][:3, 3] - b[s][:3, 3]) < 1e-5, s
+        assert rotation_angle(a[s][:3, :3], b[s][:3, :3]) < 1e-5, s
