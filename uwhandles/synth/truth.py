@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from vispose.errors import VisposeError
+from vispose.export.coco import annotation_ignored, ignore_fields
 from vispose.export.frame import mask_box, rle_from_crop
 from vispose.io_utils import load_json, read_csv_table, save_json
 
@@ -83,8 +84,8 @@ def apply_visible_masks(coco_path: str | Path, ground_truth: str | Path, summary
         fract = n_vis / n_all
         if fract < float(ann["visib_fract"]) - 1e-9:
             counts["lowered"] += 1
-        low = fract < min_vis
-        if low and mode == "drop":
+        flags = ignore_fields(fract, min_vis, mode)  # the export's own rule
+        if flags is None:
             counts["dropped"] += 1
             continue
         ann.update(
@@ -94,11 +95,8 @@ def apply_visible_masks(coco_path: str | Path, ground_truth: str | Path, summary
             visib_fract=fract,
             px_count_all=n_all,
         )
-        if mode == "crowd":
-            ann["iscrowd"] = int(low)
-        else:
-            ann["ignore"] = bool(low)
-        counts["ignored"] += int(low)
+        ann.update(flags)
+        counts["ignored"] += int(annotation_ignored(ann))
         ann["id"] = len(kept) + 1
         kept.append(ann)
     coco["annotations"] = kept

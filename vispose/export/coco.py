@@ -46,6 +46,17 @@ CAMERA_ID = 1
 IGNORED_MODES = ("flag", "crowd", "drop")
 
 
+def ignore_fields(visib_fract: float, min_visibility: float, ignored: str) -> dict[str, Any] | None:
+    """The ignore keys of an annotation whose visible fraction is ``visib_fract``: ``iscrowd``
+    (1 only below ``min_visibility`` with ``--ignored crowd``) and, but with ``crowd``, ``ignore``
+    (true below it); None where ``--ignored drop`` leaves it out. The one rule of the export and
+    of whatever rewrites an export's visibility (``uwhandles synth``'s visible masks)."""
+    low = bool(visib_fract < min_visibility)
+    if low and ignored == "drop":
+        return None
+    return {"iscrowd": int(low and ignored == "crowd"), **({} if ignored == "crowd" else {"ignore": low})}
+
+
 def annotation_ignored(ann: dict[str, Any]) -> bool:
     """Whether a COCO annotation is to be ignored: ``ignore: true`` (``--ignored flag``) or
     ``iscrowd: 1`` (``--ignored crowd``). The one rule every reader of exports uses."""
@@ -171,8 +182,8 @@ def annotation_entries(
     for rec in res.records:
         if rec.bbox_visib is None or rec.rle is None:
             continue
-        low = bool(rec.visib_fract < min_visibility)
-        if low and ignored == "drop":
+        flags = ignore_fields(rec.visib_fract, min_visibility, ignored)
+        if flags is None:
             continue
         R = rec.cam_T_obj[:3, :3]
         t = rec.cam_T_obj[:3, 3]
@@ -187,7 +198,7 @@ def annotation_entries(
             "segmentation": rec.rle,
             "visib_fract": rec.visib_fract,
             "px_count_all": rec.px_count_all,
-            "iscrowd": 1 if low and ignored == "crowd" else 0,
+            "iscrowd": flags["iscrowd"],
             "pose": rec.pose7,
             "cam_R_m2c": _floats(R),
             "cam_t_m2c": _floats(t),
@@ -196,8 +207,8 @@ def annotation_entries(
             "apparent_q": list(rec.apparent_q),
             "pose_sigma": rec.pose_sigma,
         }
-        if ignored != "crowd":
-            ann["ignore"] = low
+        if "ignore" in flags:
+            ann["ignore"] = flags["ignore"]
         if with_mask_files:
             ann["mask_file"] = mask_file_name(res.file_name, rec.instance_id)
         out.append(ann)
