@@ -25,7 +25,7 @@ def holds_synthetic_sequence(folder: Path) -> bool:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from uwhandles.synth.presets import PRESETS
-    from uwhandles.synth.scene import OCCLUDERS_PER_HANDLE
+    from uwhandles.synth.scene import MAX_OCCLUDERS_PER_HANDLE, OCCLUDERS_PER_HANDLE
 
     add_output(
         parser,
@@ -62,7 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=OCCLUDERS_PER_HANDLE,
         metavar="N",
-        help=f"mount panels, boulders and bars beside each handle, 0..8 (default {OCCLUDERS_PER_HANDLE}); "
+        help=f"mount panels, boulders and bars beside each handle, 0..{MAX_OCCLUDERS_PER_HANDLE} (default {OCCLUDERS_PER_HANDLE}); "
         "0 switches them off, e.g. --occluders 0 for unoccluded handles",
     )
     parser.add_argument(

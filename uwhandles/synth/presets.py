@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from uwhandles.synth.scene import OCCLUDERS_PER_HANDLE
+from uwhandles.synth.scene import MAX_OCCLUDERS_PER_HANDLE, OCCLUDERS_PER_HANDLE
 from vispose.camera import KannalaBrandt
 from vispose.errors import VisposeError
 
@@ -142,9 +142,9 @@ def resolve_settings(
     e = p.exposure_s if motion_blur is None else _number(motion_blur, "motion_blur")
     if not 0.0 <= e <= 0.2:
         raise VisposeError(f"motion blur exposure must lie in [0, 0.2] s, got {e:g}", key="motion_blur")
-    if isinstance(occluders, bool) or not isinstance(occluders, int) or not 0 <= occluders <= 8:
+    if isinstance(occluders, bool) or not isinstance(occluders, int) or not 0 <= occluders <= MAX_OCCLUDERS_PER_HANDLE:
         raise VisposeError(
-            f"occluders must be a whole number in [0, 8], got {occluders!r}",
+            f"occluders must be a whole number in [0, {MAX_OCCLUDERS_PER_HANDLE}], got {occluders!r}",
             key="occluders",
             hint=f"0 = none, {OCCLUDERS_PER_HANDLE} = every preset's",
         )

@@ -43,8 +43,10 @@ STICKER_LIFT = 0.0005  # stickers sit this far above the plate top (no depth fig
 TERRAIN_EXTENT = 10.0  # metres across the seafloor square
 N_TAG_PLATES = 4
 HANDLE_MODELS = ("umichhandle", "soihandle", "whoihandle")
-#: Occluders beside each handle in every preset (mount panels and boulders).
+#: Occluders beside each handle in every preset (mount panels and boulders) ...
 OCCLUDERS_PER_HANDLE = 4
+#: ... and the most ``--occluders`` takes.
+MAX_OCCLUDERS_PER_HANDLE = 8
 PANEL_WIDTH = (0.08, 0.2)  # m across
 PANEL_HEIGHT = (0.12, 0.3)  # m above the seafloor (the handles stand 0.125-0.205 m)
 PANEL_THICKNESS = 0.015
