@@ -98,14 +98,21 @@ def make_split_data(out: Path, sequences: int, frames: int, seed: int, quality: 
         raise SystemExit("--sequences must be at least 4 (train, val, two test)")
     split_of = ["train"] * (sequences - 3) + ["val"] + ["test"] * 2
     parts: dict[str, list[Any]] = {"train": [], "val": [], "test": []}
+    made: dict[str, list[str]] = {"train": [], "val": [], "test": []}  # what each split was made from
     with tempfile.TemporaryDirectory(prefix="pilot-synth-") as tmp:
         for k in range(sequences):
             data = _as_jpeg(_sequence(Path(tmp), k, frames, seed), out, quality)
+            # read as if it lay at the output (its image_root "images" is relative to it) ...
             parts[split_of[k]].append(dataset_from_dict(data, out / f"{split_of[k]}.json"))
+            made[split_of[k]].append(
+                f"uwhandles synth --preset tiny --frames {frames} --seed {seed + k} (seq{k + 1:02d})"
+            )
     files = {}
     for split, datasets in parts.items():
         path = out / f"{split}.json"
-        save_json(path, merge_coco(datasets, path).data)
+        merged = merge_coco(datasets, path).data
+        merged["info"]["sources"] = made[split]  # ... but its sources are the sequences, not that output
+        save_json(path, merged)
         files[split] = path
     return files
 
