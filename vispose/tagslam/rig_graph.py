@@ -24,7 +24,8 @@ Variables (GTSAM symbols):
   projection factors of its tags are on ``r`` (a constant extrinsic) or on
   ``v(NCAM (NMOV s + k) + c)`` = ``body_T_cam`` tied by ``v = r e(c)``: the chain
   ``map_T_rig(s) rig_T_cam`` against ``map_T_body(s) body_T_tag``; a body's fake odometry
-  (``RigProblem.moving_fake_odom``) links its ``d`` of consecutive posed stamps.
+  and odometry (``RigProblem.moving_odometry``) link its ``d`` of consecutive stamps, posing it
+  where it is not seen too (:func:`~vispose.tagslam.rig_build.build_rig_graph`).
 
 Corner factors: native fisheye / radtan projection (or ``CustomFactor``) with ``pixel_noise``,
 optionally robust (Huber), and observations above ``drop_rms_px`` dropped and re-solved; tag
@@ -214,7 +215,7 @@ def _left_without_observations(
     prob: RigProblem, st: RigState, use: list[NDArray[np.bool_]], removed: list[str]
 ) -> None:
     """Stamps and tags whose every observation was rejected leave the graph: said so in ``removed``
-    (a stamp odometry still holds stays)."""
+    (a stamp odometry still holds stays, the rig's or a moving body's)."""
     stamps = {int(f) for o, u in zip(prob.obs, use) for f in o.frame[u]}
     stamps |= {s for a, b, _, _ in prob.odometry for s in (a, b)}
     for s in [s for s in st.map_T_rig if s not in stamps]:
@@ -231,6 +232,7 @@ def _left_without_observations(
         for f, t in zip(o.frame[u], o.tag[u])
         if (k := prob.moving_of(int(t))) is not None
     }
+    seen |= {(k, s) for k, links in prob.moving_odometry.items() for a, b, _, _ in links for s in (a, b)}
     for k, s in [ks for ks in st.map_T_moving if ks not in seen]:
         st.map_T_moving.pop((k, s))
         removed.append(f"{prob.moving[k]} at stamp {s} (all observations rejected)")

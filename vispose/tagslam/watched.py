@@ -60,7 +60,8 @@ class Watched:
 def watched_body(cfg: TagslamConfig, cams: list[RigCamera]) -> Watched | None:
     """The swap (module docstring) where the cameras' body is static and watches exactly one moving
     body and no static tags; None otherwise (a moving rig; static cameras watching several moving
-    bodies or static tags too: the general path, ``RigProblem.static_rig``)."""
+    bodies or static tags too, or a body with odometry, which links its own poses there: the
+    general path, ``RigProblem.static_rig``)."""
     names = {c.rig_body for c in cams}
     known = {b.name for b in cfg.bodies}
     if len(names) != 1 or not names <= known or not cfg.body(next(iter(names))).is_static:
@@ -72,7 +73,7 @@ def watched_body(cfg: TagslamConfig, cams: list[RigCamera]) -> Watched | None:
     # no body lists; with static cameras those are dropped and counted (TagSLAM test_24's "lab")
     default = cfg.body(cfg.default_body) if cfg.default_body is not None else None
     static_default = default.name if default is not None and default.is_static and not default.tags else None
-    if len(movers) != 1 or static_tags:
+    if len(movers) != 1 or static_tags or movers[0].odometry is not None:  # its odometry: the general path's
         return None
     mover = movers[0]
     eye = PosePrior(np.eye(4), np.full(3, _TIGHT), np.full(3, _TIGHT))

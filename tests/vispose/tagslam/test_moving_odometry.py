@@ -36,16 +36,29 @@ def _xyz(v: np.ndarray) -> str:
     return "{" + ", ".join(f"{a}: {float(x)!r}" for a, x in zip("xyz", v)) + "}"
 
 
-def _wand_config(odometry: bool, amnesia: bool) -> str:
+def _wand_block(odometry: bool) -> str:
+    """The ``bodies:`` entry of the wand, a moving 2x2 board, with its odometry where asked."""
     odom = (
         '     odom_topic: "/wand/odom"\n     odom_translation_noise: 0.001\n     odom_rotation_noise: 0.001\n'
         f"     T_body_odom:\n       position: {_xyz(BODY_T_IMU[:3, 3])}\n"
         f"       rotation: {_xyz(matrix_to_rotvec(BODY_T_IMU[:3, :3]))}\n"
     )
-    wand = board_yaml("wand", False, 20)
-    wand = wand.replace("     type: board\n", (odom if odometry else "") + "     type: board\n")
+    return board_yaml("wand", False, 20).replace(
+        "     type: board\n", (odom if odometry else "") + "     type: board\n"
+    )
+
+
+def _wand_config(odometry: bool, amnesia: bool) -> str:
+    """The fixture's room (its board left out) and moving rig, with the wand."""
     head = CONFIG.split(" - board:")[0]
-    return ("amnesia: true\n" if amnesia else "") + head + " - rig:\n     is_static: false\n     type: simple\n" + wand
+    rig = " - rig:\n     is_static: false\n     type: simple\n"
+    return ("amnesia: true\n" if amnesia else "") + head + rig + _wand_block(odometry)
+
+
+def _static_config() -> str:
+    """Static cameras (the rig body ``rig``, no pose: the map is its frame) watching the wand alone."""
+    head = CONFIG.split("default_body:")[0]
+    return head + "bodies:\n - rig:\n     is_static: true\n     type: simple\n" + _wand_block(True)
 
 
 def _wand_path(n: int) -> list[np.ndarray]:
@@ -70,19 +83,21 @@ def _seen(map_T_cam: np.ndarray, tags: dict[int, tuple[np.ndarray, float]], rng:
     return out
 
 
-def _write(folder: Path, odometry: bool = True, amnesia: bool = False) -> dict[int, np.ndarray]:
-    """The scene's four files in ``folder``; returns the wand's true poses by stamp (ns)."""
+def _write(folder: Path, odometry: bool = True, amnesia: bool = False, static: bool = False) -> dict[int, np.ndarray]:
+    """The scene's four files in ``folder`` (``static``: cameras held still at the rig's first
+    pose, watching the wand alone); returns the wand's true poses by stamp (ns)."""
     write_problem(folder, n_stamps=2)  # cameras.yaml, camera_poses.yaml
     (folder / "tag_detections.bag").unlink()
-    (folder / "tagslam.yaml").write_text(_wand_config(odometry, amnesia))
+    (folder / "tagslam.yaml").write_text(_static_config() if static else _wand_config(odometry, amnesia))
     rng = np.random.default_rng(5)
     stamps = [T0_NS + i * 100_000_001 for i in range(N)]
     wand = _wand_path(N)
     step = 0.1 * 1.5
     board = {20 + 2 * r + c: make_T(np.eye(3), [c * step, r * step, 0.0]) for r in range(2) for c in range(2)}
     messages = []
-    for i, (ns, map_T_rig) in enumerate(zip(stamps, rig_path(N))):
-        tags = dict(TAGS_TS)
+    rigs = [rig_path(N)[0]] * N if static else rig_path(N)
+    for i, (ns, map_T_rig) in enumerate(zip(stamps, rigs)):
+        tags = {} if static else dict(TAGS_TS)
         if i in SEEN:
             tags.update({t: (wand[i] @ T, 0.1) for t, T in board.items()})
         for c in (0, 1):
@@ -149,3 +164,19 @@ def test_amnesia_carries_a_moving_body_by_its_odometry(tmp_path: Path) -> None:
     for a, b in pairwise(stamps[1:11]):  # unseen at b: the odometry's motion exactly
         got, want = invert_T(ours[a]) @ ours[b], invert_T(truth[a]) @ truth[b]
         assert np.linalg.norm(got[:3, 3] - want[:3, 3]) < 1e-6, (a, b)
+
+
+@pytest.mark.slow
+def test_static_cameras_fuse_the_watched_body_odometry(tmp_path: Path) -> None:
+    """Static cameras watching one moving body with odometry: its odometry links its poses, which
+    then exist at every stamp (the map is the cameras' body frame: it has no pose)."""
+    truth = _write(tmp_path / "p", static=True)
+    run = _run(tmp_path / "p")
+    summary = run.summary()
+    assert "odometry of moving body wand: 12 messages on /wand/odom" in summary
+    assert "static cameras: 2 on rig, one pose for every stamp" in summary and "watched:" not in summary
+    ours = run.trajectories()["wand"]
+    rig_T_map = invert_T(rig_path(N)[0])
+    pos, ang = _errors_mm_deg(ours, {s: rig_T_map @ T for s, T in truth.items()})
+    assert sorted(ours) == sorted(truth)
+    assert pos < 1.0 and ang < 0.1, (pos, ang)

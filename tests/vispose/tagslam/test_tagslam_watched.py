@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from tagslam_bag_fixtures import CONFIG, pose_yaml, write_problem
 
+from vispose.errors import VisposeError
 from vispose.tagslam.rig_api import BagOptions, run_tagslam_bag
 from vispose.tagslam.rig_files import load_rig_cameras
 from vispose.tagslam.tagslam_config import load_tagslam_config
@@ -68,9 +69,10 @@ def test_static_cameras_and_static_tags_take_the_general_path(tmp_path: Path) ->
         assert (swap is None) == with_board
 
 
-def test_odometry_of_the_watched_body_is_said_not_used(tmp_path: Path) -> None:
-    """With static cameras no odometry is fused: the watched body's odom_topic is said so, not
-    dropped in silence (the solve is the same as without it)."""
+def test_odometry_of_the_watched_body_is_fused(tmp_path: Path) -> None:
+    """The watched body's odom_topic links its own poses: no swap (the general static-camera
+    solve; tests/vispose/tagslam/test_moving_odometry.py), so a topic the bag lacks is an error
+    naming it, not dropped in silence."""
     write_problem(tmp_path / "p", n_stamps=4)
     odom = "     odom_topic: /room/odom\n     odom_translation_noise: 0.01\n     odom_rotation_noise: 0.01\n"
     config = _watched_config(with_board=False).replace(
@@ -78,5 +80,7 @@ def test_odometry_of_the_watched_body_is_said_not_used(tmp_path: Path) -> None:
     )
     assert "/room/odom" in config
     (tmp_path / "p" / "tagslam.yaml").write_text(config)
-    summary = _run(tmp_path / "p", None).summary()
-    assert "odometry of watched body room (/room/odom) not used: with static cameras no odometry is fused" in summary
+    cams = load_rig_cameras(tmp_path / "p" / "cameras.yaml")
+    assert watched_body(load_tagslam_config(tmp_path / "p" / "tagslam.yaml"), cams) is None
+    with pytest.raises(VisposeError, match="no nav_msgs/Odometry messages on /room/odom"):
+        _run(tmp_path / "p", None)
