@@ -87,7 +87,7 @@ class BagRunResult:
             no_rig = {s for s in seen - posed if s not in st.map_T_rig}
             parts = [f"posed at {len(posed)} of {len(self.stamps_ns)} stamps"]
             if posed - seen:  # hook (issue #26): carried there by its odometry or fake odometry
-                parts[0] += f" ({len(posed - seen)} through its odometry alone, none of its tags seen)"
+                parts[0] += f" ({len(posed - seen)} through its odometry or fake odometry alone, none of its tags seen)"
             for n, why in (
                 (len(self.stamps_ns) - len(seen | posed), "none of its tags seen"),
                 (len(no_rig), "its tags seen but the rig not posed"),

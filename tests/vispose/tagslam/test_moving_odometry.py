@@ -125,7 +125,10 @@ def test_odometry_poses_a_moving_body_where_it_is_not_seen(tmp_path: Path) -> No
     summary = run.summary()
     assert "odometry of moving body wand: 12 messages on /wand/odom, 12 at a stamp of the solve (0 at none" in summary
     assert ", 11 relative pose factors" in summary
-    assert "moving body wand: posed at 12 of 12 stamps (9 through its odometry alone, none of its tags seen)" in summary
+    assert (
+        "moving body wand: posed at 12 of 12 stamps (9 through its odometry or fake odometry alone, none of its tags seen)"
+        in summary
+    )
     ours = load_tum(tmp_path / "out" / "trajectory_wand.tum")
     assert sorted(ours) == sorted(truth)
     unseen = {ns: T for i, (ns, T) in enumerate(sorted(truth.items())) if i not in SEEN}

@@ -153,7 +153,10 @@ def test_fake_odometry_of_a_moving_body_links_its_stamps(tmp_path: Path) -> None
     wand = list(run.trajectories()["wand"].values())
     assert len(cube) == 10
     summary = run.summary()
-    assert "moving body cube: posed at 10 of 10 stamps (2 through its odometry alone, none of its tags seen)" in summary
+    assert (
+        "moving body cube: posed at 10 of 10 stamps (2 through its odometry or fake odometry alone, none of its tags seen)"
+        in summary
+    )
     assert "fake odometry of moving body wand: 9 identity links between consecutive stamps (noise 1 m, 1 rad" in summary
     assert max(np.linalg.norm(T[:3, 3] - cube[0][:3, 3]) for T in cube) < 1e-3
     assert max(np.linalg.norm(T[:3, 3] - wand[0][:3, 3]) for T in wand) > 0.1
