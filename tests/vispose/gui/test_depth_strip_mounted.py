@@ -48,3 +48,39 @@ def test_a_mounted_object_hides_at_its_pose_in_each_frame(app):
     assert HIDDEN not in frames, frames  # carried in front of it there
     assert UNPOSED in frames, frames  # its body has no pose there: it hides nothing
     assert len(frames) == N - 1
+
+
+def test_a_selected_mounted_object_is_shown_where_its_body_is_posed(app):
+    """Selected, the carried object is chosen for in its body's frame: frame HIDDEN sees it
+    large and near, UNPOSED has no pose of its body and is never shown."""
+    from vispose.gui.panels.depth_strip import strip_frames
+
+    frames = strip_frames(app, 2, N)
+    assert HIDDEN in frames and UNPOSED not in frames, frames
+
+
+@pytest.mark.gui
+@pytest.mark.gl
+@pytest.mark.slow
+def test_depth_check_of_a_mounted_object_in_a_real_window(xvfb):
+    """``gui_window_mounted_cases.py`` in a fresh interpreter (a process that made an EGL
+    context current cannot then make a GLX window's current: see ``test_gui_window.py``)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from paths import ROOT
+
+    env = dict(os.environ)
+    env.pop("DISPLAY", None)
+    cases = Path(__file__).resolve().parent / "gui_window_mounted_cases.py"
+    proc = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(cases)],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0 and " passed" in proc.stdout, proc.stdout[-6000:] + proc.stderr[-3000:]
