@@ -36,23 +36,25 @@ def _xyz(v: np.ndarray) -> str:
     return "{" + ", ".join(f"{a}: {float(x)!r}" for a, x in zip("xyz", v)) + "}"
 
 
-def _wand_block(odometry: bool) -> str:
-    """The ``bodies:`` entry of the wand, a moving 2x2 board, with its odometry where asked."""
+def _wand_block(odometry: bool, fake: bool = False) -> str:
+    """The ``bodies:`` entry of the wand, a moving 2x2 board, with its odometry (or its fake
+    odometry) where asked."""
     odom = (
         '     odom_topic: "/wand/odom"\n     odom_translation_noise: 0.001\n     odom_rotation_noise: 0.001\n'
         f"     T_body_odom:\n       position: {_xyz(BODY_T_IMU[:3, 3])}\n"
         f"       rotation: {_xyz(matrix_to_rotvec(BODY_T_IMU[:3, :3]))}\n"
     )
-    return board_yaml("wand", False, 20).replace(
-        "     type: board\n", (odom if odometry else "") + "     type: board\n"
-    )
+    if fake:
+        odom = "     fake_odom_translation_noise: 1.0\n     fake_odom_rotation_noise: 1.0\n"
+    extra = odom if odometry or fake else ""
+    return board_yaml("wand", False, 20).replace("     type: board\n", extra + "     type: board\n")
 
 
-def _wand_config(odometry: bool, amnesia: bool) -> str:
+def _wand_config(odometry: bool, amnesia: bool, fake: bool = False) -> str:
     """The fixture's room (its board left out) and moving rig, with the wand."""
     head = CONFIG.split(" - board:")[0]
     rig = " - rig:\n     is_static: false\n     type: simple\n"
-    return ("amnesia: true\n" if amnesia else "") + head + rig + _wand_block(odometry)
+    return ("amnesia: true\n" if amnesia else "") + head + rig + _wand_block(odometry, fake)
 
 
 def _static_config() -> str:
@@ -183,3 +185,24 @@ def test_static_cameras_fuse_the_watched_body_odometry(tmp_path: Path) -> None:
     pos, ang = _errors_mm_deg(ours, {s: rig_T_map @ T for s, T in truth.items()})
     assert sorted(ours) == sorted(truth)
     assert pos < 1.0 and ang < 0.1, (pos, ang)
+
+
+@pytest.mark.slow
+def test_amnesia_carries_a_moving_body_by_its_fake_odometry(tmp_path: Path) -> None:
+    """No odometry in the config, the wand's fake odometry: each stamp it is not seen at holds its
+    previous pose (TagSLAM's bolted pose and identity link), the others are its own solve."""
+    folder = tmp_path / "p"
+    truth = _write(folder, odometry=False, amnesia=True)
+    (folder / "tagslam.yaml").write_text(_wand_config(False, True, fake=True))
+    run = _run(folder)
+    assert "amnesia: moving body wand's pose carried from the previous stamp (fake_odom noise 1 m" in run.summary()
+    ours, stamps = run.trajectories()["wand"], sorted(truth)
+    assert sorted(ours) == stamps
+    for i in range(2, 11):  # unseen: the pose at stamp 1, carried
+        assert np.allclose(ours[stamps[i]], ours[stamps[1]], atol=1e-9), i
+    pos, ang = _errors_mm_deg(ours, {s: truth[s] for s in stamps[:2]})
+    assert pos < 5.0 and ang < 0.5, (pos, ang)
+    # stamp 11: the prior carried from stamp 1 (the wand turned ~90 degrees since) pulls on its
+    # solve, as TagSLAM's identity link does: measured 5.8 mm, 0.54 deg
+    pos, ang = _errors_mm_deg(ours, {stamps[11]: truth[stamps[11]]})
+    assert pos < 20.0 and ang < 2.0, (pos, ang)
