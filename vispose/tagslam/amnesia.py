@@ -12,8 +12,8 @@ Here (:func:`solve_amnesic`): for each stamp with observations, in time order, t
 restricted to that stamp's observations, with every prior of the full problem and no odometry,
 solved by :func:`~vispose.tagslam.rig_graph.solve_rig`; where the moving body has fake
 odometry, the previous stamp's solved pose is a prior on this stamp's pose with covariance
-``0.001^2 + fake^2`` per direction (the bolted pose composed with the identity motion;
-:func:`~vispose.tagslam.fake_odom.motion_covariance` where the moving body is the watched one).
+``0.001^2 + fake^2`` per direction (the bolted pose composed with the identity motion,
+:func:`~vispose.tagslam.fake_odom.motion_covariance`).
 Stamps whose own solve fails are left without a pose and listed as unconstrained.
 
 The result merges the per-stamp solves: each stamp's pose, covariance and observations' use and
@@ -48,11 +48,9 @@ STAMP_CORNER_SIGMA = 1e-4
 
 @dataclass(frozen=True)
 class MotionPrior:
-    """The moving body's fake odometry ``(rotation rad, translation m)``; ``watched``: the moving
-    body is the watched one (the problem's rig is the camera body seen from it)."""
+    """The moving body's fake odometry ``(rotation rad, translation m)``."""
 
     noise: tuple[float, float]
-    watched: bool = False
 
 
 def stamp_problem(prob: RigProblem, stamp: int) -> tuple[RigProblem, list[NDArray[np.int64]]]:
@@ -65,7 +63,7 @@ def stamp_problem(prob: RigProblem, stamp: int) -> tuple[RigProblem, list[NDArra
 
 def carried_prior(prev_T: F64, motion: MotionPrior) -> tuple[F64, F64]:
     """The previous stamp's pose as a prior on the current one: ``(map_T_rig, sqrt-information)``."""
-    return _sqrt_info(prev_T, motion_covariance(motion.noise, motion.watched, prev_T))
+    return _sqrt_info(prev_T, motion_covariance(motion.noise))
 
 
 def odometry_prior(prev_T: F64, delta: F64, sigmas: F64) -> tuple[F64, F64]:
@@ -229,13 +227,10 @@ def _record(state: RigState, s: int, poses: _Carry) -> None:
     state.map_T_moving.update({(k, s): T for k, T in poses.moving.items()})
 
 
-def motion_of(cfg: TagslamConfig, rig: str, watched: str | None) -> MotionPrior | None:
-    """The moving body's fake odometry (the watched body's where static cameras watch it), or
-    None where the config gives none (TagSLAM: both noises > 0; a rig without its own while
-    another moving body has one: :func:`~vispose.tagslam.fake_odom.fake_noise`)."""
-    if watched is not None:
-        own = cfg.body(watched).fake_odom
-        return None if own is None else MotionPrior(own, True)
+def motion_of(cfg: TagslamConfig, rig: str) -> MotionPrior | None:
+    """The rig's fake odometry, or None where the config gives none (TagSLAM: both noises > 0; a
+    rig without its own while another moving body has one:
+    :func:`~vispose.tagslam.fake_odom.fake_noise`)."""
     noise = fake_noise(cfg, rig)
     return None if noise is None else MotionPrior(noise)
 
@@ -290,7 +285,7 @@ def _fake_links(
     initial state extended along them and along the moving bodies' odometry; the summary's lines."""
     lines = []
     if motion is not None and not odometry and not prob.moving_odometry:
-        links = fake_odom_links(n_stamps, motion.noise, motion.watched, init.map_T_rig)
+        links = fake_odom_links(n_stamps, motion.noise)
         prob.odometry = links
         chained = chain_poses(init.map_T_rig, links)
         lines.append(
@@ -363,10 +358,23 @@ def subgraph_error(
         body_prior={},
         tag_prior={t: PosePrior(T, pos, rot) for t, T in st.map_T_tag.items()},
         free={c: (st.rig_T_cam[c], info) for c in sub.free if c in st.rig_T_cam},
+        # a moving body's tags too, at the batch's body_T_tag; its pose at the stamp solved afresh
+        moving_tag={
+            t: (k, PosePrior(st.body_T_tag[t], pos, rot) if t in st.body_T_tag else None)
+            for t, (k, _) in sub.moving_tag.items()
+        },
     )
     if stamp not in st.map_T_rig:
         return math.inf
-    start = RigState({stamp: st.map_T_rig[stamp]}, dict(st.map_T_tag), dict(st.map_T_body), dict(st.rig_T_cam))
+    moving = {ks: T for ks, T in st.map_T_moving.items() if ks[1] == stamp}
+    start = RigState(
+        {stamp: st.map_T_rig[stamp]},
+        dict(st.map_T_tag),
+        dict(st.map_T_body),
+        dict(st.rig_T_cam),
+        dict(st.body_T_tag),
+        moving,
+    )
     opt = replace(options, corner_sigma_m=STAMP_CORNER_SIGMA, pin_ratio=1.0, covariances=False)
     try:
         r = solve_rig(sub, start, opt)

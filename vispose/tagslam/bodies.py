@@ -4,12 +4,12 @@ which priors; detections filtered (squash, remap, hamming, duplicates, ids no bo
 The moving body carrying the cameras (their ``rig_body``) gets one pose per stamp; tags sit on
 static bodies or on other moving bodies (``RigProblem.moving``, each posed per stamp it is seen);
 static cameras (a static rig body, ``RigProblem.static_rig``): one rig pose for every stamp, the
-moving bodies posed per stamp as before (one watched body alone: :mod:`vispose.tagslam.watched`).
+moving bodies posed per stamp as before.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -75,6 +75,20 @@ def static_rig_prior(prob: RigProblem, cfg: TagslamConfig, rig: str) -> PosePrio
     if seen & set(known_world_tags(prob)):
         return None
     return PosePrior(np.eye(4), np.full(3, _TIGHT), np.full(3, _TIGHT))
+
+
+def static_default_dropped(cfg: TagslamConfig, rig: str) -> tuple[TagslamConfig, list[str]]:
+    """Static cameras and a static ``default_body`` that lists no tags (TagSLAM test_24's ``lab``):
+    the ids no body lists are dropped and counted, not mapped as static tags on it; the config
+    without the default body and the summary's line saying so (else the config as it is)."""
+    default = cfg.body(cfg.default_body) if cfg.default_body is not None else None
+    if not cfg.body(rig).is_static or default is None or not default.is_static or default.tags:
+        return cfg, []
+    note = (
+        f"default_body {default.name} is static and lists no tags: with static cameras the ids no body"
+        " lists are dropped (counted), not mapped as static tags"
+    )
+    return replace(cfg, default_body=None), [note]
 
 
 def _keep_mask(
@@ -165,4 +179,11 @@ def known_world_tags(prob: RigProblem) -> dict[int, F64]:
     return {t: prob.body_prior[k].T @ pr.T for t, (k, pr) in prob.tag_body.items() if k in prob.body_prior}
 
 
-__all__ = ["DropReport", "build_rig_problem", "known_world_tags", "rig_body_of", "static_rig_prior"]
+__all__ = [
+    "DropReport",
+    "build_rig_problem",
+    "known_world_tags",
+    "rig_body_of",
+    "static_default_dropped",
+    "static_rig_prior",
+]

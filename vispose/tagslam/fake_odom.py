@@ -12,14 +12,8 @@ no odometry message for it. Here:
   so once seen at one stamp it is posed at every stamp, as TagSLAM poses it. TagSLAM's
   switch is global: once one moving body has a fake odometry noise, every moving body gets the
   links, a body without one at sigma 1 m / 1 rad (:data:`UNSET_NOISE`, :func:`fake_noise`);
-* where static cameras watch the moving body W (:mod:`vispose.tagslam.watched`), the problem's rig
-  is the camera body C seen from W: ``x(s) = W_T_C(s) = map_T_W(s)^-1 map_T_C``, so W's identity
-  motion ``map_T_W(b) = map_T_W(a) exp(e)`` is ``x(b) = exp(-e) x(a)``, in x's own tangent
-  ``x(a) exp(-Ad(x(a)^-1) e)``: the covariance ``Ad Sigma Ad^T`` (:func:`motion_covariance`). A
-  link's sigmas are diagonal, so links keep the rotation sigmas and take the translation sigma
-  ``sqrt(sigma_t^2 + |p|^2 sigma_r^2)``, p = C's origin in W at the earlier stamp, else the later (the bound of
-  that covariance's translation block); amnesia's prior (:mod:`vispose.tagslam.amnesia`) uses
-  the full covariance.
+* where the cameras are static (``RigProblem.static_rig``) every moving body they watch is one of
+  those others; amnesia's prior (:mod:`vispose.tagslam.amnesia`) is the same identity motion.
 """
 
 from __future__ import annotations
@@ -29,7 +23,6 @@ from collections.abc import Sequence
 import numpy as np
 
 from vispose.tagslam.tagslam_config import TagslamConfig
-from vispose.transforms import invert_T
 from vispose.typing import F64
 
 #: TagSLAM's fake odometry noise (rotation rad, translation m) of a moving body that gives none
@@ -38,40 +31,14 @@ from vispose.typing import F64
 UNSET_NOISE = (1.0, 1.0)
 
 
-def adjoint(T: F64) -> F64:
-    """GTSAM's ``Pose3.AdjointMap`` (tangent rotation first): ``[[R, 0], [[t]x R, R]]``."""
-    R, t = T[:3, :3], T[:3, 3]
-    tx = np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
-    out = np.zeros((6, 6))
-    out[:3, :3] = R
-    out[3:, 3:] = R
-    out[3:, :3] = tx @ R
-    return out
-
-
 def body_sigmas(noise: tuple[float, float]) -> F64:
     """``(rotation rad, translation m)`` -> the 6 sigmas, rotation first."""
     return np.array([noise[0]] * 3 + [noise[1]] * 3, dtype=np.float64)
 
 
-def motion_covariance(noise: tuple[float, float], watched: bool, rig_T: F64) -> F64:
-    """Covariance (6x6, rotation first, in the tangent of the rig pose ``rig_T``) of one stamp's
-    fake-odometry motion (module docstring); ``watched``: the noise is the watched body's."""
-    cov = np.diag(body_sigmas(noise) ** 2)
-    if not watched:
-        return cov
-    A = adjoint(invert_T(rig_T))
-    out: F64 = A @ cov @ A.T
-    return out
-
-
-def link_sigmas(noise: tuple[float, float], watched: bool, rig_T: F64 | None) -> F64:
-    """Diagonal sigmas of one fake-odometry link (module docstring)."""
-    sig = body_sigmas(noise)
-    if watched and rig_T is not None:
-        lever = float(np.linalg.norm(rig_T[:3, 3]))
-        sig[3:] = np.hypot(noise[1], lever * noise[0])
-    return sig
+def motion_covariance(noise: tuple[float, float]) -> F64:
+    """Covariance (6x6, rotation first, in the body's tangent) of one stamp's fake-odometry motion."""
+    return np.diag(body_sigmas(noise) ** 2)
 
 
 def fake_noise(cfg: TagslamConfig, name: str) -> tuple[float, float] | None:
@@ -105,29 +72,17 @@ def moving_fake_links(
     return links, lines
 
 
-def fake_odom_links(
-    n_stamps: int, noise: tuple[float, float], watched: bool = False, map_T_rig: dict[int, F64] | None = None
-) -> list[tuple[int, int, F64, F64]]:
+def fake_odom_links(n_stamps: int, noise: tuple[float, float]) -> list[tuple[int, int, F64, F64]]:
     """One identity link per consecutive stamp pair ``(s, s + 1)`` (TagSLAM links every processed
-    message set, empty ones included). ``watched``: only pairs of which a stamp has a pose in
-    ``map_T_rig`` (its lever arm sets the translation sigma: the earlier's, else the later's)."""
-    known = map_T_rig or {}
-    out = []
-    for s in range(n_stamps - 1):
-        lever = known.get(s, known.get(s + 1))
-        if watched and lever is None:
-            continue
-        out.append((s, s + 1, np.eye(4), link_sigmas(noise, watched, lever)))
-    return out
+    message set, empty ones included)."""
+    return [(s, s + 1, np.eye(4), body_sigmas(noise)) for s in range(n_stamps - 1)]
 
 
 __all__ = [
     "UNSET_NOISE",
-    "adjoint",
     "body_sigmas",
     "fake_noise",
     "fake_odom_links",
-    "link_sigmas",
     "motion_covariance",
     "moving_fake_links",
 ]

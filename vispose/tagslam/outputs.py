@@ -21,14 +21,14 @@ An image folder (:func:`write_outputs`) to OUTDIR:
 TagSLAM's inputs and a bag (:func:`write_bag_outputs`), TagSLAM's files:
 
 * ``trajectory_<body>.tum``: ``world_T_body`` of each moving body per stamp it is posed at, in the
-  ``map`` frame (the camera rig, every other moving body, or the body static cameras watch:
-  :mod:`vispose.tagslam.watched`);
+  ``map`` frame (the camera rig unless static, and every other moving body);
 * ``trajectory_<body>_sigma.csv``: the sigmas of each pose of a moving body besides the rig
   (its exact marginal; the rig's per-stamp covariance is a lower bound, given the map, and is not
   written);
-* ``poses.yaml``: every static body (its pose and its tags' poses on it, TagSLAM tag frame; a
-  watched moving body with its tags and no pose,
-  marginal sigmas as noise; written as ``type: simple`` so it loads as a TagSLAM config again);
+* ``poses.yaml``: every static body (its pose and its tags' poses on it, TagSLAM tag frame,
+  marginal sigmas as noise; static cameras' body with its solved pose) and every moving body
+  besides the rig (its tags in its frame, no pose); written as ``type: simple`` so it loads as a
+  TagSLAM config again;
 * ``camera_poses.yaml``: every camera's ``rig_T_cam`` with ``R`` (the input prior for constant
   extrinsics, the marginal's square-root information for estimated ones);
 * ``tag_corners.txt``: ``time_stamp tagid cameraid corner u v`` (TagSLAM's columns, no header);
@@ -186,10 +186,8 @@ def poses_document(run: Any) -> dict[str, Any]:
                 continue
             body_T_tag = invert_T(map_T_body) @ st.map_T_tag[t] @ TAGSLAM_T_APRILTAG
             tags.append(_tag_entry(t, sizes.get(t, spec.default_tag_size), body_T_tag, res.tag_cov.get(t)))
-        watched = run.watched is not None and run.watched.body == name  # moving: its tags only
-        body = _body_head(not watched, spec.default_tag_size)
-        if not watched:
-            body["pose"] = pose_block(map_T_body, None, 1e-6)
+        body = _body_head(True, spec.default_tag_size)
+        body["pose"] = pose_block(map_T_body, None, 1e-6)
         body["tags"] = tags
         bodies.append({name: body})
     for k, name in enumerate(prob.moving):  # moving bodies besides the rig: their tags in their frame
@@ -228,7 +226,7 @@ def write_bag_outputs(out: Path, run: Any) -> None:
     stamps = run.stamps_ns
     for body, traj in run.trajectories().items():
         save_tum(out / f"trajectory_{body}.tum", traj)
-    for k, body in enumerate(run.problem.moving if run.watched is None else ()):
+    for k, body in enumerate(run.problem.moving):
         cov = {int(stamps[s]): C for (b, s), C in run.result.moving_cov.items() if b == k}
         save_sigmas(sigma_path(out / f"trajectory_{body}.tum"), cov)
     save_yaml(out / "poses.yaml", poses_document(run))

@@ -17,7 +17,7 @@ from vispose.errors import VisposeError
 from vispose.tagslam.amnesia import motion_of, solve_tagslam
 from vispose.tagslam.bag import load_bag_detections
 from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
-from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_tags, rig_body_of
+from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_tags, rig_body_of, static_default_dropped
 from vispose.tagslam.frame_filters import FrameDrops, drop_lines, prefilter, unseen_bodies
 from vispose.tagslam.init import InitOptions
 from vispose.tagslam.odometry import moving_odometry, odometry_links, odometry_topics
@@ -28,7 +28,6 @@ from vispose.tagslam.rig_init import initial_state
 from vispose.tagslam.rig_unused import check_every_camera_used, unused_line, unused_reasons
 from vispose.tagslam.sync import approximate_sync
 from vispose.tagslam.tagslam_config import PosePrior, TagslamConfig, load_tagslam_config
-from vispose.tagslam.watched import Watched, watched_body
 from vispose.transforms import rotation_angle
 from vispose.typing import F64, I64
 
@@ -62,16 +61,12 @@ class BagRunResult:
     timings: dict[str, float]
     anchor: int | None = None  # the tag that fixes a map frame the config leaves free
     bag_line: str = ""  # what the bag held and what its reader dropped (BagDetections.line)
-    watched: Watched | None = None  # static cameras watching a moving body: the roles swapped
     odometry_line: str = ""  # the moving body's odometry (OdometryLinks.line), where the config has one
     notes: list[str] = field(default_factory=list)  # hook: more summary lines (amnesia, fake odometry)
 
     def trajectories(self) -> dict[str, dict[int, F64]]:
-        """``{body: {stamp_ns: map_T_body}}`` of every moving body: the rig (unless static) and the
-        others (the watched one, where swapped)."""
+        """``{body: {stamp_ns: map_T_body}}`` of every moving body: the rig (unless static) and the others."""
         by_stamp = {int(self.stamps_ns[s]): T for s, T in self.map_T_rig.items()}
-        if self.watched is not None:
-            return {self.watched.body: self.watched.trajectory(by_stamp)}
         out = {} if self.problem.static_rig else {self.rig_body: by_stamp}
         for k, name in enumerate(self.problem.moving):
             out[name] = {int(self.stamps_ns[s]): T for s, T in self.result.state.moving_poses(k).items()}
@@ -124,10 +119,6 @@ class BagRunResult:
         return {cam.name: _rms(res[u]) for cam, res, u in zip(self.cameras, self.result.residuals_px, self.result.used)}
 
     def _bodies_line(self) -> str:
-        if self.watched is not None:
-            w = self.watched
-            static = [b for b in self.static_bodies if b != w.body] + [w.camera_body]
-            return f"bodies: {w.body} (moving, watched by {len(self.cameras)} camera(s)), static: {', '.join(static)}"
         others = "".join(f", {m} (moving)" for m in self.problem.moving)
         if self.problem.static_rig:
             static = [
@@ -182,8 +173,6 @@ class BagRunResult:
         ]
         if self.bag_line:
             lines.insert(1, self.bag_line)
-        if self.watched is not None:
-            lines.insert(1, self.watched.line())
         if self.problem.static_rig:
             lines.insert(1, self._static_rig_line())
         if self.anchor is not None:
@@ -295,11 +284,9 @@ def run_tagslam_bag(
     cfg = load_tagslam_config(tagslam_config)
     cams = _selected_cameras(cameras_file, opt.cameras)
     extrinsics = load_camera_poses(camera_poses) if camera_poses is not None else {}
-    watched = watched_body(cfg, cams)
-    if watched is not None:
-        cfg = watched.config
     rig = rig_body_of(cfg, cams)
-    odom = None if watched is not None or cfg.body(rig).is_static else cfg.body(rig).odometry
+    cfg, default_note = static_default_dropped(cfg, rig)
+    odom = None if cfg.body(rig).is_static else cfg.body(rig).odometry
     topics, names = [c.tagtopic for c in cams], [c.name for c in cams]
     odom_topics = odometry_topics(cfg)  # every moving body's, read in the same pass as the detections
     det = load_bag_detections(bag, topics, names, [c.camera for c in cams], opt.max_bag_bytes, odom_topics)
@@ -331,18 +318,16 @@ def run_tagslam_bag(
         covariances=opt.covariances,
     )
     # hook (vispose.tagslam.amnesia): amnesia, or fake odometry, as the config asks
-    motion = None if prob.static_rig else motion_of(cfg, rig, None if watched is None else watched.body)
+    motion = None if prob.static_rig else motion_of(cfg, rig)
     result, prob, motion_lines = solve_tagslam(
         cfg, prob, init, ropt, motion, links is not None, len(stamps), names, frame_drops
     )
     timings["solve"] = time.perf_counter() - t2
-    run = BagRunResult(
-        cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line(), watched
-    )
+    run = BagRunResult(cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line())
     run.odometry_line = "" if links is None else links.line()
     _place_static_rig(run)
-    run.notes += odometry_lines + motion_lines + drop_lines(cfg, frame_drops)
-    run.notes += _unused_notes(cfg, cams, extrinsics, prob, watched)
+    run.notes += default_note + odometry_lines + motion_lines + drop_lines(cfg, frame_drops)
+    run.notes += _unused_notes(cfg, cams, extrinsics, prob)
     check_every_camera_used(names, prob, run.unused)
     if out_dir is not None:
         write_bag_outputs(Path(out_dir), run)
@@ -363,18 +348,10 @@ def _unused_notes(
     cams: list[RigCamera],
     extrinsics: dict[str, Extrinsic],
     prob: RigProblem,
-    watched: Watched | None,
 ) -> list[str]:
-    """The summary's lines on what the solve leaves out: the odometry of the body static cameras
-    watch, bodies never seen, and which camera defines the
-    rig frame where none has an extrinsic."""
+    """The summary's lines on what the solve leaves out: bodies never seen, and which camera
+    defines the rig frame where none has an extrinsic."""
     notes = []
-    seen_odom = None if watched is None else cfg.body(watched.body).odometry
-    if watched is not None and seen_odom is not None:
-        notes.append(
-            f"odometry of watched body {watched.body} ({seen_odom.topic}) not used:"
-            " with static cameras no odometry is fused"
-        )
     unseen = unseen_bodies(cfg, prob)
     if unseen:
         notes.append("bodies with no tag observed (no pose, no tag mapped): " + ", ".join(unseen))

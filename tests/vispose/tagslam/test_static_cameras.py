@@ -1,7 +1,8 @@
-"""Static cameras (issue #26 §2): a static rig body (``is_static: true``) watching several moving
-bodies and static tags at once: the cameras' body one pose for every stamp, each moving body posed
-per stamp it is seen (``RigProblem.static_rig``); and the one-body case solved by this general path
-agrees with the role swap (:mod:`vispose.tagslam.watched`). Synthetic bags in TagSLAM's layout."""
+"""Static cameras (issue #26 §2): a static rig body (``is_static: true``) is one pose for every
+stamp, each moving body it watches posed per stamp it is seen (``RigProblem.static_rig``): several
+moving bodies and static tags at once; one moving body (TagSLAM's test_4 wand, test_15 cube) the
+same answer as the problem read the other way round (the cameras moving, the body static: the role
+swap that solved this case before). Synthetic bags in TagSLAM's layout."""
 
 from __future__ import annotations
 
@@ -12,14 +13,32 @@ import numpy as np
 import pytest
 from tagslam_bag_fixtures import CONFIG, RIG_T_CAM1, T0_NS, TAGS_TS, pose_yaml, rig_path, write_bag, write_problem
 from test_tagslam_moving_bodies import _MOVERS, CUBE_T_31, _errors, _path, _seen, _wand_tags
-from test_tagslam_watched import _run, _watched_config
 
-from vispose.tagslam import rig_api
+from vispose.errors import VisposeError
+from vispose.tagslam.rig_api import BagOptions, run_tagslam_bag
 from vispose.tagslam.tum import load_tum
 from vispose.transforms import invert_T, matrix_to_rotvec, rotation_angle
 
 #: the cameras' body, static; with ``pose``: a prior at the true place of the cameras
 _STATIC_RIG = " - rig:\n     is_static: true\n     type: simple\n"
+
+
+def _watched_config(with_board: bool) -> str:
+    """The fixture's scene read the other way round: the rig static (its pose prior at the
+    identity), the room moving (by the inverse of the rig's path) with its tags; the board (static
+    in the config, moving with the room in the bag) only ``with_board``."""
+    head, board = CONFIG.split(" - board:")
+    board = " - board:" + board.split(" - rig:")[0]
+    head = head.replace("default_body: room\n", "").replace(
+        " - room:\n     is_static: true", " - room:\n     is_static: false"
+    )
+    head = head.split("     pose:\n", 1)[0] + "     type: simple\n     tags:" + head.split("     tags:", 1)[1]
+    return head + (board if with_board else "") + _STATIC_RIG + pose_yaml(5, "1.0e-6", "1.0e-6")
+
+
+def _run(folder: Path, out: Path | None):
+    args = (folder / "tagslam.yaml", folder / "cameras.yaml", folder / "camera_poses.yaml")
+    return run_tagslam_bag(*args, folder / "tag_detections.bag", out, BagOptions(covariances=False))
 
 
 def _write(folder: Path, n: int, rig_prior: bool) -> dict[str, dict[int, np.ndarray]]:
@@ -105,21 +124,39 @@ def test_static_cameras_watching_two_moving_bodies_and_static_tags(tmp_path: Pat
 
 
 @pytest.mark.slow
-def test_general_path_agrees_with_the_swap_on_one_watched_body(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """One moving body (the room) before static cameras with a pose prior, no static tags: the
-    role swap (the default) and the general static-camera solve give the same trajectory."""
-    truth = write_problem(tmp_path / "p", n_stamps=10)
+def test_static_cameras_watching_one_moving_body(tmp_path: Path) -> None:
+    """One moving body (the room) before static cameras with a pose prior: the same answer, to
+    1e-5, as the problem read the other way round (the room static, the rig moving; inverted)."""
+    truth = write_problem(tmp_path / "p", n_stamps=12)
     (tmp_path / "p" / "tagslam.yaml").write_text(_watched_config(with_board=False))
-    swapped = _run(tmp_path / "p", None)
-    assert swapped.watched is not None
-    monkeypatch.setattr(rig_api, "watched_body", lambda cfg, cams: None)
-    general = _run(tmp_path / "p", tmp_path / "general")
-    assert general.watched is None and general.problem.static_rig
-    assert (
-        "static cameras: 2 on rig, one pose for every stamp (its pose prior; its 10 stamps' poses" in general.summary()
+    run = _run(tmp_path / "p", tmp_path / "out")
+    summary = run.summary()
+    assert summary.startswith("bodies: room (moving), static: rig (2 static camera(s))"), summary
+    assert "static cameras: 2 on rig, one pose for every stamp (its pose prior; its 12 stamps' poses" in summary
+    assert "ids no body owns" in summary  # the board's tags: no body, counted
+    ours = load_tum(tmp_path / "out" / "trajectory_room.tum")
+    assert sorted(ours) == truth["stamps"]
+    head = CONFIG.split(" - board:")[0].replace("default_body: room\n", "")
+    (tmp_path / "p" / "tagslam.yaml").write_text(head + " - rig:\n     is_static: false\n     type: simple\n")
+    plain = _run(tmp_path / "p", tmp_path / "plain").trajectories()["rig"]
+    for s, map_T_rig in truth["map_T_rig"].items():
+        want = invert_T(map_T_rig)  # the room moves by the inverse of the rig's path
+        assert np.linalg.norm(ours[s][:3, 3] - want[:3, 3]) < 0.01
+        assert np.degrees(rotation_angle(ours[s][:3, :3], want[:3, :3])) < 1.5  # 12 stamps, 4 tags, one known
+        same = invert_T(plain[s])
+        assert np.linalg.norm(ours[s][:3, 3] - same[:3, 3]) < 1e-5
+        assert rotation_angle(ours[s][:3, :3], same[:3, :3]) < 1e-5
+
+
+def test_odometry_of_the_watched_body_is_fused(tmp_path: Path) -> None:
+    """The watched body's odom_topic links its own poses (tests/vispose/tagslam/test_moving_odometry.py),
+    so a topic the bag lacks is an error naming it, not dropped in silence."""
+    write_problem(tmp_path / "p", n_stamps=4)
+    odom = "     odom_topic: /room/odom\n     odom_translation_noise: 0.01\n     odom_rotation_noise: 0.01\n"
+    config = _watched_config(with_board=False).replace(
+        " - room:\n     is_static: false\n", " - room:\n     is_static: false\n" + odom
     )
-    a, b = swapped.trajectories()["room"], load_tum(tmp_path / "general" / "trajectory_room.tum")
-    assert sorted(a) == sorted(b) == truth["stamps"]
-    for s in a:
-        assert np.linalg.norm(a[s][:3, 3] - b[s][:3, 3]) < 1e-5, s
-        assert rotation_angle(a[s][:3, :3], b[s][:3, :3]) < 1e-5, s
+    assert "/room/odom" in config
+    (tmp_path / "p" / "tagslam.yaml").write_text(config)
+    with pytest.raises(VisposeError, match="no nav_msgs/Odometry messages on /room/odom"):
+        _run(tmp_path / "p", None)

@@ -12,7 +12,7 @@ from tagslam_bag_fixtures import CONFIG, T0_NS, write_bag, write_problem
 
 from vispose.tagslam.amnesia import CARRIED_SIGMA, MotionPrior, carried_prior
 from vispose.tagslam.compare import compare_trajectories, load_reference_trajectories
-from vispose.tagslam.fake_odom import adjoint, fake_odom_links, motion_covariance
+from vispose.tagslam.fake_odom import fake_odom_links, motion_covariance
 from vispose.tagslam.rig_api import BagOptions, run_tagslam_bag
 from vispose.tagslam.tagslam_config import load_tagslam_config
 from vispose.tagslam.tum import load_tum
@@ -57,33 +57,19 @@ def test_config_reads_amnesia_and_fake_odometry(tmp_path: Path) -> None:
     assert not load_tagslam_config(tmp_path / "c.yaml").amnesia
 
 
-def test_watched_motion_covariance_is_the_adjoint_of_the_bodys_motion() -> None:
-    """x = W_T_C: W's identity motion exp(e) on the right of map_T_W is exp(-e) on the left of x;
-    sampled, Logmap(x^-1 x') has the covariance Ad(x^-1) Sigma Ad(x^-1)^T."""
-    import gtsam
-
+def test_carried_prior_and_fake_links_hold_the_identity_motion() -> None:
+    """The carried prior adds TagSLAM's 1 mm / 1 mrad bolt to the fake odometry's motion; the
+    batch's links are one identity per consecutive stamp pair at the body's sigmas."""
     x = make_T(rotvec_to_matrix([0.3, -0.5, 0.2]), [1.2, -0.4, 0.9])
     noise = (0.02, 0.01)
-    rng = np.random.default_rng(0)
     sig = np.array([noise[0]] * 3 + [noise[1]] * 3)
-    X = gtsam.Pose3(x)
-    d = []
-    for e in rng.normal(size=(4000, 6)) * sig:
-        moved = gtsam.Pose3.Expmap(-e).compose(X)
-        d.append(gtsam.Pose3.Logmap(X.between(moved)))
-    sampled = np.cov(np.array(d).T)
-    cov = motion_covariance(noise, True, x)
-    assert np.allclose(sampled, cov, atol=0.08 * float(np.max(cov)))
-    assert np.allclose(motion_covariance(noise, False, x), np.diag(sig**2))
-    assert np.allclose(adjoint(x), gtsam.Pose3(x).AdjointMap())
-    # the carried prior adds TagSLAM's 1 mm / 1 mrad bolt to the motion
-    T, R = carried_prior(x, MotionPrior(noise, True))
+    assert np.allclose(motion_covariance(noise), np.diag(sig**2))
+    T, R = carried_prior(x, MotionPrior(noise))
     assert T is x
-    assert np.allclose(np.linalg.inv(R.T @ R), cov + np.eye(6) * CARRIED_SIGMA**2)
-    # links: watched translation sigma grows with the lever arm |p| of the earlier pose
-    links = fake_odom_links(3, noise, True, {0: x})
-    assert [(a, b) for a, b, _, _ in links] == [(0, 1)]
-    assert np.isclose(links[0][3][3], np.hypot(noise[1], np.linalg.norm(x[:3, 3]) * noise[0]))
+    assert np.allclose(np.linalg.inv(R.T @ R), np.diag(sig**2) + np.eye(6) * CARRIED_SIGMA**2)
+    links = fake_odom_links(3, noise)
+    assert [(a, b) for a, b, _, _ in links] == [(0, 1), (1, 2)]
+    assert all(np.allclose(d, np.eye(4)) and np.allclose(sg, sig) for _, _, d, sg in links)
 
 
 @pytest.mark.slow
@@ -186,10 +172,10 @@ def test_amnesia_carries_the_pose_through_odometry_and_fake_odometry(tmp_path: P
 @pytest.mark.slow
 @pytest.mark.parametrize("amnesia", [False, True])
 def test_fake_odometry_of_a_watched_body(tmp_path: Path, amnesia: bool) -> None:
-    """Static cameras watching the moving room (test_tagslam_watched's scene) with fake
+    """Static cameras watching the moving room (test_static_cameras's scene) with fake
     odometry on the room: a stamp with no tag seen is posed between its neighbours, in the batch
-    (links in the camera body's frame) and under amnesia (the carried prior)."""
-    from test_tagslam_watched import _watched_config
+    (the room's own links) and under amnesia (the carried prior)."""
+    from test_static_cameras import _watched_config
 
     truth = write_problem(tmp_path, n_stamps=10)
     blind = truth["stamps"][5]
@@ -199,10 +185,13 @@ def test_fake_odometry_of_a_watched_body(tmp_path: Path, amnesia: bool) -> None:
     )
     _solve(tmp_path, ("amnesia: true\n" if amnesia else "") + config, messages)
     run = _solve(tmp_path, ("amnesia: true\n" if amnesia else "") + config)
-    assert run.watched is not None
+    assert run.problem.static_rig
     room = run.trajectories()["room"]
     assert sorted(room) == truth["stamps"]
     p = [room[truth["stamps"][k]][:3, 3] for k in (4, 5, 6)]
     step = float(np.linalg.norm(p[2] - p[0]))
     assert np.linalg.norm(p[1] - p[0]) <= step + 1e-3 and np.linalg.norm(p[1] - p[2]) <= step + 1e-3
-    assert any(n.startswith("amnesia" if amnesia else "fake odometry: 9 identity links") for n in run.notes)
+    want = (
+        "amnesia: moving body room's pose carried" if amnesia else "fake odometry of moving body room: 9 identity links"
+    )
+    assert any(n.startswith(want) for n in run.notes), run.notes

@@ -1,6 +1,6 @@
 """Static cameras watching a moving body while a static default body lists no tags (TagSLAM's
 test_24 layout: ``default_body: lab``, a moving board, a static camera rig): solved, the ids no
-body lists dropped and counted, said in the summary."""
+body lists dropped and counted (``bodies.static_default_dropped``), said in the summary."""
 
 from __future__ import annotations
 
@@ -9,10 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from tagslam_bag_fixtures import write_problem
-from test_tagslam_watched import _run, _watched_config
+from test_static_cameras import _run, _watched_config
 
-from vispose.tagslam.tagslam_config import load_tagslam_config
-from vispose.tagslam.watched import watched_body
 from vispose.transforms import invert_T
 
 LAB = """ - lab:
@@ -28,19 +26,24 @@ LAB = """ - lab:
 
 
 @pytest.mark.slow
-def test_static_default_body_without_tags_does_not_block_the_watched_solve(tmp_path: Path) -> None:
+def test_static_default_body_without_tags_drops_the_unlisted_ids(tmp_path: Path) -> None:
     truth = write_problem(tmp_path, n_stamps=10)
     config = "default_body: lab\n" + _watched_config(with_board=False).replace("bodies:\n", "bodies:\n" + LAB)
     (tmp_path / "tagslam.yaml").write_text(config)
     run = _run(tmp_path, None)
     summary = run.summary()
-    assert "default_body lab is static and lists no tags: ids no body lists are dropped (counted)" in summary
+    assert (
+        "default_body lab is static and lists no tags: with static cameras the ids no body lists are dropped"
+        " (counted), not mapped as static tags" in summary
+    )
     assert "ids no body owns" in summary and run.drops.no_body > 0
     room = run.trajectories()["room"]
     assert sorted(room) == truth["stamps"]
     for ns, map_T_rig in truth["map_T_rig"].items():
         assert np.linalg.norm(room[ns][:3, 3] - invert_T(map_T_rig)[:3, 3]) < 0.01
-    # a static default body that lists tags is static tags: no swap, the general static-camera solve
+    # a static default body that lists tags keeps its role: the ids no body lists join it
     listed = config.replace(LAB, LAB + "     tags:\n       - id: 3\n         size: 0.2\n")
     (tmp_path / "tagslam.yaml").write_text(listed)
-    assert watched_body(load_tagslam_config(tmp_path / "tagslam.yaml"), run.cameras) is None
+    kept = _run(tmp_path, None)
+    assert "default_body lab is static and lists no tags" not in kept.summary()
+    assert kept.drops.no_body < run.drops.no_body
