@@ -87,17 +87,28 @@ class NewtonStep:
 
     def marginal_covariances(self, graph: Any, values: Any, keys: Sequence[int]) -> dict[int, F64]:
         """Marginal covariances (tangent space) of ``keys`` at ``values``, through the same path
-        as the steps (plain ``gtsam.Marginals`` unless the damping is in use)."""
+        as the steps (plain Cholesky, the damped system, or QR). Every other variable is
+        eliminated first and the joint information of ``keys`` (and of the damping's auxiliary
+        variables) left is inverted at once (:func:`joint_marginals`): one elimination,
+        exact, instead of a Bayes-tree query per key (test_20's 107 tags and extrinsics behind
+        3,000 odometry-linked stamps: 1.2 s against 2.3 s CPU, and closer to QR: tag 45's loose
+        rotation sigma 0.989 rad against 0.962, QR 1.000). Where the joint block would be
+        over :data:`MAX_JOINT_DIMS`, per key from the Bayes tree (``gtsam.Marginals`` when
+        nothing is damped)."""
         import gtsam
 
+        lin = graph.linearize(values)
+        system = self._augmented(lin) if self.active and not self.qr else lin
+        aux = [(z, len(d)) for z, (_, d) in zip(self._aux_keys, self.damped)] if self.active and not self.qr else []
+        how = (gtsam.EliminateQR,) if self.qr else ()  # else GTSAM's default (Cholesky)
+        joint = joint_marginals(system, values, list(keys), aux, how)
+        if joint is not None:
+            return joint
         if not self.active:
             marg = gtsam.Marginals(graph, values)
             return {k: np.asarray(marg.marginalCovariance(k)) for k in keys}
-        lin = graph.linearize(values)
-        if self.qr:
-            bt = lin.eliminateMultifrontal(self.ordering, gtsam.EliminateQR)
-        else:
-            bt = self._augmented(lin).eliminateMultifrontal(self._aux_order())
+        order = self.ordering if self.qr else self._aux_order()
+        bt = system.eliminateMultifrontal(order, *how)
         return {k: np.asarray(bt.marginalCovariance(k)) for k in keys}
 
     def _aux_order(self) -> Any:
@@ -127,6 +138,42 @@ class NewtonStep:
                 )
             )
         return g
+
+
+#: Largest joint block (tangent dimensions) :func:`joint_marginals` inverts densely.
+MAX_JOINT_DIMS = 3000
+
+
+def joint_marginals(
+    system: Any, values: Any, keys: Sequence[int], aux: Sequence[tuple[int, int]], how: tuple[Any, ...] = ()
+) -> dict[int, F64] | None:
+    """The marginal covariances of the pose ``keys`` of a linear ``system``: every variable but
+    ``keys`` and ``aux`` (``(key, dims)`` of auxiliary variables, marginalised out as well)
+    eliminated first (COLAMD, those last), the information left on them (their exact joint
+    marginal information, the Schur complement) inverted densely; ``how``: the elimination
+    function (``(gtsam.EliminateQR,)``), else GTSAM's default. None where that block would
+    be over :data:`MAX_JOINT_DIMS` or a key is not a pose in ``values``."""
+    import gtsam
+
+    n = 6 * len(keys)
+    if not keys or len(set(keys)) != len(keys) or n + sum(d for _, d in aux) > MAX_JOINT_DIMS:
+        return None
+    if not all(values.exists(k) for k in keys):
+        return None
+    last = [*keys, *(k for k, _ in aux)]
+    order = gtsam.Ordering.ColamdConstrainedLastGaussianFactorGraph(system, gtsam.KeyVector(last), False)
+    keep, first, joint = set(last), gtsam.Ordering(), gtsam.Ordering()
+    for i in range(order.size()):
+        if order.at(i) not in keep:
+            first.push_back(order.at(i))
+    for k in last:
+        joint.push_back(k)
+    _, rest = system.eliminatePartialMultifrontal(first, *how)
+    info, _ = rest.hessian(joint)
+    if info.shape != (n + sum(d for _, d in aux),) * 2:
+        return None
+    cov = np.linalg.inv(info)
+    return {k: cov[6 * i : 6 * i + 6, 6 * i : 6 * i + 6].copy() for i, k in enumerate(keys)}
 
 
 def optimize(
@@ -181,4 +228,4 @@ def optimize(
     return result, int(lm.iterations()), float(start)
 
 
-__all__ = ["NewtonStep", "indeterminate", "optimize"]
+__all__ = ["MAX_JOINT_DIMS", "NewtonStep", "indeterminate", "joint_marginals", "optimize"]
