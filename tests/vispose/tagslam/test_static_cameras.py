@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from tagslam_bag_fixtures import CONFIG, RIG_T_CAM1, T0_NS, TAGS_TS, pose_yaml, rig_path, write_bag, write_problem
 from test_tagslam_moving_bodies import _MOVERS, CUBE_T_31, _errors, _path, _seen, _wand_tags
 
@@ -86,7 +87,8 @@ def test_static_cameras_watching_two_moving_bodies_and_static_tags(tmp_path: Pat
     a pose per stamp they are seen, each its trajectory_<body>.tum, mm-level."""
     folder = tmp_path / "p"
     truth = _write(folder, 12, rig_prior)
-    run = _run(folder, tmp_path / "out")
+    args = (folder / "tagslam.yaml", folder / "cameras.yaml", folder / "camera_poses.yaml")
+    run = run_tagslam_bag(*args, folder / "tag_detections.bag", tmp_path / "out", BagOptions())
     summary = run.summary()
     assert summary.startswith("bodies: wand (moving), cube (moving), static: room, rig (2 static camera(s))"), summary
     where = "its pose prior" if rig_prior else "no pose prior: placed by the static tags of known pose"
@@ -118,9 +120,21 @@ def test_static_cameras_watching_two_moving_bodies_and_static_tags(tmp_path: Pat
     assert seen & set(TAGS_TS) == set(st.map_T_tag) and len(st.map_T_tag) >= 3
     assert "tags not connected to the map" not in summary
     assert np.linalg.norm(st.body_T_tag[31][:3, 3] - CUBE_T_31[:3, 3]) < 2e-3
-    # poses.yaml carries the cameras' body with its solved pose
-    text = (tmp_path / "out" / "poses.yaml").read_text()
-    assert "- rig:" in text
+    # every moving pose has its covariance (body frame, rotation first; at the config's 1 px, so
+    # scaled to the 0.05 px of the corners): the true error within 3 sigma everywhere
+    assert len(run.result.moving_cov) == 12 + 10
+    stamps = [int(ns) for ns in run.stamps_ns]
+    for (k, s), cov in run.result.moving_cov.items():
+        err = np.linalg.norm(st.map_T_moving[(k, s)][:3, 3] - truth[run.problem.moving[k]][stamps[s]][:3, 3])
+        sigma = 0.05 * np.sqrt(np.trace(cov[3:, 3:]))
+        assert 0 < sigma and err < 3 * sigma, (k, s, err, sigma)
+    # poses.yaml carries the cameras' body with its solved pose, the moving bodies' tags
+    bodies = {
+        k: v for b in yaml.safe_load((tmp_path / "out" / "poses.yaml").read_text())["bodies"] for k, v in b.items()
+    }
+    position = bodies["rig"]["pose"]["position"]
+    assert np.allclose([position[a] for a in "xyz"], map_T_rig[:3, 3], atol=1e-6)
+    assert bodies["rig"]["is_static"] and not bodies["wand"]["is_static"] and len(bodies["wand"]["tags"]) == 4
 
 
 @pytest.mark.slow
