@@ -396,13 +396,13 @@ def _place(args: argparse.Namespace) -> int:
     _refuse_locked(project, args.object, args.force, "place")
     inst = project.instance(args.object)
     if args.points:  # a mounted object's clicks solve its body_T_obj, each frame through its body pose
-        poses = project_add.reference_poses(project, inputs, inst.body)
+        poses, cov = project_add.reference_poses(project, inputs, inst.body)
         fit = project_add.from_points(args, inputs, inst.pose, poses=poses, body=inst.body)
         for c, r in zip(fit.clicks, fit.residuals_px, strict=True):
             u, v = c.pixel_uv
             print(f"  {c.image} ({u:.1f}, {v:.1f}): residual {'outside the view' if math.isnan(r) else f'{r:.2f} px'}")
         print(f"click residual RMS {fit.rms_px:.2f} px over {len(fit.clicks)} clicks")
-        pose, uncertainty = fit.world_T_obj, click_sigma(inputs, inst.model, fit, poses)
+        pose, uncertainty = fit.world_T_obj, click_sigma(inputs, inst.model, fit, poses, cov)
     else:  # the same mount pose and orientation search as a new instance gets
         pose, line = project_add.on_tag(args, project, inputs, inst.model, inst.id, body=inst.body)
         print(f"  {line}")

@@ -93,9 +93,9 @@ def add(args: argparse.Namespace, project: Any, inputs: Any) -> tuple[int, np.nd
     elif args.on_tag is not None:
         T, line = on_tag(args, project, inputs, args.model, body=body)
     else:
-        poses = reference_poses(project, inputs, body)
+        poses, cov = reference_poses(project, inputs, body)
         fit = from_points(args, inputs, poses=poses, body=body)
-        uncertainty = click_sigma(inputs, args.model, fit, poses)  # and the depth warning
+        uncertainty = click_sigma(inputs, args.model, fit, poses, cov)  # and the depth warning
         T, line = fit.world_T_obj, f"click residual RMS {fit.rms_px:.2f} px over {len(fit.clicks)} clicks"
     if body is None:
         inst = project.add_instance(args.model, T, name=args.name, uncertainty=uncertainty)
@@ -104,14 +104,21 @@ def add(args: argparse.Namespace, project: Any, inputs: Any) -> tuple[int, np.nd
     return inst.id, np.asarray(T, dtype=np.float64), line
 
 
-def reference_poses(project: Any, inputs: Any, body: str | None) -> dict[str, np.ndarray]:
-    """The camera poses by image name a click solve runs against: ``world_T_cam``, or for an
-    object on moving body ``body`` each frame's ``body_T_cam`` (the solve is then of ``body_T_obj``,
-    each frame's clicks through that frame's body pose)."""
-    from vispose.project.bodies import body_T_cam
+def reference_poses(project: Any, inputs: Any, body: str | None) -> tuple[dict[str, np.ndarray], Any]:
+    """The camera poses by image name a click solve runs against, and their covariances: the
+    ``world_T_cam`` (covariances None: tag SLAM's own, from ``quality.csv``), or for an object on
+    moving body ``body`` each frame's ``body_T_cam`` (the solve is then of ``body_T_obj``, each
+    frame's clicks through that frame's body pose), with the body pose's covariance where tag
+    SLAM wrote it (:func:`vispose.project.bodies.cameras_on_body`)."""
+    from vispose.project.bodies import body_T_cam, cameras_on_body, load_body_poses
+    from vispose.project.uncertainty import camera_covariances
 
     poses = inputs.poses_by_name()
-    return poses if body is None else body_T_cam(project, poses, body)
+    if body is None:
+        return poses, None
+    ref = body_T_cam(project, poses, body)
+    body_cov = load_body_poses(project.inputs.body_poses.path, inputs.sequence.frames).cov.get(body, {})
+    return ref, cameras_on_body(ref, camera_covariances(inputs.quality), body_cov)
 
 
 def from_points(

@@ -7,12 +7,15 @@ from __future__ import annotations
 from typing import Any
 
 
-def click_sigma(inputs: Any, model: str, fit: Any, poses: dict[str, Any]) -> Any:
+def click_sigma(inputs: Any, model: str, fit: Any, poses: dict[str, Any], camera_cov: Any = None) -> Any:
     """The click solve's label uncertainty, printed with a depth warning where it is loose
-    (:func:`vispose.project.uncertainty.click_label_uncertainty`, as the annotator shows it)."""
+    (:func:`vispose.project.uncertainty.click_label_uncertainty`, as the annotator shows it;
+    ``camera_cov``: the clicked frames' camera covariances where not tag SLAM's own, e.g. on a
+    moving body)."""
     from vispose.project.uncertainty import click_label_uncertainty
 
-    unc, warning = click_label_uncertainty(inputs, fit, poses, inputs.model_info(model).load_mesh().bounds)
+    bounds = inputs.model_info(model).load_mesh().bounds
+    unc, warning = click_label_uncertainty(inputs, fit, poses, bounds, camera_cov)
     print(f"label uncertainty: {unc.text()}")
     if warning:
         print(f"warning: {warning}")

@@ -184,9 +184,35 @@ def body_T_cam(project: Any, world_T_cam: Mapping[str, F64], body: str) -> dict[
     return out
 
 
+def cameras_on_body(
+    body_T_cam: Mapping[str, F64], camera_cov: Mapping[str, F64], body_cov: Mapping[str, F64]
+) -> dict[str, F64]:
+    """Per frame, the covariance of the camera pose ``body_T_cam`` (a change ``(w_c, t_c)``
+    about its centre, as :mod:`vispose.project.uncertainty` takes a camera's): the camera's own
+    (``camera_cov``, tag SLAM's, spread evenly over the axes: the same in any frame) plus the
+    body pose's (``body_cov``, a right perturbation ``(w_b, v_b)`` of ``world_T_body``), which
+    turns the camera by ``-w_b`` and moves its centre ``c`` by ``c x w_b - v_b``. A click solve
+    of ``body_T_obj`` with these counts both errors of each clicked frame."""
+    from vispose.project.uncertainty import cross_matrix
+
+    out = {}
+    for frame, T in body_T_cam.items():
+        C, B = camera_cov.get(frame), body_cov.get(frame)
+        if C is None and B is None:
+            continue
+        total = np.zeros((6, 6)) if C is None else np.array(C, dtype=np.float64)
+        if B is not None:
+            A = -np.eye(6)
+            A[3:, :3] = cross_matrix(np.asarray(T, dtype=np.float64)[:3, 3])
+            total = total + A @ np.asarray(B, dtype=np.float64) @ A.T
+        out[frame] = total
+    return out
+
+
 __all__ = [
     "BodyPoses",
     "body_T_cam",
+    "cameras_on_body",
     "stamp_rules",
     "load_body_poses",
     "sha256_trajectories",

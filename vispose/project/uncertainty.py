@@ -196,7 +196,8 @@ def on_body(unc: PoseUncertainty, world_T_body: F64, body_cov: F64 | None) -> Po
     the body pose's covariance ``body_cov`` (6, 6: rotation, position; a right perturbation in
     the body frame, tag SLAM's) to first order: moving the body by ``(w_b, v_b)`` turns the
     object by ``R w_b`` and moves its centre ``c`` (body frame) by ``R (w_b x c + v_b)``. The two
-    are taken as independent (the fit's share of the body's error in its own frames is left out)."""
+    are added as independent: in a frame the fit used (whose body error is in ``unc`` through
+    :func:`vispose.project.bodies.cameras_on_body`) that errs on the large side."""
     T = np.asarray(world_T_body, dtype=np.float64)
     R = T[:3, :3]
     A = np.zeros((6, 6))
@@ -416,16 +417,15 @@ def depth_warning(
 
 
 def click_label_uncertainty(
-    inputs: Any, fit: Any, world_T_cam: Mapping[str, F64], bounds_obj: Any
+    inputs: Any, fit: Any, world_T_cam: Mapping[str, F64], bounds_obj: Any, camera_cov: Any = None
 ) -> tuple[PoseUncertainty, str | None]:
     """The click solve's label uncertainty (about the centre of the model's box ``bounds_obj``,
-    its ``(lo, hi)`` corners in the object frame, with the tag-SLAM camera sigmas of ``inputs``)
-    and its depth warning (None: depth is held), what ``vispose project place`` prints and the
-    annotator shows after a place from points."""
+    its ``(lo, hi)`` corners in the object frame, with ``camera_cov``, default the tag-SLAM
+    camera sigmas of ``inputs``) and its depth warning (None: depth is held), what ``vispose
+    project place`` prints and the annotator shows after a place from points."""
     lo, hi = np.asarray(bounds_obj, dtype=np.float64)
-    unc = click_uncertainty(
-        inputs.camera, fit, world_T_cam, centre_obj=(lo + hi) / 2, camera_cov=camera_covariances(inputs.quality)
-    )
+    cov = camera_covariances(inputs.quality) if camera_cov is None else camera_cov
+    unc = click_uncertainty(inputs.camera, fit, world_T_cam, centre_obj=(lo + hi) / 2, camera_cov=cov)
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     used = sorted({c.image for c in fit.clicks})
     return unc, depth_warning(unc, inputs.camera, world_T_cam, fit.world_T_obj, corners, used)

@@ -131,3 +131,61 @@ def _iso(cov: np.ndarray) -> np.ndarray:
     out[:3, :3] = np.eye(3) * np.trace(cov[:3, :3]) / 3
     out[3:, 3:] = np.eye(3) * np.trace(cov[3:, 3:]) / 3
     return out
+
+
+def test_mounted_label_sigma_is_honest_over_noisy_body_poses_and_clicks():
+    """80 trials: tag SLAM's body poses off by their sigma (4 mm, 0.5 deg) in every frame, clicks
+    off by 1 px in two frames; body_T_obj solved against the noisy body poses with the clicked
+    frames' camera covariances on the body (bodies.cameras_on_body), each frame's label sigma from
+    on_body. The true label error lies within 2 sigma along the ray, in 3-D and in rotation in at
+    least 90 % of the trials, in a clicked frame and in one that was not clicked."""
+    from vispose.camera import KannalaBrandt
+    from vispose.project.bodies import cameras_on_body
+    from vispose.project.placing import Click, solve_from_clicks
+    from vispose.project.uncertainty import camera_covariance, click_uncertainty
+    from vispose.transforms import invert_T, rotation_angle, transform_points
+
+    camera = KannalaBrandt.create(640, 512, 200.0, 200.0, 319.5, 255.5, (0.0, 0.0, 0.0, 0.0))
+    points = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0], [0.0, 0.08, 0.0], [0.0, 0.0, 0.04], [0.04, 0.06, -0.03]])
+    body_T_obj = make_T(rotvec_to_matrix([0.2, -0.3, 0.1]), [0.03, 0.01, -0.02])
+    frames = ["a.png", "b.png", "c.png"]  # a and b clicked, c not
+    world_T_body = {
+        f: make_T(rotvec_to_matrix([0.0, 0.3 * k, 0.1 * k]), [0.05 * k, 0.0, 0.0]) for k, f in enumerate(frames)
+    }
+    world_T_cam = {}
+    for k, f in enumerate(frames):  # each camera 0.6 m from the body, from another side
+        a = 0.9 * (k - 1)
+        eye = world_T_body[f][:3, 3] + 0.6 * np.array([math.sin(a), -0.3, -math.cos(a)])
+        z = (world_T_body[f][:3, 3] - eye) / np.linalg.norm(world_T_body[f][:3, 3] - eye)
+        x = np.cross([0.0, -1.0, 0.0], z) * -1.0
+        x /= np.linalg.norm(x)
+        world_T_cam[f] = make_T(np.stack([x, np.cross(z, x), z], axis=1), eye)
+    body_cov = {f: camera_covariance(0.004, 0.5) for f in frames}
+    rng = np.random.default_rng(7)
+    inside = {f: [] for f in ("a.png", "c.png")}
+    for _ in range(80):
+        seen_body = {f: T @ make_T(rotvec_to_matrix(x[:3]), x[3:]) for f, T in world_T_body.items()
+                     for x in [rng.multivariate_normal(np.zeros(6), body_cov[f])]}  # fmt: skip
+        clicks = []
+        for f in ("a.png", "b.png"):
+            cam_T_obj = invert_T(world_T_cam[f]) @ world_T_body[f] @ body_T_obj  # the truth
+            uv = camera.project(transform_points(cam_T_obj, points)) + rng.normal(scale=1.0, size=(len(points), 2))
+            clicks += [Click(f, uv[k], points[k]) for k in range(len(points))]
+        ref = {f: invert_T(seen_body[f]) @ world_T_cam[f] for f in frames}
+        fit = solve_from_clicks(camera, clicks, ref)
+        unc = click_uncertainty(camera, fit, ref, camera_cov=cameras_on_body(ref, {}, body_cov), pixel_sigma=1.0)
+        for f in inside:
+            u = on_body(unc, seen_body[f], body_cov[f])
+            est, true = seen_body[f] @ fit.world_T_obj, world_T_body[f] @ body_T_obj
+            c = unc.centre_world - fit.world_T_obj[:3, 3]  # the centre's offset, body frame
+            err = (est[:3, :3] @ invert_T(fit.world_T_obj)[:3, :3] @ c + est[:3, 3]) - (
+                true[:3, :3] @ invert_T(fit.world_T_obj)[:3, :3] @ c + true[:3, 3]
+            )
+            angle = float(rotation_angle(est[:3, :3], true[:3, :3]))
+            inside[f].append(
+                (abs(float(err @ u.ray_world)) <= 2 * u.sigma_ray_m, np.linalg.norm(err) <= 2 * u.sigma_t_m,
+                 angle <= 2 * u.sigma_rot_rad)
+            )  # fmt: skip
+    for f, rows in inside.items():
+        share = np.mean(np.array(rows), axis=0)
+        assert np.all(share >= 0.9), (f, share)
