@@ -68,7 +68,7 @@ def test_in_place_reads_no_offset_on_textured_ground(tmp_path_factory, monkeypat
             with monkeypatch.context() as m:  # the lowest chamfer cost alone, as before
                 m.setattr(consistency, "COST_MARGIN", 0.0)
                 m.setattr(consistency, "MATCHED_MARGIN", 1.0)
-                searched += [consistency.best_shift(problem, T, item)[0] for item in problem.observations(T, 1.0)]
+                searched += [consistency.shift_and_gain(problem, T, item)[0] for item in problem.observations(T, 1.0)]
         # the scene still holds the trap: the lowest cost alone reads a far shift in some frame
         assert max(searched) > 20.0, f"seed {TEXTURE_SEED} no longer has a texture decoy: {searched}"
     finally:

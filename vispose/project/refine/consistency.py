@@ -258,13 +258,6 @@ def residual_shift(r: F64, w: F64, normals: F64, radius: float) -> float:
     return float(np.hypot(*d))
 
 
-def best_shift(problem: Problem, T: F64, item: Observation) -> tuple[float, bool]:
-    """``(pixels, lower_bound)``: the length of the image shift that best lays the outline of
-    one frame on edges of its own orientation (see the module docstring)."""
-    off, bound, _zero, _shifted = shift_and_gain(problem, T, item)
-    return off, bound
-
-
 def clearly_better(at_zero: float, at_shift: float) -> bool:
     """Whether a shift that lays ``at_shift`` of the outline on edges, where no shift lays
     ``at_zero``, clearly shows the object there (:data:`CLEAR_GAIN`, :data:`PARTLY_SEEN`)."""
@@ -274,8 +267,10 @@ def clearly_better(at_zero: float, at_shift: float) -> bool:
 
 
 def shift_and_gain(problem: Problem, T: F64, item: Observation) -> tuple[float, bool, float, float]:
-    """:func:`best_shift`'s ``(pixels, lower_bound)`` and the fraction of the outline on edges
-    (within :data:`MATCH_PX` by the refine's edge match) with no shift and with that one."""
+    """``(pixels, lower_bound, at_zero, at_shift)``: the length of the image shift that best lays
+    the outline of one frame on edges of its own orientation (see the module docstring), whether
+    it is only a lower bound, and the fraction of the outline on edges (within :data:`MATCH_PX`
+    by the refine's edge match) with no shift and with that one."""
     f, pts_obj, normals, cam, s, _runs = item
     cam_T_obj = invert_T(f.world_T_cam) @ T
     uv, ok = cam.project_valid(pts_obj @ cam_T_obj[:3, :3].T + cam_T_obj[:3, 3])
@@ -311,12 +306,19 @@ def shift_and_gain(problem: Problem, T: F64, item: Observation) -> tuple[float, 
 def _window_maps(image: np.ndarray, box: tuple[int, int, int, int]) -> EdgeMaps | None:
     """The refine's edge lookup (:func:`vispose.project.outline.edge_maps`) over the part of
     ``box`` (u0, v0, u1, v1) inside the image (None: too little of it is)."""
-    h, w = image.shape[:2]
-    a0, b0, a1, b1 = max(box[0], 0), max(box[1], 0), min(box[2], w), min(box[3], h)
-    if a1 - a0 < 3 or b1 - b0 < 3:
+    inside = _in_image(image, box)
+    if inside is None:
         return None
+    a0, b0, a1, b1 = inside
     crop = np.ascontiguousarray(image[b0:b1, a0:a1])
     return edge_maps(crop if crop.ndim == 3 else np.repeat(crop[:, :, None], 3, axis=2), (float(a0), float(b0)))
+
+
+def _in_image(image: np.ndarray, box: tuple[int, int, int, int]) -> tuple[int, int, int, int] | None:
+    """The part (u0, v0, u1, v1) of ``box`` inside ``image`` (None: less than 3 x 3 pixels)."""
+    h, w = image.shape[:2]
+    a0, b0, a1, b1 = max(box[0], 0), max(box[1], 0), min(box[2], w), min(box[3], h)
+    return None if a1 - a0 < 3 or b1 - b0 < 3 else (a0, b0, a1, b1)
 
 
 def _smallest_good_shift(
@@ -398,11 +400,11 @@ def oriented_distances(image: np.ndarray, box: tuple[int, int, int, int]) -> F32
     coarse search's edges, :func:`~vispose.project.refine.search.oriented_edge_distances`);
     pixels of the box outside the image are far from every edge."""
     u0, v0, u1, v1 = box
-    h, w = image.shape[:2]
     out = np.full((N_BINS, v1 - v0, u1 - u0), CHAMFER_PX, np.float32)
-    a0, b0, a1, b1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
-    if a1 - a0 < 3 or b1 - b0 < 3:
+    inside = _in_image(image, box)
+    if inside is None:
         return out
+    a0, b0, a1, b1 = inside
     crop = cv2.GaussianBlur(np.ascontiguousarray(image[b0:b1, a0:a1]), (0, 0), 1.0)
     out[:, b0 - v0 : b1 - v0, a0 - u0 : a1 - u0] = oriented_edge_distances(crop, CHAMFER_PX, EDGE_PERCENTILE)
     return out
@@ -420,7 +422,6 @@ __all__ = [
     "COST_MARGIN",
     "LOCAL_PX",
     "Consistency",
-    "best_shift",
     "clearly_better",
     "shift_and_gain",
     "consistency_figures",
