@@ -24,8 +24,15 @@ from vispose.typing import F32, F64, U8, Mask
 
 #: Edges weaker than this percentile of the colour gradient in the object's region are ignored.
 EDGE_PERCENTILE = 60.0
-#: Boundary pixels of a rendered mask lie this far inside the true silhouette on average.
-OUTLINE_SHIFT_PX = 0.25
+#: The rendered mask is blurred by this (Gaussian sigma, pixels) before its 0.5 level is taken
+#: for the silhouette. The mask holds a pixel where its centre lies inside the silhouette, so how
+#: deep a boundary pixel's centre lies inside depends on the outline's slope and where it crosses
+#: the grid (0.5 px on average along the grid, 0.7 px at 45 degrees: no constant shift fits);
+#: the level is right on average at every slope, each point within half a pixel (less 0.5
+#: sigma^2 times the curvature: 0.05 px where the outline turns on a 10-pixel radius).
+MASK_BLUR_PX = 1.0
+#: The 0.5 level is looked for this far either side of a boundary pixel along its normal.
+LEVEL_REACH_PX = 1.5
 #: Images are blurred by this (Gaussian sigma, pixels) before their edges are looked for.
 EDGE_BLUR_PX = 1.0
 
@@ -156,6 +163,30 @@ def match_edges(maps: EdgeMaps, uv: F64, normals: F64, radius: float) -> tuple[F
 # ---------------------------------------------------------------------------------- outline
 
 
+def level_crossing(blur: F32, uv_local: F64, normals: F64, level: float = 0.5) -> tuple[F64, Mask]:
+    """Signed offset (N,) along each outward normal from ``uv_local`` (pixel coordinates of
+    ``blur``) to where the blurred mask falls through ``level`` (the crossing nearest the
+    point within :data:`LEVEL_REACH_PX`, linear between samples a quarter pixel apart), and
+    whether there is one."""
+    n = len(uv_local)
+    if n == 0:
+        return np.zeros(0), np.zeros(0, bool)
+    step = 0.25
+    ts = np.arange(-LEVEL_REACH_PX, LEVEL_REACH_PX + 1e-9, step, dtype=np.float32)
+    px = uv_local[:, 0:1].astype(np.float32) + ts[None, :] * normals[:, 0:1].astype(np.float32)
+    py = uv_local[:, 1:2].astype(np.float32) + ts[None, :] * normals[:, 1:2].astype(np.float32)
+    vals = cv2.remap(blur, px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+    a, b = vals[:, :-1] - level, vals[:, 1:] - level
+    down = (a >= 0) & (b < 0)  # inside to outside between samples j and j + 1
+    frac = a / np.where(down, a - b, 1.0)
+    where = ts[:-1][None, :].astype(np.float64) + frac * step
+    dist = np.where(down, np.abs(where), np.inf)
+    k = np.argmin(dist, axis=1)
+    rows = np.arange(n)
+    ok = np.isfinite(dist[rows, k])
+    return np.where(ok, where[rows, k], 0.0), ok
+
+
 def outline(
     renderer: Any,
     camera: Any,
@@ -193,30 +224,33 @@ def outline(
     if len(u) > max_points:
         pick = np.linspace(0, len(u) - 1, max_points).astype(int)
         v, u = v[pick], u[pick]
-    blur = cv2.GaussianBlur(m8.astype(np.float32), (0, 0), 1.5)
+    blur = cv2.GaussianBlur(m8.astype(np.float32), (0, 0), MASK_BLUR_PX, borderType=cv2.BORDER_REPLICATE)
     gx = cv2.Sobel(blur, cv2.CV_32F, 1, 0, ksize=3)[v, u]
     gy = cv2.Sobel(blur, cv2.CV_32F, 0, 1, ksize=3)[v, u]
     norm = np.hypot(gx, gy)
     keep = norm > 1e-6
     u, v, gx, gy, norm = u[keep], v[keep], gx[keep], gy[keep], norm[keep]
     normals = -np.stack([gx / norm, gy / norm], axis=1)  # the mask decreases outward
-    d = dist[v, u].astype(np.float64)
     local = np.stack([u, v], axis=1).astype(np.float64)
+    offset, found = level_crossing(blur, local, normals)
+    d = dist[v, u].astype(np.float64)
     runs = mask_runs(mine, local, normals)
-    # boundary pixel centres lie inside the silhouette: move them out
-    uv = local + OUTLINE_SHIFT_PX * normals + np.array([u0, v0], dtype=np.float64)
+    # boundary pixel centres lie inside the silhouette: move each out to its sub-pixel outline
+    uv = local + offset[:, None] * normals + np.array([u0, v0], dtype=np.float64)
     rays, ok = camera.unproject_valid(uv)
-    ok &= np.isfinite(d)
+    ok &= np.isfinite(d) & found
     rays = rays / np.linalg.norm(rays, axis=1, keepdims=True)
     return uv[ok], normals[ok], rays[ok] * d[ok, None], runs[ok]
 
 
 __all__ = [
     "EDGE_PERCENTILE",
-    "OUTLINE_SHIFT_PX",
+    "LEVEL_REACH_PX",
+    "MASK_BLUR_PX",
     "EdgeMaps",
     "choose_frames",
     "edge_maps",
+    "level_crossing",
     "match_edges",
     "outline",
     "project_box",

@@ -37,8 +37,8 @@ MAX_ROUNDS = 4
 BASIN_GAIN = 0.98
 #: The settled pose is probed this far either way about each object axis (radians).
 PROBE_RAD = math.radians(4.0)
-#: ... and descended from there by the levels with one pass each (2, 2, 1 found the same basins
-#: at 1.2x the time)
+#: ... each side descended and scored at the coarsest level only; from the best side the levels
+#: with one pass each (2, 2, 1 found the same basins at 1.2x the time)
 PROBE_LEVELS: dict[str, Any] = {"iterations": (1, 1, 1)}
 NOT_SETTLED_HINT = "moving it nearer by hand (within about 2 cm and 5 deg), or Place from points, then Refine"
 
@@ -197,20 +197,20 @@ class ProjectRefiner:
         from vispose.render import RenderObject
 
         inst = self.project.instance(object_id)
-        handle, _, centre = self._mesh_data(inst.model)
+        handle, pts, centre = self._mesh_data(inst.model)
         near: dict[int, list[Any]] = {}  # per frame: the other objects that can hide part of it
 
         def objects_for(T: F64, f: Frame) -> list[Any]:
             return [RenderObject(handle, T, object_id), *near.get(f.index, ())]
 
-        _, pts, _ = self._mesh_data(inst.model)
         ref = self.ref_T_cam(object_id)
+        at = [self.pose_of(object_id), *poses]  # the poses each frame's region covers
         fr = []
         for i in frames:
             f, ref_T_cam = self._frame(i), ref[i]
             if ref_T_cam is None:
                 continue  # a mounted object's body has no pose there (counted by bodyless_frames)
-            box = _union_box(self.camera, invert_T(ref_T_cam), [self.pose_of(object_id), *poses], pts)
+            box = _union_box(self.camera, invert_T(ref_T_cam), at, pts)
             if box is not None:
                 pad = max(0.35 * max(box[2] - box[0], box[3] - box[1]), 24.0)
                 roi = (box[0] - pad, box[1] - pad, box[2] + pad, box[3] + pad)
@@ -219,9 +219,10 @@ class ProjectRefiner:
             fr.append(Frame(f.index, f.name, ref_T_cam, f.image, roi))
             here = near.setdefault(i, [])
             for o, ref_T_o in self.others_at(object_id, i):
-                ob, _, _ = project_box(self.camera, invert_T(ref_T_cam) @ ref_T_o, self._mesh_data(o.model)[1])
+                o_handle, o_pts, _ = self._mesh_data(o.model)
+                ob, _, _ = project_box(self.camera, invert_T(ref_T_cam) @ ref_T_o, o_pts)
                 if ob is not None and ob[0] < roi[2] and ob[2] > roi[0] and ob[1] < roi[3] and ob[3] > roi[1]:
-                    here.append(RenderObject(self._mesh_data(o.model)[0], ref_T_o, o.id))
+                    here.append(RenderObject(o_handle, ref_T_o, o.id))
         return Problem(self.renderer, self.camera, fr, objects_for, object_id, centre, self.options)
 
     def refine(self, object_id: int, frames: list[int] | None = None) -> RefineResult:
@@ -298,24 +299,35 @@ class ProjectRefiner:
         return T, scores, True
 
     def _turn_probes(self, object_id: int, frames: list[int], T: F64, scores: list[float]) -> tuple[F64, list[float]]:
-        """The levels again from ``T`` turned :data:`PROBE_RAD` either way about each of the
-        object's axes (through its centre); the best-scoring end wins where it beats ``T`` by
-        :data:`MIN_GAIN_PX`. A start 5 degrees off can settle in a neighbouring basin a few
-        degrees off whose outline still matches 90 % (a WHOI handle 5 degrees off about its
-        length: 0.90 px there, 0.53 px at the truth); its far side lies about 4 degrees away."""
+        """The coarsest level again from ``T`` turned :data:`PROBE_RAD` either way about each of
+        the object's axes (through its centre), each end scored at that level; from the best of
+        them, where it scores better there than ``T`` does, the levels with one pass each, whose
+        end wins where it beats ``T`` by :data:`MIN_GAIN_PX` at full resolution. A start 5
+        degrees off can settle in a neighbouring basin a few degrees off whose outline still
+        matches 90 % (a WHOI handle 5 degrees off about its length: 0.90 px there, 0.53 px at
+        the truth); its far side lies about 4 degrees away."""
         problem = self._problem(object_id, frames, [T])
-        problem.options = replace(self.options, **PROBE_LEVELS)  # a short descent from each side
+        o = self.options
+        coarse = replace(o, scales=o.scales[:1], iterations=(1,), radius_px=o.radius_px[:1], shift_first=False)
+        problem.options = coarse  # a short descent from each side, at the coarsest scale
         centre = T[:3, :3] @ problem.centre_obj + T[:3, 3]
-        best = (mean_finite(scores), T, scores)
+        best_coarse, T_best = mean_finite(problem.scores(T, o.scales[0])), None
         for axis in range(3):
             for sign in (1.0, -1.0):
                 step = np.zeros(6)
                 step[:3] = sign * PROBE_RAD * T[:3, axis]
                 T_probe = descend(problem, apply_step(step, T, centre))
-                new = problem.scores(T_probe)
-                if mean_finite(new) < best[0] - MIN_GAIN_PX:
-                    best = (mean_finite(new), T_probe, new)
-        return best[1], best[2]
+                c = mean_finite(problem.scores(T_probe, o.scales[0]))
+                if c < best_coarse:
+                    best_coarse, T_best = c, T_probe
+        if T_best is None:
+            return T, scores
+        problem.options = replace(o, **PROBE_LEVELS)  # the fine levels from the best side
+        T_fine = descend(problem, T_best)
+        new = problem.scores(T_fine)
+        if mean_finite(new) < mean_finite(scores) - MIN_GAIN_PX:
+            return T_fine, new
+        return T, scores
 
     def _left_out(self, object_id: int, chosen: Sequence[int]) -> str:
         """What the fit went without: frames without a pose of the object's body, chosen frames

@@ -16,7 +16,7 @@ from vispose.project.refine.options import SCORE_TRUNCATE_PX, RefineOptions
 from vispose.project.regions import REGION_MAX_PX, colour_posterior, match_regions
 from vispose.project.uncertainty import projection_jacobian
 from vispose.transforms import invert_T, rotvec_to_matrix
-from vispose.typing import F32, F64, U8
+from vispose.typing import F32, F64, U8, Mask
 
 
 @dataclass
@@ -73,11 +73,13 @@ class Problem:
     def maps(self, f: Frame, s: float, cam: Any) -> EdgeMaps:
         if s not in f.maps:
             # only the region the object can reach (its box at the start, padded), cropped at
-            # full resolution on a 4-pixel grid and then scaled: pixel i of the crop at scale s
-            # is pixel u0 * s + i of the scaled image (pixel centres at integers)
+            # full resolution on a 4-pixel grid (both corners: a crop of odd size would be
+            # resized by a factor a little off s, its far side then off by up to half a pixel)
+            # and then scaled: pixel i of the crop at scale s is pixel u0 * s + i of the scaled
+            # image (pixel centres at integers)
             h, w = f.image.shape[:2]
             u0, v0 = (max(0, int(c) // 4 * 4) for c in f.roi[:2])
-            u1, v1 = min(w, int(math.ceil(f.roi[2])) + 4), min(h, int(math.ceil(f.roi[3])) + 4)
+            u1, v1 = (min(n, (int(math.ceil(c)) + 7) // 4 * 4) for n, c in ((w, f.roi[2]), (h, f.roi[3])))
             crop = f.image[v0:v1, u0:u1]
             if s < 0.999:
                 size = (max(1, round((u1 - u0) * s)), max(1, round((v1 - v0) * s)))
@@ -113,7 +115,15 @@ class Problem:
         nearest edges and the match validity (0/1). ``regions``: the colour contour
         (:func:`vispose.project.regions.match_regions`) where a line decides it, the nearest
         edge elsewhere."""
-        rs, ws = [], []
+        r, w, _ = self.residuals_by_kind(T, obs, radius, regions)
+        return r, w
+
+    def residuals_by_kind(
+        self, T: F64, obs: list[Observation], radius: float, regions: bool = False
+    ) -> tuple[F64, F64, Mask]:
+        """:meth:`residuals` and which points the colour contour matched (the rest: the nearest
+        edge), for fitting each matcher's own offset from the silhouette."""
+        rs, ws, ks = [], [], []
         for f, pts_obj, normals, cam, s, runs in obs:
             maps = self.maps(f, s, cam)
             uv = np.asarray(cam.project(self._points_cam(T, f, pts_obj)), dtype=np.float64)
@@ -126,16 +136,19 @@ class Problem:
                         colour_posterior(image, maps.origin, uv, normals, runs),
                     )
                 offset, ok = match_regions(image, maps.origin, uv, normals, runs, min(radius, REGION_MAX_PX), cached[1])
+                by_region = ok.copy()
                 rest = ~ok
                 if rest.any():
                     offset[rest], ok[rest] = match_edges(maps, uv[rest], normals[rest], radius)
             else:
                 offset, ok = match_edges(maps, uv, normals, radius)
+                by_region = np.zeros(len(ok), bool)
             rs.append(np.where(ok, -offset, 0.0))  # the edge lies at uv + offset * normal
             ws.append(ok.astype(np.float64))
+            ks.append(by_region)
         if not rs:
-            return np.zeros(0), np.zeros(0)
-        return np.concatenate(rs), np.concatenate(ws)
+            return np.zeros(0), np.zeros(0), np.zeros(0, bool)
+        return np.concatenate(rs), np.concatenate(ws), np.concatenate(ks)
 
     def jacobian(self, T: F64, obs: list[Observation]) -> F64:
         """The Jacobian (N, 6) of :meth:`residuals` w.r.t. a small turn (rotation vector, about
@@ -155,10 +168,11 @@ class Problem:
         cam_T_obj = invert_T(f.world_T_cam) @ T
         return pts_obj @ cam_T_obj[:3, :3].T + cam_T_obj[:3, 3]
 
-    def scores(self, T: F64) -> list[float]:
-        """Mean outline-to-edge distance per frame, full-resolution pixels (truncated); with
-        ``options.regions`` the colour contour stands for the edge where it decides."""
-        obs = {id(item[0]): item for item in self.observations(T, 1.0)}
+    def scores(self, T: F64, scale: float = 1.0) -> list[float]:
+        """Mean outline-to-edge distance per frame, full-resolution pixels (truncated), measured
+        at image ``scale`` (1: full resolution); with ``options.regions`` the colour contour
+        stands for the edge where it decides."""
+        obs = {id(item[0]): item for item in self.observations(T, scale)}
         out = []
         for f in self.frames:
             item = obs.get(id(f))
