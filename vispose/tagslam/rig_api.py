@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from vispose.errors import VisposeError
-from vispose.tagslam.amnesia import motion_of, solve_tagslam
+from vispose.tagslam.amnesia import MotionPrior, motion_of, solve_tagslam
 from vispose.tagslam.bag import load_bag_detections
 from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
 from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_tags, rig_body_of, static_default_dropped
@@ -142,6 +142,8 @@ class BagRunResult:
         poses = list(self.map_T_rig.values())
         pos = max((float(np.linalg.norm(T[:3, 3] - poses[0][:3, 3])) for T in poses), default=0.0)
         ang = max((float(rotation_angle(T[:3, :3], poses[0][:3, :3])) for T in poses), default=0.0)
+        if self.config.amnesia and self.config.body(self.rig_body).pose is None:
+            where += "; amnesia: carried from each stamp to the next at TagSLAM's 1 mm / 1 mrad bolt"
         return (
             f"static cameras: {len(self.cameras)} on {self.rig_body}, one pose for every stamp ({where};"
             f" its {len(poses)} stamps' poses within {1e3 * pos:.3f} mm / {np.degrees(ang):.3f} deg of one"
@@ -318,7 +320,7 @@ def run_tagslam_bag(
         covariances=opt.covariances,
     )
     # hook (vispose.tagslam.amnesia): amnesia, or fake odometry, as the config asks
-    motion = None if prob.static_rig else motion_of(cfg, rig)
+    motion = _rig_motion(cfg, rig, prob)
     result, prob, motion_lines = solve_tagslam(
         cfg, prob, init, ropt, motion, links is not None, len(stamps), names, frame_drops
     )
@@ -332,6 +334,16 @@ def run_tagslam_bag(
     if out_dir is not None:
         write_bag_outputs(Path(out_dir), run)
     return run
+
+
+def _rig_motion(cfg: TagslamConfig, rig: str, prob: RigProblem) -> MotionPrior | None:
+    """The rig's motion prior: its fake odometry (:func:`~vispose.tagslam.amnesia.motion_of`).
+    Static cameras: none; under ``amnesia`` a camera body without a pose prior is carried from
+    stamp to stamp at TagSLAM's bolt alone (a zero motion: ``copyPosesAndReset`` carries every body
+    but a static one with a pose prior)."""
+    if not prob.static_rig:
+        return motion_of(cfg, rig)
+    return MotionPrior((0.0, 0.0)) if cfg.amnesia and cfg.body(rig).pose is None else None
 
 
 def _place_static_rig(run: BagRunResult) -> None:

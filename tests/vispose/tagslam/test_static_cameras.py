@@ -174,3 +174,23 @@ def test_odometry_of_the_watched_body_is_fused(tmp_path: Path) -> None:
     (tmp_path / "p" / "tagslam.yaml").write_text(config)
     with pytest.raises(VisposeError, match="no nav_msgs/Odometry messages on /room/odom"):
         _run(tmp_path / "p", None)
+
+
+@pytest.mark.slow
+def test_amnesia_carries_a_static_camera_body_without_a_pose_prior(tmp_path: Path) -> None:
+    """Under amnesia every stamp is solved on its own; the cameras' body without a pose prior is
+    carried from stamp to stamp at TagSLAM's 1 mm / 1 mrad bolt (copyPosesAndReset carries every
+    body but a static one with a pose prior): its stamps' poses stay together (25 mm apart
+    without the carry on this scene), the moving bodies within 10 mm of the truth."""
+    folder = tmp_path / "p"
+    truth = _write(folder, 12, rig_prior=False)
+    (folder / "tagslam.yaml").write_text("amnesia: true\n" + (folder / "tagslam.yaml").read_text())
+    run = _run(folder, None)
+    summary = run.summary()
+    assert "amnesia: carried from each stamp to the next at TagSLAM's 1 mm / 1 mrad bolt" in summary
+    rig_poses = list(run.result.state.map_T_rig.values())
+    assert len(rig_poses) == 12
+    assert max(np.linalg.norm(T[:3, 3] - rig_poses[0][:3, 3]) for T in rig_poses) < 1e-3
+    for body in ("wand", "cube"):
+        pos, ang = _errors(run.trajectories()[body], truth[body])
+        assert pos < 0.01 and ang < 1.0, (body, pos, ang)
