@@ -386,6 +386,7 @@ def _place(args: argparse.Namespace) -> int:
     from vispose.errors import VisposeError
     from vispose.progress import say
     from vispose.project import save_project
+    from vispose.project.bodies import click_poses
     from vispose.project.placing import pose_change
 
     if args.offset and args.on_tag is None:
@@ -396,7 +397,7 @@ def _place(args: argparse.Namespace) -> int:
     _refuse_locked(project, args.object, args.force, "place")
     inst = project.instance(args.object)
     if args.points:  # a mounted object's clicks solve its body_T_obj, each frame through its body pose
-        poses, cov = project_add.reference_poses(project, inputs, inst.body)
+        poses, cov = click_poses(project, inputs, inst.body)
         fit = project_add.from_points(args, inputs, inst.pose, poses=poses, body=inst.body)
         for c, r in zip(fit.clicks, fit.residuals_px, strict=True):
             u, v = c.pixel_uv

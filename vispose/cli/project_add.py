@@ -78,6 +78,7 @@ def add(args: argparse.Namespace, project: Any, inputs: Any) -> tuple[int, np.nd
     """Add ``--model`` by ``--click``, ``--on-tag`` or ``--points`` (on ``--body``: its
     ``body_T_obj``); ``(id, pose, line)``."""
     from vispose.cli.project_sigma import click_sigma
+    from vispose.project.bodies import click_poses
     from vispose.project.placing import load_tag_map
     from vispose.project.refine.placement import add_at_click
 
@@ -93,7 +94,7 @@ def add(args: argparse.Namespace, project: Any, inputs: Any) -> tuple[int, np.nd
     elif args.on_tag is not None:
         T, line = on_tag(args, project, inputs, args.model, body=body)
     else:
-        poses, cov = reference_poses(project, inputs, body)
+        poses, cov = click_poses(project, inputs, body)
         fit = from_points(args, inputs, poses=poses, body=body)
         uncertainty = click_sigma(inputs, args.model, fit, poses, cov)  # and the depth warning
         T, line = fit.world_T_obj, f"click residual RMS {fit.rms_px:.2f} px over {len(fit.clicks)} clicks"
@@ -102,23 +103,6 @@ def add(args: argparse.Namespace, project: Any, inputs: Any) -> tuple[int, np.nd
     else:
         inst = project.add_instance(args.model, name=args.name, uncertainty=uncertainty, body=body, body_T_obj=T)
     return inst.id, np.asarray(T, dtype=np.float64), line
-
-
-def reference_poses(project: Any, inputs: Any, body: str | None) -> tuple[dict[str, np.ndarray], Any]:
-    """The camera poses by image name a click solve runs against, and their covariances: the
-    ``world_T_cam`` (covariances None: tag SLAM's own, from ``quality.csv``), or for an object on
-    moving body ``body`` each frame's ``body_T_cam`` (the solve is then of ``body_T_obj``, each
-    frame's clicks through that frame's body pose), with the body pose's covariance where tag
-    SLAM wrote it (:func:`vispose.project.bodies.cameras_on_body`)."""
-    from vispose.project.bodies import body_T_cam, cameras_on_body, load_body_poses
-    from vispose.project.uncertainty import camera_covariances
-
-    poses = inputs.poses_by_name()
-    if body is None:
-        return poses, None
-    ref = body_T_cam(project, poses, body)
-    body_cov = load_body_poses(project.inputs.body_poses.path, inputs.sequence.frames).cov.get(body, {})
-    return ref, cameras_on_body(ref, camera_covariances(inputs.quality), body_cov)
 
 
 def from_points(
@@ -131,7 +115,7 @@ def from_points(
 ) -> Any:
     """``--points``: the click solve (a :class:`~vispose.project.placing.ClickFit`; from
     ``start``, the object's pose, when it moves one) against ``poses`` (default the camera
-    poses; :func:`reference_poses`); errors about the clicks name their file."""
+    poses; :func:`vispose.project.bodies.click_poses`); errors about the clicks name their file."""
     from vispose.project.placing import load_clicks_csv, solve_from_clicks
 
     try:
@@ -261,7 +245,6 @@ __all__ = [
     "from_points",
     "on_tag",
     "parse_click",
-    "reference_poses",
     "report",
     "run_add",
 ]

@@ -184,6 +184,23 @@ def body_T_cam(project: Any, world_T_cam: Mapping[str, F64], body: str) -> dict[
     return out
 
 
+def click_poses(project: Any, inputs: Any, body: str | None) -> tuple[dict[str, F64], dict[str, F64] | None]:
+    """The camera poses by image name a click solve of an object runs against, and their
+    covariances: the ``world_T_cam`` (covariances None: tag SLAM's own, from ``quality.csv``), or
+    for an object on moving body ``body`` each frame's ``body_T_cam`` (the solve is then of
+    ``body_T_obj``, each frame's clicks through that frame's body pose) with the body pose's
+    covariance added where tag SLAM wrote it (:func:`cameras_on_body`). ``inputs``: the project's
+    opened inputs."""
+    from vispose.project.uncertainty import camera_covariances
+
+    poses = inputs.poses_by_name()
+    if body is None:
+        return poses, None
+    ref = body_T_cam(project, poses, body)
+    body_cov = load_body_poses(project.inputs.body_poses.path, inputs.sequence.frames).cov.get(body, {})
+    return ref, cameras_on_body(ref, camera_covariances(inputs.quality), body_cov)
+
+
 def cameras_on_body(
     body_T_cam: Mapping[str, F64], camera_cov: Mapping[str, F64], body_cov: Mapping[str, F64]
 ) -> dict[str, F64]:
@@ -213,6 +230,7 @@ __all__ = [
     "BodyPoses",
     "body_T_cam",
     "cameras_on_body",
+    "click_poses",
     "stamp_rules",
     "load_body_poses",
     "sha256_trajectories",
