@@ -286,7 +286,8 @@ def _info(project: Any, args: argparse.Namespace) -> None:
             f"  #{inst.id} {inst.name}: model {inst.model} (category {cat}) at ({x:.3f}, {y:.3f}, {z:.3f}) m{where}{text}"
         )
         if inst.uncertainty is not None:
-            print(f"    uncertainty ({inst.uncertainty.source}): {inst.uncertainty.text()}")
+            of = "" if inst.body is None else " of body_T_obj (each frame's label adds its body pose's sigma)"
+            print(f"    uncertainty ({inst.uncertainty.source}){of}: {inst.uncertainty.text()}")
     if consistency:
         print(
             "  (consistency: offset = the image shift (px) that best lays the outline on the image's edges, "

@@ -189,3 +189,26 @@ def test_mounted_label_sigma_is_honest_over_noisy_body_poses_and_clicks():
     for f, rows in inside.items():
         share = np.mean(np.array(rows), axis=0)
         assert np.all(share >= 0.9), (f, share)
+
+
+def test_a_new_sigma_file_is_a_changed_input_and_info_says_what_the_sigma_is_of(tmp_path, capsys):
+    from gui_fixtures import make_sequence
+
+    from vispose.cli import main as vispose_main
+    from vispose.errors import VisposeError
+    from vispose.project import load_project, new_project, save_project
+
+    seq = make_sequence(tmp_path, n_frames=3, size=(96, 80), with_project=False)
+    bodies = tmp_path / "slam"
+    bodies.mkdir()
+    save_tum(bodies / "trajectory_arm.tum", {i * 10**9: _world_T_body(i) for i in range(3)})
+    project = new_project(seq.images, seq.camchain, seq.poses, name="scene", body_poses=bodies)
+    unc = PoseUncertainty(np.eye(6) * 1e-6, np.zeros(3), np.array([0.0, 0.0, 1.0]), "000000.png", 1.0, "clicks", False)
+    project.add_instance("umichhandle", body="arm", body_T_obj=np.eye(4), uncertainty=unc)
+    save_project(project, seq.project)
+    assert load_project(seq.project).instance(1).uncertainty.key() == unc.key()  # kept with a mounted object
+    assert vispose_main(["project", "info", str(seq.project), "--no-consistency"]) == 0
+    assert "uncertainty (clicks) of body_T_obj (each frame's label adds" in capsys.readouterr().out
+    save_sigmas(bodies / "trajectory_arm_sigma.csv", {0: BODY_COV})  # tag SLAM run again, with sigmas
+    with pytest.raises(VisposeError, match="body_poses changed"):
+        load_project(seq.project)
