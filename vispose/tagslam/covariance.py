@@ -11,10 +11,15 @@ covariances in the pose's own frame (rotation first). What the two front-ends re
 * a rig from TagSLAM's files (:func:`rig_covariances`): tags (``p``) and estimated extrinsics
   (``e``) exact marginals, one ``gtsam.Marginals`` factorization and one query per variable (through
   the solver's :class:`~vispose.tagslam.newton.NewtonStep`, so they are exact also where it damped
-  loose directions); rig poses (``x``) the covariance of each stamp's pose *given the map* (tags,
-  bodies, extrinsics), from that stamp's own block of the information matrix (its ``x`` and the
-  ``y`` of its estimated cameras, eliminated together): a lower bound on the marginal, one small
-  inverse per stamp instead of one Bayes-tree query per stamp (30 s for 3,000 stamps).
+  loose directions); rig poses (``x``) each stamp's exact marginal where no factor ties stamps
+  (no odometry): a stamp's own variables (its ``x``, the ``y`` of its estimated cameras, its
+  moving bodies' ``d``, ``r``, ``v``) touch only the map (corners, extrinsics), so it is the same
+  ``A^-1 + A^-1 B S B^T A^-1``, S the joint marginal of the map variables the stamps touch (one
+  ``jointMarginalCovariance``; test_13: 384 corners, 1.4 s), in chunks of stamps instead of one
+  Bayes-tree query per stamp (30 s for 3,000 stamps). Stamps tied by odometry, and all of them
+  where the solver damped loose directions, get ``A^-1``, the covariance *given the map*, a lower
+  bound, said so in ``covariance_skipped``. Then the poses with other minima (a stamp or a moving
+  body resting on one tag) are widened (:func:`vispose.tagslam.ambiguity.inflate_ambiguous_stamps`).
 
 One failing query costs only its own covariance, named in the report (``covariance_skipped`` on the bag path).
 """
@@ -25,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from vispose.tagslam.ambiguity import inflate_ambiguous_stamps
 from vispose.tagslam.newton import indeterminate
 from vispose.tagslam.problem import NCAM, NMOV, moving_keys
 
@@ -143,8 +149,7 @@ def _covariances(out: Any, graph: Any, result: Any, obs: Any, opt: Any) -> None:
     tags = sorted(out.world_T_tag)
     for t in tags:
         cov_p = np.asarray(marg.marginalCovariance(P(t)))
-        ad = result.atPose3(P(t)).AdjointMap()  # eta(world_T_tag) = -Ad(tag_T_world) xi
-        out.tag_cov[t] = scale * (ad @ cov_p @ ad.T)
+        out.tag_cov[t] = scale * adjoint_covariance(result.atPose3(P(t)), cov_p)
     for k, (name, poses) in enumerate(out.world_T_body.items()):  # moving bodies: map_T_body, body frame
         keys = {f: moving_keys(k, f)[0] for f in poses}
         out.body_cov[name] = {
@@ -185,46 +190,118 @@ def _covariances(out: Any, graph: Any, result: Any, obs: Any, opt: Any) -> None:
         out.cam_cov[f] = scale * cov[n]
 
 
-def _stamp_blocks(graph: Any, result: Any, stamps: list[int], skipped: list[str]) -> dict[int, np.ndarray]:
-    """Per stamp, the 6x6 covariance of ``x(s)`` given every variable outside the stamp; a stamp
-    that gets none is appended to ``skipped`` with its reason."""
+def _stamp_keys(keys: list[int]) -> dict[int, list[int]]:
+    """Per stamp, its own variables: ``x(s)`` first, then its cameras' ``y`` and its moving
+    bodies' ``d``, ``r``, ``v`` (problem.py's key layout)."""
     import gtsam
 
-    J, start = whitened_jacobian(graph, result)
-    keys = sorted(start)
     per_stamp: dict[int, list[int]] = {}
     for k in keys:
         sym = gtsam.Symbol(k)
-        if chr(sym.chr()) == "x":
-            per_stamp.setdefault(int(sym.index()), []).insert(0, k)
-        elif chr(sym.chr()) == "y":
-            per_stamp.setdefault(int(sym.index()) // NCAM, []).append(k)
-    out = {}
-    missing: dict[str, list[int]] = {}
-    for s in stamps:
-        ks = per_stamp.get(s)
-        if not ks:
-            missing.setdefault("not in the solved graph", []).append(s)
-            continue
-        idx = np.concatenate([start[k] + np.arange(6) for k in ks])
-        Js = J[:, idx]
-        H = (Js.T @ Js).toarray()
+        c, i = chr(sym.chr()), int(sym.index())
+        if c == "x":
+            per_stamp.setdefault(i, []).insert(0, k)
+        elif c in "ydrv":
+            per_stamp.setdefault(i // {"y": NCAM, "d": NMOV, "r": NMOV, "v": NCAM * NMOV}[c], []).append(k)
+    return {s: ks for s, ks in per_stamp.items() if ks and chr(gtsam.Symbol(ks[0]).chr()) == "x"}
+
+
+def _stamp_blocks(graph: Any, result: Any, stamps: list[int], marg: Any, skipped: list[str]) -> dict[int, np.ndarray]:
+    """Per stamp, the 6x6 marginal covariance of ``x(s)``: where no factor ties two stamps (no
+    odometry), a stamp's variables touch only map variables ``m`` (corners, extrinsics), so it is
+    exactly ``A^-1 + A^-1 B S B^T A^-1`` (A: the stamp's own information, B: its coupling to ``m``,
+    S: the joint marginal of ``m`` from ``marg``, a ``gtsam.Marginals``). Stamps tied to others, or
+    all of them without ``marg``, get ``A^-1``, the covariance given everything else (a lower
+    bound), said in ``skipped``; a stamp that gets none is appended to ``skipped`` with its reason."""
+    import gtsam
+
+    J, start = whitened_jacobian(graph, result)
+    H = (J.T @ J).tocoo()  # the information matrix
+    per_stamp = _stamp_keys(sorted(start))
+    dims = {k: 6 if is_pose(k) else 3 for k in start}
+    missing: dict[str, list[int]] = {"not in the solved graph": [s for s in stamps if s not in per_stamp]}
+    posed = [s for s in stamps if s in per_stamp]
+    block_of, local = np.full(H.shape[0], -1, dtype=np.int64), np.zeros(H.shape[0], dtype=np.int64)
+    for n, s in enumerate(posed):  # column -> (row of posed, column within its stamp's block)
+        idx = np.concatenate([start[k] + np.arange(6) for k in per_stamp[s]])
+        block_of[idx], local[idx] = n, np.arange(len(idx))
+    br, bc = block_of[H.row], block_of[H.col]
+    between = (br >= 0) & (bc >= 0) & (br != bc)  # a factor ties two stamps (odometry)
+    tied = np.zeros(len(posed) + 1, dtype=bool)
+    tied[br[between]] = True
+    # the map variables the untied stamps touch, and their joint marginal
+    couple = (br >= 0) & (bc < 0) & ~tied[br]
+    touched = np.zeros(H.shape[0], dtype=bool)
+    touched[H.col[couple]] = True
+    m_keys = [k for k in sorted(start) if touched[start[k]]]
+    S, pos = None, np.full(H.shape[0], -1, dtype=np.int64)
+    if marg is not None and m_keys:
         try:
-            out[s] = np.linalg.inv(H)[:6, :6]
-        except np.linalg.LinAlgError:
-            missing.setdefault("singular information block", []).append(s)
-    for why, ss in missing.items():
+            S = np.asarray(marg.jointMarginalCovariance(gtsam.KeyVector(m_keys)).fullMatrix())
+        except (RuntimeError, IndexError) as exc:
+            skipped.append(f"the map's share of the stamp covariances skipped: {first_line(exc)}")
+        cols = np.concatenate([start[k] + np.arange(dims[k]) for k in m_keys])
+        pos[cols] = np.arange(len(cols))
+    D = 6 * max((len(per_stamp[s]) for s in posed), default=1)
+    out: dict[int, np.ndarray] = {}
+    for a in range(0, len(posed), _CHUNK_STAMPS):  # the A^-1 (and B) of a chunk of stamps at once
+        rows = np.arange(a, min(a + _CHUNK_STAMPS, len(posed)))
+        real = np.arange(D) < np.array([6 * len(per_stamp[posed[m]]) for m in rows])[:, None]
+        A = np.where(real[:, :, None] | real[:, None, :], 0.0, np.eye(D))  # padded: A^-1 padded so too
+        own = (br >= rows[0]) & (br <= rows[-1]) & (br == bc)
+        np.add.at(A, (br[own] - a, local[H.row[own]], local[H.col[own]]), H.data[own])
+        Ainv, bad = _inverses(A)
+        cov = Ainv[:, :6, :6]
+        if S is not None:
+            sel = couple & (br >= rows[0]) & (br <= rows[-1]) & (pos[H.col] >= 0)
+            B = np.zeros((len(rows), D, len(S)))
+            np.add.at(B, (br[sel] - a, local[H.row[sel]], pos[H.col[sel]]), H.data[sel])
+            AB = Ainv[:, :6] @ B
+            cov = cov + np.einsum("fim,fjm->fij", (AB.reshape(-1, len(S)) @ S).reshape(AB.shape), AB)
+        for j, m in enumerate(rows):
+            if bad[j]:
+                missing.setdefault("singular information block", []).append(posed[m])
+            else:
+                out[posed[m]] = cov[j] if S is not None and not tied[m] else Ainv[j, :6, :6]
+    given = [s for m, s in enumerate(posed) if s in out and (tied[m] or S is None)] if m_keys or tied.any() else []
+    lines = {f"stamp covariances skipped ({why})": ss for why, ss in missing.items() if ss}
+    if given:  # the reason: stamps tied by odometry, or no joint marginal of the map
+        why = "tied to other stamps" if S is not None else "no joint marginal of the map"
+        lines[f"stamp covariances given the map only, a lower bound ({why})"] = given
+    for what, ss in lines.items():
         more = f", ... ({len(ss) - 5} more)" if len(ss) > 5 else ""
-        skipped.append(f"{len(ss)} stamp covariances skipped ({why}): " + ", ".join(map(str, ss[:5])) + more)
+        skipped.append(f"{len(ss)} {what}: " + ", ".join(map(str, ss[:5])) + more)
     return out
 
 
-def rig_covariances(out: Any, graph: Any, result: Any, prob: Any, step: Any = None) -> None:
+#: stamps whose covariances are assembled at once (memory: stamps x block x map dimensions)
+_CHUNK_STAMPS = 200
+
+
+def _inverses(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The inverses of the blocks ``A`` ``(F, D, D)`` and which were singular (their inverse NaN)."""
+    try:
+        return np.linalg.inv(A), np.zeros(len(A), dtype=bool)
+    except np.linalg.LinAlgError:
+        out, bad = np.full(A.shape, np.nan), np.zeros(len(A), dtype=bool)
+        for j, a in enumerate(A):
+            try:
+                out[j] = np.linalg.inv(a)
+            except np.linalg.LinAlgError:
+                bad[j] = True
+        return out, bad
+
+
+def rig_covariances(
+    out: Any, graph: Any, result: Any, prob: Any, step: Any = None, pixel_noise: float | None = None
+) -> None:
     """Fill ``out.tag_cov``, ``out.extrinsic_cov``, ``out.rig_cov`` and ``out.moving_cov`` (the other
     moving bodies' ``map_T_body`` per stamp, body frame) of a RigResult (see the module
-    docstring). ``step``: the
-    solver's :class:`~vispose.tagslam.newton.NewtonStep`, so that the marginals go the way the
-    steps went (exact also where it damped loose directions)."""
+    docstring). ``step``: the solver's :class:`~vispose.tagslam.newton.NewtonStep`, so that the
+    marginals go the way the steps went (exact also where it damped loose directions).
+    ``pixel_noise``: the corners' noise, for widening the poses that have other minima
+    (:func:`vispose.tagslam.ambiguity.inflate_ambiguous_stamps`; None: not widened)."""
+    import gtsam
     from gtsam.symbol_shorthand import E, P
 
     tags = [t for t in sorted({*out.state.map_T_tag, *out.state.body_T_tag}) if result.exists(P(t))]
@@ -234,51 +311,63 @@ def rig_covariances(out: Any, graph: Any, result: Any, prob: Any, step: Any = No
     keys = [P(t) for t in tags] + [E(c) for c in cams] + list(moving.values())
     names = {**{P(t): f"tag {t}" for t in tags}, **{E(c): f"camera {c} extrinsics" for c in cams}}
     names.update({key: f"{prob.moving[k]} at stamp {s}" for (k, s), key in moving.items()})
-    covs = _rig_marginals(graph, result, step, keys, names, out.covariance_skipped)
+    marg = None  # GTSAM's marginals, unless the solver damped the system (then its own)
+    if step is None or not step.active:
+        try:
+            marg = gtsam.Marginals(graph, result)
+        except RuntimeError as exc:  # the factorization itself (a step asks again, key by key)
+            if step is None:
+                out.covariance_skipped.append(f"{len(keys)} tag/extrinsic covariances skipped: {first_line(exc)}")
+    covs = _rig_marginals(graph, result, marg, step, keys, names, out.covariance_skipped)
     out.moving_cov.update({ks: covs[key] for ks, key in moving.items() if key in covs})
     for t in tags:
         if P(t) in covs:
-            ad = result.atPose3(P(t)).AdjointMap()
-            out.tag_cov[t] = ad @ covs[P(t)] @ ad.T
+            out.tag_cov[t] = adjoint_covariance(result.atPose3(P(t)), covs[P(t)])
     for c in cams:
         if E(c) in covs:
             out.extrinsic_cov[c] = covs[E(c)]
-    out.rig_cov.update(_stamp_blocks(graph, result, sorted(out.state.map_T_rig), out.covariance_skipped))
+    stamps = sorted(out.state.map_T_rig)
+    out.rig_cov.update(_stamp_blocks(graph, result, stamps, marg, out.covariance_skipped))
+    if pixel_noise is not None:
+        inflate_ambiguous_stamps(out, prob, pixel_noise)
+
+
+def adjoint_covariance(pose: Any, cov: np.ndarray) -> np.ndarray:
+    """The covariance ``Ad cov Ad^T`` of ``pose``'s inverse, from ``cov`` of ``pose`` (a
+    ``gtsam.Pose3``; both in the tangent of the pose's own frame, rotation first): the graph holds
+    ``tag_T_world``, the outputs ``world_T_tag`` (``eta = -Ad(tag_T_world) xi``)."""
+    ad = pose.AdjointMap()
+    return np.asarray(ad @ cov @ ad.T)
 
 
 def _rig_marginals(
-    graph: Any, result: Any, step: Any, keys: list[int], names: dict[int, str], skipped: list[str]
+    graph: Any, result: Any, marg: Any, step: Any, keys: list[int], names: dict[int, str], skipped: list[str]
 ) -> dict[int, np.ndarray]:
-    """The marginal covariances of ``keys``; where the joint query fails (a RuntimeError, or an
+    """The marginal covariances of ``keys``: from ``marg`` (a ``gtsam.Marginals``) where given, else
+    through the damped ``step`` (:meth:`~vispose.tagslam.newton.NewtonStep.marginal_covariances`;
+    neither: none, the factorization failed). Where a query fails (a RuntimeError, or an
     IndexError: a key GTSAM's Bayes tree does not hold) each key is asked alone, and each one that
     still fails is appended to ``skipped`` with its reason: one bad variable costs its own
     covariance, not every covariance."""
-    import gtsam
 
-    if step is None:
-        try:
-            marg = gtsam.Marginals(graph, result)
-        except RuntimeError as exc:  # the factorization itself: no variable gets a marginal
-            skipped.append(f"{len(keys)} tag/extrinsic covariances skipped: {first_line(exc)}")
-            return {}
-        covs: dict[int, np.ndarray] = {}
-        for k in keys:
-            try:
-                covs[k] = np.asarray(marg.marginalCovariance(k))
-            except (RuntimeError, IndexError) as exc:
-                skipped.append(f"{names[k]} covariance skipped: {first_line(exc)}")
-        return covs
+    def ask(ks: list[int]) -> dict[int, np.ndarray]:
+        if marg is not None:
+            return {k: np.asarray(marg.marginalCovariance(k)) for k in ks}
+        return dict(step.marginal_covariances(graph, result, ks))
+
+    if marg is None and step is None:
+        return {}
     try:
-        return dict(step.marginal_covariances(graph, result, keys))
+        return ask(keys)
     except (RuntimeError, IndexError):
         pass
-    covs = {}
-    for k in keys:  # one elimination per key, only on this failure path
+    covs: dict[int, np.ndarray] = {}
+    for k in keys:  # one key at a time, only on this failure path
         try:
-            covs.update(step.marginal_covariances(graph, result, [k]))
+            covs.update(ask([k]))
         except (RuntimeError, IndexError) as exc:
             skipped.append(f"{names[k]} covariance skipped: {first_line(exc)}")
     return covs
 
 
-__all__ = ["add_covariances", "first_line", "is_pose", "rig_covariances", "whitened_jacobian"]
+__all__ = ["add_covariances", "adjoint_covariance", "first_line", "is_pose", "rig_covariances", "whitened_jacobian"]

@@ -6,6 +6,7 @@ the undistortion OpenCV's IPPE needs and batched scoring helpers.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import cv2
@@ -161,25 +162,50 @@ def refine_camera_poses(
     """Batched Gauss-Newton (Huber) of F camera poses ``(F, 4, 4)`` on their own points.
 
     ``points_world`` ``(F, N, 3)``, ``pixels_uv`` ``(F, N, 2)``, ``weight`` ``(F, N)`` (0 for
-    padding or outliers). Residuals are raw-pixel reprojection errors through ``camera.project``;
-    the left perturbation ``world_T_cam = exp(delta) world_T_cam`` with numerical Jacobians,
-    all frames and all 7 evaluations per iteration in one projection call.
+    padding or outliers): :func:`refine_rig_poses` of a rig of one camera, ``rig_T_cam = I``."""
+    F = len(world_T_cam)
+    eye = np.broadcast_to(np.eye(4), (F, 1, 4, 4))
+    pts, uv, w = (np.asarray(a)[:, None] for a in (points_world, pixels_uv, weight))
+    return refine_rig_poses([camera], world_T_cam, eye, pts, uv, w, iterations=iterations, huber_px=huber_px, step=step)
+
+
+def refine_rig_poses(
+    cameras: Sequence[CameraModel],
+    world_T_rig: F64,
+    rig_T_cam: F64,
+    points_world: F64,
+    pixels_uv: F64,
+    weight: F64,
+    *,
+    iterations: int = 6,
+    huber_px: float = 2.0,
+    step: float = 1e-6,
+) -> F64:
+    """Batched Gauss-Newton (Huber) of F rig poses ``(F, 4, 4)`` on the points their C cameras see.
+
+    ``rig_T_cam`` ``(F, C, 4, 4)`` (held), ``points_world`` ``(F, C, N, 3)``, ``pixels_uv``
+    ``(F, C, N, 2)``, ``weight`` ``(F, C, N)`` (0 for padding or outliers). Residuals are
+    raw-pixel reprojection errors through each camera's ``project``; the left perturbation
+    ``world_T_rig = exp(delta) world_T_rig`` with numerical Jacobians, all poses and all 7
+    evaluations per iteration in one projection call per camera.
     """
-    T = np.array(world_T_cam, dtype=np.float64, copy=True)
-    F, N = points_world.shape[:2]
+    T = np.array(world_T_rig, dtype=np.float64, copy=True)
+    F, C, N = points_world.shape[:3]
     if F == 0:
         return T
     perturb = _step_T(np.concatenate([np.zeros((1, 6)), np.eye(6) * step]))  # (7, 4, 4)
-    w_xy = np.repeat(np.asarray(weight, dtype=np.float64), 2, axis=1)  # (F, 2N)
+    w_xy = np.repeat(np.asarray(weight, dtype=np.float64).reshape(F, C * N), 2, axis=1)  # (F, 2CN)
     for _ in range(iterations):
-        batch = perturb[None] @ T[:, None]  # (F, 7, 4, 4)
+        batch = (perturb[None] @ T[:, None])[:, :, None] @ np.asarray(rig_T_cam)[:, None]  # (F, 7, C, 4, 4)
         R = np.swapaxes(batch[..., :3, :3], -1, -2)  # cam_R_world
-        t = -np.einsum("fkij,fkj->fki", R, batch[..., :3, 3])
-        pts = points_world[:, None] @ np.swapaxes(R, -1, -2) + t[:, :, None, :]
-        proj = camera.project(pts.reshape(-1, 3)).reshape(F, 7, N, 2)
-        r = (proj - pixels_uv[:, None]).reshape(F, 7, 2 * N)
+        t = -np.einsum("fkcij,fkcj->fkci", R, batch[..., :3, 3])
+        pts = points_world[:, None] @ np.swapaxes(R, -1, -2) + t[..., None, :]  # (F, 7, C, N, 3)
+        proj = np.stack(
+            [cam.project(pts[:, :, c].reshape(-1, 3)).reshape(F, 7, N, 2) for c, cam in enumerate(cameras)], 2
+        )
+        r = (proj - pixels_uv[:, None]).reshape(F, 7, 2 * C * N)
         r0 = r[:, 0]
-        J = np.swapaxes(r[:, 1:] - r0[:, None], 1, 2) / step  # (F, 2N, 6)
+        J = np.swapaxes(r[:, 1:] - r0[:, None], 1, 2) / step  # (F, 2CN, 6)
         finite = np.isfinite(r0)
         w = np.where(finite, w_xy * huber_weight(r0, huber_px), 0.0)
         r0 = np.where(finite, r0, 0.0)
@@ -201,4 +227,5 @@ __all__ = [
     "project_corners",
     "refine_camera_poses",
     "refine_pose",
+    "refine_rig_poses",
 ]

@@ -320,7 +320,7 @@ def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = Non
     if step.active:
         out.damped = [_describe(k, d) for k, d in step.damped]
     if opt.covariances:
-        rig_covariances(out, graph, result, prob, step)
+        rig_covariances(out, graph, result, prob, step, opt.pixel_noise)
     return out
 
 

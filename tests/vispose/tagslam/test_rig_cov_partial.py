@@ -34,7 +34,10 @@ def _graph():
 
 
 class _FailsOn:
-    """A solver step whose marginal query raises IndexError whenever ``bad`` is asked for."""
+    """A damped solver step (its marginals are asked through it) whose marginal query raises
+    IndexError whenever ``bad`` is asked for."""
+
+    active = True
 
     def __init__(self, bad: int) -> None:
         self.bad = bad

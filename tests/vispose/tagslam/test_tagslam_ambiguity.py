@@ -69,7 +69,7 @@ def test_a_lone_tag_seen_head_on_has_its_other_minimum() -> None:
         np.ones((1, 4)),
     )
     assert len(alt.sq) == 1  # the other IPPE branch, refined, is a distinct minimum
-    d = offsets(best, alt.world_T_cam)[0]
+    d = offsets(best, alt.world_T_rig)[0]
     assert np.linalg.norm(d[:3]) > np.radians(2.0) and np.linalg.norm(d[3:]) > 0.01
     cov = np.eye(6) * 1e-6
     wide = inflated_covariance(cov, best, alt, 0.5)
