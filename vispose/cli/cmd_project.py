@@ -112,7 +112,9 @@ def _add_place(sub: Any) -> argparse.ArgumentParser:
             "examples:\n  vispose project place seq.vispose.json --model umichhandle --click 000012.png,812,604\n"
             "  vispose project place seq.vispose.json --object 2 --points clicks.csv\n"
             "  vispose project place seq.vispose.json --object 2 --on-tag 12 --offset 0,0.01,0,1,0,0,0\n"
-            "clicks.csv rows: image,u,v,x_obj,y_obj,z_obj (image file name, pixel, model point in metres)"
+            "  vispose project place seq.vispose.json --model umichhandle --body handle --points clicks.csv\n"
+            "clicks.csv rows: image,u,v,x_obj,y_obj,z_obj (image file name, pixel, model point in metres); "
+            "an object on a moving body is placed by its body_T_obj, each clicked frame through its body pose"
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
