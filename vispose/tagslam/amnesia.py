@@ -15,6 +15,9 @@ odometry, the previous stamp's solved pose is a prior on this stamp's pose with 
 ``0.001^2 + fake^2`` per direction (the bolted pose composed with the identity motion,
 :func:`~vispose.tagslam.fake_odom.motion_covariance`).
 Stamps whose own solve fails are left without a pose and listed as unconstrained.
+Every other moving body's previous pose is carried the same way (a prior on its pose there);
+a pose carried alone (the body not seen) has the previous covariance moved along plus the
+motion's (:func:`_carried`).
 
 The result merges the per-stamp solves: each stamp's pose, covariance and observations' use and
 residuals from its own solve; tags, bodies and extrinsics as the last stamp that solved them left
@@ -30,11 +33,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from vispose.tagslam.factors import pose3
 from vispose.tagslam.fake_odom import fake_noise, fake_odom_links, motion_covariance, moving_fake_links
 from vispose.tagslam.frame_filters import FrameDrops, frames_above, not_at_stamps, observation_errors, without_frames
 from vispose.tagslam.odometry import chain_moving, chain_poses
 from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigResult, RigState, solve_rig
 from vispose.tagslam.tagslam_config import PosePrior, TagslamConfig
+from vispose.transforms import invert_T
 from vispose.typing import F64
 
 #: TagSLAM's copyPosesAndReset: the previous pose's prior sigma (m and rad)
@@ -83,22 +88,40 @@ def _sqrt_info(T: F64, motion_cov: F64) -> tuple[F64, F64]:
 Link = tuple[F64, F64]  # (body_a_T_body_b, sigmas rotation first) of one odometry link
 
 
-def _carried(prev: F64 | None, link: Link | None, motion: MotionPrior | None) -> tuple[F64, F64] | None:
+@dataclass(frozen=True)
+class _Held:
+    """A body's pose at a stamp, to carry into the next one, with its covariance (6x6, rotation
+    first, the body's tangent; None where not known)."""
+
+    T: F64
+    cov: F64 | None = None
+
+
+def _carried(prev: _Held | None, link: Link | None, motion: MotionPrior | None) -> tuple[tuple[F64, F64], _Held] | None:
     """What carries a body's pose over from the previous stamp: the bag's odometry link, else the
-    fake odometry ``motion``, else nothing (also where there is no previous pose)."""
+    fake odometry ``motion``, else nothing (also where there is no previous pose). Returns the
+    prior on the current pose (TagSLAM's) and the pose carried with its covariance: the previous
+    one's moved along (``Ad(delta^-1) cov Ad(delta^-1)^T``) plus the motion's, an honest figure
+    where the body is not seen again (TagSLAM's bolt would claim 1 mm)."""
     if prev is None:
         return None
     if link is not None:
-        return odometry_prior(prev, *link)
-    return None if motion is None else carried_prior(prev, motion)
+        prior, motion_cov = odometry_prior(prev.T, *link), np.diag(np.asarray(link[1], dtype=np.float64) ** 2)
+        ad = pose3(invert_T(link[0])).AdjointMap()  # GTSAM's, rotation first
+        moved = None if prev.cov is None else ad @ prev.cov @ ad.T
+    elif motion is not None:
+        prior, motion_cov, moved = carried_prior(prev.T, motion), motion_covariance(motion.noise), prev.cov
+    else:
+        return None
+    return prior, _Held(prior[0], None if moved is None else moved + motion_cov)
 
 
 @dataclass
 class _Carry:
     """The poses carried into the next stamp: the rig's and each other moving body's."""
 
-    rig: F64 | None = None
-    moving: dict[int, F64] = field(default_factory=dict)
+    rig: _Held | None = None
+    moving: dict[int, _Held] = field(default_factory=dict)
 
 
 def _merge(out: RigResult, r: RigResult, idx: list[NDArray[np.int64]], s: int) -> None:
@@ -195,16 +218,17 @@ def solve_amnesic(
         carry = _carried(prev.rig, links.get((s - 1, s)), motion)
         moving = {
             k: c
-            for k, T in prev.moving.items()
-            if (c := _carried(T, mlinks.get(k, {}).get((s - 1, s)), mmotion.get(k))) is not None
+            for k, held in prev.moving.items()
+            if (c := _carried(held, mlinks.get(k, {}).get((s - 1, s)), mmotion.get(k))) is not None
         }
-        carried = _Carry(None if carry is None else carry[0], {k: c[0] for k, c in moving.items()})
-        guess = init.map_T_rig.get(s, carried.rig)
+        carried = _Carry(None if carry is None else carry[1], {k: c[1] for k, c in moving.items()})
+        guess = init.map_T_rig.get(s, None if carried.rig is None else carried.rig.T)
         if s not in seen or guess is None:  # posed by what carries over alone, or not at all
             prev = carried
-            _record(state, s, carried)
+            _record(out, s, carried)
             continue
-        r, idx, sub = _solve_stamp(prob, init, opt, s, guess, carry, moving)
+        priors = {k: c[0] for k, c in moving.items()}
+        r, idx, sub = _solve_stamp(prob, init, opt, s, guess, None if carry is None else carry[0], priors)
         if r is None:
             out.unconstrained.append(f"stamp {s}")
             prev = _Carry()
@@ -213,18 +237,23 @@ def solve_amnesic(
             thrown.append(s)
             prev = _Carry()
             continue
-        solved = {k: T for (k, ss), T in r.state.map_T_moving.items() if ss == s}
-        prev = _Carry(r.state.map_T_rig[s], {**carried.moving, **solved})
-        _record(state, s, prev)
+        solved = {k: _Held(T, r.moving_cov.get((k, ss))) for (k, ss), T in r.state.map_T_moving.items() if ss == s}
+        prev = _Carry(_Held(r.state.map_T_rig[s], r.rig_cov.get(s)), {**carried.moving, **solved})
         _merge(out, r, idx, s)
+        _record(out, s, prev)
     return out, thrown
 
 
-def _record(state: RigState, s: int, poses: _Carry) -> None:
-    """Stamp ``s``'s poses into the merged state."""
+def _record(out: RigResult, s: int, poses: _Carry) -> None:
+    """Stamp ``s``'s poses, and their covariances where known, into the merged result."""
     if poses.rig is not None:
-        state.map_T_rig[s] = poses.rig
-    state.map_T_moving.update({(k, s): T for k, T in poses.moving.items()})
+        out.state.map_T_rig[s] = poses.rig.T
+        if poses.rig.cov is not None:
+            out.rig_cov[s] = poses.rig.cov
+    for k, held in poses.moving.items():
+        out.state.map_T_moving[(k, s)] = held.T
+        if held.cov is not None:
+            out.moving_cov[(k, s)] = held.cov
 
 
 def motion_of(cfg: TagslamConfig, rig: str) -> MotionPrior | None:

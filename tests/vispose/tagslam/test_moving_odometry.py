@@ -206,3 +206,23 @@ def test_amnesia_carries_a_moving_body_by_its_fake_odometry(tmp_path: Path) -> N
     # solve, as TagSLAM's identity link does: measured 5.8 mm, 0.54 deg
     pos, ang = _errors_mm_deg(ours, {stamps[11]: truth[stamps[11]]})
     assert pos < 20.0 and ang < 2.0, (pos, ang)
+
+
+@pytest.mark.slow
+def test_amnesia_carried_poses_have_their_covariance(tmp_path: Path) -> None:
+    """A pose carried alone (the wand not seen) has the previous pose's covariance moved along
+    plus the odometry's: it grows stamp by stamp until the wand is seen again, and the true
+    error stays within it (TagSLAM's 1 mm bolt would claim less than the error)."""
+    truth = _write(tmp_path / "p", amnesia=True)
+    f = tmp_path / "p"
+    run = run_tagslam_bag(
+        f / "tagslam.yaml", f / "cameras.yaml", f / "camera_poses.yaml", f / "tag_detections.bag", None
+    )
+    stamps, st = sorted(truth), run.result.state
+    assert sorted(s for _, s in run.result.moving_cov) == list(range(N))
+    sigma = [float(np.sqrt(np.trace(run.result.moving_cov[(0, i)][3:, 3:]))) for i in range(N)]
+    assert all(b > a for a, b in pairwise(sigma[1:11])), sigma  # carried: growing
+    assert sigma[11] < sigma[10]  # seen again
+    for i, ns in enumerate(stamps):
+        err = float(np.linalg.norm(st.map_T_moving[(0, i)][:3, 3] - truth[ns][:3, 3]))
+        assert err < 3 * sigma[i], (i, err, sigma[i])
