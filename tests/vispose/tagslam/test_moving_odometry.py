@@ -226,3 +226,20 @@ def test_amnesia_carried_poses_have_their_covariance(tmp_path: Path) -> None:
     for i, ns in enumerate(stamps):
         err = float(np.linalg.norm(st.map_T_moving[(0, i)][:3, 3] - truth[ns][:3, 3]))
         assert err < 3 * sigma[i], (i, err, sigma[i])
+
+
+@pytest.mark.slow
+def test_fake_odometry_only_where_the_bag_gives_no_odometry(tmp_path: Path) -> None:
+    """TagSLAM fakes odometry only for message sets without any: the rig's fake_odom_* is not
+    used when the wand's odometry is (and is when it is not)."""
+    folder = tmp_path / "p"
+    _write(folder)
+    fake = "     type: simple\n     fake_odom_translation_noise: 0.1\n     fake_odom_rotation_noise: 0.1\n"
+    for odometry in (True, False):
+        config = _wand_config(odometry, False).replace(
+            " - rig:\n     is_static: false\n     type: simple\n", " - rig:\n     is_static: false\n" + fake
+        )
+        (folder / "tagslam.yaml").write_text(config)
+        summary = _run(folder).summary()
+        assert ("fake odometry: 11 identity links" in summary) != odometry, summary
+        assert ("fake odometry of moving body wand: 11 identity links" in summary) != odometry
