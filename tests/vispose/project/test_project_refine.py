@@ -128,3 +128,33 @@ def test_consistency_figure_shows_a_depth_error(sequence):
         assert app.state.consistency[1].figure is bad
     finally:
         session.close()
+
+
+@pytest.mark.slow
+def test_descending_from_the_truth_stays_there_on_flat_images(sequence):
+    """Images painted from the true visible masks (flat colours: no shading, no water) show each
+    object's edges exactly at its silhouette, so the outline fit started at the truth must stay
+    there: the outline points lie on the rendered silhouette (sub-pixel), the coarse level's
+    crops are scaled by exactly their factor. Measured on this sequence: 0.04-0.06 mm and
+    0.02-0.03 degrees; with the constant 0.25 px shift of the boundary pixels' centres (the
+    fitted edge offsets absorbing what they can) 0.06-0.13 mm and 0.05-0.08 degrees."""
+    import cv2
+
+    from vispose.project.refine.levels import descend
+
+    colours = np.array([[60, 70, 50], [40, 60, 200], [200, 80, 40], [60, 190, 220]], np.uint8)
+    project, inputs, truth = truth_project(sequence)
+    masks = sequence / "ground_truth" / "masks"
+
+    def flat(i: int) -> np.ndarray:
+        m = cv2.imread(str(masks / f"{inputs.sequence.frames[i].rsplit('.', 1)[0]}.png"), cv2.IMREAD_UNCHANGED)
+        return colours[np.clip(m, 0, len(colours) - 1)]
+
+    refiner = ProjectRefiner(project, inputs, RefineOptions(regions=False), read_frame=flat)
+    try:
+        for oid, T in truth.items():
+            problem = refiner._problem(oid, refiner.frames_for(oid), [T])
+            e = pose_error(inputs, project.instance(oid).model, T, descend(problem, T))
+            assert e[0] <= 1e-4 and math.degrees(e[1]) <= 0.05, (oid, e[0], math.degrees(e[1]))
+    finally:
+        refiner.close()
