@@ -34,8 +34,8 @@ def refined_sigmas(refiner: Any, results: Any, frames: int) -> dict[int, Any]:
     for r in results:  # given only where the consistency figure (not what refine fits) is good
         if refiner.project.is_mounted(r.object_id):  # the outline fit's sigma is of static world poses only
             out[r.object_id] = (
-                "not given: the outline fit of a mounted object's body_T_obj gives none (the click solve, "
-                "project place --points, does)"
+                "not given: the object is mounted on a moving body, and the outline fit of its body_T_obj "
+                "gives none (the click solve, project place --points, does)"
             )
         elif r.moved_m or r.turned_rad:
             fig, unc = fitted_uncertainty(refiner, r.object_id, frames, r.world_T_obj, cov)
