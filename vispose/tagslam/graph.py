@@ -25,19 +25,28 @@ from __future__ import annotations
 import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from vispose.camera import CameraModel
 from vispose.robust import huber_loss
-from vispose.tagslam.ambiguity import inflate_ambiguous_frames
-from vispose.tagslam.covariance import add_covariances
+from vispose.tagslam.ambiguity import (
+    Alternatives,
+    PoseView,
+    inflate_ambiguous_frames,
+    inflated_covariance,
+    view_alternatives,
+)
+from vispose.tagslam.covariance import add_covariances, adjoint_covariance, is_pose
 from vispose.tagslam.init import InitOptions
 from vispose.tagslam.observations import Observations
+from vispose.tagslam.problem import graph_symbols, moving_keys
 from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigState, solve_rig
 from vispose.tagslam.rig_init import init_moving_bodies
 from vispose.tagslam.tagslam_config import PosePrior
+from vispose.transforms import invert_T
 from vispose.typing import F64
 
 
@@ -74,6 +83,8 @@ class GraphResult:
     world_T_body: dict[str, dict[int, F64]] = field(default_factory=dict)  # moving body -> frame -> pose
     body_T_tag: dict[int, F64] = field(default_factory=dict)  # tags on moving bodies, in their body's frame
     body_cov: dict[str, dict[int, F64]] = field(default_factory=dict)  # 6x6 of world_T_body, body frame
+    # 6x6 of cam_T_body (the body seen from the frame's camera: what a label on it rests on), body frame
+    cam_body_cov: dict[str, dict[int, F64]] = field(default_factory=dict)
 
 
 def folder_problem(
@@ -83,23 +94,27 @@ def folder_problem(
     frames: list[int],
     motion_sigmas: tuple[float, float] | None = None,
     moving: Mapping[int, tuple[str, PosePrior | None]] | None = None,
+    bodies: Mapping[int, tuple[str, PosePrior]] | None = None,
 ) -> RigProblem:
     """The folder's problem: camera 0 = the rig, ``known`` tags ``{tag: (world_T_tag, position
     sigmas, rotation sigmas)}`` as priors, with ``motion_sigmas`` (m, rad per frame) identity
-    links between consecutive ``frames`` (the posed ones, sorted), and the tags of ``moving``
-    bodies ``{tag: (body, body_T_tag prior or None)}``."""
+    links between consecutive ``frames`` (the posed ones, sorted), the tags of ``moving``
+    bodies ``{tag: (body, body_T_tag prior or None)}`` and the tags placed on static ``bodies``
+    without a pose ``{tag: (body, body_T_tag prior)}`` (the body's pose estimated, as on the bag
+    path: ``RigProblem.tag_body``)."""
     odometry = []
     if motion_sigmas is not None:
         sig = np.array([motion_sigmas[1]] * 3 + [motion_sigmas[0]] * 3)
         odometry = [(a, b, np.eye(4), sig * np.sqrt(b - a)) for a, b in itertools.pairwise(frames)]
     names = sorted({body for body, _ in (moving or {}).values()})
     moving_tag = {int(t): (names.index(body), pr) for t, (body, pr) in (moving or {}).items()}
+    statics = sorted({body for body, _ in (bodies or {}).values()})
     return RigProblem(
         [obs],
         [camera],
         {0: np.eye(4)},
         {},
-        {},
+        {int(t): (statics.index(body), pr) for t, (body, pr) in (bodies or {}).items()},
         {},
         tag_prior={
             int(t): PosePrior(np.asarray(T), np.asarray(pn), np.asarray(rn)) for t, (T, pn, rn) in known.items()
@@ -123,13 +138,15 @@ def solve_graph(
     known: Mapping[int, tuple[F64, F64, F64]],
     options: GraphOptions | None = None,
     moving: Mapping[int, tuple[str, PosePrior | None]] | None = None,
+    bodies: Mapping[int, tuple[str, PosePrior]] | None = None,
 ) -> GraphResult:
-    """Optimize camera and tag poses (and those of ``moving`` bodies); see the module docstring."""
+    """Optimize camera and tag poses (and those of ``moving`` bodies, and of static ``bodies``
+    without a pose); see the module docstring and :func:`folder_problem`."""
     opt = options or GraphOptions()
     cams = {int(f): np.asarray(T) for f, T in init_cams.items()}
     tags = {int(t): np.asarray(T) for t, T in init_tags.items()}
     seen = {int(f) for f, t in zip(obs.frame, obs.tag) if int(t) in tags}
-    prob = folder_problem(obs, camera, known, sorted(seen & set(cams)), opt.motion_sigmas, moving)
+    prob = folder_problem(obs, camera, known, sorted(seen & set(cams)), opt.motion_sigmas, moving, bodies)
     body_T_tag, map_T_moving = init_moving_bodies(prob, cams, {0: np.eye(4)}, InitOptions())
     gn = opt.gn_iterations
     ropt = RigOptions(
@@ -170,7 +187,76 @@ def solve_graph(
         add_covariances(out, res.graph, res.optimum, obs, opt)
         inflate_ambiguous_frames(out, obs, camera, opt.pixel_noise)  # a pose's other IPPE minima
         out.used = out.used | moving_used
+        cam_body_covariances(out, prob, res.graph, res.optimum)
+        inflate_ambiguous_bodies(out, prob, obs, camera, opt.pixel_noise)
     return out
 
 
-__all__ = ["GraphOptions", "GraphResult", "folder_problem", "solve_graph"]
+def cam_body_covariances(out: GraphResult, prob: RigProblem, graph: Any, optimum: Any) -> None:
+    """``out.cam_body_cov``: per moving body and frame the covariance of ``cam_T_body`` (body
+    frame, rotation first, scaled by the variance factor), the exact marginal of the solver's
+    ``body_T_rig`` key ``r`` carried to its inverse. In the folder's graph nothing but the tie
+    ``x = d r`` links a body's ``d`` (no odometry of moving bodies), so marginalising ``d`` removes
+    the tie and ``r``'s marginal is that of the subgraph of the bodies' own factors: their tags'
+    corners, priors and projections (one small factorization, not the whole map's)."""
+    import gtsam
+
+    _, _, L, P, W, _, _ = graph_symbols()
+    tags = [t for t in prob.moving_tag if t in out.body_T_tag]
+    keys = {int(k) for t in tags for k in [P(t)] + [c(4 * t + i) for c in (W, L) for i in range(4)]}
+    rkeys = {(k, f): moving_keys(k, f)[1] for k, name in enumerate(prob.moving) for f in out.world_T_body[name]}
+    keys |= set(rkeys.values())
+    sub, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for j in range(graph.size()):
+        f = graph.at(j)
+        if f is not None and set(f.keys()) <= keys:
+            sub.add(f)
+    for k in sorted(keys):
+        if optimum.exists(k):
+            values.insert(k, optimum.atPose3(k) if is_pose(k) else optimum.atPoint3(k))
+    try:
+        marg = gtsam.Marginals(sub, values)
+    except RuntimeError:  # indeterminate: the covariance pass has named what (out.unconstrained)
+        return
+    for (k, f), rk in sorted(rkeys.items()):
+        if values.exists(rk):
+            cov = adjoint_covariance(values.atPose3(rk), np.asarray(marg.marginalCovariance(rk)))
+            out.cam_body_cov.setdefault(prob.moving[k], {})[f] = out.variance_factor * cov
+
+
+def inflate_ambiguous_bodies(
+    out: GraphResult, prob: RigProblem, obs: Observations, camera: CameraModel, pixel_noise: float
+) -> int:
+    """Widen ``out.cam_body_cov`` where a body's pose seen from the camera has other minima (a
+    body seen through one sticker: the IPPE branches, :mod:`vispose.tagslam.ambiguity`), as the
+    frames' covariances are widened: the body frame taken as the world, the camera's pose in it
+    (``body_T_cam``) is the pose with its tags ``body_T_tag`` held; returns how many were widened."""
+    sigma = pixel_noise * float(np.sqrt(max(out.variance_factor, 1.0)))
+    corner_w = np.ones((len(obs), 4)) if out.corner_used is None else np.asarray(out.corner_used, dtype=np.float64)
+    rows: dict[tuple[str, int], list[tuple[int, F64]]] = {}
+    for i in np.flatnonzero(np.asarray(out.used, dtype=bool)):
+        t, f = int(obs.tag[i]), int(obs.frame[i])
+        if t in prob.moving_tag and t in out.body_T_tag:
+            name = prob.moving[prob.moving_tag[t][0]]
+            if f in out.cam_body_cov.get(name, {}) and f in out.world_T_cam:
+                rows.setdefault((name, f), []).append((int(i), out.body_T_tag[t]))
+    cam_T_body = {(n, f): invert_T(out.world_T_cam[f]) @ out.world_T_body[n][f] for n, f in rows}
+    views = [PoseView(invert_T(cam_T_body[key]), np.eye(4)[None], [r]) for key, r in rows.items()]
+    widened = 0
+    for (name, f), alt in zip(rows, view_alternatives(views, [camera], [obs], [corner_w])):
+        if len(alt.sq):
+            other = Alternatives(invert_T(alt.world_T_rig), alt.sq, alt.sq_solved)  # cam_T_body
+            cov = out.cam_body_cov[name][f]
+            out.cam_body_cov[name][f] = inflated_covariance(cov, cam_T_body[(name, f)], other, sigma)
+            widened += 1
+    return widened
+
+
+__all__ = [
+    "GraphOptions",
+    "GraphResult",
+    "cam_body_covariances",
+    "folder_problem",
+    "inflate_ambiguous_bodies",
+    "solve_graph",
+]

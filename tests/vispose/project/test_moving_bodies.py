@@ -1,8 +1,9 @@
 """Objects mounted on moving bodies (issue #26 §3): the objects file's ``body`` / ``body_T_obj``,
 ``project new --body-poses`` (tag SLAM's ``trajectory_<body>.tum``), the one per-frame rule
 ``AnnotationProject.world_T_obj(id, frame)``, and end to end: ``uwhandles synth --moving-handle``
--> ``vispose tagslam`` -> ``project new --body-poses`` -> ``export``: every label of the moving
-handle within 2 mm / 0.5 deg of its ground truth, and a frame without a body pose counted."""
+-> ``vispose tagslam`` (camera poses) and the true trajectory -> ``project new --body-poses`` ->
+``export``: every label of the moving handle within 2 mm / 0.5 deg of its ground truth, and a frame
+without a body pose counted (the solved trajectory: ``test_tagslam_moving_handle.py``)."""
 
 from __future__ import annotations
 
@@ -185,8 +186,9 @@ def test_moving_handle_sequence_exports_per_frame_poses_within_2mm_half_degree(h
     slam = tmp_path / "slam"
     assert vispose_main(["tagslam", "--images", str(seq.images_dir), "--camera", str(seq.camchain),
                          "--tags", str(seq.tags), "-o", str(slam), "--quiet"]) == 0  # fmt: skip
-    # tag SLAM of a moving board lands with helper "one program"; until then the body poses are
-    # the ground-truth trajectory as TUM (the file tag SLAM writes)
+    # the body poses are the ground-truth trajectory as TUM (the file tag SLAM writes), so that
+    # this checks the export's rule alone; the solved trajectory end to end, with its weak poses
+    # dropped: tests/vispose/tagslam/test_tagslam_moving_handle.py
     bodies = tmp_path / "bodies"
     bodies.mkdir()
     rows = load_tum(gt / "trajectory_handle.tum")
