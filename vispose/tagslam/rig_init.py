@@ -322,7 +322,12 @@ def _static_rig_state(full: RigProblem, prob: RigProblem, known: dict[int, F64],
     stamps = sorted({int(f) for o in full.obs for f in o.frame})
     map_T_rig = {s: map_T_C for s in stamps}
     body_T_tag, map_T_moving = init_moving_bodies(full, map_T_rig, rig_T_cam, opt)
-    rig_T_cam = moving_extrinsics(full, map_T_rig, rig_T_cam, body_T_tag, map_T_moving, opt)
+    while True:  # a camera placed through the moving bodies poses them at more stamps, for the next
+        more = moving_extrinsics(full, map_T_rig, rig_T_cam, body_T_tag, map_T_moving, opt)
+        if len(more) == len(rig_T_cam):
+            break
+        rig_T_cam = more
+        body_T_tag, map_T_moving = init_moving_bodies(full, map_T_rig, rig_T_cam, opt)
     return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam, body_T_tag, map_T_moving)
 
 

@@ -12,13 +12,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from tagslam_bag_fixtures import CONFIG, RIG_T_CAM1, T0_NS, TAGS_TS, pose_yaml, rig_path, write_bag, write_problem
+from tagslam_bag_fixtures import (
+    CONFIG,
+    RIG_T_CAM1,
+    T0_NS,
+    TAGS_TS,
+    camera_yaml,
+    pose_yaml,
+    rig_path,
+    write_bag,
+    write_problem,
+)
 from test_tagslam_moving_bodies import _MOVERS, CUBE_T_31, _errors, _path, _seen, _wand_tags
 
 from vispose.errors import VisposeError
 from vispose.tagslam.rig_api import BagOptions, run_tagslam_bag
 from vispose.tagslam.tum import load_tum
-from vispose.transforms import invert_T, matrix_to_rotvec, rotation_angle
+from vispose.transforms import invert_T, make_T, matrix_to_rotvec, rotation_angle, rotvec_to_matrix
 
 #: the cameras' body, static; with ``pose``: a prior at the true place of the cameras
 _STATIC_RIG = " - rig:\n     is_static: true\n     type: simple\n"
@@ -42,20 +52,27 @@ def _run(folder: Path, out: Path | None):
     return run_tagslam_bag(*args, folder / "tag_detections.bag", out, BagOptions(covariances=False))
 
 
+#: the static cameras' body: at the rig path's first pose, 1.6 m above the room's tags, looking down
+_MAP_T_RIG = rig_path(8)[0]
+
+
+def _pose_prior_yaml(T: np.ndarray) -> str:
+    """A body's tight ``pose:`` block at ``T``."""
+    rv, p = matrix_to_rotvec(T[:3, :3]).tolist(), T[:3, 3].tolist()
+    return (
+        pose_yaml(5, "1.0e-6", "1.0e-6")
+        .replace("position: {x: 0, y: 0, z: 0}", f"position: {{x: {p[0]!r}, y: {p[1]!r}, z: {p[2]!r}}}")
+        .replace("rotation: {x: 0, y: 0, z: 0}", f"rotation: {{x: {rv[0]!r}, y: {rv[1]!r}, z: {rv[2]!r}}}")
+    )
+
+
 def _write(folder: Path, n: int, rig_prior: bool) -> dict[str, dict[int, np.ndarray]]:
     """The fixture's room (tag 0 known, 1-3 estimated) and cameras, the cameras held still at the
     rig path's first pose, the wand (board) and the cube moving between them and the room."""
     write_problem(folder, n_stamps=2)  # cameras.yaml, camera_poses.yaml
     (folder / "tag_detections.bag").unlink()
-    map_T_rig = rig_path(8)[0]
-    rig = _STATIC_RIG
-    if rig_prior:
-        rv, p = matrix_to_rotvec(map_T_rig[:3, :3]).tolist(), map_T_rig[:3, 3].tolist()
-        rig += (
-            pose_yaml(5, "1.0e-6", "1.0e-6")
-            .replace("position: {x: 0, y: 0, z: 0}", f"position: {{x: {p[0]!r}, y: {p[1]!r}, z: {p[2]!r}}}")
-            .replace("rotation: {x: 0, y: 0, z: 0}", f"rotation: {{x: {rv[0]!r}, y: {rv[1]!r}, z: {rv[2]!r}}}")
-        )
+    map_T_rig = _MAP_T_RIG
+    rig = _STATIC_RIG + (_pose_prior_yaml(map_T_rig) if rig_prior else "")
     head = CONFIG.split(" - board:")[0]
     (folder / "tagslam.yaml").write_text(head + rig + _MOVERS)
     rng = np.random.default_rng(5)
@@ -194,3 +211,44 @@ def test_amnesia_carries_a_static_camera_body_without_a_pose_prior(tmp_path: Pat
     for body in ("wand", "cube"):
         pos, ang = _errors(run.trajectories()[body], truth[body])
         assert pos < 0.01 and ang < 1.0, (body, pos, ang)
+
+
+_RIG_T_CAM2 = make_T(rotvec_to_matrix([0.0, -0.25, 0.0]), [-0.12, 0.0, 0.0])
+
+
+@pytest.mark.slow
+def test_estimated_cameras_placed_through_the_moving_body_in_a_chain(tmp_path: Path) -> None:
+    """Three static cameras watching only the wand, only cam0's extrinsic given; cam2 never sees
+    the wand at a stamp cam0 sees it, cam1 at both: cam1 is placed through the wand cam0 poses,
+    then cam2 through the wand cam1 poses (rig_init.moving_extrinsics, repeated), and the wand is
+    posed at every stamp, mm-level."""
+    folder = tmp_path / "p"
+    write_problem(folder, n_stamps=2)
+    (folder / "tag_detections.bag").unlink()
+    (folder / "cameras.yaml").write_text(camera_yaml("cam0") + camera_yaml("cam1") + camera_yaml("cam2"))
+    head = CONFIG.split(" - room:")[0].replace("default_body: room\n", "")
+    (folder / "tagslam.yaml").write_text(
+        head + _STATIC_RIG + _pose_prior_yaml(_MAP_T_RIG) + _MOVERS.split(" - cube:")[0]
+    )
+    rng = np.random.default_rng(7)
+    n = 12
+    stamps = [T0_NS + i * 100_000_001 for i in range(n)]
+    wand = _path(n, 0.0, (0.25, 0.1))
+    seen_by = {0: range(0, 6), 1: range(3, 12), 2: range(8, 12)}
+    rig_T_cam = {0: np.eye(4), 1: RIG_T_CAM1, 2: _RIG_T_CAM2}
+    messages = []
+    for i, ns in enumerate(stamps):
+        tags = {t: (wand[i] @ T, size) for t, (T, size) in _wand_tags().items()}
+        for c in (0, 1, 2):
+            messages.append((ns, c, _seen(_MAP_T_RIG @ rig_T_cam[c], tags, rng, 0.05) if i in seen_by[c] else []))
+    assert all(dets for ns, c, dets in messages if stamps.index(ns) in seen_by[c])  # each sees the wand whole
+    write_bag(folder / "tag_detections.bag", "ros1", messages)
+    run = _run(folder, None)
+    st = run.result.state
+    for c in (1, 2):
+        assert np.linalg.norm(st.rig_T_cam[c][:3, 3] - rig_T_cam[c][:3, 3]) < 3e-3, c
+        assert np.degrees(rotation_angle(st.rig_T_cam[c][:3, :3], rig_T_cam[c][:3, :3])) < 0.1, c
+    ours = run.trajectories()["wand"]
+    assert sorted(ours) == stamps
+    pos, ang = _errors(ours, dict(zip(stamps, wand)))
+    assert pos < 1e-3 and ang < 0.2, (pos, ang)
