@@ -275,7 +275,9 @@ def solve_observations(
         drop_single_corners=opt.drop_single_corners,
         motion_sigmas=opt.motion_sigmas,
     )
-    return init, solve_graph(obs, camera, init.world_T_cam, init.world_T_tag, known_noise, gopt, cfg.moving)
+    return init, solve_graph(
+        obs, camera, init.world_T_cam, init.world_T_tag, known_noise, gopt, cfg.moving, cfg.body_tags
+    )
 
 
 def run_tagslam(

@@ -71,6 +71,9 @@ class TagConfig:
     moving: Mapping[int, tuple[str, PosePrior | None]] = field(default_factory=dict)
     # settings of a TagSLAM tags file the image-folder front-end does not apply (said on its summary)
     not_used: tuple[str, ...] = ()
+    # tags placed on a static body that has no pose: tag -> (body, body_T_tag prior); the solve
+    # estimates the body's map pose from its other tags' (RigProblem.tag_body, as the bag path does)
+    body_tags: Mapping[int, tuple[str, PosePrior]] = field(default_factory=dict)
 
     def size_of(self, tag_id: int) -> float | None:
         """The edge length of ``tag_id`` (m), or ``None`` when the tag is to be ignored."""
@@ -211,7 +214,8 @@ def _from_tagslam(path: Path, family: str, raw: Mapping[str, Any]) -> TagConfig:
     """The static map of a TagSLAM ``bodies:`` layout, read by TagSLAM's one reader
     (:func:`~vispose.tagslam.tagslam_config.load_tagslam_config`: simple bodies and boards): every
     tag of a static body is sized; one placed on a body with a pose is known at
-    ``world_T_body @ body_T_tag`` (sigmas of both combined per axis). The tags of moving bodies
+    ``world_T_body @ body_T_tag`` (sigmas of both combined per axis), one placed on a body without
+    a pose is listed in ``body_tags``: the solve estimates that body's pose. The tags of moving bodies
     (``is_static: false``) are sized and listed in ``moving``: the solve poses their body per frame."""
     ts = load_tagslam_config(path)
     n_ids = FAMILY_IDS.get(family)
@@ -219,6 +223,7 @@ def _from_tagslam(path: Path, family: str, raw: Mapping[str, Any]) -> TagConfig:
     known: dict[int, KnownTag] = {}
     default_size = None
     moving: dict[int, tuple[str, PosePrior | None]] = {}
+    body_tags: dict[int, tuple[str, PosePrior]] = {}
     for body in ts.bodies:
         if not body.is_static:  # a moving body: its tags sized, posed per frame by the solve
             for tid, tag in sorted(body.tags.items()):
@@ -237,14 +242,10 @@ def _from_tagslam(path: Path, family: str, raw: Mapping[str, Any]) -> TagConfig:
             sizes[tid] = tag.size
             if tag.body_T_tag is None:
                 continue
-            if body.pose is None:
-                raise VisposeError(
-                    f"tag {tid} has a pose on body {body.name}, which has none",
-                    path=path,
-                    key=f"bodies.{body.name}.pose",
-                    hint="give the body a pose",
-                )
             prior = tag.body_T_tag  # our tag frame already
+            if body.pose is None:  # the body's map pose is estimated (from the other tags), as on the bag path
+                body_tags[tid] = (body.name, prior)
+                continue
             known[tid] = KnownTag(
                 tid,
                 body.pose.T @ prior.T,
@@ -257,7 +258,16 @@ def _from_tagslam(path: Path, family: str, raw: Mapping[str, Any]) -> TagConfig:
         )
     unknown = "default_size" if default_size is not None else "ignore"
     return TagConfig(
-        family, default_size, sizes, known, None, unknown, str(path), moving=moving, not_used=_not_used_by_folder(raw)
+        family,
+        default_size,
+        sizes,
+        known,
+        None,
+        unknown,
+        str(path),
+        moving=moving,
+        not_used=_not_used_by_folder(raw),
+        body_tags=body_tags,
     )
 
 

@@ -43,7 +43,7 @@ from vispose.tagslam.covariance import add_covariances, adjoint_covariance, is_p
 from vispose.tagslam.init import InitOptions
 from vispose.tagslam.observations import Observations
 from vispose.tagslam.problem import graph_symbols, moving_keys
-from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigState, solve_rig
+from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigState, initial_bodies, solve_rig
 from vispose.tagslam.rig_init import init_moving_bodies
 from vispose.tagslam.tagslam_config import PosePrior
 from vispose.transforms import invert_T
@@ -160,7 +160,8 @@ def solve_graph(
         robust_gn_iterations=gn if gn == 0 else RigOptions.robust_gn_iterations,
         covariances=False,
     )
-    res = solve_rig(prob, RigState(cams, tags, {}, {0: np.eye(4)}, body_T_tag, map_T_moving), ropt)
+    map_T_body = initial_bodies(prob, tags)  # static bodies without a pose: from their tags
+    res = solve_rig(prob, RigState(cams, tags, map_T_body, {0: np.eye(4)}, body_T_tag, map_T_moving), ropt)
     st, residuals, corner_use = res.state, res.residuals_px[0], res.corner_used[0]
     obs_error = np.nansum(np.where(corner_use, huber_loss(residuals / opt.pixel_noise, opt.huber_k), 0.0), axis=1)
     out = GraphResult(
