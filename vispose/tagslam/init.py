@@ -95,10 +95,17 @@ class _Initializer:
             int(obs.frame[g[0]]): g for g in np.split(order, bounds) if g.size
         }
         self.tag_obs: dict[int, NDArray[np.int64]] = {int(t): np.flatnonzero(obs.tag == t) for t in np.unique(obs.tag)}
+        self._tags = np.unique(obs.tag)
+        self._tag_index = np.searchsorted(self._tags, obs.tag)  # per observation: its tag in _tags
         self.order: list[int] = []
 
     def _known_mask(self, idx: NDArray[np.int64]) -> NDArray[np.bool_]:
-        return np.isin(self.obs.tag[idx], np.fromiter(self.world_T_tag, dtype=np.int64))
+        return self._known_table()[self._tag_index[idx]]
+
+    def _known_table(self) -> NDArray[np.bool_]:
+        """Per observed tag id (``self._tags``): whether it is in the map; looked up through
+        ``self._tag_index`` instead of an ``np.isin`` per frame (49,000 calls on test_20)."""
+        return np.isin(self._tags, np.fromiter(self.world_T_tag, dtype=np.int64))
 
     # -- cameras ----------------------------------------------------------------------------------
 
@@ -106,9 +113,10 @@ class _Initializer:
         """(Re)pose ``frames`` from their visible known tags, all in one batch."""
         o, opt = self.obs, self.opt
         rows = []
+        known = self._known_table()
         for f in frames:
             idx = self.frame_obs[f]
-            idx = idx[self._known_mask(idx)]
+            idx = idx[known[self._tag_index[idx]]]
             if idx.size:
                 rows.append((f, idx))
         if not rows:
@@ -120,7 +128,9 @@ class _Initializer:
             idx[r] = ii[0]  # padding repeats a real observation of the row; the mask hides it
             idx[r, : ii.size] = ii
             mask[r, : ii.size] = True
-        W = np.stack([self.world_T_tag[int(t)] for t in o.tag[idx.ravel()]]).reshape(F, K, 4, 4)
+        nan = np.full((4, 4), np.nan)
+        table = np.stack([self.world_T_tag.get(int(t), nan) for t in self._tags])  # per tag in _tags
+        W = table[self._tag_index[idx]]  # (F, K, 4, 4): only mapped tags (the padding repeats one)
         size, uv = o.size[idx], o.corners_uv[idx]
         cands = (W[:, :, None] @ invert_T(o.ippe[idx])).reshape(F, 2 * K, 4, 4)
         cand_ok = np.repeat(mask, 2, axis=1) & np.isfinite(o.ippe_rms[idx]).reshape(F, 2 * K)

@@ -5,6 +5,7 @@ the system indeterminate; and what GTSAM's "indeterminant system" errors name
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Sequence
 from typing import Any
@@ -183,6 +184,7 @@ def optimize(
     relative_tol: float = 1e-7,
     gn_iterations: int = 25,
     step: NewtonStep | None = None,
+    stop_below: float = -math.inf,
 ) -> tuple[Any, int, float]:
     r"""Gauss-Newton from the (good) initial values, Levenberg-Marquardt where it fails; returns the
     optimum, the iterations and the error at the initial values.
@@ -194,6 +196,9 @@ def optimize(
     Gauss-Newton loop is ours (:class:`NewtonStep`, one COLAMD ordering for all iterations):
     GTSAM's ``GaussNewtonOptimizer.iterate`` took 30 s a step on test_20's rig graph where
     linearize + eliminate take 2 s (its Python ``CustomFactor``\ s are called from its threads).
+    ``stop_below``: the first Gauss-Newton iterate whose error is below it is returned, for a
+    caller that only asks whether the optimum's error is below that bound (it is at most the
+    error of every iterate; this driver keeps the best, and Levenberg-Marquardt only descends).
     """
     import gtsam
 
@@ -212,6 +217,8 @@ def optimize(
                 break
             if err < best_err:
                 best, best_err = current, err
+            if err < stop_below:
+                return current, it, float(start)
             if it >= 2 and abs(prev - err) <= relative_tol * max(prev, 1e-12):
                 return best, it, float(start)
             prev = err

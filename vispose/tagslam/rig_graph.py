@@ -35,6 +35,7 @@ and surveyed measurements.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
@@ -154,6 +155,7 @@ def _solve_once(
     opt: RigOptions,
     removed: list[str],
     corner_use: list[NDArray[np.bool_]] | None = None,
+    stop_below: float = -math.inf,
 ) -> _Solved:
     """The graph optimized. On an indeterminate system (GTSAM's Cholesky) the one policy: a tag
     first gets softer corner ties (:data:`SOFTER_TIES`), then the variable named is removed
@@ -178,7 +180,7 @@ def _solve_once(
                 if opt.huber_k is None
                 else (opt.robust_relative_tol, opt.robust_gn_iterations)
             )
-            result, iters, initial = optimize(graph, values, opt.max_iterations, tol, gn, step)
+            result, iters, initial = optimize(graph, values, opt.max_iterations, tol, gn, step, stop_below)
             return _Solved(graph, result, meta, iters, step, initial, opt)
         except RuntimeError as exc:
             found = indeterminate(exc)
@@ -252,12 +254,19 @@ def _check_rejection(
         )
 
 
-def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = None) -> RigResult:
+def solve_rig(
+    prob: RigProblem, init: RigState, options: RigOptions | None = None, stop_below: float = -math.inf
+) -> RigResult:
     """Optimize the rig, tags, bodies and extrinsics; see the module docstring. The one robust
     loop: with a Huber loss, plain least squares first; then the solve, and with ``drop_rms_px``
     one more solve without the observations whose corner RMS is above it (with
-    ``drop_single_corners`` only the culprit corner where one corner explains the error)."""
+    ``drop_single_corners`` only the culprit corner where one corner explains the error).
+    ``stop_below`` (a single plain solve only: no Huber, no ``drop_rms_px``): the state at the
+    first iterate whose graph error is below it, for a caller asking only whether the optimum's
+    errors are below that bound (:func:`vispose.tagslam.newton.optimize`)."""
     opt = options or RigOptions()
+    if opt.huber_k is not None or opt.drop_rms_px is not None:
+        stop_below = -math.inf
     st = RigState(
         dict(init.map_T_rig),
         dict(init.map_T_tag),
@@ -288,7 +297,7 @@ def solve_rig(prob: RigProblem, init: RigState, options: RigOptions | None = Non
         opt = replace(opt, corner_sigma_m=ls.options.corner_sigma_m)
         st = _read_state(ls.result, st, prob)
     for rnd in range(2):
-        solved = _solve_once(prob, st, use, opt, removed, corner_use)
+        solved = _solve_once(prob, st, use, opt, removed, corner_use, stop_below)
         opt = solved.options
         iters_total += solved.iterations
         initial_error = solved.initial_error if initial_error is None else initial_error
@@ -340,10 +349,8 @@ def tag_ids(prob: RigProblem) -> list[int]:
 
 def initial_bodies(prob: RigProblem, map_T_tag: Mapping[int, F64]) -> dict[int, F64]:
     """``map_T_body`` of each body with placed tags: its prior, else from its most-seen mapped tag."""
-    counts: dict[int, int] = {}
-    for o in prob.obs:
-        for t in o.tag:
-            counts[int(t)] = counts.get(int(t), 0) + 1
+    tags, n = np.unique(np.concatenate([o.tag for o in prob.obs] or [np.zeros(0, np.int64)]), return_counts=True)
+    counts = dict(zip(tags.tolist(), n.tolist()))
     out = {k: pr.T for k, pr in prob.body_prior.items()}
     for t, (k, prior) in sorted(prob.tag_body.items(), key=lambda kv: -counts.get(kv[0], 0)):
         if k not in out and t in map_T_tag:

@@ -66,3 +66,24 @@ def test_joint_marginals_refuse_what_they_cannot_do(monkeypatch: pytest.MonkeyPa
     per_key = newton.NewtonStep(graph).marginal_covariances(graph, values, keys)
     for k in keys:
         assert np.allclose(per_key[k], want[k], rtol=1e-8, atol=1e-12)
+
+
+def test_optimize_stops_at_the_first_iterate_below_the_bound() -> None:
+    """stop_below: the first Gauss-Newton iterate whose error is below it, never one above it;
+    the optimum's error is at most that iterate's (what subgraph_error relies on)."""
+    from vispose.tagslam.newton import optimize
+
+    graph, values, _ = _chain()
+    full, iters_full, start = optimize(graph, values, relative_tol=1e-12)
+    errors = []
+    current = values
+    for _ in range(iters_full):  # the driver's iterates, one by one
+        current = current.retract(graph.linearize(current).optimize())
+        errors.append(graph.error(current))
+    bound = 0.5 * (errors[0] + errors[1]) if errors[1] < errors[0] else errors[0] * 1.01
+    early, iters, start2 = optimize(graph, values, relative_tol=1e-12, stop_below=bound)
+    assert start2 == start and graph.error(early) < bound and iters < iters_full
+    assert iters == next(i for i, e in enumerate(errors, 1) if e < bound)
+    assert graph.error(full) <= graph.error(early)
+    same, iters_same, _ = optimize(graph, values, relative_tol=1e-12, stop_below=-np.inf)
+    assert iters_same == iters_full and graph.error(same) == graph.error(full)
