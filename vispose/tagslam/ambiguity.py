@@ -140,6 +140,10 @@ def rig_alternatives(
     n_w = np.maximum(w.sum(axis=(1, 2)), 1.0)
     far = np.degrees(rotation_angle(cands[..., :3, :3], world_T_rig[:, None, :3, :3])) > min_rotation_deg
     fr, cj = np.nonzero(np.reshape(ippe_ok, (F, -1)) & far & (w.sum(axis=(1, 2)) > 0)[:, None])
+    # first on one corner of each tag: a lower bound of the sum, so this drops no candidate that fits
+    one = np.s_[:, :, ::4]
+    bound = _sq(cameras, cands[fr, cj], rig_T_cam[fr], pts[one][fr], uv[one][fr], w[one][fr])
+    fr, cj = fr[bound <= cap_px**2 * n_w[fr]], cj[bound <= cap_px**2 * n_w[fr]]
     fits = np.sqrt(_sq(cameras, cands[fr, cj], rig_T_cam[fr], pts[fr], uv[fr], w[fr]) / n_w[fr]) <= cap_px
     fr, cj = fr[fits], cj[fits]
     out = [Alternatives(np.zeros((0, 4, 4)), np.zeros(0), float(sq_solved[f])) for f in range(F)]

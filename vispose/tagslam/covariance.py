@@ -135,14 +135,11 @@ def _marginals(graph: Any, result: Any, out: Any) -> tuple[Any, Any, Any]:
 def _covariances(out: Any, graph: Any, result: Any, obs: Any, opt: Any) -> None:
     """Marginal covariances (scaled by the a-posteriori variance factor) into ``out``.
 
-    Tags: ``gtsam.Marginals.jointMarginalCovariance`` of the map. Frames: without a motion prior
-    a frame only touches its tags' corners, so its marginal is exactly
-    ``A^-1 + A^-1 B S B^T A^-1`` (A: the frame's own information, B: its coupling to the corners,
-    S: the corners' joint marginal covariance), assembled from the linearized factors in one
-    vectorized pass instead of one Bayes-tree query per frame.
+    Tags and moving bodies: ``gtsam.Marginals``. Frames: without a motion prior a frame only
+    touches its tags' corners, so its marginal is exactly ``A^-1 + A^-1 B S B^T A^-1``
+    (:func:`stamp_marginals`, the bag path's pass), instead of one Bayes-tree query per frame.
     """
-    import gtsam
-    from gtsam.symbol_shorthand import P, W, X
+    from gtsam.symbol_shorthand import P, X
 
     scale = out.variance_factor
     marg, graph, result = _marginals(graph, result, out)
@@ -156,38 +153,13 @@ def _covariances(out: Any, graph: Any, result: Any, obs: Any, opt: Any) -> None:
             f: scale * np.asarray(marg.marginalCovariance(d)) for f, d in keys.items() if result.exists(d)
         }
     frames = sorted(out.world_T_cam)
-    if opt.motion_sigmas is not None or opt.covariance_method == "marginals" or not frames:
-        for f in frames:
-            out.cam_cov[f] = scale * np.asarray(marg.marginalCovariance(X(f)))
-        return
-    wkeys = [W(4 * t + k) for t in tags for k in range(4)]
-    kv = gtsam.KeyVector(wkeys)
-    joint = marg.jointMarginalCovariance(kv)
-    nw = len(wkeys)
-    S = np.zeros((3 * nw, 3 * nw))
-    for i, ki in enumerate(wkeys):
-        for j in range(i, nw):
-            blk = np.asarray(joint.at(ki, wkeys[j]))
-            S[3 * i : 3 * i + 3, 3 * j : 3 * j + 3] = blk
-            S[3 * j : 3 * j + 3, 3 * i : 3 * i + 3] = blk.T
-    J, start = whitened_jacobian(graph, result)
-    xcols = np.concatenate([start[int(X(f))] + np.arange(6) for f in frames])
-    wcols = np.concatenate([start[int(k)] + np.arange(3) for k in wkeys])
-    Jx, Jw = J[:, xcols], J[:, wcols]
-    Hxx = (Jx.T @ Jx).tocoo()
-    fr, fc = Hxx.row // 6, Hxx.col // 6
-    if np.any(fr != fc):  # frames coupled directly: not the structure this shortcut needs
-        for f in frames:
-            out.cam_cov[f] = scale * np.asarray(marg.marginalCovariance(X(f)))
-        return
-    H = np.zeros((len(frames), 6, 6))
-    H[fr, Hxx.row % 6, Hxx.col % 6] = Hxx.data
-    B = np.asarray((Jx.T @ Jw).todense()).reshape(len(frames), 6, 3 * nw)
-    Hinv = np.linalg.inv(H)
-    HB = Hinv @ B
-    cov = Hinv + HB @ S[None] @ np.swapaxes(HB, 1, 2)
-    for n, f in enumerate(frames):
-        out.cam_cov[f] = scale * cov[n]
+    exact: dict[int, np.ndarray] = {}
+    if opt.motion_sigmas is None and opt.covariance_method != "marginals":
+        exact, given, _ = stamp_marginals(graph, result, frames, marg)
+        lower = {f for ss in given.values() for f in ss}  # those get their exact marginal below
+        exact = {f: c for f, c in exact.items() if f not in lower}
+    for f in frames:  # tied by the motion prior, or asked for: one Bayes-tree query per frame
+        out.cam_cov[f] = scale * (exact[f] if f in exact else np.asarray(marg.marginalCovariance(X(f))))
 
 
 def _stamp_keys(keys: list[int]) -> dict[int, list[int]]:
@@ -207,12 +179,28 @@ def _stamp_keys(keys: list[int]) -> dict[int, list[int]]:
 
 
 def _stamp_blocks(graph: Any, result: Any, stamps: list[int], marg: Any, skipped: list[str]) -> dict[int, np.ndarray]:
-    """Per stamp, the 6x6 marginal covariance of ``x(s)``: where no factor ties two stamps (no
-    odometry), a stamp's variables touch only map variables ``m`` (corners, extrinsics), so it is
-    exactly ``A^-1 + A^-1 B S B^T A^-1`` (A: the stamp's own information, B: its coupling to ``m``,
-    S: the joint marginal of ``m`` from ``marg``, a ``gtsam.Marginals``). Stamps tied to others, or
-    all of them without ``marg``, get ``A^-1``, the covariance given everything else (a lower
-    bound), said in ``skipped``; a stamp that gets none is appended to ``skipped`` with its reason."""
+    """:func:`stamp_marginals` of the bag path: stamps tied to others, or all of them without
+    ``marg``, get ``A^-1``, the covariance given everything else (a lower bound), said in
+    ``skipped``, as is each stamp that gets none, with its reason."""
+    out, given, missing = stamp_marginals(graph, result, stamps, marg, skipped)
+    lines = {f"stamp covariances skipped ({why})": ss for why, ss in missing.items() if ss}
+    lines.update({f"stamp covariances given the map only, a lower bound ({why})": ss for why, ss in given.items()})
+    for what, ss in lines.items():
+        more = f", ... ({len(ss) - 5} more)" if len(ss) > 5 else ""
+        skipped.append(f"{len(ss)} {what}: " + ", ".join(map(str, ss[:5])) + more)
+    return out
+
+
+def stamp_marginals(
+    graph: Any, result: Any, stamps: list[int], marg: Any, skipped: list[str] | None = None
+) -> tuple[dict[int, np.ndarray], dict[str, list[int]], dict[str, list[int]]]:
+    """Per stamp, the 6x6 marginal covariance of ``x(s)`` (unscaled): where no factor ties two
+    stamps (odometry), a stamp's variables touch only map variables ``m`` (corners, extrinsics),
+    so it is exactly ``A^-1 + A^-1 B S B^T A^-1`` (A: the stamp's own information, B: its coupling
+    to ``m``, S: the joint marginal of ``m`` from ``marg``, a ``gtsam.Marginals``). Returns the
+    covariances, ``{reason: stamps}`` of those that got only ``A^-1`` (tied to others, or no S:
+    the covariance given everything else, a lower bound) and of those that got none; a failed
+    joint marginal is said in ``skipped``."""
     import gtsam
 
     J, start = whitened_jacobian(graph, result)
@@ -239,7 +227,8 @@ def _stamp_blocks(graph: Any, result: Any, stamps: list[int], marg: Any, skipped
         try:
             S = np.asarray(marg.jointMarginalCovariance(gtsam.KeyVector(m_keys)).fullMatrix())
         except (RuntimeError, IndexError) as exc:
-            skipped.append(f"the map's share of the stamp covariances skipped: {first_line(exc)}")
+            if skipped is not None:
+                skipped.append(f"the map's share of the stamp covariances skipped: {first_line(exc)}")
         cols = np.concatenate([start[k] + np.arange(dims[k]) for k in m_keys])
         pos[cols] = np.arange(len(cols))
     D = 6 * max((len(per_stamp[s]) for s in posed), default=1)
@@ -263,15 +252,11 @@ def _stamp_blocks(graph: Any, result: Any, stamps: list[int], marg: Any, skipped
                 missing.setdefault("singular information block", []).append(posed[m])
             else:
                 out[posed[m]] = cov[j] if S is not None and not tied[m] else Ainv[j, :6, :6]
-    given = [s for m, s in enumerate(posed) if s in out and (tied[m] or S is None)] if m_keys or tied.any() else []
-    lines = {f"stamp covariances skipped ({why})": ss for why, ss in missing.items() if ss}
-    if given:  # the reason: stamps tied by odometry, or no joint marginal of the map
-        why = "tied to other stamps" if S is not None else "no joint marginal of the map"
-        lines[f"stamp covariances given the map only, a lower bound ({why})"] = given
-    for what, ss in lines.items():
-        more = f", ... ({len(ss) - 5} more)" if len(ss) > 5 else ""
-        skipped.append(f"{len(ss)} {what}: " + ", ".join(map(str, ss[:5])) + more)
-    return out
+    given: dict[str, list[int]] = {}
+    for i, s in enumerate(posed):
+        if s in out and (tied[i] or (S is None and m_keys)):
+            given.setdefault("tied to other stamps" if tied[i] else "no joint marginal of the map", []).append(s)
+    return out, given, missing
 
 
 #: stamps whose covariances are assembled at once (memory: stamps x block x map dimensions)
@@ -370,4 +355,12 @@ def _rig_marginals(
     return covs
 
 
-__all__ = ["add_covariances", "adjoint_covariance", "first_line", "is_pose", "rig_covariances", "whitened_jacobian"]
+__all__ = [
+    "add_covariances",
+    "adjoint_covariance",
+    "first_line",
+    "is_pose",
+    "rig_covariances",
+    "stamp_marginals",
+    "whitened_jacobian",
+]

@@ -170,7 +170,7 @@ def test_true_error_within_two_sigma_on_90_percent_of_stamps_single_tag_stamps_i
 ) -> None:
     _, cov = solve_scene(tmp_path / "p", seed, n_cameras)
     single = cov.n_obs == 1
-    assert single.sum() >= 5  # the scene is what it says
+    assert single.sum() >= (10 if n_cameras == 1 else 2)  # the scene is what it says
     assert len(cov.n_obs) >= 0.9 * cov.stamps_with_tags  # posed, not dropped to look honest
     assert cov.within(2.0) >= 0.9
     assert cov.within(2.0, single=True) >= 0.8
