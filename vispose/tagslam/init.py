@@ -20,7 +20,6 @@ cannot undo. So:
 from __future__ import annotations
 
 import bisect
-import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -80,6 +79,17 @@ def _world_corners(world_T_tag: F64, size: F64) -> F64:
     """World points ``(n, 4, 3)`` of tag corners for poses ``(n, 4, 4)`` and sizes ``(n,)``."""
     c = tag_corners_tag(1.0)[None] * size[:, None, None]
     return np.einsum("nij,nkj->nki", world_T_tag[:, :3, :3], c) + world_T_tag[:, None, :3, 3]
+
+
+def _median_of(values: F64, valid: NDArray[np.bool_]) -> F64:
+    """The median over the last axis of the ``valid`` entries of (finite) ``values``, nan where
+    none is: ``np.nanmedian`` of the masked array, bit for bit, without its per-row masked
+    sort and all-NaN warnings (test_20's initialisation called it on 180 arrays of up to 10^6)."""
+    n = valid.sum(axis=-1)
+    ordered = np.sort(np.where(valid, values, np.inf), axis=-1)
+    lo = np.take_along_axis(ordered, np.maximum((n - 1) // 2, 0)[..., None], axis=-1)[..., 0]
+    hi = np.take_along_axis(ordered, np.maximum(n // 2, 0)[..., None], axis=-1)[..., 0]
+    return np.where(n > 0, (lo + hi) / 2, np.nan)
 
 
 class _Initializer:
@@ -153,11 +163,8 @@ class _Initializer:
         worse = ~(score_T <= scores[ar, b])  # refinement made it worse (outliers): keep the candidate
         T[worse], score_T[worse] = best[worse], scores[ar, b][worse]
         # ambiguity on medians, so that one bad detection does not make a many-tag frame ambiguous
-        med = np.where(mask[:, None] & cand_ok[..., None], np.minimum(rms, opt.cap_px), np.nan)
-        with warnings.catch_warnings():  # padded candidates are all-NaN rows
-            warnings.simplefilter("ignore", RuntimeWarning)
-            med_c = np.nanmedian(med, axis=2)
-        med_T = np.nanmedian(np.where(mask, np.minimum(rms_T, opt.cap_px), np.nan), axis=1)
+        med_c = _median_of(np.minimum(rms, opt.cap_px), mask[:, None] & cand_ok[..., None])  # nan: padding
+        med_T = _median_of(np.minimum(rms_T, opt.cap_px), mask)
         limit = opt.ambiguity_ratio * (med_T + opt.ambiguity_floor_px) - opt.ambiguity_floor_px
         far = np.degrees(rotation_angle(cands[..., :3, :3], T[:, None, :3, :3])) > opt.alt_rotation_deg
         plausible = far & cand_ok & (np.nan_to_num(med_c, nan=np.inf) <= limit[:, None])

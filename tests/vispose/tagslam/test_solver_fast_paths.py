@@ -1,5 +1,6 @@
-"""newton.joint_marginals: the marginal covariances of several poses from one partial elimination
-equal GTSAM's per-key Bayes-tree marginals, through every path of NewtonStep."""
+"""The tag-SLAM solver's cheaper paths give the answers of the slower ones: newton.joint_marginals
+(several poses' marginal covariances from one partial elimination) equals GTSAM's per-key
+Bayes-tree marginals through every path of NewtonStep; optimize's stop_below; init's median."""
 
 from __future__ import annotations
 
@@ -87,3 +88,22 @@ def test_optimize_stops_at_the_first_iterate_below_the_bound() -> None:
     assert graph.error(full) <= graph.error(early)
     same, iters_same, _ = optimize(graph, values, relative_tol=1e-12, stop_below=-np.inf)
     assert iters_same == iters_full and graph.error(same) == graph.error(full)
+
+
+def test_init_median_is_nanmedian_bit_for_bit() -> None:
+    """init._median_of (pose_frames' ambiguity medians) equals np.nanmedian of the masked array,
+    odd and even counts, rows with nothing valid (nan)."""
+    import warnings
+
+    from vispose.tagslam.init import _median_of
+
+    rng = np.random.default_rng(5)
+    for shape in [(40, 9, 7), (25, 6), (3, 1), (6, 4, 8)]:
+        values, valid = rng.uniform(0, 10, shape), rng.random(shape) < 0.6
+        valid[0] = False
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            want = np.nanmedian(np.where(valid, values, np.nan), axis=-1)
+        got = _median_of(values, valid)
+        assert np.array_equal(np.isnan(got), np.isnan(want))
+        assert np.array_equal(got[~np.isnan(got)], want[~np.isnan(want)])
