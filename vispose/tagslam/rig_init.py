@@ -17,7 +17,10 @@ Tags on other moving bodies are left out of all that; each such body is then ini
 own (:func:`init_moving_bodies`): per camera, the same initialisation on its observations of the body's
 tags with the tags of known ``body_T_tag`` as the known ones gives ``body_T_cam`` per stamp (and
 the body's other tags in its frame), so ``map_T_body = map_T_rig rig_T_cam body_T_cam^-1``, from
-the camera seeing most of its tags at that stamp.
+the camera seeing most of its tags at that stamp. An estimated camera that sees no static tag
+(static cameras watching moving bodies, or a camera of a moving rig that sees only a moving body)
+is placed through the moving bodies the other cameras pose at the same stamps, in a chain
+(:func:`_through_moving`).
 """
 
 from __future__ import annotations
@@ -263,7 +266,8 @@ def moving_extrinsics(
     opt: InitOptions,
 ) -> dict[int, F64]:
     """``rig_T_cam`` of the estimated cameras still without one (they see no static tag, e.g.
-    static cameras watching moving bodies only): the robust mean, over the (body, stamp) posed by
+    static cameras watching moving bodies only, a camera of a moving rig that sees only a moving
+    body): the robust mean, over the (body, stamp) posed by
     the other cameras, of ``map_T_rig^-1 map_T_body body_T_cam``, ``body_T_cam`` from the camera's
     own view of the body's tags. Returns ``rig_T_cam`` with them added."""
     out = dict(rig_T_cam)
@@ -321,14 +325,25 @@ def _static_rig_state(full: RigProblem, prob: RigProblem, known: dict[int, F64],
             map_T_tag = {t: T if known else map_T_local @ T for t, T in tags.items()}
     stamps = sorted({int(f) for o in full.obs for f in o.frame})
     map_T_rig = {s: map_T_C for s in stamps}
-    body_T_tag, map_T_moving = init_moving_bodies(full, map_T_rig, rig_T_cam, opt)
-    while True:  # a camera placed through the moving bodies poses them at more stamps, for the next
-        more = moving_extrinsics(full, map_T_rig, rig_T_cam, body_T_tag, map_T_moving, opt)
-        if len(more) == len(rig_T_cam):
-            break
-        rig_T_cam = more
-        body_T_tag, map_T_moving = init_moving_bodies(full, map_T_rig, rig_T_cam, opt)
+    rig_T_cam, body_T_tag, map_T_moving = _through_moving(full, map_T_rig, rig_T_cam, opt)
     return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam, body_T_tag, map_T_moving)
+
+
+def _through_moving(
+    prob: RigProblem, map_T_rig: dict[int, F64], rig_T_cam: dict[int, F64], opt: InitOptions
+) -> tuple[dict[int, F64], dict[int, F64], dict[tuple[int, int], F64]]:
+    """The moving bodies (:func:`init_moving_bodies`) and the estimated cameras that see no static
+    tag placed through them (:func:`moving_extrinsics`), repeated while a camera is placed: one
+    placed so poses the bodies at more stamps, through which the next is placed (a chain). One
+    path for static cameras and a moving rig. Returns ``rig_T_cam``, ``body_T_tag`` and
+    ``map_T_moving``."""
+    body_T_tag, map_T_moving = init_moving_bodies(prob, map_T_rig, rig_T_cam, opt)
+    while True:
+        more = moving_extrinsics(prob, map_T_rig, rig_T_cam, body_T_tag, map_T_moving, opt)
+        if len(more) == len(rig_T_cam):
+            return rig_T_cam, body_T_tag, map_T_moving
+        rig_T_cam = more
+        body_T_tag, map_T_moving = init_moving_bodies(prob, map_T_rig, rig_T_cam, opt)
 
 
 def initial_state(prob: RigProblem, known: dict[int, F64], options: InitOptions | None = None) -> RigState:
@@ -343,7 +358,7 @@ def initial_state(prob: RigProblem, known: dict[int, F64], options: InitOptions 
     map_T_rig, rig_T_cam = _rig_poses(prob, cam_poses, n_tags)
     map_T_rig = _rig_consistent(prob, map_T_rig, rig_T_cam, cam_poses, map_T_tag, opt.cap_px)
     map_T_rig = chain_poses(map_T_rig, prob.odometry)  # stamps without a tag, through odometry
-    body_T_tag, map_T_moving = init_moving_bodies(full, map_T_rig, rig_T_cam, opt)
+    rig_T_cam, body_T_tag, map_T_moving = _through_moving(full, map_T_rig, rig_T_cam, opt)
     return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam, body_T_tag, map_T_moving)
 
 
