@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 
 from vispose.errors import VisposeError
 from vispose.tagslam.covariance import rig_covariances
+from vispose.tagslam.geometry import project_corners
 from vispose.tagslam.newton import NewtonStep, indeterminate, optimize
 from vispose.tagslam.problem import (
     FIXED_SIGMA,
@@ -59,7 +60,6 @@ from vispose.tagslam.problem import (
     moving_keys,
 )
 from vispose.tagslam.rig_build import Meta, build_rig_graph
-from vispose.tagslam.tag_model import tag_corners_tag
 from vispose.tagslam.tagslam_config import PosePrior
 from vispose.transforms import invert_T
 from vispose.typing import F64
@@ -91,10 +91,8 @@ def rig_residuals(prob: RigProblem, st: RigState) -> list[F64]:
         if np.any(ok):
             idx = np.flatnonzero(ok)
             cam = invert_T(np.stack([st.map_T_rig[int(f)] @ st.rig_T_cam[c] for f in o.frame[idx]]))
-            M = cam @ np.stack([T for T in at if T is not None])
-            corners = tag_corners_tag(1.0)[None] * o.size[idx][:, None, None]
-            pts = np.einsum("nij,nkj->nki", M[:, :3, :3], corners) + M[:, None, :3, 3]
-            uv = prob.cameras[c].project(pts.reshape(-1, 3)).reshape(-1, 4, 2)
+            cam_T_tag = cam @ np.stack([T for T in at if T is not None])
+            uv, _ = project_corners(prob.cameras[c], cam_T_tag, o.size[idx])
             res[idx] = np.linalg.norm(uv - o.corners_uv[idx], axis=2)
         out.append(res)
     return out
