@@ -42,4 +42,13 @@ def read_xyz(node: Keyed) -> F64:
     return np.array([node[a].float(0.0) for a in "xyz"])
 
 
-__all__ = ["TAG_SIZE_LIMITS_M", "read_sigmas", "read_tag_size", "read_xyz"]
+def read_ambiguity(params: Keyed) -> tuple[float, float]:
+    """``tagslam_parameters``' ``ambiguity_angle_threshold`` (degrees) and ``max_ambiguity_ratio``,
+    TagSLAM's 60 and 0.3 (``GraphUpdater::parse``) where left out (:mod:`vispose.tagslam.flip_risk`)."""
+    return (
+        params["ambiguity_angle_threshold"].float(60.0, min=0.0, max=90.0),
+        params["max_ambiguity_ratio"].float(0.3, min=0.0),
+    )
+
+
+__all__ = ["TAG_SIZE_LIMITS_M", "read_ambiguity", "read_sigmas", "read_tag_size", "read_xyz"]

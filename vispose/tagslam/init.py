@@ -169,6 +169,8 @@ class _Initializer:
         far = np.degrees(rotation_angle(cands[..., :3, :3], T[:, None, :3, :3])) > opt.alt_rotation_deg
         plausible = far & cand_ok & (np.nan_to_num(med_c, nan=np.inf) <= limit[:, None])
         for r, (f, _) in enumerate(rows):
+            if not cand_ok[r].any():  # its known tags offer no pose (vispose.tagslam.flip_risk): not posed
+                continue
             alts = list(cands[r][plausible[r]])
             self.frames[f] = FrameInit(T[r], float(score_T[r]), int(n[r]), bool(alts), False, alts)
 
@@ -199,8 +201,11 @@ class _Initializer:
         if from_reliable:
             idx = idx[reliable]
         floor = opt.ambiguity_floor_px
-        gap = (o.ippe_rms[idx, 1] + floor) / (o.ippe_rms[idx, 0] + floor)
-        seeds = idx[np.argsort(-gap, kind="stable")[: opt.max_seeds]]
+        offer = idx[np.isfinite(o.ippe_rms[idx, 0])]  # observations without a pose (flip_risk) place no tag
+        if offer.size == 0:
+            return None
+        gap = (o.ippe_rms[offer, 1] + floor) / (o.ippe_rms[offer, 0] + floor)
+        seeds = offer[np.argsort(-gap, kind="stable")[: opt.max_seeds]]
         cam = np.stack([self.frames[int(o.frame[i])].world_T_cam for i in seeds])
         cands = (cam[:, None] @ o.ippe[seeds])[np.isfinite(o.ippe_rms[seeds])]
         score_idx = (

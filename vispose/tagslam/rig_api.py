@@ -18,6 +18,7 @@ from vispose.tagslam.amnesia import MotionPrior, motion_of, solve_tagslam
 from vispose.tagslam.bag import load_bag_detections
 from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
 from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_tags, rig_body_of, static_default_dropped
+from vispose.tagslam.flip_risk import init_view
 from vispose.tagslam.frame_filters import FrameDrops, drop_lines, prefilter, unseen_bodies
 from vispose.tagslam.init import InitOptions
 from vispose.tagslam.odometry import moving_odometry, odometry_links, odometry_topics
@@ -310,7 +311,9 @@ def run_tagslam_bag(
     odometry_lines = moving_odometry(cfg, prob, det.odometry, stamps, cfg.approximate_sync, bag)
     timings["read"] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    init, anchor = _initial(prob, opt, tagslam_config)
+    # hook (vispose.tagslam.flip_risk): ambiguity_angle_threshold, max_ambiguity_ratio (initialisation only)
+    init_prob, flip_lines = init_view(prob, cfg.ambiguity, names)
+    init, anchor = _initial(init_prob, opt, tagslam_config)
     timings["init"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     ropt = RigOptions(
@@ -328,7 +331,7 @@ def run_tagslam_bag(
     run = BagRunResult(cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line())
     run.odometry_line = "" if links is None else links.line()
     _place_static_rig(run)
-    run.notes += default_note + odometry_lines + motion_lines + drop_lines(cfg, frame_drops)
+    run.notes += default_note + odometry_lines + motion_lines + drop_lines(cfg, frame_drops) + flip_lines
     run.notes += _unused_notes(cfg, cams, extrinsics, prob)
     check_every_camera_used(names, prob, run.unused)
     if out_dir is not None:

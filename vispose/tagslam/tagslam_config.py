@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from vispose.keyed import Keyed, load_yaml
-from vispose.tagslam.config_values import read_sigmas, read_tag_size, read_xyz
+from vispose.tagslam.config_values import read_ambiguity, read_sigmas, read_tag_size, read_xyz
 from vispose.tagslam.tag_model import MAX_TAG_ID, TAGSLAM_T_APRILTAG
 from vispose.transforms import make_T, rotvec_to_matrix
 from vispose.typing import F64
@@ -47,6 +47,8 @@ USED_PARAMETERS = (
     "pixel_noise",
     "use_approximate_sync",
     "minimum_viewing_angle",
+    "ambiguity_angle_threshold",
+    "max_ambiguity_ratio",
     "max_subgraph_error",
     "minimum_tag_area",
     "subgraph_abs_prior_position_noise",
@@ -171,6 +173,7 @@ class TagslamConfig:
     default_body: str | None
     pixel_noise: float = 1.0
     minimum_viewing_angle_deg: float = 0.0
+    ambiguity: tuple[float, float] = (0.0, 0.3)  # ambiguity_angle_threshold (deg), max_ambiguity_ratio (flip_risk)
     # tagslam_parameters.max_subgraph_error: a frame whose worst tag-projection factor error
     # (0.5 chi^2) in its own solve reaches it is thrown away (vispose.tagslam.subgraph)
     max_subgraph_error: float = math.inf
@@ -461,6 +464,7 @@ def load_tagslam_config(path: str | Path) -> TagslamConfig:
         default,
         pixel_noise=params["pixel_noise"].float(1.0, positive=True),
         minimum_viewing_angle_deg=params["minimum_viewing_angle"].float(DEFAULT_VIEWING_ANGLE, min=0.0, max=90.0),
+        ambiguity=read_ambiguity(params),
         max_subgraph_error=params["max_subgraph_error"].float(DEFAULT_SUBGRAPH_ERROR, positive=True),
         subgraph_prior=(
             params["subgraph_abs_prior_position_noise"].float(1e-3, positive=True),

@@ -97,7 +97,9 @@ def test_config_reads_the_limits(tmp_path: Path) -> None:
 def test_a_broken_frame_is_thrown_away_and_counted(tmp_path: Path) -> None:
     """One corner of every tag at stamp 4 moved 25 px (a frame no rigid tag fits): with
     max_subgraph_error 50 (also TagSLAM's default) it is thrown away, counted in the summary, the
-    other stamps posed; with a limit of 1e9 it is posed."""
+    other stamps posed; with a limit of 1e9 it is posed. (ambiguity_angle_threshold off: its broken
+    tags are also at risk of flipping, vispose/tagslam/flip_risk.py, and would pose nothing.)"""
+    config = CONFIG.replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  ambiguity_angle_threshold: 0\n")
     truth = write_problem(tmp_path, n_stamps=8)
     bad_ns = truth["stamps"][4]
     messages = []
@@ -109,17 +111,17 @@ def test_a_broken_frame_is_thrown_away_and_counted(tmp_path: Path) -> None:
     write_bag(tmp_path / "tag_detections.bag", "ros1", messages)
     files = [tmp_path / n for n in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag")]
     (tmp_path / "tagslam.yaml").write_text(
-        CONFIG.replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  max_subgraph_error: 50.0\n")
+        config.replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  max_subgraph_error: 50.0\n")
     )
     run = run_tagslam_bag(*files, None, BagOptions(covariances=False))
     assert 4 not in run.map_T_rig and len(run.map_T_rig) == 7
     line = next(n for n in run.notes if n.startswith("observations dropped in frames above max_subgraph_error (50)"))
     assert line.endswith("; 1 stamps thrown away")
     assert "max_subgraph_error" not in " ".join(run.config.ignored)
-    (tmp_path / "tagslam.yaml").write_text(CONFIG)  # no max_subgraph_error: TagSLAM's default, 50
+    (tmp_path / "tagslam.yaml").write_text(config)  # no max_subgraph_error: TagSLAM's default, 50
     default = run_tagslam_bag(*files, None, BagOptions(covariances=False))
     assert 4 not in default.map_T_rig
-    loose = CONFIG.replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  max_subgraph_error: 1000000000.0\n")
+    loose = config.replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  max_subgraph_error: 1000000000.0\n")
     (tmp_path / "tagslam.yaml").write_text(loose)
     plain = run_tagslam_bag(*files, None, BagOptions(covariances=False))
     assert 4 in plain.map_T_rig and not any("max_subgraph_error" in n for n in plain.notes)

@@ -1,0 +1,161 @@
+"""TagSLAM's ``ambiguity_angle_threshold`` and ``max_ambiguity_ratio``: tag observations whose
+pose could flip are not used to initialise a pose.
+
+TagSLAM (``init_pose::pose_from_4``) measures how well a tag's own four corners pin its pose with
+the test of Schweighofer and Pinz ("Robust pose estimation from a planar target", 2006): the
+camera is turned to look straight at the tag's centre, the tag's rotation is written
+``Rz(gamma) Ry(beta) Rz(alpha)``, and the object-space error of the corners (their distance to
+the lines of sight, the translation at its optimum) is a function of ``beta`` alone with one or
+two minima, the pose found and its flipped twin. The *ambiguity ratio* is the error at the lower
+minimum over that at the higher one (0 with a single minimum): near 0 the flip fits much worse,
+near 1 both fit alike. An observation seen below ``ambiguity_angle_threshold`` (the viewing
+angle, 90 degrees head-on: :func:`~vispose.tagslam.frame_filters.viewing_angle_deg`) whose ratio
+is above ``max_ambiguity_ratio`` gives TagSLAM no pose: it initialises no camera, rig, body or
+tag pose, yet its projection factor joins the optimisation once the poses it ties are known from
+other observations, priors or odometry. A pose that only such observations could give is not
+initialised: TagSLAM drops it with those observations (a new tag waits for a clear view; a stamp
+seen only that way gets no pose).
+
+Here the batch does the same: :func:`init_view` hands initialisation a copy of the problem in
+which those observations offer no IPPE pose (``ippe_rms`` infinite, as for a missing IPPE
+solution; :mod:`vispose.tagslam.init` then poses no frame and places no tag from them, but still
+scores candidates on them); the solve uses every observation whose stamp and tag got a pose,
+and the summary counts the others with their reason (:mod:`vispose.tagslam.rig_unused`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from vispose.tagslam.frame_filters import viewing_angle_deg
+from vispose.tagslam.observations import Observations
+from vispose.tagslam.rig_graph import RigProblem
+from vispose.tagslam.tag_model import tag_corners_tag
+from vispose.typing import F64
+
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+def _turn_to_centre(t: F64) -> F64:
+    """Per observation ``(M, 3, 3)``: the rotation taking the direction of ``t`` (M, 3) to the
+    optical axis (identity where ``t`` is on it)."""
+    axis = np.cross(t, _Z)
+    s = np.linalg.norm(axis, axis=1)
+    c = t[:, 2] / np.linalg.norm(t, axis=1)
+    k = axis / np.maximum(s, 1e-300)[:, None]
+    ang = np.arctan2(s / np.linalg.norm(t, axis=1), c)
+    K = np.zeros((len(t), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K -= np.transpose(K, (0, 2, 1))
+    sa, ca = np.sin(ang)[:, None, None], np.cos(ang)[:, None, None]
+    return np.eye(3)[None] + sa * K + (1.0 - ca) * (K @ K)
+
+
+def _rot_z(a: F64) -> F64:
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros((len(a), 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+def _zyz(R: F64) -> tuple[F64, F64]:
+    """``gamma, alpha`` (M,) of ``R = Rz(gamma) Ry(beta) Rz(alpha)``, beta in [0, pi]."""
+    gamma = np.arctan2(R[:, 1, 2], R[:, 0, 2])
+    alpha = np.arctan2(R[:, 2, 1], -R[:, 2, 0])
+    flat = np.hypot(R[:, 0, 2], R[:, 1, 2]) < 1e-9  # tag square to the line of sight: gamma free
+    gamma = np.where(flat, 0.0, gamma)
+    alpha = np.where(flat, np.arctan2(R[:, 1, 0], R[:, 1, 1]), alpha)
+    return gamma, alpha
+
+
+def _error_polynomial(rays: F64, obj: F64, R_z: F64) -> F64:
+    """Coefficients ``(M, 5)``, lowest first, of ``f(b)`` with the object-space error
+    ``E(beta) = f(b) / (1 + b^2)^2``, ``b = tan(beta / 2)``: ``rays`` (M, 4, 3) the lines of sight,
+    ``obj`` (M, 4, 3) the corners turned by ``Rz(alpha)``, the translation at its optimum."""
+    ImV = np.eye(3) - rays[..., :, None] * rays[..., None, :] / np.sum(rays**2, axis=-1)[..., None, None]
+    G = np.linalg.inv(ImV.sum(axis=1))  # (M, 3, 3)
+    p0, p1, p2 = obj[..., 0], obj[..., 1], obj[..., 2]
+    # Ry(beta) p = K(p) [1, b, b^2] / (1 + b^2)
+    Kp = np.stack(
+        [np.stack([p0, 2 * p2, -p0], -1), np.stack([p1, 0 * p1, p1], -1), np.stack([p2, -2 * p0, -p2], -1)], -2
+    )
+    C = ImV @ R_z[:, None] @ Kp  # (M, 4, 3, 3)
+    F = C - ImV @ (G @ C.sum(axis=1))[:, None]  # residuals with the optimal translation
+    FTF = np.einsum("mkij,mkil->mjl", F, F)
+    f = np.zeros((len(obj), 5))
+    for i in range(3):
+        for j in range(3):
+            f[:, i + j] += FTF[:, i, j]
+    return f
+
+
+def _minima_ratio(f: F64) -> F64:
+    """Per row of ``f`` (:func:`_error_polynomial`): the error at the lower minimum of ``E`` over
+    that at the higher one; 0 with one minimum (or none found)."""
+    P = np.polynomial.polynomial
+    out = np.zeros(len(f))
+    for m, fm in enumerate(f):
+        g = P.polysub(P.polymul(P.polyder(fm), [1.0, 0.0, 1.0]), P.polymul([0.0, 4.0], fm))  # E' (1+b^2)^3
+        g = np.trim_zeros(np.where(np.abs(g) > 1e-12 * np.max(np.abs(g), initial=1e-300), g, 0.0), "b")
+        if len(g) < 2:
+            continue
+        b = P.polyroots(g)
+        b = b[np.abs(b.imag) < 1e-8].real
+        b = b[P.polyval(b, P.polyder(g)) > 0]  # E'' > 0: minima
+        if len(b) == 2:
+            E = P.polyval(b, fm) / (1.0 + b**2) ** 2
+            out[m] = float(np.min(E) / np.max(E)) if np.max(E) > 0 else 0.0
+    return out
+
+
+def ambiguity_ratio(obs: Observations) -> F64:
+    """Per observation: TagSLAM's ambiguity ratio of its best IPPE pose (module docstring), from its
+    undistorted corners; 0 where its pose is not flipped by a second minimum."""
+    if len(obs) == 0:
+        return np.zeros(0)
+    T = obs.ippe[:, 0]
+    ok = np.all(np.isfinite(T), axis=(1, 2)) & np.all(np.isfinite(obs.xy_norm), axis=(1, 2))
+    out = np.zeros(len(obs))
+    if not ok.any():
+        return out
+    T, xy, size = T[ok], obs.xy_norm[ok], obs.size[ok]
+    R_t = _turn_to_centre(T[:, :3, 3])
+    gamma, alpha = _zyz(R_t @ T[:, :3, :3])
+    rays = np.einsum("mij,mkj->mki", R_t, np.concatenate([xy, np.ones((*xy.shape[:2], 1))], axis=-1))
+    corners = tag_corners_tag(1.0)[None] * size[:, None, None]
+    obj = np.einsum("mij,mkj->mki", _rot_z(alpha), corners)
+    out[ok] = _minima_ratio(_error_polynomial(rays, obj, _rot_z(gamma)))
+    return out
+
+
+def at_risk(obs: Observations, angle_deg: float, max_ratio: float) -> np.ndarray:
+    """Per observation: seen below ``angle_deg`` with an ambiguity ratio above ``max_ratio``."""
+    low = viewing_angle_deg(obs) < angle_deg
+    risky = np.zeros(len(obs), dtype=bool)
+    if low.any():
+        risky[low] = ambiguity_ratio(obs.subset(low)) > max_ratio
+    return risky
+
+
+def init_view(prob: RigProblem, limits: tuple[float, float], names: Sequence[str]) -> tuple[RigProblem, list[str]]:
+    """The problem initialisation sees: the observations at risk of flipping (:func:`at_risk`,
+    ``limits`` = ambiguity_angle_threshold in degrees, max_ambiguity_ratio) offer no IPPE pose;
+    and the summary line counting them per camera (none: no line)."""
+    masks = [at_risk(o, *limits) for o in prob.obs]
+    n = [int(m.sum()) for m in masks]
+    if not sum(n):
+        return prob, []
+    obs = [replace(o, ippe_rms=np.where(m[:, None], np.inf, o.ippe_rms)) for o, m in zip(prob.obs, masks)]
+    cams = ", ".join(f"{c} {k}" for c, k in zip(names, n) if k)
+    line = (
+        f"observations not used to initialise a pose (seen below ambiguity_angle_threshold {limits[0]:g} deg with an"
+        f" ambiguity ratio above max_ambiguity_ratio {limits[1]:g}, as TagSLAM): {sum(n)} ({cams});"
+        " they join the solve where other observations pose their stamp and tag"
+    )
+    return replace(prob, obs=obs), [line]
+
+
+__all__ = ["ambiguity_ratio", "at_risk", "init_view"]
