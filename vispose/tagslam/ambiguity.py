@@ -35,7 +35,7 @@ the pose, the rig's cameras at that stamp (``map_T_rig rig_T_cam``) its cameras,
 ``body_T_tag``. There ``s`` is the pixel noise times the square root of the variance factor of the
 used corners (at least the pixel noise), though the covariances themselves are not scaled by it.
 On synthetic bag sequences (tests/vispose/tagslam/test_bag_ambiguity.py) the single-tag stamps
-had their true position error within 2 sigma on 0-94 % (83-100 % widened), and a moving body seen
+had their true position error within 2 sigma on 36-100 % (83-100 % widened), and a moving body seen
 through one 6 cm tag its orientation error on 51 % (100 % widened).
 """
 

@@ -15,7 +15,7 @@ covariances in the pose's own frame (rotation first). What the two front-ends re
   (no odometry): a stamp's own variables (its ``x``, the ``y`` of its estimated cameras, its
   moving bodies' ``d``, ``r``, ``v``) touch only the map (corners, extrinsics), so it is the same
   ``A^-1 + A^-1 B S B^T A^-1``, S the joint marginal of the map variables the stamps touch (one
-  ``jointMarginalCovariance``; test_13: 384 corners, 1.4 s), in chunks of stamps instead of one
+  ``jointMarginalCovariance``; test_13: 384 corners, 0.7 s CPU), in chunks of stamps instead of one
   Bayes-tree query per stamp (30 s for 3,000 stamps). Stamps tied by odometry, and all of them
   where the solver damped loose directions, get ``A^-1``, the covariance *given the map*, a lower
   bound, said so in ``covariance_skipped``. Then the poses with other minima (a stamp or a moving

@@ -8,12 +8,12 @@ independently 0.5-1.0 m above the floor looking down (no odometry: no temporal n
 the two IPPE solutions of a lone tag apart); a tag is detected within 45 degrees of the optical
 axis and above 12 px a side, its corners with 0.5 px noise (the config's pixel_noise).
 
-Measured over seeds 0-7 (one camera: 12-19 single-tag stamps of ~55; two: 2-6): before, the
-stamp covariance was that given the map and the curvature of one minimum, and the true position
-error lay within 2 sigma on 24-64 % of the stamps (single-tag stamps 0-94 %); with the map's share
-(covariance.py) and the other minima (ambiguity.py) on 96-100 % (single-tag 83-100 %), the map's
-share alone 86-97 % (single-tag 0-94 %). Seeds 1 and 3 with one camera are left out: the solve
-itself poses only 18 of 53 and 27 of 57 stamps there (a broken map, not a covariance matter).
+Measured over seeds 0-7, one and two cameras (16 scenes; one camera: 10-18 single-tag stamps of
+~55 posed, two: 1-6): before, the stamp covariance was the one given the map and the curvature of
+one minimum, and the true position error lay within 2 sigma on 24-72 % of the stamps (single-tag
+stamps down to 0 %); with the map's share (covariance.py) and the other minima (ambiguity.py) on
+95-100 % (single-tag 83-100 %), the map's share alone 83-100 % (single-tag 36-100 %). The test
+takes the scenes whose solve poses >= 90 % of the stamps with tags.
 """
 
 from __future__ import annotations
