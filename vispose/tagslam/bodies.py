@@ -169,9 +169,28 @@ def build_rig_problem(
                 moving_tag[t] = (moving.index(owner.name), None if listed is None else listed.body_T_tag)
     prob = RigProblem(obs, [c.camera for c in cams], fixed, free, tag_body, body_prior, measurements=cfg.measurements)
     prob.moving, prob.moving_tag = moving, moving_tag
-    if cfg.body(cams[0].rig_body).is_static:  # static cameras: one rig pose for every stamp
-        prob.static_rig, prob.static_rig_prior = True, static_rig_prior(prob, cfg, cams[0].rig_body)
+    rig = cams[0].rig_body
+    if cfg.body(rig).is_static:  # static cameras: one rig pose for every stamp
+        prob.static_rig, prob.static_rig_prior = True, static_rig_prior(prob, cfg, rig)
+        k_rig = statics.index(rig)
+        prob.static_rig_body = k_rig if any(k == k_rig for k, _ in tag_body.values()) else None
+    else:
+        _refuse_moving_rig_tags(cfg, rig, obs)
     return prob, stamps, rep, statics
+
+
+def _refuse_moving_rig_tags(cfg: TagslamConfig, rig: str, obs: list[Observations]) -> None:
+    """Tags seen on the moving body that carries the cameras (TagSLAM ties them to the rig's pose
+    per stamp): not supported yet, refused in one line naming the body and the ids (they were
+    mapped as static tags, a wrong answer)."""
+    ids = sorted({int(t) for o in obs for t in o.tag if (b := cfg.body_of_tag(int(t))) is not None and b.name == rig})
+    if ids:
+        raise VisposeError(
+            f"tags {', '.join(map(str, ids[:10]))} are on body {rig!r}, the moving body carrying the cameras:"
+            " tags on a moving camera rig are not supported",
+            path=cfg.source,
+            hint=f"leave them out (ignore_tags on {rig}), or put them on a body of their own if they do not move with the cameras",
+        )
 
 
 def known_world_tags(prob: RigProblem) -> dict[int, F64]:

@@ -101,6 +101,9 @@ class RigProblem:
     # ``static_rig_prior`` on the first (its ``pose``, or the identity where nothing else fixes the map)
     static_rig: bool = False
     static_rig_prior: PosePrior | None = None
+    # static cameras whose body lists tags at a pose on it (``tag_body``): that body's id, whose
+    # ``map_T_body`` is tied to the rig pose (a tag on the camera mount seen by another camera)
+    static_rig_body: int | None = None
 
     def moving_of(self, tag: int) -> int | None:
         """The moving body carrying ``tag`` (None: the tag is static in the map)."""

@@ -116,7 +116,7 @@ def _add_rig_poses(
     for s in posed:
         values.insert(X(s), pose3(st.map_T_rig[s]))
     if prob.static_rig:
-        _add_static_rig(graph, meta, prob, posed, opt.tie_sigma)
+        _add_static_rig(graph, values, meta, prob, posed, opt.tie_sigma)
     for k, (T, R) in sorted(prob.rig_prior.items()):  # hook: amnesia's prior from the previous stamp
         if k in st.map_T_rig and values.exists(X(k)):
             graph.add(gtsam.PriorFactorPose3(X(k), pose3(T), sqrt_info_noise(R)))
@@ -126,20 +126,27 @@ def _add_rig_poses(
         meta.append(("odom", -1, a, -1))
 
 
-def _add_static_rig(graph: Any, meta: Meta, prob: RigProblem, posed: list[int], sigma: float) -> None:
+def _add_static_rig(graph: Any, values: Any, meta: Meta, prob: RigProblem, posed: list[int], sigma: float) -> None:
     """Static cameras: the ``x(s)`` of consecutive posed stamps tied as one pose by an identity
     relative pose at ``sigma`` (``RigOptions.tie_sigma``: tighter, 10 µm or 3 µm, and GTSAM calls
     a static tag seen from the two cameras of the synthetic test indeterminate; at 0.1 mm its
-    stamps' poses come out within 6 µm of one another), the rig body's prior on the first."""
+    stamps' poses come out within 6 µm of one another), the rig body's prior on the first. Tags
+    the cameras' body lists at a pose on it (``static_rig_body``): that body's ``B`` tied to the
+    first ``x`` the same way (TagSLAM's one pose of the body), its prior then held by ``B`` alone."""
     import gtsam
 
-    X = graph_symbols()[5]
+    B, X = graph_symbols()[0], graph_symbols()[5]
     tie = gtsam.noiseModel.Isotropic.Sigma(6, sigma)
     for a, b in itertools.pairwise(posed):
         graph.add(gtsam.BetweenFactorPose3(X(a), X(b), gtsam.Pose3(), tie))
         meta.append(("static_rig", -1, a, -1))
+    k = prob.static_rig_body
+    tied = k is not None and bool(posed) and values.exists(B(k))
+    if tied:
+        graph.add(gtsam.BetweenFactorPose3(B(k), X(posed[0]), gtsam.Pose3(), tie))
+        meta.append(("static_rig", -1, posed[0], -1))
     pr = prob.static_rig_prior
-    if pr is not None and posed:
+    if pr is not None and posed and not (tied and k in prob.body_prior):
         graph.add(_pose_prior(X(posed[0]), pr))
         meta.append(("static_rig_prior", -1, posed[0], -1))
 

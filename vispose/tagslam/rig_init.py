@@ -323,10 +323,33 @@ def _static_rig_state(full: RigProblem, prob: RigProblem, known: dict[int, F64],
                 map_T_C = local_T_C
             map_T_local = map_T_C @ invert_T(local_T_C)
             map_T_tag = {t: T if known else map_T_local @ T for t, T in tags.items()}
+    rig_T_cam = _on_static_rig(prob, map_T_C, map_T_tag, rig_T_cam, opt)
     stamps = sorted({int(f) for o in full.obs for f in o.frame})
     map_T_rig = {s: map_T_C for s in stamps}
     rig_T_cam, body_T_tag, map_T_moving = _through_moving(full, map_T_rig, rig_T_cam, opt)
     return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam, body_T_tag, map_T_moving)
+
+
+def _on_static_rig(
+    prob: RigProblem, map_T_C: F64, map_T_tag: dict[int, F64], rig_T_cam: dict[int, F64], opt: InitOptions
+) -> dict[int, F64]:
+    """Static cameras whose body lists tags at a pose on it (``static_rig_body``: a tag on the
+    camera mount): those tags mapped at ``map_T_C body_T_tag`` (into ``map_T_tag``), and an
+    estimated camera still without ``rig_T_cam`` that sees them placed by them: the robust mean of
+    ``map_T_C^-1 map_T_cam`` over its frames. Returns ``rig_T_cam`` with them added."""
+    k = prob.static_rig_body
+    if k is None:
+        return rig_T_cam
+    for t, (kk, prior) in prob.tag_body.items():
+        if kk == k:
+            map_T_tag.setdefault(t, map_T_C @ prior.T)
+    out = dict(rig_T_cam)
+    for c in sorted(c for c in prob.free if c not in out and len(prob.obs[c])):
+        res = initialize(prob.obs[c], map_T_tag, prob.cameras[c], opt)
+        poses = [invert_T(map_T_C) @ fi.world_T_cam for fi in res.frames.values()]
+        if poses:
+            out[c] = _robust_mean_T(np.stack(poses))
+    return out
 
 
 def _through_moving(
