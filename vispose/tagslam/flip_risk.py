@@ -95,20 +95,33 @@ def _error_polynomial(rays: F64, obj: F64, R_z: F64) -> F64:
 def _minima_ratio(f: F64) -> F64:
     """Per row of ``f`` (:func:`_error_polynomial`): the error at the lower minimum of ``E`` over
     that at the higher one; 0 with one minimum (or none found)."""
-    P = np.polynomial.polynomial
-    out = np.zeros(len(f))
-    for m, fm in enumerate(f):
-        g = P.polysub(P.polymul(P.polyder(fm), [1.0, 0.0, 1.0]), P.polymul([0.0, 4.0], fm))  # E' (1+b^2)^3
-        g = np.trim_zeros(np.where(np.abs(g) > 1e-12 * np.max(np.abs(g), initial=1e-300), g, 0.0), "b")
-        if len(g) < 2:
-            continue
-        b = P.polyroots(g)
-        b = b[np.abs(b.imag) < 1e-8].real
-        b = b[P.polyval(b, P.polyder(g)) > 0]  # E'' > 0: minima
-        if len(b) == 2:
-            E = P.polyval(b, fm) / (1.0 + b**2) ** 2
-            out[m] = float(np.min(E) / np.max(E)) if np.max(E) > 0 else 0.0
-    return out
+    # E'(b) (1 + b^2)^3 = f'(b) (1 + b^2) - 4 b f(b), a quartic g (its b^5 terms cancel)
+    g = np.stack(
+        [f[:, 1], 2 * f[:, 2] - 4 * f[:, 0], 3 * f[:, 3] - 3 * f[:, 1], 4 * f[:, 4] - 2 * f[:, 2], -f[:, 3]], 1
+    )
+    quartic = np.abs(g[:, 4]) > 1e-12 * np.max(np.abs(g), axis=1)
+    roots = np.full((len(f), 4), np.nan + 0j)
+    if quartic.any():
+        c = g[quartic, :4] / g[quartic, 4:5]
+        C = np.zeros((len(c), 4, 4))
+        C[:, 0] = -c[:, ::-1]
+        C[:, 1, 0] = C[:, 2, 1] = C[:, 3, 2] = 1.0
+        roots[quartic] = np.linalg.eigvals(C)
+    for m in np.flatnonzero(~quartic):  # a lower degree (a minimum at beta = pi): rare
+        r = np.polynomial.polynomial.polyroots(np.trim_zeros(g[m], "b")) if np.any(g[m]) else np.zeros(0)
+        roots[m, : len(r)] = r
+    real = np.abs(roots.imag) <= 1e-8 * np.maximum(1.0, np.abs(roots))
+    b = np.where(real, roots.real, 0.0)
+    powers = b[..., None] ** np.arange(5)  # (M, 4, 5)
+    slope = np.einsum("mrk,mk->mr", powers[..., :4], g[:, 1:] * np.arange(1, 5))  # g'(b): E'' > 0 at a minimum
+    minimum = real & (slope > 0)
+    E = np.einsum("mrk,mk->mr", powers, f) / (1.0 + b**2) ** 2
+    two = minimum.sum(axis=1) == 2
+    lo = np.min(np.where(minimum, E, np.inf), axis=1)
+    hi = np.max(np.where(minimum, E, -np.inf), axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.clip(lo / hi, 0.0, 1.0)
+    return np.where(two & (hi > 0), ratio, 0.0)
 
 
 def ambiguity_ratio(obs: Observations) -> F64:
