@@ -403,6 +403,7 @@ def subgraph_error(
             t: (k, PosePrior(st.body_T_tag[t], pos, rot) if t in st.body_T_tag else None)
             for t, (k, _) in sub.moving_tag.items()
         },
+        rig_tag={t: PosePrior(st.body_T_tag[t], pos, rot) if t in st.body_T_tag else None for t in sub.rig_tag},
     )
     if stamp not in st.map_T_rig:
         return math.inf

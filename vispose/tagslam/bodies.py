@@ -174,23 +174,24 @@ def build_rig_problem(
         prob.static_rig, prob.static_rig_prior = True, static_rig_prior(prob, cfg, rig)
         k_rig = statics.index(rig)
         prob.static_rig_body = k_rig if any(k == k_rig for k, _ in tag_body.values()) else None
-    else:
-        _refuse_moving_rig_tags(cfg, rig, obs)
+    else:  # tags on the moving rig itself (TagSLAM: a rig that carries tags), posed in its frame
+        prob.rig_tag = _rig_tags(cfg, rig, obs)
     return prob, stamps, rep, statics
 
 
-def _refuse_moving_rig_tags(cfg: TagslamConfig, rig: str, obs: list[Observations]) -> None:
-    """Tags seen on the moving body that carries the cameras (TagSLAM ties them to the rig's pose
-    per stamp): not supported yet, refused in one line naming the body and the ids (they were
-    mapped as static tags, a wrong answer)."""
-    ids = sorted({int(t) for o in obs for t in o.tag if (b := cfg.body_of_tag(int(t))) is not None and b.name == rig})
-    if ids:
-        raise VisposeError(
-            f"tags {', '.join(map(str, ids[:10]))} are on body {rig!r}, the moving body carrying the cameras:"
-            " tags on a moving camera rig are not supported",
-            path=cfg.source,
-            hint=f"leave them out (ignore_tags on {rig}), or put them on a body of their own if they do not move with the cameras",
-        )
+def _rig_tags(cfg: TagslamConfig, rig: str, obs: list[Observations]) -> dict[int, PosePrior | None]:
+    """The tags seen that sit on the moving body carrying the cameras, each with its ``body_T_tag``
+    prior (None where the config gives none): TagSLAM's tag projection uses that body's pose at the
+    stamp for both the cameras and the tag, so they move with the rig."""
+    body = cfg.body(rig)
+    seen = {int(t) for o in obs for t in o.tag}
+    out: dict[int, PosePrior | None] = {}
+    for t in sorted(seen):
+        owner = cfg.body_of_tag(t)
+        if owner is not None and owner.name == rig:
+            listed = body.tags.get(t)
+            out[t] = None if listed is None else listed.body_T_tag
+    return out
 
 
 def known_world_tags(prob: RigProblem) -> dict[int, F64]:

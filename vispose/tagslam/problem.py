@@ -104,11 +104,19 @@ class RigProblem:
     # static cameras whose body lists tags at a pose on it (``tag_body``): that body's id, whose
     # ``map_T_body`` is tied to the rig pose (a tag on the camera mount seen by another camera)
     static_rig_body: int | None = None
+    # tags on the moving rig body itself (TagSLAM: a rig that carries tags): tag -> body_T_tag prior
+    # or None; each posed in the rig frame (``RigState.body_T_tag``), seen from a camera at its rig_T_cam
+    rig_tag: dict[int, PosePrior | None] = field(default_factory=dict)
 
     def moving_of(self, tag: int) -> int | None:
         """The moving body carrying ``tag`` (None: the tag is static in the map)."""
         entry = self.moving_tag.get(tag)
         return None if entry is None else entry[0]
+
+    def frame_of(self, tag: int) -> int | str | None:
+        """The frame ``tag``'s pose is kept in: its moving body's id, ``"rig"`` (a tag on the moving
+        rig itself, :attr:`rig_tag`) or None (the map)."""
+        return "rig" if tag in self.rig_tag else self.moving_of(tag)
 
     def moving_tags(self, k: int) -> list[int]:
         """The tags on moving body ``k`` (sorted)."""
@@ -121,7 +129,9 @@ class RigState:
     map_T_tag: dict[int, F64]
     map_T_body: dict[int, F64]
     rig_T_cam: dict[int, F64]  # every camera (fixed ones included)
-    body_T_tag: dict[int, F64] = field(default_factory=dict)  # tags on moving bodies, in their body's frame
+    body_T_tag: dict[int, F64] = field(
+        default_factory=dict
+    )  # tags on moving bodies (the rig too), in their body's frame
     map_T_moving: dict[tuple[int, int], F64] = field(default_factory=dict)  # (moving body, stamp) -> pose
 
     def moving_poses(self, k: int) -> dict[int, F64]:
@@ -129,7 +139,11 @@ class RigState:
         return {s: T for (kk, s), T in sorted(self.map_T_moving.items(), key=lambda e: e[0]) if kk == k}
 
     def tag_at(self, prob: RigProblem, tag: int, stamp: int) -> F64 | None:
-        """``map_T_tag`` of ``tag`` at ``stamp`` (a moving body's tag through its pose then), or None."""
+        """``map_T_tag`` of ``tag`` at ``stamp`` (a moving body's tag through its pose then, a tag on
+        the rig through the rig's), or None."""
+        if tag in prob.rig_tag:
+            rig = self.map_T_rig.get(stamp)
+            return None if rig is None or tag not in self.body_T_tag else rig @ self.body_T_tag[tag]
         k = prob.moving_of(tag)
         if k is None:
             return self.map_T_tag.get(tag)

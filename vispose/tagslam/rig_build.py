@@ -23,6 +23,7 @@ from vispose.tagslam.factors import (
 )
 from vispose.tagslam.odometry import linked_stamps
 from vispose.tagslam.problem import (
+    FIXED_SIGMA,
     NCAM,
     RigOptions,
     RigProblem,
@@ -53,7 +54,7 @@ def _add_tags(
     bodies_used: set[int] = set()
     tag_priors: dict[int, int] = {}
     for t in sorted(live):
-        moving = prob.moving_of(t) is not None
+        moving = prob.frame_of(t) is not None  # on a moving body (the rig too): its body's frame
         T = st.body_T_tag[t] if moving else st.map_T_tag[t]
         values.insert(P(t), pose3(invert_T(T)))
         corners = tag_corners_tag(sizes[t])
@@ -63,7 +64,7 @@ def _add_tags(
             values.insert(L(4 * t + k), corners[k])
             graph.add(gtsam.PriorFactorPoint3(L(4 * t + k), corners[k], pinned))
             graph.add(gtsam.ReferenceFrameFactorPoint3Pose3(W(4 * t + k), P(t), L(4 * t + k), rigid))
-        mprior = prob.moving_tag[t][1] if moving else None
+        mprior = prob.rig_tag[t] if t in prob.rig_tag else prob.moving_tag[t][1] if moving else None
         if mprior is not None:  # body_T_tag on its moving body: a prior on tag_T_body
             graph.add(inverse_prior_factor(P(t), mprior))
         if moving:
@@ -76,7 +77,7 @@ def _add_tags(
             graph.add(inverse_prior_factor(P(t), prob.tag_prior[t]))
             tag_priors[graph.size() - 1] = t
     for m in prob.measurements:
-        if all(t in live for t in m.tags) and len({prob.moving_of(t) for t in m.tags}) == 1:
+        if all(t in live for t in m.tags) and len({prob.frame_of(t) for t in m.tags}) == 1:
             graph.add(measurement_factor(m, W))
     for k_body in sorted(bodies_used):
         values.insert(B(k_body), pose3(st.map_T_body[k_body]))
@@ -183,18 +184,23 @@ def _add_projections(
     noise = _pixel_noise(opt)
     moving_seen: set[tuple[int, int]] = set()
     moving_cams: set[tuple[int, int, int]] = set()
+    on_rig: set[int] = set()  # cameras seeing a tag on the rig
     for c, o in enumerate(prob.obs):
         if c not in st.rig_T_cam:
             continue
         bps = None if c in prob.free else pose3(prob.fixed[c])
         make = projection_factory(prob.cameras[c], noise, bps)
+        make_rig = projection_factory(prob.cameras[c], noise) if prob.rig_tag else make
         cam_stamps: set[int] = set()
         for i in np.flatnonzero(use[c]):
             s, t = int(o.frame[i]), int(o.tag[i])
             if s not in st.map_T_rig or t not in live_tags:
                 continue
             k_mov = prob.moving_of(t)
-            if k_mov is not None:
+            if t in prob.rig_tag:  # a tag on the rig: seen from the camera at its rig_T_cam, e(c)
+                pose_key = E(c)
+                on_rig.add(c)
+            elif k_mov is not None:
                 if (k_mov, s) not in st.map_T_moving:
                     continue
                 moving_seen.add((k_mov, s))
@@ -206,16 +212,31 @@ def _add_projections(
             else:
                 pose_key = X(s) if bps is not None else Y(NCAM * s + c)
                 cam_stamps.add(s)
+            mk = make_rig if t in prob.rig_tag else make
             for k in range(4):
                 if corner_use is None or corner_use[c][i, k]:
-                    graph.add(make(o.corners_uv[i, k], pose_key, W(4 * t + k)))
+                    graph.add(mk(o.corners_uv[i, k], pose_key, W(4 * t + k)))
                     meta.append(("proj", c, s, int(i)))
         if c in prob.free:
             for s in sorted(cam_stamps):
                 values.insert(Y(NCAM * s + c), pose3(st.map_T_rig[s] @ st.rig_T_cam[c]))
                 graph.add(rig_tie(opt.tie_sigma, X(s), E(c), Y(NCAM * s + c)))
                 meta.append(("tie", c, s, -1))
+    _fixed_on_rig(graph, values, meta, prob, on_rig)
     return moving_seen, moving_cams
+
+
+def _fixed_on_rig(graph: Any, values: Any, meta: Meta, prob: RigProblem, cams: set[int]) -> None:
+    """A camera of constant ``rig_T_cam`` that sees a tag on the rig: its ``e(c)`` too, held
+    there by a prior at a tenth of :data:`~vispose.tagslam.problem.FIXED_SIGMA`."""
+    import gtsam
+
+    E = graph_symbols()[1]
+    noise = gtsam.noiseModel.Isotropic.Sigma(6, FIXED_SIGMA / 10)
+    for c in sorted(c for c in cams if c in prob.fixed):
+        values.insert(E(c), pose3(prob.fixed[c]))
+        graph.add(gtsam.PriorFactorPose3(E(c), pose3(prob.fixed[c]), noise))
+        meta.append(("extrinsic", c, 0, -1))
 
 
 def _add_moving_bodies(

@@ -28,9 +28,10 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from vispose.errors import VisposeError
-from vispose.tagslam.geometry import corner_rms
+from vispose.tagslam.geometry import corner_rms, ippe_solutions
 from vispose.tagslam.init import InitOptions, initialize
 from vispose.tagslam.odometry import chain_poses
 from vispose.tagslam.rig_graph import RigProblem, RigState, initial_bodies
@@ -291,10 +292,11 @@ def moving_extrinsics(
 
 
 def _static_view(prob: RigProblem) -> RigProblem:
-    """The problem without the observations of moving bodies' tags (the rig's own initialisation)."""
-    if not prob.moving_tag:
+    """The problem without the observations of moving bodies' tags and of the rig's own (the rig's
+    own initialisation)."""
+    if not prob.moving_tag and not prob.rig_tag:
         return prob
-    ids = np.fromiter(prob.moving_tag, dtype=np.int64)
+    ids = np.fromiter([*prob.moving_tag, *prob.rig_tag], dtype=np.int64)
     return replace(prob, obs=[o.subset(~np.isin(o.tag, ids)) for o in prob.obs])
 
 
@@ -352,6 +354,43 @@ def _on_static_rig(
     return out
 
 
+def _tag_in_camera(prob: RigProblem, c: int, idx: NDArray[np.int64]) -> F64:
+    """``cam_T_tag`` of a tag fixed in camera ``c``'s frame (on the rig): the IPPE solution of
+    one of its observations ``idx`` that fits all of them best (capped corner RMS)."""
+    o = prob.obs[c]
+    cands = [T for i in idx for T in ippe_solutions(o.xy_norm[i], float(o.size[i]))]
+    if not cands:
+        return np.full((4, 4), np.nan)
+    C = np.stack(cands)
+    rms = corner_rms(prob.cameras[c], C[:, None], o.size[idx][None], o.corners_uv[idx][None])
+    return np.asarray(C[int(np.argmin(np.minimum(rms, 50.0).sum(axis=1)))])
+
+
+def _init_rig_tags(prob: RigProblem, rig_T_cam: dict[int, F64]) -> tuple[dict[int, F64], dict[int, F64]]:
+    """Tags on the moving rig itself (``rig_tag``): ``body_T_tag`` from their prior, else from a
+    camera with an extrinsic (``rig_T_cam cam_T_tag``, :func:`_tag_in_camera`); an estimated camera
+    still without ``rig_T_cam`` that sees such a tag of known ``body_T_tag`` placed by it (robust
+    mean over its tags of ``body_T_tag cam_T_tag^-1``). Returns ``body_T_tag`` and ``rig_T_cam``."""
+    body_T_tag = {t: pr.T for t, pr in prob.rig_tag.items() if pr is not None}
+    out = dict(rig_T_cam)
+    for c in [c for c in sorted(prob.fixed) + sorted(prob.free) if c in out]:
+        o = prob.obs[c]
+        for t in sorted(set(prob.rig_tag) - set(body_T_tag)):
+            idx = np.flatnonzero(o.tag == t)
+            if idx.size and np.isfinite(T := _tag_in_camera(prob, c, idx)).all():
+                body_T_tag[t] = out[c] @ T
+    for c in sorted(c for c in prob.free if c not in out):
+        o = prob.obs[c]
+        poses = [
+            body_T_tag[t] @ invert_T(T)
+            for t in sorted(set(body_T_tag) & {int(x) for x in o.tag})
+            if np.isfinite(T := _tag_in_camera(prob, c, np.flatnonzero(o.tag == t))).all()
+        ]
+        if poses:
+            out[c] = _robust_mean_T(np.stack(poses))
+    return body_T_tag, out
+
+
 def _through_moving(
     prob: RigProblem, map_T_rig: dict[int, F64], rig_T_cam: dict[int, F64], opt: InitOptions
 ) -> tuple[dict[int, F64], dict[int, F64], dict[tuple[int, int], F64]]:
@@ -381,7 +420,9 @@ def initial_state(prob: RigProblem, known: dict[int, F64], options: InitOptions 
     map_T_rig, rig_T_cam = _rig_poses(prob, cam_poses, n_tags)
     map_T_rig = _rig_consistent(prob, map_T_rig, rig_T_cam, cam_poses, map_T_tag, opt.cap_px)
     map_T_rig = chain_poses(map_T_rig, prob.odometry)  # stamps without a tag, through odometry
+    rig_tags, rig_T_cam = _init_rig_tags(full, rig_T_cam)
     rig_T_cam, body_T_tag, map_T_moving = _through_moving(full, map_T_rig, rig_T_cam, opt)
+    body_T_tag.update(rig_tags)
     return RigState(map_T_rig, map_T_tag, initial_bodies(prob, map_T_tag), rig_T_cam, body_T_tag, map_T_moving)
 
 
