@@ -111,10 +111,10 @@ def _look_at(position: np.ndarray) -> np.ndarray:
 
 @pytest.mark.slow
 def test_a_stamp_seen_only_from_far_at_a_slant_gets_no_pose(tmp_path: Path) -> None:
-    """Eight stamps as the bag fixture's, then one seen from 6 m at 50 degrees off the tags'
+    """Eight stamps as the bag fixture's (0.3 px noise), then one seen from 6 m at 50 degrees off the tags'
     normal with 0.5 px noise (tags of 8-16 px): every tag there is at risk of flipping, so (as TagSLAM) nothing
     poses that stamp and its observations are counted; with the threshold at 0 it is posed."""
-    truth = write_problem(tmp_path, n_stamps=8)
+    truth = write_problem(tmp_path, n_stamps=8, noise_px=0.3)
     rng = np.random.default_rng(3)
     a = np.radians(50.0)
     far = _look_at(6.0 * np.array([np.sin(a), 0.0, np.cos(a)]))
@@ -131,8 +131,9 @@ def test_a_stamp_seen_only_from_far_at_a_slant_gets_no_pose(tmp_path: Path) -> N
     line = next(n for n in run.notes if n.startswith("observations not used to initialise a pose"))
     assert "ambiguity_angle_threshold 60 deg" in line and "max_ambiguity_ratio 0.3" in line
     n_risky = int(line.split("TagSLAM): ")[1].split(" ")[0])
-    assert len(dets) >= 4 and n_risky >= len(dets)  # the far stamp's (and maybe a few others)
-    assert run.unused[0]["at a stamp without a pose"] == len(dets)
+    assert len(dets) >= 4 and n_risky > len(dets)  # the far stamp's, and a few small board tags elsewhere
+    # those elsewhere join the solve (their stamps posed by other tags): only the far stamp's are not used
+    assert run.unused[0] == {"at a stamp without a pose": len(dets)} and not run.unused[1]
     (tmp_path / "tagslam.yaml").write_text(
         CONFIG.replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  ambiguity_angle_threshold: 0\n")
     )
