@@ -88,6 +88,15 @@ def _add_new(sub: Any) -> argparse.ArgumentParser:
         metavar="DIR",
         help="tag SLAM output with trajectory_<body>.tum per moving body: the per-frame pose of objects mounted on it",
     )
+    new.add_argument(
+        "--max-body-sigma",
+        nargs=2,
+        type=float,
+        default=(1.0, 0.25),
+        metavar=("MM", "DEG"),
+        help="with --body-poses: a body pose held worse than this (1 sigma seen from the camera, tag SLAM's sigma"
+        " file) leaves its frame without a pose, named (default 1 mm 0.25 deg: half of 2 mm / 0.5 deg; 0 0 keeps all)",
+    )
     new.add_argument("--annotator", metavar="NAME", help="annotator name for the provenance")
     add_flag(
         new,
@@ -227,6 +236,7 @@ def _new(args: argparse.Namespace) -> int:
     from vispose.errors import VisposeError
     from vispose.progress import say
     from vispose.project import new_project, save_project
+    from vispose.project.bodies import body_sigma_limits
     from vispose.project.lock import project_lock
     from vispose.project.store import check_inputs_inside, project_stem
 
@@ -249,6 +259,7 @@ def _new(args: argparse.Namespace) -> int:
             max_rms=args.max_rms,
             blur_threshold=args.blur_threshold,
             body_poses=args.body_poses,
+            max_body_sigma=body_sigma_limits(*args.max_body_sigma),
             report=say,
         )
         # refuse now what project info / export / annotate would refuse later

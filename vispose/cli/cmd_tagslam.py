@@ -116,14 +116,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar=("POS_M", "ROT_DEG"),
         help="smooth-motion prior: sigmas of the pose change per frame (off by default)",
     )
-    parser.add_argument(
-        "--max-body-sigma",
-        nargs=2,
-        type=float,
-        metavar=("MM", "DEG"),
-        help="with --images: drop (and count) a moving body's pose held worse than this, 1 sigma seen from the"
-        " camera (default 1 mm 0.25 deg: half of 2 mm / 0.5 deg; 0 0 keeps every pose)",
-    )
     parser.add_argument("--interpolate", action="store_true", help="fill pose-less frames by slerp (marked)")
     parser.add_argument("--no-cache", action="store_true", help="detect again even if OUTDIR has a detection cache")
 
@@ -171,26 +163,8 @@ def _tags(args: argparse.Namespace) -> TagConfig | str:
     return load_aprilgrid(args.aprilgrid).tag_config()
 
 
-def _max_body_sigmas(mm_deg: tuple[float, float]) -> tuple[float, float] | None:
-    """``--max-body-sigma MM DEG`` in metres and radians; ``0 0``: None (keep every pose)."""
-    import math
-
-    from vispose.errors import VisposeError
-
-    mm, deg = (float(v) for v in mm_deg)
-    if mm == 0 and deg == 0:
-        return None
-    if not (mm > 0 and deg > 0 and math.isfinite(mm) and math.isfinite(deg)):
-        raise VisposeError(
-            f"--max-body-sigma {mm:g} {deg:g}: both must be positive numbers",
-            hint="e.g. 1 0.25, or 0 0 to keep every pose",
-        )
-    return mm / 1e3, math.radians(deg)
-
-
 def run(args: argparse.Namespace) -> int:
     import math
-    from dataclasses import replace
     from pathlib import Path
 
     from vispose.camera.files import load_camera
@@ -219,8 +193,6 @@ def run(args: argparse.Namespace) -> int:
         tag_map=Path(args.tag_map) if args.tag_map else None,
         use_cache=not args.no_cache,
     )
-    if args.max_body_sigma is not None:
-        options = replace(options, max_body_sigmas=_max_body_sigmas(args.max_body_sigma))
     _claim(args.output)
     result = run_tagslam(args.images, camera, tags, args.output, options)
     print(result.summary())

@@ -85,6 +85,9 @@ class ExportSummary:
     #: labels of objects mounted on a moving body, their body_T_obj's uncertainty known, without
     #: ``pose_sigma``: the body's pose has no covariance in that frame
     no_body_sigma: int = 0
+    #: labels of objects on a moving body whose ``pose_sigma`` is the body's world sigma plus the
+    #: camera's (a sigma file without the sigmas seen from the camera): an upper bound
+    world_body_sigma: int = 0
 
     @property
     def left_out_frames(self) -> int:
@@ -112,6 +115,12 @@ class ExportSummary:
             out.append(
                 f"note: {self.no_body_sigma} labels of objects on a moving body have no pose_sigma: their body's "
                 "pose has no covariance in that frame (tag SLAM writes it as trajectory_<body>_sigma.csv)"
+            )
+        if self.world_body_sigma:
+            out.append(
+                f"note: {self.world_body_sigma} labels of objects on a moving body have a pose_sigma of their body's "
+                "world sigma plus the camera's, an upper bound: the sigma file has no cam_position_sigma_m column "
+                "(run vispose tagslam again for the sigma seen from the camera)"
             )
         return out + self.notes + [f"warning: {w}" for w in self.warnings]
 
@@ -397,6 +406,7 @@ def _count_frame(
     )
     summary.no_body_pose += len(unposed)
     summary.no_body_sigma += len(res.no_body_sigma)
+    summary.world_body_sigma += len(res.world_body_sigma)
     summary.outside_view += len(project.instances) - excluded_here - len(unposed) - len(res.records)
     summary.unrendered += [f"{res.file_name} object {iid}: {why}" for iid, why in res.unrendered]
 

@@ -30,6 +30,9 @@ class FrameObject:
     world_T_obj: F64
     excluded: bool = False
     uncertainty: Any = None  # the pose's PoseUncertainty (vispose.project.uncertainty), None: unknown
+    #: the uncertainty is of the pose seen from the camera (an object on a moving body,
+    #: vispose.project.bodies.mounted_label): the frame's camera covariance is not added
+    camera_relative: bool = False
 
 
 @dataclass(frozen=True)
@@ -172,7 +175,8 @@ def annotate_frame(
     ``ids == instance_id`` (inside the amodal mask). Objects absent from ``amodal`` or with an
     empty amodal mask (outside the field of view, behind the camera) get no record. Returns the
     records in ``objects`` order and, with ``keep_masks``, their crops. ``camera_cov``: this
-    frame's camera-pose covariance (tag SLAM's), added to each known pose uncertainty.
+    frame's camera-pose covariance (tag SLAM's), added to each known pose uncertainty but those
+    of the pose seen from the camera (``FrameObject.camera_relative``).
     """
     from vispose.spherical import apparent_rotation, viewpoint
 
@@ -216,7 +220,7 @@ def annotate_frame(
                 apparent_q=(float(q_p[0]), float(q_p[1]), float(q_p[2]), float(q_p[3])),
                 pose_sigma=None
                 if obj.uncertainty is None
-                else obj.uncertainty.annotation_fields(cam_T_world, camera_cov),
+                else obj.uncertainty.annotation_fields(cam_T_world, None if obj.camera_relative else camera_cov),
             )
         )
         if keep_masks:

@@ -56,6 +56,9 @@ class FrameResult:
     #: ids of objects mounted on a moving body, their body_T_obj's uncertainty known, labelled
     #: without ``pose_sigma`` here: the body's pose has no covariance in this frame
     no_body_sigma: tuple[int, ...] = ()
+    #: ids of those labelled with the body's world sigma plus the camera's (a sigma file without
+    #: the sigmas seen from the camera: an upper bound)
+    world_body_sigma: tuple[int, ...] = ()
 
 
 def mask_file_name(file_name: str, instance_id: int) -> str:
@@ -122,7 +125,7 @@ class FrameWorker:
         model_boxes: dict[str, ModelBox] = {}
         self.objects: list[tuple[FrameObject, Any]] = []
         self.camera_cov = camera_covariances(self.inputs.quality)  # tag SLAM's, per frame
-        self.body_cov = self._body_covariances()  # tag SLAM's, per body and frame
+        self.body_cov, self.cam_body_cov = self._body_covariances()  # tag SLAM's, per body and frame
         self.model_boxes: list[ModelBox] = []
         for inst in self.project.sorted_instances():
             if inst.model not in handles:
@@ -134,32 +137,71 @@ class FrameWorker:
             fo = FrameObject(inst.id, self.project.category_ids[inst.model], np.eye(4), uncertainty=inst.uncertainty)
             self.objects.append((fo, RenderObject(handles[inst.model], np.eye(4), inst.id)))
 
-    def _body_covariances(self) -> dict[str, dict[str, F64]]:
-        """``{body: {frame: covariance of world_T_body}}`` where an object on a moving body has a
-        known uncertainty (:attr:`vispose.project.bodies.BodyPoses.cov`); empty otherwise."""
+    def _body_covariances(self) -> tuple[dict[str, dict[str, F64]], dict[str, dict[str, F64]]]:
+        """``{body: {frame: covariance}}`` of ``world_T_body`` and of the body seen from the
+        camera, where an object on a moving body has a known uncertainty
+        (:attr:`vispose.project.bodies.BodyPoses.cov`, ``cam_cov``); empty otherwise."""
         from vispose.project.bodies import load_body_poses
 
         ref = self.project.inputs.body_poses
         if ref is None or not any(
             i.body is not None and i.uncertainty is not None for i in self.project.sorted_instances()
         ):
-            return {}
-        return load_body_poses(ref.path, self.inputs.sequence.frames).cov
+            return {}, {}
+        read = load_body_poses(ref.path, self.inputs.sequence.frames, limits=None)
+        return read.cov, read.cam_cov
 
-    def _frame_uncertainty(self, fo: FrameObject, file_name: str) -> tuple[Any, bool]:
-        """An object's label uncertainty in this frame (:func:`vispose.project.uncertainty.on_body`
-        for one on a moving body) and whether it is unknown here only for want of the body's
-        covariance."""
-        from vispose.project.uncertainty import on_body
+    def _frame_uncertainty(self, fo: FrameObject, file_name: str) -> tuple[Any, str]:
+        """An object's label uncertainty in this frame (:func:`vispose.project.bodies.mounted_label`
+        for one on a moving body) and what it rests on: "" (a static object's, or none known),
+        "camera" (the body seen from the camera), "world" (the body's world sigma: the camera's
+        is added), "none" (unknown here only for want of the body's covariance)."""
+        from vispose.project.bodies import mounted_label
 
         body = self.project.instance(fo.instance_id).body
         if body is None or fo.uncertainty is None:
-            return fo.uncertainty, False
+            return fo.uncertainty, ""
         world_T_body = self.project.world_T_body(body, file_name)
-        cov = self.body_cov.get(body, {}).get(file_name)
-        if world_T_body is None or cov is None:
-            return None, True
-        return on_body(fo.uncertainty, world_T_body, cov), False
+        if world_T_body is None:
+            return None, "none"
+        unc, relative = mounted_label(
+            fo.uncertainty,
+            world_T_body,
+            self.cam_body_cov.get(body, {}).get(file_name),
+            self.body_cov.get(body, {}).get(file_name),
+        )
+        return unc, ("none" if unc is None else "camera" if relative else "world")
+
+    def _frame_objects(
+        self, file_name: str
+    ) -> tuple[list[FrameObject], list[Any], list[ModelBox], list[int], dict[str, list[int]]]:
+        """The objects posed in this frame (their frame objects, render objects and model boxes),
+        the ids of those mounted on a body with no pose here, and ``{"none": ids, "world": ids}``
+        of the labelled (not excluded) mounted objects whose uncertainty is unknown here or rests
+        on the body's world sigma (:meth:`_frame_uncertainty`)."""
+        render_objects: list[Any] = []
+        frame_objects: list[FrameObject] = []
+        model_boxes: list[ModelBox] = []
+        unposed: list[int] = []
+        notes: dict[str, list[int]] = {"none": [], "world": []}
+        for (fo, ro), model_box in zip(self.objects, self.model_boxes, strict=True):
+            world_T_obj = self.project.world_T_obj(fo.instance_id, file_name)
+            if world_T_obj is None:  # mounted on a body with no pose here: not drawn, no label
+                unposed.append(fo.instance_id)
+                continue
+            excluded = self.project.is_object_excluded(file_name, fo.instance_id)
+            uncertainty, rests_on = self._frame_uncertainty(fo, file_name)
+            if not excluded and rests_on in notes:
+                notes[rests_on].append(fo.instance_id)
+            relative = rests_on == "camera"
+            frame_objects.append(
+                replace(
+                    fo, world_T_obj=world_T_obj, excluded=excluded, uncertainty=uncertainty, camera_relative=relative
+                )
+            )
+            render_objects.append(replace(ro, world_T_obj=world_T_obj))
+            model_boxes.append(model_box)
+        return frame_objects, render_objects, model_boxes, unposed, notes
 
     def run(self, frame_index: int) -> FrameResult:
         seq = self.inputs.sequence
@@ -169,23 +211,8 @@ class FrameWorker:
         if world_T_cam is None:
             raise VisposeError("frame has no camera pose", path=seq.path(frame_index))
         world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
-        render_objects: list[Any] = []
-        frame_objects: list[FrameObject] = []
-        model_boxes: list[ModelBox] = []
-        unposed: list[int] = []
-        no_sigma: list[int] = []
-        for (fo, ro), model_box in zip(self.objects, self.model_boxes, strict=True):
-            world_T_obj = self.project.world_T_obj(fo.instance_id, file_name)
-            if world_T_obj is None:  # mounted on a body with no pose here: not drawn, no label
-                unposed.append(fo.instance_id)
-                continue
-            excluded = self.project.is_object_excluded(file_name, fo.instance_id)
-            uncertainty, unknown = self._frame_uncertainty(fo, file_name)
-            if unknown and not excluded:
-                no_sigma.append(fo.instance_id)
-            frame_objects.append(replace(fo, world_T_obj=world_T_obj, excluded=excluded, uncertainty=uncertainty))
-            render_objects.append(replace(ro, world_T_obj=world_T_obj))
-            model_boxes.append(model_box)
+        frame_objects, render_objects, model_boxes, unposed, rests_on = self._frame_objects(file_name)
+        no_sigma, world_sigma = rests_on["none"], rests_on["world"]
         cam_T_world = invert_T(world_T_cam)
         boxes: dict[int, tuple[int, int, int, int]] = {}
         amodal: dict[int, Any] = {}
@@ -221,6 +248,7 @@ class FrameWorker:
         unrendered = self._unrendered(cam_T_world, frame_objects, model_boxes, {r.instance_id for r in records})
         labelled = {r.instance_id for r in records}
         no_sigma = [i for i in no_sigma if i in labelled]
+        world_sigma = [i for i in world_sigma if i in labelled]
         return FrameResult(
             frame_index,
             file_name,
@@ -231,6 +259,7 @@ class FrameWorker:
             unrendered,
             tuple(unposed),
             tuple(no_sigma),
+            tuple(world_sigma),
         )
 
     def _unrendered(

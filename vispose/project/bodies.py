@@ -16,18 +16,28 @@ interpolation): a frame without a row of the body has no pose of it, and objects
 get no label there (counted by export).
 
 Beside a trajectory, ``trajectory_<body>_sigma.csv`` (as ``vispose tagslam`` writes it,
-:func:`vispose.tagslam.tum.save_sigmas`) gives each pose's position and rotation sigmas; matched
-to frames by the same rule, they are :attr:`BodyPoses.cov` (spread evenly over the axes, as the
-camera sigmas of ``quality.csv`` are: :func:`vispose.project.uncertainty.camera_covariance`), the
-body's share of the label uncertainty of an object mounted on it. Without that file the body's
-poses count as exact and the label uncertainty of objects on it is not given.
+:func:`vispose.tagslam.tum.save_sigmas`) gives each pose's position and rotation sigmas, of the
+world pose and of the pose seen from the camera (rig) that saw it; matched to frames by the same
+rule, they are :attr:`BodyPoses.cov` and :attr:`BodyPoses.cam_cov` (spread evenly over the axes,
+as the camera sigmas of ``quality.csv`` are: :func:`vispose.project.uncertainty.camera_covariance`),
+the body's share of the label uncertainty of an object mounted on it. Without that file the
+body's poses count as exact and the label uncertainty of objects on it is not given.
+
+The one rule for weakly held poses (``project new --max-body-sigma MM DEG``, default
+:data:`MAX_BODY_SIGMAS`): a pose whose 1-sigma position or rotation seen from the camera is
+above the limit leaves its frame without a pose of the body (a label resting on it would not be
+within twice that of the truth), named with its sigmas in :meth:`BodyPoses.summary`; a pose with
+no such sigma (carried without being seen) likewise. A sigma file without the camera-relative
+columns (written before they existed) is judged by its world sigmas (they hold the camera's
+error too: more is dropped), said so; without a sigma file nothing is judged, said so.
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +45,7 @@ import numpy as np
 
 from vispose.errors import VisposeError
 from vispose.io_utils import not_a_file_error
+from vispose.project.uncertainty import PoseUncertainty, cross_matrix
 from vispose.typing import F64
 
 TRAJECTORY_PREFIX = "trajectory_"
@@ -42,6 +53,9 @@ TRAJECTORY_SUFFIX = ".tum"
 #: A whole-number stem with at least this many digits is a stamp in nanoseconds.
 NANOSECOND_DIGITS = 16
 _NS = 1_000_000_000
+#: The default limit (m, rad; 1 sigma seen from the camera) above which a body's pose is dropped:
+#: half the 2 mm / 0.5 deg a label on the body should be within.
+MAX_BODY_SIGMAS = (0.001, math.radians(0.25))
 
 
 def trajectory_files(folder: str | Path) -> dict[str, Path]:
@@ -102,7 +116,7 @@ def stamp_rules(frames: Sequence[str]) -> list[tuple[str, list[int]]]:
 class BodyPoses:
     """What :func:`load_body_poses` read: ``poses[body][frame] = world_T_body``; per body the
     trajectory rows matching no frame (``unmatched``), the frames it has no pose in
-    (``missing``) and how frames got their stamps (``rule``)."""
+    (``missing``, the dropped ones included) and how frames got their stamps (``rule``)."""
 
     poses: dict[str, dict[str, F64]]
     rule: dict[str, str] = field(default_factory=dict)
@@ -111,32 +125,108 @@ class BodyPoses:
     #: ``cov[body][frame]``: the covariance (6, 6: rotation, position) of ``world_T_body`` from its
     #: sigma file; a body without one is absent, a frame without a row of it too
     cov: dict[str, dict[str, F64]] = field(default_factory=dict)
+    #: ``cam_cov[body][frame]``: the covariance of the body's pose seen from the camera (rig)
+    #: that saw it, the same way; a body whose sigma file lacks those columns is absent
+    cam_cov: dict[str, dict[str, F64]] = field(default_factory=dict)
+    #: ``dropped[body][frame] = (position sigma m, rotation sigma deg)`` (nan: none): the poses
+    #: held worse than ``limits`` (see the module docstring), not in ``poses``
+    dropped: dict[str, dict[str, tuple[float, float]]] = field(default_factory=dict)
+    #: per body, what the rule judged: "seen from the camera", "world", or "" (no sigma file)
+    judged: dict[str, str] = field(default_factory=dict)
+    limits: tuple[float, float] | None = None
 
     def summary(self) -> list[str]:
-        """One line per body: frames posed, frames without a pose, rows matching no frame."""
+        """One line per body: frames posed, frames without a pose, rows matching no frame, and
+        the poses dropped as weakly held, each named with its sigmas."""
         lines = []
         for body, by_frame in self.poses.items():
-            lines.append(
+            line = (
                 f"body {body}: posed in {len(by_frame)} frames, no pose in {self.missing.get(body, 0)} "
                 f"(objects on it get no label there), {self.unmatched.get(body, 0)} trajectory rows "
                 f"match no frame (stamps by {self.rule.get(body, '-')})"
             )
+            lines.append(line + self._rule_text(body))
         return lines
 
+    def _rule_text(self, body: str) -> str:
+        """The rule's part of a body's summary line (empty without a limit)."""
+        if self.limits is None:
+            return "; every pose kept, however weakly held (--max-body-sigma 0 0)"
+        limit = f"{1e3 * self.limits[0]:g} mm / {math.degrees(self.limits[1]):g} deg"
+        judged = self.judged.get(body, "")
+        if not judged:
+            return f"; no trajectory_{body}_sigma.csv: its poses kept unjudged (--max-body-sigma {limit} not applied)"
+        dropped = self.dropped.get(body, {})
+        what = (
+            "seen from the camera"
+            if judged == "seen from the camera"
+            else "of the world pose: the sigma file has no cam_position_sigma_m column (tag SLAM of an older"
+            " version; run it again for the sigmas seen from the camera)"
+        )
+        each = ", ".join(
+            f"{f} ({1e3 * p:.2f} mm, {r:.2f} deg)" if p == p else f"{f} (no sigma)" for f, (p, r) in dropped.items()
+        )
+        return f"; {len(dropped)} dropped as held worse than {limit} (1 sigma {what}; --max-body-sigma)" + (
+            f": {each}" if each else ""
+        )
 
-def load_body_poses(folder: str | Path, frames: Sequence[str]) -> BodyPoses:
-    """``world_T_body`` of every body with a trajectory in ``folder``, per frame of ``frames``
-    (the image file names in folder order). A non-finite pose or a trajectory none of whose
-    stamps is a frame's is an error naming the file."""
+
+def body_sigma_limits(mm: float, deg: float) -> tuple[float, float] | None:
+    """``--max-body-sigma MM DEG`` in metres and radians; ``0 0``: None (every pose kept)."""
+    mm, deg = float(mm), float(deg)
+    if mm == 0 and deg == 0:
+        return None
+    if not (mm > 0 and deg > 0 and math.isfinite(mm) and math.isfinite(deg)):
+        raise VisposeError(
+            f"--max-body-sigma {mm:g} {deg:g}: both must be positive numbers",
+            hint="e.g. 1 0.25 (1 sigma seen from the camera: half of 2 mm / 0.5 deg), or 0 0 to keep every pose",
+        )
+    return mm / 1e3, math.radians(deg)
+
+
+def _sigma_covariances(
+    sig: Path, frames: Sequence[str], stamps: Sequence[int], by_frame: Mapping[str, F64]
+) -> tuple[dict[str, F64], dict[str, F64] | None]:
+    """The world and camera-relative covariances per posed frame from a sigma file (the second
+    None: the file has no camera-relative columns)."""
     from vispose.project.uncertainty import camera_covariance
-    from vispose.tagslam.tum import format_stamp, load_sigmas, load_tum, sigma_path
+    from vispose.tagslam.tum import load_sigmas
+
+    table = load_sigmas(sig)
+
+    def per_frame(sigmas: Mapping[int, tuple[float, float]]) -> dict[str, F64]:
+        pairs = ((f, sigmas.get(st)) for f, st in zip(frames, stamps, strict=True) if f in by_frame)
+        return {f: c for f, v in pairs if v is not None and (c := camera_covariance(*v)) is not None}
+
+    return per_frame(table.world), None if table.cam is None else per_frame(table.cam)
+
+
+def weak_poses(
+    frames: Sequence[str], cov: Mapping[str, F64], limits: tuple[float, float]
+) -> dict[str, tuple[float, float]]:
+    """``{frame: (position sigma m, rotation sigma deg)}`` of the ``frames`` whose covariance in
+    ``cov`` is above ``limits`` (m, rad; 1 sigma) or missing (nan, nan)."""
+    from vispose.tagslam.tum import pose_sigmas
+
+    out = {}
+    for f in frames:
+        pos, rot_deg = pose_sigmas(cov[f]) if f in cov else (math.nan, math.nan)
+        if not (pos <= limits[0] and math.radians(rot_deg) <= limits[1]):
+            out[f] = (pos, rot_deg)
+    return out
+
+
+def load_body_poses(
+    folder: str | Path, frames: Sequence[str], limits: tuple[float, float] | None = MAX_BODY_SIGMAS
+) -> BodyPoses:
+    """``world_T_body`` of every body with a trajectory in ``folder``, per frame of ``frames``
+    (the image file names in folder order), without the poses held worse than ``limits`` (m, rad;
+    None: every pose kept; see the module docstring). A non-finite pose or a trajectory none of
+    whose stamps is a frame's is an error naming the file."""
+    from vispose.tagslam.tum import format_stamp, load_tum, sigma_path
 
     rules = stamp_rules(frames)
-    poses: dict[str, dict[str, F64]] = {}
-    cov: dict[str, dict[str, F64]] = {}
-    used: dict[str, str] = {}
-    unmatched: dict[str, int] = {}
-    missing: dict[str, int] = {}
+    read = BodyPoses({}, limits=limits)
     for body, path in trajectory_files(folder).items():
         rows = load_tum(path)
         for ns, world_T_body in rows.items():
@@ -158,16 +248,20 @@ def load_body_poses(folder: str | Path, frames: Sequence[str]) -> BodyPoses:
                 path=path,
                 hint="give the trajectories tag SLAM wrote for this image folder",
             )
-        poses[body] = by_frame
+        read.rule[body] = rule
+        read.unmatched[body] = len(rows) - len(by_frame)
         sig = sigma_path(path)
         if sig.is_file():
-            sigmas = load_sigmas(sig)
-            pairs = ((f, sigmas.get(st)) for f, st in zip(frames, stamps, strict=True) if f in by_frame)
-            cov[body] = {f: c for f, v in pairs if v is not None and (c := camera_covariance(*v)) is not None}
-        used[body] = rule
-        unmatched[body] = len(rows) - len(by_frame)
-        missing[body] = len(frames) - len(by_frame)
-    return BodyPoses(poses, used, unmatched, missing, cov)
+            read.cov[body], cam = _sigma_covariances(sig, frames, stamps, by_frame)
+            if cam is not None:
+                read.cam_cov[body] = cam
+            read.judged[body] = "world" if cam is None else "seen from the camera"
+            if limits is not None:
+                read.dropped[body] = weak_poses(list(by_frame), read.cov[body] if cam is None else cam, limits)
+                by_frame = {f: T for f, T in by_frame.items() if f not in read.dropped[body]}
+        read.poses[body] = by_frame
+        read.missing[body] = len(frames) - len(by_frame)
+    return read
 
 
 def body_T_cam(project: Any, world_T_cam: Mapping[str, F64], body: str) -> dict[str, F64]:
@@ -188,17 +282,59 @@ def click_poses(project: Any, inputs: Any, body: str | None) -> tuple[dict[str, 
     """The camera poses by image name a click solve of an object runs against, and their
     covariances: the ``world_T_cam`` (covariances None: tag SLAM's own, from ``quality.csv``), or
     for an object on moving body ``body`` each frame's ``body_T_cam`` (the solve is then of
-    ``body_T_obj``, each frame's clicks through that frame's body pose) with the body pose's
-    covariance added where tag SLAM wrote it (:func:`cameras_on_body`). ``inputs``: the project's
-    opened inputs."""
+    ``body_T_obj``, each frame's clicks through that frame's body pose) with the covariance of
+    the body seen from the camera where tag SLAM wrote it, else the camera's plus the body's
+    world pose's (:func:`cameras_on_body`). ``inputs``: the project's opened inputs."""
     from vispose.project.uncertainty import camera_covariances
 
     poses = inputs.poses_by_name()
     if body is None:
         return poses, None
     ref = body_T_cam(project, poses, body)
-    body_cov = load_body_poses(project.inputs.body_poses.path, inputs.sequence.frames).cov.get(body, {})
-    return ref, cameras_on_body(ref, camera_covariances(inputs.quality), body_cov)
+    read = load_body_poses(project.inputs.body_poses.path, inputs.sequence.frames, limits=None)
+    if body in read.cam_cov:  # the body seen from the camera: the camera's own error cancels
+        return ref, cameras_on_body(ref, {}, read.cam_cov[body])
+    return ref, cameras_on_body(ref, camera_covariances(inputs.quality), read.cov.get(body, {}))
+
+
+def on_body(unc: PoseUncertainty, world_T_body: F64, body_cov: F64 | None) -> PoseUncertainty:
+    """The label uncertainty in one frame of an object mounted on a moving body: ``unc`` is of
+    its ``body_T_obj`` (body frame), carried into the world by the frame's ``world_T_body``, plus
+    the body pose's covariance ``body_cov`` (6, 6: rotation, position; a right perturbation in
+    the body frame, tag SLAM's) to first order: moving the body by ``(w_b, v_b)`` turns the
+    object by ``R w_b`` and moves its centre ``c`` (body frame) by ``R (w_b x c + v_b)``. The two
+    are added as independent: in a frame the fit used (whose body error is in ``unc`` through
+    :func:`cameras_on_body`) that errs on the large side. ``body_cov``
+    may be of the world pose or of the pose seen from the camera (``cam_T_body``, the camera
+    held): the same perturbation with the camera fixed (:func:`mounted_label`)."""
+    T = np.asarray(world_T_body, dtype=np.float64)
+    R = T[:3, :3]
+    A = np.zeros((6, 6))
+    A[:3, :3] = A[3:, 3:] = R
+    cov = A @ unc.cov @ A.T
+    if body_cov is not None:
+        A[3:, :3] = -R @ cross_matrix(unc.centre_world)
+        cov = cov + A @ np.asarray(body_cov, dtype=np.float64) @ A.T
+    centre = R @ unc.centre_world + T[:3, 3]
+    return replace(unc, cov=cov, centre_world=centre, ray_world=R @ unc.ray_world)
+
+
+def mounted_label(
+    unc: PoseUncertainty, world_T_body: F64, cam_body_cov: F64 | None, world_body_cov: F64 | None
+) -> tuple[PoseUncertainty | None, bool]:
+    """A mounted object's label uncertainty in one frame (:func:`on_body`) and whether it is
+    already of the pose seen from the camera. With the body's covariance seen from the camera
+    (``cam_body_cov``, tag SLAM's ``cam_T_body``: what the label ``cam_T_obj = cam_T_body
+    body_T_obj`` rests on, the camera's own error cancelling) it is that composed with the fit's
+    (True: the caller adds no camera covariance). Else, with the world pose's (a sigma file
+    without the camera-relative columns), that composed with the fit's (False: the caller adds
+    the camera's covariance as independent, an upper bound: both come from the frame's tags).
+    ``(None, False)`` where the body's pose has neither."""
+    if cam_body_cov is not None:
+        return replace(on_body(unc, world_T_body, cam_body_cov), camera_sigmas=True), True
+    if world_body_cov is not None:
+        return on_body(unc, world_T_body, world_body_cov), False
+    return None, False
 
 
 def cameras_on_body(
@@ -227,12 +363,17 @@ def cameras_on_body(
 
 
 __all__ = [
+    "MAX_BODY_SIGMAS",
     "BodyPoses",
     "body_T_cam",
+    "body_sigma_limits",
     "cameras_on_body",
     "click_poses",
+    "mounted_label",
+    "on_body",
     "stamp_rules",
     "load_body_poses",
     "sha256_trajectories",
     "trajectory_files",
+    "weak_poses",
 ]

@@ -10,7 +10,7 @@ import cv2
 
 from vispose.io_utils import model_path_text
 from vispose.keyed import load_yaml
-from vispose.project.bodies import load_body_poses
+from vispose.project.bodies import MAX_BODY_SIGMAS, load_body_poses
 from vispose.project.model import AnnotationProject, ExcludeReason, ProjectInputs, fresh_provenance
 from vispose.project.quality import bad_frames, load_quality_csv
 from vispose.project.schema import object_pose
@@ -75,6 +75,7 @@ def new_project(
     max_rms: float | None = None,
     blur_threshold: float | None = None,
     body_poses: str | Path | None = None,
+    max_body_sigma: tuple[float, float] | None = MAX_BODY_SIGMAS,
     report: Callable[[str], None] | None = None,
 ) -> AnnotationProject:
     """A new project over these inputs (each hashed now).
@@ -85,7 +86,9 @@ def new_project(
     blurry frames with reason ``blur``. ``body_poses``: tag SLAM's output folder with a
     ``trajectory_<body>.tum`` per moving body, giving objects mounted on a body (``body`` and
     ``body_T_obj`` in the object map) their pose per frame (:mod:`vispose.project.bodies`; what
-    it read is given to ``report``, one line per body). The camera, the poses and the models registry are
+    it read is given to ``report``, one line per body); its poses held worse than ``max_body_sigma``
+    (m, rad; 1 sigma seen from the camera; None: every pose kept) leave their frames without a pose
+    of the body, named in those lines. The camera, the poses and the models registry are
     read when the project is opened (:func:`vispose.project.inputs.open_inputs`, once): ``project
     new`` and the annotator open a new project before they write it.
     """
@@ -98,11 +101,12 @@ def new_project(
         quality=None if quality is None else make_ref(quality, what="quality file"),
         models=None if models is None else make_ref(models, what="models registry"),
         body_poses=None if body_poses is None else body_poses_ref(body_poses),
+        max_body_sigma=None if body_poses is None else max_body_sigma,
     )
     project = AnnotationProject(inputs=inputs, provenance=fresh_provenance(annotator), name=name)
     summary: list[str] = []
     if body_poses is not None:
-        read = load_body_poses(body_poses, sequence.frames)
+        read = load_body_poses(body_poses, sequence.frames, max_body_sigma)
         project.body_poses = read.poses
         summary = read.summary()
     if objects is not None:

@@ -159,6 +159,8 @@ class ProjectInputs:
     models: InputRef | None = None
     #: the folder of tag SLAM's ``trajectory_<body>.tum`` files (objects mounted on moving bodies)
     body_poses: InputRef | None = None
+    #: the limit (m, rad) its poses were judged by (vispose.project.bodies; None: every pose kept)
+    max_body_sigma: tuple[float, float] | None = None
 
     def named(self) -> list[tuple[str, InputRef]]:
         """``(key, ref)`` of every input that is set, in schema order."""

@@ -76,7 +76,7 @@ def project_to_dict(project: AnnotationProject, base_dir: str | Path | None = No
             "poses": ref(inp.poses),
             "quality": ref(inp.quality),
             "models": ref(inp.models),
-            **({} if inp.body_poses is None else {"body_poses": ref(inp.body_poses)}),
+            **({} if inp.body_poses is None else {"body_poses": ref(inp.body_poses, _limits(inp.max_body_sigma))}),
         },
         "categories": [
             {"id": c.id, "name": model_path_text(c.name, base_dir, to_file=True)} for c in project.categories()
@@ -105,6 +105,13 @@ def project_to_dict(project: AnnotationProject, base_dir: str | Path | None = No
         ],
         **({} if not project.body_poses else {"body_poses": _body_poses_to_dict(project.body_poses)}),
     }
+
+
+def _limits(max_body_sigma: tuple[float, float] | None) -> dict[str, Any]:
+    """The ``body_poses`` input's ``max_body_sigma`` (m, rad; null: every pose kept)."""
+    if max_body_sigma is None:
+        return {"max_body_sigma": None}
+    return {"max_body_sigma": {"position_m": max_body_sigma[0], "rotation_rad": max_body_sigma[1]}}
 
 
 def _body_poses_to_dict(body_poses: dict[str, dict[str, F64]]) -> dict[str, Any]:
@@ -192,9 +199,12 @@ def _inputs(inputs_d: Keyed, base_dir: str | Path | None) -> ProjectInputs:
     images, camera, poses = ref("images"), ref("camera"), ref("poses")
     assert images is not None and camera is not None and poses is not None
     cam_name = inputs_d["camera"]["name"].str(default=None)
+    bodies = ref("body_poses", True)
+    limits = None if bodies is None else inputs_d["body_poses"]["max_body_sigma"].optional()
     return ProjectInputs(
-        images, camera, poses, cam_name, ref("quality", True), ref("models", True), ref("body_poses", True)
-    )
+        images, camera, poses, cam_name, ref("quality", True), ref("models", True), bodies,
+        None if limits is None else (limits["position_m"].float(min=0.0), limits["rotation_rad"].float(min=0.0)),
+    )  # fmt: skip
 
 
 def object_pose(o: Keyed, bodies: Collection[str] | None, parse: Any) -> tuple[str | None, F64]:

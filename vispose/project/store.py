@@ -138,7 +138,7 @@ def rehash_inputs(project: AnnotationProject) -> list[str]:
     if changed:
         if project.inputs.body_poses is not None and {"body_poses", "images"} & set(changed):
             frames = ImageSequence.from_folder(project.inputs.images.path).frames
-            poses = load_body_poses(project.inputs.body_poses.path, frames).poses
+            poses = load_body_poses(project.inputs.body_poses.path, frames, project.inputs.max_body_sigma).poses
             for inst in project.sorted_instances():
                 if inst.body is not None and inst.body not in poses:
                     raise VisposeError(

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -65,7 +65,7 @@ class PoseUncertainty:
     about ``centre_world`` in the world frame, radians; the centre's translation, metres), and
     the viewing ray (world, unit) from the camera of the reference frame ``frame``. Of an
     object mounted on a moving body it is of ``body_T_obj``: the centre, the ray and the
-    covariance are then in the body's frame (:func:`on_body` gives one frame's world one)."""
+    covariance are then in the body's frame (:func:`vispose.project.bodies.on_body` gives one frame's world one)."""
 
     cov: F64
     centre_world: F64
@@ -188,26 +188,6 @@ def cross_matrix(v: F64) -> F64:
     """``[v]x`` (3, 3): ``cross_matrix(v) @ p == np.cross(v, p)``."""
     x, y, z = np.asarray(v, dtype=np.float64)
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
-def on_body(unc: PoseUncertainty, world_T_body: F64, body_cov: F64 | None) -> PoseUncertainty:
-    """The label uncertainty in one frame of an object mounted on a moving body: ``unc`` is of
-    its ``body_T_obj`` (body frame), carried into the world by the frame's ``world_T_body``, plus
-    the body pose's covariance ``body_cov`` (6, 6: rotation, position; a right perturbation in
-    the body frame, tag SLAM's) to first order: moving the body by ``(w_b, v_b)`` turns the
-    object by ``R w_b`` and moves its centre ``c`` (body frame) by ``R (w_b x c + v_b)``. The two
-    are added as independent: in a frame the fit used (whose body error is in ``unc`` through
-    :func:`vispose.project.bodies.cameras_on_body`) that errs on the large side."""
-    T = np.asarray(world_T_body, dtype=np.float64)
-    R = T[:3, :3]
-    A = np.zeros((6, 6))
-    A[:3, :3] = A[3:, 3:] = R
-    cov = A @ unc.cov @ A.T
-    if body_cov is not None:
-        A[3:, :3] = -R @ cross_matrix(unc.centre_world)
-        cov = cov + A @ np.asarray(body_cov, dtype=np.float64) @ A.T
-    centre = R @ unc.centre_world + T[:3, 3]
-    return replace(unc, cov=cov, centre_world=centre, ray_world=R @ unc.ray_world)
 
 
 def camera_covariance(position_sigma_m: float, rotation_sigma_deg: float) -> F64 | None:
@@ -481,7 +461,6 @@ __all__ = [
     "depth_warning",
     "edge_uncertainty",
     "fit_uncertainty",
-    "on_body",
     "pinning_frame",
     "point_jacobians",
     "projection_jacobian",

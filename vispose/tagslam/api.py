@@ -35,9 +35,6 @@ class TagSlamOptions(FilterSettings):
     drop_rms_px: float = 3.0
     drop_single_corners: bool = True  # one displaced corner explains the error: drop only that corner
     motion_sigmas: tuple[float, float] | None = None  # smooth-motion prior (m, rad per frame), off by default
-    # a moving body's pose held worse than this (1 sigma of cam_T_body, m and rad) is dropped and
-    # counted (None: keep every pose): half the 2 mm / 0.5 deg a label on it should be within
-    max_body_sigmas: tuple[float, float] | None = (0.001, math.radians(0.25))
     interpolate: bool = False
     flag_rms_px: float = 2.0
     flag_position_sigma_m: float = 0.02
@@ -66,10 +63,6 @@ class TagSlamResult:
     timings: dict[str, float]
     hint: str | None = None  # frames that look like a Kalibr aprilgrid read by the plain detector
     not_used: tuple[str, ...] = ()  # settings of a TagSLAM tags file this front-end does not apply
-    # moving body -> frame -> (position m, rotation rad) 1-sigma seen from the camera, of the
-    # poses dropped as held worse than TagSlamOptions.max_body_sigmas
-    weak_body: dict[str, dict[int, tuple[float, float]]] = field(default_factory=dict)
-    max_body_sigmas: tuple[float, float] | None = None
 
     def summary(self) -> str:
         n = len(self.images)
@@ -117,48 +110,14 @@ class TagSlamResult:
         return "\n".join(lines)
 
     def _body_line(self, body: str, posed: int, n: int) -> str:
-        """The summary line of one moving body: frames posed, without a pose, dropped as weak."""
-        weak = self.weak_body.get(body, {})
-        unseen = n - posed - len(weak)
+        """The summary line of one moving body: frames posed, frames without a pose. Every pose
+        is written, however weakly held: the rule for weak poses is the annotation project's
+        (``vispose project new --body-poses DIR --max-body-sigma MM DEG``), which reads each
+        pose's sigma seen from the camera from ``trajectory_<body>_sigma.csv``."""
         line = f"moving body {body}: posed in {posed} of {n} frames"
-        if unseen:
-            line += f", {unseen} without a pose (no tag of it used there)"
-        if weak and self.max_body_sigmas is not None:
-            pos, rot = self.max_body_sigmas
-            each = ", ".join(
-                f"{self.images[f]} "
-                + (f"({1e3 * p:.1f} mm, {math.degrees(r):.2f} deg)" if p == p else "(no covariance)")
-                for f, (p, r) in sorted(weak.items())
-            )
-            line += (
-                f", {len(weak)} dropped: held worse than {1e3 * pos:g} mm / {math.degrees(rot):g} deg (1 sigma,"
-                f" seen from the camera; --max-body-sigma): {each}"
-            )
+        if posed < n:
+            line += f", {n - posed} without a pose (no tag of it used there)"
         return line
-
-
-def drop_weak_body_poses(
-    graph: GraphResult, max_sigmas: tuple[float, float] | None
-) -> dict[str, dict[int, tuple[float, float]]]:
-    """Remove from ``graph`` each moving body's pose whose 1-sigma position or rotation seen from
-    the frame's camera (``graph.cam_body_cov``: what a label on the body rests on) is above
-    ``max_sigmas`` (m, rad), or that has no such covariance; returns them ``{body: {frame:
-    (position sigma m, rotation sigma rad)}}`` (nan: no covariance). ``None``: nothing removed."""
-    from vispose.tagslam.tum import pose_sigmas
-
-    weak: dict[str, dict[int, tuple[float, float]]] = {}
-    if max_sigmas is None:
-        return weak
-    for body, poses in graph.world_T_body.items():
-        covs = graph.cam_body_cov.get(body, {})
-        for f in sorted(poses):
-            pos, rot_deg = pose_sigmas(covs[f]) if f in covs else (math.nan, math.nan)
-            rot = math.radians(rot_deg)
-            if not (pos <= max_sigmas[0] and rot <= max_sigmas[1]):
-                weak.setdefault(body, {})[f] = (pos, rot)
-                del poses[f]
-                graph.body_cov.get(body, {}).pop(f, None)
-    return weak
 
 
 def _removed_tag(entry: str) -> int | None:
@@ -317,7 +276,6 @@ def run_tagslam(
     if not known_seen:
         raise _known_never_seen(cfg, sorted({int(t) for t in obs.tag}), frames, camera, opt)
     init, graph = solve_observations(obs, camera, cfg, opt)
-    weak_body = drop_weak_body_poses(graph, opt.max_body_sigmas)
     timings["solve"] = time.perf_counter() - t1
 
     quality = assess_frames(seq.frames, obs, init, graph, camera, opt)
@@ -343,8 +301,6 @@ def run_tagslam(
         timings,
         aprilgrid_hint(frames),
         cfg.not_used,
-        weak_body,
-        opt.max_body_sigmas,
     )
     if out is not None:
         from vispose.tagslam.outputs import write_outputs
@@ -353,4 +309,4 @@ def run_tagslam(
     return result
 
 
-__all__ = ["TagSlamOptions", "TagSlamResult", "drop_weak_body_poses", "run_tagslam", "solve_observations"]
+__all__ = ["TagSlamOptions", "TagSlamResult", "run_tagslam", "solve_observations"]

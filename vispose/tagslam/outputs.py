@@ -12,11 +12,14 @@ An image folder (:func:`write_outputs`) to OUTDIR:
 * ``error_map.txt``: ``optimizer_err time_stamp factor_name``, one line per tag observation
   (its four corner factors summed) and per tag prior;
 * ``trajectory_<body>.tum``: ``world_T_body`` of each moving body of the tags file per frame it
-  is posed in, stamped by the frame's index in seconds (``12.000000000``: the rule
-  :mod:`vispose.project.bodies` reads as "frame index").
+  is posed in (every one, however weakly held: the annotation project drops the weak ones,
+  ``vispose project new --max-body-sigma``), stamped by the frame's index in seconds
+  (``12.000000000``: the rule :mod:`vispose.project.bodies` reads as "frame index").
 * ``trajectory_<body>_sigma.csv``: ``stamp,position_sigma_m,rotation_sigma_deg`` of each of
-  those poses, from its marginal covariance (:func:`vispose.tagslam.tum.save_sigmas`; the
-  annotator's label uncertainty of objects mounted on the body).
+  those poses, from its marginal covariance, and ``cam_position_sigma_m,cam_rotation_sigma_deg``
+  of the body seen from the frame's camera (``GraphResult.cam_body_cov``: what a label on the
+  body rests on) (:func:`vispose.tagslam.tum.save_sigmas`; the annotator's label uncertainty
+  of objects mounted on the body).
 
 TagSLAM's inputs and a bag (:func:`write_bag_outputs`), TagSLAM's files:
 
@@ -142,7 +145,12 @@ def write_outputs(out: Path, result: Any, camera: CameraModel) -> None:
     for body, traj in result.graph.world_T_body.items():
         save_tum(out / f"trajectory_{body}.tum", {int(f) * 1_000_000_000: T for f, T in traj.items()})
         cov = result.graph.body_cov.get(body, {})
-        save_sigmas(sigma_path(out / f"trajectory_{body}.tum"), {int(f) * 1_000_000_000: C for f, C in cov.items()})
+        cam_cov = result.graph.cam_body_cov.get(body, {})
+        save_sigmas(
+            sigma_path(out / f"trajectory_{body}.tum"),
+            {int(f) * 1_000_000_000: C for f, C in cov.items()},
+            {int(f) * 1_000_000_000: C for f, C in cam_cov.items()},
+        )
     write_quality_csv(out / "quality.csv", result.quality)
     doc = tag_map_document(result.world_T_tag, result.tag_sizes, result.tag_cov)
     save_yaml(out / "poses.yaml", doc, header="# tag map written by vispose tagslam (TagSLAM layout and tag frame)\n")

@@ -4,11 +4,17 @@ tools read). Time stamps are kept as integer nanoseconds and written with all ni
 Beside a trajectory, its sigmas (:func:`save_sigmas`, ``trajectory_<body>_sigma.csv``): per
 stamp the pose's marginal sigmas ``stamp,position_sigma_m,rotation_sigma_deg``, the roots of the
 traces of its position and rotation covariances, as ``quality.csv`` gives each camera pose's
-(:func:`pose_sigmas`)."""
+(:func:`pose_sigmas`), then ``cam_position_sigma_m,cam_rotation_sigma_deg``: those of the body's
+pose seen from the camera (the image folder: ``cam_T_body``) or the camera rig (a bag:
+``rig_T_body``) that saw it at that stamp, what a label on the body rests on (the camera's own
+error cancels). An empty pair: not known there (a pose carried without being seen has no
+camera-relative sigma). Files written before those two columns existed are read still
+(:attr:`SigmaTable.cam` None)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,8 +46,10 @@ def save_tum(path: str | Path, world_T_body: Mapping[int, F64]) -> None:
             )
 
 
-#: The header of a trajectory's sigma file (:func:`save_sigmas`).
+#: The first columns of a trajectory's sigma file (:func:`save_sigmas`): the world pose's sigmas.
 SIGMA_HEADER = ("stamp", "position_sigma_m", "rotation_sigma_deg")
+#: Its last two: the sigmas of the pose seen from the camera (rig) that saw it.
+CAM_SIGMA_COLUMNS = ("cam_position_sigma_m", "cam_rotation_sigma_deg")
 
 
 def sigma_path(tum_path: str | Path) -> Path:
@@ -57,38 +65,81 @@ def pose_sigmas(cov: F64) -> tuple[float, float]:
     return float(np.sqrt(np.trace(c[3:, 3:]))), float(np.degrees(np.sqrt(np.trace(c[:3, :3]))))
 
 
-def save_sigmas(path: str | Path, cov: Mapping[int, F64]) -> None:
-    """Write ``{stamp_ns: covariance (6, 6)}`` as ``stamp,position_sigma_m,rotation_sigma_deg``
-    rows in stamp order (:func:`pose_sigmas`)."""
+def _cells(cov: F64 | None) -> str:
+    if cov is None:
+        return ","
+    pos, rot = pose_sigmas(cov)
+    return f"{pos:.6g},{rot:.6g}"
+
+
+def save_sigmas(path: str | Path, cov: Mapping[int, F64], cam_cov: Mapping[int, F64] | None = None) -> None:
+    """Write ``{stamp_ns: covariance (6, 6)}`` of the world poses and, with ``cam_cov``, of the
+    poses seen from the camera (rig) as ``stamp,position_sigma_m,rotation_sigma_deg`` (and
+    ``cam_position_sigma_m,cam_rotation_sigma_deg``) rows in stamp order (:func:`pose_sigmas`),
+    one per stamp of either; a pair a stamp has no covariance of is left empty."""
+    header = SIGMA_HEADER + (CAM_SIGMA_COLUMNS if cam_cov is not None else ())
     with atomic_write(Path(path)) as f:
-        f.write(",".join(SIGMA_HEADER) + "\n")
-        for ns in sorted(cov):
-            pos, rot = pose_sigmas(cov[ns])
-            f.write(f"{format_stamp(ns)},{pos:.6g},{rot:.6g}\n")
+        f.write(",".join(header) + "\n")
+        for ns in sorted(set(cov) | set(cam_cov or {})):
+            row = f"{format_stamp(ns)},{_cells(cov.get(ns))}"
+            if cam_cov is not None:
+                row += f",{_cells(cam_cov.get(ns))}"
+            f.write(row + "\n")
 
 
-def load_sigmas(path: str | Path) -> dict[int, tuple[float, float]]:
-    """``{stamp_ns: (position sigma m, rotation sigma deg)}`` of :func:`save_sigmas`' file; a
-    stamp that is not seconds.nanoseconds or a sigma that is negative or not a number is an
-    error naming the line."""
+@dataclass(frozen=True)
+class SigmaTable:
+    """A trajectory's sigma file (:func:`load_sigmas`): ``{stamp_ns: (position sigma m, rotation
+    sigma deg)}`` of the world poses (``world``) and of the poses seen from the camera (rig)
+    (``cam``; None: a file without those columns, written before they existed); a stamp whose
+    pair is empty is absent from that mapping."""
+
+    world: dict[int, tuple[float, float]]
+    cam: dict[int, tuple[float, float]] | None
+
+
+def _pair(row: dict[str, str], columns: tuple[str, str], path: str | Path, lineno: int) -> tuple[float, float] | None:
+    """The two sigmas of ``columns`` in ``row`` (None: both empty)."""
+    pos_text, rot_text = row.get(columns[0], ""), row.get(columns[1], "")
+    if pos_text == "" and rot_text == "":
+        return None
+    try:
+        pos, rot = float(pos_text), float(rot_text)
+    except ValueError:
+        raise VisposeError(
+            f"expected {','.join(SIGMA_HEADER + CAM_SIGMA_COLUMNS)} (seconds.nanoseconds, then pairs of"
+            f" numbers, a pair empty where unknown); {columns[0]},{columns[1]} read {pos_text!r},{rot_text!r}",
+            path=path,
+            line=lineno,
+        ) from None
+    if not (pos >= 0 and rot >= 0 and np.isfinite(pos) and np.isfinite(rot)):
+        raise VisposeError("sigmas must be finite and not negative", path=path, line=lineno)
+    return pos, rot
+
+
+def load_sigmas(path: str | Path) -> SigmaTable:
+    """:func:`save_sigmas`' file; a stamp that is not seconds.nanoseconds or a sigma that is
+    negative, not a number, or one of a pair without the other is an error naming the line."""
     from vispose.io_utils import read_csv_table
 
-    _, rows = read_csv_table(path, "trajectory sigma file", required=SIGMA_HEADER)
-    out: dict[int, tuple[float, float]] = {}
+    columns, rows = read_csv_table(path, "trajectory sigma file", required=SIGMA_HEADER)
+    has_cam = all(c in columns for c in CAM_SIGMA_COLUMNS)
+    world: dict[int, tuple[float, float]] = {}
+    cam: dict[int, tuple[float, float]] = {}
     for lineno, row in rows:
         try:
             ns = parse_stamp_ns(row["stamp"])
-            pos, rot = float(row["position_sigma_m"]), float(row["rotation_sigma_deg"])
         except ValueError:
             raise VisposeError(
-                "expected stamp,position_sigma_m,rotation_sigma_deg (seconds.nanoseconds, two numbers)",
-                path=path,
-                line=lineno,
+                f"stamp {row['stamp']!r} is not seconds.nanoseconds", path=path, line=lineno, hint="e.g. 12.000000000"
             ) from None
-        if not (pos >= 0 and rot >= 0 and np.isfinite(pos) and np.isfinite(rot)):
-            raise VisposeError("sigmas must be finite and not negative", path=path, line=lineno)
-        out[ns] = (pos, rot)
-    return out
+        w = _pair(row, ("position_sigma_m", "rotation_sigma_deg"), path, lineno)
+        if w is not None:
+            world[ns] = w
+        c = _pair(row, CAM_SIGMA_COLUMNS, path, lineno) if has_cam else None
+        if c is not None:
+            cam[ns] = c
+    return SigmaTable(world, cam if has_cam else None)
 
 
 def load_tum(path: str | Path) -> dict[int, F64]:
@@ -114,7 +165,9 @@ def load_tum(path: str | Path) -> dict[int, F64]:
 
 
 __all__ = [
+    "CAM_SIGMA_COLUMNS",
     "SIGMA_HEADER",
+    "SigmaTable",
     "format_stamp",
     "load_sigmas",
     "load_tum",

@@ -1,6 +1,6 @@
 """The label uncertainty of an object mounted on a moving body (issue #27 item 3 with #26 §3):
 per frame, the body pose's covariance (tag SLAM's ``trajectory_<body>_sigma.csv``) composed with
-``body_T_obj``'s fit covariance, to first order (:func:`vispose.project.uncertainty.on_body`);
+``body_T_obj``'s fit covariance, to first order (:func:`vispose.project.bodies.on_body`);
 the COCO export carries it per annotation, ``null`` and counted where the body's pose has no
 covariance, and pycocotools still loads the file."""
 
@@ -12,8 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from vispose.project.bodies import load_body_poses
-from vispose.project.uncertainty import PoseUncertainty, on_body
+from vispose.project.bodies import load_body_poses, mounted_label, on_body
+from vispose.project.uncertainty import PoseUncertainty
 from vispose.tagslam.tum import load_sigmas, save_sigmas, save_tum
 from vispose.transforms import make_T, matrix_to_rotvec, rotvec_to_matrix
 
@@ -58,7 +58,8 @@ def test_sigma_file_round_trip_and_frames(tmp_path):
     save_tum(tmp_path / "trajectory_arm.tum", {s: np.eye(4) for s in range(0, 4_000_000_000, 1_000_000_000)})
     save_sigmas(tmp_path / "trajectory_arm_sigma.csv", stamps)
     read = load_sigmas(tmp_path / "trajectory_arm_sigma.csv")
-    assert math.isclose(read[2_000_000_000][0], math.sqrt(3 * 14e-6), rel_tol=1e-5)
+    assert math.isclose(read.world[2_000_000_000][0], math.sqrt(3 * 14e-6), rel_tol=1e-5)
+    assert read.cam is None  # written without the sigmas seen from the camera: an older file
     poses = load_body_poses(tmp_path, [f"{i:06d}.png" for i in range(4)])
     assert sorted(poses.cov["arm"]) == ["000000.png", "000002.png", "000003.png"]  # no row for frame 1
     assert math.isclose(float(np.trace(poses.cov["arm"]["000003.png"][3:, 3:])), 4 * 14e-6, rel_tol=1e-5)
@@ -91,7 +92,8 @@ def test_export_carries_the_per_frame_sigma_of_a_mounted_object(tmp_path, headle
     bodies.mkdir()
     save_tum(bodies / "trajectory_arm.tum", {i * 10**9: _world_T_body(i) for i in range(4)})
     save_sigmas(bodies / "trajectory_arm_sigma.csv", {0: BODY_COV, 2 * 10**9: 16 * BODY_COV, 3 * 10**9: BODY_COV})
-    project = new_project(seq.images, seq.camchain, seq.poses, name="scene", body_poses=bodies)
+    # every pose kept (the 3.7 mm world sigmas are above the default limit; no rule here)
+    project = new_project(seq.images, seq.camchain, seq.poses, name="scene", body_poses=bodies, max_body_sigma=None)
     project.add_instance("umichhandle", body="arm", body_T_obj=np.eye(4), name="carried")
     save_project(project, seq.project)
     points = np.array([[0.0, 0.0, 0.0], [0.03, 0.0, 0.0], [0.0, 0.05, 0.0], [0.0, 0.0, 0.03], [0.02, 0.03, -0.02]])
@@ -109,7 +111,10 @@ def test_export_carries_the_per_frame_sigma_of_a_mounted_object(tmp_path, headle
     out = tmp_path / "labels.json"
     capsys.readouterr()
     assert vispose_main(["export", str(seq.project), "-o", str(out)]) == 0
-    assert "note: 1 labels of objects on a moving body have no pose_sigma" in capsys.readouterr().err
+    said = capsys.readouterr().err
+    assert "note: 1 labels of objects on a moving body have no pose_sigma" in said
+    # an older sigma file (no sigmas seen from the camera): the world sigma plus the camera's, said so
+    assert "note: 3 labels of objects on a moving body have a pose_sigma of their body's world sigma plus" in said
     coco = json.loads(out.read_text())
     names = {im["id"]: im["file_name"] for im in coco["images"]}
     sigma = {names[a["image_id"]]: a["pose_sigma"] for a in coco["annotations"]}
@@ -123,6 +128,32 @@ def test_export_carries_the_per_frame_sigma_of_a_mounted_object(tmp_path, headle
     want = on_body(unc, _world_T_body(2), _iso(16 * BODY_COV)).annotation_fields(invert_T(seq.world_T_cam[2]))
     assert math.isclose(t2, want["t_mm"], rel_tol=1e-3), (t2, want)
     COCO(str(out))  # pycocotools still loads it
+    # tag SLAM of today: the body's sigma seen from the camera, what the label rests on (the
+    # camera's own error cancels): the label's sigma is that composed with the fit's, nothing added
+    cam_cov = {0: BODY_COV / 4, 2 * 10**9: BODY_COV, 3 * 10**9: BODY_COV / 4}
+    save_sigmas(bodies / "trajectory_arm_sigma.csv", {0: BODY_COV, 2 * 10**9: 16 * BODY_COV}, cam_cov)
+    again = new_project(seq.images, seq.camchain, seq.poses, name="scene", body_poses=bodies, max_body_sigma=None)
+    body_T_obj = load_project(seq.project, verify="skip").instance(1).pose
+    again.add_instance("umichhandle", body="arm", body_T_obj=body_T_obj, uncertainty=unc)
+    save_project(again, seq.project)
+    capsys.readouterr()
+    assert vispose_main(["export", str(seq.project), "-o", str(out)]) == 0
+    said = capsys.readouterr().err
+    assert "world sigma plus" not in said and "note: 1 labels of objects on a moving body have no pose_sigma" in said
+    coco = json.loads(out.read_text())
+    sigma = {names[a["image_id"]]: a["pose_sigma"] for a in coco["annotations"]}
+    for i in (0, 2, 3):
+        world_T_body = _world_T_body(i)
+        want, relative = mounted_label(unc, world_T_body, _iso(cam_cov[i * 10**9]), _iso(BODY_COV))
+        assert relative and want is not None
+        want_fields = want.annotation_fields(invert_T(seq.world_T_cam[i]))
+        assert math.isclose(sigma[f"{i:06d}.png"]["t_mm"], want_fields["t_mm"], rel_tol=1e-3), (i, sigma, want_fields)
+        assert math.isclose(sigma[f"{i:06d}.png"]["rot_deg"], want_fields["rot_deg"], rel_tol=1e-3)
+        assert sigma[f"{i:06d}.png"]["camera_sigmas"] is True
+    # frame 2's body sigma seen from the camera is a quarter of its world one (the fit's own remains)
+    assert fit_only < sigma["000002.png"]["t_mm"] < t2 / 1.4, (fit_only, sigma["000002.png"], t2)
+    assert sigma["000001.png"] is None
+    COCO(str(out))
 
 
 def _iso(cov: np.ndarray) -> np.ndarray:

@@ -272,3 +272,102 @@ def test_changed_trajectory_is_noticed_and_rehash_reads_it_again(tmp_path):
     (bodies / "trajectory_arm.tum").rename(bodies / "trajectory_crane.tum")
     with pytest.raises(VisposeError, match="mounted on body 'arm', which has no trajectory now"):
         rehash_inputs(loaded)
+
+
+# ------------------------------------------------------------------ the rule for weakly held poses
+
+
+def _iso(pos_m: float, rot_deg: float) -> np.ndarray:
+    from vispose.project.uncertainty import camera_covariance
+
+    cov = camera_covariance(pos_m, rot_deg)
+    assert cov is not None
+    return cov
+
+
+def _sigma_folder(tmp_path: Path, with_cam: bool = True) -> Path:
+    """Frames 0-3 posed; seen from the camera frame 1 held at 1.5 mm, frame 2 at 0.4 deg, frame
+    3 without a camera-relative sigma (carried without being seen); world sigmas all 3 mm."""
+    from vispose.tagslam.tum import save_sigmas
+
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    d = _folder(tmp_path)
+    world = {i * 10**9: _iso(3e-3, 0.5) for i in range(4)}
+    cam = {0: _iso(0.4e-3, 0.1), 10**9: _iso(1.5e-3, 0.1), 2 * 10**9: _iso(0.4e-3, 0.4)}
+    save_sigmas(d / "trajectory_arm_sigma.csv", world, cam if with_cam else None)
+    return d
+
+
+def test_project_drops_the_poses_held_worse_than_the_limit_seen_from_the_camera(tmp_path):
+    from vispose.project.bodies import MAX_BODY_SIGMAS
+
+    read = load_body_poses(_sigma_folder(tmp_path), FRAMES)
+    assert sorted(read.poses["arm"]) == ["000000.png"]  # the rule on the sigmas seen from the camera
+    assert sorted(read.dropped["arm"]) == ["000001.png", "000002.png", "000003.png"]
+    assert math.isclose(read.dropped["arm"]["000001.png"][0], 1.5e-3, rel_tol=1e-5)
+    assert math.isnan(read.dropped["arm"]["000003.png"][0])  # no sigma seen from the camera: dropped
+    (line,) = read.summary()
+    assert "posed in 1 frames, no pose in 3" in line
+    assert "3 dropped as held worse than 1 mm / 0.25 deg (1 sigma seen from the camera; --max-body-sigma)" in line
+    assert "000001.png (1.50 mm, 0.10 deg), 000002.png (0.40 mm, 0.40 deg), 000003.png (no sigma)" in line
+    assert sorted(read.cam_cov["arm"]) == ["000000.png", "000001.png", "000002.png"]
+    # a looser limit keeps frame 1; 0 0 (None) keeps every pose, said so
+    loose = load_body_poses(_sigma_folder(tmp_path / "b"), FRAMES, (2e-3, math.radians(0.25)))
+    assert sorted(loose.poses["arm"]) == ["000000.png", "000001.png"]
+    every = load_body_poses(_sigma_folder(tmp_path / "c"), FRAMES, None)
+    assert len(every.poses["arm"]) == 4 and "every pose kept" in every.summary()[0]
+    assert MAX_BODY_SIGMAS == (1e-3, math.radians(0.25))
+
+
+def test_an_older_sigma_file_is_judged_by_its_world_sigmas_said_so(tmp_path):
+    read = load_body_poses(_sigma_folder(tmp_path, with_cam=False), FRAMES)
+    assert read.poses["arm"] == {} and "arm" not in read.cam_cov  # 3 mm world sigmas: all dropped
+    assert "1 sigma of the world pose: the sigma file has no cam_position_sigma_m column" in read.summary()[0]
+    (tmp_path / "b").mkdir()
+    bare = load_body_poses(_folder(tmp_path / "b"), FRAMES)  # no sigma file: nothing judged, said so
+    assert len(bare.poses["arm"]) == 4 and "no trajectory_arm_sigma.csv: its poses kept unjudged" in bare.summary()[0]
+
+
+def test_project_new_max_body_sigma_drops_names_and_keeps_the_rule_for_rehash(tmp_path, capsys):
+    from gui_fixtures import make_sequence
+
+    from vispose.cli import main as vispose_main
+    from vispose.project import load_project, rehash_inputs
+    from vispose.tagslam.tum import save_sigmas
+
+    seq = make_sequence(tmp_path, n_frames=4, size=(96, 80), with_project=False)
+    bodies = _sigma_folder(tmp_path)
+    argv = ["project", "new", "--images", str(seq.images), "--camera", str(seq.camchain), "--poses",
+            str(seq.poses), "--body-poses", str(bodies), "-o", str(seq.project)]  # fmt: skip
+    assert vispose_main([*argv, "--max-body-sigma", "2", "0.3"]) == 0
+    said = capsys.readouterr().err
+    assert "2 dropped as held worse than 2 mm / 0.3 deg" in said and "000002.png (0.40 mm, 0.40 deg)" in said, said
+    project = load_project(seq.project)
+    assert sorted(project.body_poses["arm"]) == ["000000.png", "000001.png"]
+    assert project.inputs.max_body_sigma == pytest.approx((2e-3, math.radians(0.3)))
+    # tag SLAM run again: rehash reads the trajectories by the project's own rule
+    save_sigmas(bodies / "trajectory_arm_sigma.csv", {}, {i * 10**9: _iso(1.8e-3, 0.1) for i in range(4)})
+    loaded = load_project(seq.project, verify="skip")
+    assert rehash_inputs(loaded) == ["body_poses"]
+    assert len(loaded.body_poses["arm"]) == 4  # 1.8 mm: inside 2 mm (the default 1 mm would drop them all)
+    assert vispose_main([*argv, "--force", "--max-body-sigma", "0", "0"]) == 0
+    assert (
+        len(load_project(seq.project).body_poses["arm"]) == 4
+        and load_project(seq.project).inputs.max_body_sigma is None
+    )
+
+
+@pytest.mark.parametrize("value", [("-1", "0.25"), ("1", "nan"), ("0", "0.25")])
+def test_max_body_sigma_must_be_positive_or_both_zero(tmp_path, capsys, value):
+    from gui_fixtures import make_sequence
+
+    from vispose.cli import main as vispose_main
+
+    seq = make_sequence(tmp_path, n_frames=2, size=(96, 80), with_project=False)
+    argv = ["project", "new", "--images", str(seq.images), "--camera", str(seq.camchain), "--poses",
+            str(seq.poses), "--body-poses", str(_folder(tmp_path)), "-o", str(seq.project),
+            "--max-body-sigma", *value]  # fmt: skip
+    assert vispose_main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--max-body-sigma" in err[0] and "0 0 to keep every pose" in err[0], err
+    assert not seq.project.exists()

@@ -6,11 +6,15 @@ is known by design), ``OUT/tags_moving.yaml``; ``vispose tagslam IMAGES`` writes
 
 A label on the handle rests on the board's pose seen from the camera (``cam_T_body``), fixed by
 the one to four 2-inch stickers of the plate seen in that frame alone: near-frontal or single
-sticker views hold it to 1-2 mm / 0.5-2 deg (1 sigma). Such poses are dropped and counted
-(``TagSlamOptions.max_body_sigmas``), so that every exported label is within 2 mm / 0.5 deg."""
+sticker views hold it to 1-2 mm / 0.5-2 deg (1 sigma). Tag SLAM writes every pose, with its sigma
+seen from the camera in ``trajectory_handle_sigma.csv``; the project drops the weak ones
+(``vispose project new --max-body-sigma``, default 1 mm / 0.25 deg), counted and named, so that
+every exported label is within 2 mm / 0.5 deg, and the export's ``pose_sigma`` of each label is
+that camera-relative sigma carried to the object (``bodies.mounted_label``)."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -19,16 +23,21 @@ import numpy as np
 import pytest
 
 from vispose.keyed import load_yaml
-from vispose.tagslam.tum import load_tum
-from vispose.transforms import invert_T, pose7_to_T, rotation_angle
+from vispose.tagslam.tum import load_sigmas, load_tum, pose_sigmas
+from vispose.transforms import invert_T, matrix_to_rotvec, pose7_to_T, rotation_angle
+
+#: the project's default limit (m, rad), 1 sigma seen from the camera
+LIMIT = (1e-3, math.radians(0.25))
 
 
 @pytest.mark.gl
 @pytest.mark.parametrize("seed", [0, 3])
-def test_moving_handle_every_exported_label_within_2mm_half_degree(headless_gl, tmp_path: Path, seed: int) -> None:
+def test_moving_handle_every_pose_written_weak_ones_dropped_by_the_project(
+    headless_gl, tmp_path: Path, capsys: Any, seed: int
+) -> None:
     import uwhandles.synth as synth
     from vispose.poses import load_pose_csv
-    from vispose.tagslam.api import TagSlamOptions, drop_weak_body_poses, run_tagslam
+    from vispose.tagslam.api import run_tagslam
 
     seq = synth.generate(
         tmp_path / "seq", preset="tiny", frames=8, seed=seed, scale=1.0, quiet=True, moving_handle=True
@@ -37,94 +46,81 @@ def test_moving_handle_every_exported_label_within_2mm_half_degree(headless_gl, 
     truth = load_tum(seq.ground_truth / "trajectory_handle.tum")
     true_cam = load_pose_csv(seq.camera_poses)
     names = sorted(true_cam)
-    # every pose kept: each one's covariance seen from the camera is honest (the true error of
-    # cam_T_body within 2 sigma on >= 90 %), and the weak ones are those whose labels miss
-    every = run_tagslam(seq.images_dir, seq.camchain, tags, None, TagSlamOptions(max_body_sigmas=None))
-    g = every.graph
-    z_pos, z_rot = [], []
+    slam = tmp_path / "slam"
+    run = run_tagslam(seq.images_dir, seq.camchain, tags, slam)
+    g = run.graph
+    # tag SLAM writes every pose it solved, and each one's sigma seen from the camera
+    ours = load_tum(slam / "trajectory_handle.tum")
+    assert sorted(ours) == [f * 10**9 for f in sorted(g.world_T_body["handle"])] and set(ours) <= set(truth)
+    (line,) = [ln for ln in run.summary().splitlines() if ln.startswith("moving body handle")]
+    assert line.startswith(f"moving body handle: posed in {len(ours)} of 8 frames") and "dropped" not in line
+    table = load_sigmas(slam / "trajectory_handle_sigma.csv")
+    assert table.cam is not None and sorted(table.cam) == sorted(ours)
+    for f, cov in g.cam_body_cov["handle"].items():
+        assert np.allclose(table.cam[f * 10**9], pose_sigmas(cov), rtol=1e-5)
+    # each one's covariance seen from the camera is honest: the true error of cam_T_body within
+    # 2 sigma on >= 90 %, and not more than 2x wide (6-dof Mahalanobis mean >= 6 / 4)
+    z_pos, z_rot, maha = [], [], []
     for f, world_T_body in g.world_T_body["handle"].items():
         cam_T_body = invert_T(g.world_T_cam[f]) @ world_T_body
         true_T = invert_T(true_cam[names[f]]) @ truth[f * 10**9]
         cov = g.cam_body_cov["handle"][f]
         z_pos.append(np.linalg.norm(cam_T_body[:3, 3] - true_T[:3, 3]) / np.sqrt(np.trace(cov[3:, 3:])))
         z_rot.append(rotation_angle(cam_T_body[:3, :3], true_T[:3, :3]) / np.sqrt(np.trace(cov[:3, :3])))
+        d = invert_T(cam_T_body) @ true_T  # the error in the body frame (rotation first), as the covariance
+        e = np.concatenate([matrix_to_rotvec(d[:3, :3]), d[:3, 3]])
+        maha.append(float(e @ np.linalg.solve(cov, e)))
     assert np.mean(np.array(z_pos) <= 2) >= 0.9 and np.mean(np.array(z_rot) <= 2) >= 0.9, (z_pos, z_rot)
-    weak = drop_weak_body_poses(g, TagSlamOptions().max_body_sigmas).get("handle", {})
-    assert all(p > 1e-3 or r > math.radians(0.25) for p, r in weak.values())
-
-    slam = tmp_path / "slam"
-    run = run_tagslam(seq.images_dir, seq.camchain, tags, slam)
-    ours = load_tum(slam / "trajectory_handle.tum")
-    assert run.weak_body.get("handle", {}) == weak
-    assert f"moving body handle: posed in {len(ours)} of 8 frames" in run.summary()
-    assert set(ours) <= set(truth) and not {f * 10**9 for f in weak} & set(ours)
-    assert len(ours) >= 3
-    # the world pose's covariance (body frame, rotation first): the true error within 2 sigma on >= 90 %
-    pos = np.array([np.linalg.norm(T[:3, 3] - truth[s][:3, 3]) for s, T in ours.items()])
-    ang = np.array([rotation_angle(T[:3, :3], truth[s][:3, :3]) for s, T in ours.items()])
-    covs = run.graph.body_cov["handle"]
-    assert sorted(covs) == sorted(run.graph.world_T_body["handle"])
-    sig_pos = np.array([np.sqrt(np.trace(covs[s // 10**9][3:, 3:])) for s in ours])
-    sig_rot = np.array([np.sqrt(np.trace(covs[s // 10**9][:3, :3])) for s in ours])
-    assert np.mean(pos <= 2 * sig_pos) >= 0.9 and np.mean(ang <= 2 * sig_rot) >= 0.9, (pos, sig_pos, ang, sig_rot)
-    # end to end: the solved trajectory -> project new --body-poses -> export: EVERY label of the
-    # handle within 2 mm / 0.5 deg of the true cam_T_obj
-    _export_matches_truth(seq, slam, tmp_path, {names[s // 10**9] for s in ours})
-    # the sequence has weak poses, dropped and named
-    assert (
-        weak and f"{len(weak)} dropped: held worse than 1 mm / 0.25 deg (1 sigma, seen from the camera" in run.summary()
-    )
+    assert np.mean(maha) >= 1.5, maha
+    weak = {names[f] for f, c in g.cam_body_cov["handle"].items() if not _within(pose_sigmas(c), LIMIT)}
+    assert weak  # the sequence has weak poses
+    # the project drops them, named with their sigmas; every label of the handle within 2 mm /
+    # 0.5 deg of the truth, its pose_sigma honest
+    capsys.readouterr()
+    labels = _export(seq, slam, tmp_path)
+    said = capsys.readouterr().err
+    assert f"{len(weak)} dropped as held worse than 1 mm / 0.25 deg (1 sigma seen from the camera" in said, said
+    assert all(f"{n} (" in said for n in weak), said
+    assert set(labels) == {names[s // 10**9] for s in ours} - weak
+    moving = load_yaml(seq.ground_truth / "moving_body.yaml").value
+    body_T_obj = pose7_to_T(moving["objects"][1]["body_T_obj"])
+    errors = {}
+    for name, (cam_T_obj, sigma) in labels.items():
+        want = invert_T(true_cam[name]) @ truth[int(Path(name).stem) * 10**9] @ body_T_obj
+        mm = 1e3 * float(np.linalg.norm(cam_T_obj[:3, 3] - want[:3, 3]))
+        deg = float(np.degrees(rotation_angle(cam_T_obj[:3, :3], want[:3, :3])))
+        errors[name] = (mm, deg, mm / sigma["t_mm"], deg / sigma["rot_deg"])
+    assert len(labels) >= 3 and all(mm <= 2.0 and deg <= 0.5 for mm, deg, _, _ in errors.values()), errors
+    assert all(zt <= 2 and zr <= 2 for _, _, zt, zr in errors.values()), errors
 
 
-def _export_matches_truth(seq: Any, slam: Path, tmp_path: Path, posed: set[str]) -> None:
-    import json
+def _within(sigmas: tuple[float, float], limit: tuple[float, float]) -> bool:
+    pos, rot_deg = sigmas
+    return pos <= limit[0] and math.radians(rot_deg) <= limit[1]
 
+
+def _export(seq: Any, slam: Path, tmp_path: Path) -> dict[str, tuple[np.ndarray, dict[str, Any]]]:
+    """``project new --body-poses`` (default limit) -> the handle's body_T_obj known by design
+    (its fit covariance ~0: the label's sigma is the body's) -> export: ``{image: (cam_T_obj,
+    pose_sigma)}`` of the handle."""
     from vispose.cli import main as vispose_main
-    from vispose.poses import load_pose_csv
+    from vispose.project import load_project, save_project
+    from vispose.project.uncertainty import PoseUncertainty
 
     project, out = tmp_path / "p.vispose.json", tmp_path / "labels.json"
     assert vispose_main(["project", "new", "--images", str(seq.images_dir), "--camera", str(seq.camchain),
                          "--poses", str(slam / "camera_poses.csv"), "--models", str(seq.models),
-                         "--objects", str(seq.objects), "--body-poses", str(slam), "-o", str(project),
-                         "--quiet"]) == 0  # fmt: skip
+                         "--objects", str(seq.objects), "--body-poses", str(slam), "-o", str(project)]) == 0  # fmt: skip
+    p = load_project(project)
+    inst = p.instance(1)
+    exact = PoseUncertainty(np.eye(6) * 1e-14, inst.pose[:3, 3], np.array([0.0, 0.0, 1.0]), "-", 1.0, "clicks", True)
+    p.set_pose(1, inst.pose, uncertainty=exact)
+    save_project(p, project)
     assert vispose_main(["export", str(project), "-o", str(out), "--quiet"]) == 0
     coco = json.loads(out.read_text())
     names = {im["id"]: im["file_name"] for im in coco["images"]}
-    labels = {
-        Path(names[a["image_id"]]).name: pose7_to_T(a["pose"]) for a in coco["annotations"] if a["instance_id"] == 1
+    return {
+        Path(names[a["image_id"]]).name: (pose7_to_T(a["pose"]), a["pose_sigma"])
+        for a in coco["annotations"]
+        if a["instance_id"] == 1
     }
-    moving = load_yaml(seq.ground_truth / "moving_body.yaml").value
-    body_T_obj = pose7_to_T(moving["objects"][1]["body_T_obj"])
-    true_cam = load_pose_csv(seq.camera_poses)
-    truth = load_tum(seq.ground_truth / "trajectory_handle.tum")
-    assert len(labels) >= 3 and set(labels) <= posed
-    errors = {}
-    for name, cam_T_obj in labels.items():
-        want = invert_T(true_cam[name]) @ truth[int(Path(name).stem) * 10**9] @ body_T_obj
-        errors[name] = (
-            1e3 * float(np.linalg.norm(cam_T_obj[:3, 3] - want[:3, 3])),
-            float(np.degrees(rotation_angle(cam_T_obj[:3, :3], want[:3, :3]))),
-        )
-    assert all(mm <= 2.0 and deg <= 0.5 for mm, deg in errors.values()), errors
-
-
-@pytest.mark.parametrize("value", [("-1", "0.25"), ("1", "nan"), ("0", "0.25")])
-def test_max_body_sigma_must_be_positive_or_both_zero(tmp_path: Path, capsys: Any, value: tuple[str, str]) -> None:
-    import cv2
-    from fuzz_loaders import TAGS_SEED
-    from paths import ROOT
-
-    from vispose.cli import main as vispose_main
-
-    images = tmp_path / "images"
-    images.mkdir()
-    cv2.imwrite(str(images / "000000.png"), np.zeros((48, 64), dtype=np.uint8))
-    tags = tmp_path / "tags.yaml"
-    tags.write_text(TAGS_SEED)
-    camera = ROOT / "tests" / "data" / "calibrations" / "kalibr_camchain.yaml"
-    argv = ["tagslam", "--images", str(images), "--camera", str(camera), "--tags", str(tags),
-            "-o", str(tmp_path / "slam"), "--max-body-sigma", *value]  # fmt: skip
-    assert vispose_main(argv) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--max-body-sigma" in err[0] and "0 0 to keep every pose" in err[0], err
-    assert not (tmp_path / "slam").exists()
