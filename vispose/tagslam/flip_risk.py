@@ -29,6 +29,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from vispose.tagslam.frame_filters import viewing_angle_deg
 from vispose.tagslam.observations import Observations
@@ -144,13 +145,19 @@ def ambiguity_ratio(obs: Observations) -> F64:
     return out
 
 
-def at_risk(obs: Observations, angle_deg: float, max_ratio: float) -> np.ndarray:
+def at_risk(obs: Observations, angle_deg: float, max_ratio: float) -> NDArray[np.bool_]:
     """Per observation: seen below ``angle_deg`` with an ambiguity ratio above ``max_ratio``."""
     low = viewing_angle_deg(obs) < angle_deg
     risky = np.zeros(len(obs), dtype=bool)
     if low.any():
         risky[low] = ambiguity_ratio(obs.subset(low)) > max_ratio
     return risky
+
+
+def withhold_poses(obs: Observations, mask: NDArray[np.bool_]) -> Observations:
+    """``obs`` with the IPPE poses of the observations in ``mask`` withheld from initialisation
+    (``ippe_rms`` infinite: :mod:`vispose.tagslam.init` poses no frame and places no tag from them)."""
+    return replace(obs, ippe_rms=np.where(mask[:, None], np.inf, obs.ippe_rms))
 
 
 def init_view(prob: RigProblem, limits: tuple[float, float], names: Sequence[str]) -> tuple[RigProblem, list[str]]:
@@ -161,7 +168,7 @@ def init_view(prob: RigProblem, limits: tuple[float, float], names: Sequence[str
     n = [int(m.sum()) for m in masks]
     if not sum(n):
         return prob, []
-    obs = [replace(o, ippe_rms=np.where(m[:, None], np.inf, o.ippe_rms)) for o, m in zip(prob.obs, masks)]
+    obs = [withhold_poses(o, m) for o, m in zip(prob.obs, masks)]
     cams = ", ".join(f"{c} {k}" for c, k in zip(names, n) if k)
     line = (
         f"observations not used to initialise a pose (seen below ambiguity_angle_threshold {limits[0]:g} deg with an"
@@ -171,4 +178,4 @@ def init_view(prob: RigProblem, limits: tuple[float, float], names: Sequence[str
     return replace(prob, obs=obs), [line]
 
 
-__all__ = ["ambiguity_ratio", "at_risk", "init_view"]
+__all__ = ["ambiguity_ratio", "at_risk", "init_view", "withhold_poses"]

@@ -12,13 +12,14 @@ from scipy.spatial.transform import Rotation
 from tagslam_bag_fixtures import CAMERA, CONFIG, camera_detections, write_bag, write_problem
 
 from vispose.errors import VisposeError
-from vispose.tagslam.flip_risk import ambiguity_ratio, at_risk
+from vispose.tagslam.flip_risk import ambiguity_ratio, at_risk, withhold_poses
 from vispose.tagslam.frame_filters import viewing_angle_deg
+from vispose.tagslam.init import initialize
 from vispose.tagslam.observations import make_observations
 from vispose.tagslam.rig_api import BagOptions, run_tagslam_bag
 from vispose.tagslam.tag_model import tag_corners_tag
 from vispose.tagslam.tagslam_config import load_tagslam_config
-from vispose.transforms import make_T, rotvec_to_matrix
+from vispose.transforms import invert_T, make_T, rotvec_to_matrix
 
 
 def _seen(tilt_deg: float, z: float, size: float, noise_px: float, n: int, seed: int = 0):
@@ -99,6 +100,40 @@ def test_config_reads_the_two_keys_with_tagslams_defaults(tmp_path: Path) -> Non
     (tmp_path / "b.yaml").write_text(text.replace("45", "120"))
     with pytest.raises(VisposeError, match="ambiguity_angle_threshold"):
         load_tagslam_config(tmp_path / "b.yaml")
+
+
+def _two_tags():
+    """Frames 0-3 see tag 0 (known) and tag 1 (0.5 m beside it) 1.5 m ahead; frame 4 tag 0 only."""
+    world_T_tag = {
+        0: make_T(rotvec_to_matrix([0.2, 0.0, 0.0]), [-0.25, 0.0, 1.5]),
+        1: make_T(rotvec_to_matrix([0.0, 0.3, 0.0]), [0.25, 0.05, 1.6]),
+    }
+    frames, tags, uvs = [], [], []
+    for f in range(5):
+        world_T_cam = make_T(rotvec_to_matrix([0.02 * f, -0.03 * f, 0.0]), [0.05 * f, 0.02 * f, 0.0])
+        for t in (0, 1) if f < 4 else (0,):
+            cam_T_tag = invert_T(world_T_cam) @ world_T_tag[t]
+            frames.append(f), tags.append(t)
+            uvs.append(CAMERA.project(tag_corners_tag(0.2) @ cam_T_tag[:3, :3].T + cam_T_tag[:3, 3]))
+    n = len(frames)
+    obs, bad = make_observations(np.array(frames), np.array(tags), np.full(n, 0.2), np.array(uvs), CAMERA)
+    assert bad == 0
+    return obs, world_T_tag
+
+
+def test_withheld_observations_pose_no_frame_and_place_no_tag() -> None:
+    """Initialisation (init.py) without the IPPE poses of some observations: a frame whose known
+    tags offer none is not posed, a tag none of whose observations offers one is not placed; the
+    others are as before."""
+    obs, world_T_tag = _two_tags()
+    plain = initialize(obs, {0: world_T_tag[0]}, CAMERA)
+    assert sorted(plain.frames) == [0, 1, 2, 3, 4] and np.allclose(plain.world_T_tag[1], world_T_tag[1], atol=1e-6)
+    frame4 = initialize(withhold_poses(obs, obs.frame == 4), {0: world_T_tag[0]}, CAMERA)
+    assert sorted(frame4.frames) == [0, 1, 2, 3] and frame4.unposed_frames == [4]
+    tag1 = initialize(withhold_poses(obs, obs.tag == 1), {0: world_T_tag[0]}, CAMERA)
+    assert 1 not in tag1.world_T_tag and tag1.unmapped_tags == [1] and sorted(tag1.frames) == [0, 1, 2, 3, 4]
+    for f in range(5):  # the frames are posed from tag 0 alone, scored on both: as before
+        assert np.allclose(tag1.frames[f].world_T_cam, plain.frames[f].world_T_cam, atol=1e-6)
 
 
 def _look_at(position: np.ndarray) -> np.ndarray:
