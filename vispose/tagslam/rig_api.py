@@ -226,9 +226,13 @@ class BagRunResult:
 
 def _free_world_anchor(prob: RigProblem, known: dict[int, F64]) -> int | None:
     """Where no seen tag has a map pose from the config, the most-seen tag is put at the origin
-    (a tight prior; TagSLAM would stop): returns it, or None when the config fixes the map."""
+    (a tight prior; TagSLAM would stop): returns it, or None when the config fixes the map. Only a
+    static tag can hold the map (not one on a moving body or on the rig itself)."""
     seen = np.concatenate([o.tag for o in prob.obs])
     if np.isin(seen, list(known)).any() or seen.size == 0:
+        return None
+    seen = seen[~np.isin(seen, [*prob.moving_tag, *prob.rig_tag])]
+    if seen.size == 0:
         return None
     ids, counts = np.unique(seen, return_counts=True)
     tag = int(ids[np.argmax(counts)])

@@ -95,3 +95,28 @@ def test_tags_on_a_moving_camera_rig_move_with_it(tmp_path: Path) -> None:
     # the rig posed at every stamp (the map turns ~0.4 deg about the one known tag: mm at 1.6 m)
     errors = [np.linalg.norm(st.map_T_rig[s][:3, 3] - T[:3, 3]) for s, T in zip(sorted(st.map_T_rig), rig_path(8))]
     assert len(st.map_T_rig) == 8 and float(np.median(errors)) < 0.01, errors
+
+
+def test_the_free_map_anchor_is_never_a_tag_on_the_rig(tmp_path: Path) -> None:
+    """No seen tag has a map pose (the room without one): the most-seen tag is put at the map's
+    origin, and that must be a static tag; tag 40, on the moving rig and seen most (by both
+    cameras), moves with the rig and cannot hold the map."""
+    folder = tmp_path / "p"
+    _write(folder, 8, static=False, rig_prior=False)
+    head, rest = (folder / "tagslam.yaml").read_text().split(" - room:")
+    room = " - room:\n     is_static: true\n     default_tag_size: 0.2\n     type: simple\n"
+    (folder / "tagslam.yaml").write_text(head + room + " - rig:" + rest.split(" - rig:")[1])
+    rng = np.random.default_rng(17)
+    messages = []
+    for i, map_T_rig in enumerate(rig_path(8)):
+        ns = T0_NS + i * 100_000_001
+        on_rig = {40: (map_T_rig @ _RIG_T_40, 0.1), 41: (map_T_rig @ _RIG_T_41, 0.1)}
+        messages.append((ns, 0, _seen(map_T_rig, {**TAGS_TS, **on_rig}, rng, 0.05)))
+        messages.append((ns, 1, _seen(map_T_rig @ RIG_T_CAM1, on_rig, rng, 0.05)))
+    (folder / "tag_detections.bag").unlink()
+    write_bag(folder / "tag_detections.bag", "ros1", messages)
+    run = _run(folder)
+    assert run.anchor in TAGS_TS, run.anchor
+    assert "map frame: free in the config (no seen tag has a known pose): tag 0 at the origin" in run.summary()
+    assert all(u.all() for u in run.result.used)
+    assert np.linalg.norm(run.result.state.rig_T_cam[1][:3, 3] - RIG_T_CAM1[:3, 3]) < 2e-3
