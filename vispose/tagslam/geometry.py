@@ -96,6 +96,19 @@ def corner_rms(camera: CameraModel, cam_T_tag: F64, size: Any, corners_uv: F64, 
     Poses that put a corner outside the model's field of view score ``invalid``.
     """
     uv, ok = project_corners(camera, cam_T_tag, size)
+    return _rms(uv, ok, corners_uv, invalid)
+
+
+def points_rms(camera: CameraModel, points_cam: F64, corners_uv: F64, invalid: float = 1e6) -> F64:
+    """:func:`corner_rms` of tag corners given as points ``(..., 4, 3)`` in the camera frame (a
+    caller scoring many poses on the same world points forms them once per pose, not per tag)."""
+    pts = np.asarray(points_cam, dtype=np.float64)
+    uv, ok = camera.project_valid(pts.reshape(-1, 3))
+    shape = pts.shape[:-1]
+    return _rms(uv.reshape(*shape, 2), np.all(ok.reshape(shape), axis=-1), corners_uv, invalid)
+
+
+def _rms(uv: F64, ok: NDArray[np.bool_], corners_uv: F64, invalid: float) -> F64:
     err = np.sqrt(np.mean(np.sum((uv - corners_uv) ** 2, axis=-1), axis=-1))
     return np.where(ok & np.isfinite(err), err, invalid)
 
@@ -224,6 +237,7 @@ __all__ = [
     "corner_rms",
     "ippe_solutions",
     "normalized_image_points",
+    "points_rms",
     "project_corners",
     "refine_camera_poses",
     "refine_pose",

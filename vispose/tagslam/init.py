@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vispose.camera import CameraModel
-from vispose.tagslam.geometry import corner_rms, refine_camera_poses, refine_pose
+from vispose.tagslam.geometry import corner_rms, points_rms, refine_camera_poses, refine_pose
 from vispose.tagslam.observations import Observations
 from vispose.tagslam.tag_model import tag_corners_tag
 from vispose.transforms import invert_T, rotation_angle
@@ -79,6 +79,16 @@ def _world_corners(world_T_tag: F64, size: F64) -> F64:
     """World points ``(n, 4, 3)`` of tag corners for poses ``(n, 4, 4)`` and sizes ``(n,)``."""
     c = tag_corners_tag(1.0)[None] * size[:, None, None]
     return np.einsum("nij,nkj->nki", world_T_tag[:, :3, :3], c) + world_T_tag[:, None, :3, 3]
+
+
+def _rms_under(camera: CameraModel, cam_T_world: F64, pts_world: F64, uv: F64) -> F64:
+    """Corner RMS ``(F, C, K)`` of each frame's K tags (world corners ``(F, K, 4, 3)``, pixels
+    ``(F, K, 4, 2)``) under C candidate poses per frame ``(F, C, 4, 4)``: the points moved once
+    per pose (:func:`~vispose.tagslam.geometry.points_rms`), not through a 4x4 product per tag."""
+    F, C, K = len(pts_world), cam_T_world.shape[1], pts_world.shape[1]
+    flat = pts_world.reshape(F, 1, 4 * K, 3)
+    cam = flat @ np.swapaxes(cam_T_world[..., :3, :3], -1, -2) + cam_T_world[..., None, :3, 3]
+    return points_rms(camera, cam.reshape(F, C, K, 4, 3), uv[:, None])
 
 
 def _median_of(values: F64, valid: NDArray[np.bool_]) -> F64:
@@ -142,10 +152,11 @@ class _Initializer:
         table = np.stack([self.world_T_tag.get(int(t), nan) for t in self._tags])  # per tag in _tags
         W = table[self._tag_index[idx]]  # (F, K, 4, 4): only mapped tags (the padding repeats one)
         size, uv = o.size[idx], o.corners_uv[idx]
+        corners = tag_corners_tag(1.0)[None, None] * size[..., None, None]  # (F, K, 4, 3)
+        pts = np.einsum("fkij,fkmj->fkmi", W[..., :3, :3], corners) + W[..., None, :3, 3]  # world
         cands = (W[:, :, None] @ invert_T(o.ippe[idx])).reshape(F, 2 * K, 4, 4)
         cand_ok = np.repeat(mask, 2, axis=1) & np.isfinite(o.ippe_rms[idx]).reshape(F, 2 * K)
-        cam_T_tag = invert_T(cands)[:, :, None] @ W[:, None]  # (F, 2K, K, 4, 4)
-        rms = corner_rms(self.camera, cam_T_tag, size[:, None], uv[:, None])  # (F, 2K, K)
+        rms = _rms_under(self.camera, invert_T(cands), pts, uv)  # (F, 2K, K)
         n = mask.sum(axis=1)
         scores = (np.minimum(rms, opt.cap_px) * mask[:, None]).sum(axis=2) / n[:, None]
         scores = np.where(cand_ok, scores, np.inf)
@@ -154,11 +165,9 @@ class _Initializer:
         best, best_rms = cands[ar, b], rms[ar, b]  # (F, 4, 4), (F, K)
         min_rms = np.min(np.where(mask, best_rms, np.inf), axis=1)
         inl = mask & (best_rms < np.maximum(opt.inlier_px, 2.0 * min_rms)[:, None])
-        corners = tag_corners_tag(1.0)[None, None] * size[..., None, None]  # (F, K, 4, 3)
-        pts = np.einsum("fkij,fkmj->fkmi", W[..., :3, :3], corners) + W[..., None, :3, 3]
         weight = np.repeat(inl, 4, axis=1).astype(np.float64)
         T = refine_camera_poses(self.camera, best, pts.reshape(F, 4 * K, 3), uv.reshape(F, 4 * K, 2), weight)
-        rms_T = corner_rms(self.camera, invert_T(T)[:, None] @ W, size, uv)  # (F, K)
+        rms_T = _rms_under(self.camera, invert_T(T)[:, None], pts, uv)[:, 0]  # (F, K)
         score_T = (np.minimum(rms_T, opt.cap_px) * mask).sum(axis=1) / n
         worse = ~(score_T <= scores[ar, b])  # refinement made it worse (outliers): keep the candidate
         T[worse], score_T[worse] = best[worse], scores[ar, b][worse]

@@ -107,3 +107,22 @@ def test_init_median_is_nanmedian_bit_for_bit() -> None:
         got = _median_of(values, valid)
         assert np.array_equal(np.isnan(got), np.isnan(want))
         assert np.array_equal(got[~np.isnan(got)], want[~np.isnan(want)])
+
+
+def test_points_rms_is_corner_rms_of_the_same_corners() -> None:
+    """geometry.points_rms on corners moved into the camera frame equals corner_rms on the poses
+    (pose_frames scores its candidates that way), a corner behind the camera scoring invalid."""
+    from vispose.camera import KannalaBrandt
+    from vispose.tagslam.geometry import corner_rms, points_rms
+    from vispose.tagslam.tag_model import tag_corners_tag
+
+    cam = KannalaBrandt(640, 480, 300.0, 300.0, 320.0, 240.0, (0.01, -0.002, 0.0, 0.0))
+    rng = np.random.default_rng(6)
+    T = np.stack([make_T(rotvec_to_matrix(rng.normal(0, 0.4, 3)), [*rng.normal(0, 0.2, 2), 1.0]) for _ in range(12)])
+    T[3, 2, 3] = -1.0  # behind the camera
+    size = rng.uniform(0.05, 0.2, 12)
+    uv = rng.uniform(0, 480, (12, 4, 2))
+    pts = (tag_corners_tag(1.0)[None] * size[:, None, None]) @ np.swapaxes(T[:, :3, :3], 1, 2) + T[:, None, :3, 3]
+    want = corner_rms(cam, T, size, uv)
+    got = points_rms(cam, pts, uv)
+    assert np.allclose(got, want, rtol=1e-12) and got[3] == 1e6
