@@ -94,15 +94,18 @@ class NewtonStep:
         exact, instead of a Bayes-tree query per key (test_20's 107 tags and extrinsics behind
         3,000 odometry-linked stamps: 1.2 s against 2.3 s CPU, and closer to QR: tag 45's loose
         rotation sigma 0.989 rad against 0.962, QR 1.000). Where the joint block would be
-        over :data:`MAX_JOINT_DIMS`, per key from the Bayes tree (``gtsam.Marginals`` when
-        nothing is damped)."""
+        over :data:`MAX_JOINT_DIMS` (or its elimination is refused), per key from the Bayes tree
+        (``gtsam.Marginals`` when nothing is damped)."""
         import gtsam
 
         lin = graph.linearize(values)
         system = self._augmented(lin) if self.active and not self.qr else lin
         aux = [(z, len(d)) for z, (_, d) in zip(self._aux_keys, self.damped)] if self.active and not self.qr else []
         how = (gtsam.EliminateQR,) if self.qr else ()  # else GTSAM's default (Cholesky)
-        joint = joint_marginals(system, values, list(keys), aux, how)
+        try:
+            joint = joint_marginals(system, values, list(keys), aux, how)
+        except (RuntimeError, np.linalg.LinAlgError):  # refused in this ordering: per key, as before
+            joint = None
         if joint is not None:
             return joint
         if not self.active:

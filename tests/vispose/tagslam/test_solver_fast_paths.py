@@ -68,6 +68,14 @@ def test_joint_marginals_refuse_what_they_cannot_do(monkeypatch: pytest.MonkeyPa
     for k in keys:
         assert np.allclose(per_key[k], want[k], rtol=1e-8, atol=1e-12)
 
+    def refused(*args: Any, **kwargs: Any) -> None:
+        raise RuntimeError("Indeterminant linear system detected while working near variable 1")
+
+    monkeypatch.setattr(newton, "joint_marginals", refused)  # an elimination refused: per key
+    after = newton.NewtonStep(graph).marginal_covariances(graph, values, keys)
+    for k in keys:
+        assert np.allclose(after[k], want[k], rtol=1e-8, atol=1e-12)
+
 
 def test_optimize_stops_at_the_first_iterate_below_the_bound() -> None:
     """stop_below: the first Gauss-Newton iterate whose error is below it, never one above it;
