@@ -296,7 +296,8 @@ def _variance_factor(out: RigResult, prob: RigProblem) -> float:
 def inflate_ambiguous_stamps(out: RigResult, prob: RigProblem, pixel_noise: float) -> tuple[int, int]:
     """Widen ``out.rig_cov`` (the rig's pose per stamp, its cameras held at their solved
     ``rig_T_cam``, the static tags held) and ``out.moving_cov`` (a moving body's pose at a stamp,
-    seen through its tags by the held rig) where the pose has other minima (see the module
+    seen through its tags by the held rig; and ``out.moving_rig_cov``, the same pose seen from
+    the rig, by the same minima) where the pose has other minima (see the module
     docstring); returns how many rig stamps and moving-body poses were widened."""
     st = out.state
     sigma = pixel_noise * float(np.sqrt(max(_variance_factor(out, prob) / pixel_noise**2, 1.0)))
@@ -333,6 +334,11 @@ def inflate_ambiguous_stamps(out: RigResult, prob: RigProblem, pixel_noise: floa
         if len(alt.sq):
             body = Alternatives(invert_T(alt.world_T_rig), alt.sq, alt.sq_solved)  # map_T_body
             out.moving_cov[ks] = inflated_covariance(out.moving_cov[ks], st.map_T_moving[ks], body, sigma)
+            if ks in out.moving_rig_cov:  # the same minima seen from the rig (held): rig_T_body
+                rig_T_map = invert_T(st.map_T_rig[ks[1]])
+                seen = Alternatives(rig_T_map @ body.world_T_rig, alt.sq, alt.sq_solved)
+                T = rig_T_map @ st.map_T_moving[ks]
+                out.moving_rig_cov[ks] = inflated_covariance(out.moving_rig_cov[ks], T, seen, sigma)
             n_moving += 1
     return n_rig, n_moving
 

@@ -141,6 +141,7 @@ def _merge(out: RigResult, r: RigResult, idx: list[NDArray[np.int64]], s: int) -
     out.tag_cov.update(r.tag_cov)
     out.extrinsic_cov.update(r.extrinsic_cov)
     out.moving_cov.update(r.moving_cov)
+    out.moving_rig_cov.update(r.moving_rig_cov)
     out.factor_errors += [(k, c, int(idx[c][i]) if k == "proj" else i, e) for k, c, i, e in r.factor_errors]
     out.unconstrained += [f"{u} (stamp {s})" for u in r.unconstrained if u != f"stamp {s}"]
     out.covariance_skipped += [f"{u} (stamp {s})" for u in r.covariance_skipped]

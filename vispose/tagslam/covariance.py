@@ -280,8 +280,9 @@ def _inverses(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def rig_covariances(
     out: Any, graph: Any, result: Any, prob: Any, step: Any = None, pixel_noise: float | None = None
 ) -> None:
-    """Fill ``out.tag_cov``, ``out.extrinsic_cov``, ``out.rig_cov`` and ``out.moving_cov`` (the other
-    moving bodies' ``map_T_body`` per stamp, body frame) of a RigResult (see the module
+    """Fill ``out.tag_cov``, ``out.extrinsic_cov``, ``out.rig_cov``, ``out.moving_cov`` (the other
+    moving bodies' ``map_T_body`` per stamp, body frame) and ``out.moving_rig_cov`` (their
+    ``rig_T_body``, the body seen from the rig: the solver's ``r`` key) of a RigResult (see the module
     docstring). ``step``: the solver's :class:`~vispose.tagslam.newton.NewtonStep`, so that the
     marginals go the way the steps went (exact also where it damped loose directions).
     ``pixel_noise``: the corners' noise, for widening the poses that have other minima
@@ -293,9 +294,12 @@ def rig_covariances(
     cams = [c for c in sorted(prob.free) if result.exists(E(c))]
     moving = {ks: moving_keys(*ks)[0] for ks in sorted(out.state.map_T_moving)}
     moving = {ks: key for ks, key in moving.items() if result.exists(key)}
-    keys = [P(t) for t in tags] + [E(c) for c in cams] + list(moving.values())
+    seen = {ks: moving_keys(*ks)[1] for ks in moving}  # body_T_rig: the body seen from the rig
+    seen = {ks: key for ks, key in seen.items() if result.exists(key)}
+    keys = [P(t) for t in tags] + [E(c) for c in cams] + list(moving.values()) + list(seen.values())
     names = {**{P(t): f"tag {t}" for t in tags}, **{E(c): f"camera {c} extrinsics" for c in cams}}
     names.update({key: f"{prob.moving[k]} at stamp {s}" for (k, s), key in moving.items()})
+    names.update({key: f"{prob.moving[k]} seen from the rig at stamp {s}" for (k, s), key in seen.items()})
     marg = None  # GTSAM's marginals, unless the solver damped the system (then its own)
     if step is None or not step.active:
         try:
@@ -305,6 +309,9 @@ def rig_covariances(
                 out.covariance_skipped.append(f"{len(keys)} tag/extrinsic covariances skipped: {first_line(exc)}")
     covs = _rig_marginals(graph, result, marg, step, keys, names, out.covariance_skipped)
     out.moving_cov.update({ks: covs[key] for ks, key in moving.items() if key in covs})
+    out.moving_rig_cov.update(
+        {ks: adjoint_covariance(result.atPose3(key), covs[key]) for ks, key in seen.items() if key in covs}
+    )  # rig_T_body's, body frame, from body_T_rig's (as the image folder's cam_T_body)
     for t in tags:
         if P(t) in covs:
             out.tag_cov[t] = adjoint_covariance(result.atPose3(P(t)), covs[P(t)])

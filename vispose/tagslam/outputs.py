@@ -26,8 +26,9 @@ TagSLAM's inputs and a bag (:func:`write_bag_outputs`), TagSLAM's files:
 * ``trajectory_<body>.tum``: ``world_T_body`` of each moving body per stamp it is posed at, in the
   ``map`` frame (the camera rig unless static, and every other moving body);
 * ``trajectory_<body>_sigma.csv``: the sigmas of each pose of a moving body besides the rig
-  (its exact marginal; the rig's per-stamp covariance is a lower bound, given the map, and is not
-  written);
+  (its exact marginal), and of the body seen from the rig at that stamp (``rig_T_body``: the
+  solver's ``body_T_rig`` key, ``RigResult.moving_rig_cov``; empty where the body was carried
+  without being seen); the rig's own per-stamp sigmas are not written;
 * ``poses.yaml``: every static body (its pose and its tags' poses on it, TagSLAM tag frame,
   marginal sigmas as noise; static cameras' body with its solved pose) and every moving body
   besides the rig (its tags in its frame, no pose); written as ``type: simple`` so it loads as a
@@ -236,7 +237,8 @@ def write_bag_outputs(out: Path, run: Any) -> None:
         save_tum(out / f"trajectory_{body}.tum", traj)
     for k, body in enumerate(run.problem.moving):
         cov = {int(stamps[s]): C for (b, s), C in run.result.moving_cov.items() if b == k}
-        save_sigmas(sigma_path(out / f"trajectory_{body}.tum"), cov)
+        seen = {int(stamps[s]): C for (b, s), C in run.result.moving_rig_cov.items() if b == k}
+        save_sigmas(sigma_path(out / f"trajectory_{body}.tum"), cov, seen)
     save_yaml(out / "poses.yaml", poses_document(run))
     save_camera_poses(out / "camera_poses.yaml", _extrinsics_out(run))
     prob, res = run.problem, run.result

@@ -160,6 +160,8 @@ class RigResult:
     tag_cov: dict[int, F64] = field(default_factory=dict)  # world_T_tag, tag frame (rotation first)
     extrinsic_cov: dict[int, F64] = field(default_factory=dict)
     moving_cov: dict[tuple[int, int], F64] = field(default_factory=dict)  # (body, stamp): map_T_body, body frame
+    # (body, stamp): rig_T_body, body frame: the body seen from the rig (what a label on it rests on)
+    moving_rig_cov: dict[tuple[int, int], F64] = field(default_factory=dict)
     factor_errors: list[tuple[str, int, int, float]] = field(default_factory=list)  # kind, cam/-1, stamp, err
     unconstrained: list[str] = field(default_factory=list)  # variables removed as indeterminate
     covariance_skipped: list[str] = field(default_factory=list)  # covariances not computed, with the reason

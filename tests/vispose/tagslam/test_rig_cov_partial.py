@@ -29,7 +29,9 @@ def _graph():
         body_T_tag={},
         map_T_moving={},
     )
-    out = SimpleNamespace(state=state, tag_cov={}, extrinsic_cov={}, rig_cov={}, moving_cov={}, covariance_skipped=[])
+    out = SimpleNamespace(
+        state=state, tag_cov={}, extrinsic_cov={}, rig_cov={}, moving_cov={}, moving_rig_cov={}, covariance_skipped=[]
+    )
     return g, result, out
 
 

@@ -124,3 +124,85 @@ def _export(seq: Any, slam: Path, tmp_path: Path) -> dict[str, tuple[np.ndarray,
         for a in coco["annotations"]
         if a["instance_id"] == 1
     }
+
+
+# ------------------------------------------------------------------ the bag front-end
+
+WAND = (
+    " - wand:\n     is_static: false\n     type: board\n     board:\n       tag_start_id: 20\n"
+    "       tag_size: 0.1\n       tag_spacing: 0.5\n       tag_rows: 2\n       tag_columns: 2\n"
+    "       tag_position_noise: 0.0005\n       tag_rotation_noise: 0.0005\n"
+)
+
+
+def _write_wand_scene(folder: Path, n: int, noise_px: float) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """TagSLAM's files and a bag: the fixtures' room (tags 0-3, tag 0 given), a one-camera rig on
+    the fixtures' path 1.6 m above it looking down, and a moving 2x2 board ``wand`` (0.1 m tags)
+    drawn anew at each stamp 0.7-1.0 m below the camera, tilted up to 0.35 rad; corners with
+    ``noise_px`` noise (the config's pixel_noise 1). Returns the true map_T_rig and map_T_wand."""
+    from tagslam_bag_fixtures import CAMERA, CONFIG, T0_NS, TAGS_TS, camera_pose_yaml, camera_yaml, rig_path, write_bag
+
+    folder.mkdir(parents=True)
+    head = CONFIG.split(" - board:")[0]
+    (folder / "tagslam.yaml").write_text(head + " - rig:\n     is_static: false\n     type: simple\n" + WAND)
+    (folder / "cameras.yaml").write_text(camera_yaml("cam0"))
+    (folder / "camera_poses.yaml").write_text(camera_pose_yaml("cam0", "1.0e12"))
+    from vispose.transforms import make_T, rotvec_to_matrix
+
+    rng = np.random.default_rng(5)
+    step = 0.15  # tag_size (1 + tag_spacing)
+    board = {20 + 2 * r + c: make_T(np.eye(3), [c * step, r * step, 0.0]) for r in range(2) for c in range(2)}
+    rigs, wands, messages = rig_path(n), [], []
+    for i, map_T_rig in enumerate(rigs):
+        below = map_T_rig @ make_T(np.eye(3), [*rng.uniform(-0.15, 0.15, 2), rng.uniform(0.7, 1.0)])
+        # the board's face (+z, TagSLAM's tag frame) towards the camera, tilted and turned
+        tilt = make_T(rotvec_to_matrix([np.pi + rng.uniform(-0.35, 0.35), rng.uniform(-0.35, 0.35), 0.0]), np.zeros(3))
+        map_T_wand = (
+            below @ tilt @ make_T(rotvec_to_matrix([0.0, 0.0, rng.uniform(-np.pi, np.pi)]), [-0.075, -0.075, 0])
+        )
+        wands.append(map_T_wand)
+        tags = {**TAGS_TS, **{t: (map_T_wand @ T, 0.1) for t, T in board.items()}}
+        seen = []
+        for t, (map_T_tag, size) in tags.items():
+            s = size / 2
+            corners = np.array([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]])  # TagSLAM's order
+            cam_T_tag = invert_T(map_T_rig) @ map_T_tag
+            pts = cam_T_tag[:3, :3] @ corners.T + cam_T_tag[:3, 3:4]
+            uv, ok = CAMERA.project_valid(pts.T)
+            if np.all(ok) and np.all(CAMERA.in_image(uv, margin=-5)) and cam_T_tag[2, 2] < -0.2:
+                seen.append((t, uv + rng.normal(0, noise_px, uv.shape), cam_T_tag, size))
+        messages.append((T0_NS + i * 100_000_001, 0, seen))
+    write_bag(folder / "tag_detections.bag", "ros1", messages)
+    return rigs, wands
+
+
+@pytest.mark.slow
+def test_bag_writes_every_moving_body_pose_with_its_sigma_seen_from_the_rig(tmp_path: Path) -> None:
+    """The bag front-end writes every pose of the wand (as TagSLAM does) and each one's sigma
+    seen from the rig (``RigResult.moving_rig_cov``: the solver's ``body_T_rig``); that sigma is
+    honest: the true ``rig_T_wand`` error within 2 sigma on >= 90 % of stamps, not 2x wide."""
+    from vispose.tagslam.rig_api import BagOptions, run_tagslam_bag
+
+    folder = tmp_path / "scene"
+    rigs, wands = _write_wand_scene(folder, 40, 1.0)
+    args = [folder / f for f in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag")]
+    run = run_tagslam_bag(*args, tmp_path / "out", BagOptions())
+    res, k = run.result, run.problem.moving.index("wand")
+    ours = load_tum(tmp_path / "out" / "trajectory_wand.tum")
+    posed = sorted(s for (b, s) in res.state.map_T_moving if b == k)
+    assert len(posed) >= 36 and sorted(ours) == [int(run.stamps_ns[s]) for s in posed]
+    table = load_sigmas(tmp_path / "out" / "trajectory_wand_sigma.csv")
+    assert table.cam is not None and sorted(table.cam) == sorted(ours)
+    inside, maha = [], []
+    for s in posed:
+        cov = res.moving_rig_cov[(k, s)]
+        assert np.allclose(table.cam[int(run.stamps_ns[s])], pose_sigmas(cov), rtol=1e-5)
+        rig_T_wand = invert_T(res.state.map_T_rig[s]) @ res.state.map_T_moving[(k, s)]
+        d = invert_T(rig_T_wand) @ invert_T(rigs[s]) @ wands[s]  # the error, body frame
+        e = np.concatenate([matrix_to_rotvec(d[:3, :3]), d[:3, 3]])
+        inside.append((np.linalg.norm(e[3:]) <= 2 * np.sqrt(np.trace(cov[3:, 3:])),
+                       np.linalg.norm(e[:3]) <= 2 * np.sqrt(np.trace(cov[:3, :3]))))  # fmt: skip
+        maha.append(float(e @ np.linalg.solve(cov, e)))
+    assert np.all(np.mean(inside, axis=0) >= 0.9), np.mean(inside, axis=0)
+    # 6 expected (measured 6.1); the world covariance of the same poses reads 3.2 here: too wide
+    assert 3.5 <= np.mean(maha) <= 12, np.mean(maha)
