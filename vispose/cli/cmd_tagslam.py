@@ -196,7 +196,9 @@ def run(args: argparse.Namespace) -> int:
     _claim(args.output)
     result = run_tagslam(args.images, camera, tags, args.output, options)
     print(result.summary())
-    moving = "".join(f", trajectory_{body}.tum" for body in result.graph.world_T_body)  # as write_outputs writes them
+    moving = "".join(  # as write_outputs writes them
+        f", trajectory_{body}.tum, trajectory_{body}_sigma.csv" for body in result.graph.world_T_body
+    )
     print(
         f"wrote {Path(args.output) / 'camera_poses.csv'} and quality.csv, poses.yaml, tag_corners.txt, error_map.txt{moving}"
     )
