@@ -16,6 +16,7 @@ from vispose.tagslam.config import TagConfig, load_tags_config
 from vispose.tagslam.detect import CACHE_NAME, FrameDetections, aprilgrid_hint, check_frames, detect_images
 from vispose.tagslam.detector import DetectorSettings
 from vispose.tagslam.filters import FilterReport, FilterSettings, drop_reasons, filter_detections
+from vispose.tagslam.flip_risk import folder_filters
 from vispose.tagslam.graph import GraphOptions, GraphResult, solve_graph
 from vispose.tagslam.init import InitOptions, InitResult, initialize
 from vispose.tagslam.observations import Observations, build_observations
@@ -63,6 +64,7 @@ class TagSlamResult:
     timings: dict[str, float]
     hint: str | None = None  # frames that look like a Kalibr aprilgrid read by the plain detector
     not_used: tuple[str, ...] = ()  # settings of a TagSLAM tags file this front-end does not apply
+    filter_lines: tuple[str, ...] = ()  # what TagSLAM's observation filters dropped or withheld (flip_risk)
 
     def summary(self) -> str:
         n = len(self.images)
@@ -82,6 +84,7 @@ class TagSlamResult:
         dropped = self.filters.dropped_text()
         if dropped:
             lines.append("detections dropped: " + dropped)
+        lines += self.filter_lines
         if self.unreadable:
             lines.append(
                 f"unreadable images ({len(self.unreadable)}): " + ", ".join(n for n, _ in self.unreadable[:10])
@@ -215,15 +218,37 @@ def _detector_settings(opt: TagSlamOptions, cfg: TagConfig) -> DetectorSettings:
     )
 
 
+@dataclass
+class FolderSolve:
+    """The folder front-end's solve of its observations: ``obs`` those TagSLAM's filters leave
+    (``graph.used`` is per row of it), the initial and final states, the filters' summary lines."""
+
+    obs: Observations
+    init: InitResult
+    graph: GraphResult
+    filter_lines: list[str]
+
+
+def solve_folder(obs: Observations, camera: CameraModel, cfg: TagConfig, opt: TagSlamOptions) -> FolderSolve:
+    """The folder front-end after detection: a TagSLAM tags file's observation filters, the same
+    call as the bag path's (:func:`~vispose.tagslam.flip_risk.apply_tagslam_filters`), then
+    :func:`solve_observations` on what they leave."""
+    filtered, lines = folder_filters(obs, cfg.tagslam, "camera")
+    init, graph = solve_observations(filtered.obs[0], camera, cfg, opt, filtered.init_obs[0])
+    return FolderSolve(filtered.obs[0], init, graph, lines)
+
+
 def solve_observations(
-    obs: Observations, camera: CameraModel, cfg: TagConfig, opt: TagSlamOptions
+    obs: Observations, camera: CameraModel, cfg: TagConfig, opt: TagSlamOptions, init_obs: Observations | None = None
 ) -> tuple[InitResult, GraphResult]:
-    """The folder front-end after detection: initial poses from the tags of known pose that are
-    seen (at least one must be), then the one solver (:func:`~vispose.tagslam.graph.solve_graph`:
-    one camera over the static map of ``cfg``). Frames are keyed by their index in the folder."""
+    """The solve of ``obs``: initial poses from the tags of known pose that are seen (at least one
+    must be) on ``init_obs`` (``obs`` as initialisation sees them, :func:`solve_folder`; default
+    ``obs``), then the one solver (:func:`~vispose.tagslam.graph.solve_graph`: one camera over
+    the static map of ``cfg``). Frames are keyed by their index in the folder."""
     known_seen = [t for t in cfg.known if np.any(obs.tag == t)]
     known_T = {t: cfg.known[t].world_T_tag for t in known_seen}
-    static = obs.subset(~np.isin(obs.tag, list(cfg.moving))) if cfg.moving else obs  # moving bodies: the solver's
+    seen = obs if init_obs is None else init_obs
+    static = seen.subset(~np.isin(seen.tag, list(cfg.moving))) if cfg.moving else seen  # moving bodies: the solver's
     init: InitResult = initialize(static, known_T, camera, opt.init)
     known_noise = {
         t: (cfg.known[t].world_T_tag, cfg.known[t].position_noise, cfg.known[t].rotation_noise) for t in known_seen
@@ -275,7 +300,8 @@ def run_tagslam(
     known_seen = [t for t in cfg.known if t in sizes]
     if not known_seen:
         raise _known_never_seen(cfg, sorted({int(t) for t in obs.tag}), frames, camera, opt)
-    init, graph = solve_observations(obs, camera, cfg, opt)
+    solved = solve_folder(obs, camera, cfg, opt)
+    obs, init, graph = solved.obs, solved.init, solved.graph
     timings["solve"] = time.perf_counter() - t1
 
     quality = assess_frames(seq.frames, obs, init, graph, camera, opt)
@@ -301,6 +327,7 @@ def run_tagslam(
         timings,
         aprilgrid_hint(frames),
         cfg.not_used,
+        tuple(solved.filter_lines),
     )
     if out is not None:
         from vispose.tagslam.outputs import write_outputs
@@ -309,4 +336,4 @@ def run_tagslam(
     return result
 
 
-__all__ = ["TagSlamOptions", "TagSlamResult", "run_tagslam", "solve_observations"]
+__all__ = ["FolderSolve", "TagSlamOptions", "TagSlamResult", "run_tagslam", "solve_folder", "solve_observations"]

@@ -37,7 +37,7 @@ from vispose.errors import VisposeError
 from vispose.keyed import Keyed, load_yaml
 from vispose.tagslam.config_values import read_sigmas, read_tag_size
 from vispose.tagslam.tag_model import FAMILY_SIZES, supported_families
-from vispose.tagslam.tagslam_config import BODY_KEYS_USED, PosePrior, load_tagslam_config
+from vispose.tagslam.tagslam_config import BODY_KEYS_USED, PosePrior, TagslamConfig, load_tagslam_config
 from vispose.typing import F64
 
 #: Prior sigmas of the anchor tag (metres, radians): it defines the world frame.
@@ -74,6 +74,9 @@ class TagConfig:
     # tags placed on a static body that has no pose: tag -> (body, body_T_tag prior); the solve
     # estimates the body's map pose from its other tags' (RigProblem.tag_body, as the bag path does)
     body_tags: Mapping[int, tuple[str, PosePrior]] = field(default_factory=dict)
+    # a TagSLAM tags file as TagSLAM's reader has it: its observation filters apply
+    # (vispose.tagslam.flip_risk.apply_tagslam_filters, as on the bag path); None for ours
+    tagslam: TagslamConfig | None = None
 
     def size_of(self, tag_id: int) -> float | None:
         """The edge length of ``tag_id`` (m), or ``None`` when the tag is to be ignored."""
@@ -192,6 +195,10 @@ def _from_ours(doc: Keyed, family: str) -> TagConfig:
 #: body keys of a TagSLAM tags file that the image-folder front-end applies (the others: the bag
 #: front-end's: odometry, fake odometry, ignore_tags, max_hamming_distance)
 FOLDER_BODY_KEYS = frozenset(k for k in BODY_KEYS_USED if "odom" not in k) - {"ignore_tags", "max_hamming_distance"}
+#: tagslam_parameters the image-folder front-end applies (vispose.tagslam.flip_risk.apply_tagslam_filters)
+FOLDER_FILTERS = frozenset(
+    {"minimum_viewing_angle", "minimum_tag_area", "ambiguity_angle_threshold", "max_ambiguity_ratio"}
+)
 #: top-level keys of a TagSLAM tags file that the image-folder front-end applies
 FOLDER_TOP_KEYS = frozenset({"bodies", "body_defaults", "default_body", "tag_family", "tag_map"})
 
@@ -200,7 +207,9 @@ def _not_used_by_folder(raw: Mapping[str, Any]) -> tuple[str, ...]:
     """The settings given in a TagSLAM tags file that the image-folder front-end does not apply
     (``tagslam_parameters.K``, top-level keys, ``bodies.NAME.K``: odometry, amnesia, filters ...)."""
     params = raw.get("tagslam_parameters")
-    out = [f"tagslam_parameters.{k}" for k in (params if isinstance(params, Mapping) else {})]
+    out = [
+        f"tagslam_parameters.{k}" for k in (params if isinstance(params, Mapping) else {}) if k not in FOLDER_FILTERS
+    ]
     out += [str(k) for k in raw if k not in FOLDER_TOP_KEYS and k != "tagslam_parameters"]
     for entry in raw.get("bodies") or []:
         for name, body in entry.items() if isinstance(entry, Mapping) else ():
@@ -268,6 +277,7 @@ def _from_tagslam(path: Path, family: str, raw: Mapping[str, Any]) -> TagConfig:
         moving=moving,
         not_used=_not_used_by_folder(raw),
         body_tags=body_tags,
+        tagslam=ts,
     )
 
 

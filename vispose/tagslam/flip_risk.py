@@ -1,5 +1,12 @@
-"""TagSLAM's ``ambiguity_angle_threshold`` and ``max_ambiguity_ratio``: tag observations whose
-pose could flip are not used to initialise a pose.
+"""TagSLAM's ``minimum_viewing_angle``, ``ambiguity_angle_threshold`` and ``max_ambiguity_ratio``:
+tag observations seen too obliquely, or whose pose could flip, are not used to initialise a pose;
+and :func:`apply_tagslam_filters`, the one call of TagSLAM's observation filters for both
+front-ends (``minimum_tag_area``'s drop with them, :func:`~vispose.tagslam.frame_filters.prefilter`).
+
+``minimum_viewing_angle`` (``init_pose::pose_from_4``, "dropping tag with low viewing angle"):
+a tag seen below it gives no pose, through the same "no valid pose" return as the ambiguity rule
+below, so it too initialises nothing but joins the solve once its stamp and tag are posed
+(``graph_utils::initialize_from`` adds every factor of a solved subgraph to the optimizer).
 
 TagSLAM (``init_pose::pose_from_4``) measures how well a tag's own four corners pin its pose with
 the test of Schweighofer and Pinz ("Robust pose estimation from a planar target", 2006): the
@@ -26,15 +33,16 @@ and the summary counts the others with their reason (:mod:`vispose.tagslam.rig_u
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from vispose.tagslam.frame_filters import viewing_angle_deg
+from vispose.tagslam.frame_filters import FrameDrops, drop_lines, prefilter, viewing_angle_deg
 from vispose.tagslam.observations import Observations
 from vispose.tagslam.rig_graph import RigProblem
 from vispose.tagslam.tag_model import tag_corners_tag
+from vispose.tagslam.tagslam_config import TagslamConfig
 from vispose.typing import F64
 
 _Z = np.array([0.0, 0.0, 1.0])
@@ -160,22 +168,89 @@ def withhold_poses(obs: Observations, mask: NDArray[np.bool_]) -> Observations:
     return replace(obs, ippe_rms=np.where(mask[:, None], np.inf, obs.ippe_rms))
 
 
-def init_view(prob: RigProblem, limits: tuple[float, float], names: Sequence[str]) -> tuple[RigProblem, list[str]]:
-    """The problem initialisation sees: the observations at risk of flipping (:func:`at_risk`,
-    ``limits`` = ambiguity_angle_threshold in degrees, max_ambiguity_ratio) offer no IPPE pose;
-    and the summary line counting them per camera (none: no line)."""
-    masks = [at_risk(o, *limits) for o in prob.obs]
+def withheld(obs: Observations, cfg: TagslamConfig) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Per observation, the two reasons TagSLAM's ``pose_from_4`` gives it no pose, in its order:
+    seen below ``minimum_viewing_angle``; else at risk of flipping (:func:`at_risk`)."""
+    oblique = viewing_angle_deg(obs) < cfg.minimum_viewing_angle_deg
+    return oblique, at_risk(obs, *cfg.ambiguity) & ~oblique
+
+
+def _line(what: str, masks: Sequence[NDArray[np.bool_]], names: Sequence[str]) -> list[str]:
     n = [int(m.sum()) for m in masks]
     if not sum(n):
-        return prob, []
-    obs = [withhold_poses(o, m) for o, m in zip(prob.obs, masks)]
+        return []
     cams = ", ".join(f"{c} {k}" for c, k in zip(names, n) if k)
-    line = (
-        f"observations not used to initialise a pose (seen below ambiguity_angle_threshold {limits[0]:g} deg with an"
-        f" ambiguity ratio above max_ambiguity_ratio {limits[1]:g}, as TagSLAM): {sum(n)} ({cams});"
+    return [
+        f"observations not used to initialise a pose ({what}, as TagSLAM): {sum(n)} ({cams});"
         " they join the solve where other observations pose their stamp and tag"
+    ]
+
+
+def init_observations(
+    obs: Sequence[Observations], cfg: TagslamConfig, names: Sequence[str]
+) -> tuple[list[Observations], list[str]]:
+    """Per camera, its observations as initialisation sees them (those :func:`withheld` offer no
+    IPPE pose, :func:`withhold_poses`), and one summary line per reason (none withheld: no line)."""
+    masks = [withheld(o, cfg) for o in obs]
+    a, r = cfg.ambiguity
+    lines = _line(
+        f"seen below minimum_viewing_angle {cfg.minimum_viewing_angle_deg:g} deg", [m[0] for m in masks], names
     )
-    return replace(prob, obs=obs), [line]
+    lines += _line(
+        f"seen below ambiguity_angle_threshold {a:g} deg with an ambiguity ratio above max_ambiguity_ratio {r:g}",
+        [m[1] for m in masks],
+        names,
+    )
+    return [withhold_poses(o, m[0] | m[1]) if (m[0] | m[1]).any() else o for o, m in zip(obs, masks)], lines
 
 
-__all__ = ["ambiguity_ratio", "at_risk", "init_view", "withhold_poses"]
+@dataclass(frozen=True)
+class FilteredObservations:
+    """What TagSLAM's observation filters leave, per camera: ``obs`` the solve's (``minimum_tag_area``
+    applied), ``init_obs`` the same rows as initialisation sees them, and the summary lines."""
+
+    obs: list[Observations]
+    init_obs: list[Observations]
+    lines: list[str]
+
+
+def apply_tagslam_filters(
+    obs: Sequence[Observations], cfg: TagslamConfig, names: Sequence[str], drops: FrameDrops
+) -> FilteredObservations:
+    """TagSLAM's observation filters, the one call of both front-ends: ``minimum_tag_area`` drops
+    (:func:`~vispose.tagslam.frame_filters.prefilter`, counted in ``drops``), then
+    ``minimum_viewing_angle`` and the ambiguity rule withhold poses from initialisation only."""
+    kept = prefilter(obs, cfg, names, drops)
+    init_obs, lines = init_observations(kept, cfg, names)
+    return FilteredObservations(kept, init_obs, lines)
+
+
+def init_view(prob: RigProblem, filtered: FilteredObservations) -> RigProblem:
+    """The problem initialisation sees: ``prob`` (whose observations are ``filtered.obs``) with
+    the observations' IPPE poses withheld as :func:`apply_tagslam_filters` decided."""
+    if len(prob.obs) != len(filtered.obs) or any(a is not b for a, b in zip(prob.obs, filtered.obs)):
+        raise ValueError("init_view: the problem's observations are not the filtered ones")
+    return replace(prob, obs=list(filtered.init_obs))
+
+
+def folder_filters(obs: Observations, cfg: TagslamConfig | None, name: str) -> tuple[FilteredObservations, list[str]]:
+    """The image-folder front-end's one camera through :func:`apply_tagslam_filters` (``cfg`` None,
+    a tags file of ours: nothing filtered), and all its summary lines (drops included)."""
+    if cfg is None:
+        return FilteredObservations([obs], [obs], []), []
+    drops = FrameDrops()
+    filtered = apply_tagslam_filters([obs], cfg, [name], drops)
+    return filtered, drop_lines(cfg, drops) + filtered.lines
+
+
+__all__ = [
+    "FilteredObservations",
+    "ambiguity_ratio",
+    "apply_tagslam_filters",
+    "at_risk",
+    "folder_filters",
+    "init_observations",
+    "init_view",
+    "withheld",
+    "withhold_poses",
+]

@@ -2,10 +2,9 @@
 each dropped item is counted with its reason for the run summary.
 
 * ``minimum_viewing_angle`` (degrees; TagSLAM's ``init_pose::pose_from_4``): a tag whose pose
-  from its own four corners has a viewing angle below it is not used. The viewing angle is the
-  angle between the line of sight to the tag's centre and the tag's plane (90 degrees: seen
-  head-on), here from the observation's best IPPE pose (TagSLAM: its homography + PnP pose,
-  the same 4-point pose). :func:`drop_oblique`.
+  from its own four corners has a viewing angle (:func:`viewing_angle_deg`) below it gives no
+  pose, so it initialises nothing, yet joins the solve where other observations pose its stamp
+  and tag: not a drop, applied with the ambiguity rule by :mod:`vispose.tagslam.flip_risk`.
 * ``minimum_tag_area`` (px², TagSLAM's ``TagSLAM::processTags``, shoelace area of the detected
   corners): smaller tags are not used. :func:`drop_small`.
 * ``max_subgraph_error`` (TagSLAM's ``GraphUpdater``): a frame's new factors are first optimized
@@ -36,7 +35,6 @@ from vispose.tagslam.rig_graph import RigProblem, RigResult
 from vispose.tagslam.tagslam_config import TagslamConfig
 from vispose.typing import F64
 
-OBLIQUE = "seen below minimum_viewing_angle"
 SMALL = "smaller than minimum_tag_area"
 SUBGRAPH = "in frames above max_subgraph_error"
 
@@ -77,24 +75,21 @@ def _keep(prob: RigProblem, keep: Sequence[NDArray[np.bool_]]) -> RigProblem:
     return replace(prob, obs=[o.subset(k) for o, k in zip(prob.obs, keep)])
 
 
-def drop_oblique(prob: RigProblem, min_deg: float, names: Sequence[str], drops: FrameDrops) -> RigProblem:
-    """The problem without the observations seen below ``min_deg`` (counted in ``drops``)."""
-    if min_deg <= 0:
-        return prob
-    keep = [viewing_angle_deg(o) >= min_deg for o in prob.obs]
-    for name, k in zip(names, keep):
-        drops.add(OBLIQUE, name, int(np.sum(~k)))
-    return _keep(prob, keep)
-
-
 def drop_small(prob: RigProblem, min_area_px: float, names: Sequence[str], drops: FrameDrops) -> RigProblem:
     """The problem without the observations whose corners span less than ``min_area_px``."""
     if min_area_px <= 0:
         return prob
-    keep = [np.array([quad_area(uv) >= min_area_px for uv in o.corners_uv], dtype=bool) for o in prob.obs]
+    return replace(prob, obs=_large(prob.obs, min_area_px, names, drops))
+
+
+def _large(
+    obs: Sequence[Observations], min_area_px: float, names: Sequence[str], drops: FrameDrops
+) -> list[Observations]:
+    """Per camera, its observations whose corners span at least ``min_area_px`` (the others counted)."""
+    keep = [np.array([quad_area(uv) >= min_area_px for uv in o.corners_uv], dtype=bool) for o in obs]
     for name, k in zip(names, keep):
         drops.add(SMALL, name, int(np.sum(~k)))
-    return _keep(prob, keep)
+    return [o.subset(k) for o, k in zip(obs, keep)]
 
 
 def observation_errors(res: RigResult, pixel_noise: float) -> list[F64]:
@@ -133,22 +128,21 @@ def without_frames(
     return _keep(prob, keep)
 
 
-def prefilter(prob: RigProblem, cfg: TagslamConfig, names: Sequence[str], drops: FrameDrops) -> RigProblem:
-    """``minimum_viewing_angle`` and ``minimum_tag_area`` applied (before initialisation); a
-    camera they leave without any of its observations is an error naming the counts."""
-    before = [len(o) for o in prob.obs]
-    prob = drop_oblique(prob, cfg.minimum_viewing_angle_deg, names, drops)
-    prob = drop_small(prob, cfg.minimum_tag_area_px, names, drops)
-    for name, n, o in zip(names, before, prob.obs):
-        if n and not len(o):
-            why = ", ".join(f"{per[name]} {r}" for r, per in drops.by_reason.items() if per.get(name))
+def prefilter(
+    obs: Sequence[Observations], cfg: TagslamConfig, names: Sequence[str], drops: FrameDrops
+) -> list[Observations]:
+    """Per camera, its observations less those ``minimum_tag_area`` drops (before initialisation;
+    counted in ``drops``); a camera left without any of its observations is an error naming the count."""
+    out = _large(obs, cfg.minimum_tag_area_px, names, drops) if cfg.minimum_tag_area_px > 0 else list(obs)
+    for name, o, kept in zip(names, obs, out):
+        if len(o) and not len(kept):
             raise VisposeError(
-                f"none of camera {name}'s {n} tag observations is used: {why}",
+                f"none of camera {name}'s {len(o)} tag observations is used: {len(o)} {SMALL}"
+                f" ({cfg.minimum_tag_area_px:g} px^2)",
                 path=cfg.source,
-                hint="lower minimum_viewing_angle / minimum_tag_area in tagslam_parameters, or solve"
-                " without the camera (--camera-name)",
+                hint="lower minimum_tag_area in tagslam_parameters, or solve without the camera (--camera-name)",
             )
-    return prob
+    return out
 
 
 def unseen_bodies(cfg: TagslamConfig, prob: RigProblem) -> list[str]:
@@ -165,16 +159,14 @@ def unseen_bodies(cfg: TagslamConfig, prob: RigProblem) -> list[str]:
 
 def drop_lines(cfg: TagslamConfig, drops: FrameDrops) -> list[str]:
     """The summary lines of ``drops`` with the config's limits."""
-    limits = {OBLIQUE: cfg.minimum_viewing_angle_deg, SMALL: cfg.minimum_tag_area_px, SUBGRAPH: cfg.max_subgraph_error}
+    limits = {SMALL: cfg.minimum_tag_area_px, SUBGRAPH: cfg.max_subgraph_error}
     return drops.lines(limits)
 
 
 __all__ = [
-    "OBLIQUE",
     "SMALL",
     "SUBGRAPH",
     "FrameDrops",
-    "drop_oblique",
     "drop_lines",
     "drop_small",
     "frames_above",

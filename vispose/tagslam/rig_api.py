@@ -8,7 +8,7 @@ import functools
 import math
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +18,8 @@ from vispose.tagslam.amnesia import MotionPrior, motion_of, solve_tagslam
 from vispose.tagslam.bag import load_bag_detections
 from vispose.tagslam.bag_open import DEFAULT_MAX_BYTES
 from vispose.tagslam.bodies import DropReport, build_rig_problem, known_world_tags, rig_body_of, static_default_dropped
-from vispose.tagslam.flip_risk import init_view
-from vispose.tagslam.frame_filters import FrameDrops, drop_lines, prefilter, unseen_bodies
+from vispose.tagslam.flip_risk import apply_tagslam_filters, init_view
+from vispose.tagslam.frame_filters import FrameDrops, drop_lines, unseen_bodies
 from vispose.tagslam.init import InitOptions
 from vispose.tagslam.odometry import moving_odometry, odometry_links, odometry_topics
 from vispose.tagslam.outputs import write_bag_outputs
@@ -306,18 +306,18 @@ def run_tagslam_bag(
             hint="check tagtopic in cameras.yaml",
         )
     prob, stamps, drops, statics = build_rig_problem(det, cfg, cams, extrinsics)
-    # hook (vispose.tagslam.frame_filters): minimum_viewing_angle, minimum_tag_area
+    # hook (vispose.tagslam.flip_risk, both front-ends' one call): minimum_tag_area drops;
+    # minimum_viewing_angle, ambiguity_angle_threshold / max_ambiguity_ratio: initialisation only
     frame_drops = FrameDrops()
-    prob = prefilter(prob, cfg, names, frame_drops)
+    filtered = apply_tagslam_filters(prob.obs, cfg, names, frame_drops)
+    prob = replace(prob, obs=filtered.obs)
     links = None if odom is None else odometry_links(det.odometry, odom, stamps, cfg.approximate_sync, bag)
     if links is not None:
         prob.odometry = links.links
     odometry_lines = moving_odometry(cfg, prob, det.odometry, stamps, cfg.approximate_sync, bag)
     timings["read"] = time.perf_counter() - t0
     t1 = time.perf_counter()
-    # hook (vispose.tagslam.flip_risk): ambiguity_angle_threshold, max_ambiguity_ratio (initialisation only)
-    init_prob, flip_lines = init_view(prob, cfg.ambiguity, names)
-    init, anchor = _initial(init_prob, opt, tagslam_config)
+    init, anchor = _initial(init_view(prob, filtered), opt, tagslam_config)
     timings["init"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     ropt = RigOptions(
@@ -335,7 +335,7 @@ def run_tagslam_bag(
     run = BagRunResult(cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line())
     run.odometry_line = "" if links is None else links.line()
     _place_static_rig(run)
-    run.notes += default_note + odometry_lines + motion_lines + drop_lines(cfg, frame_drops) + flip_lines
+    run.notes += default_note + odometry_lines + motion_lines + drop_lines(cfg, frame_drops) + filtered.lines
     run.notes += _unused_notes(cfg, cams, extrinsics, prob)
     check_every_camera_used(names, prob, run.unused)
     if out_dir is not None:

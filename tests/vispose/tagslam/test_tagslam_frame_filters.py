@@ -1,19 +1,34 @@
 """TagSLAM's minimum_viewing_angle, minimum_tag_area and max_subgraph_error
-(vispose/tagslam/frame_filters.py, amnesia.solve_tagslam): what is dropped, and that it is counted."""
+(vispose/tagslam/frame_filters.py, flip_risk.py, amnesia.solve_tagslam): what is dropped or only
+kept from initialisation, that it is counted, and that both front-ends apply the same filters."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
-from tagslam_bag_fixtures import CAMERA, CONFIG, write_bag, write_problem
+from tagslam_bag_fixtures import (
+    CAMERA,
+    CONFIG,
+    T0_NS,
+    TAGS_TS,
+    camera_detections,
+    camera_pose_yaml,
+    camera_yaml,
+    rig_path,
+    static_map_body,
+    write_bag,
+    write_problem,
+)
 
+from vispose.tagslam.api import TagSlamOptions, solve_folder
+from vispose.tagslam.config import load_tags_config
+from vispose.tagslam.flip_risk import init_observations
 from vispose.tagslam.frame_filters import (
-    OBLIQUE,
     SMALL,
     FrameDrops,
-    drop_oblique,
     drop_small,
     frames_above,
     viewing_angle_deg,
@@ -44,22 +59,29 @@ def test_viewing_angle_is_the_angle_between_the_line_of_sight_and_the_tag_plane(
     assert np.allclose(viewing_angle_deg(obs), [90.0, 60.0, 30.0, 10.0], atol=0.5)
 
 
-def test_oblique_and_small_observations_are_dropped_and_counted() -> None:
+def test_oblique_observations_offer_no_pose_yet_stay_and_small_ones_are_dropped(tmp_path: Path) -> None:
+    """minimum_viewing_angle (TagSLAM's pose_from_4: no valid pose) withholds the observation's
+    IPPE poses from initialisation and keeps it for the solve; minimum_tag_area drops it."""
     obs = _tilted([0.0, 70.0, 85.0])
-    prob = RigProblem([obs], [CAMERA], {0: np.eye(4)}, {}, {}, {})
-    drops = FrameDrops()
-    kept = drop_oblique(prob, 12.0, ["cam0"], drops)
-    assert len(kept.obs[0]) == 2 and list(kept.obs[0].tag) == [0, 1]
-    assert drops.by_reason[OBLIQUE]["cam0"] == 1
-    assert drop_oblique(prob, 0.0, ["cam0"], FrameDrops()) is prob  # 0: off
+    (tmp_path / "t.yaml").write_text(
+        CONFIG.replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  ambiguity_angle_threshold: 0\n")
+    )
+    cfg = load_tagslam_config(tmp_path / "t.yaml")
+    (seen,), lines = init_observations([obs], cfg, ["cam0"])
+    assert len(seen) == 3 and np.array_equal(seen.corners_uv, obs.corners_uv)  # nothing dropped
+    assert np.isinf(seen.ippe_rms[2]).all() and np.array_equal(seen.ippe_rms[:2], obs.ippe_rms[:2])
+    assert lines == [
+        "observations not used to initialise a pose (seen below minimum_viewing_angle 12 deg, as TagSLAM): 1 (cam0 1);"
+        " they join the solve where other observations pose their stamp and tag"
+    ]
+    off = replace(cfg, minimum_viewing_angle_deg=0.0)
+    assert init_observations([obs], off, ["cam0"]) == ([obs], [])  # 0: off
     # area: the head-on 0.2 m tag at 1 m spans 50 x 50 px at f 250
+    drops = FrameDrops()
+    prob = RigProblem([obs], [CAMERA], {0: np.eye(4)}, {}, {}, {})
     small = drop_small(prob, 2000.0, ["cam0"], drops)
     assert list(small.obs[0].tag) == [0] and drops.by_reason[SMALL]["cam0"] == 2
-    lines = drops.lines({OBLIQUE: 12.0, SMALL: 2000.0})
-    assert lines == [
-        "observations dropped seen below minimum_viewing_angle (12): 1 (cam0 1)",
-        "observations dropped smaller than minimum_tag_area (2000): 2 (cam0 2)",
-    ]
+    assert drops.lines({SMALL: 2000.0}) == ["observations dropped smaller than minimum_tag_area (2000): 2 (cam0 2)"]
 
 
 def test_frames_above_the_limit_use_gtsams_error_of_one_tag() -> None:
@@ -113,17 +135,17 @@ def test_a_broken_frame_is_thrown_away_and_counted(tmp_path: Path) -> None:
     (tmp_path / "tagslam.yaml").write_text(
         config.replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  max_subgraph_error: 50.0\n")
     )
-    run = run_tagslam_bag(*files, None, BagOptions(covariances=False))
+    run = run_tagslam_bag(files[0], files[1], files[2], files[3], None, BagOptions(covariances=False))
     assert 4 not in run.map_T_rig and len(run.map_T_rig) == 7
     line = next(n for n in run.notes if n.startswith("observations dropped in frames above max_subgraph_error (50)"))
     assert line.endswith("; 1 stamps thrown away")
     assert "max_subgraph_error" not in " ".join(run.config.ignored)
     (tmp_path / "tagslam.yaml").write_text(config)  # no max_subgraph_error: TagSLAM's default, 50
-    default = run_tagslam_bag(*files, None, BagOptions(covariances=False))
+    default = run_tagslam_bag(files[0], files[1], files[2], files[3], None, BagOptions(covariances=False))
     assert 4 not in default.map_T_rig
     loose = config.replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  max_subgraph_error: 1000000000.0\n")
     (tmp_path / "tagslam.yaml").write_text(loose)
-    plain = run_tagslam_bag(*files, None, BagOptions(covariances=False))
+    plain = run_tagslam_bag(files[0], files[1], files[2], files[3], None, BagOptions(covariances=False))
     assert 4 in plain.map_T_rig and not any("max_subgraph_error" in n for n in plain.notes)
 
 
@@ -132,19 +154,19 @@ def test_a_camera_the_filters_leave_without_observations_is_an_error(tmp_path: P
     from vispose.tagslam.frame_filters import prefilter
 
     (tmp_path / "t.yaml").write_text(
-        CONFIG.replace("  minimum_viewing_angle: 12.0\n", "  minimum_viewing_angle: 80.0\n")
+        CONFIG.replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  minimum_tag_area: 2000\n")
     )
     cfg = load_tagslam_config(tmp_path / "t.yaml")
-    prob = RigProblem([_tilted([0.0]), _tilted([30.0, 45.0])], [CAMERA, CAMERA], {0: np.eye(4)}, {1: None}, {}, {})
-    with pytest.raises(VisposeError, match=r"none of camera cam1's 2 tag observations is used: 2 seen below"):
-        prefilter(prob, cfg, ["cam0", "cam1"], FrameDrops())
-    kept = prefilter(replace_obs(prob, [prob.obs[0], prob.obs[0]]), cfg, ["cam0", "cam1"], FrameDrops())
-    assert [len(o) for o in kept.obs] == [1, 1]
+    obs = [_tilted([0.0]), _tilted([70.0, 75.0])]  # cam1's tags span less than 2000 px^2
+    with pytest.raises(VisposeError, match=r"none of camera cam1's 2 tag observations is used: 2 smaller than"):
+        prefilter(obs, cfg, ["cam0", "cam1"], FrameDrops())
+    assert [len(o) for o in prefilter([obs[0], obs[0]], cfg, ["cam0", "cam1"], FrameDrops())] == [1, 1]
+    # seen obliquely is not a drop: a camera seeing only that way is kept (unused if nothing poses it)
+    steep = replace(cfg, minimum_tag_area_px=0.0, minimum_viewing_angle_deg=80.0)
+    assert [len(o) for o in prefilter(obs, steep, ["cam0", "cam1"], FrameDrops())] == [1, 2]
 
 
 def replace_obs(prob: RigProblem, obs: list) -> RigProblem:
-    from dataclasses import replace
-
     return replace(prob, obs=obs)
 
 
@@ -158,3 +180,74 @@ def test_bodies_with_no_tag_observed_are_named(tmp_path: Path) -> None:
     assert unseen_bodies(cfg, prob) == ["board"]
     board = type(obs)(obs.frame, np.array([10, 11]), obs.size, obs.corners_uv, obs.ippe, obs.ippe_rms, obs.xy_norm)
     assert unseen_bodies(cfg, replace_obs(prob, [board])) == ["room"]
+
+
+#: the map body of tests/vispose/tagslam/test_tagslam_one_program.py (tag 0 placed, 1-3 free) and a
+#: moving camera that is the rig; ambiguity_angle_threshold off: minimum_viewing_angle alone
+ONE_CAMERA = (
+    "tagslam_parameters:\n  pixel_noise: 1.0\n  ambiguity_angle_threshold: 0\n  minimum_viewing_angle: ANGLE\n"
+    "default_body: map\nbodies:\n"
+    + static_map_body("map", "1.0e-6", "1.0e-6")
+    + " - rig:\n     is_static: false\n     type: simple\n"
+)
+ONLY_OBLIQUE = 7  # at this stamp only tag 1 is kept, seen at 43 deg
+
+
+def _oblique_scene(folder: Path, angle: float) -> list:
+    """16 stamps of the one camera over tags 0-3 (0.1 px), stamp 7 seeing tag 1 alone at 43 deg;
+    viewing angles 43-80 deg (tags 1 and 2 below 50 at 11 stamps): the bag's files in ``folder``."""
+    files = (("tagslam.yaml", ONE_CAMERA.replace("ANGLE", str(angle))), ("cameras.yaml", camera_yaml("cam0")))
+    for name, text in files + (("camera_poses.yaml", camera_pose_yaml("cam0", "1.0e7")),):
+        (folder / name).write_text(text)
+    rng = np.random.default_rng(5)
+    per_stamp = [[d for d in camera_detections(T, rng, 0.1) if d[0] in TAGS_TS] for T in rig_path(16)]
+    per_stamp[ONLY_OBLIQUE] = [d for d in per_stamp[ONLY_OBLIQUE] if d[0] == 1]
+    write_bag(folder / "tag_detections.bag", "ros1", [(T0_NS + i * 100_000_000, 0, d) for i, d in enumerate(per_stamp)])
+    return per_stamp
+
+
+def _both_front_ends(folder: Path, per_stamp: list) -> tuple:
+    rows = [(i, t, size, uv) for i, dets in enumerate(per_stamp) for t, uv, _, size in dets]
+    obs, _ = make_observations(
+        np.array([r[0] for r in rows]),
+        np.array([r[1] for r in rows]),
+        np.array([r[2] for r in rows]),
+        np.stack([r[3] for r in rows]),
+        CAMERA,
+    )
+    solved = solve_folder(obs, CAMERA, load_tags_config(folder / "tagslam.yaml"), TagSlamOptions())
+    files = [folder / n for n in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag")]
+    run = run_tagslam_bag(files[0], files[1], files[2], files[3], None, BagOptions(robust=True, covariances=False))
+    return solved, run
+
+
+@pytest.mark.slow
+def test_both_front_ends_keep_oblique_observations_from_initialisation_only(tmp_path: Path) -> None:
+    """minimum_viewing_angle 50: the 11 observations below it initialise nothing, yet those at
+    stamps other observations pose are used in both front-ends (a drop, as before, leaves them
+    out); stamp 7, seen only below it, gets no pose; both give the same poses. At 0 it is posed."""
+    per_stamp = _oblique_scene(tmp_path, 50.0)
+    solved, run = _both_front_ends(tmp_path, per_stamp)
+    bag_T = {s: T @ run.result.state.rig_T_cam[0] for s, T in run.map_T_rig.items()}
+    expect = [s for s in range(16) if s != ONLY_OBLIQUE]
+    assert sorted(solved.graph.world_T_cam) == sorted(bag_T) == expect
+    dpos = max(float(np.linalg.norm(solved.graph.world_T_cam[s][:3, 3] - bag_T[s][:3, 3])) for s in expect)
+    assert dpos < 1e-6, dpos
+    oblique = viewing_angle_deg(solved.obs) < 50.0
+    assert int(oblique.sum()) == 11 and len(solved.obs) == 61  # nothing dropped
+    at_posed = oblique & (solved.obs.frame != ONLY_OBLIQUE)
+    assert solved.graph.used[at_posed].all() and not solved.graph.used[solved.obs.frame == ONLY_OBLIQUE].any()
+    bag_obs, bag_used = run.problem.obs[0], run.result.used[0]
+    bag_oblique = viewing_angle_deg(bag_obs) < 50.0
+    assert bag_used[bag_oblique & (bag_obs.frame != ONLY_OBLIQUE)].sum() == 10
+    assert not bag_used[bag_obs.frame == ONLY_OBLIQUE].any()
+    line = (
+        "observations not used to initialise a pose (seen below minimum_viewing_angle 50 deg, as TagSLAM): 11 ({});"
+        " they join the solve where other observations pose their stamp and tag"
+    )
+    assert line.format("cam0 11") in run.notes and solved.filter_lines == [line.format("camera 11")]
+    assert sum(run.unused[0].values()) == 1  # stamp 7's one observation, on the summary's unused line
+    (tmp_path / "tagslam.yaml").write_text(ONE_CAMERA.replace("ANGLE", "0.0"))
+    solved0, run0 = _both_front_ends(tmp_path, per_stamp)
+    assert ONLY_OBLIQUE in solved0.graph.world_T_cam and ONLY_OBLIQUE in run0.map_T_rig
+    assert solved0.filter_lines == [] and not any("initialise" in n for n in run0.notes)
