@@ -278,6 +278,7 @@ def _new(args: argparse.Namespace) -> int:
 def _info(project: Any, args: argparse.Namespace) -> None:
     """``project info``: inputs and their state, objects (with their consistency), exclusions."""
     from vispose.project import check_inputs
+    from vispose.project.bodies import limit_text
 
     print(f"project: {project.name}  (schema written by vispose {project.provenance.tool_version})")
     prov = project.provenance
@@ -286,6 +287,9 @@ def _info(project: Any, args: argparse.Namespace) -> None:
     for key, ref in project.inputs.named():
         state = problems.get(key, "ok")
         extra = f" [{project.inputs.camera_name}]" if key == "camera" and project.inputs.camera_name else ""
+        if key == "body_poses":
+            limits = project.inputs.max_body_sigma
+            extra = " [every pose kept]" if limits is None else f" [poses held worse than {limit_text(limits)} dropped]"
         print(f"  {key:8s} {ref.path}{extra}  ({state})")
     print(f"objects: {len(project.instances)}")
     consistency = _consistency(project, problems) if project.instances and not args.no_consistency else {}

@@ -152,7 +152,7 @@ class BodyPoses:
         """The rule's part of a body's summary line (empty without a limit)."""
         if self.limits is None:
             return "; every pose kept, however weakly held (--max-body-sigma 0 0)"
-        limit = f"{1e3 * self.limits[0]:g} mm / {math.degrees(self.limits[1]):g} deg"
+        limit = limit_text(self.limits)
         judged = self.judged.get(body, "")
         if not judged:
             return f"; no trajectory_{body}_sigma.csv: its poses kept unjudged (--max-body-sigma {limit} not applied)"
@@ -169,6 +169,11 @@ class BodyPoses:
         return f"; {len(dropped)} dropped as held worse than {limit} (1 sigma {what}; --max-body-sigma)" + (
             f": {each}" if each else ""
         )
+
+
+def limit_text(limits: tuple[float, float]) -> str:
+    """``"1 mm / 0.25 deg"`` of a limit in metres and radians."""
+    return f"{1e3 * limits[0]:g} mm / {math.degrees(limits[1]):g} deg"
 
 
 def body_sigma_limits(mm: float, deg: float) -> tuple[float, float] | None:
@@ -372,6 +377,7 @@ __all__ = [
     "mounted_label",
     "on_body",
     "stamp_rules",
+    "limit_text",
     "load_body_poses",
     "sha256_trajectories",
     "trajectory_files",

@@ -345,6 +345,8 @@ def test_project_new_max_body_sigma_drops_names_and_keeps_the_rule_for_rehash(tm
     project = load_project(seq.project)
     assert sorted(project.body_poses["arm"]) == ["000000.png", "000001.png"]
     assert project.inputs.max_body_sigma == pytest.approx((2e-3, math.radians(0.3)))
+    assert vispose_main(["project", "info", str(seq.project), "--no-consistency"]) == 0
+    assert "[poses held worse than 2 mm / 0.3 deg dropped]" in capsys.readouterr().out
     # tag SLAM run again: rehash reads the trajectories by the project's own rule
     save_sigmas(bodies / "trajectory_arm_sigma.csv", {}, {i * 10**9: _iso(1.8e-3, 0.1) for i in range(4)})
     loaded = load_project(seq.project, verify="skip")
