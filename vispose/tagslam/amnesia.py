@@ -191,6 +191,7 @@ def solve_amnesic(
     max_error: float = math.inf,
     n_stamps: int | None = None,
     moving_motion: Mapping[int, MotionPrior] | None = None,
+    withheld: Sequence[NDArray[np.bool_]] | None = None,
 ) -> tuple[RigResult, list[int]]:
     """Solve every stamp on its own (module docstring), stamps ``0 .. n_stamps - 1`` in order
     (default: up to the last the initial state poses). What carries over from stamp ``s - 1``
@@ -199,7 +200,8 @@ def solve_amnesic(
     else the fake odometry (``motion``, ``moving_motion`` per moving body), else nothing; a body
     not seen at a stamp is posed by what carries over alone (as TagSLAM poses it), or not at all.
     A stamp whose solve leaves an observation at or above ``max_error`` (``max_subgraph_error``,
-    :func:`~vispose.tagslam.frame_filters.frames_above`) is thrown away, its observations unused,
+    :func:`~vispose.tagslam.frame_filters.frames_above`, those ``withheld`` from initialisation
+    not judged) is thrown away, its observations unused,
     and the next stamp gets no carried prior (TagSLAM has no pose to carry). Returns the result
     and the stamps thrown away."""
     opt = replace(options or RigOptions(), corner_sigma_m=STAMP_CORNER_SIGMA, pin_ratio=1.0)
@@ -234,7 +236,8 @@ def solve_amnesic(
             out.unconstrained.append(f"stamp {s}")
             prev = _Carry()
             continue
-        if frames_above(sub, r, max_error, opt.pixel_noise)[0]:
+        judged = None if withheld is None else [w[i] for w, i in zip(withheld, idx)]
+        if frames_above(sub, r, max_error, opt.pixel_noise, judged)[0]:
             thrown.append(s)
             prev = _Carry()
             continue
@@ -282,10 +285,11 @@ def _solve_amnesia(
     n_stamps: int,
     names: Sequence[str],
     drops: FrameDrops,
+    withheld: Sequence[NDArray[np.bool_]] | None = None,
 ) -> tuple[RigResult, RigProblem, list[str]]:
     """``amnesia``: :func:`solve_amnesic`, the stamps it throws away dropped and counted."""
     moving = _moving_motion(cfg, prob)
-    res, thrown = solve_amnesic(prob, init, options, motion, cfg.max_subgraph_error, n_stamps, moving)
+    res, thrown = solve_amnesic(prob, init, options, motion, cfg.max_subgraph_error, n_stamps, moving, withheld)
     keep = not_at_stamps(prob, thrown)
     if thrown:
         drops.stamps = thrown
@@ -339,21 +343,24 @@ def solve_tagslam(
     n_stamps: int,
     names: Sequence[str],
     drops: FrameDrops,
+    withheld: Sequence[NDArray[np.bool_]] | None = None,
 ) -> tuple[RigResult, RigProblem, list[str]]:
     """The solve the config asks for: per stamp with ``amnesia``, else one batch with the fake
     odometry's links over the ``n_stamps`` stamps where the bag gives no odometry (``odometry``:
     it does for the rig; ``prob.moving_odometry``: for another moving body; stamps without a tag
     are then posed through the links, as TagSLAM poses them); the frames above
     ``max_subgraph_error`` thrown away (batch: solved again without them; counted in ``drops``
-    per camera ``names``). Returns the result, the problem it solved and the summary lines
-    saying how."""
+    per camera ``names``; the observations ``withheld`` from initialisation, per camera, are
+    neither judged nor in a stamp's subgraph, as TagSLAM's). Returns the result, the problem it
+    solved and the summary lines saying how."""
     limit = cfg.max_subgraph_error
     if cfg.amnesia:
-        return _solve_amnesia(cfg, prob, init, options, motion, n_stamps, names, drops)
+        return _solve_amnesia(cfg, prob, init, options, motion, n_stamps, names, drops, withheld)
     init, lines = _fake_links(cfg, prob, init, motion, odometry, n_stamps)
     res = solve_rig(prob, init, options)
-    flagged, _ = frames_above(prob, res, limit, options.pixel_noise)
-    thrown = [s for s in flagged if subgraph_error(prob, res, s, cfg.subgraph_prior, options, limit) >= limit]
+    flagged, _ = frames_above(prob, res, limit, options.pixel_noise, withheld)
+    judged = prob if withheld is None else replace(prob, obs=[o.subset(~w) for o, w in zip(prob.obs, withheld)])
+    thrown = [s for s in flagged if subgraph_error(judged, res, s, cfg.subgraph_prior, options, limit) >= limit]
     if len(flagged) > len(thrown):
         lines.append(
             f"max_subgraph_error: {len(flagged) - len(thrown)} stamps above it in the batch kept (below it solved"

@@ -187,11 +187,15 @@ def _line(what: str, masks: Sequence[NDArray[np.bool_]], names: Sequence[str]) -
 
 
 def init_observations(
-    obs: Sequence[Observations], cfg: TagslamConfig, names: Sequence[str]
+    obs: Sequence[Observations],
+    cfg: TagslamConfig,
+    names: Sequence[str],
+    masks: Sequence[tuple[NDArray[np.bool_], NDArray[np.bool_]]] | None = None,
 ) -> tuple[list[Observations], list[str]]:
     """Per camera, its observations as initialisation sees them (those :func:`withheld` offer no
-    IPPE pose, :func:`withhold_poses`), and one summary line per reason (none withheld: no line)."""
-    masks = [withheld(o, cfg) for o in obs]
+    IPPE pose, :func:`withhold_poses`; ``masks`` its result where known), and one summary line
+    per reason (none withheld: no line)."""
+    masks = [withheld(o, cfg) for o in obs] if masks is None else masks
     a, r = cfg.ambiguity
     lines = _line(
         f"seen below minimum_viewing_angle {cfg.minimum_viewing_angle_deg:g} deg", [m[0] for m in masks], names
@@ -207,10 +211,12 @@ def init_observations(
 @dataclass(frozen=True)
 class FilteredObservations:
     """What TagSLAM's observation filters leave, per camera: ``obs`` the solve's (``minimum_tag_area``
-    applied), ``init_obs`` the same rows as initialisation sees them, and the summary lines."""
+    applied), ``init_obs`` the same rows as initialisation sees them, ``withheld`` the mask of
+    the rows whose poses it does not see (judged by no ``max_subgraph_error``), the summary lines."""
 
     obs: list[Observations]
     init_obs: list[Observations]
+    withheld: list[NDArray[np.bool_]]
     lines: list[str]
 
 
@@ -221,8 +227,9 @@ def apply_tagslam_filters(
     (:func:`~vispose.tagslam.frame_filters.prefilter`, counted in ``drops``), then
     ``minimum_viewing_angle`` and the ambiguity rule withhold poses from initialisation only."""
     kept = prefilter(obs, cfg, names, drops)
-    init_obs, lines = init_observations(kept, cfg, names)
-    return FilteredObservations(kept, init_obs, lines)
+    masks = [withheld(o, cfg) for o in kept]
+    init_obs, lines = init_observations(kept, cfg, names, masks)
+    return FilteredObservations(kept, init_obs, [a | b for a, b in masks], lines)
 
 
 def init_view(prob: RigProblem, filtered: FilteredObservations) -> RigProblem:
@@ -237,7 +244,7 @@ def folder_filters(obs: Observations, cfg: TagslamConfig | None, name: str) -> t
     """The image-folder front-end's one camera through :func:`apply_tagslam_filters` (``cfg`` None,
     a tags file of ours: nothing filtered), and all its summary lines (drops included)."""
     if cfg is None:
-        return FilteredObservations([obs], [obs], []), []
+        return FilteredObservations([obs], [obs], [np.zeros(len(obs), dtype=bool)], []), []
     drops = FrameDrops()
     filtered = apply_tagslam_filters([obs], cfg, [name], drops)
     return filtered, drop_lines(cfg, drops) + filtered.lines

@@ -99,16 +99,24 @@ def observation_errors(res: RigResult, pixel_noise: float) -> list[F64]:
 
 
 def frames_above(
-    prob: RigProblem, res: RigResult, limit: float, pixel_noise: float
+    prob: RigProblem,
+    res: RigResult,
+    limit: float,
+    pixel_noise: float,
+    withheld: Sequence[NDArray[np.bool_]] | None = None,
 ) -> tuple[list[int], list[NDArray[np.bool_]]]:
     """The stamps with a used observation whose error (:func:`observation_errors`) is at or above
-    ``limit``, and per camera the mask of the observations to keep (those stamps' removed)."""
+    ``limit``, and per camera the mask of the observations to keep (those stamps' removed). The
+    observations ``withheld`` from initialisation (:mod:`vispose.tagslam.flip_risk`) are not
+    judged: TagSLAM's subgraph optimises only the factors that initialised a value or measure
+    known ones, and adds those without a pose to the full graph afterwards, unjudged."""
     if not math.isfinite(limit):
         return [], [np.ones(len(o), dtype=bool) for o in prob.obs]
     bad: set[int] = set()
-    for o, u, e in zip(prob.obs, res.used, observation_errors(res, pixel_noise)):
+    skip = withheld if withheld is not None else [np.zeros(len(o), dtype=bool) for o in prob.obs]
+    for o, u, e, w in zip(prob.obs, res.used, observation_errors(res, pixel_noise), skip):
         with np.errstate(invalid="ignore"):
-            hit = u & (e >= limit)
+            hit = u & ~w & (e >= limit)
         bad.update(int(f) for f in o.frame[hit])
     stamps = sorted(bad)
     return stamps, not_at_stamps(prob, stamps)

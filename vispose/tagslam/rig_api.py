@@ -329,7 +329,7 @@ def run_tagslam_bag(
     # hook (vispose.tagslam.amnesia): amnesia, or fake odometry, as the config asks
     motion = _rig_motion(cfg, rig, prob)
     result, prob, motion_lines = solve_tagslam(
-        cfg, prob, init, ropt, motion, links is not None, len(stamps), names, frame_drops
+        cfg, prob, init, ropt, motion, links is not None, len(stamps), names, frame_drops, filtered.withheld
     )
     timings["solve"] = time.perf_counter() - t2
     run = BagRunResult(cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line())

@@ -96,6 +96,9 @@ def test_frames_above_the_limit_use_gtsams_error_of_one_tag() -> None:
     assert stamps == [0] and keep[0].tolist() == [False, True, True]  # stamp 2's observation is not used
     assert frames_above(prob, res, 50.0, 2.0)[0] == []
     assert frames_above(prob, res, float("inf"), 1.0)[0] == []
+    # an observation withheld from initialisation is not judged (TagSLAM's subgraph leaves it out)
+    assert frames_above(prob, res, 50.0, 1.0, [np.array([True, False, False])])[0] == []
+    assert frames_above(prob, res, 50.0, 1.0, [np.array([False, True, True])])[0] == [0]
 
 
 def test_config_reads_the_limits(tmp_path: Path) -> None:
