@@ -12,10 +12,11 @@ each dropped item is counted with its reason for the run summary.
   the largest error of one factor (GTSAM's ``0.5 * chi^2``; one tag projection: its 8 corner
   coordinates at ``pixel_noise``) is at or above the limit, the frame's factors are thrown away.
   Here (a batch) the same error of each observation is taken from the solve of the whole
-  problem; every stamp with an observation at or above the limit is thrown away and the
-  problem solved again, once (:func:`frames_above`). The batch holds the map tighter than
-  TagSLAM's subgraph priors, so an observation's error here is at least its subgraph error:
-  a frame TagSLAM drops is dropped here too.
+  problem (:func:`frames_above`); the batch holds the map tighter than TagSLAM's subgraph
+  priors, so an observation's error there is at least its subgraph error, and only the stamps
+  it flags are re-tested on their own as TagSLAM tests them
+  (:func:`vispose.tagslam.amnesia.subgraph_error`, stopping once the answer is certain); those
+  still at or above the limit are thrown away and the problem solved again, once.
 """
 
 from __future__ import annotations
