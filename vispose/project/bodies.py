@@ -29,7 +29,8 @@ above the limit leaves its frame without a pose of the body (a label resting on 
 within twice that of the truth), named with its sigmas in :meth:`BodyPoses.summary`; a pose with
 no such sigma (carried without being seen) likewise. A sigma file without the camera-relative
 columns (written before they existed) is judged by its world sigmas (they hold the camera's
-error too: more is dropped), said so; without a sigma file nothing is judged, said so.
+error too: more is dropped), said so; without a sigma file, or one holding no sigma of a posed
+frame (tag SLAM run with ``--no-covariances``), nothing is judged, said so.
 """
 
 from __future__ import annotations
@@ -131,7 +132,8 @@ class BodyPoses:
     #: ``dropped[body][frame] = (position sigma m, rotation sigma deg)`` (nan: none): the poses
     #: held worse than ``limits`` (see the module docstring), not in ``poses``
     dropped: dict[str, dict[str, tuple[float, float]]] = field(default_factory=dict)
-    #: per body, what the rule judged: "seen from the camera", "world", or "" (no sigma file)
+    #: per body, what the rule judged: "seen from the camera", "world", "" (no sigma file) or
+    #: "empty" (a sigma file without a sigma of any posed frame: nothing judged)
     judged: dict[str, str] = field(default_factory=dict)
     limits: tuple[float, float] | None = None
 
@@ -154,8 +156,10 @@ class BodyPoses:
             return "; every pose kept, however weakly held (--max-body-sigma 0 0)"
         limit = limit_text(self.limits)
         judged = self.judged.get(body, "")
-        if not judged:
-            return f"; no trajectory_{body}_sigma.csv: its poses kept unjudged (--max-body-sigma {limit} not applied)"
+        if judged in ("", "empty"):
+            why = f"no trajectory_{body}_sigma.csv" if not judged else f"trajectory_{body}_sigma.csv has no sigma of"
+            why += "" if not judged else " any posed frame (tag SLAM run with --no-covariances?)"
+            return f"; {why}: its poses kept unjudged (--max-body-sigma {limit} not applied)"
         dropped = self.dropped.get(body, {})
         what = (
             "seen from the camera"
@@ -261,7 +265,9 @@ def load_body_poses(
             if cam is not None:
                 read.cam_cov[body] = cam
             read.judged[body] = "world" if cam is None else "seen from the camera"
-            if limits is not None:
+            if not read.cov[body] and not cam:  # a file without sigmas (vispose tagslam --no-covariances)
+                read.judged[body] = "empty"
+            elif limits is not None:
                 read.dropped[body] = weak_poses(list(by_frame), read.cov[body] if cam is None else cam, limits)
                 by_frame = {f: T for f, T in by_frame.items() if f not in read.dropped[body]}
         read.poses[body] = by_frame

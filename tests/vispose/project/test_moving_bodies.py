@@ -326,6 +326,11 @@ def test_an_older_sigma_file_is_judged_by_its_world_sigmas_said_so(tmp_path):
     (tmp_path / "b").mkdir()
     bare = load_body_poses(_folder(tmp_path / "b"), FRAMES)  # no sigma file: nothing judged, said so
     assert len(bare.poses["arm"]) == 4 and "no trajectory_arm_sigma.csv: its poses kept unjudged" in bare.summary()[0]
+    from vispose.tagslam.tum import save_sigmas
+
+    save_sigmas(tmp_path / "b" / "slam" / "trajectory_arm_sigma.csv", {}, {})  # tag SLAM --no-covariances
+    empty = load_body_poses(tmp_path / "b" / "slam", FRAMES)
+    assert len(empty.poses["arm"]) == 4 and "has no sigma of any posed frame" in empty.summary()[0]
 
 
 def test_project_new_max_body_sigma_drops_names_and_keeps_the_rule_for_rehash(tmp_path, capsys):
