@@ -64,6 +64,7 @@ class BagRunResult:
     bag_line: str = ""  # what the bag held and what its reader dropped (BagDetections.line)
     odometry_line: str = ""  # the moving body's odometry (OdometryLinks.line), where the config has one
     notes: list[str] = field(default_factory=list)  # hook: more summary lines (amnesia, fake odometry)
+    thrown: list[int] = field(default_factory=list)  # stamps thrown away above max_subgraph_error (frame_filters)
 
     def trajectories(self) -> dict[str, dict[int, F64]]:
         """``{body: {stamp_ns: map_T_body}}`` of every moving body: the rig (unless static) and the others."""
@@ -80,12 +81,14 @@ class BagRunResult:
             tags = set(self.problem.moving_tags(k))
             seen = {int(f) for o in self.problem.obs for f, t in zip(o.frame, o.tag) if int(t) in tags}
             posed = set(st.moving_poses(k))
+            thrown = set(self.thrown) - posed - seen
             no_rig = {s for s in seen - posed if s not in st.map_T_rig}
             parts = [f"posed at {len(posed)} of {len(self.stamps_ns)} stamps"]
             if posed - seen:  # hook (issue #26): carried there by its odometry or fake odometry
                 parts[0] += f" ({len(posed - seen)} through its odometry or fake odometry alone, none of its tags seen)"
             for n, why in (
-                (len(self.stamps_ns) - len(seen | posed), "none of its tags seen"),
+                (len(self.stamps_ns) - len(seen | posed | thrown), "none of its tags seen"),
+                (len(thrown), "the stamp thrown away above max_subgraph_error"),
                 (len(no_rig), "its tags seen but the rig not posed"),
                 (len(seen - posed - no_rig), "its tags seen, not placed (no tag with a known pose on it seen)"),
             ):
@@ -199,7 +202,7 @@ class BagRunResult:
             by_odom = len(set(st.map_T_rig) - seen)
             if by_odom:
                 lines.append(f"stamps posed through odometry alone (no tag in any camera): {by_odom}")
-        no_tag = n_stamps - len(seen | set(st.map_T_rig))
+        no_tag = n_stamps - len(seen | set(st.map_T_rig) | set(self.thrown))  # thrown: said on their drop line
         if no_tag:
             lines.append(f"stamps not posed, no tag in any camera: {no_tag}")
         unposed = sorted(seen - set(st.map_T_rig))
@@ -334,6 +337,7 @@ def run_tagslam_bag(
     timings["solve"] = time.perf_counter() - t2
     run = BagRunResult(cfg, cams, extrinsics, rig, statics, stamps, prob, result, drops, timings, anchor, det.line())
     run.odometry_line = "" if links is None else links.line()
+    run.thrown = list(frame_drops.stamps)
     _place_static_rig(run)
     run.notes += default_note + odometry_lines + motion_lines + drop_lines(cfg, frame_drops) + filtered.lines
     run.notes += _unused_notes(cfg, cams, extrinsics, prob)

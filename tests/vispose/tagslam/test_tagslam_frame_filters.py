@@ -142,6 +142,7 @@ def test_a_broken_frame_is_thrown_away_and_counted(tmp_path: Path) -> None:
     assert 4 not in run.map_T_rig and len(run.map_T_rig) == 7
     line = next(n for n in run.notes if n.startswith("observations dropped in frames above max_subgraph_error (50)"))
     assert line.endswith("; 1 stamps thrown away")
+    assert "no tag in any camera" not in run.summary()  # its tags were seen: the drop line says why
     assert "max_subgraph_error" not in " ".join(run.config.ignored)
     (tmp_path / "tagslam.yaml").write_text(config)  # no max_subgraph_error: TagSLAM's default, 50
     default = run_tagslam_bag(files[0], files[1], files[2], files[3], None, BagOptions(covariances=False))
@@ -254,3 +255,22 @@ def test_both_front_ends_keep_oblique_observations_from_initialisation_only(tmp_
     solved0, run0 = _both_front_ends(tmp_path, per_stamp)
     assert ONLY_OBLIQUE in solved0.graph.world_T_cam and ONLY_OBLIQUE in run0.map_T_rig
     assert solved0.filter_lines == [] and not any("initialise" in n for n in run0.notes)
+
+
+def test_a_moving_body_at_a_thrown_stamp_is_said_so() -> None:
+    """A stamp thrown away above max_subgraph_error leaves its observations out of the problem:
+    a moving body not posed there is named with that reason, not 'none of its tags seen'."""
+    from vispose.tagslam.bodies import DropReport
+    from vispose.tagslam.rig_api import BagRunResult
+
+    obs = _tilted([0.0, 0.0])  # frames 0, 1
+    obs = type(obs)(obs.frame, np.array([10, 10]), obs.size, obs.corners_uv, obs.ippe, obs.ippe_rms, obs.xy_norm)
+    prob = RigProblem([obs], [CAMERA], {0: np.eye(4)}, {}, {}, {}, moving=["wand"], moving_tag={10: (0, None)})
+    state = RigState({0: np.eye(4), 1: np.eye(4)}, {}, {}, {0: np.eye(4)}, {}, {(0, 0): np.eye(4), (0, 1): np.eye(4)})
+    res = RigResult(state, [np.ones(2, dtype=bool)], [np.zeros((2, 4))])
+    run = BagRunResult(None, [], {}, "rig", [], np.arange(3), prob, res, DropReport(), {})  # type: ignore[arg-type]
+    assert run.moving_lines() == ["moving body wand: posed at 2 of 3 stamps, 1 not posed: none of its tags seen"]
+    run.thrown = [2]
+    assert run.moving_lines() == [
+        "moving body wand: posed at 2 of 3 stamps, 1 not posed: the stamp thrown away above max_subgraph_error"
+    ]
