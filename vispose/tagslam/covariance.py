@@ -4,22 +4,18 @@ covariances in the pose's own frame (rotation first). What the two front-ends re
 
 * the image folder (:func:`add_covariances`): every frame's exact marginal (the map's own
   uncertainty included), scaled by the a-posteriori variance factor; a frame or tag that
-  ``gtsam.Marginals`` finds indeterminate is removed with its observations. Without a motion
-  prior a frame only touches its tags' corners, so its marginal is exactly
-  ``A^-1 + A^-1 B S B^T A^-1`` (A: the frame's own information, B: its coupling to the corners, S:
-  the corners' joint marginal covariance), in one vectorized pass;
+  ``gtsam.Marginals`` finds indeterminate is removed with its observations;
 * a rig from TagSLAM's files (:func:`rig_covariances`): tags (``p``) and estimated extrinsics
   (``e``) exact marginals, one ``gtsam.Marginals`` factorization and one query per variable (through
   the solver's :class:`~vispose.tagslam.newton.NewtonStep`, so they are exact also where it damped
-  loose directions); rig poses (``x``) each stamp's exact marginal where no factor ties stamps
-  (no odometry): a stamp's own variables (its ``x``, the ``y`` of its estimated cameras, its
-  moving bodies' ``d``, ``r``, ``v``) touch only the map (corners, extrinsics), so it is the same
-  ``A^-1 + A^-1 B S B^T A^-1``, S the joint marginal of the map variables the stamps touch (one
-  ``jointMarginalCovariance``; test_13: 384 corners, 0.7 s CPU), in chunks of stamps instead of one
-  Bayes-tree query per stamp (30 s for 3,000 stamps). Stamps tied by odometry, and all of them
-  where the solver damped loose directions, get ``A^-1``, the covariance *given the map*, a lower
-  bound, said so in ``covariance_skipped``. Then the poses with other minima (a stamp or a moving
-  body resting on one tag) are widened (:func:`vispose.tagslam.ambiguity.inflate_ambiguous_stamps`).
+  loose directions); rig poses (``x``) each stamp's exact marginal, stamps tied by odometry too.
+  Where the solver damped loose directions (no ``gtsam.Marginals``, so no joint marginal of the
+  map) the stamps get the covariance *given the map*, a lower bound, said so in
+  ``covariance_skipped``. Then the poses with other minima (a stamp or a moving body resting on
+  one tag) are widened (:func:`vispose.tagslam.ambiguity.inflate_ambiguous_stamps`).
+
+Both front-ends' frame / stamp marginals come from one pass,
+:func:`vispose.tagslam.stamp_cov.stamp_marginals` (``A^-1 + A^-1 B S B^T A^-1``).
 
 One failing query costs only its own covariance, named in the report (``covariance_skipped`` on the bag path).
 """
@@ -32,36 +28,8 @@ import numpy as np
 
 from vispose.tagslam.ambiguity import inflate_ambiguous_stamps
 from vispose.tagslam.newton import indeterminate
-from vispose.tagslam.problem import NCAM, NMOV, moving_keys
-
-
-def whitened_jacobian(graph: Any, result: Any) -> tuple[Any, dict[int, int]]:
-    """The whitened sparse Jacobian (scipy CSC) of ``graph`` linearized at ``result``, and the
-    first column of each variable (keys in sorted order, 6 columns a pose, 3 a point)."""
-    from scipy import sparse
-
-    keys = sorted(int(k) for k in result.keys())
-    dims = [6 if is_pose(k) else 3 for k in keys]
-    start = dict(zip(keys, np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(np.int64).tolist()))
-    trip = np.asarray(graph.linearize(result).sparseJacobian_())
-    rows, cols, vals = trip[0].astype(np.int64) - 1, trip[1].astype(np.int64) - 1, trip[2]
-    n = int(sum(dims))
-    keep = cols < n  # the last column is the right-hand side
-    J = sparse.csc_matrix((vals[keep], (rows[keep], cols[keep])), shape=(int(rows.max()) + 1, n))
-    return J, start
-
-
-def is_pose(key: int) -> bool:
-    """A Pose3 variable of the graph (rig, camera, tag, extrinsic, body), not a corner point."""
-    import gtsam
-
-    return chr(gtsam.Symbol(key).chr()) in "xypebdrv"
-
-
-def first_line(exc: Exception) -> str:
-    """The first non-empty line of an exception's message (GTSAM's start with a newline)."""
-    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-    return (lines[0] if lines else type(exc).__name__)[:80]
+from vispose.tagslam.problem import NMOV, moving_keys
+from vispose.tagslam.stamp_cov import first_line, is_pose, stamp_marginals, whitened_jacobian
 
 
 def add_covariances(out: Any, graph: Any, result: Any, obs: Any, opt: Any) -> None:
@@ -135,9 +103,10 @@ def _marginals(graph: Any, result: Any, out: Any) -> tuple[Any, Any, Any]:
 def _covariances(out: Any, graph: Any, result: Any, obs: Any, opt: Any) -> None:
     """Marginal covariances (scaled by the a-posteriori variance factor) into ``out``.
 
-    Tags and moving bodies: ``gtsam.Marginals``. Frames: without a motion prior a frame only
-    touches its tags' corners, so its marginal is exactly ``A^-1 + A^-1 B S B^T A^-1``
-    (:func:`stamp_marginals`, the bag path's pass), instead of one Bayes-tree query per frame.
+    Tags and moving bodies: ``gtsam.Marginals``. Frames: the exact ``A^-1 + A^-1 B S B^T A^-1``
+    of :func:`~vispose.tagslam.stamp_cov.stamp_marginals` (the bag path's pass; frames tied by the
+    motion prior along their chain), instead of one Bayes-tree query per frame (still the way
+    for a frame it gives only a lower bound, and with ``covariance_method="marginals"``).
     """
     from gtsam.symbol_shorthand import P, X
 
@@ -154,28 +123,12 @@ def _covariances(out: Any, graph: Any, result: Any, obs: Any, opt: Any) -> None:
         }
     frames = sorted(out.world_T_cam)
     exact: dict[int, np.ndarray] = {}
-    if opt.motion_sigmas is None and opt.covariance_method != "marginals":
+    if opt.covariance_method != "marginals":
         exact, given, _ = stamp_marginals(graph, result, frames, marg)
         lower = {f for ss in given.values() for f in ss}  # those get their exact marginal below
         exact = {f: c for f, c in exact.items() if f not in lower}
-    for f in frames:  # tied by the motion prior, or asked for: one Bayes-tree query per frame
+    for f in frames:  # a lower bound there, or asked for: one Bayes-tree query per frame
         out.cam_cov[f] = scale * (exact[f] if f in exact else np.asarray(marg.marginalCovariance(X(f))))
-
-
-def _stamp_keys(keys: list[int]) -> dict[int, list[int]]:
-    """Per stamp, its own variables: ``x(s)`` first, then its cameras' ``y`` and its moving
-    bodies' ``d``, ``r``, ``v`` (problem.py's key layout)."""
-    import gtsam
-
-    per_stamp: dict[int, list[int]] = {}
-    for k in keys:
-        sym = gtsam.Symbol(k)
-        c, i = chr(sym.chr()), int(sym.index())
-        if c == "x":
-            per_stamp.setdefault(i, []).insert(0, k)
-        elif c in "ydrv":
-            per_stamp.setdefault(i // {"y": NCAM, "d": NMOV, "r": NMOV, "v": NCAM * NMOV}[c], []).append(k)
-    return {s: ks for s, ks in per_stamp.items() if ks and chr(gtsam.Symbol(ks[0]).chr()) == "x"}
 
 
 def _stamp_blocks(graph: Any, result: Any, stamps: list[int], marg: Any, skipped: list[str]) -> dict[int, np.ndarray]:
@@ -189,92 +142,6 @@ def _stamp_blocks(graph: Any, result: Any, stamps: list[int], marg: Any, skipped
         more = f", ... ({len(ss) - 5} more)" if len(ss) > 5 else ""
         skipped.append(f"{len(ss)} {what}: " + ", ".join(map(str, ss[:5])) + more)
     return out
-
-
-def stamp_marginals(
-    graph: Any, result: Any, stamps: list[int], marg: Any, skipped: list[str] | None = None
-) -> tuple[dict[int, np.ndarray], dict[str, list[int]], dict[str, list[int]]]:
-    """Per stamp, the 6x6 marginal covariance of ``x(s)`` (unscaled): where no factor ties two
-    stamps (odometry), a stamp's variables touch only map variables ``m`` (corners, extrinsics),
-    so it is exactly ``A^-1 + A^-1 B S B^T A^-1`` (A: the stamp's own information, B: its coupling
-    to ``m``, S: the joint marginal of ``m`` from ``marg``, a ``gtsam.Marginals``). Returns the
-    covariances, ``{reason: stamps}`` of those that got only ``A^-1`` (tied to others, or no S:
-    the covariance given everything else, a lower bound) and of those that got none; a failed
-    joint marginal is said in ``skipped``."""
-    import gtsam
-
-    J, start = whitened_jacobian(graph, result)
-    H = (J.T @ J).tocoo()  # the information matrix
-    per_stamp = _stamp_keys(sorted(start))
-    dims = {k: 6 if is_pose(k) else 3 for k in start}
-    missing: dict[str, list[int]] = {"not in the solved graph": [s for s in stamps if s not in per_stamp]}
-    posed = [s for s in stamps if s in per_stamp]
-    block_of, local = np.full(H.shape[0], -1, dtype=np.int64), np.zeros(H.shape[0], dtype=np.int64)
-    for n, s in enumerate(posed):  # column -> (row of posed, column within its stamp's block)
-        idx = np.concatenate([start[k] + np.arange(6) for k in per_stamp[s]])
-        block_of[idx], local[idx] = n, np.arange(len(idx))
-    br, bc = block_of[H.row], block_of[H.col]
-    between = (br >= 0) & (bc >= 0) & (br != bc)  # a factor ties two stamps (odometry)
-    tied = np.zeros(len(posed) + 1, dtype=bool)
-    tied[br[between]] = True
-    # the map variables the untied stamps touch, and their joint marginal
-    couple = (br >= 0) & (bc < 0) & ~tied[br]
-    touched = np.zeros(H.shape[0], dtype=bool)
-    touched[H.col[couple]] = True
-    m_keys = [k for k in sorted(start) if touched[start[k]]]
-    S, pos = None, np.full(H.shape[0], -1, dtype=np.int64)
-    if marg is not None and m_keys:
-        try:
-            S = np.asarray(marg.jointMarginalCovariance(gtsam.KeyVector(m_keys)).fullMatrix())
-        except (RuntimeError, IndexError) as exc:
-            if skipped is not None:
-                skipped.append(f"the map's share of the stamp covariances skipped: {first_line(exc)}")
-        cols = np.concatenate([start[k] + np.arange(dims[k]) for k in m_keys])
-        pos[cols] = np.arange(len(cols))
-    D = 6 * max((len(per_stamp[s]) for s in posed), default=1)
-    out: dict[int, np.ndarray] = {}
-    for a in range(0, len(posed), _CHUNK_STAMPS):  # the A^-1 (and B) of a chunk of stamps at once
-        rows = np.arange(a, min(a + _CHUNK_STAMPS, len(posed)))
-        real = np.arange(D) < np.array([6 * len(per_stamp[posed[m]]) for m in rows])[:, None]
-        A = np.where(real[:, :, None] | real[:, None, :], 0.0, np.eye(D))  # padded: A^-1 padded so too
-        own = (br >= rows[0]) & (br <= rows[-1]) & (br == bc)
-        np.add.at(A, (br[own] - a, local[H.row[own]], local[H.col[own]]), H.data[own])
-        Ainv, bad = _inverses(A)
-        cov = Ainv[:, :6, :6]
-        if S is not None:
-            sel = couple & (br >= rows[0]) & (br <= rows[-1]) & (pos[H.col] >= 0)
-            B = np.zeros((len(rows), D, len(S)))
-            np.add.at(B, (br[sel] - a, local[H.row[sel]], pos[H.col[sel]]), H.data[sel])
-            AB = Ainv[:, :6] @ B
-            cov = cov + np.einsum("fim,fjm->fij", (AB.reshape(-1, len(S)) @ S).reshape(AB.shape), AB)
-        for j, m in enumerate(rows):
-            if bad[j]:
-                missing.setdefault("singular information block", []).append(posed[m])
-            else:
-                out[posed[m]] = cov[j] if S is not None and not tied[m] else Ainv[j, :6, :6]
-    given: dict[str, list[int]] = {}
-    for i, s in enumerate(posed):
-        if s in out and (tied[i] or (S is None and m_keys)):
-            given.setdefault("tied to other stamps" if tied[i] else "no joint marginal of the map", []).append(s)
-    return out, given, missing
-
-
-#: stamps whose covariances are assembled at once (memory: stamps x block x map dimensions)
-_CHUNK_STAMPS = 200
-
-
-def _inverses(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The inverses of the blocks ``A`` ``(F, D, D)`` and which were singular (their inverse NaN)."""
-    try:
-        return np.linalg.inv(A), np.zeros(len(A), dtype=bool)
-    except np.linalg.LinAlgError:
-        out, bad = np.full(A.shape, np.nan), np.zeros(len(A), dtype=bool)
-        for j, a in enumerate(A):
-            try:
-                out[j] = np.linalg.inv(a)
-            except np.linalg.LinAlgError:
-                bad[j] = True
-        return out, bad
 
 
 def rig_covariances(
