@@ -7,7 +7,8 @@ with the camera poses fixed, then refined again from the truth. The table (stder
 start -> end error per object (rotation reduced by the model's symmetry); the JSON line gives the
 medians, the worst object, the largest move from the truth and the seconds per object, with
 ``baseline_s``: the time to read and render the object's 8 frames once in the same run, and
-``ratio``: seconds per object over that baseline.
+``ratio``: seconds per object over that baseline; ``objects_reverted``: how many the acceptance
+test reverted (their end is then their start; the table gives each refine's verdict).
 
 Then (``--yaw-deg``, default 30) every object is turned that far about its up axis through its
 footprint (a handle on its plate turned on the spot) and refined again: how many end within 1
@@ -93,7 +94,8 @@ def main(argv: list[str] | None = None) -> int:
                 t0 = time.perf_counter()
                 res = refiner.refine(oid)
                 times.append(time.perf_counter() - t0)
-                rows.append(_scored(inputs, seed, oid, model, T_true, start, res.world_T_obj, f"({times[-1]:.2f} s)"))
+                tail = f"({times[-1]:.2f} s) {res.check}"
+                rows.append(_scored(inputs, seed, oid, model, T_true, start, res.world_T_obj, tail, res.kept))
             more = np.random.default_rng(1000 + seed)  # --starts: further starts, the others in place
             for oid, T_true in truth.items():
                 project.set_world_T_obj(oid, T_true)
@@ -104,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
                     start = np.array(refiner.project.instance(oid).world_T_obj)
                     res = refiner.refine(oid)
                     refiner.project.set_world_T_obj(oid, T_true)
-                    rows.append(_scored(inputs, seed, oid, model, T_true, start, res.world_T_obj, "(another start)"))
+                    tail = f"(another start) {res.check}"
+                    rows.append(_scored(inputs, seed, oid, model, T_true, start, res.world_T_obj, tail, res.kept))
             for oid, T_true in truth.items():  # from the truth
                 project.set_world_T_obj(oid, T_true)
             for oid, T_true in truth.items():
@@ -126,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         "worst_end_deg": round(math.degrees(max(end_r)), 2),
         "objects_better_than_start": better,
         "objects_within_1mm_0.5deg": within,
+        "objects_reverted": sum(1 for r in rows if not r[5]),
         "max_move_from_truth_mm": round(1000 * max(truth_moves), 3),
         "seconds_per_object": round(float(np.mean(times)), 3),
         "baseline_s": round(float(np.mean(baseline)), 3),
@@ -147,8 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _scored(inputs, seed: int, oid: int, model: str, T_true, start, end, tail: str) -> tuple:
-    """One refine's row (seed, object, model, start error, end error), printed to stderr."""
+def _scored(inputs, seed: int, oid: int, model: str, T_true, start, end, tail: str, kept: bool) -> tuple:
+    """One refine's row (seed, object, model, start error, end error, kept), printed to stderr."""
     from refine_fixtures import pose_error
 
     e0, e1 = pose_error(inputs, model, T_true, start), pose_error(inputs, model, T_true, end)
@@ -157,7 +161,7 @@ def _scored(inputs, seed: int, oid: int, model: str, T_true, start, end, tail: s
         f"{1000 * e1[0]:6.2f} mm {math.degrees(e1[1]):6.2f} deg  {tail}",
         file=sys.stderr,
     )
-    return (seed, oid, model, e0, e1)
+    return (seed, oid, model, e0, e1, kept)
 
 
 def _yaw_off(seq: Path, seed: int, deg: float) -> list[dict]:

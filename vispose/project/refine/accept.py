@@ -6,7 +6,10 @@ score it did not optimise agrees:
 
 * **held-out frames**: the outline-to-edge distance (:meth:`Problem.scores
   <vispose.project.refine.problem.Problem.scores>`) over ``HELD_OUT`` frames spread over the
-  sequence that the fit did not use must be lower at the new pose than at the old one;
+  sequence that the fit did not use must be lower at the new pose than at the old one, and (where
+  the fit's own score is given) not far above the fit's own frames' (:data:`GAP_RATIO`): a right
+  pose fits the frames it was not fitted to about as well as its own, a wrong one that hugs
+  other edges in its own frames only gets less bad elsewhere than the start was;
 * **the depth-check views** (the Depth check panel's frames, :func:`choose_frames` over the
   whole sequence, the viewpoints spread apart) must not get worse by more than
   ``DEPTH_TOLERANCE_PX``;
@@ -41,6 +44,13 @@ DEPTH_FRAMES = 6
 #: 0.31 (then 22 % of its held-out score).
 CONFIRM_FRACTION = 0.5
 CONFIRM_RELATIVE = 0.1
+#: The held-out frames' score at the new pose may be at most ``GAP_RATIO`` times the fit's own
+#: frames' plus ``GAP_PX``. Right fits measured 0.9-1.1 times (refine from 2 cm / 5 deg and from
+#: 30 deg, bench/refine_bench.py); a handle fitted in one frame and 30-40 mm off along its
+#: viewing ray (ADD-S 11 -> 25-35 mm from a start 30 deg off) 1.02 px on its frame, 2.01 px
+#: held out, a fall from 2.88 px there that the gain tests alone accepted.
+GAP_RATIO = 1.5
+GAP_PX = 0.3
 #: The depth-check views may get this much worse (px) and the change still count (noise).
 DEPTH_TOLERANCE_PX = 0.05
 #: An object whose lowest point is within this of a tag's plane stands on it ...
@@ -74,12 +84,15 @@ class Verdict:
     depth_before_px: float = math.nan
     depth_after_px: float = math.nan
     n_depth: int = 0
+    fit_after_px: float = math.nan  # the fit's own frames at the new pose (NaN: not given)
 
     def text(self) -> str:
         """One line: ``kept (...)`` or ``reverted: <reason>; try <hint>``."""
         if not self.kept:
             return f"reverted: {self.reason}; try {self.hint}"
         held = f"held-out {self.held_before_px:.2f} -> {self.held_after_px:.2f} px over {self.n_held} frames"
+        if math.isfinite(self.fit_after_px):
+            held += f" (its own {self.fit_after_px:.2f} px)"
         depth = f"depth views {self.depth_before_px:.2f} -> {self.depth_after_px:.2f} px over {self.n_depth}"
         return f"kept ({held}; {depth})"
 
@@ -170,12 +183,16 @@ def check_change(
     tags: Any = None,
     require_gain: bool = True,
     fit_gain_px: float | None = None,
+    fit_after_px: float | None = None,
 ) -> Verdict:
     """Keep ``after`` (a new ``world_T_obj`` of ``object_id``, fitted over ``fit_frames``) only
     when it scores better than ``before`` on held-out frames (``require_gain``; else: not worse),
     no worse on the depth-check views, and is plausible (``tags``: the tag map, for the support
     plane). ``fit_gain_px``: how much the fit's own score improved; the held-out frames must
-    then show :data:`CONFIRM_FRACTION` of it or improve by :data:`CONFIRM_RELATIVE`. ``before`` and ``after`` are scored on the same frames."""
+    then show :data:`CONFIRM_FRACTION` of it or improve by :data:`CONFIRM_RELATIVE`.
+    ``fit_after_px``: the fit's own mean score at ``after``; the held-out frames' may then be at
+    most :data:`GAP_RATIO` times it plus :data:`GAP_PX`. ``before`` and ``after`` are scored on
+    the same frames."""
     before, after = np.asarray(before, dtype=np.float64), np.asarray(after, dtype=np.float64)
     inst = refiner.project.instance(object_id)
     verts = refiner.vertices(inst.model)
@@ -186,7 +203,8 @@ def check_change(
         return Verdict(False, why, "placing it again (Add at click, Place on tag or from points), then Refine")
     hb, ha = _pair_scores(refiner, object_id, held, before, after)
     db, da = _pair_scores(refiner, object_id, depth, before, after)
-    ok = Verdict(True, "", "", hb, ha, len(held), db, da, len(depth))
+    fit_after = math.nan if fit_after_px is None else float(fit_after_px)
+    ok = Verdict(True, "", "", hb, ha, len(held), db, da, len(depth), fit_after)
     if not held and not depth:
         return replace(ok, kept=False, reason="no frame left to check it on", hint=_MORE_FRAMES)
     if held and (ha >= hb if require_gain else ha > hb + DEPTH_TOLERANCE_PX):
@@ -196,6 +214,12 @@ def check_change(
         why = (
             f"the {len(held)} held-out frames confirm {hb - ha:.2f} px of the {fit_gain_px:.2f} px its own frames "
             "gained: it fits other edges there"
+        )
+        return replace(ok, kept=False, reason=why, hint=_NEARER)
+    if held and math.isfinite(fit_after) and ha > GAP_RATIO * fit_after + GAP_PX:
+        why = (
+            f"the {len(held)} held-out frames fit {ha:.2f} px against {fit_after:.2f} px on its own "
+            "frames: it fits other edges there"
         )
         return replace(ok, kept=False, reason=why, hint=_NEARER)
     if depth and da > db + DEPTH_TOLERANCE_PX:
@@ -213,6 +237,8 @@ __all__ = [
     "CONFIRM_FRACTION",
     "CONFIRM_RELATIVE",
     "DEPTH_FRAMES",
+    "GAP_PX",
+    "GAP_RATIO",
     "HELD_OUT",
     "Plane",
     "Verdict",

@@ -32,6 +32,15 @@ from vispose.typing import F64, U8
 ROUND_M, ROUND_RAD = 3e-3, math.radians(1.0)
 #: ... at most this many rounds; one still moving then is reverted.
 MAX_ROUNDS = 4
+#: A round that moved less than this is followed by a full-resolution round (:data:`POLISH`):
+#: the coarse levels' optimum of a thin handle lies a few degrees off the full-resolution one, so
+#: a full round from near the end of the last one first turns it away again and its two fine
+#: passes bring it only part of the way back (a WHOI handle, seed 57: 4.0 -> 7.1 -> 1.7 deg,
+#: then 1.7 -> 0.7 -> 0.1 deg, each round moving more than ``ROUND_RAD``: reverted as unsettled).
+NEAR_M, NEAR_RAD = 3e-3, math.radians(4.0)
+#: The full-resolution round: the finest level alone, no grid search, no shift-only level, up to
+#: this many passes (each a new outline; they stop once a pass moves less than RERENDER_M/RAD).
+POLISH_PASSES = 6
 #: Another yaw about the support's normal is tried when its outline's chamfer cost is below
 #: this fraction of the refined pose's.
 BASIN_GAIN = 0.98
@@ -251,7 +260,9 @@ class ProjectRefiner:
         else:  # kept only where frames it did not fit agree (vispose.project.refine.accept)
             gain = mean_finite(before) - mean_finite(after)
             tags = self.tag_map() if inst.body is None else None  # the map's planes do not move with a body
-            verdict = check_change(self, object_id, T0, T, chosen, tags=tags, fit_gain_px=gain)
+            verdict = check_change(
+                self, object_id, T0, T, chosen, tags=tags, fit_gain_px=gain, fit_after_px=mean_finite(after)
+            )
             kept, check = verdict.kept, verdict.text()
         check += self._left_out(object_id, chosen)
         if not kept:
@@ -262,16 +273,33 @@ class ProjectRefiner:
 
     def _rounds(self, object_id: int, frames: list[int], T0: F64, before: list[float]) -> tuple[F64, list[float], bool]:
         """:func:`solve` again from where a round ended while it still moved far (a start tens of
-        degrees off takes two or three); the pose, its scores and whether the last round settled."""
-        T, scores = T0, before
+        degrees off takes two or three), from near its end at full resolution alone
+        (:data:`NEAR_M`); the pose, its scores and whether the last round settled. The first
+        round must gain :data:`MIN_GAIN_PX` over ``before``; a later one keeps any gain and
+        settles when it gains less than that."""
+        T, scores, near = T0, before, False
+        o = self.options
+        polish = replace(
+            o,
+            scales=o.scales[-1:],
+            iterations=(POLISH_PASSES,),
+            radius_px=o.radius_px[-1:],
+            shift_first=False,
+            search_m=0.0,
+        )
         for _ in range(MAX_ROUNDS):
-            T_new, new = solve(self._problem(object_id, frames, [T]), T)
-            if not mean_finite(new) < mean_finite(scores) - MIN_GAIN_PX:
+            problem = self._problem(object_id, frames, [T])
+            if near:  # from near where the last round ended: the finest level alone
+                problem.options = polish
+            T_new, new = solve(problem, T)
+            gain = mean_finite(scores) - mean_finite(new)
+            if not gain > (MIN_GAIN_PX if T is T0 else 0.0):  # a later round keeps any gain
                 return T, scores, True
             moved, turned = pose_change(T, T_new)
             T, scores = T_new, new
-            if moved < ROUND_M and turned < ROUND_RAD:
+            if (moved < ROUND_M and turned < ROUND_RAD) or gain <= MIN_GAIN_PX:
                 return T, scores, True
+            near = moved < NEAR_M and turned < NEAR_RAD
         return T, scores, False
 
     def _yaw_basins(
