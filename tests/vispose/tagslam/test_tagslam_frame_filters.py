@@ -274,3 +274,30 @@ def test_a_moving_body_at_a_thrown_stamp_is_said_so() -> None:
     assert run.moving_lines() == [
         "moving body wand: posed at 2 of 3 stamps, 1 not posed: the stamp thrown away above max_subgraph_error"
     ]
+
+
+def test_the_image_folder_run_says_what_the_filters_withheld(tmp_path: Path) -> None:
+    """run_tagslam with a TagSLAM config's filters (TagConfig.tagslam): two rendered frames of ten
+    floor tags, viewing angles 36-76 deg; at minimum_viewing_angle 55 the 7 of frame 0 below it
+    are said on the summary and still used (frame 0 posed by its other three)."""
+    import tagslam_fixtures as F
+
+    from vispose.tagslam.api import run_tagslam
+
+    cam = F.small_camera(0.3)
+    tags = [*F.tag_grid(list(range(1, 10)), 0.12, 0.2, 3, seed=1), F.floor_tag(0, 0.05, 0.33, 0.0, 0.4)]
+    at = np.array([0.05, 0.0, 0.0])
+    T = [F.look_at(np.array([0.05, -0.45, 0.6]), at), F.look_at(np.array([0.0, -0.1, 0.7]), at)]
+    F.write_sequence(tmp_path, cam, T, tags, anchor_id=0, default_size=0.12)
+    (tmp_path / "t.yaml").write_text(CONFIG)
+    ts = replace(load_tagslam_config(tmp_path / "t.yaml"), minimum_viewing_angle_deg=55.0, ambiguity=(0.0, 0.3))
+    cfg = replace(load_tags_config(tmp_path / "tags.yaml"), tagslam=ts)
+    res = run_tagslam(tmp_path / "images", cam, cfg, None, TagSlamOptions())
+    oblique = viewing_angle_deg(res.observations) < 55.0
+    assert int(oblique.sum()) == 7 and set(res.observations.frame[oblique].tolist()) == {0}
+    lines = res.summary().splitlines()
+    assert (
+        "observations not used to initialise a pose (seen below minimum_viewing_angle 55 deg, as TagSLAM): 7"
+        " (camera 7); they join the solve where other observations pose their stamp and tag"
+    ) in lines
+    assert res.graph.used.all() and len(res.world_T_cam) == 2
