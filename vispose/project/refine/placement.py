@@ -31,6 +31,7 @@ from vispose.project.refine.coarse import (
     standing_pose,
     support_frame,
 )
+from vispose.project.refine.options import mean_finite
 from vispose.typing import F64
 
 
@@ -146,7 +147,8 @@ def _searched(
         if best is result.start:
             line = f"{where}; orientation search: the start is the best of {n} orientations over {len(result.frames)} frames"
             return Placement(T0, T0, tag, True, line, result)
-        verdict = check_change(refiner, oid, T0, best.world_T_obj, list(result.frames), tags=tags)
+        own = mean_finite(refiner.scores(oid, list(result.frames), best.world_T_obj))  # for the gap test
+        verdict = check_change(refiner, oid, T0, best.world_T_obj, list(result.frames), tags=tags, fit_after_px=own)
     finally:
         refiner.close()
     what = f"{best.rest}, turned {math.degrees(best.yaw_rad):.0f} deg" if best.yaw_rad else best.rest
