@@ -45,8 +45,9 @@ DEPTH_FRAMES = 6
 CONFIRM_FRACTION = 0.5
 CONFIRM_RELATIVE = 0.1
 #: The held-out frames' score at the new pose may be at most ``GAP_RATIO`` times the fit's own
-#: frames' plus ``GAP_PX``. Right fits measured 0.9-1.1 times (refine from 2 cm / 5 deg and from
-#: 30 deg, bench/refine_bench.py); a handle fitted in one frame and 30-40 mm off along its
+#: frames' plus ``GAP_PX``. Right fits measured 0.71-1.20 times, median 1.04, each at least
+#: 0.47 px inside the bound (76 kept results: bench/refine_bench.py from 2 cm / 5 deg and from
+#: 30 deg on seeds 5, 17, 23, 57, bench/place_bench.py's placements and refines); a handle fitted in one frame and 30-40 mm off along its
 #: viewing ray (ADD-S 11 -> 25-35 mm from a start 30 deg off) 1.02 px on its frame, 2.01 px
 #: held out, a fall from 2.88 px there that the gain tests alone accepted.
 GAP_RATIO = 1.5
