@@ -17,9 +17,15 @@ they touch and ``S`` those map variables' joint marginal covariance (one
   substitution in the same factorization. Equal to ``gtsam.Marginals``' per-key queries to 1e-7
   relative on TagSLAM's test_11 (4,500 stamps in one odometry chain) and test_21
   (tests/vispose/tagslam/test_bag_odometry_sigma_exact.py: a toy graph whose ties skip stamps).
-  Cost of all covariances (``rig_covariances``, CPU, same run): test_11 0.83-0.92 s against
-  0.51-0.56 s for the covariance given the map (the whole run 2.7 s); test_21 0.46-0.49 against
-  0.37-0.38 s.
+  Cost of all covariances (``rig_covariances``, CPU, same run against the covariance given the
+  map): test_11 0.85-0.96 s against 0.53-0.74 s (the whole run 2.6 s), test_21 0.54-0.57 against
+  0.36-0.52 s; test_13 (no ties) unchanged, 2.30-2.32 s against 2.30-2.38 s, the same figures.
+
+Where the solver damped a loosely held direction there is no ``gtsam.Marginals``; S then comes
+from ``H`` itself (:func:`_schur_map_marginal`) where that is small enough, else (test_20: 3,001
+stamps tied by fake odometry over ~3,000 map columns) the stamps get the covariance given the map
+(now along their chain: 33 % wider than the one given the neighbours too; 3.55 s against 3.18 s),
+a lower bound, said so.
 
 A run whose group would be over :data:`MAX_GROUP_DIMS` (ties that skip far along the stamps)
 gets each stamp's covariance given everything else, a lower bound, said so.
@@ -86,19 +92,19 @@ def stamp_marginals(
     variables (``A``: their information, a stamp's ``x``, ``y``, ``d``, ``r``, ``v`` together) and the
     map variables ``m`` they touch (corners, extrinsics; ``B``: the coupling), it is exactly the
     ``x(s)`` block of ``A^-1 + A^-1 B S B^T A^-1``, S the joint marginal of ``m`` from ``marg`` (a
-    ``gtsam.Marginals``). Where no factor ties two stamps ``A`` is block-diagonal (one vectorized
+    ``gtsam.Marginals``; None: from ``H`` itself, :func:`_schur_map_marginal`). Where no factor ties two stamps ``A`` is block-diagonal (one vectorized
     pass over chunks of stamps); stamps tied by odometry form runs along which ``A`` is block
     tridiagonal (:func:`_tied_marginals`). Returns the covariances, ``{reason: stamps}`` of those that
     got only the ``A^-1`` block (no S: the covariance given the map, a lower bound) and of those
     that got none; a failed joint marginal is said in ``skipped``."""
     J, start = whitened_jacobian(graph, result)
     lay = _Layout(J, start, stamps)
-    S, pos = _map_marginal(lay, marg, skipped)
     out: dict[int, np.ndarray] = {}
     given: dict[str, list[int]] = {}
     runs = _runs(len(lay.posed), lay.pairs)
     wide = [r for r in runs if max(_run_dims(lay, r)) > MAX_GROUP_DIMS]  # each stamp given all else
     runs = [r for r in runs if max(_run_dims(lay, r)) <= MAX_GROUP_DIMS]
+    S, pos = _map_marginal(lay, marg, runs if not wide else None, skipped)
     kind = np.zeros(len(lay.posed), dtype=np.int64)  # 0 untied, 1 in a run, 2 in a run too wide
     for k, rs in ((1, runs), (2, wide)):
         for r in rs:
@@ -146,22 +152,92 @@ class _Layout:
         return np.concatenate([self.start[k] + np.arange(6) for k in self.per_stamp[s]])
 
 
-def _map_marginal(lay: _Layout, marg: Any, skipped: list[str] | None) -> tuple[np.ndarray | None, np.ndarray]:
-    """The joint marginal covariance S of the map variables the stamps touch (None where there is
-    no ``marg`` or its query failed, said in ``skipped``), and per column its row in S (-1: none)."""
+def _map_marginal(
+    lay: _Layout, marg: Any, runs: list[Run] | None, skipped: list[str] | None
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """The joint marginal covariance S of the map variables the stamps touch, and per column its
+    row in S (-1: none): from ``marg`` (its query failing: None, said in ``skipped``), or without
+    one (the solver damped a loose direction) from ``H`` (:func:`_schur_map_marginal`, ``runs``
+    the tied stamps' runs; None: not tried)."""
     import gtsam
 
     S, pos = None, np.full(lay.H.shape[0], -1, dtype=np.int64)
-    if marg is None or not lay.m_keys:
+    if not lay.m_keys:
         return S, pos
+    cols = np.concatenate([lay.start[k] + np.arange(lay.dims[k]) for k in lay.m_keys])
+    pos[cols] = np.arange(len(cols))
+    if marg is None:
+        return (_schur_map_marginal(lay, runs, cols) if runs is not None else None), pos
     try:
         S = np.asarray(marg.jointMarginalCovariance(gtsam.KeyVector(lay.m_keys)).fullMatrix())
     except (RuntimeError, IndexError) as exc:
         if skipped is not None:
             skipped.append(f"the map's share of the stamp covariances skipped: {first_line(exc)}")
-    cols = np.concatenate([lay.start[k] + np.arange(lay.dims[k]) for k in lay.m_keys])
-    pos[cols] = np.arange(len(cols))
     return S, pos
+
+
+#: the most map dimensions :func:`_schur_map_marginal` inverts densely
+MAX_MAP_DIMS = 4000
+
+
+def _schur_map_marginal(lay: _Layout, runs: list[Run], cols: np.ndarray) -> np.ndarray | None:
+    """S without ``gtsam.Marginals`` (whose Cholesky refuses a system with a loosely held
+    direction, where the solver damped it): the Schur complement ``M - B^T A^-1 B`` of every
+    stamp's own variables (each stamp alone, a run of tied stamps through :class:`_Chain`) over
+    all map variables, inverted densely (Cholesky), at the map columns ``cols``. None where the
+    map is over :data:`MAX_MAP_DIMS`, a run's ``A^-1 B`` over :data:`_CHUNK_NUMBERS` numbers
+    (test_20: 3,001 stamps tied by fake odometry over ~3,000 map columns) or a block is not
+    positive definite."""
+    from scipy import linalg, sparse
+
+    H = lay.H
+    mcols = np.flatnonzero(lay.block_of < 0)
+    run_of = np.full(len(lay.posed) + 1, -1, dtype=np.int64)  # posed row -> its run (-1: alone, the map)
+    for j, r in enumerate(runs):
+        run_of[r[0][0] : r[-1][1] + 1] = j
+    tie = lay.couple & (run_of[lay.br] >= 0)
+    n_used = np.bincount(np.unique(run_of[lay.br[tie]] * H.shape[0] + H.col[tie]) // H.shape[0], minlength=len(runs))
+    sizes = np.array([sum(_run_dims(lay, r)) for r in runs], dtype=np.int64)
+    if len(mcols) > MAX_MAP_DIMS or np.any(sizes * n_used[: len(runs)] > _CHUNK_NUMBERS):
+        return None  # a long run's A^-1 B over many map columns: too big to hold
+    mid = np.full(H.shape[0], -1, dtype=np.int64)
+    mid[mcols] = np.arange(len(mcols))
+    schur = np.zeros((len(mcols),) * 2)
+    mm = (mid[H.row] >= 0) & (mid[H.col] >= 0)
+    np.add.at(schur, (mid[H.row[mm]], mid[H.col[mm]]), H.data[mm])
+    stamp_cols = np.concatenate([lay.columns(s) for s in lay.posed] or [np.zeros(0, dtype=np.int64)])
+    loc = np.full(H.shape[0], -1, dtype=np.int64)
+    loc[stamp_cols] = np.arange(len(stamp_cols))
+    own = (loc[H.row] >= 0) & (loc[H.col] >= 0)
+    A = sparse.csr_matrix((H.data[own], (loc[H.row[own]], loc[H.col[own]])), shape=(len(stamp_cols),) * 2)
+    cross = (loc[H.row] >= 0) & (mid[H.col] >= 0)
+    B = sparse.csr_matrix((H.data[cross], (loc[H.row[cross]], mid[H.col[cross]])), shape=(len(stamp_cols), len(mcols)))
+    first = np.cumsum([0] + [6 * len(lay.per_stamp[s]) for s in lay.posed])
+    alone: list[Run] = [[(int(i), int(i))] for i in np.flatnonzero(run_of[:-1] < 0)]
+    for run in [*runs, *alone]:
+        bounds = np.cumsum([0] + _run_dims(lay, run)) + first[run[0][0]]
+        chain = _Chain.factor(A, bounds)
+        if chain is None:
+            return None
+        used, Bd = _dense_rows(B, int(bounds[0]), int(bounds[-1]))
+        schur[np.ix_(used, used)] -= Bd.T @ chain.solve(Bd)
+    try:
+        cho = linalg.cho_factor(schur)
+    except linalg.LinAlgError:
+        return None
+    m = mid[cols]
+    pick = np.zeros((len(mcols), len(m)))
+    pick[m, np.arange(len(m))] = 1.0
+    return np.asarray(linalg.cho_solve(cho, pick)[m])
+
+
+def _dense_rows(M: Any, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``a:b`` of the canonical CSR ``M``: the columns they use and those columns, dense."""
+    e = slice(M.indptr[a], M.indptr[b])
+    used = np.unique(M.indices[e])
+    out = np.zeros((b - a, len(used)))
+    out[np.repeat(np.arange(b - a), np.diff(M.indptr[a : b + 1])), np.searchsorted(used, M.indices[e])] = M.data[e]
+    return used, out
 
 
 def _untied_marginals(
@@ -183,11 +259,7 @@ def _untied_marginals(
         Ainv, bad = _inverses(A)
         cov = Ainv[:, :6, :6]
         if S is not None:
-            sel = lay.couple & (chunk_of[br] >= 0) & (pos[H.col] >= 0)
-            B = np.zeros((len(rows), D, len(S)))
-            np.add.at(B, (chunk_of[br[sel]], local[H.row[sel]], pos[H.col[sel]]), H.data[sel])
-            AB = Ainv[:, :6] @ B
-            cov = cov + np.einsum("fim,fjm->fij", (AB.reshape(-1, len(S)) @ S).reshape(AB.shape), AB)
+            cov = cov + _map_share(lay, chunk_of, len(rows), D, Ainv, S, pos)
         for j, m in enumerate(rows):
             if bad[j]:
                 missing.setdefault("singular information block", []).append(lay.posed[m])
@@ -195,7 +267,38 @@ def _untied_marginals(
                 out[lay.posed[m]] = cov[j]
 
 
-#: stamps whose covariances are assembled at once (memory: stamps x block x map dimensions)
+def _map_share(
+    lay: _Layout, chunk_of: np.ndarray, n: int, D: int, Ainv: np.ndarray, S: np.ndarray, pos: np.ndarray
+) -> np.ndarray:
+    """``A^-1 B S B^T A^-1``'s x blocks ``(n, 6, 6)`` of a chunk of untied stamps (``chunk_of``:
+    posed row -> row in the chunk; ``Ainv`` their padded block inverses): on the map columns each
+    stamp touches (K at most) where K is under 1 / :data:`_SPARSE_SHARE` of S's, else with the
+    whole S (BLAS: faster there; test_13, 96 tags: 2.8 s against 2.3 s for all covariances)."""
+    H, br, local = lay.H, lay.br, lay.local
+    sel = lay.couple & (chunk_of[br] >= 0) & (pos[H.col] >= 0)
+    f, m = chunk_of[br[sel]], pos[H.col[sel]]
+    if len(m) == 0:
+        return np.zeros((n, 6, 6))
+    pairs, k = np.unique(f * len(S) + m, return_inverse=True)
+    first = np.searchsorted(pairs // len(S), np.arange(n))
+    slot = np.arange(len(pairs)) - first[pairs // len(S)]  # the column's place in its stamp's list
+    K = int(slot.max()) + 1
+    if _SPARSE_SHARE * K > len(S) or n * K * K > _CHUNK_NUMBERS:
+        B = np.zeros((n, D, len(S)))
+        np.add.at(B, (f, local[H.row[sel]], m), H.data[sel])
+        AB = Ainv[:, :6] @ B
+        return np.asarray(np.einsum("fim,fjm->fij", (AB.reshape(-1, len(S)) @ S).reshape(AB.shape), AB))
+    idx = np.full((n, K), len(S))  # padding: a zero row and column of S
+    idx[pairs // len(S), slot] = pairs % len(S)
+    B = np.zeros((n, D, K))
+    np.add.at(B, (f, local[H.row[sel]], slot[k]), H.data[sel])
+    AB = Ainv[:, :6] @ B
+    return np.asarray(AB @ np.pad(S, ((0, 1), (0, 1)))[idx[:, :, None], idx[:, None, :]] @ np.swapaxes(AB, 1, 2))
+
+
+#: :func:`_map_share` gathers S's blocks per stamp where it touches under 1/this of S's columns
+_SPARSE_SHARE = 4
+#: stamps whose covariances are assembled at once (memory: stamps x block x map columns a stamp touches)
 _CHUNK_STAMPS = 200
 #: the largest block of tied stamps' variables (tangent dimensions) inverted densely
 MAX_GROUP_DIMS = 3000

@@ -51,9 +51,9 @@ def toy_graph(seed: int = 0) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, 
     return graph, values, stamps
 
 
-def _assert_marginals(graph, values, stamps, rtol=1e-6) -> dict[int, np.ndarray]:
+def _assert_marginals(graph, values, stamps, rtol=1e-6, own_schur=False) -> dict[int, np.ndarray]:
     marg = gtsam.Marginals(graph, values)
-    got, given, missing = stamp_marginals(graph, values, stamps, marg)
+    got, given, missing = stamp_marginals(graph, values, stamps, None if own_schur else marg)
     assert not given and not missing
     for s in stamps:
         np.testing.assert_allclose(got[s], marg.marginalCovariance(X(s)), rtol=rtol, atol=1e-12)
@@ -68,9 +68,21 @@ def test_runs_group_the_stamps_so_that_every_tie_joins_neighbouring_groups() -> 
     ]
 
 
-def test_tied_stamps_get_gtsams_exact_marginals() -> None:
+@pytest.mark.parametrize("sparse_share", [4, 0])
+def test_tied_stamps_get_gtsams_exact_marginals(sparse_share: int) -> None:
     graph, values, stamps = toy_graph()
-    _assert_marginals(graph, values, stamps)
+    with mock.patch.object(stamp_cov, "_SPARSE_SHARE", sparse_share):  # 0: every stamp's S gathered
+        _assert_marginals(graph, values, stamps)
+
+
+def test_without_gtsams_marginals_the_map_share_comes_from_the_information_matrix() -> None:
+    """The solver's damped case (no gtsam.Marginals): S from the Schur complement of the stamps."""
+    graph, values, stamps = toy_graph(1)
+    _assert_marginals(graph, values, stamps, own_schur=True)
+    for limit in ("MAX_MAP_DIMS", "_CHUNK_NUMBERS"):  # refused: the covariance given the map, said
+        with mock.patch.object(stamp_cov, limit, 6):
+            got, given, _ = stamp_marginals(graph, values, stamps, None)
+        assert list(given) == ["no joint marginal of the map"] and sorted(got) == stamps
 
 
 def test_too_wide_a_run_gets_the_lower_bound_and_says_so() -> None:
@@ -89,13 +101,14 @@ def test_too_wide_a_run_gets_the_lower_bound_and_says_so() -> None:
 
 
 @pytest.mark.slow
-def test_a_bag_with_odometry_gets_exact_stamp_marginals(tmp_path: Path) -> None:
+@pytest.mark.parametrize("own_schur", [False, True])
+def test_a_bag_with_odometry_gets_exact_stamp_marginals(tmp_path: Path, own_schur: bool) -> None:
     folder = tmp_path / "p"
     write_odometry_scene(folder, 0, n=30)
     run = run_tagslam_bag(*scene_files(folder), None, BagOptions(covariances=False))
     res = run.result
     assert "odometry: 30 messages on /rig/odom" in run.summary()
-    _assert_marginals(res.graph, res.optimum, sorted(res.state.map_T_rig), rtol=1e-5)
+    _assert_marginals(res.graph, res.optimum, sorted(res.state.map_T_rig), rtol=1e-5, own_schur=own_schur)
 
 
 def test_the_folders_smooth_motion_prior_gets_exact_frame_marginals() -> None:
