@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from vispose.camera import CameraModel
+from vispose.camera.files.kalibr import kalibr_entry
 from vispose.io_utils import atomic_write, save_yaml
 from vispose.poses import save_pose_csv
 from vispose.tagslam.quality import QUALITY_HEADER, FrameQuality
@@ -113,11 +114,10 @@ def _tag_entry(t: int, size: float | None, tagslam_T_tag: F64, cov: F64 | None) 
 
 
 def _body_head(is_static: bool, default_tag_size: float | None) -> dict[str, Any]:
-    """The first keys of a ``poses.yaml`` body (``type: simple``, its ``default_tag_size`` if any)."""
-    body: dict[str, Any] = {"is_static": is_static, "type": "simple"}
-    if default_tag_size is not None:
-        body["default_tag_size"] = float(default_tag_size)
-    return body
+    """The first keys of a ``poses.yaml`` body in TagSLAM's order (``Body::writeCommon``): ``type:
+    simple``, ``is_static``, ``default_tag_size`` (0 for none, as TagSLAM writes it)."""
+    size = 0 if default_tag_size is None else float(default_tag_size)
+    return {"type": "simple", "is_static": is_static, "default_tag_size": size}
 
 
 def tag_map_document(
@@ -181,35 +181,101 @@ def _short_time(stamp_ns: int) -> int:
     return (sec % 1000) * 1000 + nsec // 1_000_000
 
 
+def _static_body_pose(run: Any, k: int, spec: Any, has_tags: bool) -> F64 | None:
+    """``map_T_body`` of static body ``k`` as the solve left it: solved, else its prior, else the
+    map frame's identity where its tags are posed (such a body's tags are free in the map, so the
+    map frame is its frame), else None (nothing of it posed: no pose written, as TagSLAM)."""
+    st = run.result.state
+    if k in st.map_T_body:
+        return np.asarray(st.map_T_body[k])
+    if spec.pose is not None:
+        return np.asarray(spec.pose.T)
+    return np.eye(4) if has_tags else None
+
+
+def _pose_noise_cov(spec: Any) -> F64 | None:
+    """The 6x6 (rotation first) of a body's pose prior, for its written noise (None: no prior)."""
+    if spec.pose is None:
+        return None
+    return np.diag(np.concatenate([spec.pose.rotation_noise, spec.pose.position_noise]) ** 2)
+
+
+def _body_tags(run: Any, name: str, spec: Any, sizes: dict[int, float]) -> list[tuple[int, F64]]:
+    """``(tag, body_T_tag)`` (our tag frame) of every posed tag on body ``name``, by id."""
+    st, prob = run.result.state, run.problem
+    if not spec.is_static:
+        if name == run.rig_body:  # tags carried by the moving rig (RigProblem.rig_tag), rig frame
+            return [(t, st.body_T_tag[t]) for t in sorted(prob.rig_tag) if t in st.body_T_tag]
+        k = prob.moving.index(name)
+        return [(t, T) for t, T in sorted(st.body_T_tag.items()) if prob.moving_of(t) == k]
+    return [(t, st.map_T_tag[t]) for t in sorted(st.map_T_tag) if run.config.body_of_tag(t) is spec]
+
+
 def poses_document(run: Any) -> dict[str, Any]:
-    """The ``poses.yaml`` mapping: static bodies with their tags (TagSLAM layout and tag frame)."""
-    st, res, prob, cfg = run.result.state, run.result, run.problem, run.config
+    """The ``poses.yaml`` mapping as TagSLAM's ``writePoses`` writes it: every body of the config in
+    its order with ``type``, ``is_static``, ``default_tag_size``, a static body's ``pose`` and the
+    posed tags on it (``body_T_tag``, TagSLAM tag frame, marginal sigmas as noise); a moving body
+    (the rig too) has no pose. Boards are written as ``type: simple`` listing their tags (TagSLAM
+    writes the layout alone, losing the tags' estimated places)."""
+    res, prob, cfg = run.result, run.problem, run.config
     sizes = {int(t): float(s) for o in prob.obs for t, s in zip(o.tag, o.size)}
     bodies = []
-    for k, name in enumerate(run.static_bodies):
-        spec = cfg.body(name)
-        map_T_body = st.map_T_body.get(k, spec.pose.T if spec.pose is not None else np.eye(4))
-        tags = []
-        for t in sorted(st.map_T_tag):
-            if cfg.body_of_tag(t) is not spec:
-                continue
-            body_T_tag = invert_T(map_T_body) @ st.map_T_tag[t] @ TAGSLAM_T_APRILTAG
-            tags.append(_tag_entry(t, sizes.get(t, spec.default_tag_size), body_T_tag, res.tag_cov.get(t)))
-        body = _body_head(True, spec.default_tag_size)
-        body["pose"] = pose_block(map_T_body, None, 1e-6)
-        body["tags"] = tags
-        bodies.append({name: body})
-    for k, name in enumerate(prob.moving):  # moving bodies besides the rig: their tags in their frame
-        spec = cfg.body(name)
-        tags = [
-            _tag_entry(t, sizes.get(t, spec.default_tag_size), T @ TAGSLAM_T_APRILTAG, res.tag_cov.get(t))
-            for t, T in sorted(st.body_T_tag.items())
-            if prob.moving_of(t) == k
+    for spec in cfg.bodies:
+        tags = _body_tags(run, spec.name, spec, sizes)
+        body = _body_head(spec.is_static, spec.default_tag_size)
+        body_T_map = np.eye(4)
+        if spec.is_static:
+            map_T_body = _static_body_pose(run, run.static_bodies.index(spec.name), spec, bool(tags))
+            if map_T_body is not None:
+                body["pose"] = pose_block(map_T_body, _pose_noise_cov(spec), 1e-6)
+                body_T_map = invert_T(map_T_body)
+        body["tags"] = [
+            _tag_entry(
+                t,
+                sizes.get(t, spec.tags[t].size if t in spec.tags else spec.default_tag_size),
+                body_T_map @ T @ TAGSLAM_T_APRILTAG,
+                res.tag_cov.get(t),
+            )
+            for t, T in tags
         ]
-        body = _body_head(False, spec.default_tag_size)
-        body["tags"] = tags
-        bodies.append({name: body})
+        bodies.append({spec.name: body})
     return {"bodies": bodies}
+
+
+def calibration_document(run: Any) -> dict[str, Any]:
+    """TagSLAM's ``calibration.yaml`` (``writeFullCalibration``): per camera with a pose its
+    ``T_cam_body`` (``cam_T_rig``, 4 rows of 4) and its intrinsics in Kalibr's layout."""
+    st = run.result.state
+    doc: dict[str, Any] = {}
+    for c, rc in enumerate(run.cameras):
+        if c not in st.rig_T_cam:
+            continue
+        cam_T_rig = invert_T(st.rig_T_cam[c])
+        rows = [[0.0 if abs(float(v)) < 1e-15 else float(f"{float(v):.9g}") for v in r] for r in cam_T_rig]
+        doc[rc.name] = {"T_cam_body": rows, **kalibr_entry(rc.camera)}
+    return doc
+
+
+def tag_diagnostics_text(run: Any) -> str:
+    """TagSLAM's ``tag_diagnostics.txt`` (``writeTagDiagnostics``): per posed tag with a pose prior
+    on its body, ``id |d| dx dy dz   ang: deg wx wy wz`` of ``prior^-1 solved`` (TagSLAM tag
+    frame, m and rad; the angle in degrees)."""
+    lines = []
+    for spec in run.config.bodies:
+        posed = dict(_body_tags(run, spec.name, spec, {}))
+        body_T_map = np.eye(4)
+        if spec.is_static:
+            map_T_body = _static_body_pose(run, run.static_bodies.index(spec.name), spec, bool(posed))
+            body_T_map = invert_T(map_T_body) if map_T_body is not None else body_T_map
+        for t, tspec in spec.tags.items():
+            if tspec.body_T_tag is None or t not in posed:
+                continue
+            diff = invert_T(tspec.body_T_tag.T) @ body_T_map @ posed[t]  # the flip cancels: same frame both sides
+            d, w = diff[:3, 3], matrix_to_rotvec(diff[:3, :3])
+            vec = "".join(f" {v:7.3f}" for v in d)
+            ang = "".join(f" {v:7.3f}" for v in w)
+            lines.append(f"{t:3d} {np.linalg.norm(d):6.3f}{vec}   ang: {np.degrees(np.linalg.norm(w)):.3f}{ang}\n")
+    return "".join(lines)
 
 
 def _extrinsics_out(run: Any) -> dict[str, Extrinsic]:
@@ -241,6 +307,9 @@ def write_bag_outputs(out: Path, run: Any) -> None:
         save_sigmas(sigma_path(out / f"trajectory_{body}.tum"), cov, seen)
     save_yaml(out / "poses.yaml", poses_document(run))
     save_camera_poses(out / "camera_poses.yaml", _extrinsics_out(run))
+    save_yaml(out / "calibration.yaml", calibration_document(run), flow=None)
+    with atomic_write(out / "tag_diagnostics.txt") as f:
+        f.write(tag_diagnostics_text(run))
     prob, res = run.problem, run.result
     with atomic_write(out / "tag_corners.txt") as f:
         for c, o in enumerate(prob.obs):
@@ -261,8 +330,10 @@ def write_bag_outputs(out: Path, run: Any) -> None:
 
 
 __all__ = [
+    "calibration_document",
     "pose_block",
     "poses_document",
+    "tag_diagnostics_text",
     "tag_map_document",
     "write_bag_outputs",
     "write_outputs",

@@ -317,7 +317,8 @@ def _body(name: str, node: Keyed, defaults: tuple[float, float], ignored: list[s
     kind = node["type"].str("simple")
     if kind not in ("simple", "board", "staggered_board"):
         raise node["type"].fail(f"body type {kind!r} is not supported", "use simple, board or staggered_board")
-    dsize = read_tag_size(node["default_tag_size"]) if "default_tag_size" in node else None
+    dsize_node = node["default_tag_size"]  # TagSLAM's default 0 (its poses.yaml writes it): none
+    dsize = read_tag_size(dsize_node) if dsize_node.value not in (0, None) else None
     pose = _pose_prior(node["pose"], defaults) if "pose" in node else None
     if pose is not None and not is_static:
         raise node["pose"].fail("a moving body cannot have a pose prior", "remove the pose or set is_static: true")
