@@ -5,10 +5,15 @@ Each nav_msgs/Odometry message is matched to a stamp of the solve: the same head
 exact sync), or with ``use_approximate_sync`` the nearest stamp within half the stamps' median
 interval (one message per stamp, the nearest; the others are not used, as TagSLAM drops them).
 Between consecutive matched messages the body's motion is ``T_body_odom odom_prev^-1 odom_curr
-T_body_odom^-1``; its noise is fixed where the config gives both ``odom_*_noise``, else adaptive:
-the deviation of the motion from the previous message's constant velocity (position) and angular
-velocity (rotation vector), clamped to ``[min, max] * dt^2`` of the configured accelerations.
-Stamps without a tag are posed through these factors from a neighbour that has one.
+T_body_odom^-1``; its noise (diagonal sigmas, rotation first, as TagSLAM's ``PoseNoise::make``;
+the message's own covariance is not read, as TagSLAM does not) is fixed where the config gives
+both ``odom_*_noise``, else adaptive (TagSLAM's ``makeAdaptiveNoise``): the deviation of the
+motion from the previous link's constant velocity (position) and angular velocity (rotation
+vector), clamped to ``[min, max] * dt^2`` of the configured accelerations, ``dt`` the interval
+between the two stamps of the solve (TagSLAM's frame time ``t``; with approximate sync not the
+messages' own stamps). A later message matched to a stamp already linked is not used (TagSLAM
+drops a frame whose stamp is not newer), counted in the summary. Stamps without a tag are posed
+through these factors from a neighbour that has one.
 
 Every moving body with an ``odom_topic`` is linked so (TagSLAM runs one OdometryProcessor per
 body): the rig's links join its poses ``x``, another moving body's (:func:`moving_odometry`,
@@ -24,7 +29,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -45,13 +49,15 @@ class OdometryLinks:
     read: int
     matched: int
     links: list[tuple[int, int, F64, F64]]
+    repeated: int = 0  # matched messages at a stamp an earlier one was matched to: not used
 
     def line(self, body: str | None = None) -> str:
         """The summary's line: ``odometry: ...`` (the rig's), ``odometry of moving body NAME: ...``."""
         head = "odometry" if body is None else f"odometry of moving body {body}"
+        again = f", {self.repeated} at a stamp an earlier message is at: not used" if self.repeated else ""
         return (
             f"{head}: {self.read} messages on {self.topic}, {self.matched} at a stamp of the solve"
-            f" ({self.read - self.matched} at none: not used), {len(self.links)} relative pose factors"
+            f" ({self.read - self.matched} at none: not used{again}), {len(self.links)} relative pose factors"
         )
 
 
@@ -85,16 +91,22 @@ def odometry_links(
         have = set(stamps_ns.tolist())
         to_stamp = {int(s): int(s) for s in ns if int(s) in have}
     index = {int(s): k for k, s in enumerate(stamps_ns)}
-    kept = [(int(s), index[to_stamp[int(s)]], P) for s, P in zip(ns, poses) if int(s) in to_stamp]
+    kept = [(index[to_stamp[int(s)]], P) for s, P in zip(ns, poses) if int(s) in to_stamp]
     T, Ti = spec.body_T_odom, invert_T(spec.body_T_odom)
     links: list[tuple[int, int, F64, F64]] = []
     last = (np.zeros(3), np.zeros(3))
-    for (s0, k0, P0), (s1, k1, P1) in pairwise(kept):
+    k0, P0 = kept[0] if kept else (-1, np.eye(4))
+    repeated = 0
+    for k1, P1 in kept[1:]:
+        if k1 <= k0:  # a second message at a stamp already linked: TagSLAM drops the frame
+            repeated += 1
+            continue
         delta = T @ invert_T(P0) @ P1 @ Ti
-        sigmas, last = _noise(spec, delta, max((s1 - s0) * 1e-9, 1e-3), last)
-        if k1 != k0:
-            links.append((k0, k1, delta, sigmas))
-    return OdometryLinks(spec.topic, len(ns), len(kept), links)
+        dt = max(float(stamps_ns[k1] - stamps_ns[k0]) * 1e-9, 1e-3)  # the frames' interval, as TagSLAM's t
+        sigmas, last = _noise(spec, delta, dt, last)
+        links.append((k0, k1, delta, sigmas))
+        k0, P0 = k1, P1
+    return OdometryLinks(spec.topic, len(ns), len(kept), links, repeated)
 
 
 def chain_poses(map_T_rig: dict[int, F64], links: list[tuple[int, int, F64, F64]]) -> dict[int, F64]:
