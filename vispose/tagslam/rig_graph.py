@@ -196,6 +196,8 @@ def _solve_once(
                 continue
             (st.map_T_rig if kind == "frame" else st.map_T_tag).pop(idx, None)
             removed.append(f"{'stamp' if kind == 'frame' else 'tag'} {idx}")
+            if kind == "tag":
+                _drop_orphaned_stamps(prob, st, use, removed)
     raise RuntimeError("too many indeterminate variables")  # pragma: no cover
 
 
@@ -209,6 +211,22 @@ def _single_corners(
     single = bad & (np.sqrt(np.mean(others**2, axis=1)) <= 0.5 * drop_rms_px)
     idx = np.flatnonzero(single)
     return idx, np.argmax(r, axis=1)[idx]
+
+
+def _drop_orphaned_stamps(prob: RigProblem, st: RigState, use: list[NDArray[np.bool_]], removed: list[str]) -> None:
+    """Stamps whose every used observation is of a tag no longer posed (removed as indeterminate)
+    leave the graph too, unless odometry or a carried prior holds them: else their pose would be a
+    variable no factor touches, kept at its initial value (amnesia's one-tag stamps)."""
+    held = {s for a, b, _, _ in prob.odometry for s in (a, b)} | set(prob.rig_prior)
+    seen = {
+        int(f)
+        for o, u in zip(prob.obs, use)
+        for f, t in zip(o.frame[u], o.tag[u])
+        if st.tag_at(prob, int(t), int(f)) is not None
+    }
+    for s in [s for s in st.map_T_rig if s not in seen and s not in held]:
+        st.map_T_rig.pop(s)
+        removed.append(f"stamp {s} (its only tags indeterminate)")
 
 
 def _left_without_observations(
@@ -326,7 +344,7 @@ def solve_rig(
     }
     if step.active:
         out.damped = [_describe(k, d) for k, d in step.damped]
-    if opt.covariances:
+    if opt.covariances and graph.size():  # an empty graph: every stamp and tag left it (removed)
         rig_covariances(out, graph, result, prob, step, opt.pixel_noise)
     return out
 
