@@ -141,7 +141,8 @@ def _run_bag(args: argparse.Namespace) -> int:
     print(run.summary())
     out = Path(args.output)
     written = ", ".join(f"trajectory_{body}.tum" for body in run.trajectories())  # what write_bag_outputs wrote
-    print(f"wrote {out}/: {written}, poses.yaml, camera_poses.yaml, tag_corners.txt, error_map.txt")
+    files = "poses.yaml, camera_poses.yaml, calibration.yaml, tag_corners.txt, error_map.txt, "
+    print(f"wrote {out}/: {written}, {files}tag_diagnostics.txt, time_diagnostics.txt")
     return 0
 
 

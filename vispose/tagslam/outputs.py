@@ -29,15 +29,23 @@ TagSLAM's inputs and a bag (:func:`write_bag_outputs`), TagSLAM's files:
   (its exact marginal), and of the body seen from the rig at that stamp (``rig_T_body``: the
   solver's ``body_T_rig`` key, ``RigResult.moving_rig_cov``; empty where the body was carried
   without being seen); the rig's own per-stamp sigmas are not written;
-* ``poses.yaml``: every static body (its pose and its tags' poses on it, TagSLAM tag frame,
-  marginal sigmas as noise; static cameras' body with its solved pose) and every moving body
-  besides the rig (its tags in its frame, no pose); written as ``type: simple`` so it loads as a
-  TagSLAM config again;
+* ``poses.yaml``: as TagSLAM's ``writePoses``: every body of the config in its order, keys
+  ``type``, ``is_static``, ``default_tag_size`` (0 for none), a static body's ``pose`` (static
+  cameras' body too; its prior's sigmas as noise), the posed tags on it in its frame (TagSLAM tag
+  frame, marginal sigmas as noise); a moving body (the rig with the tags it carries, every other
+  moving body with its tags) has no pose; written as ``type: simple`` so it loads as a TagSLAM
+  config again (:func:`poses_document`);
 * ``camera_poses.yaml``: every camera's ``rig_T_cam`` with ``R`` (the input prior for constant
   extrinsics, the marginal's square-root information for estimated ones);
+* ``calibration.yaml``: TagSLAM's ``writeFullCalibration``, per camera ``T_cam_body`` (``cam_T_rig``)
+  and its intrinsics in Kalibr's layout (:func:`calibration_document`);
+* ``tag_diagnostics.txt``: TagSLAM's ``writeTagDiagnostics``, per posed tag with a pose prior
+  ``id |d| dx dy dz   ang: deg wx wy wz`` of ``prior^-1 solved`` (:func:`tag_diagnostics_text`);
 * ``tag_corners.txt``: ``time_stamp tagid cameraid corner u v`` (TagSLAM's columns, no header);
 * ``error_map.txt``: ``optimizer_err time_stamp factor_name`` per tag observation
-  (``proj:cam0-tag:5,t:607618``) and extrinsic prior (``app:cam:cam1,t:0``).
+  (``proj:cam0-tag:5,t:607618``) and extrinsic prior (``app:cam:cam1,t:0``);
+* ``time_diagnostics.txt``: TagSLAM's ``writeTimeDiagnostics``, per stamp ``time_stamp total``
+  then ``factor_name:err=E`` of each of its factors in ``error_map.txt``.
 """
 
 from __future__ import annotations
@@ -310,7 +318,7 @@ def write_bag_outputs(out: Path, run: Any) -> None:
     save_yaml(out / "calibration.yaml", calibration_document(run), flow=None)
     with atomic_write(out / "tag_diagnostics.txt") as f:
         f.write(tag_diagnostics_text(run))
-    prob, res = run.problem, run.result
+    prob = run.problem
     with atomic_write(out / "tag_corners.txt") as f:
         for c, o in enumerate(prob.obs):
             for i in range(len(o)):
@@ -318,15 +326,31 @@ def write_bag_outputs(out: Path, run: Any) -> None:
                 for k in range(4):
                     u, v = o.corners_uv[i, k]
                     f.write(f"{stamp} {int(o.tag[i])} {c} {k} {u:.3f} {v:.3f}\n")
+    factors = _named_factors(run)
     with atomic_write(out / "error_map.txt") as f:
-        for kind, c, i, err in res.factor_errors:
-            name = run.cameras[c].name
-            if kind == "extrinsic":
-                f.write(f"{err:.3f} 0.000000000 app:cam:{name},t:0\n")
-                continue
-            o = prob.obs[c]
-            ns = int(stamps[int(o.frame[i])])
-            f.write(f"{err:.3f} {format_stamp(ns)} proj:{name}-tag:{int(o.tag[i])},t:{_short_time(ns)}\n")
+        f.writelines(f"{err:.3f} {format_stamp(ns)} {name}\n" for err, ns, name in factors)
+    by_stamp: dict[int, list[tuple[float, str]]] = {}
+    for err, ns, name in factors:
+        by_stamp.setdefault(ns, []).append((err, name))
+    with atomic_write(out / "time_diagnostics.txt") as f:  # TagSLAM's writeTimeDiagnostics
+        for ns, errs in sorted(by_stamp.items()):
+            each = "".join(f" {name}:err={err:g}" for err, name in errs)
+            f.write(f"{format_stamp(ns)} {sum(e for e, _ in errs):g}{each}\n")
+
+
+def _named_factors(run: Any) -> list[tuple[float, int, str]]:
+    """``(error, stamp ns, TagSLAM's factor name)`` of every factor of ``RigResult.factor_errors``:
+    ``proj:cam0-tag:5,t:607618`` per observation, ``app:cam:cam1,t:0`` per extrinsic prior (stamp 0)."""
+    out = []
+    for kind, c, i, err in run.result.factor_errors:
+        name = run.cameras[c].name
+        if kind == "extrinsic":
+            out.append((float(err), 0, f"app:cam:{name},t:0"))
+            continue
+        o = run.problem.obs[c]
+        ns = int(run.stamps_ns[int(o.frame[i])])
+        out.append((float(err), ns, f"proj:{name}-tag:{int(o.tag[i])},t:{_short_time(ns)}"))
+    return out
 
 
 __all__ = [

@@ -204,3 +204,22 @@ def test_a_poses_yaml_written_by_tagslam_loads_as_a_config(tmp_path: Path) -> No
     assert np.allclose(room.pose.T[:3, 3], [0.1, 0, 0]) and np.allclose(room.pose.position_noise, 1e-4)
     prior = room.tags[7].body_T_tag
     assert prior is not None and np.allclose(prior.T[:3, 3], [0.5, 0, 0]) and np.allclose(prior.rotation_noise, 3e-3)
+
+
+@pytest.mark.slow
+def test_time_diagnostics_sums_each_stamps_factors_of_the_error_map(tmp_path: Path) -> None:
+    write_problem(tmp_path / "p", n_stamps=4)
+    run = _run(tmp_path / "p", tmp_path / "p" / "tagslam.yaml", tmp_path / "out")
+    errors: dict[str, list[tuple[str, float]]] = {}
+    for line in (tmp_path / "out" / "error_map.txt").read_text().splitlines():
+        err, stamp, name = line.split()
+        errors.setdefault(stamp, []).append((name, float(err)))
+    lines = (tmp_path / "out" / "time_diagnostics.txt").read_text().splitlines()
+    assert [line.split()[0] for line in lines] == sorted(errors)  # one line per stamp, in time order
+    assert len(errors) == len(run.stamps_ns)  # every stamp (no extrinsic prior here: cam0 fixed, cam1 free)
+    for line in lines:
+        stamp, total, *each = line.split()
+        names = [e.rsplit(":err=", 1) for e in each]
+        assert [n for n, _ in names] == [n for n, _ in errors[stamp]]
+        assert abs(float(total) - sum(e for _, e in errors[stamp])) < 1e-3 * len(each) + 1e-6
+        assert np.allclose([float(e) for _, e in names], [e for _, e in errors[stamp]], atol=6e-4)
