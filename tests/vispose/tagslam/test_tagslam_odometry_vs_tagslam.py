@@ -44,8 +44,10 @@ def test_per_stamp_sigma_is_tagslams(monkeypatch: pytest.MonkeyPatch, test: str,
     if not (folder / "reference.bag.bz2").exists():
         pytest.skip(f"{folder} absent (shared real data)")
     monkeypatch.setattr(covariance, "inflate_ambiguous_stamps", lambda *_a, **_k: (0, 0))
-    names = ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag.bz2")
-    run = run_tagslam_bag(*(folder / n for n in names), None, BagOptions())
+    config, cameras, poses, bag = (
+        folder / n for n in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag.bz2")
+    )
+    run = run_tagslam_bag(config, cameras, poses, bag, None, BagOptions())
     ours = {int(run.stamps_ns[s]): pose_sigmas(c) for s, c in run.result.rig_cov.items()}
     theirs = _published_sigmas(folder / "reference.bag.bz2")
     common = sorted(set(ours) & set(theirs))
