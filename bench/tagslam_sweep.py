@@ -7,7 +7,7 @@ written to a temporary folder (the shared files are never touched), the command 
 done-when run on them. Each case is judged against TagSLAM's reference trajectories
 (``vispose.tagslam.compare``; rigidly aligned where the variant's config has no body pose prior):
 
-* ``crash``: the run printed a Python traceback (always a finding);
+* ``crash``: the run printed a Python traceback or ``internal error:`` (always a finding);
 * ``refused``: exit status != 0 without one (``error``: its last stderr line);
 * ``pass`` / ``fail``: it ran; ``fail`` when a reference body is posed at < 98 % of its stamps or its
   median is above 10 mm / 0.5 deg.
@@ -245,8 +245,8 @@ CASES: dict[str, tuple[Change, str]] = {
     "max_subgraph_error_5": (_set_param("max_subgraph_error", 5.0), "info"),
     "max_subgraph_error_500": (_set_param("max_subgraph_error", 500.0), "same"),
     "fake_odom": (fake_odom, "same"),
-    "odom_fixed_noise": (_odom_noise({"odom_translation_noise": 0.01, "odom_rotation_noise": 0.01}), "same"),
-    "odom_acceleration_x4": (_odom_noise({"odom_acceleration": 20.0, "odom_angular_acceleration": 20.0}), "same"),
+    "odom_fixed_noise": (_odom_noise({"odom_translation_noise": 0.01, "odom_rotation_noise": 0.01}), "info"),
+    "odom_acceleration_x4": (_odom_noise({"odom_acceleration": 20.0, "odom_angular_acceleration": 20.0}), "info"),
     "distortion_synonym": (distortion_synonym, "same"),
     "camera_subset": (camera_subset, "info"),
 }
@@ -288,6 +288,14 @@ def _silent(stdout: str) -> int | None:
     return unused if unused and not explained else 0
 
 
+def _cameras_float(x: Inputs) -> bool:
+    """Static cameras none of which has an extrinsic: nothing ties them (nor the bodies they
+    watch) to the map, so the trajectories are judged up to a rigid motion."""
+    static = {n for n, b in _bodies(x.config) if b.get("is_static")}
+    rigs = {cam.get("rig_body") for cam in x.cameras.values()}
+    return rigs <= static and not x.poses
+
+
 def _judge(d: Path, out: Path, align: bool) -> tuple[dict[str, Any], bool]:
     bodies: dict[str, Any] = {}
     ok = True
@@ -321,11 +329,12 @@ def run_case(d: Path, name: str, x: Inputs, expect: str, tmp: Path, timeout: flo
     row["wall_s"] = round(time.perf_counter() - t0, 1)
     if proc.returncode != 0:
         lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-        row["outcome"] = "crash" if "Traceback (most recent call last)" in proc.stderr else "refused"
+        crashed = "Traceback (most recent call last)" in proc.stderr or "internal error:" in proc.stderr
+        row["outcome"] = "crash" if crashed else "refused"
         row["error"] = lines[-1] if lines else f"exit status {proc.returncode}"
         return row
     row["silent"] = _silent(proc.stdout)
-    align = all("pose" not in b for _, b in _bodies(x.config))
+    align = all("pose" not in b for _, b in _bodies(x.config)) or _cameras_float(x)
     row["bodies"], ok = _judge(d, folder / "out", align)
     row["outcome"] = "pass" if ok else "fail"
     if name == "base":

@@ -30,6 +30,7 @@ _TIGHT = 1e-6
 class DropReport:
     squashed: int = 0
     no_body: int = 0
+    ignored: int = 0  # ids a body's ignore_tags keeps out of it (listed there, or the default body)
     hamming: int = 0
     duplicate: int = 0
     bad_geometry: int = 0
@@ -40,6 +41,7 @@ class DropReport:
         parts = [
             (self.squashed, "squashed by the config"),
             (self.no_body, "ids no body owns (no default_body)"),
+            (self.ignored, "ids in a body's ignore_tags"),
             (self.hamming, "above max_hamming_distance (the body's or the top-level one)"),
             (self.duplicate, "ids seen twice in one image (different corners)"),
             (self.bad_geometry, "corners that cannot be undistorted"),
@@ -107,8 +109,11 @@ def _keep_mask(
             continue
         body = cfg.body_of_tag(t)
         if body is None or cfg.tag_size(t) is None:
-            rep.no_body += 1
-            rep.unknown_ids.add(t)
+            if any(t in b.ignore_tags and (t in b.tags or b.name == cfg.default_body) for b in cfg.bodies):
+                rep.ignored += 1
+            else:
+                rep.no_body += 1
+                rep.unknown_ids.add(t)
             keep[i] = False
         elif det.hamming[i] > min(body.max_hamming, cfg.max_hamming_global):  # hook: top-level max_hamming_distance
             rep.hamming += 1
