@@ -136,14 +136,8 @@ def tag_map_document(
     for t in sorted(world_T_tag):
         T = world_T_tag[t] @ TAGSLAM_T_APRILTAG  # our tag frame -> TagSLAM's
         tags.append(_tag_entry(t, float(sizes[t]), T, tag_cov.get(t)))
-    body: dict[str, Any] = {
-        "is_static": True,
-        "type": "simple",
-        "pose": pose_block(np.eye(4), None, 1e-6),
-        "tags": tags,
-    }
-    if default_size is not None:
-        body["default_tag_size"] = float(default_size)
+    body = _body_head(True, default_size)  # TagSLAM's order: type, is_static, default_tag_size, pose, tags
+    body.update({"pose": pose_block(np.eye(4), None, 1e-6), "tags": tags})
     return {"bodies": [{"tag_map": body}]}
 
 
