@@ -33,6 +33,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from vispose.errors import VisposeError
 from vispose.tagslam.factors import pose3
 from vispose.tagslam.fake_odom import fake_noise, fake_odom_links, motion_covariance, moving_fake_links
 from vispose.tagslam.frame_filters import FrameDrops, frames_above, not_at_stamps, observation_errors, without_frames
@@ -294,6 +295,7 @@ def _solve_amnesia(
     if thrown:
         drops.stamps = thrown
         prob = without_frames(prob, keep, names, drops)
+        check_left(cfg, prob, thrown)
         res = _restricted(res, keep)
     how = (
         ", each stamp's pose carried from the previous one by the bag's odometry"
@@ -370,10 +372,24 @@ def solve_tagslam(
     if thrown:
         drops.stamps = thrown
         prob = without_frames(prob, keep, names, drops)
+        check_left(cfg, prob, thrown)
         res = solve_rig(
             prob, replace(init, map_T_rig={s: T for s, T in res.state.map_T_rig.items() if s not in thrown}), options
         )
     return res, prob, lines
+
+
+def check_left(cfg: TagslamConfig, prob: RigProblem, thrown: Sequence[int]) -> None:
+    """An error naming the count where ``max_subgraph_error`` threw every stamp away (nothing is
+    left to solve: a tag map or prior that disagrees with the detections, or a limit too low)."""
+    if not any(len(o) for o in prob.obs):
+        raise VisposeError(
+            f"every stamp with tags ({len(thrown)}) was thrown away above max_subgraph_error"
+            f" {cfg.max_subgraph_error:g}: no observation is left to solve",
+            path=cfg.source,
+            hint="check the tag and body poses given as priors against the detections, or raise"
+            " max_subgraph_error in tagslam_parameters",
+        )
 
 
 def subgraph_error(

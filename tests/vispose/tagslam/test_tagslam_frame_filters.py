@@ -301,3 +301,17 @@ def test_the_image_folder_run_says_what_the_filters_withheld(tmp_path: Path) -> 
         " (camera 7); they join the solve where other observations pose their stamp and tag"
     ) in lines
     assert res.graph.used.all() and len(res.world_T_cam) == 2
+
+
+@pytest.mark.parametrize("amnesia", [False, True])
+def test_every_stamp_thrown_away_is_an_error_naming_the_count(tmp_path: Path, amnesia: bool) -> None:
+    """A limit no stamp meets (every stamp's subgraph error above it, batch and amnesia): one
+    error naming the count and the key, not a crash in the covariances or a 'nan' RMS."""
+    from vispose.errors import VisposeError
+
+    config = CONFIG.replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  max_subgraph_error: 1.0e-12\n")
+    write_problem(tmp_path, n_stamps=4)
+    (tmp_path / "tagslam.yaml").write_text(("amnesia: true\n" if amnesia else "") + config)
+    files = [tmp_path / n for n in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag")]
+    with pytest.raises(VisposeError, match=r"every stamp with tags \(4\) was thrown away above max_subgraph_error"):
+        run_tagslam_bag(files[0], files[1], files[2], files[3], None, BagOptions())
