@@ -231,7 +231,9 @@ def inflate_ambiguous_bodies(
     """Widen ``out.cam_body_cov`` where a body's pose seen from the camera has other minima (a
     body seen through one sticker: the IPPE branches, :mod:`vispose.tagslam.ambiguity`), as the
     frames' covariances are widened: the body frame taken as the world, the camera's pose in it
-    (``body_T_cam``) is the pose with its tags ``body_T_tag`` held; returns how many were widened."""
+    (``body_T_cam``) is the pose with its tags ``body_T_tag`` held; ``out.body_cov`` (the map
+    pose, body frame) by the same minima placed through the frame's camera pose (the same
+    body-frame offsets); returns how many were widened."""
     sigma = pixel_noise * float(np.sqrt(max(out.variance_factor, 1.0)))
     corner_w = np.ones((len(obs), 4)) if out.corner_used is None else np.asarray(out.corner_used, dtype=np.float64)
     rows: dict[tuple[str, int], list[tuple[int, F64]]] = {}
@@ -249,6 +251,10 @@ def inflate_ambiguous_bodies(
             other = Alternatives(invert_T(alt.world_T_rig), alt.sq, alt.sq_solved)  # cam_T_body
             cov = out.cam_body_cov[name][f]
             out.cam_body_cov[name][f] = inflated_covariance(cov, cam_T_body[(name, f)], other, sigma)
+            world = out.body_cov.get(name, {})
+            if f in world:  # the same minima in the map (the camera held): the same body-frame offsets
+                in_map = Alternatives(out.world_T_cam[f] @ other.world_T_rig, alt.sq, alt.sq_solved)
+                world[f] = inflated_covariance(world[f], out.world_T_body[name][f], in_map, sigma)
             widened += 1
     return widened
 

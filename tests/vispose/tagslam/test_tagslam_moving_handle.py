@@ -72,6 +72,11 @@ def test_moving_handle_every_pose_written_weak_ones_dropped_by_the_project(
         maha.append(float(e @ np.linalg.solve(cov, e)))
     assert np.mean(np.array(z_pos) <= 2) >= 0.9 and np.mean(np.array(z_rot) <= 2) >= 0.9, (z_pos, z_rot)
     assert np.mean(maha) >= 1.5, maha
+    # the map pose's covariance carries the same other minima as the camera-relative one: never
+    # held tighter in rotation than the body is seen from the camera (the camera is held too)
+    for f, cov in g.cam_body_cov["handle"].items():
+        world = g.body_cov["handle"][f]
+        assert np.trace(world[:3, :3]) >= 0.8 * np.trace(cov[:3, :3]), (f, pose_sigmas(world), pose_sigmas(cov))
     weak = {names[f] for f, c in g.cam_body_cov["handle"].items() if not _within(pose_sigmas(c), LIMIT)}
     assert weak  # the sequence has weak poses
     # the project drops them, named with their sigmas; every label of the handle within 2 mm /
