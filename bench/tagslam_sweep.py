@@ -146,13 +146,24 @@ def no_body_pose(x: Inputs) -> bool:
     return bool(found)
 
 
+def _owner(cfg: Doc, tag: int) -> Doc | None:
+    """The body listing ``tag`` (its tags, or its board's id range), else the default body."""
+    for _, body in _bodies(cfg):
+        board = body.get("board") or {}
+        first = board.get("tag_start_id")
+        if any(t.get("id") == tag for t in body.get("tags") or []):
+            return body
+        if first is not None and first <= tag < first + board.get("tag_rows", 0) * board.get("tag_columns", 0):
+            return body
+    named = [b for n, b in _bodies(cfg) if n == cfg.get("default_body")]
+    return named[0] if named else None
+
+
 def ignore_most_seen(x: Inputs) -> bool:
-    if x.most_seen_tag is None:
+    """The most-seen tag in its body's ignore_tags (TagSLAM's way to leave a moved tag out)."""
+    body = None if x.most_seen_tag is None else _owner(x.config, x.most_seen_tag)
+    if body is None:
         return False
-    static = [b for _, b in _bodies(x.config) if b.get("is_static")]
-    if not static:
-        return False
-    body = static[0]
     body["ignore_tags"] = [*(body.get("ignore_tags") or []), x.most_seen_tag]
     return True
 
@@ -334,7 +345,9 @@ def run_case(d: Path, name: str, x: Inputs, expect: str, tmp: Path, timeout: flo
         row["error"] = lines[-1] if lines else f"exit status {proc.returncode}"
         return row
     row["silent"] = _silent(proc.stdout)
-    align = all("pose" not in b for _, b in _bodies(x.config)) or _cameras_float(x)
+    # aligned where the config leaves the map frame free: no body pose prior, static cameras with
+    # no extrinsic, or (the run says so) no seen tag with a known pose
+    align = all("pose" not in b for _, b in _bodies(x.config)) or _cameras_float(x) or "map frame: free" in proc.stdout
     row["bodies"], ok = _judge(d, folder / "out", align)
     row["outcome"] = "pass" if ok else "fail"
     if name == "base":
