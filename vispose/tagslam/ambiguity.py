@@ -16,9 +16,14 @@ So, per posed frame, the other minima are looked for and their probability added
    frame's alternatives (a frame with several tags has none: a flipped branch of one tag does not
    fit the others);
 2. each alternative ``i`` gets the probability of its own fit against the solved pose's under the
-   Gaussian pixel noise, ``w_i = exp(-(S_i - S_0) / 2 s^2) / (1 + sum_j exp(-(S_j - S_0) / 2 s^2))``
+   Gaussian pixel noise and every other factor that holds the pose,
+   ``w_i = exp(-l_i) / (1 + sum_j exp(-l_j))``, ``l_i = (S_i - S_0) / 2 s^2 + (Q_i - Q_0) / 2``
    (``S`` the sum of squared corner residuals, ``s`` the pixel noise times the a-posteriori
-   variance factor's square root, at least the pixel noise);
+   variance factor's square root, at least the pixel noise; ``Q`` the chi^2 of the factors that
+   tie the pose to other poses of its own body or hold it alone, :func:`link_chi2`: odometry,
+   fake odometry, a static rig's ties to its neighbouring stamps at their solved poses, amnesia's
+   carried prior; an alternative 10-30 degrees away that 12.5 mm / 12.5 mrad links rule out gets
+   ~0 weight);
 3. the frame's covariance becomes that of the mixture about the solved pose,
    ``C + sum_i w_i d_i d_i^T``, ``d_i`` the alternative's offset in the covariance's own
    coordinates (rotation vector, then the position offset, both in the solved camera frame).
@@ -51,7 +56,7 @@ from numpy.typing import NDArray
 from vispose.camera import CameraModel
 from vispose.tagslam.geometry import refine_rig_poses
 from vispose.tagslam.observations import Observations
-from vispose.tagslam.problem import RigProblem, RigResult
+from vispose.tagslam.problem import RigProblem, RigResult, graph_symbols, moving_keys
 from vispose.tagslam.tag_model import tag_corners_tag
 from vispose.transforms import invert_T, make_T, matrix_to_rotvec, rotation_angle
 from vispose.typing import F64
@@ -66,11 +71,12 @@ MIN_ROTATION_DEG = 2.0
 class Alternatives:
     """The other local minima of one pose: ``world_T_rig`` ``(A, 4, 4)`` (the camera's pose where
     the rig is one camera) and the sums of squared corner residuals (px^2) of each ``(A,)`` and of
-    the solved pose (``sq_solved``)."""
+    the solved pose (``sq_solved``), and what the pose's other factors add (``link``)."""
 
     world_T_rig: F64
     sq: F64
     sq_solved: float
+    link: F64 | None = None  # (A,) chi^2 of the pose's links over the solved pose's (link_chi2); None: none
 
 
 def batch_alternatives(
@@ -193,12 +199,15 @@ def _sq(cameras: Sequence[CameraModel], world_T_rig: F64, rig_T_cam: F64, pts_wo
     return np.where(np.all(ok, axis=-1), np.sum(np.where(kept, r2 * w.reshape(n, C * N), 0.0), axis=-1), np.inf)
 
 
-def mixture_weights(sq_solved: float, sq: F64, sigma_px: float) -> F64:
+def mixture_weights(sq_solved: float, sq: F64, sigma_px: float, link: F64 | None = None) -> F64:
     """The probabilities ``(A,)`` of the alternatives (the solved pose takes the rest), from their
-    fits against the solved pose's under Gaussian pixel noise ``sigma_px``."""
+    fits against the solved pose's under Gaussian pixel noise ``sigma_px`` and, where given, the
+    chi^2 ``link`` ``(A,)`` the pose's other factors add at each (:func:`link_chi2`)."""
     if len(sq) == 0:
         return np.zeros(0)
     logit = -(np.asarray(sq, dtype=np.float64) - sq_solved) / (2.0 * sigma_px**2)
+    if link is not None:
+        logit = logit - 0.5 * np.asarray(link, dtype=np.float64)
     top = max(0.0, float(np.max(logit)))
     e = np.exp(logit - top)
     return np.asarray(e / (np.exp(-top) + np.sum(e)))
@@ -216,11 +225,56 @@ def offsets(world_T_cam: F64, alternatives: F64) -> F64:
 def inflated_covariance(cov: F64, world_T_cam: F64, alt: Alternatives, sigma_px: float) -> F64:
     """``cov`` (6x6, rotation first, in the pose's own frame) widened to the mixture of the solved
     pose ``world_T_cam`` and its alternatives about it: ``cov + sum_i w_i d_i d_i^T``."""
-    w = mixture_weights(alt.sq_solved, alt.sq, sigma_px)
+    w = mixture_weights(alt.sq_solved, alt.sq, sigma_px, alt.link)
     if w.size == 0:
         return cov
     d = offsets(world_T_cam, alt.world_T_rig)
     return np.asarray(cov + (d * w[:, None]).T @ d)
+
+
+def link_chi2(graph: Any, optimum: Any, keys: Sequence[int], poses: Sequence[F64]) -> list[F64]:
+    """Per pose ``i``: how much worse (chi^2, twice GTSAM's error) the factors that tie the pose
+    variable ``keys[i]`` to other poses of its own kind, or hold it alone, fit at each of
+    ``poses[i]`` ``(A_i, 4, 4)`` (the value that key holds) than at ``optimum``, the other poses
+    held at their solved values: the rig's ``x`` to its neighbouring stamps' (odometry, fake
+    odometry, a static rig's ties) and amnesia's carried prior; a moving body's ``d`` likewise.
+    Factors that join other kinds of variables (projections, the ``x = d r`` ties) are the
+    corners' part of the score, :func:`rig_alternatives`. A key absent from ``graph``: zeros."""
+    import gtsam
+
+    from vispose.tagslam.factors import pose3
+
+    index = gtsam.VariableIndex(graph)
+    out: list[F64] = []
+    for key, alt in zip(keys, poses):
+        chi = np.zeros(len(alt))
+        out.append(chi)
+        if len(alt) == 0 or not optimum.exists(key):
+            continue
+        kind = gtsam.Symbol(key).chr()
+        for j in index.at(key):
+            f = graph.at(j)
+            if f is None or any(gtsam.Symbol(k).chr() != kind for k in f.keys()):
+                continue
+            values = gtsam.Values()
+            for k in f.keys():
+                values.insert(k, optimum.atPose3(k))
+            at_optimum = f.error(values)
+            for a, T in enumerate(alt):
+                values.update(key, pose3(T))
+                chi[a] += 2.0 * (f.error(values) - at_optimum)
+    return out
+
+
+def with_links(
+    alts: Sequence[Alternatives], graph: Any, optimum: Any, keys: Sequence[int], poses: Sequence[F64]
+) -> list[Alternatives]:
+    """``alts`` with their :func:`link_chi2` (``poses[i]``: the alternatives as the values of
+    ``keys[i]``); unchanged without a graph."""
+    if graph is None or optimum is None:
+        return list(alts)
+    chi = link_chi2(graph, optimum, keys, poses)
+    return [Alternatives(a.world_T_rig, a.sq, a.sq_solved, c) for a, c in zip(alts, chi)]
 
 
 @dataclass(frozen=True)
@@ -264,9 +318,13 @@ def view_alternatives(
     return rig_alternatives(cameras, world_T_rig, np.stack([v.rig_T_cam for v in views]), W, ippe, ok, size, uv, w)
 
 
-def inflate_ambiguous_frames(out: Any, obs: Observations, camera: CameraModel, pixel_noise: float) -> int:
+def inflate_ambiguous_frames(
+    out: Any, obs: Observations, camera: CameraModel, pixel_noise: float, graph: Any = None, optimum: Any = None
+) -> int:
     """Widen ``out.cam_cov`` (a solved :class:`~vispose.tagslam.graph.GraphResult`) where a frame's
-    pose has other minima (see the module docstring); returns how many frames were widened."""
+    pose has other minima (see the module docstring), each alternative scored also by the frame's
+    links in ``graph`` at ``optimum`` (the smooth-motion prior, :func:`link_chi2`; None: by its
+    corners alone); returns how many frames were widened."""
     sigma = pixel_noise * float(np.sqrt(max(out.variance_factor, 1.0)))
     corner_w = np.ones((len(obs), 4)) if out.corner_used is None else np.asarray(out.corner_used, dtype=np.float64)
     by_frame: dict[int, list[tuple[int, F64]]] = {}
@@ -274,11 +332,14 @@ def inflate_ambiguous_frames(out: Any, obs: Observations, camera: CameraModel, p
         by_frame.setdefault(int(obs.frame[i]), []).append((int(i), out.world_T_tag[int(obs.tag[i])]))
     frames = [f for f in out.cam_cov if by_frame.get(int(f)) and f in out.world_T_cam]
     views = [PoseView(out.world_T_cam[f], np.eye(4)[None], [by_frame[int(f)]]) for f in frames]
+    alts = view_alternatives(views, [camera], [obs], [corner_w])
+    X = graph_symbols()[5]
+    alts = with_links(alts, graph, optimum, [int(X(f)) for f in frames], [a.world_T_rig for a in alts])
     widened = 0
-    for f, alt in zip(frames, view_alternatives(views, [camera], [obs], [corner_w])):
+    for f, alt in zip(frames, alts):
         if len(alt.sq):
             out.cam_cov[f] = inflated_covariance(out.cam_cov[f], out.world_T_cam[f], alt, sigma)
-            widened += 1
+            widened += _widens(alt, sigma)
     return widened
 
 
@@ -293,12 +354,16 @@ def _variance_factor(out: RigResult, prob: RigProblem) -> float:
     return sq / dof if dof > 0 else 1.0
 
 
-def inflate_ambiguous_stamps(out: RigResult, prob: RigProblem, pixel_noise: float) -> tuple[int, int]:
+def inflate_ambiguous_stamps(
+    out: RigResult, prob: RigProblem, pixel_noise: float, graph: Any = None, optimum: Any = None
+) -> tuple[int, int]:
     """Widen ``out.rig_cov`` (the rig's pose per stamp, its cameras held at their solved
     ``rig_T_cam``, the static tags held) and ``out.moving_cov`` (a moving body's pose at a stamp,
     seen through its tags by the held rig; and ``out.moving_rig_cov``, the same pose seen from
     the rig, by the same minima) where the pose has other minima (see the module
-    docstring); returns how many rig stamps and moving-body poses were widened."""
+    docstring), each alternative scored also by the pose's links in ``graph`` at ``optimum``
+    (:func:`link_chi2`; None: by its corners alone); returns how many rig stamps and moving-body
+    poses were widened (an alternative holding a weight of at least :data:`MIN_WEIGHT`)."""
     st = out.state
     sigma = pixel_noise * float(np.sqrt(max(_variance_factor(out, prob) / pixel_noise**2, 1.0)))
     C = len(prob.cameras)
@@ -325,22 +390,36 @@ def inflate_ambiguous_stamps(out: RigResult, prob: RigProblem, pixel_noise: floa
         for c, o in enumerate(prob.obs)
     ]
     alts = view_alternatives(views, prob.cameras, prob.obs, corner_w)
+    X = graph_symbols()[5]
+    keys = [int(X(s)) for s in rig] + [moving_keys(*ks)[0] for ks in moving]  # map_T_rig, map_T_body
+    values = [a.world_T_rig for a in alts[: len(rig)]] + [invert_T(a.world_T_rig) for a in alts[len(rig) :]]
+    alts = with_links(alts, graph, optimum, keys, values)
     n_rig = n_moving = 0
     for s, alt in zip(rig, alts[: len(rig)]):
         if len(alt.sq):
             out.rig_cov[s] = inflated_covariance(out.rig_cov[s], st.map_T_rig[s], alt, sigma)
-            n_rig += 1
+            n_rig += _widens(alt, sigma)
     for ks, alt in zip(moving, alts[len(rig) :]):
         if len(alt.sq):
-            body = Alternatives(invert_T(alt.world_T_rig), alt.sq, alt.sq_solved)  # map_T_body
+            body = Alternatives(invert_T(alt.world_T_rig), alt.sq, alt.sq_solved, alt.link)  # map_T_body
             out.moving_cov[ks] = inflated_covariance(out.moving_cov[ks], st.map_T_moving[ks], body, sigma)
             if ks in out.moving_rig_cov:  # the same minima seen from the rig (held): rig_T_body
                 rig_T_map = invert_T(st.map_T_rig[ks[1]])
-                seen = Alternatives(rig_T_map @ body.world_T_rig, alt.sq, alt.sq_solved)
+                seen = Alternatives(rig_T_map @ body.world_T_rig, alt.sq, alt.sq_solved, alt.link)
                 T = rig_T_map @ st.map_T_moving[ks]
                 out.moving_rig_cov[ks] = inflated_covariance(out.moving_rig_cov[ks], T, seen, sigma)
-            n_moving += 1
+            n_moving += _widens(alt, sigma)
     return n_rig, n_moving
+
+
+#: an alternative below this weight does not count as widening its pose (it still adds its share)
+MIN_WEIGHT = 1e-6
+
+
+def _widens(alt: Alternatives, sigma_px: float) -> int:
+    """1 where an alternative of ``alt`` holds at least :data:`MIN_WEIGHT`, else 0."""
+    w = mixture_weights(alt.sq_solved, alt.sq, sigma_px, alt.link)
+    return int(w.size > 0 and float(np.max(w)) >= MIN_WEIGHT)
 
 
 __all__ = [
@@ -350,8 +429,10 @@ __all__ = [
     "inflate_ambiguous_frames",
     "inflate_ambiguous_stamps",
     "inflated_covariance",
+    "link_chi2",
     "mixture_weights",
     "offsets",
     "rig_alternatives",
     "view_alternatives",
+    "with_links",
 ]

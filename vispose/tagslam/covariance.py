@@ -188,7 +188,7 @@ def rig_covariances(
     stamps = sorted(out.state.map_T_rig)
     out.rig_cov.update(_stamp_blocks(graph, result, stamps, marg, out.covariance_skipped))
     if pixel_noise is not None:
-        inflate_ambiguous_stamps(out, prob, pixel_noise)
+        inflate_ambiguous_stamps(out, prob, pixel_noise, graph, result)
 
 
 def adjoint_covariance(pose: Any, cov: np.ndarray) -> np.ndarray:

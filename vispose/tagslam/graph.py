@@ -186,7 +186,8 @@ def solve_graph(
         moving_used = out.used & on_moving
         out.used = out.used & ~on_moving
         add_covariances(out, res.graph, res.optimum, obs, opt)
-        inflate_ambiguous_frames(out, obs, camera, opt.pixel_noise)  # a pose's other IPPE minima
+        # a pose's other IPPE minima, scored by the motion prior's links too
+        inflate_ambiguous_frames(out, obs, camera, opt.pixel_noise, res.graph, res.optimum)
         out.used = out.used | moving_used
         cam_body_covariances(out, prob, res.graph, res.optimum)
         inflate_ambiguous_bodies(out, prob, obs, camera, opt.pixel_noise)

@@ -107,3 +107,28 @@ def test_stamps_linked_by_odometry_have_their_true_error_within_two_sigma(tmp_pa
     within = err <= 2 * sigma
     assert within.mean() >= 0.9 and within[n_obs == 1].mean() >= 0.9, (within.mean(), within[n_obs == 1].mean())
     assert np.median(err / sigma) > 0.3  # not widened everywhere to look honest
+
+
+@pytest.mark.slow
+def test_odometry_rules_out_the_other_ippe_minimum_of_single_tag_stamps(tmp_path: Path) -> None:
+    """The IPPE alternatives of a single-tag stamp (10-30 deg away) are scored by the odometry
+    links to the neighbouring stamps too (vispose/tagslam/ambiguity.py, ``link_chi2``), which rule
+    them out: the widened sigma equals the exact marginal (measured, seeds 0-2: median and max
+    ratio 1.000 on the 14-17 single-tag stamps; scored on their corners alone the median was
+    1.53-2.11, the max 13-23), and the true error stays within 2 sigma."""
+    from unittest import mock
+
+    import vispose.tagslam.covariance as cv
+
+    widen = cv.inflate_ambiguous_stamps
+    _, n_obs, err, sigma = solve_odometry_scene(tmp_path / "links", 0)
+    with mock.patch.object(cv, "inflate_ambiguous_stamps", lambda *a, **k: (0, 0)):
+        _, _, _, marginal = solve_odometry_scene(tmp_path / "none", 0)
+    with mock.patch.object(cv, "inflate_ambiguous_stamps", lambda out, prob, noise, *_: widen(out, prob, noise)):
+        _, _, _, corners_only = solve_odometry_scene(tmp_path / "corners", 0)
+    one = n_obs == 1
+    assert one.sum() >= 10
+    assert np.median(corners_only[one] / marginal[one]) > 1.3  # the scene has alternatives to rule out
+    ratio = sigma[one] / marginal[one]
+    assert np.median(ratio) == pytest.approx(1.0, abs=0.02) and ratio.max() < 1.1, ratio
+    assert (err <= 2 * sigma)[one].mean() >= 0.9 and (err <= 2 * sigma).mean() >= 0.9

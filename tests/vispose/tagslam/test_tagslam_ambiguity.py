@@ -101,3 +101,43 @@ def test_mixture_weights() -> None:
     np.testing.assert_allclose(mixture_weights(10.0, np.array([10.0, 10.0]), 1.0), [1 / 3, 1 / 3])
     assert mixture_weights(0.0, np.array([200.0]), 1.0)[0] < 1e-40  # a fit far worse: no weight
     assert mixture_weights(200.0, np.array([0.0]), 1.0)[0] == pytest.approx(1.0)  # far better: nearly all
+
+
+def test_link_chi2_is_the_links_whitened_error_at_the_alternative() -> None:
+    """:func:`link_chi2`: twice GTSAM's error of the factors tying ``x(1)`` to other ``x`` (and its
+    prior) at the alternative, over the optimum's; a factor joining other variables is left out."""
+    import gtsam
+    from gtsam.symbol_shorthand import L, X
+
+    from vispose.tagslam.ambiguity import link_chi2
+
+    sigma = 0.01
+    noise = gtsam.noiseModel.Isotropic.Sigma(6, sigma)
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(gtsam.BetweenFactorPose3(X(0), X(1), gtsam.Pose3(), noise))
+    graph.add(gtsam.BetweenFactorPose3(X(1), X(2), gtsam.Pose3(), noise))
+    graph.add(gtsam.PriorFactorPose3(X(1), gtsam.Pose3(), noise))
+    graph.add(gtsam.PriorFactorPoint3(L(0), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, 1e-9)))
+    graph.add(gtsam.BetweenFactorPose3(X(1), L(0), gtsam.Pose3(), noise))  # not a link: another kind
+    optimum = gtsam.Values()
+    for k in (X(0), X(1), X(2)):
+        optimum.insert(k, gtsam.Pose3())
+    optimum.insert(L(0), gtsam.Pose3())
+    alt = np.stack([make_T(rotvec_to_matrix([0.0, 0.0, 0.2]), [0.0, 0.0, 0.0]), make_T(np.eye(3), [0.03, 0.0, 0.0])])
+    chi = link_chi2(graph, optimum, [X(1), X(5)], [alt, alt])
+    # three factors (two links, the prior) each off by the same offset: 3 |d / sigma|^2
+    expected = [3 * (0.2 / sigma) ** 2, 3 * (0.03 / sigma) ** 2]
+    np.testing.assert_allclose(chi[0], expected, rtol=1e-9)
+    np.testing.assert_array_equal(chi[1], [0.0, 0.0])  # a key the graph does not hold
+
+
+def test_an_alternative_its_links_rule_out_gets_no_weight() -> None:
+    """:func:`mixture_weights` with the links' chi^2: an alternative whose corners fit as well as
+    the solved pose's keeps half the weight alone, ~0 where the links add 200."""
+    np.testing.assert_allclose(mixture_weights(10.0, np.array([10.0]), 1.0, np.array([0.0])), [0.5])
+    assert mixture_weights(10.0, np.array([10.0]), 1.0, np.array([200.0]))[0] < 1e-40
+    cov = np.eye(6) * 1e-4
+    alt = Alternatives(make_T(rotvec_to_matrix([0.3, 0.0, 0.0]), [0.2, 0.0, 0.0])[None], np.array([10.0]), 10.0)
+    assert np.trace(inflated_covariance(cov, np.eye(4), alt, 1.0)) > 0.01  # corners alone: widened
+    ruled_out = Alternatives(alt.world_T_rig, alt.sq, alt.sq_solved, np.array([200.0]))
+    np.testing.assert_allclose(inflated_covariance(cov, np.eye(4), ruled_out, 1.0), cov, atol=1e-30)
