@@ -28,6 +28,7 @@ import pytest
 from tagslam_bag_fixtures import CAMERA, T0_NS, camera_pose_yaml, camera_yaml, pose_yaml, write_bag
 from tagslam_fixtures import look_at
 
+import vispose.tagslam.covariance as cv
 from vispose.tagslam.rig_api import BagOptions, BagRunResult, run_tagslam_bag
 from vispose.transforms import invert_T, make_T, rotation_angle, rotvec_to_matrix
 
@@ -120,9 +121,14 @@ class StampCoverage:
         return float(np.mean(self.error_m[m] <= k * self.sigma_m[m]))
 
 
+def _files(folder: Path) -> tuple[Path, Path, Path, Path]:
+    """tagslam.yaml, cameras.yaml, camera_poses.yaml and the bag of a scene in ``folder``."""
+    return folder / "tagslam.yaml", folder / "cameras.yaml", folder / "camera_poses.yaml", folder / "tag_detections.bag"
+
+
 def solve_scene(folder: Path, seed: int, n_cameras: int) -> tuple[BagRunResult, StampCoverage]:
     truth = write_scene(folder, seed, n_cameras)
-    args = [folder / f for f in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag")]
+    args = _files(folder)
     run = run_tagslam_bag(*args, None, BagOptions())
     res = run.result
     stamps = sorted(s for s in res.state.map_T_rig if s in res.rig_cov)
@@ -137,11 +143,15 @@ def solve_scene(folder: Path, seed: int, n_cameras: int) -> tuple[BagRunResult, 
 PUCK = " - puck:\n     is_static: false\n     type: simple\n     tags:\n       - id: 20\n         size: 0.06\n"
 
 
-def write_puck_scene(folder: Path, seed: int, n: int = 60) -> list[np.ndarray]:
+def write_puck_scene(folder: Path, seed: int, n: int = 60, fake_odom: float | None = None) -> list[np.ndarray]:
     """The one-camera scene with a moving body ``puck`` carrying one tag (id 20, at its origin,
-    ``body_T_tag`` given) on the floor, the camera above it; returns the true ``map_T_puck``."""
+    ``body_T_tag`` given) on the floor, the camera above it; returns the true ``map_T_puck``.
+    ``fake_odom`` (m, rad): the puck slides 1 cm and turns 0.01 rad a stamp along a line, with
+    fake odometry of that noise (else it is drawn anew each stamp, without)."""
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "tagslam.yaml").write_text(CONFIG + PUCK + pose_yaml(9, "1.0e-6", "1.0e-6"))
+    puck = PUCK.replace("     tags:\n", f"     fake_odom_translation_noise: {fake_odom}\n"
+                        f"     fake_odom_rotation_noise: {fake_odom}\n     tags:\n") if fake_odom else PUCK  # fmt: skip
+    (folder / "tagslam.yaml").write_text(CONFIG + puck + pose_yaml(9, "1.0e-6", "1.0e-6"))
     (folder / "cameras.yaml").write_text(camera_yaml("cam0"))
     (folder / "camera_poses.yaml").write_text(camera_pose_yaml("cam0", "1.0e12"))
     rng = np.random.default_rng(seed)
@@ -150,6 +160,9 @@ def write_puck_scene(folder: Path, seed: int, n: int = 60) -> list[np.ndarray]:
     for i in range(n):
         at = np.array([rng.uniform(0.0, 1.6), rng.uniform(0.0, 1.6), 0.05])
         map_T_puck = make_T(rotvec_to_matrix([*rng.uniform(-0.1, 0.1, 2), rng.uniform(-np.pi, np.pi)]), at)
+        if fake_odom:
+            at = np.array([0.2 + 0.01 * i, 0.5 + 0.005 * i, 0.05])
+            map_T_puck = make_T(rotvec_to_matrix([0.0, 0.0, 0.01 * i]), at)
         eye = at + np.r_[rng.normal(0, 0.15, 2), rng.uniform(0.8, 1.1)]
         map_T_rig = look_at(eye, at + np.r_[rng.normal(0, 0.05, 2), 0], up=np.r_[rng.normal(0, 1, 2), 0])
         truth.append(map_T_puck)
@@ -192,7 +205,7 @@ def test_a_moving_body_seen_through_one_small_tag_gets_its_other_minimum(tmp_pat
     other IPPE minimum about as good as the solved one."""
     folder = tmp_path / "q"
     truth = write_puck_scene(folder, 0)
-    args = [folder / f for f in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag")]
+    args = _files(folder)
     within = {}
     for widened in (True, False):
         with nullcontext() if widened else _no_widening():
@@ -203,3 +216,33 @@ def test_a_moving_body_seen_through_one_small_tag_gets_its_other_minimum(tmp_pat
         sigma = np.array([np.sqrt(np.trace(covs[k][:3, :3])) for k in sorted(covs)])
         within[widened] = float(np.mean(err <= 2 * sigma))
     assert within[True] >= 0.9 and within[False] < 0.7, within
+
+
+@pytest.mark.slow
+def test_a_moving_body_whose_fake_odometry_rules_out_the_other_minimum_is_not_widened(tmp_path: Path) -> None:
+    """The puck sliding slowly with fake odometry (2 cm / 0.02 rad a stamp): its other IPPE minima,
+    5-55 degrees away, are scored by the links to its neighbouring poses too
+    (ambiguity.link_chi2 on its ``d``) and get no weight, its sigma stays its exact marginal;
+    scored on its corners alone it is widened (measured, seed 0: orientation sigma / marginal
+    median 1.000, max 1.002; corners alone 6.4, max 11.4; within 2 sigma 97 %)."""
+    folder = tmp_path / "q"
+    truth = write_puck_scene(folder, 0, fake_odom=0.02)
+    args = _files(folder)
+    widen = cv.inflate_ambiguous_stamps
+    corners_only = mock.patch.object(
+        cv, "inflate_ambiguous_stamps", lambda out, prob, noise, *_: widen(out, prob, noise)
+    )
+    sigma, within = {}, {}
+    for mode, ctx in (("links", nullcontext()), ("none", _no_widening()), ("corners", corners_only)):
+        with ctx:
+            run = run_tagslam_bag(*args, None, BagOptions())
+        st, covs = run.result.state, run.result.moving_cov
+        keys = sorted(covs)
+        assert len(keys) >= 55  # of 60 stamps
+        err = np.array([rotation_angle(st.map_T_moving[k][:3, :3], truth[k[1]][:3, :3]) for k in keys])
+        sigma[mode] = np.array([np.sqrt(np.trace(covs[k][:3, :3])) for k in keys])
+        within[mode] = float(np.mean(err <= 2 * sigma[mode]))
+    assert np.median(sigma["corners"] / sigma["none"]) > 1.3  # the scene has minima to rule out
+    ratio = sigma["links"] / sigma["none"]
+    assert np.median(ratio) == pytest.approx(1.0, abs=0.02) and ratio.max() < 1.1, ratio
+    assert within["links"] >= 0.9, within
