@@ -141,3 +141,20 @@ def test_an_alternative_its_links_rule_out_gets_no_weight() -> None:
     assert np.trace(inflated_covariance(cov, np.eye(4), alt, 1.0)) > 0.01  # corners alone: widened
     ruled_out = Alternatives(alt.world_T_rig, alt.sq, alt.sq_solved, np.array([200.0]))
     np.testing.assert_allclose(inflated_covariance(cov, np.eye(4), ruled_out, 1.0), cov, atol=1e-30)
+
+
+def test_the_smooth_motion_prior_rules_out_the_other_minimum_of_single_tag_frames() -> None:
+    """The image folder with its smooth-motion prior (5 cm / 0.05 rad a frame) along a loop: the
+    single-tag frames' other minima are scored by the prior's links too and keep ~their exact
+    marginal (measured, seeds 0-2: sigma / marginal median 1.000-1.002, max 1.05-1.09; scored on
+    their corners alone max 6-13), the true error within 2 sigma on every frame."""
+    r = {
+        m: solve_scene(0, mixture=m != "none", motion_sigmas=(0.05, 0.05), links=m != "corners")
+        for m in ("links", "none", "corners")
+    }
+    one = r["none"].n_tags == 1
+    assert one.sum() >= 10
+    assert (r["corners"].sigma_m[one] / r["none"].sigma_m[one]).max() > 3  # minima to rule out
+    ratio = r["links"].sigma_m[one] / r["none"].sigma_m[one]
+    assert np.median(ratio) == pytest.approx(1.0, abs=0.02) and ratio.max() < 1.2, ratio
+    assert r["links"].within(2.0) >= 0.9 and r["links"].within(2.0, single=True) >= 0.9
