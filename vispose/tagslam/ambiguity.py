@@ -42,6 +42,15 @@ used corners (at least the pixel noise), though the covariances themselves are n
 On synthetic bag sequences (tests/vispose/tagslam/test_bag_ambiguity.py) the single-tag stamps
 had their true position error within 2 sigma on 36-100 % (83-100 % widened), and a moving body seen
 through one 6 cm tag its orientation error on 51 % (100 % widened).
+
+Where links hold the pose they decide: on TagSLAM's test_11 (VIO odometry, 12.5 mm / 12.5 mrad
+links) the corners alone widened 798 stamps, 691 of 4,500 to over 2x TagSLAM's published sigma
+(median 14.5x); with the links none is widened (sigma / exact marginal at most 1.000, test_21
+too). Synthetic: single-tag stamps with odometry, a moving body with fake odometry, the folder's
+frames with the smooth-motion prior keep their exact marginal (median ratio 1.000, at most
+1.002-1.09; corners alone medians 1.1-6.4), within 2 sigma on 97-100 %. The neighbours are held at
+their solved poses: a run of stamps that all rest on one tag each and could flip together is
+scored as if only the one stamp flipped.
 """
 
 from __future__ import annotations
