@@ -55,3 +55,27 @@ def test_per_stamp_sigma_is_tagslams(monkeypatch: pytest.MonkeyPatch, test: str,
     ratio = np.array([[o / t for o, t in zip(ours[s], theirs[s])] for s in common])  # position, rotation
     assert np.all(np.abs(np.median(ratio, axis=0) - 1.0) < 0.015), np.median(ratio, axis=0)
     assert np.mean(np.all(np.abs(ratio - 1.0) < within, axis=1)) >= share
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("test", ["test_11", "test_21"])
+def test_the_ippe_widening_leaves_stamps_the_odometry_holds_at_tagslams_sigma(test: str) -> None:
+    """The outputs' sigma, after the widening: a single-tag stamp's other IPPE minimum (10-30
+    degrees away) is scored by the odometry links to its neighbours too, which rule it out
+    (vispose/tagslam/ambiguity.py, ``link_chi2``). Measured: no stamp over 2x TagSLAM's sigma on
+    test_11 (691 of 4,500, median 14.5x, scored on the corners alone) nor test_21 (4 of 430), the
+    median ratio 1.004 / 0.991 as before the widening."""
+    folder = SUITE / test
+    if not (folder / "reference.bag.bz2").exists():
+        pytest.skip(f"{folder} absent (shared real data)")
+    config, cameras, poses, bag = (
+        folder / n for n in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag.bz2")
+    )
+    run = run_tagslam_bag(config, cameras, poses, bag, None, BagOptions())
+    ours = {int(run.stamps_ns[s]): pose_sigmas(c) for s, c in run.result.rig_cov.items()}
+    theirs = _published_sigmas(folder / "reference.bag.bz2")
+    common = sorted(set(ours) & set(theirs))
+    assert len(common) >= 0.98 * len(theirs)
+    ratio = np.array([[o / t for o, t in zip(ours[s], theirs[s])] for s in common])
+    assert np.mean(np.any(ratio > 2.0, axis=1)) < 0.002, np.sum(np.any(ratio > 2.0, axis=1))
+    assert np.all(np.abs(np.median(ratio, axis=0) - 1.0) < 0.015), np.median(ratio, axis=0)
