@@ -184,7 +184,11 @@ def rig_covariances(
             out.tag_cov[t] = adjoint_covariance(result.atPose3(P(t)), covs[P(t)])
     for c in cams:
         if E(c) in covs:
-            out.extrinsic_cov[c] = covs[E(c)]
+            low = float(np.linalg.eigvalsh(0.5 * (covs[E(c)] + covs[E(c)].T))[0])
+            if low > 0:
+                out.extrinsic_cov[c] = covs[E(c)]
+            else:  # a marginal from an ill-conditioned system (camera_poses.yaml could not write it)
+                out.covariance_skipped.append(f"camera {c} extrinsics: not positive definite (eigenvalue {low:.3g})")
     stamps = sorted(out.state.map_T_rig)
     out.rig_cov.update(_stamp_blocks(graph, result, stamps, marg, out.covariance_skipped))
     if pixel_noise is not None:
