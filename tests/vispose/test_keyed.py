@@ -192,3 +192,21 @@ def test_coco_reader_checks_every_pose7_field(tmp_path):
     data["annotations"][0]["pose"] = [0, 0, True, 1, 0, 0, 0]
     e = _err(lambda: dataset_from_dict(data, "a.json"))
     assert e.key == "annotations[0].pose" and "boolean" in e.message
+
+
+def test_yaml_1_2_floats_without_a_dot_or_an_exponent_sign_are_numbers(tmp_path) -> None:
+    """``1e-4``, ``5e1``, ``1.0e12`` (as yaml-cpp, ROS 2 and hand-written TagSLAM / Kalibr files
+    write them) are numbers, as ``1.0e-4`` is; quoted, or not a number, they stay text."""
+    from vispose.io_utils import parse_yaml
+
+    data = parse_yaml("a: 1e-4\nb: 5e1\nc: 1.0e12\nd: -3E+2\ne: '1e-4'\nf: cam1e5\ng: 1e\nh: 12\n")
+    assert data == {"a": 1e-4, "b": 50.0, "c": 1e12, "d": -300.0, "e": "1e-4", "f": "cam1e5", "g": "1e", "h": 12}
+    (tmp_path / "t.yaml").write_text(
+        "tagslam_parameters:\n  max_subgraph_error: 5e1\nbody_defaults:\n  position_noise: 5e-2\n"
+        "  rotation_noise: 1e-2\nbodies:\n - lab:\n     is_static: true\n     default_tag_size: 2.25e-1\n"
+        "     type: simple\n"
+    )
+    from vispose.tagslam.tagslam_config import load_tagslam_config
+
+    cfg = load_tagslam_config(tmp_path / "t.yaml")
+    assert cfg.max_subgraph_error == 50.0
