@@ -146,6 +146,11 @@ class _Solved:
     options: RigOptions  # with the corner ties as softened
 
 
+class IndeterminateMap(VisposeError, RuntimeError):
+    """More variables GTSAM calls indeterminate than the solve removes one at a time (a
+    RuntimeError too: amnesia's per-stamp solve leaves that stamp without a pose)."""
+
+
 def _solve_once(
     prob: RigProblem,
     st: RigState,
@@ -198,7 +203,11 @@ def _solve_once(
             removed.append(f"{'stamp' if kind == 'frame' else 'tag'} {idx}")
             if kind == "tag":
                 _drop_orphaned_stamps(prob, st, use, removed)
-    raise RuntimeError("too many indeterminate variables")  # pragma: no cover
+    raise IndeterminateMap(
+        f"the solve removed {len(removed)} indeterminate variables one at a time and more remain"
+        f" ({', '.join(removed[:4])}, ...)",
+        hint="part of the map is held by no prior: give a body a pose, or tags poses on it",
+    )
 
 
 def _single_corners(
