@@ -61,16 +61,16 @@ class Inputs:
     most_seen_tag: int | None = None
 
 
-def _bodies(cfg: Doc) -> list[tuple[str, Doc]]:
+def bodies_of(cfg: Doc) -> list[tuple[str, Doc]]:
     return [(name, body) for entry in cfg["bodies"] for name, body in entry.items()]
 
 
 def _static_with_pose(cfg: Doc) -> list[tuple[str, Doc]]:
-    return [(n, b) for n, b in _bodies(cfg) if b.get("is_static") and "pose" in b]
+    return [(n, b) for n, b in bodies_of(cfg) if b.get("is_static") and "pose" in b]
 
 
 def _moving(cfg: Doc) -> list[tuple[str, Doc]]:
-    return [(n, b) for n, b in _bodies(cfg) if not b.get("is_static")]
+    return [(n, b) for n, b in bodies_of(cfg) if not b.get("is_static")]
 
 
 def _params(cfg: Doc) -> Doc:
@@ -127,7 +127,7 @@ def default_to_other_body(x: Inputs) -> bool:
 def tags_to_default(x: Inputs) -> bool:
     """The default body's tags without a pose prior leave its list: it discovers them itself."""
     name = x.config.get("default_body")
-    for n, body in _bodies(x.config):
+    for n, body in bodies_of(x.config):
         tags = body.get("tags") or []
         if n == name and any("pose" not in t for t in tags):
             body["tags"] = [t for t in tags if "pose" in t]
@@ -148,14 +148,14 @@ def no_body_pose(x: Inputs) -> bool:
 
 def _owner(cfg: Doc, tag: int) -> Doc | None:
     """The body listing ``tag`` (its tags, or its board's id range), else the default body."""
-    for _, body in _bodies(cfg):
+    for _, body in bodies_of(cfg):
         board = body.get("board") or {}
         first = board.get("tag_start_id")
         if any(t.get("id") == tag for t in body.get("tags") or []):
             return body
         if first is not None and first <= tag < first + board.get("tag_rows", 0) * board.get("tag_columns", 0):
             return body
-    named = [b for n, b in _bodies(cfg) if n == cfg.get("default_body")]
+    named = [b for n, b in bodies_of(cfg) if n == cfg.get("default_body")]
     return named[0] if named else None
 
 
@@ -263,7 +263,7 @@ CASES: dict[str, tuple[Change, str]] = {
 }
 
 
-def _load(d: Path) -> Inputs:
+def load_inputs(d: Path) -> Inputs:
     poses = d / "camera_poses.yaml"
     return Inputs(
         yaml.safe_load((d / "tagslam.yaml").read_text()),
@@ -302,7 +302,7 @@ def _silent(stdout: str) -> int | None:
 def _cameras_float(x: Inputs) -> bool:
     """Static cameras none of which has an extrinsic: nothing ties them (nor the bodies they
     watch) to the map, so the trajectories are judged up to a rigid motion."""
-    static = {n for n, b in _bodies(x.config) if b.get("is_static")}
+    static = {n for n, b in bodies_of(x.config) if b.get("is_static")}
     rigs = {cam.get("rig_body") for cam in x.cameras.values()}
     return rigs <= static and not x.poses
 
@@ -347,7 +347,9 @@ def run_case(d: Path, name: str, x: Inputs, expect: str, tmp: Path, timeout: flo
     row["silent"] = _silent(proc.stdout)
     # aligned where the config leaves the map frame free: no body pose prior, static cameras with
     # no extrinsic, or (the run says so) no seen tag with a known pose
-    align = all("pose" not in b for _, b in _bodies(x.config)) or _cameras_float(x) or "map frame: free" in proc.stdout
+    align = (
+        all("pose" not in b for _, b in bodies_of(x.config)) or _cameras_float(x) or "map frame: free" in proc.stdout
+    )
     row["bodies"], ok = _judge(d, folder / "out", align)
     row["outcome"] = "pass" if ok else "fail"
     if name == "base":
@@ -364,7 +366,7 @@ def finding(row: dict[str, Any]) -> bool:
 
 def sweep_test(d: Path, cases: list[str], timeout: float) -> list[dict[str, Any]]:
     rows = []
-    base = _load(d)
+    base = load_inputs(d)
     with tempfile.TemporaryDirectory(prefix=f"sweep_{d.name}_") as tmp:
         rows.append(run_case(d, "base", base, "same", Path(tmp), timeout))
         for name in cases:
