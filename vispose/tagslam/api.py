@@ -17,7 +17,7 @@ from vispose.tagslam.detect import CACHE_NAME, FrameDetections, aprilgrid_hint, 
 from vispose.tagslam.detector import DetectorSettings
 from vispose.tagslam.filters import FilterReport, FilterSettings, drop_reasons, filter_detections
 from vispose.tagslam.flip_risk import folder_filters
-from vispose.tagslam.graph import GraphOptions, GraphResult, solve_graph
+from vispose.tagslam.graph import FolderConfig, GraphOptions, GraphResult, solve_graph
 from vispose.tagslam.init import InitOptions, InitResult, initialize
 from vispose.tagslam.observations import Observations, build_observations
 from vispose.tagslam.quality import FrameQuality, assess_frames, interpolate_missing
@@ -229,17 +229,27 @@ class FolderSolve:
     filter_lines: list[str]
 
 
-def solve_folder(obs: Observations, camera: CameraModel, cfg: TagConfig, opt: TagSlamOptions) -> FolderSolve:
+def solve_folder(
+    obs: Observations, camera: CameraModel, cfg: TagConfig, opt: TagSlamOptions, n_frames: int | None = None
+) -> FolderSolve:
     """The folder front-end after detection: a TagSLAM tags file's observation filters, the same
     call as the bag path's (:func:`~vispose.tagslam.flip_risk.apply_tagslam_filters`), then
-    :func:`solve_observations` on what they leave."""
+    :func:`solve_observations` on what they leave, solved as the bag path solves
+    (:class:`~vispose.tagslam.graph.FolderConfig`: amnesia, fake odometry, max_subgraph_error)
+    over ``n_frames`` frames (default: up to the last one observed)."""
     filtered, lines = folder_filters(obs, cfg.tagslam, "camera")
-    init, graph = solve_observations(filtered.obs[0], camera, cfg, opt, filtered.init_obs[0])
-    return FolderSolve(filtered.obs[0], init, graph, lines)
+    config = None if cfg.tagslam is None else FolderConfig(cfg.tagslam, filtered.withheld[0], n_frames)
+    init, graph = solve_observations(filtered.obs[0], camera, cfg, opt, filtered.init_obs[0], config)
+    return FolderSolve(filtered.obs[0], init, graph, lines + graph.notes)
 
 
 def solve_observations(
-    obs: Observations, camera: CameraModel, cfg: TagConfig, opt: TagSlamOptions, init_obs: Observations | None = None
+    obs: Observations,
+    camera: CameraModel,
+    cfg: TagConfig,
+    opt: TagSlamOptions,
+    init_obs: Observations | None = None,
+    tagslam: FolderConfig | None = None,
 ) -> tuple[InitResult, GraphResult]:
     """The solve of ``obs``: initial poses from the tags of known pose that are seen (at least one
     must be) on ``init_obs`` (``obs`` as initialisation sees them, :func:`solve_folder`; default
@@ -260,7 +270,7 @@ def solve_observations(
         motion_sigmas=opt.motion_sigmas,
     )
     return init, solve_graph(
-        obs, camera, init.world_T_cam, init.world_T_tag, known_noise, gopt, cfg.moving, cfg.body_tags
+        obs, camera, init.world_T_cam, init.world_T_tag, known_noise, gopt, cfg.moving, cfg.body_tags, tagslam
     )
 
 
@@ -300,7 +310,7 @@ def run_tagslam(
     known_seen = [t for t in cfg.known if t in sizes]
     if not known_seen:
         raise _known_never_seen(cfg, sorted({int(t) for t in obs.tag}), frames, camera, opt)
-    solved = solve_folder(obs, camera, cfg, opt)
+    solved = solve_folder(obs, camera, cfg, opt, len(seq))
     obs, init, graph = solved.obs, solved.init, solved.graph
     timings["solve"] = time.perf_counter() - t1
 

@@ -193,14 +193,37 @@ def _from_ours(doc: Keyed, family: str) -> TagConfig:
 
 
 #: body keys of a TagSLAM tags file that the image-folder front-end applies (the others: the bag
-#: front-end's: odometry, fake odometry, ignore_tags, max_hamming_distance)
-FOLDER_BODY_KEYS = frozenset(k for k in BODY_KEYS_USED if "odom" not in k) - {"ignore_tags", "max_hamming_distance"}
-#: tagslam_parameters the image-folder front-end applies (vispose.tagslam.flip_risk.apply_tagslam_filters)
+#: front-end's: odometry from the bag, ignore_tags, max_hamming_distance); fake odometry through
+#: the bag path's solve (vispose.tagslam.graph.FolderConfig)
+FOLDER_BODY_KEYS = frozenset(k for k in BODY_KEYS_USED if "odom" not in k or k.startswith("fake_odom_")) - {
+    "ignore_tags",
+    "max_hamming_distance",
+}
+#: tagslam_parameters the image-folder front-end applies (vispose.tagslam.flip_risk.apply_tagslam_filters;
+#: max_subgraph_error through the bag path's solve)
 FOLDER_FILTERS = frozenset(
-    {"minimum_viewing_angle", "minimum_tag_area", "ambiguity_angle_threshold", "max_ambiguity_ratio"}
+    {
+        "minimum_viewing_angle",
+        "minimum_tag_area",
+        "ambiguity_angle_threshold",
+        "max_ambiguity_ratio",
+        "max_subgraph_error",
+        "subgraph_abs_prior_position_noise",
+        "subgraph_abs_prior_rotation_noise",
+    }
 )
 #: top-level keys of a TagSLAM tags file that the image-folder front-end applies
-FOLDER_TOP_KEYS = frozenset({"bodies", "body_defaults", "default_body", "tag_family", "tag_map"})
+FOLDER_TOP_KEYS = frozenset(
+    {
+        "bodies",
+        "body_defaults",
+        "default_body",
+        "tag_family",
+        "tag_map",
+        "amnesia",
+        *(f"{k}_measurements" for k in ("distance", "coordinate", "plane")),
+    }
+)
 
 
 def _not_used_by_folder(raw: Mapping[str, Any]) -> tuple[str, ...]:

@@ -18,13 +18,17 @@ Tags on moving bodies (a TagSLAM-layout tags file's ``is_static: false`` bodies,
 -> (body, ``body_T_tag`` prior)) make those bodies moving bodies of the problem, posed per frame
 they are seen (:mod:`vispose.tagslam.rig_graph`), initialised from the camera's pose
 (:func:`vispose.tagslam.rig_init.init_moving_bodies`): ``GraphResult.world_T_body``.
+
+A TagSLAM tags file (:class:`FolderConfig`) is solved as the bag front-end solves its problem:
+:func:`vispose.tagslam.amnesia.solve_tagslam` (``amnesia``, every moving body's fake odometry,
+``max_subgraph_error`` with ``subgraph_abs_prior_*``), with the file's surveyed measurements.
 """
 
 from __future__ import annotations
 
 import itertools
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -39,13 +43,16 @@ from vispose.tagslam.ambiguity import (
     inflated_covariance,
     view_alternatives,
 )
+from vispose.tagslam.amnesia import MotionPrior, motion_of, solve_tagslam
 from vispose.tagslam.covariance import add_covariances, adjoint_covariance, is_pose
+from vispose.tagslam.fake_odom import UNSET_NOISE
+from vispose.tagslam.frame_filters import FrameDrops, drop_lines, not_at_stamps
 from vispose.tagslam.init import InitOptions
 from vispose.tagslam.observations import Observations
-from vispose.tagslam.problem import graph_symbols, moving_keys
+from vispose.tagslam.problem import RigResult, graph_symbols, moving_keys
 from vispose.tagslam.rig_graph import RigOptions, RigProblem, RigState, initial_bodies, solve_rig
 from vispose.tagslam.rig_init import init_moving_bodies
-from vispose.tagslam.tagslam_config import PosePrior
+from vispose.tagslam.tagslam_config import PosePrior, TagslamConfig
 from vispose.transforms import invert_T
 from vispose.typing import F64
 
@@ -85,6 +92,20 @@ class GraphResult:
     body_cov: dict[str, dict[int, F64]] = field(default_factory=dict)  # 6x6 of world_T_body, body frame
     # 6x6 of cam_T_body (the body seen from the frame's camera: what a label on it rests on), body frame
     cam_body_cov: dict[str, dict[int, F64]] = field(default_factory=dict)
+    thrown: list[int] = field(default_factory=list)  # frames thrown away above max_subgraph_error
+    notes: list[str] = field(default_factory=list)  # the summary's lines on how it was solved (amnesia ...)
+
+
+@dataclass(frozen=True)
+class FolderConfig:
+    """A TagSLAM tags file's settings for the folder's solve: the config, the observations
+    ``withheld`` from initialisation by its filters (per row; neither judged by
+    ``max_subgraph_error`` nor in a frame's subgraph, as on the bag path) and the number of frames
+    (the fake odometry links every consecutive pair; default: up to the last frame observed)."""
+
+    config: TagslamConfig
+    withheld: NDArray[np.bool_] | None = None
+    n_frames: int | None = None
 
 
 def folder_problem(
@@ -95,13 +116,15 @@ def folder_problem(
     motion_sigmas: tuple[float, float] | None = None,
     moving: Mapping[int, tuple[str, PosePrior | None]] | None = None,
     bodies: Mapping[int, tuple[str, PosePrior]] | None = None,
+    measurements: Sequence[Any] = (),
 ) -> RigProblem:
     """The folder's problem: camera 0 = the rig, ``known`` tags ``{tag: (world_T_tag, position
     sigmas, rotation sigmas)}`` as priors, with ``motion_sigmas`` (m, rad per frame) identity
     links between consecutive ``frames`` (the posed ones, sorted), the tags of ``moving``
     bodies ``{tag: (body, body_T_tag prior or None)}`` and the tags placed on static ``bodies``
     without a pose ``{tag: (body, body_T_tag prior)}`` (the body's pose estimated, as on the bag
-    path: ``RigProblem.tag_body``)."""
+    path: ``RigProblem.tag_body``) and a TagSLAM file's surveyed ``measurements`` (distances,
+    coordinates, planes between tags: ``RigProblem.measurements``, as the bag path passes them)."""
     odometry = []
     if motion_sigmas is not None:
         sig = np.array([motion_sigmas[1]] * 3 + [motion_sigmas[0]] * 3)
@@ -122,6 +145,7 @@ def folder_problem(
         odometry=odometry,
         moving=names,
         moving_tag=moving_tag,
+        measurements=list(measurements),
     )
 
 
@@ -139,14 +163,17 @@ def solve_graph(
     options: GraphOptions | None = None,
     moving: Mapping[int, tuple[str, PosePrior | None]] | None = None,
     bodies: Mapping[int, tuple[str, PosePrior]] | None = None,
+    tagslam: FolderConfig | None = None,
 ) -> GraphResult:
     """Optimize camera and tag poses (and those of ``moving`` bodies, and of static ``bodies``
-    without a pose); see the module docstring and :func:`folder_problem`."""
+    without a pose); see the module docstring and :func:`folder_problem`; with a TagSLAM tags
+    file (``tagslam``) solved as the bag path solves (:func:`_solve_config`)."""
     opt = options or GraphOptions()
     cams = {int(f): np.asarray(T) for f, T in init_cams.items()}
     tags = {int(t): np.asarray(T) for t, T in init_tags.items()}
     seen = {int(f) for f, t in zip(obs.frame, obs.tag) if int(t) in tags}
-    prob = folder_problem(obs, camera, known, sorted(seen & set(cams)), opt.motion_sigmas, moving, bodies)
+    measured = tagslam.config.measurements if tagslam is not None else ()
+    prob = folder_problem(obs, camera, known, sorted(seen & set(cams)), opt.motion_sigmas, moving, bodies, measured)
     body_T_tag, map_T_moving = init_moving_bodies(prob, cams, {0: np.eye(4)}, InitOptions())
     gn = opt.gn_iterations
     ropt = RigOptions(
@@ -161,7 +188,13 @@ def solve_graph(
         covariances=False,
     )
     map_T_body = initial_bodies(prob, tags)  # static bodies without a pose: from their tags
-    res = solve_rig(prob, RigState(cams, tags, map_T_body, {0: np.eye(4)}, body_T_tag, map_T_moving), ropt)
+    state = RigState(cams, tags, map_T_body, {0: np.eye(4)}, body_T_tag, map_T_moving)
+    thrown: list[int] = []
+    notes: list[str] = []
+    if tagslam is None:
+        res = solve_rig(prob, state, ropt)
+    else:
+        res, thrown, notes = _solve_config(prob, state, ropt, tagslam)
     st, residuals, corner_use = res.state, res.residuals_px[0], res.corner_used[0]
     obs_error = np.nansum(np.where(corner_use, huber_loss(residuals / opt.pixel_noise, opt.huber_k), 0.0), axis=1)
     out = GraphResult(
@@ -178,8 +211,12 @@ def solve_graph(
         final_error=res.final_error,
         world_T_body={name: st.moving_poses(k) for k, name in enumerate(prob.moving)},
         body_T_tag=dict(st.body_T_tag),
+        thrown=thrown,
+        notes=notes,
     )
-    if opt.covariances and (out.world_T_cam or out.world_T_tag):
+    if opt.covariances and res.graph is None:  # amnesia: each frame's own solve's covariances
+        _stamp_covariances(out, res, prob)
+    elif opt.covariances and (out.world_T_cam or out.world_T_tag):
         # the frame covariances and the variance factor from the static map's observations (those
         # of moving bodies' tags left out: a frame's covariance is then, if anything, wider)
         on_moving = np.isin(obs.tag, np.fromiter(prob.moving_tag, dtype=np.int64))
@@ -192,6 +229,54 @@ def solve_graph(
         cam_body_covariances(out, prob, res.graph, res.optimum)
         inflate_ambiguous_bodies(out, prob, obs, camera, opt.pixel_noise)
     return out
+
+
+def _camera_motion(cfg: TagslamConfig, prob: RigProblem) -> MotionPrior | None:
+    """The camera's fake odometry, as the bag path gives its rig's
+    (:func:`~vispose.tagslam.amnesia.motion_of`): the camera's body is the config's one moving
+    body without tags (the folder has no cameras.yaml naming a ``rig_body``); where there is no
+    such body, TagSLAM's rule for a body that gives no noise (1 m / 1 rad where another moving
+    body has one, else none)."""
+    carriers = set(prob.moving)
+    tagless = [b.name for b in cfg.bodies if not b.is_static and b.name not in carriers]
+    if len(tagless) == 1:
+        return motion_of(cfg, tagless[0])
+    return MotionPrior(UNSET_NOISE) if any(b.fake_odom is not None for b in cfg.bodies if not b.is_static) else None
+
+
+def _solve_config(
+    prob: RigProblem, state: RigState, ropt: RigOptions, tagslam: FolderConfig
+) -> tuple[RigResult, list[int], list[str]]:
+    """The bag path's solve of ``prob`` (:func:`~vispose.tagslam.amnesia.solve_tagslam`: amnesia,
+    fake odometry, ``max_subgraph_error``); the result per row of ``prob``'s observations (those
+    of the frames thrown away unused), the frames thrown away and the summary's lines. The
+    smooth-motion prior (``prob.odometry``) stands for the camera's fake odometry where given."""
+    cfg = tagslam.config
+    obs = prob.obs[0]
+    n = tagslam.n_frames if tagslam.n_frames is not None else int(np.max(obs.frame, initial=-1)) + 1
+    motion = None if prob.odometry else _camera_motion(cfg, prob)
+    opt = replace(ropt, covariances=True) if cfg.amnesia else ropt
+    drops = FrameDrops()
+    withheld = None if tagslam.withheld is None else [np.asarray(tagslam.withheld, dtype=bool)]
+    res, _, lines = solve_tagslam(cfg, prob, state, opt, motion, False, n, ["camera"], drops, withheld)
+    keep = not_at_stamps(prob, drops.stamps)[0]
+    if not keep.all():
+        used, resid = np.zeros(len(obs), dtype=bool), np.full((len(obs), 4), np.nan)
+        corners = np.zeros((len(obs), 4), dtype=bool)
+        used[keep], resid[keep], corners[keep] = res.used[0], res.residuals_px[0], res.corner_used[0]
+        res = replace(res, used=[used], residuals_px=[resid], corner_used=[corners])
+    return res, list(drops.stamps), [_frame_words(w) for w in lines + drop_lines(cfg, drops)]
+
+
+def _stamp_covariances(out: GraphResult, res: RigResult, prob: RigProblem) -> None:
+    """Amnesia's covariances (no one graph holds every frame): each frame's, tag's and moving body's
+    from the solve that posed it (the camera is the rig: ``map_T_rig``'s covariance is the frame's)."""
+    out.cam_cov = {s: c for s, c in res.rig_cov.items() if s in out.world_T_cam}
+    out.tag_cov = {t: c for t, c in res.tag_cov.items() if t in out.world_T_tag}
+    for (k, s), c in res.moving_cov.items():
+        out.body_cov.setdefault(prob.moving[k], {})[s] = c
+    for (k, s), c in res.moving_rig_cov.items():
+        out.cam_body_cov.setdefault(prob.moving[k], {})[s] = c
 
 
 def cam_body_covariances(out: GraphResult, prob: RigProblem, graph: Any, optimum: Any) -> None:
@@ -262,6 +347,7 @@ def inflate_ambiguous_bodies(
 
 __all__ = [
     "GraphOptions",
+    "FolderConfig",
     "GraphResult",
     "cam_body_covariances",
     "folder_problem",

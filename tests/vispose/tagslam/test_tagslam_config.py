@@ -112,8 +112,9 @@ def test_tagslam_bodies_layout(tmp_path):
 
 
 def test_tagslam_settings_the_folder_does_not_apply_are_listed(tmp_path):
-    """Odometry, amnesia, filters and the like of a TagSLAM tags file are the bag front-end's:
-    listed in ``not_used`` (said on the folder summary), the bodies and tags are not."""
+    """The bag's odometry, ignore_tags, max_hamming_distance and the like of a TagSLAM tags file are
+    the bag front-end's: listed in ``not_used`` (said on the folder summary); the bodies and tags,
+    amnesia and fake odometry (the bag path's solve, vispose.tagslam.graph.FolderConfig) are not."""
     lab = {
         "is_static": True,
         "type": "simple",
@@ -126,9 +127,7 @@ def test_tagslam_settings_the_folder_does_not_apply_are_listed(tmp_path):
     doc = {"tagslam_parameters": {"pixel_noise": 1.0}, "amnesia": True, "bodies": [{"lab": lab}, {"rig": rig}]}
     cfg = load_tags_config(_write(tmp_path, doc, "tagslam.yaml"))
     assert sorted(cfg.not_used) == [
-        "amnesia",
         "bodies.lab.max_hamming_distance",
-        "bodies.rig.fake_odom_rotation_noise",
         "bodies.rig.odom_topic",
         "tagslam_parameters.pixel_noise",
     ]
