@@ -44,6 +44,11 @@ class BagOptions:
     init: InitOptions = field(default_factory=InitOptions)
 
 
+#: a camera's corner RMS above both of these (times the pixel noise, px) is warned about
+POOR_FIT_RATIO = 10.0
+POOR_FIT_PX = 5.0
+
+
 def _rms(r: np.ndarray) -> float:
     return float(np.sqrt(np.mean(r**2))) if r.size else math.nan
 
@@ -122,6 +127,24 @@ class BagRunResult:
         """Corner RMS (px) of the used observations per camera."""
         return {cam.name: _rms(res[u]) for cam, res, u in zip(self.cameras, self.result.residuals_px, self.result.used)}
 
+    def poor_fit_lines(self) -> list[str]:
+        """A warning per camera whose corners the solve fits far worse than the pixel noise
+        (RMS above ``POOR_FIT_RATIO`` times it and ``POOR_FIT_PX``): a wrong extrinsic or map
+        the solve could not leave, its poses not to be trusted (the RMS alone would not say so)."""
+        noise = self.config.pixel_noise
+        bad = {
+            n: v
+            for n, v in self.camera_rms().items()
+            if math.isfinite(v) and v > max(POOR_FIT_PX, POOR_FIT_RATIO * noise)
+        }
+        return [
+            f"warning: camera {n}'s corner RMS {v:.1f} px is over {POOR_FIT_RATIO:g}x the pixel noise"
+            f" ({noise:g} px): the solve did not fit it (a wrong extrinsic, tag map or local minimum);"
+            " its extrinsic and the stamps it poses are not to be trusted (check its camera_poses.yaml"
+            " entry and the filters that left it few observations)"
+            for n, v in bad.items()
+        ]
+
     def _bodies_line(self) -> str:
         others = "".join(f", {m} (moving)" for m in self.problem.moving)
         if self.problem.static_rig:
@@ -177,6 +200,7 @@ class BagRunResult:
             + f"; extrinsics estimated: {', '.join(est) or '-'}",
             "time: " + ", ".join(f"{k} {v:.1f} s" for k, v in self.timings.items()),
         ]
+        lines += self.poor_fit_lines()
         if self.bag_line:
             lines.insert(1, self.bag_line)
         if self.problem.static_rig:

@@ -315,3 +315,25 @@ def test_every_stamp_thrown_away_is_an_error_naming_the_count(tmp_path: Path, am
     files = [tmp_path / n for n in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag")]
     with pytest.raises(VisposeError, match=r"every stamp with tags \(4\) was thrown away above max_subgraph_error"):
         run_tagslam_bag(files[0], files[1], files[2], files[3], None, BagOptions())
+
+
+def test_a_camera_the_solve_cannot_fit_is_warned_about(tmp_path: Path) -> None:
+    """Both extrinsics fixed, cam1's turned 0.5 rad off the truth and max_subgraph_error lifted:
+    the corners cannot be fitted (RMS ~22 px); the summary warns per camera that its poses are
+    not to be trusted (the RMS line alone would not say so); a good run has no warning."""
+    truth_files = write_problem(tmp_path, n_stamps=6)
+    assert truth_files
+    files = [tmp_path / n for n in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag")]
+    good = run_tagslam_bag(files[0], files[1], files[2], files[3], None, BagOptions(covariances=False))
+    assert "warning: camera" not in good.summary()
+    poses = files[2].read_text()
+    files[2].write_text(
+        poses
+        + poses.replace("cam0:", "cam1:").replace("rotation: {x: 0, y: 0, z: 0}", "rotation: {x: 0, y: 0.5, z: 0}")
+    )
+    files[0].write_text(
+        files[0].read_text().replace("  pixel_noise: 1.0\n", "  pixel_noise: 1.0\n  max_subgraph_error: 1.0e12\n")
+    )
+    bad = run_tagslam_bag(files[0], files[1], files[2], files[3], None, BagOptions(covariances=False))
+    warned = [ln for ln in bad.summary().splitlines() if ln.startswith("warning: camera")]
+    assert any("cam1's corner RMS" in ln and "not to be trusted" in ln for ln in warned), bad.summary()
