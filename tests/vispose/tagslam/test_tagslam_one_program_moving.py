@@ -57,11 +57,16 @@ VARIANTS = {
     "fake_odometry": _config(),
     "amnesia": _config(top="amnesia: true\n"),
     "max_subgraph_error": _config(params="  max_subgraph_error: 1.0\n"),
+    # tags 1 and 3's first corners said 11 cm farther apart than they are (0.79 m; noise 1 mm): it moves the map
+    "measurements": _config(
+        top="distance_measurements:\n  - d1: {tag1: 1, tag2: 3, corner1: 0, corner2: 0, distance: 0.90, noise: 0.001}\n"
+    ),
 }
 
 #: median position error (m) of the camera and the cube against the truth: amnesia forgets the
-#: free tags 1-3 at each stamp, so each camera pose rests on tag 0 alone (20 cm at 1.6 m)
-TOLERANCE = {"amnesia": 0.1}
+#: free tags 1-3 at each stamp, so each camera pose rests on tag 0 alone (20 cm at 1.6 m); the
+#: measurement variant's distance is wrong on purpose
+TOLERANCE = {"amnesia": 0.1, "measurements": 0.06}
 
 
 def _cube_path(n: int) -> list[np.ndarray]:
@@ -157,6 +162,10 @@ def test_both_front_ends_apply_the_same_solve_settings(scene, variant: str) -> N
     cube_err = np.median([np.linalg.norm(graph.world_T_body["cube"][s][:3, 3] - cube_truth[s][:3, 3]) for s in seen])
     tolerance = TOLERANCE.get(variant, 0.03)
     assert err < tolerance and cube_err < tolerance, (err, cube_err)
+    if variant == "measurements":  # the measurement is applied: the map moves
+        plain = folder / "plain.yaml"
+        plain.write_text(VARIANTS["fake_odometry"])
+        assert _max_diff(_folder(plain, per_stamp).world_T_tag, graph.world_T_tag)[0] > 0.005
     for ours, theirs in ((graph.world_T_cam, bag_cam), (graph.world_T_body["cube"], bag_cube)):
         dpos, dang = _max_diff(ours, theirs)
         assert dpos < 1e-6 and dang < 1e-6, (variant, dpos, dang)
