@@ -79,7 +79,15 @@ class TagConfig:
     tagslam: TagslamConfig | None = None
 
     def size_of(self, tag_id: int) -> float | None:
-        """The edge length of ``tag_id`` (m), or ``None`` when the tag is to be ignored."""
+        """The edge length of ``tag_id`` (m), or ``None`` when the tag is to be ignored: also, with
+        a TagSLAM tags file, an id the bag front-end drops (``TagslamConfig.tag_size`` None: in a
+        body's ``ignore_tags``, or no body owns it while a ``default_body`` is set; a known tag,
+        e.g. of ``--tag-map``, is kept). Without those keys, as before: an id no body lists takes
+        the static bodies' ``default_tag_size``."""
+        ts = self.tagslam
+        if ts is not None and tag_id not in self.known and ts.tag_size(tag_id) is None:
+            if ts.default_body is not None or any(tag_id in b.ignore_tags for b in ts.bodies):
+                return None
         if tag_id in self.sizes:
             return self.sizes[tag_id]
         if self.unknown_tags == "ignore" and tag_id not in self.known:

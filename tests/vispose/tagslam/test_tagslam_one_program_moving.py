@@ -57,6 +57,10 @@ VARIANTS = {
     "fake_odometry": _config(),
     "amnesia": _config(top="amnesia: true\n"),
     "max_subgraph_error": _config(params="  max_subgraph_error: 1.0\n"),
+    # tag 2 in the map's ignore_tags: left out by both
+    "ignore_tags": _config().replace(
+        " - map:\n     is_static: true\n", " - map:\n     is_static: true\n     ignore_tags: [2]\n"
+    ),
     # tags 1 and 3's first corners said 11 cm farther apart than they are (0.79 m; noise 1 mm): it moves the map
     "measurements": _config(
         top="distance_measurements:\n  - d1: {tag1: 1, tag2: 3, corner1: 0, corner2: 0, distance: 0.90, noise: 0.001}\n"
@@ -114,7 +118,11 @@ def scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list]:
 
 
 def _folder(config: Path, per_stamp: list):
-    rows = [(i, t, size, uv) for i, dets in enumerate(per_stamp) for t, uv, _, size in dets]
+    """The folder front-end after detection: the ids its tags file sizes (``TagConfig.size_of``, the
+    filter of ``api._observations``), then :func:`solve_folder`."""
+    cfg = load_tags_config(config)
+    rows = [(i, t, cfg.size_of(t), uv) for i, dets in enumerate(per_stamp) for t, uv, _, _ in dets]
+    rows = [r for r in rows if r[2] is not None]
     obs, bad = make_observations(
         np.array([r[0] for r in rows]),
         np.array([r[1] for r in rows]),
@@ -123,7 +131,7 @@ def _folder(config: Path, per_stamp: list):
         CAMERA,
     )
     assert bad == 0
-    return solve_folder(obs, CAMERA, load_tags_config(config), TagSlamOptions(), N_STAMPS).graph
+    return solve_folder(obs, CAMERA, cfg, TagSlamOptions(), N_STAMPS).graph
 
 
 def _max_diff(a: dict[int, np.ndarray], b: dict[int, np.ndarray]) -> tuple[float, float]:
@@ -162,6 +170,8 @@ def test_both_front_ends_apply_the_same_solve_settings(scene, variant: str) -> N
     cube_err = np.median([np.linalg.norm(graph.world_T_body["cube"][s][:3, 3] - cube_truth[s][:3, 3]) for s in seen])
     tolerance = TOLERANCE.get(variant, 0.03)
     assert err < tolerance and cube_err < tolerance, (err, cube_err)
+    if variant == "ignore_tags":
+        assert 2 not in graph.world_T_tag and 2 not in run.result.state.map_T_tag
     if variant == "measurements":  # the measurement is applied: the map moves
         plain = folder / "plain.yaml"
         plain.write_text(VARIANTS["fake_odometry"])
