@@ -112,9 +112,10 @@ def test_tagslam_bodies_layout(tmp_path):
 
 
 def test_tagslam_settings_the_folder_does_not_apply_are_listed(tmp_path):
-    """The bag's odometry, ignore_tags, max_hamming_distance and the like of a TagSLAM tags file are
+    """The bag's odometry, max_hamming_distance and the like of a TagSLAM tags file are
     the bag front-end's: listed in ``not_used`` (said on the folder summary); the bodies and tags,
-    amnesia and fake odometry (the bag path's solve, vispose.tagslam.graph.FolderConfig) are not."""
+    amnesia, fake odometry (the bag path's solve, vispose.tagslam.graph.FolderConfig) and
+    ignore_tags (TagConfig.size_of) are not."""
     lab = {
         "is_static": True,
         "type": "simple",

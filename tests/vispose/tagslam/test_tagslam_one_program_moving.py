@@ -183,7 +183,14 @@ def test_both_front_ends_apply_the_same_solve_settings(scene, variant: str) -> N
 
 def test_the_folder_no_longer_lists_the_solve_settings_as_not_used(tmp_path: Path) -> None:
     path = tmp_path / "tags.yaml"
-    path.write_text(_config(params="  max_subgraph_error: 1.0\n", top="amnesia: true\n"))
+    text = _config(params="  max_subgraph_error: 1.0\n", top="amnesia: true\n")
+    path.write_text(text.replace("     is_static: true\n", "     is_static: true\n     ignore_tags: [2]\n", 1))
     not_used = load_tags_config(path).not_used
-    for key in ("amnesia", "tagslam_parameters.max_subgraph_error", "bodies.cube.fake_odom_translation_noise"):
+    for key in (
+        "amnesia",
+        "tagslam_parameters.max_subgraph_error",
+        "bodies.cube.fake_odom_translation_noise",
+        "bodies.map.ignore_tags",
+    ):
         assert key not in not_used, not_used
+    assert "tagslam_parameters.pixel_noise" in not_used  # the folder's --pixel-noise: still said
