@@ -12,8 +12,16 @@ import numpy as np
 from vispose.camera import CameraModel
 from vispose.errors import VisposeError
 from vispose.sequence import ImageSequence
+from vispose.tagslam.bodies import hamming_limit
 from vispose.tagslam.config import TagConfig, load_tags_config
-from vispose.tagslam.detect import CACHE_NAME, FrameDetections, aprilgrid_hint, check_frames, detect_images
+from vispose.tagslam.detect import (
+    CACHE_NAME,
+    FrameDetections,
+    RawDetection,
+    aprilgrid_hint,
+    check_frames,
+    detect_images,
+)
 from vispose.tagslam.detector import DetectorSettings
 from vispose.tagslam.filters import FilterReport, FilterSettings, drop_reasons, filter_detections
 from vispose.tagslam.flip_risk import folder_filters
@@ -197,7 +205,11 @@ def _observations(
     skip = {n for n, _ in wrong_size}
     report = FilterReport()
     per_frame = [
-        [] if fd.name in skip else filter_detections(fd, camera, opt, lambda t: cfg.size_of(t) is not None, report)
+        []
+        if fd.name in skip
+        else tagslam_hamming(
+            filter_detections(fd, camera, opt, lambda t: cfg.size_of(t) is not None, report), cfg, report
+        )
         for fd in frames
     ]
     sizes = {d.tag_id: float(cfg.size_of(d.tag_id)) for dets in per_frame for d in dets}  # type: ignore[arg-type]
@@ -205,6 +217,23 @@ def _observations(
     if len(obs) == 0:
         raise _no_usable_detection(folder, frames, report, cfg.family)
     return obs, sizes, unreadable, report
+
+
+def tagslam_hamming(dets: list[RawDetection], cfg: TagConfig, report: FilterReport) -> list[RawDetection]:
+    """``dets`` less those above a TagSLAM tags file's ``max_hamming_distance`` for their tag's body
+    (:func:`~vispose.tagslam.bodies.hamming_limit`, the bag front-end's rule), counted in ``report``
+    as bit-error drops; ``dets`` as they are for a tags file of ours."""
+    ts = cfg.tagslam
+    if ts is None:
+        return dets
+    out = []
+    for d in dets:
+        if d.hamming > hamming_limit(ts, ts.body_of_tag(d.tag_id)):
+            report.hamming += 1
+            report.kept -= 1
+        else:
+            out.append(d)
+    return out
 
 
 def _detector_settings(opt: TagSlamOptions, cfg: TagConfig) -> DetectorSettings:
@@ -346,4 +375,12 @@ def run_tagslam(
     return result
 
 
-__all__ = ["FolderSolve", "TagSlamOptions", "TagSlamResult", "run_tagslam", "solve_folder", "solve_observations"]
+__all__ = [
+    "FolderSolve",
+    "TagSlamOptions",
+    "TagSlamResult",
+    "run_tagslam",
+    "solve_folder",
+    "solve_observations",
+    "tagslam_hamming",
+]

@@ -19,7 +19,7 @@ from vispose.tagslam.bag import BagDetections
 from vispose.tagslam.observations import Observations, make_observations
 from vispose.tagslam.rig_files import Extrinsic, RigCamera
 from vispose.tagslam.rig_graph import FIXED_SIGMA, RigProblem
-from vispose.tagslam.tagslam_config import PosePrior, TagslamConfig
+from vispose.tagslam.tagslam_config import BodySpec, PosePrior, TagslamConfig
 from vispose.typing import F64
 
 #: sigma (m, rad) of the identity prior that makes a static rig's frame the map's
@@ -93,6 +93,12 @@ def static_default_dropped(cfg: TagslamConfig, rig: str) -> tuple[TagslamConfig,
     return replace(cfg, default_body=None), [note]
 
 
+def hamming_limit(cfg: TagslamConfig, body: BodySpec | None) -> int:
+    """The bit errors a detection of a tag on ``body`` may have (``max_hamming_distance``: the
+    body's and the top-level one, the smaller; the top-level one for a tag no body owns)."""
+    return cfg.max_hamming_global if body is None else min(body.max_hamming, cfg.max_hamming_global)
+
+
 def _keep_mask(
     det: BagDetections, cfg: TagslamConfig, cams: list[RigCamera], rep: DropReport
 ) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
@@ -115,7 +121,7 @@ def _keep_mask(
                 rep.no_body += 1
                 rep.unknown_ids.add(t)
             keep[i] = False
-        elif det.hamming[i] > min(body.max_hamming, cfg.max_hamming_global):  # hook: top-level max_hamming_distance
+        elif det.hamming[i] > hamming_limit(cfg, body):
             rep.hamming += 1
             keep[i] = False
     key = np.column_stack([det.stamp_ns, det.camera, tags]).reshape(len(det), 3)  # no arithmetic: no overflow
@@ -207,6 +213,7 @@ def known_world_tags(prob: RigProblem) -> dict[int, F64]:
 __all__ = [
     "DropReport",
     "build_rig_problem",
+    "hamming_limit",
     "known_world_tags",
     "rig_body_of",
     "static_default_dropped",

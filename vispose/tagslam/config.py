@@ -201,11 +201,10 @@ def _from_ours(doc: Keyed, family: str) -> TagConfig:
 
 
 #: body keys of a TagSLAM tags file that the image-folder front-end applies (the others: the bag
-#: front-end's: odometry from the bag, max_hamming_distance); fake odometry through the bag path's
-#: solve (vispose.tagslam.graph.FolderConfig), ignore_tags through TagConfig.size_of
-FOLDER_BODY_KEYS = frozenset(k for k in BODY_KEYS_USED if "odom" not in k or k.startswith("fake_odom_")) - {
-    "max_hamming_distance"
-}
+#: front-end's odometry); fake odometry through the bag path's solve
+#: (vispose.tagslam.graph.FolderConfig), ignore_tags through TagConfig.size_of,
+#: max_hamming_distance through vispose.tagslam.api.tagslam_hamming
+FOLDER_BODY_KEYS = frozenset(k for k in BODY_KEYS_USED if "odom" not in k or k.startswith("fake_odom_"))
 #: tagslam_parameters the image-folder front-end applies (vispose.tagslam.flip_risk.apply_tagslam_filters;
 #: max_subgraph_error through the bag path's solve)
 FOLDER_FILTERS = frozenset(
@@ -228,6 +227,7 @@ FOLDER_TOP_KEYS = frozenset(
         "tag_family",
         "tag_map",
         "amnesia",
+        "max_hamming_distance",
         *(f"{k}_measurements" for k in ("distance", "coordinate", "plane")),
     }
 )

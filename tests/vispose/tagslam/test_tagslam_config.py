@@ -112,10 +112,10 @@ def test_tagslam_bodies_layout(tmp_path):
 
 
 def test_tagslam_settings_the_folder_does_not_apply_are_listed(tmp_path):
-    """The bag's odometry, max_hamming_distance and the like of a TagSLAM tags file are
+    """The bag's odometry and the like of a TagSLAM tags file are
     the bag front-end's: listed in ``not_used`` (said on the folder summary); the bodies and tags,
-    amnesia, fake odometry (the bag path's solve, vispose.tagslam.graph.FolderConfig) and
-    ignore_tags (TagConfig.size_of) are not."""
+    amnesia, fake odometry (the bag path's solve, vispose.tagslam.graph.FolderConfig),
+    ignore_tags (TagConfig.size_of) and max_hamming_distance (api.tagslam_hamming) are not."""
     lab = {
         "is_static": True,
         "type": "simple",
@@ -128,7 +128,6 @@ def test_tagslam_settings_the_folder_does_not_apply_are_listed(tmp_path):
     doc = {"tagslam_parameters": {"pixel_noise": 1.0}, "amnesia": True, "bodies": [{"lab": lab}, {"rig": rig}]}
     cfg = load_tags_config(_write(tmp_path, doc, "tagslam.yaml"))
     assert sorted(cfg.not_used) == [
-        "bodies.lab.max_hamming_distance",
         "bodies.rig.odom_topic",
         "tagslam_parameters.pixel_noise",
     ]

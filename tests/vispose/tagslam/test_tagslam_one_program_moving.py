@@ -194,3 +194,25 @@ def test_the_folder_no_longer_lists_the_solve_settings_as_not_used(tmp_path: Pat
     ):
         assert key not in not_used, not_used
     assert "tagslam_parameters.pixel_noise" in not_used  # the folder's --pixel-noise: still said
+
+
+def test_the_folder_drops_detections_above_the_bodies_max_hamming_distance(tmp_path: Path) -> None:
+    """A body's max_hamming_distance (0 on the map) and the top-level one (1) as the bag front-end
+    applies them (bodies.hamming_limit): the smaller of the two, counted as bit-error drops."""
+    from vispose.tagslam.api import tagslam_hamming
+    from vispose.tagslam.detect import RawDetection
+    from vispose.tagslam.filters import FilterReport
+
+    text = "max_hamming_distance: 1\n" + _config().replace(
+        " - map:\n     is_static: true\n", " - map:\n     is_static: true\n     max_hamming_distance: 0\n"
+    )
+    path = tmp_path / "tags.yaml"
+    path.write_text(text)
+    cfg = load_tags_config(path)
+    uv = np.zeros((4, 2))
+    dets = [RawDetection(t, h, 50.0, uv) for t, h in ((0, 0), (0, 1), (30, 1), (30, 2))]
+    report = FilterReport(kept=4)
+    kept = tagslam_hamming(dets, cfg, report)
+    assert [(d.tag_id, d.hamming) for d in kept] == [(0, 0), (30, 1)]
+    assert report.hamming == 2 and report.kept == 2
+    assert "bodies.map.max_hamming_distance" not in cfg.not_used and "max_hamming_distance" not in cfg.not_used
