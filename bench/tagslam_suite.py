@@ -100,13 +100,19 @@ def run_test(d: Path, timeout: float) -> dict[str, Any]:
     return row
 
 
-def _tests(root: Path, picked: str | None) -> list[Path]:
-    folders = sorted((p for p in root.glob("test_*") if p.is_dir()), key=lambda p: int(p.name.split("_")[1]))
+def pick_tests(root: Path, picked: str | None, need_reference: bool = False) -> list[Path]:
+    """The suite's ``test_*`` folders under ``root`` by number (``picked``: "1,2", else all;
+    ``need_reference``: only those with a ``reference.bag.bz2``); a picked one not there stops."""
+    folders = sorted(
+        (p for p in root.glob("test_*") if p.is_dir() and (not need_reference or (p / "reference.bag.bz2").is_file())),
+        key=lambda p: int(p.name.split("_")[1]),
+    )
     if picked:
         want = {f"test_{n.strip()}" for n in picked.split(",") if n.strip()}
         missing = want - {p.name for p in folders}
         if missing:
-            raise SystemExit(f"no {', '.join(sorted(missing))} under {root}")
+            what = " with a reference" if need_reference else ""
+            raise SystemExit(f"no {', '.join(sorted(missing))}{what} under {root}")
         folders = [p for p in folders if p.name in want]
     return folders
 
@@ -118,7 +124,7 @@ def main() -> None:
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per test")
     args = ap.parse_args()
     rows = []
-    for d in _tests(args.root, args.tests):
+    for d in pick_tests(args.root, args.tests):
         row = run_test(d, args.timeout)
         rows.append(row)
         print(json.dumps(row), flush=True)

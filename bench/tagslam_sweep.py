@@ -43,6 +43,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "fixtures"))
 
 from paths import REALDATA
+from tagslam_suite import pick_tests
 
 from vispose.tagslam.compare import compare_trajectories, load_reference_trajectories
 from vispose.tagslam.tum import load_tum
@@ -377,17 +378,6 @@ def sweep_test(d: Path, cases: list[str], timeout: float) -> list[dict[str, Any]
     return rows
 
 
-def _tests(root: Path, picked: str | None) -> list[Path]:
-    folders = [p for p in root.glob("test_*") if (p / "reference.bag.bz2").is_file()]
-    folders.sort(key=lambda p: int(p.name.split("_")[1]))
-    if picked:
-        want = {f"test_{n.strip()}" for n in picked.split(",") if n.strip()}
-        if want - {p.name for p in folders}:
-            raise SystemExit(f"no {', '.join(sorted(want - {p.name for p in folders}))} with a reference under {root}")
-        folders = [p for p in folders if p.name in want]
-    return folders
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--root", type=Path, default=REALDATA / "tagslam_test", help="the suite folder (test_* inside)")
@@ -400,7 +390,7 @@ def main() -> None:
     if unknown:
         raise SystemExit(f"unknown case(s) {', '.join(unknown)}; known: {', '.join(CASES)}")
     rows = []
-    for d in _tests(args.root, args.tests):
+    for d in pick_tests(args.root, args.tests, need_reference=True):
         for row in sweep_test(d, cases, args.timeout):
             rows.append(row)
             print(json.dumps(row), flush=True)
