@@ -474,7 +474,7 @@ def _refine(args: argparse.Namespace) -> int:
     for res in results:
         inst = project.instance(res.object_id)
         sigma = sigmas.get(res.object_id)
-        # a mounted object's result is its body_T_obj (set as it is; refine gives it no uncertainty)
+        # a mounted object's result is its body_T_obj, its uncertainty in the body's frame (set as they are)
         project.set_pose(res.object_id, res.world_T_obj, None if isinstance(sigma, str) else sigma)
         scores = ", ".join(f"{name} {s:.2f}" for name, s in zip(res.frames, res.frame_scores_px, strict=True))
         print(

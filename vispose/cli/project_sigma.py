@@ -24,7 +24,8 @@ def click_sigma(inputs: Any, model: str, fit: Any, poses: dict[str, Any], camera
 
 def refined_sigmas(refiner: Any, results: Any, frames: int) -> dict[int, Any]:
     """The label uncertainty of each object refine moved, from its outline fit there (a
-    PoseUncertainty), or why there is none (a line); on the refiner that refined them
+    PoseUncertainty; of an object on a moving body, of its ``body_T_obj`` in the body's frame,
+    as the click solve's), or why there is none (a line); on the refiner that refined them
     (:func:`vispose.project.refine.refine_objects`'s ``then``)."""
     from vispose.project.refine.consistency import fitted_uncertainty
     from vispose.project.uncertainty import camera_covariances
@@ -32,12 +33,7 @@ def refined_sigmas(refiner: Any, results: Any, frames: int) -> dict[int, Any]:
     cov = camera_covariances(refiner.inputs.quality)
     out = {}
     for r in results:  # given only where the consistency figure (not what refine fits) is good
-        if refiner.project.is_mounted(r.object_id):  # the outline fit's sigma is of static world poses only
-            out[r.object_id] = (
-                "not given: the object is mounted on a moving body, and the outline fit of its body_T_obj "
-                "gives none (the click solve, project place --points, does)"
-            )
-        elif r.moved_m or r.turned_rad:
+        if r.moved_m or r.turned_rad:  # a mounted object's: of its body_T_obj, in the body's frame
             fig, unc = fitted_uncertainty(refiner, r.object_id, frames, r.world_T_obj, cov)
             out[r.object_id] = unc if unc is not None else f"not given: consistency {fig.text()}"
     return out

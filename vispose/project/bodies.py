@@ -295,17 +295,29 @@ def click_poses(project: Any, inputs: Any, body: str | None) -> tuple[dict[str, 
     for an object on moving body ``body`` each frame's ``body_T_cam`` (the solve is then of
     ``body_T_obj``, each frame's clicks through that frame's body pose) with the covariance of
     the body seen from the camera where tag SLAM wrote it, else the camera's plus the body's
-    world pose's (:func:`cameras_on_body`). ``inputs``: the project's opened inputs."""
-    from vispose.project.uncertainty import camera_covariances
-
+    world pose's (:func:`body_camera_covariances`). ``inputs``: the project's opened inputs."""
     poses = inputs.poses_by_name()
     if body is None:
         return poses, None
     ref = body_T_cam(project, poses, body)
+    return ref, body_camera_covariances(project, inputs, body, ref)
+
+
+def body_camera_covariances(
+    project: Any, inputs: Any, body: str, body_T_cam: Mapping[str, F64], camera_cov: Mapping[str, F64] | None = None
+) -> dict[str, F64]:
+    """Per frame, the covariance of the camera pose ``body_T_cam`` (by image name) in the frame
+    of moving body ``body`` (:func:`cameras_on_body`), what a fit of ``body_T_obj`` counts: the
+    body seen from the camera where tag SLAM wrote it (the camera's own error cancels), else the
+    camera's (``camera_cov``, default tag SLAM's from ``quality.csv``) plus the body's world
+    pose's. ``inputs``: the project's opened inputs."""
+    from vispose.project.uncertainty import camera_covariances
+
     read = load_body_poses(project.inputs.body_poses.path, inputs.sequence.frames, limits=None)
     if body in read.cam_cov:  # the body seen from the camera: the camera's own error cancels
-        return ref, cameras_on_body(ref, {}, read.cam_cov[body])
-    return ref, cameras_on_body(ref, camera_covariances(inputs.quality), read.cov.get(body, {}))
+        return cameras_on_body(body_T_cam, {}, read.cam_cov[body])
+    cams = camera_covariances(inputs.quality) if camera_cov is None else camera_cov
+    return cameras_on_body(body_T_cam, cams, read.cov.get(body, {}))
 
 
 def on_body(unc: PoseUncertainty, world_T_body: F64, body_cov: F64 | None) -> PoseUncertainty:
@@ -377,6 +389,7 @@ __all__ = [
     "MAX_BODY_SIGMAS",
     "BodyPoses",
     "body_T_cam",
+    "body_camera_covariances",
     "body_sigma_limits",
     "cameras_on_body",
     "click_poses",

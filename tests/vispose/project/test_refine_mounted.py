@@ -4,12 +4,15 @@ On a ``uwhandles synth --moving-handle`` sequence with the true camera and body 
 body's pose left out in one frame): a static handle refines with the moving one as an occluder
 at its per-frame pose (before, reading the mounted object's world pose stopped refine), and the
 moving handle itself refines from 2 cm / 5 deg off its ``body_T_obj`` to within 2 mm / 1 deg
-(the unknown is ``body_T_obj``; each frame's model pose ``world_T_body(frame) @ body_T_obj``).
+(the unknown is ``body_T_obj``; each frame's model pose ``world_T_body(frame) @ body_T_obj``),
+with its label uncertainty (in the body's frame) saved, and the label the export composes from
+it per frame within 2 sigma of the truth over perturbed starts.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,6 +21,7 @@ from refine_fixtures import perturb, pose_error
 from vispose.project import new_project, open_inputs
 from vispose.project.refine import ProjectRefiner, RefineOptions
 from vispose.project.refine.consistency import object_consistency
+from vispose.project.store import body_poses_ref
 from vispose.tagslam.tum import load_tum, save_tum
 
 MOVING = 1  # the id synth gives the handle on the moving body
@@ -135,6 +139,73 @@ def test_cli_refines_a_mounted_object_only_when_named(mounted, capsys):
     assert f"skipped 1 on a moving body (refine each with --object ID, which fits its body_T_obj): #{MOVING}" in out
     assert vispose_main(["project", "refine", str(path), "--object", str(MOVING), "--n-frames", "6"]) == 0
     out = capsys.readouterr().out
-    assert "not given: the object is mounted on a moving body" in out
-    t_mm, r_deg = _errors(inputs, project, MOVING, truth[MOVING], load_project(path).instance(MOVING).body_T_obj)
+    assert "not given" not in out  # refine gives a mounted object's body_T_obj its sigma, saved with it
+    line = next(ln for ln in out.splitlines() if "label uncertainty (edges):" in ln)
+    assert " mm " in line and " deg" in line, line
+    saved = load_project(path).instance(MOVING)
+    assert saved.uncertainty is not None and saved.uncertainty.source == "edges"
+    assert saved.uncertainty.sigma_t_m < 5e-3, saved.uncertainty.text()
+    t_mm, r_deg = _errors(inputs, project, MOVING, truth[MOVING], saved.body_T_obj)
     assert t_mm <= 2e-3 and r_deg <= 1.0, (t_mm, r_deg, out)
+
+
+@pytest.mark.gl
+def test_refined_mounted_object_gets_an_honest_sigma(mounted, tmp_path):
+    """Refine of a mounted object gives its body_T_obj a label uncertainty (in the body's
+    frame, the cameras' body-frame covariances from the body's sigma file, as the click solve's),
+    and the label the export composes from it per frame (:func:`mounted_label`) is honest: over
+    perturbed starts the true error lies within 2 sigma in at least 90 % (3-D, along the ray,
+    rotation) in a fitted frame and in the frame the body's pose was left out of the fit's
+    choice. Without this refine gave a mounted object no sigma."""
+    from vispose.cli.project_sigma import refined_sigmas
+    from vispose.project.bodies import load_body_poses, mounted_label
+    from vispose.project.uncertainty import camera_covariance
+    from vispose.tagslam.tum import save_sigmas
+    from vispose.transforms import invert_T
+
+    base, inputs, truth, root = mounted
+    bodies = tmp_path / "bodies"
+    bodies.mkdir()
+    rows = load_tum(root / "bodies" / "trajectory_handle.tum")  # the fixture's: frame NO_BODY_POSE left out
+    save_tum(bodies / "trajectory_handle.tum", rows)
+    world_cov, cam_cov = camera_covariance(4e-4, 0.1), camera_covariance(2e-4, 0.05)
+    save_sigmas(bodies / "trajectory_handle_sigma.csv", {ns: world_cov for ns in rows}, {ns: cam_cov for ns in rows})
+    project = base.copy()
+    project.inputs = replace(project.inputs, body_poses=body_poses_ref(bodies))
+    read = load_body_poses(bodies, inputs.sequence.frames, limits=None)
+    model = project.instance(MOVING).model
+    lo, hi = np.asarray(inputs.model_info(model).load_mesh().bounds, dtype=np.float64)
+    centre_obj = (lo + hi) / 2
+    names = inputs.sequence.frames
+    hits, n = np.zeros(3), 0
+    refiner = ProjectRefiner(project, inputs, RefineOptions(frames=6))
+    try:
+        for seed in range(10, 20):
+            project.set_pose(MOVING, perturb(truth[MOVING], np.random.default_rng(seed)))
+            res = refiner.refine(MOVING)
+            project.set_pose(MOVING, res.world_T_obj)
+            unc = refined_sigmas(refiner, [res], 6)[MOVING]
+            assert not isinstance(unc, str), unc
+            assert unc.camera_sigmas and unc.source == "edges"
+            for frame in (res.frames[0], next(f for f in names if f not in res.frames and f != names[NO_BODY_POSE])):
+                world_T_body = project.world_T_body("handle", frame)
+                label, relative = mounted_label(unc, world_T_body, read.cam_cov["handle"][frame], None)
+                assert label is not None and relative
+                cam_T_world = invert_T(inputs.poses_by_name()[frame])
+                _, ray_sigma = label.in_camera(cam_T_world)
+                c_est = world_T_body[:3, :3] @ (res.world_T_obj[:3, :3] @ centre_obj + res.world_T_obj[:3, 3])
+                c_true = world_T_body[:3, :3] @ (truth[MOVING][:3, :3] @ centre_obj + truth[MOVING][:3, 3])
+                centre_cam = cam_T_world[:3, :3] @ c_true + cam_T_world[:3, 3]
+                ray = cam_T_world[:3, :3].T @ (centre_cam / np.linalg.norm(centre_cam))
+                _t, rot = pose_error(inputs, model, truth[MOVING], res.world_T_obj)
+                err = c_est - c_true
+                hits += [
+                    np.linalg.norm(err) <= 2 * label.sigma_t_m,
+                    abs(float(err @ ray)) <= 2 * ray_sigma,
+                    rot <= 2 * label.sigma_rot_rad,
+                ]
+                n += 1
+    finally:
+        refiner.close()
+    print(f"within 2 sigma (3-D, ray, rotation) {hits.astype(int).tolist()} of {n}")
+    assert np.all(hits >= 0.9 * n), (hits, n)

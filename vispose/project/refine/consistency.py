@@ -194,13 +194,27 @@ def fitted_uncertainty(
     """The consistency figure at ``world_T_obj`` and, only where it is good, the outline fit's
     label uncertainty there (:func:`vispose.project.uncertainty.edge_uncertainty`, on the same
     frames and problem): a fit to edges that are not the object's has a small, meaningless sigma.
-    ``(figure, None)`` otherwise."""
+    ``(figure, None)`` otherwise. ``camera_cov``: per image the camera's covariance (None: the
+    cameras taken as exact).
+
+    Of an object mounted on a moving body ``world_T_obj`` is its ``body_T_obj`` and the problem's
+    cameras are each frame's ``body_T_cam``: the same formula gives the uncertainty in the body's
+    frame, each camera's covariance being its pose's in the body frame
+    (:func:`vispose.project.bodies.body_camera_covariances`: the body seen from the camera where
+    tag SLAM wrote it, else ``camera_cov`` plus the body's world pose's), what the click solve
+    stores and the export composes per frame (:func:`vispose.project.bodies.mounted_label`)."""
     from vispose.project.uncertainty import edge_uncertainty
 
     T = np.asarray(world_T_obj, dtype=np.float64)
     fig, problem = _measured(refiner, object_id, frames, T)
-    if not fig.good or problem is None or refiner.project.is_mounted(object_id):
-        return fig, None  # a mounted object's fit is of body_T_obj, not of a world pose
+    if not fig.good or problem is None:
+        return fig, None
+    body = refiner.project.instance(object_id).body
+    if body is not None:
+        from vispose.project.bodies import body_camera_covariances
+
+        ref = {f.name: f.world_T_cam for f in problem.frames}  # body_T_cam (ProjectRefiner.ref_T_cam)
+        camera_cov = body_camera_covariances(refiner.project, refiner.inputs, body, ref, camera_cov or {})
     return fig, edge_uncertainty(problem, T, camera_cov)
 
 
