@@ -157,15 +157,19 @@ def test_refined_mounted_object_gets_an_honest_sigma(mounted, tmp_path):
     perturbed starts the true error lies within 2 sigma in at least 90 % (3-D, along the ray,
     rotation) in a fitted frame and in the frame the body's pose was left out of the fit's
     choice. Without this refine gave a mounted object no sigma."""
+    import json
+
+    from vispose.cli import main as vispose_main
     from vispose.cli.project_sigma import refined_sigmas
+    from vispose.project import save_project
     from vispose.project.bodies import load_body_poses, mounted_label
     from vispose.project.uncertainty import camera_covariance
     from vispose.tagslam.tum import save_sigmas
     from vispose.transforms import invert_T
 
     base, inputs, truth, root = mounted
-    bodies = tmp_path / "bodies"
-    bodies.mkdir()
+    bodies = root / "bodies_sigma"  # under the project's root, as export wants
+    bodies.mkdir(exist_ok=True)
     rows = load_tum(root / "bodies" / "trajectory_handle.tum")  # the fixture's: frame NO_BODY_POSE left out
     save_tum(bodies / "trajectory_handle.tum", rows)
     world_cov, cam_cov = camera_covariance(4e-4, 0.1), camera_covariance(2e-4, 0.05)
@@ -183,9 +187,9 @@ def test_refined_mounted_object_gets_an_honest_sigma(mounted, tmp_path):
         for seed in range(10, 20):
             project.set_pose(MOVING, perturb(truth[MOVING], np.random.default_rng(seed)))
             res = refiner.refine(MOVING)
-            project.set_pose(MOVING, res.world_T_obj)
             unc = refined_sigmas(refiner, [res], 6)[MOVING]
             assert not isinstance(unc, str), unc
+            project.set_pose(MOVING, res.world_T_obj, unc)  # as project refine saves it
             assert unc.camera_sigmas and unc.source == "edges"
             for frame in (res.frames[0], next(f for f in names if f not in res.frames and f != names[NO_BODY_POSE])):
                 world_T_body = project.world_T_body("handle", frame)
@@ -209,3 +213,18 @@ def test_refined_mounted_object_gets_an_honest_sigma(mounted, tmp_path):
         refiner.close()
     print(f"within 2 sigma (3-D, ray, rotation) {hits.astype(int).tolist()} of {n}")
     assert np.all(hits >= 0.9 * n), (hits, n)
+    # the export's pose_sigma of each frame is that label (the last start's)
+    path, out = root / "sigma.vispose.json", tmp_path / "labels.json"
+    save_project(project, path)
+    assert vispose_main(["export", str(path), "-o", str(out)]) == 0
+    coco = json.loads(out.read_text())
+    by_image = {im["id"]: im["file_name"] for im in coco["images"]}
+    exported = {by_image[a["image_id"]]: a["pose_sigma"] for a in coco["annotations"] if a["instance_id"] == MOVING}
+    assert names[NO_BODY_POSE] not in exported and len(exported) >= FRAMES - 2, sorted(exported)
+    for frame, got in exported.items():
+        world_T_body = project.world_T_body("handle", frame)
+        label, _ = mounted_label(unc, world_T_body, read.cam_cov["handle"][frame], None)
+        assert label is not None and got is not None, frame
+        want = label.annotation_fields(invert_T(inputs.poses_by_name()[frame]))
+        for key in ("t_mm", "along_ray_mm", "rot_deg"):
+            assert math.isclose(got[key], want[key], rel_tol=1e-3), (frame, key, got, want)
