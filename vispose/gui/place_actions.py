@@ -229,7 +229,9 @@ class PlaceActions:
             assert world_T_body is not None  # refine fits only frames where its body is posed
             before = self.project.world_T_obj(sel, frame)
             after = world_T_body @ res.world_T_obj
-            self.session.apply(SetPose(sel, np.array(before), after, label="refine", frame=frame))
+            self.session.apply(
+                SetPose(sel, np.array(before), after, label="refine", frame=frame, after_uncertainty=unc)
+            )  # unc: of body_T_obj, in the body's frame (refine's fit of a mounted object)
         self.state.consistency.pop(sel, None)  # measured again in the background
         self.say(
             f"refined {self.project.instance(sel).name} over {len(res.frames)} frames: moved {1000 * res.moved_m:.1f} mm, "

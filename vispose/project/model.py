@@ -387,7 +387,8 @@ class AnnotationProject:
         ``uncertainty``: the new pose's (a ``PoseUncertainty``); without it an earlier one is
         kept only when the pose is unchanged. A mounted object is moved as seen in ``frame``: its
         ``body_T_obj`` becomes ``world_T_body(frame)^-1 @ world_T_obj``, once for all frames,
-        and keeps no world-frame ``uncertainty`` (its own is of ``body_T_obj``: :meth:`set_pose`)."""
+        and ``uncertainty`` is that of its ``body_T_obj``, in the body's frame (what refine's and
+        the click solve's fits of a mounted object give; :meth:`set_pose`)."""
         old = self.instance(instance_id)
         if old.body is None:
             return self.set_pose(instance_id, check_rigid(world_T_obj), uncertainty)
@@ -403,7 +404,7 @@ class AnnotationProject:
                 f"frame {frame} has no pose of body {old.body!r}, so object {old.id} cannot be moved there",
                 hint="move it on a frame where tag SLAM posed the body",
             )
-        return self.set_pose(instance_id, invert_T(world_T_body) @ check_rigid(world_T_obj))
+        return self.set_pose(instance_id, invert_T(world_T_body) @ check_rigid(world_T_obj), uncertainty)
 
     def set_pose(self, instance_id: int, pose: ArrayLike, uncertainty: Any = None) -> ObjectInstance:
         """Set the stored pose as it is: ``world_T_obj``, or a mounted object's ``body_T_obj``

@@ -59,3 +59,28 @@ def test_moving_a_mounted_object_edits_body_T_obj_for_all_frames_with_undo(actio
     with pytest.raises(VisposeError, match="no pose of the body"):
         actions.nudge_translate(0, 1)
     assert np.array_equal(p.instance(iid).body_T_obj, before)
+
+
+def test_a_mounted_objects_fit_uncertainty_is_kept_with_its_move_and_undone(actions):
+    """Refine (or a click solve) of a mounted object gives the uncertainty of its body_T_obj (in
+    the body's frame); the move that applies it keeps it with the object (it was dropped), and
+    undo restores the one before."""
+    from vispose.gui.commands import SetPose
+    from vispose.project.uncertainty import PoseUncertainty
+
+    p = actions.project
+    iid = next(iter(p.instances))
+    before = p.world_T_obj(iid, "000001.png")
+    after = before @ make_T(np.eye(3), [0.003, 0.0, 0.0])
+    unc = PoseUncertainty(
+        np.diag([1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 4e-6]), np.zeros(3), np.array([0.0, 0.0, 1.0]), "000001.png", 1.0,
+        "edges", True,
+    )  # fmt: skip
+    actions.session.apply(
+        SetPose(iid, np.array(before), after, label="refine", frame="000001.png", after_uncertainty=unc)
+    )
+    assert p.instance(iid).uncertainty is unc
+    assert np.allclose(p.world_T_obj(iid, "000001.png"), after)
+    actions.undo()
+    assert p.instance(iid).uncertainty is None
+    assert np.allclose(p.world_T_obj(iid, "000001.png"), before)
