@@ -37,13 +37,17 @@ def _published_sigmas(reference: Path) -> dict[int, tuple[float, float]]:
     return out
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize(("test", "within", "share"), [("test_11", 0.05, 0.97), ("test_21", 0.03, 0.97)])
-def test_per_stamp_sigma_is_tagslams(monkeypatch: pytest.MonkeyPatch, test: str, within: float, share: float) -> None:
+def _suite_test(test: str) -> Path:
+    """The suite's test folder, skipping where the shared real data is absent."""
     folder = SUITE / test
     if not (folder / "reference.bag.bz2").exists():
         pytest.skip(f"{folder} absent (shared real data)")
-    monkeypatch.setattr(covariance, "inflate_ambiguous_stamps", lambda *_a, **_k: (0, 0))
+    return folder
+
+
+def _sigma_ratios(folder: Path) -> np.ndarray:
+    """Per stamp both solves pose (at least 98 % of TagSLAM's), ours / TagSLAM's published
+    rig sigma: ``(N, 2)``, position then rotation."""
     config, cameras, poses, bag = (
         folder / n for n in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag.bz2")
     )
@@ -52,7 +56,15 @@ def test_per_stamp_sigma_is_tagslams(monkeypatch: pytest.MonkeyPatch, test: str,
     theirs = _published_sigmas(folder / "reference.bag.bz2")
     common = sorted(set(ours) & set(theirs))
     assert len(common) >= 0.98 * len(theirs)
-    ratio = np.array([[o / t for o, t in zip(ours[s], theirs[s])] for s in common])  # position, rotation
+    return np.array([[o / t for o, t in zip(ours[s], theirs[s])] for s in common])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("test", "within", "share"), [("test_11", 0.05, 0.97), ("test_21", 0.03, 0.97)])
+def test_per_stamp_sigma_is_tagslams(monkeypatch: pytest.MonkeyPatch, test: str, within: float, share: float) -> None:
+    folder = _suite_test(test)
+    monkeypatch.setattr(covariance, "inflate_ambiguous_stamps", lambda *_a, **_k: (0, 0))
+    ratio = _sigma_ratios(folder)  # position, rotation
     assert np.all(np.abs(np.median(ratio, axis=0) - 1.0) < 0.015), np.median(ratio, axis=0)
     assert np.mean(np.all(np.abs(ratio - 1.0) < within, axis=1)) >= share
 
@@ -65,17 +77,7 @@ def test_the_ippe_widening_leaves_stamps_the_odometry_holds_at_tagslams_sigma(te
     (vispose/tagslam/ambiguity.py, ``link_chi2``). Measured: no stamp over 2x TagSLAM's sigma on
     test_11 (691 of 4,500, median 14.5x, scored on the corners alone) nor test_21 (4 of 430), the
     median ratio 1.004 / 0.991 as before the widening."""
-    folder = SUITE / test
-    if not (folder / "reference.bag.bz2").exists():
-        pytest.skip(f"{folder} absent (shared real data)")
-    config, cameras, poses, bag = (
-        folder / n for n in ("tagslam.yaml", "cameras.yaml", "camera_poses.yaml", "tag_detections.bag.bz2")
-    )
-    run = run_tagslam_bag(config, cameras, poses, bag, None, BagOptions())
-    ours = {int(run.stamps_ns[s]): pose_sigmas(c) for s, c in run.result.rig_cov.items()}
-    theirs = _published_sigmas(folder / "reference.bag.bz2")
-    common = sorted(set(ours) & set(theirs))
-    assert len(common) >= 0.98 * len(theirs)
-    ratio = np.array([[o / t for o, t in zip(ours[s], theirs[s])] for s in common])
+    folder = _suite_test(test)
+    ratio = _sigma_ratios(folder)
     assert np.mean(np.any(ratio > 2.0, axis=1)) < 0.002, np.sum(np.any(ratio > 2.0, axis=1))
     assert np.all(np.abs(np.median(ratio, axis=0) - 1.0) < 0.015), np.median(ratio, axis=0)
