@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from tagslam_bag_fixtures import (
-    CAMERA,
     CONFIG,
     RIG_T_CAM1,
     T0_NS,
     TAGS_TS,
     board_yaml,
     rig_path,
+    tag_detections,
     write_bag,
     write_problem,
 )
@@ -74,15 +74,7 @@ def _wand_path(n: int) -> list[np.ndarray]:
 
 
 def _seen(map_T_cam: np.ndarray, tags: dict[int, tuple[np.ndarray, float]], rng: np.random.Generator) -> list:
-    out = []
-    for t, (map_T_tag, size) in tags.items():
-        s = size / 2
-        corners = np.array([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]])  # TagSLAM's order
-        cam_T_tag = invert_T(map_T_cam) @ map_T_tag
-        uv, ok = CAMERA.project_valid((cam_T_tag[:3, :3] @ corners.T + cam_T_tag[:3, 3:4]).T)
-        if np.all(ok) and np.all(CAMERA.in_image(uv, margin=-5)) and cam_T_tag[2, 2] < -0.2:
-            out.append((t, uv + rng.normal(0, 0.05, uv.shape), cam_T_tag, size))
-    return out
+    return tag_detections(map_T_cam, tags, rng, 0.05, facing=True)
 
 
 def _write(folder: Path, odometry: bool = True, amnesia: bool = False, static: bool = False) -> dict[int, np.ndarray]:

@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from tagslam_bag_fixtures import (
-    CAMERA,
     CONFIG,
     RIG_T_CAM1,
     T0_NS,
@@ -18,6 +17,7 @@ from tagslam_bag_fixtures import (
     board_yaml,
     pose_yaml,
     rig_path,
+    tag_detections,
     write_bag,
     write_problem,
 )
@@ -51,16 +51,7 @@ def _path(n: int, phase: float, centre: tuple[float, float]) -> list[np.ndarray]
 
 
 def _seen(map_T_cam: np.ndarray, tags: dict[int, tuple[np.ndarray, float]], rng: np.random.Generator, noise: float):
-    out = []
-    for t, (map_T_tag, size) in tags.items():
-        s = size / 2
-        corners = np.array([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]])  # TagSLAM's order
-        cam_T_tag = invert_T(map_T_cam) @ map_T_tag
-        pts = cam_T_tag[:3, :3] @ corners.T + cam_T_tag[:3, 3:4]
-        uv, ok = CAMERA.project_valid(pts.T)
-        if np.all(ok) and np.all(CAMERA.in_image(uv, margin=-5)) and cam_T_tag[2, 2] < -0.2:
-            out.append((t, uv + rng.normal(0, noise, uv.shape), cam_T_tag, size))
-    return out
+    return tag_detections(map_T_cam, tags, rng, noise, facing=True)
 
 
 def _write(folder: Path, n: int, noise: float = 0.05) -> dict[str, dict[int, np.ndarray]]:

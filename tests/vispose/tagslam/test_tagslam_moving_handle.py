@@ -145,7 +145,16 @@ def _write_wand_scene(folder: Path, n: int, noise_px: float) -> tuple[list[np.nd
     the fixtures' path 1.6 m above it looking down, and a moving 2x2 board ``wand`` (0.1 m tags)
     drawn anew at each stamp 0.7-1.0 m below the camera, tilted up to 0.35 rad; corners with
     ``noise_px`` noise (the config's pixel_noise 1). Returns the true map_T_rig and map_T_wand."""
-    from tagslam_bag_fixtures import CAMERA, CONFIG, T0_NS, TAGS_TS, camera_pose_yaml, camera_yaml, rig_path, write_bag
+    from tagslam_bag_fixtures import (
+        CONFIG,
+        T0_NS,
+        TAGS_TS,
+        camera_pose_yaml,
+        camera_yaml,
+        rig_path,
+        tag_detections,
+        write_bag,
+    )
 
     folder.mkdir(parents=True)
     head = CONFIG.split(" - board:")[0]
@@ -167,15 +176,7 @@ def _write_wand_scene(folder: Path, n: int, noise_px: float) -> tuple[list[np.nd
         )
         wands.append(map_T_wand)
         tags = {**TAGS_TS, **{t: (map_T_wand @ T, 0.1) for t, T in board.items()}}
-        seen = []
-        for t, (map_T_tag, size) in tags.items():
-            s = size / 2
-            corners = np.array([[-s, -s, 0], [s, -s, 0], [s, s, 0], [-s, s, 0]])  # TagSLAM's order
-            cam_T_tag = invert_T(map_T_rig) @ map_T_tag
-            pts = cam_T_tag[:3, :3] @ corners.T + cam_T_tag[:3, 3:4]
-            uv, ok = CAMERA.project_valid(pts.T)
-            if np.all(ok) and np.all(CAMERA.in_image(uv, margin=-5)) and cam_T_tag[2, 2] < -0.2:
-                seen.append((t, uv + rng.normal(0, noise_px, uv.shape), cam_T_tag, size))
+        seen = tag_detections(map_T_rig, tags, rng, noise_px, facing=True)
         messages.append((T0_NS + i * 100_000_001, 0, seen))
     write_bag(folder / "tag_detections.bag", "ros1", messages)
     return rigs, wands
