@@ -140,7 +140,10 @@ def _run_bag(args: argparse.Namespace) -> int:
     run = run_tagslam_bag(args.tags, cameras, args.camera_poses, args.bag, args.output, options)
     print(run.summary())
     out = Path(args.output)
-    written = ", ".join(f"trajectory_{body}.tum" for body in run.trajectories())  # what write_bag_outputs wrote
+    written = ", ".join(  # what write_bag_outputs wrote: each trajectory, a sigma file per moving body besides the rig
+        [f"trajectory_{body}.tum" for body in run.trajectories()]
+        + [f"trajectory_{body}_sigma.csv" for body in run.problem.moving]
+    )
     files = "poses.yaml, camera_poses.yaml, calibration.yaml, tag_corners.txt, error_map.txt, "
     print(f"wrote {out}/: {written}, {files}tag_diagnostics.txt, time_diagnostics.txt")
     return 0
