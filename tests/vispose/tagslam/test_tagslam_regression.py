@@ -118,7 +118,7 @@ def test_done_when_holds(name: str, tmp_path: Path, capsys) -> None:
     assert cli_main([*args, "-o", str(out), "--no-covariances", "--quiet"]) == 0
     wrote = [line for line in capsys.readouterr().out.splitlines() if line.startswith("wrote ")]
     named = {w for w in wrote[-1].replace(",", " ").split() if w.startswith("trajectory_")}
-    assert named == {p.name for p in out.glob("trajectory_*.tum")}, wrote  # the summary names the files written
+    assert named == {p.name for p in out.glob("trajectory_*")}, wrote  # the summary names the files written
     align = map_frame_free(load_tagslam_config(d / "tagslam.yaml"))
     for body, ref in load_reference_trajectories(d / "reference.bag.bz2").items():
         cmp = compare_trajectories(load_tum(out / f"trajectory_{body}.tum"), ref, align)
